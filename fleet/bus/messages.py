@@ -1,0 +1,261 @@
+"""Wire messages: JSON with a schema name, validated where they arrive. No pickle on the wire.
+
+Each model's class name is its schema name; the Zenoh encoding is
+``application/json;flexmlfd.<ClassName>``. ``decode`` checks both the schema name and the payload and
+raises ``MessageError`` naming the key, the schema and what was wrong.
+"""
+from __future__ import annotations
+
+import math
+from typing import Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+MODES = ("off", "manual", "non_interactive", "cba", "autonomous")
+Mode = Literal["off", "manual", "non_interactive", "cba", "autonomous"]
+
+
+class MessageError(ValueError):
+    """A message that failed validation on receipt."""
+
+
+class Msg(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=False)
+
+    @classmethod
+    def schema_name(cls) -> str:
+        return f"flexmlfd.{cls.__name__}"
+
+    @classmethod
+    def encoding(cls) -> str:
+        return f"application/json;{cls.schema_name()}"
+
+
+def _finite(values: dict[str, float]) -> dict[str, float]:
+    for k, v in values.items():
+        if not math.isfinite(v):
+            raise ValueError(f"feature {k!r} is {v}, not a finite number")
+    return values
+
+
+# ---------------------------------------------------------------- time
+class ClockTick(Msg):
+    tick: int = Field(ge=0)
+    time: float = Field(ge=0)  # simulated seconds
+    episode: int = Field(ge=0)
+    reset: bool = False  # start of an episode: robots go back to their start poses
+    stop: bool = False  # the run is over: every process exits
+
+
+class TeacherTick(Msg):
+    """A simulated teacher is done with this tick (every reply it waited for has come back)."""
+
+    tick: int = Field(ge=0)
+    teacher: str
+
+
+# ---------------------------------------------------------------- robot
+class FeatureValues(Msg):
+    """All private (or all calculated) features of one robot at one tick."""
+
+    tick: int = Field(ge=0)
+    time: float = Field(ge=0)
+    values: dict[str, float]
+    shared_version: int = Field(default=0, ge=0)  # how many passive-shared puts preceded this message
+
+    _check = field_validator("values")(_finite)
+
+
+class SharedFeature(Msg):
+    """A passive-shared feature, put only when its value changes."""
+
+    tick: int = Field(ge=0)
+    value: float
+    version: int = Field(ge=1)
+
+    @field_validator("value")
+    @classmethod
+    def _fin(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError(f"value {v} is not finite")
+        return v
+
+
+class Pose(Msg):
+    tick: int = Field(ge=0)
+    time: float = Field(ge=0)
+    episode: int = Field(ge=0)
+    x: float
+    y: float
+    yaw: float
+    radius: float = Field(gt=0)
+
+
+class ActionCommand(Msg):
+    """LCI -> robot: the primitive to run during the next tick (None: hold still, the robot is paused)."""
+
+    tick: int = Field(ge=0)
+    action: Optional[str] = None
+
+
+class RobotStatus(Msg):
+    tick: int = Field(ge=0)
+    status: Literal["idle", "executing"]
+    action: Optional[str] = None
+
+
+# ---------------------------------------------------------------- LCI <-> teachers
+class StateSnapshot(Msg):
+    """A robot's state as its LCI saw it: the policy's input vector and the features by kind."""
+
+    vector: list[float]
+    private: dict[str, float] = {}
+    shared: dict[str, float] = {}
+    calculated: dict[str, float] = {}
+
+
+class DemoRequest(Msg):
+    """A pending demonstration request, or its withdrawal (pending=False)."""
+
+    robot: str
+    request_id: int = Field(ge=1)
+    tick: int = Field(ge=0)
+    time: float = Field(ge=0)
+    pending: bool
+    state: StateSnapshot
+    recommendation: Optional[str] = None
+    confidence: Optional[float] = None
+    reason: str = ""  # why withdrawn: answered | confident | mode | episode
+
+
+class Demonstration(Msg):
+    """teacher -> LCI: the action for the pending request (or, in manual mode, the action to run)."""
+
+    action: str
+    request_id: Optional[int] = None  # None: whatever request is pending now
+    teacher: str = "teacher"
+
+
+class Correction(Msg):
+    """teacher -> LCI: relabel the state of an autonomous step (tick None: the last one)."""
+
+    action: str
+    tick: Optional[int] = None
+    teacher: str = "teacher"
+
+
+class Undo(Msg):
+    teacher: str = "teacher"
+
+
+class ModeChange(Msg):
+    mode: Mode
+    teacher: str = "teacher"
+
+
+class Ack(Msg):
+    """Reply of every LCI queryable. ok=True only once the change is on disk."""
+
+    ok: bool
+    error: str = ""
+    seq: Optional[int] = None
+    trained: bool = False
+    mode: Optional[Mode] = None
+
+
+EventKind = Literal["autonomous", "request", "waiting", "demonstrated", "manual", "idle",
+                    "demonstration", "correction", "undo", "mode"]
+
+
+class LciEvent(Msg):
+    """What an LCI did: one per tick (autonomous/request/waiting/demonstrated/manual/idle), plus one
+    per demonstration, correction, undo or mode change when it is durable."""
+
+    robot: str
+    tick: int = Field(ge=0)
+    time: float = Field(ge=0)
+    episode: int = Field(ge=0)
+    mode: Mode
+    kind: EventKind
+    action: Optional[str] = None
+    confidence: Optional[float] = None
+    autonomous: bool = False
+    pending: bool = False
+    request_id: Optional[int] = None
+    state: Optional[StateSnapshot] = None
+    demonstrations: int = Field(default=0, ge=0)  # cumulative counts, so a lost event loses no total
+    corrections: int = Field(default=0, ge=0)
+    undos: int = Field(default=0, ge=0)
+    policy: str = ""
+
+
+# ---------------------------------------------------------------- LCI <-> policy service
+class PolicyQuery(Msg):
+    states: list[list[float]] = Field(min_length=1)
+
+
+class Thresholds(Msg):
+    confidence: dict[str, float]
+    distance: float
+
+
+class PolicyAnswer(Msg):
+    action: Optional[str]
+    confidence: float
+    nn_distance: float
+    autonomous: bool
+
+
+class PolicyReply(Msg):
+    answers: list[PolicyAnswer]
+    thresholds: Thresholds
+    points: int
+    version: int
+
+
+class TrainPoint(Msg):
+    id: str
+    x: list[float]
+    label: str
+
+
+class TrainRequest(Msg):
+    add: list[TrainPoint] = []
+    remove: list[str] = []
+
+
+class TrainReply(Msg):
+    ok: bool
+    error: str = ""
+    points: int = 0
+    version: int = 0
+
+
+SCHEMAS: dict[str, type[Msg]] = {
+    m.schema_name(): m
+    for m in (ClockTick, TeacherTick, FeatureValues, SharedFeature, Pose, ActionCommand, RobotStatus,
+              DemoRequest, Demonstration, Correction, Undo, ModeChange, Ack, LciEvent, PolicyQuery,
+              PolicyReply, TrainRequest, TrainReply)
+}
+
+
+def encode(msg: Msg) -> bytes:
+    return msg.model_dump_json().encode()
+
+
+def decode(payload: bytes, encoding: str | None, expected: type[Msg] | tuple[type[Msg], ...], where: str) -> Msg:
+    """Validate one received message; raise MessageError naming ``where`` (the key) and the fault."""
+    types = expected if isinstance(expected, tuple) else (expected,)
+    enc = str(encoding or "")
+    schema = enc.split(";", 1)[1] if ";" in enc else ""
+    match = [t for t in types if t.schema_name() == schema]
+    if not match:
+        names = ", ".join(t.schema_name() for t in types)
+        raise MessageError(f"{where}: encoding {enc!r} is not one of {names}")
+    try:
+        return match[0].model_validate_json(payload)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        loc = ".".join(str(p) for p in first.get("loc", ())) or "(message)"
+        raise MessageError(f"{where}: {schema} field {loc}: {first.get('msg')} "
+                           f"(got {str(first.get('input'))[:80]!r})") from None

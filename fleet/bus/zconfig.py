@@ -1,0 +1,90 @@
+"""Builds every Zenoh session config of the project (one place, as in zenoh-python's examples/common).
+
+Default: peer mode, listen on an ephemeral loopback port, multicast scouting off, gossip on, so
+peers that connect to one rendezvous endpoint find each other and form a mesh. A ``ZENOH_CONFIG``
+file (JSON5, Zenoh's own format) is the base when set; explicit settings are applied over it.
+"""
+from __future__ import annotations
+
+import json
+import os
+import socket
+from dataclasses import dataclass, field
+
+import zenoh
+
+ENV = "ZENOH_CONFIG"
+
+
+@dataclass
+class ZenohSettings:
+    mode: str = "peer"
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    multicast: bool = False
+    config_file: str | None = None  # defaults to $ZENOH_CONFIG
+    extra: dict = field(default_factory=dict)  # raw json5 paths -> values, e.g. {"transport/auth/...": ...}
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("peer", "client", "router"):
+            raise ValueError(f"zenoh mode {self.mode!r}: choose peer, client or router")
+        for ep in [*self.connect, *self.listen]:
+            if "/" not in ep:
+                raise ValueError(f"zenoh endpoint {ep!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447")
+
+    def to_args(self) -> list[str]:
+        """Command-line flags that rebuild these settings in a child process."""
+        args = ["--zenoh-mode", self.mode]
+        for ep in self.connect:
+            args += ["--zenoh-connect", ep]
+        for ep in self.listen:
+            args += ["--zenoh-listen", ep]
+        if self.multicast:
+            args.append("--zenoh-multicast")
+        return args
+
+
+def build_config(s: ZenohSettings) -> zenoh.Config:
+    path = s.config_file or os.environ.get(ENV)
+    if path:
+        try:
+            conf = zenoh.Config.from_file(path)
+        except Exception as exc:  # zenoh raises its own ZError
+            raise ValueError(f"{ENV}={path!r}: cannot load Zenoh config: {exc}") from exc
+        explicit = bool(s.connect) or s.listen != ["tcp/127.0.0.1:0"]
+    else:
+        conf = zenoh.Config()
+        explicit = True
+    conf.insert_json5("mode", json.dumps(s.mode))
+    if explicit or not path:
+        conf.insert_json5("connect/endpoints", json.dumps(list(s.connect)))
+        conf.insert_json5("listen/endpoints", json.dumps(list(s.listen)))
+    if not path:
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(s.multicast)))
+    for k, v in s.extra.items():
+        conf.insert_json5(k, json.dumps(v))
+    return conf
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """An unused TCP port on ``host`` (for the run's rendezvous endpoint)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((host, 0))
+        return sock.getsockname()[1]
+
+
+def add_arguments(parser) -> None:
+    g = parser.add_argument_group("zenoh")
+    g.add_argument("--zenoh-mode", default="peer", choices=["peer", "client", "router"])
+    g.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
+    g.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
+    g.add_argument("--zenoh-multicast", action="store_true", help="enable multicast scouting (off by default)")
+
+
+def from_args(args) -> ZenohSettings:
+    return ZenohSettings(
+        mode=args.zenoh_mode,
+        connect=list(args.zenoh_connect),
+        listen=list(args.zenoh_listen) or ["tcp/127.0.0.1:0"],
+        multicast=bool(args.zenoh_multicast),
+    )

@@ -1,0 +1,97 @@
+"""The ``flexmlfd`` command.
+
+    flexmlfd run configs/beacon_homing.toml --robots 7 --policy individual --seed 1 --out runs/a
+    flexmlfd robot CONFIG --id robot1          # one role of a fleet, as `run` starts it
+    flexmlfd lci CONFIG --id robot1 --out runs/a
+    flexmlfd policy-service CONFIG
+    flexmlfd teacher CONFIG --id sim --out runs/a
+    flexmlfd clock CONFIG --out runs/a
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+
+from .bus import zconfig
+from .config import ConfigError, load_config
+
+
+def _setup_logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level.upper(), logging.INFO),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+
+
+def _role_parser(sub, name: str, help_: str, needs_id: bool):
+    p = sub.add_parser(name, help=help_)
+    p.add_argument("config")
+    if needs_id:
+        p.add_argument("--id", required=True)
+    p.add_argument("--out", default=".")
+    zconfig.add_arguments(p)
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="flexmlfd", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--log-level", default=os.environ.get("FLEXMLFD_LOG", "info"))
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="train a fleet: every component its own process")
+    r.add_argument("config")
+    r.add_argument("--robots", type=int)
+    r.add_argument("--policy", choices=["individual", "common"])
+    r.add_argument("--seed", type=int)
+    r.add_argument("--teacher", choices=["simulated", "human"])
+    r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence")
+    r.add_argument("--out", default="runs/latest")
+    r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
+    _role_parser(sub, "robot", "one robot: its PyBullet world, sensing and primitives", True)
+    _role_parser(sub, "lci", "one robot's Learning Control Interface", True)
+    _role_parser(sub, "policy-service", "the fleet's policies", False)
+    _role_parser(sub, "teacher", "the simulated teacher (Algorithm 1)", True)
+    _role_parser(sub, "clock", "the clock and episode manager", False)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    _setup_logging(args.log_level)
+    try:
+        if args.cmd == "run":
+            from .launcher import overrides_from, run, table
+
+            extra = {"teacher.selection": args.selection} if args.selection else {}
+            s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra))
+            print(json.dumps(s, indent=1) if args.json else table(s))
+            print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
+            return 0 if s["learned"] else 1
+        cfg = load_config(args.config)
+        settings = zconfig.from_args(args)
+        if args.cmd == "robot":
+            from sim.robot_node import main as m
+            return m(cfg, args.id, settings)
+        if args.cmd == "lci":
+            from lci.node import main as m
+            return m(cfg, args.id, settings, args.out)
+        if args.cmd == "policy-service":
+            from policy_service.node import main as m
+            return m(cfg, settings)
+        if args.cmd == "teacher":
+            from .teacher.simulated import main as m
+            return m(cfg, args.id, settings, args.out)
+        if args.cmd == "clock":
+            from .clock import main as m
+            return m(cfg, settings, args.out)
+    except ConfigError as exc:
+        print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        print(f"flexmlfd: {exc}", file=sys.stderr)
+        return 3
+    return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

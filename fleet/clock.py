@@ -1,0 +1,167 @@
+"""The clock and episode manager: ``flexmlfd clock CONFIG --out DIR``.
+
+lockstep: publish tick t, wait until every live LCI has published its event of t and the simulated
+teacher is done with t, then decide about the episode and publish t+1. Deterministic for a seed and
+as fast as the slowest hop. wall: tick every tick_s of real time, waiting for nobody (a human teacher).
+
+Episodes: reset to the start; run until every robot occupies a beacon (the task's ``episode_done``);
+repeat until one whole episode passes with no request and no correction. Every per-tick LCI event is
+kept as a compact record in OUT/events.jsonl, from which fleet.metrics computes the summary.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import time as _time
+from pathlib import Path
+
+from .bus.keys import Keys
+from .bus.messages import ClockTick, LciEvent, TeacherTick
+from .bus.node import Node, id_of
+from .bus.zconfig import ZenohSettings
+from .config import Config
+from .tasks import get_task
+from .teacher.simulated import PER_TICK, flat
+
+log = logging.getLogger(__name__)
+
+
+def compact(ev: LciEvent) -> dict:
+    return {"t": ev.tick, "time": ev.time, "e": ev.episode, "r": ev.robot, "k": ev.kind, "a": ev.action,
+            "p": ev.pending, "q": ev.request_id, "d": ev.demonstrations, "c": ev.corrections, "m": ev.mode}
+
+
+class Episodes:
+    """Episode bookkeeping on plain data."""
+
+    def __init__(self, tick_s: float, max_episode_s: float):
+        self.tick_s, self.max_ticks = tick_s, max(1, int(round(max_episode_s / tick_s)))
+        self.episode = 0
+        self.start_tick = 0
+        self.start_counts: dict[str, tuple[int, int]] | None = None
+        self.requests = 0
+        self.list: list[dict] = []
+        self.learned = False
+        self.pending_verdict: dict | None = None
+
+    def counts(self, events: dict[str, LciEvent]) -> dict[str, tuple[int, int]]:
+        return {r: (e.demonstrations, e.corrections) for r, e in events.items()}
+
+    def on_tick(self, tick: int, now: float, events: dict[str, LciEvent], done: bool) -> bool:
+        """Record tick ``tick``; return True if the next tick starts a new episode."""
+        counts = self.counts(events)
+        if self.pending_verdict is not None:  # first tick of the next episode: the counts cover the last
+            v = self.pending_verdict
+            demos = sum(counts[r][0] - v["counts"][r][0] for r in counts if r in v["counts"])
+            corrs = sum(counts[r][1] - v["counts"][r][1] for r in counts if r in v["counts"])
+            v["record"].update(demonstrations=demos, corrections=corrs)
+            v["record"]["clean"] = v["record"]["completed"] and demos == 0 and corrs == 0 and v["record"]["requests"] == 0
+            self.learned = self.learned or v["record"]["clean"]
+            self.pending_verdict = None
+        if self.start_counts is None:
+            self.start_counts = counts
+        self.requests += sum(1 for e in events.values() if e.kind == "request")
+        timed_out = tick - self.start_tick + 1 >= self.max_ticks
+        if done or timed_out:
+            rec = {"episode": self.episode, "start_tick": self.start_tick, "end_tick": tick,
+                   "duration_s": (tick - self.start_tick + 1) * self.tick_s, "end_time": now + self.tick_s,
+                   "completed": bool(done), "requests": self.requests}
+            self.list.append(rec)
+            self.pending_verdict = {"record": rec, "counts": self.start_counts}
+            self.episode += 1
+            self.start_tick = tick + 1
+            self.start_counts = None
+            self.requests = 0
+            return True
+        return False
+
+
+def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
+    keys = Keys(cfg.fleet.name)
+    task = get_task(cfg.fleet.task)
+    ctx = task.context(cfg)
+    lockstep = cfg.clock.mode == "lockstep"
+    simulated = cfg.teacher.kind == "simulated"
+    tick_s = cfg.clock.tick_s
+    out = Path(out_dir)
+    ids = cfg.robot_ids
+    eps = Episodes(tick_s, cfg.clock.max_episode_s)
+    max_ticks = int(round(cfg.clock.max_training_s / tick_s))
+    with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", "w") as evf:
+        stop = node.stop_on_signals()
+        node.subscribe(keys.event("*"), LciEvent, "event")
+        node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher")
+        node.watch_alive("lci", "alive_lci")
+        need = {("robot", r) for r in ids} | {("lci", r) for r in ids} | {("policy", "service")}
+        t0 = _time.monotonic()
+        for role in ("policy", "robot", "lci", "teacher"):
+            want = {i for rl, i in need if rl == role}
+            if role == "teacher":
+                if not (simulated and lockstep):
+                    continue
+                want = {"sim"}
+            got = node.wait_alive(role, want, timeout=cfg.clock.peer_timeout_s * 6)
+            if not want <= got:
+                log.error("clock: %s %s never came up", role, sorted(want - got))
+                return 2
+        _time.sleep(0.3)  # let every peer's subscriptions settle before tick 0
+        log.info("clock: fleet up in %.1f s; %s, tick %.3f s", _time.monotonic() - t0, cfg.clock.mode, tick_s)
+        events: dict[int, dict[str, LciEvent]] = {}
+        teacher_done: set[int] = set()
+        gone: set[str] = set()
+        tick, reset, stopping = 0, True, False
+        wall0 = _time.monotonic()
+        learned = False
+        while True:
+            now = tick * tick_s
+            stopping = stopping or stop.is_set()
+            node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset, stop=stopping))
+            if stopping:
+                break
+            deadline = wall0 + (tick + 1) * tick_s if not lockstep else None
+            wait_until = _time.monotonic() + cfg.clock.peer_timeout_s
+            while True:
+                got = events.get(tick, {})
+                have_all = all(r in got for r in ids if r not in gone)
+                if lockstep and have_all and (not simulated or tick in teacher_done or "sim" in gone):
+                    break
+                if deadline is not None and _time.monotonic() >= deadline:
+                    break
+                if lockstep and _time.monotonic() > wait_until:
+                    log.warning("clock: tick %d still waiting for %s", tick,
+                                sorted(set(ids) - set(got) - gone) or "the teacher")
+                    wait_until = _time.monotonic() + cfg.clock.peer_timeout_s
+                timeout = 0.2 if deadline is None else max(0.0, min(0.2, deadline - _time.monotonic()))
+                try:
+                    item = node.inbox.get(timeout=timeout)
+                except queue.Empty:
+                    continue
+                if item.tag == "stop":
+                    stopping = True
+                    break
+                if item.tag == "event" and item.msg.kind in PER_TICK:
+                    events.setdefault(item.msg.tick, {})[item.msg.robot] = item.msg
+                elif item.tag == "teacher":
+                    teacher_done.add(item.msg.tick)
+                elif item.tag == "alive_lci":
+                    (gone.discard if item.msg else gone.add)(id_of(item.key))
+            got = events.pop(tick, {})
+            for r in ids:
+                if r in got:
+                    evf.write(json.dumps(compact(got[r])) + "\n")
+            states = {r: {**flat(e.state), "action": e.action} for r, e in got.items() if e.state is not None}
+            done = len(states) == len(ids) and task.episode_done(states, ctx)
+            reset = eps.on_tick(tick, now, got, done)
+            if eps.learned:
+                learned = True
+                stopping = True
+            if tick + 1 >= max_ticks:
+                stopping = True
+            teacher_done.discard(tick)
+            tick += 1
+        wall = _time.monotonic() - wall0
+        (out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": learned, "ticks": tick,
+                                                       "tick_s": tick_s, "wall_time_s": wall}, indent=1))
+        log.info("clock: %d ticks in %.1f s wall (%.0f ticks/s), learned=%s", tick, wall, tick / max(wall, 1e-9), learned)
+    return 0

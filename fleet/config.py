@@ -1,0 +1,258 @@
+"""Task configuration: one TOML file per task, in the spirit of the paper's XML file.
+
+``load_config(path, overrides)`` parses and validates everything before any process starts; a bad
+file raises ``ConfigError`` whose message names the file, the key and the value. This module knows
+no robot platform and no task rules (so `lci/` and `policy_service/` may use it); the launcher checks
+the config against the platform registry of `sim/` and the task registry of `fleet/tasks/` as well.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .bus.keys import check_chunk
+from .bus.messages import MODES
+
+
+class ConfigError(ValueError):
+    """A configuration value that cannot be used; the message names where it came from."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class FleetSection(_Strict):
+    name: str
+    task: str
+    seed: int = 1
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        check_chunk(v, "fleet name")
+        return v
+
+
+class RobotEntry(_Strict):
+    id: str
+    platform: str
+    policy: Optional[str] = None  # policy group; default: own id (individual) or "common"
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, v: str) -> str:
+        check_chunk(v, "robot id")
+        return v
+
+
+class RobotsSection(_Strict):
+    count: int = Field(default=0, ge=0, le=1000)
+    platform: str = "wheeled"
+    id_prefix: str = "robot"
+    entries: list[RobotEntry] = []
+
+    @model_validator(mode="after")
+    def _one(self) -> "RobotsSection":
+        if not self.count and not self.entries:
+            raise ValueError("give robots.count (with robots.platform) or a robots.entries of {id, platform}")
+        if self.count and self.entries:
+            raise ValueError("give robots.count or robots.entries, not both")
+        return self
+
+
+class PolicySection(_Strict):
+    mode: Literal["individual", "common"] = "individual"
+    classifier: str = "policy_service.classifiers.CalibratedSVC"
+    params: dict[str, Any] = {}
+    dist_multiplier: float = Field(default=3.0, gt=0)
+    conf_no_error: float = Field(default=0.5, ge=0, le=1)
+    min_points: int = Field(default=10, ge=1)  # fewer points: every step is a request
+    cv_folds: int = Field(default=3, ge=2)
+
+    @field_validator("classifier")
+    @classmethod
+    def _dotted(cls, v: str) -> str:
+        if "." not in v:
+            raise ValueError(f"{v!r} is not a dotted path module.Class")
+        return v
+
+
+class Feature(_Strict):
+    name: str
+    kind: Literal["private", "shared", "calculated"]
+    type: Literal["real", "discrete", "bool"] = "real"
+    min: float
+    max: float
+
+    @model_validator(mode="after")
+    def _range(self) -> "Feature":
+        check_chunk(self.name, "feature name")
+        if not (math.isfinite(self.min) and math.isfinite(self.max)) or self.max <= self.min:
+            raise ValueError(f"feature {self.name!r}: range [{self.min}, {self.max}] is empty")
+        return self
+
+
+class TeacherSection(_Strict):
+    kind: Literal["simulated", "human"] = "simulated"
+    demo_response_s: float = Field(default=2.0, ge=0)
+    correction_response_s: float = Field(default=2.0, ge=0)
+    selection: str = "fifo"
+    correct: bool = True
+
+
+class ClockSection(_Strict):
+    mode: Literal["lockstep", "wall"] = "lockstep"
+    tick_s: float = Field(default=0.25, gt=0, le=5)
+    max_training_s: float = Field(default=7200.0, gt=0)
+    max_episode_s: float = Field(default=240.0, gt=0)
+    autonomy_window_s: float = Field(default=30.0, gt=0)
+    peer_timeout_s: float = Field(default=20.0, gt=0)
+
+
+class LogSection(_Strict):
+    dir: str = "logs"
+
+
+class LciSection(_Strict):
+    initial_mode: str = "cba"
+
+    @field_validator("initial_mode")
+    @classmethod
+    def _mode(cls, v: str) -> str:
+        if v not in MODES:
+            raise ValueError(f"{v!r}: choose from {', '.join(MODES)}")
+        return v
+
+
+class ZenohSection(_Strict):
+    mode: Literal["peer", "client", "router"] = "peer"
+    connect: list[str] = []
+    listen: list[str] = []
+    multicast: bool = False
+
+
+class Config(_Strict):
+    fleet: FleetSection
+    robots: RobotsSection
+    policy: PolicySection = PolicySection()
+    features: list[Feature]
+    actions: list[str] = Field(min_length=2)
+    teacher: TeacherSection = TeacherSection()
+    clock: ClockSection = ClockSection()
+    log: LogSection = LogSection()
+    lci: LciSection = LciSection()
+    zenoh: ZenohSection = ZenohSection()
+    world: dict[str, Any] = {}  # platform / world parameters, checked by sim/
+    task: dict[str, Any] = {}  # task parameters, checked by the task
+
+    @model_validator(mode="after")
+    def _unique(self) -> "Config":
+        names = [f.name for f in self.features]
+        dup = {n for n in names if names.count(n) > 1}
+        if dup:
+            raise ValueError(f"features: {sorted(dup)} listed twice")
+        if len(set(self.actions)) != len(self.actions):
+            raise ValueError(f"actions: {self.actions} has duplicates")
+        ids = [r.id for r in self.robot_entries()]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robots: duplicate ids in {ids}")
+        return self
+
+    # ---------------------------------------------------------- derived
+    def robot_entries(self) -> list[RobotEntry]:
+        if self.robots.entries:
+            return list(self.robots.entries)
+        return [RobotEntry(id=f"{self.robots.id_prefix}{i + 1}", platform=self.robots.platform)
+                for i in range(self.robots.count)]
+
+    @property
+    def robot_ids(self) -> list[str]:
+        return [r.id for r in self.robot_entries()]
+
+    def policy_id(self, rid: str) -> str:
+        for r in self.robot_entries():
+            if r.id == rid:
+                if r.policy:
+                    return r.policy
+                return "common" if self.policy.mode == "common" else rid
+        raise ConfigError(f"robot id {rid!r} is not in this config's robots {self.robot_ids}")
+
+    @property
+    def policy_ids(self) -> list[str]:
+        return sorted({self.policy_id(r) for r in self.robot_ids})
+
+    def features_of(self, kind: str) -> list[Feature]:
+        return [f for f in self.features if f.kind == kind]
+
+    @property
+    def feature_names(self) -> list[str]:
+        return [f.name for f in self.features]
+
+    def index_of(self, rid: str) -> int:
+        return self.robot_ids.index(rid)
+
+
+def _format(exc: ValidationError, source: str, raw: dict) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = err.get("loc", ())
+        key = ".".join(str(p) for p in loc) or "(top level)"
+        value = err.get("input")
+        shown = repr(value) if not isinstance(value, dict) or len(repr(value)) < 120 else "{...}"
+        lines.append(f"{source}: {key} = {shown}: {err.get('msg')}")
+    return "\n".join(lines)
+
+
+def parse_config(raw: dict, source: str = "<config>") -> Config:
+    try:
+        cfg = Config.model_validate(raw)
+    except ValidationError as exc:
+        raise ConfigError(_format(exc, source, raw)) from None
+    return cfg
+
+
+def check_classifier(cfg: Config, source: str = "<config>"):
+    """Import the configured classifier (kept out of parse_config so robots need not import sklearn)."""
+    try:
+        return resolve_dotted(cfg.policy.classifier)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r}: {exc}") from None
+
+
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
+    """Read and validate ``path``; ``overrides`` maps dotted keys ("robots.count") to values."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+        raw = json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {str(p)!r} does not exist") from None
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise ConfigError(f"{p}: not valid {'JSON' if p.suffix == '.json' else 'TOML'}: {exc}") from None
+    for dotted, value in (overrides or {}).items():
+        node = raw
+        parts = dotted.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return parse_config(raw, str(p))
+
+
+def resolve_dotted(path: str):
+    """Import ``pkg.module.Name``; ConfigError if it cannot be found."""
+    mod_name, _, attr = path.rpartition(".")
+    try:
+        mod = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise ConfigError(f"cannot import module {mod_name!r} ({exc})") from None
+    try:
+        return getattr(mod, attr)
+    except AttributeError:
+        raise ConfigError(f"module {mod_name!r} has no {attr!r}") from None

@@ -1,0 +1,213 @@
+"""``flexmlfd run``: validate the config, start every component as its own OS process, supervise
+them (an LCI that dies is restarted and rebuilds its policy from its log), stop them cleanly, and
+write OUT/summary.json from the run's records.
+
+    flexmlfd run configs/beacon_homing.toml --robots 7 --policy common --seed 1 --out runs/b
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import metrics
+from .bus.keys import Keys
+from .bus.node import Node
+from .bus.zconfig import ZenohSettings, free_port
+from .config import Config, ConfigError, check_classifier, load_config
+from .tasks import get_task
+
+log = logging.getLogger(__name__)
+
+
+def validate(cfg: Config, source: str) -> None:
+    """Everything that can be checked before a process starts."""
+    from sim.platforms import check_against_platform
+
+    for check in (lambda: check_against_platform(cfg), lambda: get_task(cfg.fleet.task).check_config(cfg)):
+        try:
+            check()
+        except ValueError as exc:
+            raise ConfigError(f"{source}: {exc}") from None
+    check_classifier(cfg, source)
+    from fleet.teacher.selection import get_selection
+    try:
+        get_selection(cfg.teacher.selection)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    from sim.beacon_world import WorldParams
+    try:
+        WorldParams.from_dict(cfg.world)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{source}: world: {exc}") from None
+
+
+@dataclass
+class Proc:
+    role: str
+    ident: str
+    argv: list[str]
+    log_path: Path
+    popen: subprocess.Popen | None = None
+    restarts: int = 0
+    restartable: bool = False
+
+    def start(self, env) -> None:
+        f = open(self.log_path, "ab")
+        self.popen = subprocess.Popen(self.argv, stdout=f, stderr=subprocess.STDOUT, env=env,
+                                      start_new_session=True)
+        f.close()
+
+
+@dataclass
+class Launch:
+    cfg: Config
+    out: Path
+    procs: list[Proc] = field(default_factory=list)
+
+
+def overrides_from(robots: int | None, policy: str | None, seed: int | None, teacher: str | None = None,
+                   extra: dict | None = None) -> dict:
+    o = dict(extra or {})
+    if robots is not None:
+        o["robots.count"] = robots
+    if policy is not None:
+        o["policy.mode"] = policy
+    if seed is not None:
+        o["fleet.seed"] = seed
+    if teacher is not None:
+        o["teacher.kind"] = teacher
+        if teacher == "human":
+            o["clock.mode"] = "wall"
+    return o
+
+
+def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings) -> list[Proc]:
+    py = [sys.executable, "-m", "fleet.cli"]
+    zargs = settings.to_args()
+    common = [str(cfg_path), "--out", str(out), *zargs]
+    procs_dir = out / "proc"
+    procs_dir.mkdir(parents=True, exist_ok=True)
+    procs = [Proc("policy", "service", py + ["policy-service", *common], procs_dir / "policy-service.log")]
+    for rid in cfg.robot_ids:
+        procs.append(Proc("robot", rid, py + ["robot", *common, "--id", rid], procs_dir / f"robot-{rid}.log"))
+    for rid in cfg.robot_ids:
+        procs.append(Proc("lci", rid, py + ["lci", *common, "--id", rid], procs_dir / f"lci-{rid}.log",
+                          restartable=True))
+    if cfg.teacher.kind == "simulated":
+        procs.append(Proc("teacher", "sim", py + ["teacher", *common, "--id", "sim"], procs_dir / "teacher-sim.log"))
+    procs.append(Proc("clock", "main", py + ["clock", *common], procs_dir / "clock.log"))
+    return procs
+
+
+def stop_all(procs: list[Proc], grace: float = 10.0) -> None:
+    deadline = time.monotonic() + grace
+    for p in procs:
+        if p.popen and p.popen.poll() is None:
+            try:
+                p.popen.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    for p in procs:
+        if p.popen is None:
+            continue
+        try:
+            p.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            log.warning("%s %s did not stop on SIGTERM; killing it", p.role, p.ident)
+            p.popen.kill()
+            p.popen.wait()
+
+
+def run(config: str, out: str, overrides: dict | None = None, on_started=None) -> dict:
+    """Run one training session to the end; returns the summary (also in OUT/summary.json)."""
+    t_wall = time.monotonic()
+    cfg = load_config(config, overrides)
+    validate(cfg, config)
+    outp = Path(out)
+    outp.mkdir(parents=True, exist_ok=True)
+    for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl"):
+        (outp / stale).unlink(missing_ok=True)
+    resolved = outp / "config.json"
+    resolved.write_text(cfg.model_dump_json(indent=1))
+    port = free_port()
+    rendezvous = f"tcp/127.0.0.1:{port}"
+    child = ZenohSettings(mode=cfg.zenoh.mode, connect=cfg.zenoh.connect or [rendezvous],
+                          listen=cfg.zenoh.listen or ["tcp/127.0.0.1:0"], multicast=cfg.zenoh.multicast)
+    procs = plan(cfg, resolved, outp, child)
+    env = dict(os.environ)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    keys = Keys(cfg.fleet.name)
+    with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))):
+        for p in procs:
+            p.start(env)
+        if on_started:
+            on_started(procs)
+        clock = next(p for p in procs if p.role == "clock")
+        failed = None
+        try:
+            while clock.popen.poll() is None:
+                time.sleep(0.2)
+                for p in procs:
+                    if p is clock or p.popen.poll() is None:
+                        continue
+                    if p.restartable and p.restarts < 5:
+                        p.restarts += 1
+                        log.warning("%s %s exited (%s); restarting it (restart %d)", p.role, p.ident,
+                                    p.popen.returncode, p.restarts)
+                        p.start(env)
+                    elif p.popen.returncode != 0:
+                        failed = f"{p.role} {p.ident} exited with {p.popen.returncode}; see {p.log_path}"
+                        break
+                if failed:
+                    break
+        except KeyboardInterrupt:
+            failed = "interrupted"
+        finally:
+            # the clock's stop tick ends everyone else; give them a moment, then SIGTERM
+            deadline = time.monotonic() + 10
+            while time.monotonic() < deadline and any(p.popen.poll() is None for p in procs) and not failed:
+                time.sleep(0.1)
+            stop_all(procs)
+    if failed:
+        raise RuntimeError(f"run failed: {failed}")
+    if clock.popen.returncode != 0:
+        raise RuntimeError(f"run failed: the clock exited with {clock.popen.returncode}; see {clock.log_path}")
+    return write_summary(cfg, outp, time.monotonic() - t_wall)
+
+
+def read_records(out: Path) -> list[dict]:
+    with open(out / "events.jsonl") as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def write_summary(cfg: Config, out: Path, wall: float) -> dict:
+    records = read_records(out)
+    eps = json.loads((out / "episodes.json").read_text())
+    s = metrics.summary(records, eps["episodes"], eps["learned"], eps["ticks"], eps["tick_s"], robots=cfg.robot_ids,
+                        policy=cfg.policy.mode, seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s)
+    s["wall_time_s"] = round(wall, 3)
+    s["clock_wall_time_s"] = round(eps["wall_time_s"], 3)
+    s["ticks_per_s"] = round(eps["ticks"] / max(eps["wall_time_s"], 1e-9), 1)
+    (out / "summary.json").write_text(json.dumps(s, indent=1))
+    return s
+
+
+def table(s: dict) -> str:
+    rows = [
+        ("robots", s["robots"]), ("policy", s["policy"]), ("seed", s["seed"]), ("learned", s["learned"]),
+        ("episodes", s["episodes"]), ("demonstrations", s["demonstrations_total"]),
+        ("  per robot", " ".join(f"{k}:{v}" for k, v in s["demonstrations_per_robot"].items())),
+        ("corrections", s["corrections_total"]), ("training time (sim)", f"{s['training_time_s']:.1f} s"),
+        ("longest request period", f"{s['longest_request_period_s']:.1f} s"),
+        ("mean wait", f"{s['mean_wait_s']:.2f} s"), ("wall time", f"{s['wall_time_s']:.1f} s"),
+        ("ticks/s", s.get("ticks_per_s", "")),
+    ]
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

@@ -1,0 +1,22 @@
+"""Task rules, known only to the simulated teacher and the episode manager (never to lci/ or
+policy_service/). Each task is a plug-in: ``TASKS[name]`` is an object with
+
+- ``check_config(cfg)``: raise ValueError naming the key if the config cannot run this task;
+- ``oracle(features, ctx) -> (best_action, acceptable_actions)``: what the teacher demonstrates in a
+  state, and which actions it lets pass without a correction;
+- ``episode_done(features_by_robot, ctx) -> bool``: the episode's goal is reached.
+
+``features`` is a flat {name: value} of everything the teacher can see of a robot's published state.
+"""
+from __future__ import annotations
+
+from .beacon_homing import BeaconHoming
+
+TASKS = {t.name: t for t in (BeaconHoming(),)}
+
+
+def get_task(name: str):
+    try:
+        return TASKS[name]
+    except KeyError:
+        raise ValueError(f"fleet.task = {name!r}: unknown task; choose from {sorted(TASKS)}") from None

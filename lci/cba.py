@@ -1,0 +1,209 @@
+"""Confidence-Based Autonomy for one robot, as plain logic on plain data (no Zenoh, no disk).
+
+``LciCore`` holds the execution mode, the pending demonstration request, the queued action and a
+short history of autonomous steps. The process shell (lci/node.py) asks the policy, writes the log
+and talks to the robot and the teachers; this class decides.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Optional
+
+from fleet.bus.messages import MODES, StateSnapshot
+
+from .log import LogRecord, effective, last_undoable
+
+
+class Refused(ValueError):
+    """A teacher's command the LCI cannot carry out; the message says why."""
+
+
+@dataclass
+class Answer:
+    """The policy's answer for one state."""
+
+    action: Optional[str]
+    confidence: float
+    nn_distance: float
+    autonomous: bool
+    version: int = 0
+
+
+@dataclass
+class Request:
+    id: int
+    tick: int
+    time: float
+    state: StateSnapshot
+    recommendation: Optional[str]
+    confidence: Optional[float]
+    version: int
+
+
+@dataclass
+class Step:
+    """What the LCI does in one tick."""
+
+    action: Optional[str]  # the primitive the robot runs next (None: hold still)
+    kind: str  # autonomous | request | waiting | demonstrated | manual | idle
+    new_request: Optional[Request] = None
+    withdrawn: Optional[Request] = None
+    withdraw_reason: str = ""
+    answer: Optional[Answer] = None
+
+
+def needs_query(mode: str, queued: Optional[str]) -> bool:
+    """Whether this tick's decision needs the policy's answer."""
+    if mode == "autonomous":
+        return True
+    return mode == "cba" and queued is None
+
+
+@dataclass
+class LciCore:
+    robot: str
+    policy: str
+    actions: tuple[str, ...]
+    mode: str = "cba"
+    pending: Optional[Request] = None
+    queued: Optional[str] = None  # the demonstrated (or manual) action to run next tick
+    records: list[LogRecord] = field(default_factory=list)
+    history: deque = field(default_factory=lambda: deque(maxlen=400))  # (tick, time, episode, state, action)
+    next_request_id: int = 1
+    demonstrations: int = 0
+    corrections: int = 0
+    undos: int = 0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ValueError(f"mode {self.mode!r}: choose from {MODES}")
+
+    # ---------------------------------------------------------------- per tick
+    def new_episode(self) -> Optional[Request]:
+        """Episode reset: a pending request is withdrawn, nothing queued survives."""
+        old, self.pending, self.queued = self.pending, None, None
+        return old
+
+    def step(self, tick: int, time: float, episode: int, state: StateSnapshot, answer: Optional[Answer]) -> Step:
+        mode = self.mode
+        if mode == "off":
+            return Step(None, "idle")
+        if mode == "manual":
+            a, self.queued = self.queued, None
+            return Step(a, "manual" if a else "idle")
+        if self.queued is not None and mode in ("cba", "non_interactive"):
+            a, self.queued = self.queued, None
+            return Step(a, "demonstrated")
+        if mode == "autonomous":
+            a = answer.action if answer else None
+            if a is not None:
+                self.history.append((tick, time, episode, state, a))
+            return Step(a, "autonomous" if a else "idle", answer=answer)
+        if mode == "non_interactive":
+            if self.pending:
+                return Step(None, "waiting")
+            return self._request(tick, time, state, None)
+        # cba: Confident Execution
+        if self.pending is not None:
+            if answer and answer.autonomous and answer.version != self.pending.version:
+                old, self.pending = self.pending, None  # another demonstration settled it
+                self.history.append((tick, time, episode, state, answer.action))
+                return Step(answer.action, "autonomous", withdrawn=old, withdraw_reason="confident", answer=answer)
+            return Step(None, "waiting", answer=answer)
+        if answer is not None and answer.autonomous:
+            self.history.append((tick, time, episode, state, answer.action))
+            return Step(answer.action, "autonomous", answer=answer)
+        return self._request(tick, time, state, answer)
+
+    def _request(self, tick, time, state, answer: Optional[Answer]) -> Step:
+        req = Request(self.next_request_id, tick, time, state,
+                      answer.action if answer else None, answer.confidence if answer else None,
+                      answer.version if answer else -1)
+        self.next_request_id += 1
+        self.pending = req
+        return Step(None, "request", new_request=req, answer=answer)
+
+    # ---------------------------------------------------------------- teacher commands
+    def check_action(self, action: str) -> None:
+        if action not in self.actions:
+            raise Refused(f"action {action!r} is not one of this robot's actions {list(self.actions)}")
+
+    def _record(self, kind, tick, time, episode, action=None, state=None, undoes=None, teacher="teacher",
+                request_id=None) -> LogRecord:
+        seq = (self.records[-1].seq + 1) if self.records else 1
+        return LogRecord(seq=seq, kind=kind, robot=self.robot, policy=self.policy, tick=tick, time=time,
+                         episode=episode, action=action, state=state, undoes=undoes, teacher=teacher,
+                         request_id=request_id)
+
+    def plan_demonstration(self, action: str, request_id: Optional[int], episode: int,
+                           teacher: str) -> Optional[LogRecord]:
+        """Check a demonstration; return the record to log (None in manual mode: nothing is learned)."""
+        self.check_action(action)
+        if self.mode == "manual":
+            self.queued = action
+            return None
+        if self.mode not in ("cba", "non_interactive"):
+            raise Refused(f"robot {self.robot} is in mode {self.mode!r}, which takes no demonstrations")
+        if self.pending is None:
+            raise Refused(f"robot {self.robot} has no pending request")
+        if request_id is not None and request_id != self.pending.id:
+            raise Refused(f"request {request_id} of robot {self.robot} is no longer pending "
+                          f"(pending: {self.pending.id})")
+        p = self.pending
+        return self._record("demonstration", p.tick, p.time, episode, action, p.state, teacher=teacher,
+                            request_id=p.id)
+
+    def plan_correction(self, action: str, tick: Optional[int], teacher: str) -> LogRecord:
+        self.check_action(action)
+        if self.mode not in ("cba", "autonomous", "non_interactive"):
+            raise Refused(f"robot {self.robot} is in mode {self.mode!r}, which takes no corrections")
+        step = None
+        for h in reversed(self.history):
+            if tick is None or h[0] == tick:
+                step = h
+                break
+        if step is None:
+            what = "no autonomous step yet" if tick is None else f"no autonomous step at tick {tick} (kept: last {len(self.history)})"
+            raise Refused(f"robot {self.robot}: {what}")
+        t, tm, ep, state, _wrong = step
+        return self._record("correction", t, tm, ep, action, state, teacher=teacher)
+
+    def plan_undo(self, tick: int, time: float, episode: int, teacher: str) -> LogRecord:
+        last = last_undoable(self.records)
+        if last is None:
+            raise Refused(f"robot {self.robot}: nothing to undo")
+        return self._record("undo", tick, time, episode, undoes=last.seq, teacher=teacher)
+
+    def commit(self, rec: LogRecord) -> Optional[Request]:
+        """The record is durable: apply it. Returns the request it answered, if any."""
+        self.records.append(rec)
+        answered = None
+        if rec.kind == "demonstration":
+            self.demonstrations += 1
+            if self.pending is not None and rec.request_id == self.pending.id:
+                answered, self.pending = self.pending, None
+                self.queued = rec.action
+        elif rec.kind == "correction":
+            self.corrections += 1
+        elif rec.kind == "undo":
+            self.undos += 1
+        return answered
+
+    def set_mode(self, mode: str) -> Optional[Request]:
+        if mode not in MODES:
+            raise Refused(f"mode {mode!r}: choose from {MODES}")
+        self.mode = mode
+        old = None
+        if mode not in ("cba", "non_interactive") and self.pending is not None:
+            old, self.pending = self.pending, None
+        self.queued = None
+        return old
+
+    def restore(self, records: list[LogRecord]) -> list[LogRecord]:
+        """Rebuild from a log; returns the points the policy must hold."""
+        self.records = list(records)
+        self.demonstrations = sum(r.kind == "demonstration" for r in records)
+        self.corrections = sum(r.kind == "correction" for r in records)
+        self.undos = sum(r.kind == "undo" for r in records)
+        return effective(self.records)

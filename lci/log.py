@@ -1,0 +1,148 @@
+"""The demonstration log of one robot, in MCAP (JSON messages with jsonschema schemas).
+
+Every demonstration, correction and undo is one message, each closing its own chunk, flushed and
+fsynced before the teacher is acknowledged. A log whose writer was killed still yields every complete
+record; reopening such a log rewrites the recovered records into a fresh file (atomically) and goes on.
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, Optional
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+from pydantic import BaseModel, ConfigDict
+
+from fleet.bus.messages import StateSnapshot
+
+
+class LogRecord(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    seq: int
+    kind: Literal["demonstration", "correction", "undo"]
+    robot: str
+    policy: str
+    tick: int
+    time: float
+    episode: int
+    action: Optional[str] = None
+    state: Optional[StateSnapshot] = None
+    undoes: Optional[int] = None  # for an undo: the seq it removes
+    teacher: str = "teacher"
+    request_id: Optional[int] = None
+
+    @property
+    def point_id(self) -> str:
+        return f"{self.robot}:{self.seq}"
+
+
+def effective(records: list[LogRecord]) -> list[LogRecord]:
+    """Demonstrations and corrections that no undo removed, in order."""
+    undone = {r.undoes for r in records if r.kind == "undo"}
+    return [r for r in records if r.kind != "undo" and r.seq not in undone]
+
+
+def last_undoable(records: list[LogRecord]) -> LogRecord | None:
+    rest = effective(records)
+    return rest[-1] if rest else None
+
+
+@dataclass
+class ReadResult:
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    records: list[tuple[str, LogRecord, int]] = field(default_factory=list)  # (topic, record, log_time ns)
+    truncated: bool = False
+    bytes_read: int = 0
+    bytes_total: int = 0
+    error: str = ""
+
+
+def read_log(path: str | Path) -> ReadResult:
+    """Every complete record of a log, also of one whose writer died mid-file."""
+    p = Path(path)
+    out = ReadResult(bytes_total=p.stat().st_size)
+    channels: dict[int, str] = {}
+    with open(p, "rb") as f:
+        reader = StreamReader(f, skip_magic=False)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                elif isinstance(rec, Message):
+                    out.records.append((channels.get(rec.channel_id, "?"),
+                                        LogRecord.model_validate_json(rec.data), rec.log_time))
+                elif isinstance(rec, Metadata):
+                    out.metadata[rec.name] = dict(rec.metadata)
+                out.bytes_read = f.tell()
+        except (McapError, EOFError, ValueError, OSError) as exc:
+            out.truncated = True
+            out.error = f"{type(exc).__name__}: {exc}"
+        else:
+            out.bytes_read = out.bytes_total
+    return out
+
+
+class DemoLog:
+    """Append-only demonstration log. ``append`` returns once the record is on disk."""
+
+    def __init__(self, path: str | Path, topics: dict[str, str], metadata: dict[str, dict[str, str]]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.records: list[LogRecord] = []
+        self.recovered = ReadResult()
+        old: list[tuple[str, LogRecord, int]] = []
+        if self.path.exists() and self.path.stat().st_size > 0:
+            self.recovered = read_log(self.path)
+            old = self.recovered.records
+        tmp = self.path.with_suffix(".mcap.tmp")
+        self._f = open(tmp, "wb")
+        self._w = Writer(self._f, chunk_size=1, compression=CompressionType.NONE)
+        self._w.start(profile="", library="flexmlfd")
+        schema = self._w.register_schema("flexmlfd.LogRecord", "jsonschema",
+                                         json.dumps(LogRecord.model_json_schema()).encode())
+        self._channels = {kind: self._w.register_channel(topic, "json", schema) for kind, topic in topics.items()}
+        for name, md in metadata.items():
+            self._w.add_metadata(name, {k: str(v) for k, v in md.items()})
+        for _topic, rec, log_time in old:
+            self._write(rec, log_time)
+        self._sync()
+        os.replace(tmp, self.path)  # atomic: the old file stays whole until the new one holds it all
+        self._dir_sync()
+
+    def _write(self, rec: LogRecord, log_time: int) -> None:
+        self._w.add_message(self._channels[rec.kind], log_time=log_time,
+                            data=rec.model_dump_json().encode(), publish_time=int(rec.time * 1e9),
+                            sequence=rec.seq)
+        self.records.append(rec)
+
+    def _sync(self) -> None:
+        self._f.flush()
+        os.fsync(self._f.fileno())
+
+    def _dir_sync(self) -> None:
+        fd = os.open(self.path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    @property
+    def next_seq(self) -> int:
+        return (self.records[-1].seq + 1) if self.records else 1
+
+    def append(self, rec: LogRecord, log_time_ns: int) -> None:
+        self._write(rec, log_time_ns)
+        self._sync()
+
+    def close(self) -> None:
+        if self._f.closed:
+            return
+        self._w.finish()
+        self._sync()
+        self._f.close()

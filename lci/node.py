@@ -1,0 +1,243 @@
+"""LCI process: ``flexmlfd lci CONFIG --id ROBOT``.
+
+Each tick: take the robot's private, passive-shared and calculated features of tick t, ask the policy
+(Confident Execution), tell the robot what to run, publish the request (or its withdrawal) and the
+tick's event. Teachers' demonstrations, corrections, undo and mode changes arrive on queryables and
+are answered only once the record is fsynced to the robot's MCAP log.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import time
+from pathlib import Path
+
+from fleet import __version__
+from fleet.bus.keys import Keys
+from fleet.bus.messages import (Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
+                                LciEvent, ModeChange, PolicyQuery, PolicyReply, SharedFeature, StateSnapshot,
+                                TrainPoint, TrainReply, TrainRequest, Undo)
+from fleet.bus.node import Item, Node, id_of
+from fleet.bus.zconfig import ZenohSettings
+from fleet.config import Config
+
+from .cba import Answer, LciCore, Refused, needs_query
+from .log import DemoLog, LogRecord
+
+log = logging.getLogger(__name__)
+
+
+def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
+    d = Path(cfg.log.dir)
+    if not d.is_absolute():
+        d = Path(out_dir) / d
+    return d / f"{rid}.mcap"
+
+
+class Lci:
+    """The LCI's shell state: core + log + the latest inputs by tick."""
+
+    def __init__(self, cfg: Config, rid: str, node: Node, out_dir: str):
+        self.cfg, self.rid, self.node, self.keys = cfg, rid, node, node.keys
+        self.pid = cfg.policy_id(rid)
+        self.core = LciCore(rid, self.pid, tuple(cfg.actions), mode=cfg.lci.initial_mode)
+        topics = {k: getattr(self.keys, k)(rid) for k in ("demonstration", "correction", "undo")}
+        meta = {
+            "flexmlfd": {"version": __version__, "robot": rid, "policy": self.pid, "task": cfg.fleet.task,
+                         "fleet": cfg.fleet.name, "seed": str(cfg.fleet.seed)},
+            "config": {"json": cfg.model_dump_json()},
+            "features": {"order": json.dumps(cfg.feature_names),
+                         "kinds": json.dumps({f.name: f.kind for f in cfg.features})},
+        }
+        self.log = DemoLog(log_path(cfg, out_dir, rid), topics, meta)
+        if self.log.recovered.truncated:
+            log.warning("lci %s: log %s was truncated (%s); recovered %d records", rid, self.log.path,
+                        self.log.recovered.error, len(self.log.records))
+        self.untrained: list[LogRecord] = self.core.restore(list(self.log.records))
+        self.unremoved: list[str] = [f"{rid}:{r.undoes}" for r in self.log.records if r.kind == "undo"]
+        self.clock: dict[int, ClockTick] = {}
+        self.private: dict[int, FeatureValues] = {}
+        self.calculated: dict[int, FeatureValues] = {}
+        self.shared: dict[str, float] = {f.name: f.min for f in cfg.features_of("shared")}
+        self.shared_version = 0
+        self.has_calc = bool(cfg.features_of("calculated"))
+        self.tick = -1
+        self.time = 0.0
+        self.episode = 0
+
+    # ------------------------------------------------------------ policy
+    def query(self, vector: list[float]) -> Answer | None:
+        replies = self.node.get(self.keys.policy_query(self.pid), PolicyQuery(states=[vector]), PolicyReply,
+                                timeout=self.cfg.clock.peer_timeout_s)
+        if not replies:
+            log.warning("lci %s: no answer from policy %s", self.rid, self.pid)
+            return None
+        r = replies[0][1]
+        a = r.answers[0]
+        return Answer(a.action, a.confidence, a.nn_distance, a.autonomous, r.version)
+
+    def train(self, timeout: float | None = None) -> bool:
+        """Send every durable record the policy does not hold yet (ids make resends harmless)."""
+        if not self.untrained and not self.unremoved:
+            return True
+        req = TrainRequest(add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
+                           remove=list(self.unremoved))
+        replies = self.node.get(self.keys.policy_train(self.pid), req, TrainReply,
+                                timeout=timeout or self.cfg.clock.peer_timeout_s)
+        if replies and replies[0][1].ok:
+            self.untrained, self.unremoved = [], []
+            return True
+        err = replies[0][1].error if replies else "no reply"
+        log.warning("lci %s: policy %s did not take %d points: %s", self.rid, self.pid, len(req.add), err)
+        return False
+
+    # ------------------------------------------------------------ teacher commands
+    def durable(self, rec: LogRecord) -> bool:
+        self.log.append(rec, int(self.time * 1e9))
+        answered = self.core.commit(rec)
+        if rec.kind == "undo":
+            self.unremoved.append(f"{self.rid}:{rec.undoes}")
+        else:
+            self.untrained.append(rec)
+        trained = self.train()
+        if answered is not None:
+            self.publish_request(answered, pending=False, reason="answered")
+        self.publish_event(rec.kind, rec.action, state=rec.state)
+        return trained
+
+    def handle(self, item: Item) -> None:
+        msg = item.msg
+        try:
+            if isinstance(msg, Demonstration):
+                rec = self.core.plan_demonstration(msg.action, msg.request_id, self.episode, msg.teacher)
+                if rec is None:  # manual mode: drive the robot, learn nothing
+                    self.node.reply(item, Ack(ok=True, mode=self.core.mode))
+                    return
+                trained = self.durable(rec)
+                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
+            elif isinstance(msg, Correction):
+                rec = self.core.plan_correction(msg.action, msg.tick, msg.teacher)
+                trained = self.durable(rec)
+                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
+            elif isinstance(msg, Undo):
+                rec = self.core.plan_undo(max(self.tick, 0), self.time, self.episode, msg.teacher)
+                trained = self.durable(rec)
+                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
+            elif isinstance(msg, ModeChange):
+                old = self.core.set_mode(msg.mode)
+                if old is not None:
+                    self.publish_request(old, pending=False, reason="mode")
+                self.publish_event("mode", None)
+                self.node.reply(item, Ack(ok=True, mode=self.core.mode))
+            else:
+                self.node.reply(item, Ack(ok=False, error=f"unexpected {type(msg).__name__}"))
+        except Refused as exc:
+            self.node.reply(item, Ack(ok=False, error=str(exc), mode=self.core.mode))
+        except OSError as exc:  # the log could not be written: nothing is acknowledged
+            log.error("lci %s: log write failed: %s", self.rid, exc)
+            self.node.reply(item, Ack(ok=False, error=f"log write failed: {exc}", mode=self.core.mode))
+
+    # ------------------------------------------------------------ publishing
+    def publish_request(self, req, pending: bool, reason: str = "") -> None:
+        self.node.publish(self.keys.request(self.rid), DemoRequest(
+            robot=self.rid, request_id=req.id, tick=req.tick, time=req.time, pending=pending, state=req.state,
+            recommendation=req.recommendation, confidence=req.confidence, reason=reason))
+
+    def publish_event(self, kind: str, action, state=None, answer: Answer | None = None) -> None:
+        c = self.core
+        self.node.publish(self.keys.event(self.rid), LciEvent(
+            robot=self.rid, tick=max(self.tick, 0), time=self.time, episode=self.episode, mode=c.mode, kind=kind,
+            action=action, confidence=answer.confidence if answer else None,
+            autonomous=kind == "autonomous", pending=c.pending is not None,
+            request_id=c.pending.id if c.pending else None, state=state,
+            demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos, policy=self.pid))
+
+    # ------------------------------------------------------------ ticks
+    def ready(self, t: int) -> bool:
+        p = self.private.get(t)
+        return (t in self.clock and (self.clock[t].stop or (
+            p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version)))
+
+    def snapshot(self, t: int) -> StateSnapshot:
+        priv = self.private[t].values
+        calc = self.calculated[t].values if self.has_calc else {}
+        vec = []
+        for f in self.cfg.features:
+            src = priv if f.kind == "private" else calc if f.kind == "calculated" else self.shared
+            if f.name not in src:
+                raise ValueError(f"robot {self.rid} sent no {f.kind} feature {f.name!r} at tick {t}")
+            vec.append(float(src[f.name]))
+        return StateSnapshot(vector=vec, private=dict(priv), shared=dict(self.shared), calculated=dict(calc))
+
+    def do_tick(self, t: int) -> None:
+        clk = self.clock[t]
+        self.tick, self.time, self.episode = t, clk.time, clk.episode
+        if clk.reset:
+            old = self.core.new_episode()
+            if old is not None:
+                self.publish_request(old, pending=False, reason="episode")
+        if self.untrained or self.unremoved:
+            self.train(timeout=2.0)
+        state = self.snapshot(t)
+        answer = self.query(state.vector) if needs_query(self.core.mode, self.core.queued) else None
+        step = self.core.step(t, clk.time, clk.episode, state, answer)
+        self.node.publish(self.keys.action(self.rid), ActionCommand(tick=t, action=step.action))
+        if step.withdrawn is not None:
+            self.publish_request(step.withdrawn, pending=False, reason=step.withdraw_reason)
+        if step.new_request is not None:
+            self.publish_request(step.new_request, pending=True)
+        self.publish_event(step.kind, step.action, state=state, answer=step.answer)
+        for d in (self.private, self.calculated, self.clock):
+            for k in [k for k in d if k < t - 2]:
+                del d[k]
+
+
+def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> int:
+    keys = Keys(cfg.fleet.name)
+    with Node(keys, "lci", rid, settings) as node:
+        stop = node.stop_on_signals()
+        lci = Lci(cfg, rid, node, out_dir)
+        node.subscribe(keys.clock(), ClockTick, "clock")
+        node.subscribe(keys.state(rid, "private"), FeatureValues, "private")
+        node.subscribe(keys.state(rid, "calculated"), FeatureValues, "calculated")
+        node.subscribe(keys.shared_any(rid), SharedFeature, "shared")
+        for kind, schema in (("demonstration", Demonstration), ("correction", Correction), ("undo", Undo),
+                             ("mode", ModeChange)):
+            node.queryable(getattr(keys, kind)(rid), schema, "teacher")
+        if lci.untrained or lci.unremoved:
+            node.wait_alive("policy", {"service"}, timeout=cfg.clock.peer_timeout_s)
+            lci.train()
+            log.info("lci %s: rebuilt policy %s from %d logged records", rid, lci.pid, len(lci.log.records))
+        log.info("lci %s up (policy %s, mode %s)", rid, lci.pid, lci.core.mode)
+        next_tick = None
+        try:
+            while not stop.is_set():
+                try:
+                    item = node.inbox.get(timeout=0.5)
+                except queue.Empty:
+                    continue
+                if item.tag == "clock":
+                    lci.clock[item.msg.tick] = item.msg
+                    if next_tick is None:
+                        next_tick = item.msg.tick  # joined (or rejoined) a running fleet here
+                        if next_tick > 0:  # the robot may be waiting for an action of the tick before
+                            node.publish(keys.action(rid), ActionCommand(tick=next_tick - 1, action=None))
+                elif item.tag == "private":
+                    lci.private[item.msg.tick] = item.msg
+                elif item.tag == "calculated":
+                    lci.calculated[item.msg.tick] = item.msg
+                elif item.tag == "shared":
+                    lci.shared[id_of(item.key)] = item.msg.value
+                    lci.shared_version = max(lci.shared_version, item.msg.version)
+                elif item.tag == "teacher":
+                    lci.handle(item)
+                while next_tick is not None and lci.ready(next_tick):
+                    if lci.clock[next_tick].stop:
+                        stop.set()
+                        break
+                    lci.do_tick(next_tick)
+                    next_tick += 1
+        finally:
+            lci.log.close()
+    return 0

@@ -1,0 +1,166 @@
+"""Policy service process: ``flexmlfd policy-service CONFIG``.
+
+Queryables ``policy/<pid>/query`` (state -> action, confidence, nn distance, thresholds, autonomous?)
+and ``policy/<pid>/train`` (add / remove labelled points). Queries are answered on the main thread
+from the current model; fits run on a worker thread and the train query is answered once the new
+model is in place, so a query is never held up by a fit and, in lockstep, the next tick sees the
+demonstration that was just given.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+
+import numpy as np
+
+from fleet.bus.keys import Keys
+from fleet.bus.messages import ClockTick, PolicyQuery, PolicyReply, PolicyAnswer, Thresholds, TrainReply, TrainRequest
+from fleet.bus.node import Item, Node
+from fleet.bus.zconfig import ZenohSettings
+from fleet.config import Config
+
+from .classifiers import make_classifier
+from .policy import Dataset, Model, Params, empty_model, fit
+
+log = logging.getLogger(__name__)
+
+
+def params_of(cfg: Config) -> Params:
+    return Params(
+        actions=tuple(cfg.actions),
+        lows=tuple(f.min for f in cfg.features),
+        highs=tuple(f.max for f in cfg.features),
+        dist_multiplier=cfg.policy.dist_multiplier,
+        conf_no_error=cfg.policy.conf_no_error,
+        min_points=cfg.policy.min_points,
+        cv_folds=cfg.policy.cv_folds,
+        seed=cfg.fleet.seed,
+    )
+
+
+class PolicyService:
+    """Pure state of the service (no Zenoh): datasets and current models per policy id."""
+
+    def __init__(self, cfg: Config):
+        self.params = params_of(cfg)
+        self.estimator = make_classifier(cfg.policy.classifier, cfg.policy.params)
+        self.pids = set(cfg.policy_ids)
+        self.datasets = {p: Dataset() for p in self.pids}
+        self.models: dict[str, Model] = {p: empty_model(self.params) for p in self.pids}
+        self.fit_seconds: list[float] = []
+
+    def check_pid(self, pid: str) -> None:
+        if pid not in self.pids:
+            raise ValueError(f"unknown policy id {pid!r}; this fleet has {sorted(self.pids)}")
+
+    def answer(self, pid: str, q: PolicyQuery) -> PolicyReply:
+        self.check_pid(pid)
+        model = self.models[pid]
+        width = len(self.params.lows)
+        for s in q.states:
+            if len(s) != width:
+                raise ValueError(f"state has {len(s)} features, policy {pid!r} expects {width}")
+        rows = model.query(self.params.normalise(np.asarray(q.states)))
+        return PolicyReply(
+            answers=[PolicyAnswer(action=a, confidence=c, nn_distance=min(d, 1e9), autonomous=ok) for a, c, d, ok in rows],
+            thresholds=Thresholds(confidence=model.tau_conf, distance=model.tau_dist),
+            points=model.points, version=model.version)
+
+    def apply(self, pid: str, req: TrainRequest) -> tuple[dict, int]:
+        self.check_pid(pid)
+        width = len(self.params.lows)
+        for p in req.add:
+            if len(p.x) != width:
+                raise ValueError(f"point {p.id!r} has {len(p.x)} features, policy {pid!r} expects {width}")
+        ds = self.datasets[pid]
+        ds.apply([(p.id, p.x, p.label) for p in req.add], req.remove, self.params.actions)
+        return dict(ds.points), ds.version
+
+    def refit(self, pid: str, points: dict, version: int) -> Model:
+        t0 = time.perf_counter()
+        model = fit(points, version, self.params, self.estimator)
+        self.fit_seconds.append(time.perf_counter() - t0)
+        return model
+
+
+def main(cfg: Config, settings: ZenohSettings) -> int:
+    keys = Keys(cfg.fleet.name)
+    svc = PolicyService(cfg)
+    with Node(keys, "policy", "service", settings) as node:
+        stop = node.stop_on_signals()
+        node.queryable(keys.policy_query("*"), PolicyQuery, "query")
+        node.queryable(keys.policy_train("*"), TrainRequest, "train")
+        node.subscribe(keys.clock(), ClockTick, "clock")
+        jobs: queue.Queue = queue.Queue()
+
+        def worker() -> None:
+            while True:
+                job = jobs.get()
+                if job is None:
+                    return
+                pid, points, version, items = job
+                try:
+                    model = svc.refit(pid, points, version)
+                    node.inbox.put(Item("fitted", pid, (model, items)))
+                except Exception as exc:  # a classifier that cannot fit this data
+                    log.exception("policy %s: fit failed", pid)
+                    node.inbox.put(Item("fit_failed", pid, (str(exc), items)))
+
+        threading.Thread(target=worker, daemon=True, name="fit").start()
+        waiting: dict[str, list[Item]] = {}
+        log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
+        while not stop.is_set():
+            try:
+                item = node.inbox.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if item.tag == "query":
+                pid = keys.robot_of(item.key)
+                try:
+                    node.reply(item, svc.answer(pid, item.msg))
+                except ValueError as exc:
+                    log.warning("%s: %s", item.key, exc)
+                    item.query.reply_err(str(exc))
+                    item.query.drop()
+            elif item.tag == "train":
+                pid = keys.robot_of(item.key)
+                try:
+                    points, version = svc.apply(pid, item.msg)
+                except ValueError as exc:
+                    log.warning("%s: %s", item.key, exc)
+                    node.reply(item, TrainReply(ok=False, error=str(exc)))
+                    continue
+                # one fit for every train request queued for this policy meanwhile
+                if pid in waiting:
+                    waiting[pid].append(item)
+                    waiting[pid + "#latest"] = (points, version)
+                else:
+                    waiting[pid] = [item]
+                    jobs.put((pid, points, version, [item]))
+            elif item.tag in ("fitted", "fit_failed"):
+                pid = item.key
+                result, items = item.msg
+                latest = waiting.pop(pid + "#latest", None)
+                batch = waiting.pop(pid, [])
+                done = [i for i in batch if i in items]
+                rest = [i for i in batch if i not in items]
+                if item.tag == "fitted" and (svc.models[pid].version < result.version):
+                    svc.models[pid] = result
+                for i in done:
+                    if item.tag == "fitted":
+                        node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))
+                    else:
+                        node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))
+                if rest:
+                    waiting[pid] = rest
+                    points, version = latest if latest else (dict(svc.datasets[pid].points), svc.datasets[pid].version)
+                    jobs.put((pid, points, version, list(rest)))
+            elif item.tag == "clock" and item.msg.stop:
+                break
+        jobs.put(None)
+        if svc.fit_seconds:
+            fs = sorted(svc.fit_seconds)
+            log.info("fits: %d, median %.1f ms, max %.1f ms", len(fs), 1e3 * fs[len(fs) // 2], 1e3 * fs[-1])
+    return 0

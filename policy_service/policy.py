@@ -1,0 +1,102 @@
+"""One CBA policy: its dataset (points with ids, from one LCI or pooled from many), its classifier
+and thresholds. ``fit`` builds a new immutable ``Model``; queries read whichever model is current,
+so a retrain never stalls a query.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .classifiers import fresh
+from .thresholds import (confidence_thresholds, confident, distance_threshold, misclassified_confidence,
+                         nearest_distance)
+
+
+@dataclass(frozen=True)
+class Params:
+    actions: tuple[str, ...]
+    lows: tuple[float, ...]
+    highs: tuple[float, ...]
+    dist_multiplier: float = 3.0
+    conf_no_error: float = 0.5
+    min_points: int = 2
+    cv_folds: int = 3
+    seed: int = 0
+
+    def normalise(self, X) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        lo = np.asarray(self.lows)
+        return (X - lo) / (np.asarray(self.highs) - lo)
+
+
+@dataclass(frozen=True)
+class Model:
+    version: int
+    X: np.ndarray  # normalised
+    estimator: object | None
+    tau_conf: dict
+    tau_dist: float
+
+    @property
+    def points(self) -> int:
+        return len(self.X)
+
+    def query(self, Xn: np.ndarray):
+        """[(action, confidence, nn_distance, autonomous)] for normalised states."""
+        if self.estimator is None:  # no data, or one action only: every step is a request
+            nn = nearest_distance(self.X, Xn)
+            return [(None, 0.0, float(d), False) for d in nn]
+        proba = self.estimator.predict_proba(Xn)
+        idx = np.argmax(proba, axis=1)
+        nn = nearest_distance(self.X, Xn)
+        out = []
+        for i in range(len(Xn)):
+            a = str(self.estimator.classes_[idx[i]])
+            c = float(proba[i, idx[i]])
+            out.append((a, c, float(nn[i]), confident(a, c, float(nn[i]), self.tau_conf, self.tau_dist)))
+        return out
+
+
+def empty_model(params: Params) -> Model:
+    return Model(0, np.zeros((0, len(params.lows))), None, {a: 1.0 for a in params.actions}, 0.0)
+
+
+@dataclass
+class Dataset:
+    """Labelled points by id (ids make adds idempotent: an LCI may resend its log after a restart)."""
+
+    points: dict[str, tuple[list[float], str]] = field(default_factory=dict)
+    version: int = 0
+
+    def apply(self, add: list[tuple[str, list[float], str]], remove: list[str], actions) -> None:
+        for pid, x, label in add:
+            if label not in actions:
+                raise ValueError(f"label {label!r} is not one of the actions {list(actions)}")
+            self.points[pid] = (list(x), label)
+        for pid in remove:
+            self.points.pop(pid, None)
+        self.version += 1
+
+
+def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params: Params, estimator) -> Model:
+    """A new model from a snapshot of the dataset (runs off the query path)."""
+    if not dataset_points:
+        return Model(version, np.zeros((0, len(params.lows))), None, {a: 1.0 for a in params.actions}, 0.0)
+    keys = sorted(dataset_points)  # deterministic order
+    X = params.normalise([dataset_points[k][0] for k in keys])
+    y = np.array([dataset_points[k][1] for k in keys])
+    if len(np.unique(y)) < 2 or len(y) < params.min_points:
+        return Model(version, X, None, {a: 1.0 for a in params.actions}, distance_threshold(X, params.dist_multiplier))
+    est = fresh(estimator).fit(X, y)
+    oof = getattr(est, "oof_proba_", None)
+    if oof is not None:  # the classifier's own cross-validation already held every point out once
+        classes = np.asarray(est.classes_)
+        idx = np.argmax(oof, axis=1)
+        tau_conf = misclassified_confidence(y, classes[idx], oof[np.arange(len(y)), idx], params.actions,
+                                            params.conf_no_error)
+    else:
+        tau_conf = confidence_thresholds(estimator, X, y, params.actions, params.cv_folds, params.conf_no_error,
+                                         params.min_points, params.seed)
+    return Model(version, X, est, tau_conf, distance_threshold(X, params.dist_multiplier))

@@ -1,0 +1,1 @@
+"""Robot platforms and worlds in PyBullet: one BulletClient (DIRECT) per robot process."""

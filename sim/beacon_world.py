@@ -1,0 +1,159 @@
+"""The beacon homing world in PyBullet: walls, 3 coloured beacons, one dynamic robot body moved by a
+velocity servo (forces, contacts, friction: real physics), teammates as kinematic bodies at their
+last published poses. One ``BulletClient`` in DIRECT mode per world, never the global module."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from .sensing import SensorSpec, in_view, my_beacon, observe, relative, start_poses
+
+COLOURS = [(1, 0, 0, 1), (0, 0.8, 0, 1), (0, 0.3, 1, 1)]
+
+
+@dataclass(frozen=True)
+class WorldParams:
+    half_size: float = 2.0  # arena is a square of side 2*half_size (m)
+    beacons: tuple[tuple[float, float], ...] = ((0.0, 1.85), (-1.85, -1.0), (1.85, -1.0))
+    beacon_radius: float = 0.1
+    robot_radius: float = 0.12
+    robot_mass: float = 2.0
+    at_beacon_m: float = 0.55  # r: within this of a beacon, myBeaconID is that beacon
+    forward_mps: float = 0.35
+    turn_rps: float = 1.0
+    search_rps: float = 1.5
+    physics_hz: float = 40.0
+    servo_gain: float = 12.0  # 1/s
+    sensor: SensorSpec = field(default_factory=SensorSpec)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "WorldParams":
+        d = dict(d)
+        unknown = set(d) - set(cls.__dataclass_fields__) - {f"sensor.{k}" for k in SensorSpec.__dataclass_fields__}
+        sens = {k.split(".", 1)[1]: d.pop(k) for k in list(d) if k.startswith("sensor.")}
+        if unknown:
+            raise ValueError(f"world: unknown keys {sorted(unknown)}; known: {sorted(cls.__dataclass_fields__)}")
+        if "beacons" in d:
+            d["beacons"] = tuple(tuple(map(float, b)) for b in d["beacons"])
+        return cls(**d, sensor=SensorSpec(**sens))
+
+
+# velocity commands (forward m/s, yaw rad/s) of each primitive
+def command(action: str | None, p: WorldParams) -> tuple[float, float]:
+    return {
+        "Forward": (p.forward_mps, 0.0),
+        "Left": (0.0, p.turn_rps),
+        "Right": (0.0, -p.turn_rps),
+        "Search": (0.0, p.search_rps),
+        "Stop": (0.0, 0.0),
+        None: (0.0, 0.0),
+    }[action]
+
+
+class BeaconWorld:
+    def __init__(self, params: WorldParams, n_robots: int, me: int, seed: int, tick_s: float):
+        self.p = params
+        self.n = n_robots
+        self.me = me
+        self.seed = seed
+        self.substeps = max(1, round(tick_s * params.physics_hz))
+        self.bc = BulletClient(connection_mode=pybullet.DIRECT)
+        bc = self.bc
+        bc.setGravity(0, 0, -9.81)
+        bc.setTimeStep(tick_s / self.substeps)
+        bc.setPhysicsEngineParameter(numSolverIterations=5)
+        ground = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[params.half_size + 1, params.half_size + 1, 0.05])
+        self.ground = bc.createMultiBody(0, ground, basePosition=[0, 0, -0.05])
+        h = params.half_size
+        wall_box = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[h + 0.1, 0.05, 0.15])
+        self.walls = []
+        for (x, y, yaw) in ((0, h + 0.05, 0), (0, -h - 0.05, 0), (h + 0.05, 0, math.pi / 2), (-h - 0.05, 0, math.pi / 2)):
+            self.walls.append(bc.createMultiBody(0, wall_box, basePosition=[x, y, 0.15],
+                                                 baseOrientation=bc.getQuaternionFromEuler([0, 0, yaw])))
+        self.beacon_ids = []
+        for i, (x, y) in enumerate(params.beacons):
+            col = bc.createCollisionShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, height=0.4)
+            vis = bc.createVisualShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, length=0.4,
+                                       rgbaColor=COLOURS[i % len(COLOURS)])
+            self.beacon_ids.append(bc.createMultiBody(0, col, vis, basePosition=[x, y, 0.2]))
+        # a sphere: the cheapest and steadiest contact; friction 0 and the yaw servo keep it from rolling
+        body = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=params.robot_radius)
+        self.z = params.robot_radius
+        self.body = bc.createMultiBody(params.robot_mass, body, basePosition=[0, 0, self.z])
+        bc.changeDynamics(self.body, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0,
+                          linearDamping=0.0, angularDamping=0.0)
+        self.inertia_z = 0.4 * params.robot_mass * params.robot_radius ** 2
+        self.mates: dict[int, int] = {}
+        for j in range(n_robots):
+            if j != me:
+                self.mates[j] = bc.createMultiBody(0, body, basePosition=[10 + j, 10, -1])
+        self.steps = 0
+
+    def close(self) -> None:
+        self.bc.disconnect()
+
+    # ---------------------------------------------------------------- poses
+    def reset(self, episode: int) -> None:
+        starts = start_poses(self.n, episode, self.seed)
+        x, y, yaw = starts[self.me]
+        self.bc.resetBasePositionAndOrientation(self.body, [x, y, self.z], self.bc.getQuaternionFromEuler([0, 0, yaw]))
+        self.bc.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
+        self.set_teammates({j: starts[j] for j in self.mates})
+
+    def set_teammates(self, poses: dict[int, tuple[float, float, float]]) -> None:
+        for j, (x, y, yaw) in poses.items():
+            body = self.mates.get(j)
+            if body is not None:
+                self.bc.resetBasePositionAndOrientation(body, [x, y, self.z], self.bc.getQuaternionFromEuler([0, 0, yaw]))
+
+    def hide_teammate(self, j: int) -> None:
+        if j in self.mates:
+            self.bc.resetBasePositionAndOrientation(self.mates[j], [10 + j, 10, -1], [0, 0, 0, 1])
+
+    def pose(self) -> tuple[float, float, float]:
+        pos, orn = self.bc.getBasePositionAndOrientation(self.body)
+        return float(pos[0]), float(pos[1]), float(self.bc.getEulerFromQuaternion(orn)[2])
+
+    # ---------------------------------------------------------------- physics
+    def step(self, action: str | None) -> None:
+        v, w = command(action, self.p)
+        bc, body, k, m = self.bc, self.body, self.p.servo_gain, self.p.robot_mass
+        for _ in range(self.substeps):
+            pos, orn = bc.getBasePositionAndOrientation(body)
+            lin, ang = bc.getBaseVelocity(body)
+            yaw = bc.getEulerFromQuaternion(orn)[2]
+            fx = m * k * (v * math.cos(yaw) - lin[0])
+            fy = m * k * (v * math.sin(yaw) - lin[1])
+            bc.applyExternalForce(body, -1, [fx, fy, 0.0], pos, pybullet.WORLD_FRAME)
+            bc.applyExternalTorque(body, -1, [0.0, 0.0, self.inertia_z * k * (w - ang[2])], pybullet.WORLD_FRAME)
+            bc.stepSimulation()
+        self.steps += self.substeps
+
+    # ---------------------------------------------------------------- sensing
+    def line_of_sight(self, pose, targets: list[tuple[float, float]]) -> list[bool]:
+        """Ray from the robot's rim to each beacon: visible if the beacon is the first thing hit."""
+        x, y, _ = pose
+        froms, tos = [], []
+        for (bx, by) in targets:
+            d = math.hypot(bx - x, by - y) or 1e-9
+            ux, uy = (bx - x) / d, (by - y) / d
+            rim = self.p.robot_radius + 0.01
+            froms.append([x + ux * rim, y + uy * rim, self.z])
+            tos.append([bx, by, self.z])
+        hits = self.bc.rayTestBatch(froms, tos)
+        return [h[0] == bid for h, bid in zip(hits, self.beacon_ids)]
+
+    def sense(self, rng) -> tuple[dict[str, float], int]:
+        """Private features (noisy) and myBeaconID."""
+        pose = self.pose()
+        rel = [relative(pose, b) for b in self.p.beacons]
+        cand = [in_view(d, a, self.p.sensor) for d, a in rel]
+        los = self.line_of_sight(pose, list(self.p.beacons)) if any(cand) else [False] * len(rel)
+        out: dict[str, float] = {}
+        for i, ((d, a), c, l) in enumerate(zip(rel, cand, los)):
+            od, oa = observe(d, a, c and l, self.p.sensor, rng)
+            out[f"B{i + 1}_d"], out[f"B{i + 1}_a"] = od, oa
+        return out, my_beacon(pose, list(self.p.beacons), self.p.at_beacon_m)

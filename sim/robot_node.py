@@ -1,0 +1,192 @@
+"""Robot process: ``flexmlfd robot CONFIG --id ROBOT``. A thin shell around the world.
+
+Each tick t (after the clock's tick t): run the action the LCI chose at t-1 for one tick of physics,
+with teammates' kinematic copies at their poses of t-1; sense; publish passive-shared features (only
+on change), then private and calculated features, pose and status, all tagged with t. Everything a
+robot uses at t was published at t-1, so a lockstep run is deterministic for a seed.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import time
+
+import numpy as np
+
+from fleet.bus.keys import Keys
+from fleet.bus.messages import ActionCommand, ClockTick, FeatureValues, Pose, RobotStatus, SharedFeature
+from fleet.bus.node import Item, Node, id_of
+from fleet.bus.zconfig import ZenohSettings
+from fleet.config import Config
+
+from .beacon_world import BeaconWorld, WorldParams
+from .platforms import PLATFORMS
+from .sensing import beacon_counts, beacon_full
+
+log = logging.getLogger(__name__)
+
+
+class RobotState:
+    """What the robot process knows of its peers, by tick (plain data)."""
+
+    def __init__(self, me: str, ids: list[str]):
+        self.me = me
+        self.ids = ids
+        self.clock: dict[int, ClockTick] = {}
+        self.actions: dict[int, str | None] = {}
+        self.poses: dict[str, dict[int, Pose]] = {r: {} for r in ids if r != me}
+        self.shared: dict[str, list[tuple[int, float]]] = {r: [] for r in ids if r != me}  # myBeaconID history
+        self.alive_robots: set[str] = set()
+        self.lci_alive = False
+
+    def shared_at(self, rid: str, tick: int, default: float = -1.0) -> float:
+        v = default
+        for t, val in self.shared.get(rid, []):
+            if t <= tick:
+                v = val
+        return v
+
+    def prune(self, tick: int) -> None:
+        for hist in self.poses.values():
+            for t in [t for t in hist if t < tick - 2]:
+                del hist[t]
+        for t in [t for t in self.clock if t < tick - 2]:
+            del self.clock[t]
+        for t in [t for t in self.actions if t < tick - 2]:
+            del self.actions[t]
+        for rid, hist in self.shared.items():
+            if len(hist) > 8:
+                keep = [(t, v) for t, v in hist if t >= tick - 2]
+                older = [(t, v) for t, v in hist if t < tick - 2]
+                self.shared[rid] = older[-1:] + keep
+
+
+def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
+    keys = Keys(cfg.fleet.name)
+    ids = cfg.robot_ids
+    me = cfg.index_of(rid)
+    platform = PLATFORMS[cfg.robot_entries()[me].platform]
+    params = WorldParams.from_dict(cfg.world)
+    capacity = int(cfg.task.get("capacity", math.ceil(len(ids) / 3)))
+    world = BeaconWorld(params, len(ids), me, cfg.fleet.seed, cfg.clock.tick_s)
+    rng = np.random.default_rng([cfg.fleet.seed, me, 7])
+    priv = [f.name for f in cfg.features_of("private")]
+    calc = [f.name for f in cfg.features_of("calculated")]
+    shared_names = [f.name for f in cfg.features_of("shared")]
+    lockstep = cfg.clock.mode == "lockstep"
+    timeout = cfg.clock.peer_timeout_s
+    st = RobotState(rid, ids)
+    shared_now: dict[str, float] = {}
+    version = 0
+    with Node(keys, "robot", rid, settings) as node:
+        stop = node.stop_on_signals()
+        node.subscribe(keys.clock(), ClockTick, "clock")
+        node.subscribe(keys.action(rid), ActionCommand, "action")
+        node.subscribe(keys.pose("*"), Pose, "pose")
+        node.subscribe(keys.shared_any("*"), SharedFeature, "shared")
+        node.queryable(keys.shared_any(rid), None, "shared_get")
+        node.watch_alive("robot", "alive_robot")
+        node.watch_alive("lci", "alive_lci")
+        late: list = []  # a late joiner reads teammates' current passive-shared values
+        for key, msg in node.get(keys.shared_any("*"), None, SharedFeature, timeout=0.5):
+            late.append(Item("shared", key, msg))
+
+        def take(item) -> None:
+            if item.tag == "clock":
+                st.clock[item.msg.tick] = item.msg
+            elif item.tag == "action":
+                st.actions[item.msg.tick] = item.msg.action
+            elif item.tag == "pose":
+                r = keys.robot_of(item.key)
+                if r != rid and r in st.poses:
+                    st.poses[r][item.msg.tick] = item.msg
+            elif item.tag == "shared":
+                r = keys.robot_of(item.key)
+                if r != rid and r in st.shared and id_of(item.key) == "myBeaconID":
+                    st.shared[r].append((item.msg.tick, item.msg.value))
+            elif item.tag == "shared_get":
+                for name, val in shared_now.items():
+                    node.reply(item, SharedFeature(tick=0, value=val, version=max(version, 1)),
+                               key=keys.shared(rid, name), final=False)
+                item.query.drop()
+            elif item.tag == "alive_robot":
+                r = id_of(item.key)
+                (st.alive_robots.add if item.msg else st.alive_robots.discard)(r)
+            elif item.tag == "alive_lci":
+                if id_of(item.key) == rid:
+                    st.lci_alive = bool(item.msg)
+
+        def wait_for(ready, what: str) -> bool:
+            deadline = time.monotonic() + timeout
+            while not ready():
+                if stop.is_set():
+                    return False
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    log.warning("robot %s: gave up waiting for %s after %.0f s", rid, what, timeout)
+                    return False
+                try:
+                    take(node.inbox.get(timeout=min(left, 0.5)))
+                except queue.Empty:
+                    pass
+            return True
+
+        for item in late:
+            take(item)
+        log.info("robot %s up (platform %s, %d substeps per tick)", rid, platform.name, world.substeps)
+        tick = 0
+        while not stop.is_set():
+            if not wait_for(lambda: tick in st.clock, f"clock tick {tick}"):
+                if stop.is_set():
+                    break
+                continue
+            clk = st.clock[tick]
+            if clk.stop:
+                break
+            if clk.reset or tick == 0:
+                world.reset(clk.episode)
+            else:
+                mates = [r for r in st.poses if r in st.alive_robots]
+                if lockstep:
+                    wait_for(lambda: (not st.lci_alive or (tick - 1) in st.actions)
+                             and all((tick - 1) in st.poses[r] or r not in st.alive_robots for r in mates),
+                             f"action and teammates' poses of tick {tick - 1}")
+                for r in st.poses:
+                    p = st.poses[r].get(tick - 1) or (max(st.poses[r].items())[1] if st.poses[r] else None)
+                    if r in st.alive_robots and p is not None and p.episode == clk.episode:
+                        world.set_teammates({ids.index(r): (p.x, p.y, p.yaw)})
+                    elif r not in st.alive_robots:
+                        world.hide_teammate(ids.index(r))
+                action = st.actions.get(tick - 1) if lockstep else (max(st.actions.items())[1] if st.actions else None)
+                world.step(action if st.lci_alive else None)
+            values, beacon = world.sense(rng)
+            counts = beacon_counts([int(st.shared_at(r, tick - 1)) for r in st.shared
+                                    if r in st.alive_robots], len(params.beacons))
+            full = beacon_full(counts, capacity)
+            cvals = {}
+            for i in range(len(params.beacons)):
+                cvals[f"B{i + 1}_nr"] = float(counts[i])
+                cvals[f"B{i + 1}_full"] = float(full[i])
+            svals = {"myBeaconID": float(beacon)}
+            for name in shared_names:
+                if shared_now.get(name) != svals[name]:
+                    version += 1
+                    shared_now[name] = svals[name]
+                    node.publish(keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name], version=version))
+            x, y, yaw = world.pose()
+            node.publish(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
+                                              radius=params.robot_radius))
+            node.publish(keys.state(rid, "private"), FeatureValues(tick=tick, time=clk.time,
+                                                                   values={k: values[k] for k in priv},
+                                                                   shared_version=version))
+            if calc:
+                node.publish(keys.state(rid, "calculated"), FeatureValues(tick=tick, time=clk.time,
+                                                                          values={k: cvals[k] for k in calc},
+                                                                          shared_version=version))
+            last = st.actions.get(tick - 1)
+            node.publish(keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last))
+            st.prune(tick)
+            tick += 1
+        world.close()
+    return 0
