@@ -143,6 +143,8 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None) -
     procs = plan(cfg, resolved, outp, child)
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")  # tiny matrices: BLAS threads only fight the other processes for 2 cores
     keys = Keys(cfg.fleet.name)
     with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))):
         for p in procs:
@@ -157,7 +159,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None) -
                 for p in procs:
                     if p is clock or p.popen.poll() is None:
                         continue
-                    if p.restartable and p.restarts < 5:
+                    if p.restartable and p.popen.returncode != 0 and p.restarts < 5:
                         p.restarts += 1
                         log.warning("%s %s exited (%s); restarting it (restart %d)", p.role, p.ident,
                                     p.popen.returncode, p.restarts)

@@ -59,20 +59,72 @@ class CalibratedSVC(ClassifierMixin, BaseEstimator):
             lr = LogisticRegression(C=1e4)
             lr.fit(oof[:, j:j + 1], (yf == c).astype(int))
             self.calibrators_.append(lr)
+        self.cal_a_ = np.array([c.coef_[0, 0] for c in self.calibrators_])
+        self.cal_b_ = np.array([c.intercept_[0] for c in self.calibrators_])
         self.oof_proba_ = self._calibrate(oof)[:n]  # the original points only
         self.svc_ = self._svc().fit(X, y)
+        self._fast_ = _FastRBF(self.svc_)
+        probe = X[: min(len(X), 8)]
+        if not np.allclose(self._fast_(probe), _ovr(self.svc_.decision_function(probe)), atol=1e-6):
+            self._fast_ = None  # a layout this code does not know: use scikit-learn's own path
         return self
 
     def _calibrate(self, d: np.ndarray) -> np.ndarray:
-        p = np.column_stack([cal.predict_proba(d[:, j:j + 1])[:, 1] for j, cal in enumerate(self.calibrators_)])
+        p = 1.0 / (1.0 + np.exp(-(d * self.cal_a_ + self.cal_b_)))
         s = p.sum(axis=1, keepdims=True)
         return np.where(s > 0, p / np.where(s > 0, s, 1), 1.0 / p.shape[1])
 
+    def decision(self, X) -> np.ndarray:
+        X = np.asarray(X, dtype=float)
+        return self._fast_(X) if self._fast_ is not None else _ovr(self.svc_.decision_function(X))
+
     def predict_proba(self, X):
-        return self._calibrate(_ovr(self.svc_.decision_function(np.asarray(X, dtype=float))))
+        return self._calibrate(self.decision(X))
 
     def predict(self, X):
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+
+class _FastRBF:
+    """The fitted SVC's ovr-shaped decision values in plain numpy (one-against-one pairs, then
+    voting as scikit-learn does): ~10x less overhead per single-row query than ``decision_function``.
+    Checked against scikit-learn at fit time; not used if they disagree."""
+
+    def __init__(self, svc: SVC):
+        self.sv = svc.support_vectors_
+        self.sv_sq = np.sum(self.sv ** 2, axis=1)
+        self.gamma = svc._gamma
+        k = len(svc.classes_)
+        self.k = k
+        starts = np.concatenate([[0], np.cumsum(svc.n_support_)])
+        coef = svc.dual_coef_
+        pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
+        # one weight row per pair over all support vectors
+        W = np.zeros((len(pairs), len(self.sv)))
+        for p, (i, j) in enumerate(pairs):
+            W[p, starts[i]:starts[i + 1]] = coef[j - 1, starts[i]:starts[i + 1]]
+            W[p, starts[j]:starts[j + 1]] = coef[i, starts[j]:starts[j + 1]]
+        self.W = W
+        self.b = svc.intercept_
+        self.pi = np.array([p[0] for p in pairs])
+        self.pj = np.array([p[1] for p in pairs])
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        d2 = np.sum(X ** 2, axis=1)[:, None] + self.sv_sq[None, :] - 2.0 * X @ self.sv.T
+        K = np.exp(-self.gamma * np.maximum(d2, 0.0))
+        dec = K @ self.W.T + self.b  # (n, pairs), > 0 votes for i
+        if self.k == 2:
+            return _ovr(dec[:, 0])
+        votes = np.zeros((len(X), self.k))
+        conf = np.zeros((len(X), self.k))
+        for p in range(len(self.pi)):
+            i, j = self.pi[p], self.pj[p]
+            pos = dec[:, p] > 0
+            votes[:, i] += pos
+            votes[:, j] += ~pos
+            conf[:, i] += dec[:, p]
+            conf[:, j] -= dec[:, p]
+        return votes + conf / (3.0 * (np.abs(conf) + 1.0))
 
 
 def make_classifier(dotted: str, params: dict):
