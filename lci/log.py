@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional
@@ -80,7 +81,7 @@ def read_log(path: str | Path) -> ReadResult:
                 elif isinstance(rec, Metadata):
                     out.metadata[rec.name] = dict(rec.metadata)
                 out.bytes_read = f.tell()
-        except (McapError, EOFError, ValueError, OSError) as exc:
+        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:
             out.truncated = True
             out.error = f"{type(exc).__name__}: {exc}"
         else:

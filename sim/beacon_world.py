@@ -4,7 +4,7 @@ last published poses. One ``BulletClient`` in DIRECT mode per world, never the g
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
@@ -16,15 +16,18 @@ COLOURS = [(1, 0, 0, 1), (0, 0.8, 0, 1), (0, 0.3, 1, 1)]
 
 @dataclass(frozen=True)
 class WorldParams:
-    half_size: float = 2.0  # arena is a square of side 2*half_size (m)
-    beacons: tuple[tuple[float, float], ...] = ((0.0, 1.85), (-1.85, -1.0), (1.85, -1.0))
+    half_size: float = 1.9  # arena is a square of side 2*half_size (m)
+    beacons: tuple[tuple[float, float], ...] = ((0.0, 1.7), (-1.6, -0.9), (1.6, -0.9))
+    beacon_height: float = 0.5  # the coloured marker is at the top, above the robots
+    camera_height: float = 0.2
     beacon_radius: float = 0.1
     robot_radius: float = 0.12
     robot_mass: float = 2.0
-    at_beacon_m: float = 0.55  # r: within this of a beacon, myBeaconID is that beacon
+    at_beacon_m: float | None = None  # r: within this of a beacon, myBeaconID is that beacon;
+    # default 0.35 + 0.15 m for capacity m, so m robots fit around a beacon without blocking the way in
     forward_mps: float = 0.35
-    turn_rps: float = 1.0
-    search_rps: float = 1.5
+    turn_rps: float = 0.6
+    search_rps: float = 1.2
     physics_hz: float = 40.0
     servo_gain: float = 12.0  # 1/s
     sensor: SensorSpec = field(default_factory=SensorSpec)
@@ -54,7 +57,9 @@ def command(action: str | None, p: WorldParams) -> tuple[float, float]:
 
 
 class BeaconWorld:
-    def __init__(self, params: WorldParams, n_robots: int, me: int, seed: int, tick_s: float):
+    def __init__(self, params: WorldParams, n_robots: int, me: int, seed: int, tick_s: float, capacity: int = 1):
+        if params.at_beacon_m is None:
+            params = replace(params, at_beacon_m=0.35 + 0.15 * capacity)
         self.p = params
         self.n = n_robots
         self.me = me
@@ -75,10 +80,11 @@ class BeaconWorld:
                                                  baseOrientation=bc.getQuaternionFromEuler([0, 0, yaw])))
         self.beacon_ids = []
         for i, (x, y) in enumerate(params.beacons):
-            col = bc.createCollisionShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, height=0.4)
-            vis = bc.createVisualShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, length=0.4,
+            hb = params.beacon_height
+            col = bc.createCollisionShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, height=hb)
+            vis = bc.createVisualShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, length=hb,
                                        rgbaColor=COLOURS[i % len(COLOURS)])
-            self.beacon_ids.append(bc.createMultiBody(0, col, vis, basePosition=[x, y, 0.2]))
+            self.beacon_ids.append(bc.createMultiBody(0, col, vis, basePosition=[x, y, hb / 2]))
         # a sphere: the cheapest and steadiest contact; friction 0 and the yaw servo keep it from rolling
         body = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=params.robot_radius)
         self.z = params.robot_radius
@@ -134,15 +140,16 @@ class BeaconWorld:
 
     # ---------------------------------------------------------------- sensing
     def line_of_sight(self, pose, targets: list[tuple[float, float]]) -> list[bool]:
-        """Ray from the robot's rim to each beacon: visible if the beacon is the first thing hit."""
+        """Ray from the camera (on the robot's rim) to each beacon's marker near its top: visible if the
+        beacon is the first thing hit. Teammates close in front hide a beacon; walls always do."""
         x, y, _ = pose
         froms, tos = [], []
         for (bx, by) in targets:
             d = math.hypot(bx - x, by - y) or 1e-9
             ux, uy = (bx - x) / d, (by - y) / d
             rim = self.p.robot_radius + 0.01
-            froms.append([x + ux * rim, y + uy * rim, self.z])
-            tos.append([bx, by, self.z])
+            froms.append([x + ux * rim, y + uy * rim, self.p.camera_height])
+            tos.append([bx, by, self.p.beacon_height - 0.05])
         hits = self.bc.rayTestBatch(froms, tos)
         return [h[0] == bid for h, bid in zip(hits, self.beacon_ids)]
 

@@ -69,7 +69,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     platform = PLATFORMS[cfg.robot_entries()[me].platform]
     params = WorldParams.from_dict(cfg.world)
     capacity = int(cfg.task.get("capacity", math.ceil(len(ids) / 3)))
-    world = BeaconWorld(params, len(ids), me, cfg.fleet.seed, cfg.clock.tick_s)
+    world = BeaconWorld(params, len(ids), me, cfg.fleet.seed, cfg.clock.tick_s, capacity)
     rng = np.random.default_rng([cfg.fleet.seed, me, 7])
     priv = [f.name for f in cfg.features_of("private")]
     calc = [f.name for f in cfg.features_of("calculated")]

@@ -1,0 +1,91 @@
+import tomllib
+
+import pytest
+
+from fleet.config import ConfigError, load_config, parse_config
+from fleet.launcher import validate
+from tests.conftest import CONFIG
+
+
+def raw():
+    return tomllib.loads(CONFIG.read_text())
+
+
+def test_shipped_config_is_valid(cfg):
+    validate(cfg, "beacon_homing.toml")
+    assert cfg.robot_ids == ["robot1", "robot2", "robot3"]
+    assert cfg.policy_ids == ["robot1", "robot2", "robot3"]
+    assert cfg.feature_names[:2] == ["B1_d", "B1_a"]
+
+
+def test_overrides_set_robots_and_common_policy():
+    c = load_config(CONFIG, {"robots.count": 7, "policy.mode": "common"})
+    assert len(c.robot_ids) == 7 and c.policy_ids == ["common"]
+
+
+@pytest.mark.parametrize("path,value,expect", [
+    (("clock", "tick_s"), -1, "clock.tick_s = -1"),
+    (("policy", "mode"), "shared", "policy.mode = 'shared'"),
+    (("teacher", "kind"), "robot", "teacher.kind = 'robot'"),
+    (("fleet", "name"), "a/b", "fleet.name = 'a/b'"),
+    (("lci", "initial_mode"), "turbo", "lci.initial_mode = 'turbo'"),
+    (("clock", "tikc_s"), 1, "clock.tikc_s"),
+])
+def test_bad_values_name_key_and_value(path, value, expect):
+    r = raw()
+    r.setdefault(path[0], {})[path[1]] = value
+    with pytest.raises(ConfigError) as e:
+        parse_config(r, "x.toml")
+    assert expect in str(e.value) and "x.toml" in str(e.value)
+
+
+def test_empty_feature_range_is_refused():
+    r = raw()
+    r["features"][0]["max"] = -5
+    with pytest.raises(ConfigError, match="features.0"):
+        parse_config(r, "x.toml")
+
+
+def test_platform_and_task_checks_name_the_feature():
+    r = raw()
+    r["features"].append({"name": "laser", "kind": "private", "min": 0, "max": 1})
+    with pytest.raises(ConfigError, match="'laser' is not offered by platform 'wheeled'"):
+        validate(parse_config(r, "x.toml"), "x.toml")
+    r = raw()
+    r["robots"]["platform"] = "tank"
+    with pytest.raises(ConfigError, match="platform = 'tank'"):
+        validate(parse_config(r, "x.toml"), "x.toml")
+    r = raw()
+    r["actions"] = ["Forward", "Left", "Right", "Search"]
+    with pytest.raises(ConfigError, match="Stop"):
+        validate(parse_config(r, "x.toml"), "x.toml")
+
+
+def test_bad_classifier_and_selection_are_refused():
+    r = raw()
+    r["policy"]["classifier"] = "sklearn.nothing.Here"
+    with pytest.raises(ConfigError, match="policy.classifier = 'sklearn.nothing.Here'"):
+        validate(parse_config(r, "x.toml"), "x.toml")
+    r = raw()
+    r["teacher"]["selection"] = "loudest"
+    with pytest.raises(ConfigError, match="teacher.selection = 'loudest'"):
+        validate(parse_config(r, "x.toml"), "x.toml")
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.toml")
+    p = tmp_path / "bad.toml"
+    p.write_text("[fleet\nname=")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(p)
+
+
+def test_cli_stops_on_bad_config_before_starting_anything(tmp_path, capsys):
+    from fleet.cli import main
+    p = tmp_path / "c.toml"
+    p.write_text(CONFIG.read_text().replace("tick_s = 0.25", "tick_s = 0"))
+    assert main(["run", str(p), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "clock.tick_s = 0" in err
+    assert not (tmp_path / "out").exists()

@@ -1,0 +1,89 @@
+import pytest
+
+from fleet.bus.messages import StateSnapshot
+from lci.cba import Answer, LciCore, Refused, needs_query
+
+S = StateSnapshot(vector=[1.0, 2.0], private={"a": 1.0}, shared={"b": 2.0})
+SURE = Answer("Forward", 0.95, 0.01, True, version=3)
+UNSURE = Answer("Left", 0.4, 0.5, False, version=3)
+
+
+def core(mode="cba"):
+    return LciCore("r1", "r1", ("Forward", "Left", "Stop"), mode=mode)
+
+
+def test_confident_execution_acts_or_requests():
+    c = core()
+    assert c.step(0, 0.0, 0, S, SURE).kind == "autonomous"
+    st = c.step(1, 0.25, 0, S, UNSURE)
+    assert st.kind == "request" and st.action is None and c.pending.recommendation == "Left"
+    assert c.step(2, 0.5, 0, S, UNSURE).kind == "waiting"
+
+
+def test_demonstration_is_applied_only_when_committed():
+    c = core()
+    c.step(0, 0.0, 0, S, UNSURE)
+    rec = c.plan_demonstration("Stop", c.pending.id, 0, "t")
+    assert c.pending is not None and rec.action == "Stop" and rec.state == S  # not yet durable
+    answered = c.commit(rec)
+    assert answered is not None and c.pending is None and c.demonstrations == 1
+    st = c.step(1, 0.25, 0, S, None)
+    assert st.kind == "demonstrated" and st.action == "Stop"
+
+
+def test_refusals_name_the_reason():
+    c = core()
+    with pytest.raises(Refused, match="no pending request"):
+        c.plan_demonstration("Stop", None, 0, "t")
+    c.step(0, 0.0, 0, S, UNSURE)
+    with pytest.raises(Refused, match="'Jump'"):
+        c.plan_demonstration("Jump", None, 0, "t")
+    with pytest.raises(Refused, match="no longer pending"):
+        c.plan_demonstration("Stop", 99, 0, "t")
+    with pytest.raises(Refused, match="nothing to undo"):
+        c.plan_undo(0, 0.0, 0, "t")
+
+
+def test_withdraws_when_another_demonstration_settled_it():
+    c = core()
+    c.step(0, 0.0, 0, S, Answer("Left", 0.4, 0.5, False, version=1))
+    st = c.step(1, 0.25, 0, S, Answer("Left", 0.9, 0.01, True, version=2))
+    assert st.kind == "autonomous" and st.withdrawn is not None and c.pending is None
+
+
+def test_correction_relabels_the_autonomous_step_and_undo_removes_it():
+    c = core()
+    c.step(4, 1.0, 0, S, SURE)
+    rec = c.plan_correction("Left", None, "t")
+    assert rec.kind == "correction" and rec.tick == 4 and rec.action == "Left"
+    c.commit(rec)
+    u = c.plan_undo(5, 1.25, 0, "t")
+    assert u.undoes == rec.seq
+    c.commit(u)
+    with pytest.raises(Refused):
+        c.plan_undo(6, 1.5, 0, "t")
+    with pytest.raises(Refused, match="tick 99"):
+        c.plan_correction("Left", 99, "t")
+
+
+def test_modes():
+    c = core("manual")
+    assert c.plan_demonstration("Left", None, 0, "t") is None  # manual: drive, learn nothing
+    assert c.step(0, 0, 0, S, None).action == "Left"
+    assert c.step(1, 0, 0, S, None).kind == "idle"
+    c.set_mode("non_interactive")
+    assert c.step(2, 0, 0, S, None).kind == "request"
+    c.set_mode("autonomous")
+    assert c.pending is None  # withdrawn
+    assert c.step(3, 0, 0, S, UNSURE).action == "Left"
+    c.set_mode("off")
+    assert c.step(4, 0, 0, S, SURE).action is None
+    with pytest.raises(Refused):
+        c.set_mode("warp")
+    assert needs_query("cba", None) and not needs_query("cba", "Left") and not needs_query("manual", None)
+
+
+def test_new_episode_withdraws_the_pending_request():
+    c = core()
+    c.step(0, 0, 0, S, UNSURE)
+    assert c.new_episode() is not None and c.pending is None

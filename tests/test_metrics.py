@@ -1,0 +1,43 @@
+import pytest
+
+from fleet import metrics
+
+
+def r(t, robot, kind, pending=False, q=None, d=0, c=0, mode="cba"):
+    return {"t": t, "time": t * 0.5, "e": 0, "r": robot, "k": kind, "a": None, "p": pending, "q": q, "d": d, "c": c,
+            "m": mode}
+
+
+# two robots, tick 0.5 s: A asks at t=1 (answered after 3 ticks), B asks at t=2 (answered after 1)
+RECS = [
+    r(0, "A", "autonomous"), r(0, "B", "autonomous"),
+    r(1, "A", "request", True, 1), r(1, "B", "autonomous"),
+    r(2, "A", "waiting", True, 1), r(2, "B", "request", True, 1),
+    r(3, "A", "waiting", True, 1, d=0), r(3, "B", "autonomous", d=1),
+    r(4, "A", "demonstrated", d=1), r(4, "B", "autonomous", d=1, c=1),
+    r(5, "A", "autonomous", d=1), r(5, "B", "request", True, 2, d=1, c=1),
+]
+
+
+def test_longest_request_period_and_simultaneous_requests():
+    assert metrics.longest_request_period(RECS, 0.5) == pytest.approx(1.5)  # ticks 1..3
+    assert metrics.simultaneous_requests(RECS, 0.5) == {0: 1.0, 1: 1.5, 2: 0.5}
+
+
+def test_waits_and_mean_wait():
+    w = metrics.request_waits(RECS, 0.5)
+    assert [(x["robot"], x["request_id"], x["wait_s"]) for x in w] == [("A", 1, 1.5), ("B", 1, 0.5), ("B", 2, 0.5)]
+    assert metrics.mean_wait(RECS, 0.5) == pytest.approx(2.5 / 3)
+
+
+def test_autonomy_and_waiting_fraction_and_counts():
+    a = metrics.autonomy_series(RECS, 0.5, window_s=1.0, every_s=1.0)
+    assert a[0] == [1.0, 0.75]  # ticks 0-1 (a window of 2 ticks): 3 of 4 steps autonomous
+    assert metrics.waiting_fraction(RECS) == {"A": 0.5, "B": 2 / 6}
+    assert metrics.final_counts(RECS) == ({"A": 1, "B": 1}, {"A": 0, "B": 1})
+
+
+def test_training_time_is_the_end_of_the_first_clean_episode():
+    eps = [{"end_time": 10.0, "clean": False}, {"end_time": 25.0, "clean": True}]
+    assert metrics.training_time(eps, True, 200, 0.5) == 25.0
+    assert metrics.training_time(eps[:1], False, 200, 0.5) == 100.0

@@ -1,0 +1,96 @@
+import math
+
+import numpy as np
+import pytest
+from sklearn.svm import SVC
+
+from policy_service.classifiers import CalibratedSVC, make_classifier
+from policy_service.policy import Dataset, Params, fit
+from policy_service.thresholds import (confident, distance_threshold, misclassified_confidence, nearest_distance,
+                                       nn_distances)
+
+
+def test_nn_distances_and_distance_threshold():
+    X = np.array([[0.0, 0.0], [3.0, 4.0], [3.0, 5.0]])
+    assert nn_distances(X).tolist() == pytest.approx([5.0, 1.0, 1.0])
+    assert distance_threshold(X, 3.0) == pytest.approx(3.0 * 7.0 / 3.0)
+    assert distance_threshold(X[:1], 3.0) == 0.0
+    assert nearest_distance(X, np.array([[0.0, 1.0]])).tolist() == pytest.approx([1.0])
+    assert math.isinf(nearest_distance(np.zeros((0, 2)), np.array([[0.0, 1.0]]))[0])
+
+
+def test_confidence_threshold_is_mean_confidence_of_wrong_predictions():
+    y_true = np.array(["A", "A", "B", "B", "C"])
+    y_pred = np.array(["A", "B", "B", "A", "A"])
+    conf = np.array([0.9, 0.6, 0.8, 0.7, 0.5])
+    t = misclassified_confidence(y_true, y_pred, conf, ["A", "B", "C"], no_error=0.42)
+    assert t["A"] == pytest.approx((0.7 + 0.5) / 2)
+    assert t["B"] == pytest.approx(0.6)
+    assert t["C"] == 0.42  # never predicted wrongly
+
+
+def test_confident_execution_rule():
+    tau = {"A": 0.7}
+    assert confident("A", 0.7, 0.1, tau, 0.1)
+    assert not confident("A", 0.69, 0.1, tau, 0.1)
+    assert not confident("A", 0.99, 0.11, tau, 0.1)
+    assert not confident("B", 0.99, 0.0, tau, 0.1)  # unknown action: threshold 1.0
+    assert not confident(None, 1.0, 0.0, tau, 1.0)
+
+
+def _blobs(k=3, n=90, seed=0):
+    rng = np.random.default_rng(seed)
+    centres = rng.random((k, 4)) * 4
+    y = np.array([f"a{i % k}" for i in range(n)])
+    X = centres[[i % k for i in range(n)]] + rng.normal(0, 0.3, (n, 4))
+    return X, y
+
+
+@pytest.mark.parametrize("k", [2, 3, 5])
+def test_fast_decision_path_matches_scikit_learn(k):
+    X, y = _blobs(k)
+    m = CalibratedSVC().fit(X, y)
+    assert m._fast_ is not None
+    ref = SVC(kernel="rbf", C=m.C, gamma="scale", decision_function_shape="ovr", random_state=0).fit(X, y)
+    d = ref.decision_function(X[:20])
+    d = np.column_stack([-d, d]) if d.ndim == 1 else d
+    assert np.allclose(m.decision(X[:20]), d, atol=1e-6)
+    p = m.predict_proba(X)
+    assert np.allclose(p.sum(axis=1), 1.0)
+    assert (m.predict(X) == y).mean() > 0.9
+    assert m.oof_proba_.shape == (len(y), k)
+
+
+def test_a_class_seen_once_is_handled():
+    X, y = _blobs(3, 30)
+    y = y.astype(object)
+    y[0] = "rare"
+    m = CalibratedSVC().fit(X, y)
+    assert "rare" in m.classes_
+
+
+def test_any_predict_proba_classifier_by_dotted_path():
+    est = make_classifier("sklearn.neighbors.KNeighborsClassifier", {"n_neighbors": 3})
+    P = Params(actions=("a0", "a1", "a2"), lows=(0,) * 4, highs=(5,) * 4, min_points=5)
+    X, y = _blobs(3)
+    model = fit({str(i): (list(x), lab) for i, (x, lab) in enumerate(zip(X, y))}, 1, P, est)
+    rows = model.query(P.normalise(X[:5]))
+    assert [r[0] for r in rows] == list(y[:5])
+    with pytest.raises(ValueError, match="predict_proba"):
+        make_classifier("sklearn.svm.LinearSVC", {})
+
+
+def test_policy_with_little_data_requests_everything():
+    P = Params(actions=("a0", "a1"), lows=(0, 0), highs=(1, 1), min_points=10)
+    m = fit({"1": ([0.1, 0.1], "a0"), "2": ([0.9, 0.9], "a1")}, 1, P, CalibratedSVC())
+    assert all(not r[3] for r in m.query(np.array([[0.1, 0.1]])))
+    assert fit({}, 0, P, CalibratedSVC()).query(np.array([[0.5, 0.5]]))[0][0] is None
+
+
+def test_dataset_ids_make_resends_idempotent():
+    d = Dataset()
+    d.apply([("r1:1", [0.0], "a"), ("r1:2", [1.0], "b")], [], ("a", "b"))
+    d.apply([("r1:1", [0.0], "a")], ["r1:2"], ("a", "b"))
+    assert sorted(d.points) == ["r1:1"]
+    with pytest.raises(ValueError, match="'z'"):
+        d.apply([("r1:3", [0.0], "z")], [], ("a", "b"))
