@@ -150,7 +150,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None) -
         for p in procs:
             p.start(env)
         if on_started:
-            on_started(procs)
+            on_started(procs, child)
         clock = next(p for p in procs if p.role == "clock")
         failed = None
         try:

@@ -55,6 +55,8 @@ class Lci:
             log.warning("lci %s: log %s was truncated (%s); recovered %d records", rid, self.log.path,
                         self.log.recovered.error, len(self.log.records))
         self.untrained: list[LogRecord] = self.core.restore(list(self.log.records))
+        if self.log.records:  # a restart: request ids must not repeat those of the last incarnation
+            self.core.next_request_id = max((r.request_id or 0) for r in self.log.records) + 1000
         self.unremoved: list[str] = [f"{rid}:{r.undoes}" for r in self.log.records if r.kind == "undo"]
         self.clock: dict[int, ClockTick] = {}
         self.private: dict[int, FeatureValues] = {}

@@ -37,8 +37,11 @@ class RobotState:
         self.actions: dict[int, str | None] = {}
         self.poses: dict[str, dict[int, Pose]] = {r: {} for r in ids if r != me}
         self.shared: dict[str, list[tuple[int, float]]] = {r: [] for r in ids if r != me}  # myBeaconID history
-        self.alive_robots: set[str] = set()
-        self.lci_alive = False
+        self.shared_version: dict[str, int] = {r: 0 for r in ids if r != me}
+        # peers whose liveliness token went away: not waited for, hidden. Until a token is seen going,
+        # a peer counts as present, so a lockstep run never depends on when liveliness news arrives.
+        self.gone_robots: set[str] = set()
+        self.lci_gone = False
 
     def shared_at(self, rid: str, tick: int, default: float = -1.0) -> float:
         v = default
@@ -103,8 +106,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                     st.poses[r][item.msg.tick] = item.msg
             elif item.tag == "shared":
                 r = keys.robot_of(item.key)
-                if r != rid and r in st.shared and id_of(item.key) == "myBeaconID":
-                    st.shared[r].append((item.msg.tick, item.msg.value))
+                if r != rid and r in st.shared:
+                    st.shared_version[r] = max(st.shared_version[r], item.msg.version)
+                    if id_of(item.key) == "myBeaconID":
+                        st.shared[r].append((item.msg.tick, item.msg.value))
             elif item.tag == "shared_get":
                 for name, val in shared_now.items():
                     node.reply(item, SharedFeature(tick=0, value=val, version=max(version, 1)),
@@ -112,10 +117,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 item.query.drop()
             elif item.tag == "alive_robot":
                 r = id_of(item.key)
-                (st.alive_robots.add if item.msg else st.alive_robots.discard)(r)
+                (st.gone_robots.discard if item.msg else st.gone_robots.add)(r)
             elif item.tag == "alive_lci":
                 if id_of(item.key) == rid:
-                    st.lci_alive = bool(item.msg)
+                    st.lci_gone = not item.msg
 
         def wait_for(ready, what: str) -> bool:
             deadline = time.monotonic() + timeout
@@ -147,22 +152,23 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
             if clk.reset or tick == 0:
                 world.reset(clk.episode)
             else:
-                mates = [r for r in st.poses if r in st.alive_robots]
                 if lockstep:
-                    wait_for(lambda: (not st.lci_alive or (tick - 1) in st.actions)
-                             and all((tick - 1) in st.poses[r] or r not in st.alive_robots for r in mates),
+                    wait_for(lambda: (st.lci_gone or (tick - 1) in st.actions)
+                             and all(r in st.gone_robots or ((tick - 1) in st.poses[r] and st.shared_version[r]
+                                                             >= st.poses[r][tick - 1].shared_version)
+                                     for r in st.poses),
                              f"action and teammates' poses of tick {tick - 1}")
                 for r in st.poses:
                     p = st.poses[r].get(tick - 1) or (max(st.poses[r].items())[1] if st.poses[r] else None)
-                    if r in st.alive_robots and p is not None and p.episode == clk.episode:
-                        world.set_teammates({ids.index(r): (p.x, p.y, p.yaw)})
-                    elif r not in st.alive_robots:
+                    if r in st.gone_robots:
                         world.hide_teammate(ids.index(r))
+                    elif p is not None and p.episode == clk.episode:
+                        world.set_teammates({ids.index(r): (p.x, p.y, p.yaw)})
                 action = st.actions.get(tick - 1) if lockstep else (max(st.actions.items())[1] if st.actions else None)
-                world.step(action if st.lci_alive else None)
+                world.step(None if st.lci_gone else action)
             values, beacon = world.sense(rng)
             counts = beacon_counts([int(st.shared_at(r, tick - 1)) for r in st.shared
-                                    if r in st.alive_robots], len(params.beacons))
+                                    if r not in st.gone_robots], len(params.beacons))
             full = beacon_full(counts, capacity)
             cvals = {}
             for i in range(len(params.beacons)):
@@ -176,7 +182,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                     node.publish(keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name], version=version))
             x, y, yaw = world.pose()
             node.publish(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
-                                              radius=params.robot_radius))
+                                              radius=params.robot_radius, shared_version=version))
             node.publish(keys.state(rid, "private"), FeatureValues(tick=tick, time=clk.time,
                                                                    values={k: values[k] for k in priv},
                                                                    shared_version=version))
@@ -184,7 +190,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 node.publish(keys.state(rid, "calculated"), FeatureValues(tick=tick, time=clk.time,
                                                                           values={k: cvals[k] for k in calc},
                                                                           shared_version=version))
-            last = st.actions.get(tick - 1)
+            last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
             node.publish(keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last))
             st.prune(tick)
             tick += 1

@@ -1,3 +1,4 @@
+import re
 import tomllib
 
 import pytest
@@ -84,7 +85,9 @@ def test_missing_file_and_bad_toml(tmp_path):
 def test_cli_stops_on_bad_config_before_starting_anything(tmp_path, capsys):
     from fleet.cli import main
     p = tmp_path / "c.toml"
-    p.write_text(CONFIG.read_text().replace("tick_s = 0.25", "tick_s = 0"))
+    text = CONFIG.read_text()
+    assert "\ntick_s = " in text
+    p.write_text(re.sub(r"\ntick_s = [0-9.]+", "\ntick_s = 0", text))
     assert main(["run", str(p), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
     assert "clock.tick_s = 0" in err

@@ -89,6 +89,7 @@ class Pose(Msg):
     y: float
     yaw: float
     radius: float = Field(gt=0)
+    shared_version: int = Field(default=0, ge=0)  # passive-shared puts of this robot so far
 
 
 class ActionCommand(Msg):

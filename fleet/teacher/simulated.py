@@ -66,14 +66,34 @@ class TeacherCore:
         self.sel = SelectionState(rng=np.random.default_rng([seed, 11]), robots=list(robots))
         self.demo_s, self.corr_s, self.correct = demo_s, corr_s, correct
         self.pending: dict[str, DemoRequest] = {}
+        self.seen: dict[str, int] = {}  # highest request id heard of, per robot
+        self.withdrawn: dict[str, int] = {}
         self.busy: Optional[Job] = None
         self.busy_s = 0.0  # teacher time spent
 
     def on_request(self, req: DemoRequest) -> None:
+        self.seen[req.robot] = max(self.seen.get(req.robot, 0), req.request_id)
         if req.pending:
-            self.pending[req.robot] = req
-        elif req.robot in self.pending and self.pending[req.robot].request_id == req.request_id:
-            del self.pending[req.robot]
+            if req.request_id > self.withdrawn.get(req.robot, 0):  # not already withdrawn
+                self.pending[req.robot] = req
+        else:
+            self.withdrawn[req.robot] = max(self.withdrawn.get(req.robot, 0), req.request_id)
+            if req.robot in self.pending and self.pending[req.robot].request_id == req.request_id:
+                del self.pending[req.robot]
+
+    def consistent(self, events: dict[str, LciEvent]) -> bool:
+        """Whether D agrees with the tick's events (request messages travel apart from events)."""
+        for rid, ev in events.items():
+            if ev.pending and ev.request_id is not None:
+                if self.seen.get(rid, 0) < ev.request_id:
+                    return False
+        return True
+
+    def reconcile(self, events: dict[str, LciEvent]) -> None:
+        for rid, ev in events.items():
+            p = self.pending.get(rid)
+            if p is not None and (not ev.pending or ev.request_id != p.request_id):
+                del self.pending[rid]
 
     def _start(self, now: float, events: dict[str, LciEvent]) -> None:
         if self.pending:
@@ -99,6 +119,7 @@ class TeacherCore:
     def on_tick(self, now: float, events: dict[str, LciEvent]) -> list[Command]:
         """Commands to carry out now (the shell sends them and waits for each acknowledgement)."""
         out: list[Command] = []
+        self.reconcile(events)
         for _ in range(len(self.robots) + 1):
             if self.busy is None:
                 self._start(now, events)
@@ -158,7 +179,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     stop.set()
                     break
                 got = events.get(tick, {})
-                if lockstep and not all(r in got for r in cfg.robot_ids if r not in gone):
+                if lockstep and not (all(r in got for r in cfg.robot_ids if r not in gone) and core.consistent(got)):
                     break
                 for cmd in core.on_tick(clk.time, got):
                     if cmd.kind == "demonstration":

@@ -1,0 +1,137 @@
+"""The fleet as it really runs: every component its own OS process, real Zenoh peers on loopback
+(multicast off), real PyBullet worlds, real MCAP logs read back."""
+import json
+import os
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from fleet.bus.keys import Keys
+from fleet.bus.messages import Ack, ClockTick
+from fleet.bus.node import Node
+from fleet.launcher import overrides_from, run
+from lci.log import read_log
+from tests.conftest import CONFIG
+
+pytestmark = pytest.mark.integration
+
+SUMMARY_KEYS = {"robots", "policy", "seed", "episodes", "demonstrations_total", "demonstrations_per_robot",
+                "corrections_total", "training_time_s", "longest_request_period_s", "mean_wait_s", "autonomy",
+                "learned", "wall_time_s"}
+
+
+def teacher_acks(out: Path) -> list[dict]:
+    return [json.loads(line) for line in open(out / "teacher-sim.jsonl")]
+
+
+def test_three_robots_learn_and_every_demonstration_is_logged(tmp_path):
+    s = run(str(CONFIG), str(tmp_path), overrides_from(3, "individual", 1))
+    assert SUMMARY_KEYS <= set(s)
+    assert s["learned"] is True and s["robots"] == 3 and s["policy"] == "individual"
+    assert s["demonstrations_total"] == sum(s["demonstrations_per_robot"].values()) > 0
+    assert json.loads((tmp_path / "summary.json").read_text()) == s
+    acks = [a for a in teacher_acks(tmp_path) if a["ok"]]
+    for rid, n in s["demonstrations_per_robot"].items():
+        log = read_log(tmp_path / "logs" / f"{rid}.mcap")
+        assert not log.truncated
+        recs = [r for _, r, _ in log.records]
+        assert sum(r.kind == "demonstration" for r in recs) == n
+        assert sum(r.kind == "correction" for r in recs) == s["corrections_per_robot"][rid]
+        # each acknowledged command is in the log with the action the teacher gave
+        by_seq = {r.seq: r for r in recs}
+        for a in acks:
+            if a["robot"] == rid:
+                assert by_seq[a["seq"]].action == a["action"] and by_seq[a["seq"]].kind == a["kind"]
+        assert set(recs[0].state.private) == {"B1_d", "B1_a", "B2_d", "B2_a", "B3_d", "B3_a"}
+        assert set(recs[0].state.shared) == {"myBeaconID"}
+        assert set(recs[0].state.calculated) == {"B1_nr", "B2_nr", "B3_nr"}
+        assert log.metadata["flexmlfd"]["robot"] == rid
+
+
+def test_same_config_and_seed_give_the_same_summary(tmp_path):
+    a = run(str(CONFIG), str(tmp_path / "a"), overrides_from(2, "common", 4))
+    b = run(str(CONFIG), str(tmp_path / "b"), overrides_from(2, "common", 4))
+    for s in (a, b):
+        for k in ("wall_time_s", "clock_wall_time_s", "ticks_per_s"):
+            s.pop(k)
+    assert a == b
+
+
+def test_a_killed_lci_loses_no_acknowledged_demonstration(tmp_path):
+    killed = {}
+
+    def killer(procs, _settings):
+        lci = next(p for p in procs if p.role == "lci" and p.ident == "robot2")
+
+        def watch():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                try:
+                    acks = [a for a in teacher_acks(tmp_path) if a["ok"] and a["robot"] == "robot2"]
+                except FileNotFoundError:
+                    acks = []
+                if len(acks) >= 8:
+                    killed["acked"] = acks
+                    killed["pid"] = lci.popen.pid
+                    os.kill(lci.popen.pid, signal.SIGKILL)
+                    return
+                time.sleep(0.05)
+
+        threading.Thread(target=watch, daemon=True).start()
+
+    s = run(str(CONFIG), str(tmp_path), overrides_from(3, "individual", 2), on_started=killer)
+    assert "pid" in killed, "the LCI was never killed"
+    assert s["learned"] is True
+    recs = {r.seq: r for _, r, _ in read_log(tmp_path / "logs" / "robot2.mcap").records}
+    for a in killed["acked"]:
+        assert a["seq"] in recs and recs[a["seq"]].action == a["action"]
+    # and everything acknowledged after the restart too
+    for a in teacher_acks(tmp_path):
+        if a["ok"] and a["robot"] == "robot2":
+            assert recs[a["seq"]].action == a["action"]
+    text = (tmp_path / "proc" / "lci-robot2.log").read_text()
+    assert "rebuilt policy robot2" in text
+
+
+BAD = [b"\x00not json", b'{"schema": "other"}', b'{"tick": -5}']
+
+
+def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
+    sent = {}
+
+    def rogue(procs, settings):
+        def attack():
+            keys = Keys("beacon")
+            with Node(keys, "gui", "rogue", settings) as node:
+                node.wait_alive("clock", {"main"}, timeout=60)
+                time.sleep(0.5)
+                put_keys = [keys.clock(), keys.action("robot1"), keys.pose("robot1"), keys.shared("robot1", "myBeaconID"),
+                            keys.state("robot1", "private"), keys.state("robot1", "calculated"),
+                            keys.request("robot1"), keys.event("robot1"), keys.teacher_tick("sim")]
+                for k in put_keys:
+                    for payload in BAD:
+                        for enc in ("application/json;flexmlfd.ClockTick", "text/plain", "application/json;flexmlfd.Pose"):
+                            node.session.put(k, payload, encoding=enc)
+                replies = []
+                for k in (keys.demonstration("robot1"), keys.correction("robot1"), keys.undo("robot1"),
+                          keys.mode("robot1"), keys.policy_query("robot1"), keys.policy_train("robot1")):
+                    for payload in BAD:
+                        for r in node.session.get(k, payload=payload, encoding="application/json;flexmlfd.Demonstration",
+                                                  timeout=10):
+                            replies.append((k, r.ok is not None and Ack.model_validate_json(r.ok.payload.to_bytes()).ok))
+                sent["replies"] = replies
+
+        threading.Thread(target=attack, daemon=True).start()
+
+    s = run(str(CONFIG), str(tmp_path), overrides_from(1, "individual", 5), on_started=rogue)
+    assert s["learned"] is True
+    assert sent.get("replies"), "the rogue got no replies"
+    assert all(ok is False for _, ok in sent["replies"])  # every bad query was refused, none acted on
+    logs = {p.name: p.read_text() for p in (tmp_path / "proc").glob("*.log")}
+    for name in ("robot-robot1.log", "lci-robot1.log", "policy-service.log", "teacher-sim.log", "clock.log"):
+        assert "dropped malformed" in logs[name], name
+    for rec in (r for _, r, _ in read_log(tmp_path / "logs" / "robot1.mcap").records):
+        assert rec.teacher == "sim"  # nothing from the rogue reached the log
