@@ -121,6 +121,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
                 break
             deadline = wall0 + (tick + 1) * tick_s if not lockstep else None
             wait_until = _time.monotonic() + cfg.clock.peer_timeout_s
+            reannounce = _time.monotonic() + 1.0
             while True:
                 got = events.get(tick, {})
                 have_all = all(r in got for r in ids if r not in gone)
@@ -128,6 +129,10 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
                     break
                 if deadline is not None and _time.monotonic() >= deadline:
                     break
+                if lockstep and _time.monotonic() > reannounce:
+                    # a peer that (re)joined after this tick went out hears it now; robots resend their state
+                    node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset))
+                    reannounce = _time.monotonic() + 1.0
                 if lockstep and _time.monotonic() > wait_until:
                     log.warning("clock: tick %d still waiting for %s", tick,
                                 sorted(set(ids) - set(got) - gone) or "the teacher")

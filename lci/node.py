@@ -207,6 +207,9 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         for kind, schema in (("demonstration", Demonstration), ("correction", Correction), ("undo", Undo),
                              ("mode", ModeChange)):
             node.queryable(getattr(keys, kind)(rid), schema, "teacher")
+        for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=2.0):
+            lci.shared[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
+            lci.shared_version = max(lci.shared_version, msg.version)
         if lci.untrained or lci.unremoved:
             node.wait_alive("policy", {"service"}, timeout=cfg.clock.peer_timeout_s)
             lci.train()
@@ -220,6 +223,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 except queue.Empty:
                     continue
                 if item.tag == "clock":
+                    if next_tick is not None and item.msg.tick < next_tick:
+                        continue  # a re-announced tick this LCI is done with
                     lci.clock[item.msg.tick] = item.msg
                     if next_tick is None:
                         next_tick = item.msg.tick  # joined (or rejoined) a running fleet here

@@ -80,7 +80,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     lockstep = cfg.clock.mode == "lockstep"
     timeout = cfg.clock.peer_timeout_s
     st = RobotState(rid, ids)
-    shared_now: dict[str, float] = {}
+    shared_now: dict[str, tuple[float, int, int]] = {}  # name -> (value, tick, version)
     version = 0
     with Node(keys, "robot", rid, settings) as node:
         stop = node.stop_on_signals()
@@ -95,8 +95,15 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
         for key, msg in node.get(keys.shared_any("*"), None, SharedFeature, timeout=0.5):
             late.append(Item("shared", key, msg))
 
+        tick = 0
+        sent: dict[int, list] = {}  # the last tick's messages, resent if the clock announces that tick again
+
         def take(item) -> None:
             if item.tag == "clock":
+                if item.msg.tick in sent and item.msg.tick == tick - 1:
+                    for key, msg in sent[item.msg.tick]:
+                        node.publish(key, msg)
+                    return
                 st.clock[item.msg.tick] = item.msg
             elif item.tag == "action":
                 st.actions[item.msg.tick] = item.msg.action
@@ -111,9 +118,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                     if id_of(item.key) == "myBeaconID":
                         st.shared[r].append((item.msg.tick, item.msg.value))
             elif item.tag == "shared_get":
-                for name, val in shared_now.items():
-                    node.reply(item, SharedFeature(tick=0, value=val, version=max(version, 1)),
-                               key=keys.shared(rid, name), final=False)
+                for name, (val, t, v) in shared_now.items():
+                    node.reply(item, SharedFeature(tick=t, value=val, version=v), key=keys.shared(rid, name), final=False)
                 item.query.drop()
             elif item.tag == "alive_robot":
                 r = id_of(item.key)
@@ -140,7 +146,6 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
         for item in late:
             take(item)
         log.info("robot %s up (platform %s, %d substeps per tick)", rid, platform.name, world.substeps)
-        tick = 0
         while not stop.is_set():
             if not wait_for(lambda: tick in st.clock, f"clock tick {tick}"):
                 if stop.is_set():
@@ -176,22 +181,26 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 cvals[f"B{i + 1}_full"] = float(full[i])
             svals = {"myBeaconID": float(beacon)}
             for name in shared_names:
-                if shared_now.get(name) != svals[name]:
+                if name not in shared_now or shared_now[name][0] != svals[name]:
                     version += 1
-                    shared_now[name] = svals[name]
+                    shared_now[name] = (svals[name], tick, version)
                     node.publish(keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name], version=version))
             x, y, yaw = world.pose()
-            node.publish(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
-                                              radius=params.robot_radius, shared_version=version))
-            node.publish(keys.state(rid, "private"), FeatureValues(tick=tick, time=clk.time,
-                                                                   values={k: values[k] for k in priv},
-                                                                   shared_version=version))
-            if calc:
-                node.publish(keys.state(rid, "calculated"), FeatureValues(tick=tick, time=clk.time,
-                                                                          values={k: cvals[k] for k in calc},
-                                                                          shared_version=version))
             last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
-            node.publish(keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last))
+            out = [(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
+                                         radius=params.robot_radius, shared_version=version)),
+                   (keys.state(rid, "private"), FeatureValues(tick=tick, time=clk.time,
+                                                              values={k: values[k] for k in priv},
+                                                              shared_version=version))]
+            if calc:
+                out.append((keys.state(rid, "calculated"), FeatureValues(tick=tick, time=clk.time,
+                                                                         values={k: cvals[k] for k in calc},
+                                                                         shared_version=version)))
+            out.append((keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last)))
+            for key, msg in out:
+                node.publish(key, msg)
+            sent.clear()
+            sent[tick] = out
             st.prune(tick)
             tick += 1
         world.close()
