@@ -106,7 +106,8 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
         def attack():
             keys = Keys("beacon")
             with Node(keys, "gui", "rogue", settings) as node:
-                node.wait_alive("clock", {"main"}, timeout=60)
+                for role, ident in (("clock", "main"), ("policy", "service"), ("lci", "robot1"), ("robot", "robot1")):
+                    node.wait_alive(role, {ident}, timeout=60)
                 time.sleep(0.5)
                 put_keys = [keys.clock(), keys.action("robot1"), keys.pose("robot1"), keys.shared("robot1", "myBeaconID"),
                             keys.state("robot1", "private"), keys.state("robot1", "calculated"),
@@ -116,8 +117,8 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
                         for enc in ("application/json;flexmlfd.ClockTick", "text/plain", "application/json;flexmlfd.Pose"):
                             node.session.put(k, payload, encoding=enc)
                 replies = []
-                for k in (keys.demonstration("robot1"), keys.correction("robot1"), keys.undo("robot1"),
-                          keys.mode("robot1"), keys.policy_query("robot1"), keys.policy_train("robot1")):
+                for k in (keys.policy_query("common"), keys.policy_train("common"), keys.demonstration("robot1"),
+                          keys.correction("robot1"), keys.undo("robot1"), keys.mode("robot1")):
                     for payload in BAD:
                         for r in node.session.get(k, payload=payload, encoding="application/json;flexmlfd.Demonstration",
                                                   timeout=10):
@@ -126,9 +127,10 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
 
         threading.Thread(target=attack, daemon=True).start()
 
-    s = run(str(CONFIG), str(tmp_path), overrides_from(1, "individual", 5), on_started=rogue)
+    s = run(str(CONFIG), str(tmp_path), overrides_from(3, "common", 5), on_started=rogue)
     assert s["learned"] is True
     assert sent.get("replies"), "the rogue got no replies"
+    assert len({k for k, _ in sent["replies"]}) == 6, sent["replies"]  # every queryable answered
     assert all(ok is False for _, ok in sent["replies"])  # every bad query was refused, none acted on
     logs = {p.name: p.read_text() for p in (tmp_path / "proc").glob("*.log")}
     for name in ("robot-robot1.log", "lci-robot1.log", "policy-service.log", "teacher-sim.log", "clock.log"):
