@@ -53,11 +53,12 @@ class Step:
     answer: Optional[Answer] = None
 
 
-def needs_query(mode: str, queued: Optional[str]) -> bool:
-    """Whether this tick's decision needs the policy's answer."""
+def needs_query(mode: str, queued: Optional[str], pending: bool = False, shared_policy: bool = True) -> bool:
+    """Whether this tick's decision needs the policy's answer. While a request is pending, only a
+    policy other robots also teach can change under it (and so settle the request)."""
     if mode == "autonomous":
         return True
-    return mode == "cba" and queued is None
+    return mode == "cba" and queued is None and (not pending or shared_policy)
 
 
 @dataclass

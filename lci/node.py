@@ -41,6 +41,7 @@ class Lci:
     def __init__(self, cfg: Config, rid: str, node: Node, out_dir: str):
         self.cfg, self.rid, self.node, self.keys = cfg, rid, node, node.keys
         self.pid = cfg.policy_id(rid)
+        self.shared_policy = sum(cfg.policy_id(r) == self.pid for r in cfg.robot_ids) > 1
         self.core = LciCore(rid, self.pid, tuple(cfg.actions), mode=cfg.lci.initial_mode)
         topics = {k: getattr(self.keys, k)(rid) for k in ("demonstration", "correction", "undo")}
         meta = {
@@ -182,7 +183,8 @@ class Lci:
         if self.untrained or self.unremoved:
             self.train(timeout=2.0)
         state = self.snapshot(t)
-        answer = self.query(state.vector) if needs_query(self.core.mode, self.core.queued) else None
+        ask = needs_query(self.core.mode, self.core.queued, self.core.pending is not None, self.shared_policy)
+        answer = self.query(state.vector) if ask else None
         step = self.core.step(t, clk.time, clk.episode, state, answer)
         self.node.publish(self.keys.action(self.rid), ActionCommand(tick=t, action=step.action))
         if step.withdrawn is not None:

@@ -81,6 +81,8 @@ def test_modes():
     with pytest.raises(Refused):
         c.set_mode("warp")
     assert needs_query("cba", None) and not needs_query("cba", "Left") and not needs_query("manual", None)
+    assert needs_query("cba", None, pending=True, shared_policy=True)
+    assert not needs_query("cba", None, pending=True, shared_policy=False)
 
 
 def test_new_episode_withdraws_the_pending_request():

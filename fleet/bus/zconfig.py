@@ -58,7 +58,8 @@ def build_config(s: ZenohSettings) -> zenoh.Config:
     conf.insert_json5("mode", json.dumps(s.mode))
     if explicit or not path:
         conf.insert_json5("connect/endpoints", json.dumps(list(s.connect)))
-        conf.insert_json5("listen/endpoints", json.dumps(list(s.listen)))
+        # a client listens on nothing: all its traffic goes through the router it connects to
+        conf.insert_json5("listen/endpoints", json.dumps([] if s.mode == "client" else list(s.listen)))
     if not path:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(s.multicast)))
     for k, v in s.extra.items():
