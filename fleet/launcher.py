@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from . import metrics
@@ -63,13 +63,6 @@ class Proc:
         self.popen = subprocess.Popen(self.argv, stdout=f, stderr=subprocess.STDOUT, env=env,
                                       start_new_session=True)
         f.close()
-
-
-@dataclass
-class Launch:
-    cfg: Config
-    out: Path
-    procs: list[Proc] = field(default_factory=list)
 
 
 def overrides_from(robots: int | None, policy: str | None, seed: int | None, teacher: str | None = None,

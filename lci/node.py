@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import logging
 import queue
-import time
 from pathlib import Path
 
 from fleet import __version__

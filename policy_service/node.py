@@ -109,7 +109,14 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                     node.inbox.put(Item("fit_failed", pid, (str(exc), items)))
 
         threading.Thread(target=worker, daemon=True, name="fit").start()
-        waiting: dict[str, list[Item]] = {}
+        in_flight: dict[str, list[Item]] = {}  # train queries whose points the running fit includes
+        queued: dict[str, list[Item]] = {}  # train queries that arrived during that fit
+
+        def start_fit(pid: str, items: list[Item]) -> None:
+            ds = svc.datasets[pid]
+            in_flight[pid] = items
+            jobs.put((pid, dict(ds.points), ds.version, items))
+
         log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
         while not stop.is_set():
             try:
@@ -127,36 +134,27 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
             elif item.tag == "train":
                 pid = keys.robot_of(item.key)
                 try:
-                    points, version = svc.apply(pid, item.msg)
+                    svc.apply(pid, item.msg)
                 except ValueError as exc:
                     log.warning("%s: %s", item.key, exc)
                     node.reply(item, TrainReply(ok=False, error=str(exc)))
                     continue
-                # one fit for every train request queued for this policy meanwhile
-                if pid in waiting:
-                    waiting[pid].append(item)
-                    waiting[pid + "#latest"] = (points, version)
+                if pid in in_flight:
+                    queued.setdefault(pid, []).append(item)  # one more fit, for all of these, when this one ends
                 else:
-                    waiting[pid] = [item]
-                    jobs.put((pid, points, version, [item]))
+                    start_fit(pid, [item])
             elif item.tag in ("fitted", "fit_failed"):
                 pid = item.key
-                result, items = item.msg
-                latest = waiting.pop(pid + "#latest", None)
-                batch = waiting.pop(pid, [])
-                done = [i for i in batch if i in items]
-                rest = [i for i in batch if i not in items]
-                if item.tag == "fitted" and (svc.models[pid].version < result.version):
-                    svc.models[pid] = result
-                for i in done:
+                result, _items = item.msg
+                for i in in_flight.pop(pid, []):
                     if item.tag == "fitted":
                         node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))
                     else:
                         node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))
-                if rest:
-                    waiting[pid] = rest
-                    points, version = latest if latest else (dict(svc.datasets[pid].points), svc.datasets[pid].version)
-                    jobs.put((pid, points, version, list(rest)))
+                if item.tag == "fitted" and svc.models[pid].version < result.version:
+                    svc.models[pid] = result
+                if queued.get(pid):
+                    start_fit(pid, queued.pop(pid))
             elif item.tag == "clock" and item.msg.stop:
                 break
         jobs.put(None)

@@ -4,7 +4,6 @@ so a retrain never stalls a query.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import Ack, ClockTick
+from fleet.bus.messages import Ack
 from fleet.bus.node import Node
 from fleet.launcher import overrides_from, run
 from lci.log import read_log

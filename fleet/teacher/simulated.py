@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import logging
 import queue
-import time as _time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
