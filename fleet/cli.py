@@ -43,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--robots", type=int)
     r.add_argument("--policy", choices=["individual", "common"])
     r.add_argument("--seed", type=int)
-    r.add_argument("--teacher", choices=["simulated", "human"])
+    r.add_argument("--teacher", choices=["simulated", "human"], help="human: needs the web GUI (not built yet)")
     r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence")
     r.add_argument("--out", default="runs/latest")
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")

@@ -30,6 +30,9 @@ def validate(cfg: Config, source: str) -> None:
     """Everything that can be checked before a process starts."""
     from sim.platforms import check_against_platform
 
+    if cfg.teacher.kind == "human":
+        raise ConfigError(f"{source}: teacher.kind = 'human': the web GUI a person teaches from is not built yet; "
+                          "use 'simulated'")
     for check in (lambda: check_against_platform(cfg), lambda: get_task(cfg.fleet.task).check_config(cfg)):
         try:
             check()

@@ -92,3 +92,10 @@ def test_cli_stops_on_bad_config_before_starting_anything(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "clock.tick_s = 0" in err
     assert not (tmp_path / "out").exists()
+
+
+def test_human_teacher_is_refused_until_the_gui_exists():
+    r = raw()
+    r["teacher"]["kind"] = "human"
+    with pytest.raises(ConfigError, match="teacher.kind = 'human'"):
+        validate(parse_config(r, "x.toml"), "x.toml")

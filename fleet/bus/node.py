@@ -150,7 +150,10 @@ class Node:
                                        timeout=timeout)
         for reply in replies:
             if reply.ok is None:
-                log.warning("%s: error reply: %s", key, reply.err.payload.to_string() if reply.err else "?")
+                why = reply.err.payload.to_string() if reply.err else "?"
+                # a timeout only means some matching queryable did not answer in time; callers see
+                # which replies they got and decide
+                log.log(logging.DEBUG if why == "Timeout" else logging.WARNING, "%s: error reply: %s", key, why)
                 continue
             sample = reply.ok
             k = str(sample.key_expr)

@@ -1,0 +1,66 @@
+from fleet.bus.messages import DemoRequest, LciEvent, StateSnapshot
+from fleet.clock import Episodes
+from fleet.tasks.beacon_homing import BeaconHoming, Ctx
+from fleet.teacher.simulated import TeacherCore
+
+CTX = Ctx(n_robots=2, capacity=1)
+FAR = {f"B{b}_{x}": v for b in (1, 2, 3) for x, v in (("d", 4000.0), ("a", 1.8))}
+CALC = {"B1_nr": 0.0, "B2_nr": 0.0, "B3_nr": 0.0}
+
+
+def snap(**priv):
+    return StateSnapshot(vector=[0.0], private={**FAR, **priv}, shared={"myBeaconID": -1.0}, calculated=CALC)
+
+
+def ev(rid, tick, kind, action=None, state=None, pending=False, q=None, d=0, c=0):
+    return LciEvent(robot=rid, tick=tick, time=tick * 0.5, episode=0, mode="cba", kind=kind, action=action,
+                    state=state, pending=pending, request_id=q, demonstrations=d, corrections=c)
+
+
+def teacher():
+    return TeacherCore(BeaconHoming(), CTX, ["r1", "r2"], "fifo", demo_s=1.0, corr_s=1.0, seed=0)
+
+
+def test_a_request_is_answered_after_the_response_time_with_the_rule():
+    t = teacher()
+    req = DemoRequest(robot="r2", request_id=1, tick=0, time=0.0, pending=True, state=snap(B1_d=2000.0, B1_a=0.7))
+    t.on_request(req)
+    events = {"r1": ev("r1", 0, "autonomous", "Search", snap()), "r2": ev("r2", 0, "request", state=req.state,
+                                                                         pending=True, q=1)}
+    assert t.consistent(events)
+    assert t.on_tick(0.0, events) == []  # busy for 1 s
+    events = {k: e.model_copy(update={"tick": 1, "kind": "waiting" if k == "r2" else e.kind}) for k, e in events.items()}
+    assert t.on_tick(0.5, events) == []
+    cmds = t.on_tick(1.0, events)
+    assert [(c.kind, c.robot, c.action, c.request_id) for c in cmds] == [("demonstration", "r2", "Left", 1)]
+
+
+def test_with_no_request_a_wrong_autonomous_action_is_corrected():
+    t = teacher()
+    events = {"r1": ev("r1", 3, "autonomous", "Forward", snap()), "r2": ev("r2", 3, "autonomous", "Search", snap())}
+    assert t.on_tick(1.5, events) == []
+    cmds = t.on_tick(2.5, {})
+    assert [(c.kind, c.robot, c.action, c.tick) for c in cmds] == [("correction", "r1", "Search", 3)]
+
+
+def test_a_withdrawn_request_is_not_answered_and_unheard_requests_are_waited_for():
+    t = teacher()
+    events = {"r1": ev("r1", 0, "request", state=snap(), pending=True, q=4)}
+    assert not t.consistent(events)  # the request message has not arrived yet
+    req = DemoRequest(robot="r1", request_id=4, tick=0, time=0.0, pending=True, state=snap())
+    t.on_request(req)
+    assert t.consistent(events)
+    t.on_tick(0.0, events)
+    t.on_request(req.model_copy(update={"pending": False, "reason": "confident"}))
+    assert t.on_tick(1.0, {"r1": ev("r1", 2, "autonomous", "Search", snap())}) == []
+
+
+def test_episodes_learned_after_a_clean_episode():
+    e = Episodes(0.5, 100.0)
+    assert e.on_tick(0, 0.0, {"r1": ev("r1", 0, "request", pending=True, q=1)}, False) is False
+    assert e.on_tick(1, 0.5, {"r1": ev("r1", 1, "autonomous", d=1)}, True) is True  # episode 0 ends
+    assert e.on_tick(2, 1.0, {"r1": ev("r1", 2, "autonomous", d=1)}, True) is True  # episode 1: nothing asked
+    assert e.list[0]["clean"] is False and e.list[0]["demonstrations"] == 1
+    assert not e.learned
+    e.on_tick(3, 1.5, {"r1": ev("r1", 3, "autonomous", d=1)}, False)
+    assert e.list[1]["clean"] is True and e.learned
