@@ -110,7 +110,7 @@ class TeacherSection(_Strict):
 class ClockSection(_Strict):
     mode: Literal["lockstep", "wall"] = "lockstep"
     tick_s: float = Field(default=0.25, gt=0, le=5)
-    max_training_s: float = Field(default=7200.0, gt=0)
+    max_training_s: float = Field(default=14400.0, gt=0)
     max_episode_s: float = Field(default=240.0, gt=0)
     autonomy_window_s: float = Field(default=30.0, gt=0)
     peer_timeout_s: float = Field(default=20.0, gt=0)
