@@ -13,6 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 run: $(STAMP)
+	rm -rf runs/default
 	$(BIN)/flexmlfd run configs/beacon_homing.toml --robots 3 --seed 1 --out runs/default
 
 test: $(STAMP)

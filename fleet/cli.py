@@ -47,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence")
     r.add_argument("--out", default="runs/latest")
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
+    r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
     _role_parser(sub, "robot", "one robot: its PyBullet world, sensing and primitives", True)
     _role_parser(sub, "lci", "one robot's Learning Control Interface", True)
     _role_parser(sub, "policy-service", "the fleet's policies", False)
@@ -63,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
             from .launcher import overrides_from, run, table
 
             extra = {"teacher.selection": args.selection} if args.selection else {}
-            s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra))
+            s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra),
+                    resume=args.resume)
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1

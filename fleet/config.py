@@ -75,6 +75,7 @@ class PolicySection(_Strict):
     conf_no_error: float = Field(default=0.5, ge=0, le=1)
     min_points: int = Field(default=10, ge=1)  # fewer points: every step is a request
     cv_folds: int = Field(default=3, ge=2)
+    thresholds: Literal["action", "boundary"] = "action"  # tau_conf per action, or per decision boundary
 
     @field_validator("classifier")
     @classmethod

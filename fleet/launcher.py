@@ -121,12 +121,18 @@ def stop_all(procs: list[Proc], grace: float = 10.0) -> None:
             p.popen.wait()
 
 
-def run(config: str, out: str, overrides: dict | None = None, on_started=None) -> dict:
-    """Run one training session to the end; returns the summary (also in OUT/summary.json)."""
+def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False) -> dict:
+    """Run one training session to the end; returns the summary (also in OUT/summary.json).
+    With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on."""
     t_wall = time.monotonic()
     cfg = load_config(config, overrides)
     validate(cfg, config)
     outp = Path(out)
+    logs = Path(cfg.log.dir) if Path(cfg.log.dir).is_absolute() else outp / cfg.log.dir
+    old = sorted(logs.glob("*.mcap")) if logs.is_dir() else []
+    if old and not resume:
+        raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
+                          "pass --resume to go on training from them, or choose another --out")
     outp.mkdir(parents=True, exist_ok=True)
     for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl"):
         (outp / stale).unlink(missing_ok=True)

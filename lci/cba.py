@@ -55,7 +55,8 @@ class Step:
 
 def needs_query(mode: str, queued: Optional[str], pending: bool = False, shared_policy: bool = True) -> bool:
     """Whether this tick's decision needs the policy's answer. While a request is pending, only a
-    policy other robots also teach can change under it (and so settle the request)."""
+    change of the policy can settle it: one that other robots also teach, or this robot's own
+    correction or undo given meanwhile (``shared_policy`` covers both)."""
     if mode == "autonomous":
         return True
     return mode == "cba" and queued is None and (not pending or shared_policy)
@@ -75,6 +76,7 @@ class LciCore:
     demonstrations: int = 0
     corrections: int = 0
     undos: int = 0
+    changed_while_pending: bool = False  # a correction or undo retrained the policy under the request
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -118,6 +120,7 @@ class LciCore:
         return self._request(tick, time, state, answer)
 
     def _request(self, tick, time, state, answer: Optional[Answer]) -> Step:
+        self.changed_while_pending = False
         req = Request(self.next_request_id, tick, time, state,
                       answer.action if answer else None, answer.confidence if answer else None,
                       answer.version if answer else -1)
@@ -189,6 +192,8 @@ class LciCore:
             self.corrections += 1
         elif rec.kind == "undo":
             self.undos += 1
+        if rec.kind != "demonstration" and self.pending is not None:
+            self.changed_while_pending = True
         return answered
 
     def set_mode(self, mode: str) -> Optional[Request]:

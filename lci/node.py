@@ -182,7 +182,8 @@ class Lci:
         if self.untrained or self.unremoved:
             self.train(timeout=2.0)
         state = self.snapshot(t)
-        ask = needs_query(self.core.mode, self.core.queued, self.core.pending is not None, self.shared_policy)
+        ask = needs_query(self.core.mode, self.core.queued, self.core.pending is not None,
+                          self.shared_policy or self.core.changed_while_pending)
         answer = self.query(state.vector) if ask else None
         step = self.core.step(t, clk.time, clk.episode, state, answer)
         self.node.publish(self.keys.action(self.rid), ActionCommand(tick=t, action=step.action))

@@ -37,6 +37,7 @@ def params_of(cfg: Config) -> Params:
         min_points=cfg.policy.min_points,
         cv_folds=cfg.policy.cv_folds,
         seed=cfg.fleet.seed,
+        boundary=cfg.policy.thresholds == "boundary",
     )
 
 

@@ -23,6 +23,7 @@ class Params:
     min_points: int = 2
     cv_folds: int = 3
     seed: int = 0
+    boundary: bool = False  # tau_conf per decision boundary (best, runner-up) instead of per action
 
     def normalise(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
@@ -37,6 +38,7 @@ class Model:
     estimator: object | None
     tau_conf: dict
     tau_dist: float
+    boundary: bool = False
 
     @property
     def points(self) -> int:
@@ -48,13 +50,18 @@ class Model:
             nn = nearest_distance(self.X, Xn)
             return [(None, 0.0, float(d), False) for d in nn]
         proba = self.estimator.predict_proba(Xn)
-        idx = np.argmax(proba, axis=1)
+        order = np.argsort(-proba, axis=1)
         nn = nearest_distance(self.X, Xn)
+        classes = self.estimator.classes_
         out = []
         for i in range(len(Xn)):
-            a = str(self.estimator.classes_[idx[i]])
-            c = float(proba[i, idx[i]])
-            out.append((a, c, float(nn[i]), confident(a, c, float(nn[i]), self.tau_conf, self.tau_dist)))
+            a = str(classes[order[i, 0]])
+            c = float(proba[i, order[i, 0]])
+            tau = self.tau_conf
+            if self.boundary and proba.shape[1] > 1:
+                key = boundary_key(a, str(classes[order[i, 1]]))
+                tau = {a: self.tau_conf.get(key, self.tau_conf.get("*", 1.0))}
+            out.append((a, c, float(nn[i]), confident(a, c, float(nn[i]), tau, self.tau_dist)))
         return out
 
 
@@ -90,7 +97,12 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
         return Model(version, X, None, {a: 1.0 for a in params.actions}, distance_threshold(X, params.dist_multiplier))
     est = fresh(estimator).fit(X, y)
     oof = getattr(est, "oof_proba_", None)
-    if oof is not None:  # the classifier's own cross-validation already held every point out once
+    if oof is not None and params.boundary and oof.shape[1] > 1:
+        classes = np.asarray(est.classes_)
+        order = np.argsort(-oof, axis=1)
+        tau_conf = boundary_thresholds(y, classes[order[:, 0]], classes[order[:, 1]],
+                                       oof[np.arange(len(y)), order[:, 0]], params.conf_no_error)
+    elif oof is not None:  # the classifier's own cross-validation already held every point out once
         classes = np.asarray(est.classes_)
         idx = np.argmax(oof, axis=1)
         tau_conf = misclassified_confidence(y, classes[idx], oof[np.arange(len(y)), idx], params.actions,
@@ -98,4 +110,21 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
     else:
         tau_conf = confidence_thresholds(estimator, X, y, params.actions, params.cv_folds, params.conf_no_error,
                                          params.min_points, params.seed)
-    return Model(version, X, est, tau_conf, distance_threshold(X, params.dist_multiplier))
+    return Model(version, X, est, tau_conf, distance_threshold(X, params.dist_multiplier),
+                 boundary=params.boundary and "*" in tau_conf)
+
+
+def boundary_key(a: str, b: str) -> str:
+    return "|".join(sorted((a, b)))
+
+
+def boundary_thresholds(y_true, best, second, conf, no_error: float) -> dict[str, float]:
+    """tau_conf per decision boundary {best, runner-up}: the mean confidence of the held-out points
+    the classifier got wrong on that boundary; "*" holds ``no_error`` for boundaries without one."""
+    out: dict[str, list[float]] = {}
+    for t, a, b, c in zip(y_true, best, second, conf):
+        if t != a:
+            out.setdefault(boundary_key(str(a), str(b)), []).append(float(c))
+    res = {k: float(np.mean(v)) for k, v in out.items()}
+    res["*"] = float(no_error)
+    return res

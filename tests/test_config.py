@@ -99,3 +99,12 @@ def test_human_teacher_is_refused_until_the_gui_exists():
     r["teacher"]["kind"] = "human"
     with pytest.raises(ConfigError, match="teacher.kind = 'human'"):
         validate(parse_config(r, "x.toml"), "x.toml")
+
+
+def test_run_refuses_an_out_dir_that_holds_logs(tmp_path):
+    from fleet.launcher import run
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "robot1.mcap").write_bytes(b"x")
+    with pytest.raises(ConfigError, match="--resume"):
+        run(str(CONFIG), str(tmp_path))
+    assert (tmp_path / "logs" / "robot1.mcap").read_bytes() == b"x"  # nothing lost

@@ -89,3 +89,12 @@ def test_new_episode_withdraws_the_pending_request():
     c = core()
     c.step(0, 0, 0, S, UNSURE)
     assert c.new_episode() is not None and c.pending is None
+
+
+def test_a_correction_under_a_pending_request_is_noted():
+    c = core()
+    c.step(0, 0.0, 0, S, SURE)
+    c.step(1, 0.25, 0, S, UNSURE)
+    assert not c.changed_while_pending
+    c.commit(c.plan_correction("Left", 0, "t"))
+    assert c.changed_while_pending
