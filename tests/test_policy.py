@@ -94,3 +94,13 @@ def test_dataset_ids_make_resends_idempotent():
     assert sorted(d.points) == ["r1:1"]
     with pytest.raises(ValueError, match="'z'"):
         d.apply([("r1:3", [0.0], "z")], [], ("a", "b"))
+
+
+def test_boundary_thresholds_are_per_pair_of_best_and_runner_up():
+    from policy_service.policy import boundary_thresholds
+    y = np.array(["A", "B", "A", "C"])
+    best = np.array(["B", "B", "C", "C"])
+    second = np.array(["A", "A", "A", "B"])
+    conf = np.array([0.6, 0.9, 0.7, 0.8])
+    t = boundary_thresholds(y, best, second, conf, no_error=0.4)
+    assert t == {"A|B": 0.6, "A|C": 0.7, "*": 0.4}
