@@ -50,7 +50,7 @@ class Model:
             nn = nearest_distance(self.X, Xn)
             return [(None, 0.0, float(d), False) for d in nn]
         proba = self.estimator.predict_proba(Xn)
-        order = np.argsort(-proba, axis=1)
+        order = np.argsort(-proba, axis=1, kind="stable")  # ties: the first class, as argmax
         nn = nearest_distance(self.X, Xn)
         classes = self.estimator.classes_
         out = []
@@ -99,7 +99,7 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
     oof = getattr(est, "oof_proba_", None)
     if oof is not None and params.boundary and oof.shape[1] > 1:
         classes = np.asarray(est.classes_)
-        order = np.argsort(-oof, axis=1)
+        order = np.argsort(-oof, axis=1, kind="stable")
         tau_conf = boundary_thresholds(y, classes[order[:, 0]], classes[order[:, 1]],
                                        oof[np.arange(len(y)), order[:, 0]], params.conf_no_error)
     elif oof is not None:  # the classifier's own cross-validation already held every point out once
