@@ -101,13 +101,12 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                 job = jobs.get()
                 if job is None:
                     return
-                pid, points, version, items = job
+                pid, points, version = job
                 try:
-                    model = svc.refit(pid, points, version)
-                    node.inbox.put(Item("fitted", pid, (model, items)))
+                    node.inbox.put(Item("fitted", pid, svc.refit(pid, points, version)))
                 except Exception as exc:  # a classifier that cannot fit this data
                     log.exception("policy %s: fit failed", pid)
-                    node.inbox.put(Item("fit_failed", pid, (str(exc), items)))
+                    node.inbox.put(Item("fit_failed", pid, str(exc)))
 
         threading.Thread(target=worker, daemon=True, name="fit").start()
         in_flight: dict[str, list[Item]] = {}  # train queries whose points the running fit includes
@@ -116,7 +115,7 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
         def start_fit(pid: str, items: list[Item]) -> None:
             ds = svc.datasets[pid]
             in_flight[pid] = items
-            jobs.put((pid, dict(ds.points), ds.version, items))
+            jobs.put((pid, dict(ds.points), ds.version))
 
         log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
         while not stop.is_set():
@@ -145,8 +144,7 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                 else:
                     start_fit(pid, [item])
             elif item.tag in ("fitted", "fit_failed"):
-                pid = item.key
-                result, _items = item.msg
+                pid, result = item.key, item.msg
                 for i in in_flight.pop(pid, []):
                     if item.tag == "fitted":
                         node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))

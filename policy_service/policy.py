@@ -4,7 +4,7 @@ so a retrain never stalls a query.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -89,7 +89,7 @@ class Dataset:
 def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params: Params, estimator) -> Model:
     """A new model from a snapshot of the dataset (runs off the query path)."""
     if not dataset_points:
-        return Model(version, np.zeros((0, len(params.lows))), None, {a: 1.0 for a in params.actions}, 0.0)
+        return replace(empty_model(params), version=version)
     keys = sorted(dataset_points)  # deterministic order
     X = params.normalise([dataset_points[k][0] for k in keys])
     y = np.array([dataset_points[k][1] for k in keys])
@@ -97,16 +97,14 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
         return Model(version, X, None, {a: 1.0 for a in params.actions}, distance_threshold(X, params.dist_multiplier))
     est = fresh(estimator).fit(X, y)
     oof = getattr(est, "oof_proba_", None)
-    if oof is not None and params.boundary and oof.shape[1] > 1:
+    if oof is not None:  # the classifier's own cross-validation already held every point out once
         classes = np.asarray(est.classes_)
         order = np.argsort(-oof, axis=1, kind="stable")
-        tau_conf = boundary_thresholds(y, classes[order[:, 0]], classes[order[:, 1]],
-                                       oof[np.arange(len(y)), order[:, 0]], params.conf_no_error)
-    elif oof is not None:  # the classifier's own cross-validation already held every point out once
-        classes = np.asarray(est.classes_)
-        idx = np.argmax(oof, axis=1)
-        tau_conf = misclassified_confidence(y, classes[idx], oof[np.arange(len(y)), idx], params.actions,
-                                            params.conf_no_error)
+        best, conf = classes[order[:, 0]], oof[np.arange(len(y)), order[:, 0]]
+        if params.boundary and oof.shape[1] > 1:
+            tau_conf = boundary_thresholds(y, best, classes[order[:, 1]], conf, params.conf_no_error)
+        else:
+            tau_conf = misclassified_confidence(y, best, conf, params.actions, params.conf_no_error)
     else:
         tau_conf = confidence_thresholds(estimator, X, y, params.actions, params.cv_folds, params.conf_no_error,
                                          params.min_points, params.seed)
