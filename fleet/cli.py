@@ -6,6 +6,7 @@
     flexmlfd policy-service CONFIG
     flexmlfd teacher CONFIG --id sim --out runs/a
     flexmlfd clock CONFIG --out runs/a
+    flexmlfd gui CONFIG --out runs/a --port 8080  # the teacher's web page
 """
 from __future__ import annotations
 
@@ -43,7 +44,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--robots", type=int)
     r.add_argument("--policy", choices=["individual", "common"])
     r.add_argument("--seed", type=int)
-    r.add_argument("--teacher", choices=["simulated", "human"], help="human: needs the web GUI (not built yet)")
+    r.add_argument("--teacher", choices=["simulated", "human"],
+                   help="human: a person teaches from the web GUI; the clock runs in wall time")
+    r.add_argument("--gui", action="store_true", help="serve the teacher's web page (always on with --teacher human)")
+    r.add_argument("--host", help="the page's bind address (default gui.host, 127.0.0.1)")
+    r.add_argument("--port", type=int, help="the page's port (default gui.port, 8080; 0: any free port)")
+    r.add_argument("--clock", choices=["lockstep", "wall"], help="clock.mode: lockstep (as fast as the fleet, "
+                   "deterministic) or wall (real time x --speed; a person can watch)")
+    r.add_argument("--speed", type=float, help="wall clock: simulated seconds per wall second (clock.speed)")
     r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence")
     r.add_argument("--out", default="runs/latest")
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
@@ -53,6 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
     _role_parser(sub, "policy-service", "the fleet's policies", False)
     _role_parser(sub, "teacher", "the simulated teacher (Algorithm 1)", True)
     _role_parser(sub, "clock", "the clock and episode manager", False)
+    g = _role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
+    g.add_argument("--id", default="main")
+    g.add_argument("--host")
+    g.add_argument("--port", type=int)
+    g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
     return ap
 
 
@@ -64,8 +77,12 @@ def main(argv: list[str] | None = None) -> int:
             from .launcher import overrides_from, run, table
 
             extra = {"teacher.selection": args.selection} if args.selection else {}
+            for key, val in (("gui.host", args.host), ("gui.port", args.port), ("clock.speed", args.speed),
+                             ("clock.mode", args.clock)):
+                if val is not None:
+                    extra[key] = val
             s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra),
-                    resume=args.resume)
+                    resume=args.resume, gui=args.gui)
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1
@@ -86,10 +103,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "clock":
             from .clock import main as m
             return m(cfg, settings, args.out)
+        if args.cmd == "gui":
+            from .gui.server import main as m
+            return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay)
     except ConfigError as exc:
         print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:
+    except (RuntimeError, OSError) as exc:
         print(f"flexmlfd: {exc}", file=sys.stderr)
         return 3
     return 1

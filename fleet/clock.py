@@ -2,7 +2,8 @@
 
 lockstep: publish tick t, wait until every live LCI has published its event of t and the simulated
 teacher is done with t, then decide about the episode and publish t+1. Deterministic for a seed and
-as fast as the slowest hop. wall: tick every tick_s of real time, waiting for nobody (a human teacher).
+as fast as the slowest hop. wall: tick every tick_s / speed of real time, waiting for nobody (a human
+teacher); an LCI event that misses its tick is not counted.
 
 Episodes: reset to the start; run until every robot occupies a beacon (the task's ``episode_done``);
 repeat until one whole episode passes with no request and no correction. Every per-tick LCI event is
@@ -16,20 +17,16 @@ import queue
 import time as _time
 from pathlib import Path
 
+from . import metrics
 from .bus.keys import Keys
-from .bus.messages import ClockTick, LciEvent, TeacherTick
+from .bus.messages import PER_TICK, ClockTick, LciEvent, TeacherTick
 from .bus.node import Node, id_of
 from .bus.zconfig import ZenohSettings
 from .config import Config
 from .tasks import get_task
-from .teacher.simulated import PER_TICK, flat
+from .teacher.simulated import flat
 
 log = logging.getLogger(__name__)
-
-
-def compact(ev: LciEvent) -> dict:
-    return {"t": ev.tick, "time": ev.time, "e": ev.episode, "r": ev.robot, "k": ev.kind, "a": ev.action,
-            "p": ev.pending, "q": ev.request_id, "d": ev.demonstrations, "c": ev.corrections, "m": ev.mode}
 
 
 class Episodes:
@@ -119,7 +116,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
             node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset, stop=stopping))
             if stopping:
                 break
-            deadline = wall0 + (tick + 1) * tick_s if not lockstep else None
+            deadline = wall0 + (tick + 1) * tick_s / cfg.clock.speed if not lockstep else None
             wait_until = _time.monotonic() + cfg.clock.peer_timeout_s
             reannounce = _time.monotonic() + 1.0
             while True:
@@ -152,9 +149,11 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
                 elif item.tag == "alive_lci":
                     (gone.discard if item.msg else gone.add)(id_of(item.key))
             got = events.pop(tick, {})
+            for late in [t for t in events if t < tick]:  # wall mode: an event that missed its tick
+                del events[late]
             for r in ids:
                 if r in got:
-                    evf.write(json.dumps(compact(got[r])) + "\n")
+                    evf.write(json.dumps(metrics.compact(got[r])) + "\n")
             states = {r: {**flat(e.state), "action": e.action} for r, e in got.items() if e.state is not None}
             done = len(states) == len(ids) and task.episode_done(states, ctx)
             reset = eps.on_tick(tick, now, got, done)

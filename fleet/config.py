@@ -115,6 +115,13 @@ class ClockSection(_Strict):
     max_episode_s: float = Field(default=240.0, gt=0)
     autonomy_window_s: float = Field(default=30.0, gt=0)
     peer_timeout_s: float = Field(default=20.0, gt=0)
+    speed: float = Field(default=1.0, gt=0, le=100)  # wall mode: simulated seconds per wall second
+
+
+class GuiSection(_Strict):
+    host: str = "127.0.0.1"  # bind address of the teacher's web page; 0.0.0.0 to serve other hosts
+    port: int = Field(default=8080, ge=0, le=65535)  # 0: any free port
+    ack_timeout_s: float = Field(default=5.0, gt=0)  # how long a click waits for the LCI's acknowledgement
 
 
 class LogSection(_Strict):
@@ -149,6 +156,7 @@ class Config(_Strict):
     clock: ClockSection = ClockSection()
     log: LogSection = LogSection()
     lci: LciSection = LciSection()
+    gui: GuiSection = GuiSection()
     zenoh: ZenohSection = ZenohSection()
     world: dict[str, Any] = {}  # platform / world parameters, checked by sim/
     task: dict[str, Any] = {}  # task parameters, checked by the task

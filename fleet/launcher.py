@@ -30,9 +30,9 @@ def validate(cfg: Config, source: str) -> None:
     """Everything that can be checked before a process starts."""
     from sim.platforms import check_against_platform
 
-    if cfg.teacher.kind == "human":
-        raise ConfigError(f"{source}: teacher.kind = 'human': the web GUI a person teaches from is not built yet; "
-                          "use 'simulated'")
+    if cfg.teacher.kind == "human" and cfg.clock.mode != "wall":
+        raise ConfigError(f"{source}: clock.mode = {cfg.clock.mode!r} with teacher.kind = 'human': a person cannot "
+                          "keep a lockstep clock; use 'wall' (--teacher human sets it)")
     for check in (lambda: check_against_platform(cfg), lambda: get_task(cfg.fleet.task).check_config(cfg)):
         try:
             check()
@@ -84,7 +84,21 @@ def overrides_from(robots: int | None, policy: str | None, seed: int | None, tea
     return o
 
 
-def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings) -> list[Proc]:
+def check_gui_port(cfg: Config, source: str) -> None:
+    """The page's port must be free before anything starts."""
+    from .gui.server import bind
+
+    try:
+        bind(cfg.gui.host, cfg.gui.port).close()
+    except OSError as exc:
+        raise ConfigError(f"{source}: gui.host/gui.port = {cfg.gui.host}:{cfg.gui.port}: {exc}") from None
+
+
+def wants_gui(cfg: Config, gui: bool) -> bool:
+    return gui or cfg.teacher.kind == "human"
+
+
+def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: bool = False) -> list[Proc]:
     py = [sys.executable, "-m", "fleet.cli"]
     zargs = settings.to_args()
     common = [str(cfg_path), "--out", str(out), *zargs]
@@ -98,6 +112,8 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings) -> lis
                           restartable=True))
     if cfg.teacher.kind == "simulated":
         procs.append(Proc("teacher", "sim", py + ["teacher", *common, "--id", "sim"], procs_dir / "teacher-sim.log"))
+    if wants_gui(cfg, gui):
+        procs.append(Proc("gui", "main", py + ["gui", *common], procs_dir / "gui-main.log"))
     procs.append(Proc("clock", "main", py + ["clock", *common], procs_dir / "clock.log"))
     return procs
 
@@ -121,12 +137,16 @@ def stop_all(procs: list[Proc], grace: float = 10.0) -> None:
             p.popen.wait()
 
 
-def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False) -> dict:
+def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False,
+        gui: bool = False) -> dict:
     """Run one training session to the end; returns the summary (also in OUT/summary.json).
-    With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on."""
+    With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on; with
+    ``gui`` (always with a human teacher) the teacher's web page is served too."""
     t_wall = time.monotonic()
     cfg = load_config(config, overrides)
     validate(cfg, config)
+    if wants_gui(cfg, gui):
+        check_gui_port(cfg, config)
     outp = Path(out)
     logs = Path(cfg.log.dir) if Path(cfg.log.dir).is_absolute() else outp / cfg.log.dir
     old = sorted(logs.glob("*.mcap")) if logs.is_dir() else []
@@ -134,7 +154,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
         raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
                           "pass --resume to go on training from them, or choose another --out")
     outp.mkdir(parents=True, exist_ok=True)
-    for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl"):
+    for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "gui-main.url"):
         (outp / stale).unlink(missing_ok=True)
     resolved = outp / "config.json"
     resolved.write_text(cfg.model_dump_json(indent=1))
@@ -142,7 +162,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     rendezvous = f"tcp/127.0.0.1:{port}"
     child = ZenohSettings(mode=cfg.zenoh.mode, connect=cfg.zenoh.connect or [rendezvous],
                           listen=cfg.zenoh.listen or ["tcp/127.0.0.1:0"], multicast=cfg.zenoh.multicast)
-    procs = plan(cfg, resolved, outp, child)
+    procs = plan(cfg, resolved, outp, child, gui)
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -151,6 +171,8 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))):
         for p in procs:
             p.start(env)
+        if wants_gui(cfg, gui):
+            announce_gui(outp, next(p for p in procs if p.role == "gui"))
         if on_started:
             on_started(procs, child)
         clock = next(p for p in procs if p.role == "clock")
@@ -171,8 +193,13 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
                         break
                 if failed:
                     break
-        except KeyboardInterrupt:
-            failed = "interrupted"
+        except KeyboardInterrupt:  # Ctrl-C: end the session as the clock would, keep what was taught
+            log.warning("interrupted: stopping the fleet; the summary covers the run so far")
+            clock.popen.send_signal(signal.SIGTERM)
+            try:
+                clock.popen.wait(timeout=cfg.clock.peer_timeout_s)
+            except subprocess.TimeoutExpired:
+                failed = "interrupted, and the clock did not stop"
         finally:
             # the clock's stop tick ends everyone else; give them a moment, then SIGTERM
             deadline = time.monotonic() + 10
@@ -184,6 +211,18 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     if clock.popen.returncode != 0:
         raise RuntimeError(f"run failed: the clock exited with {clock.popen.returncode}; see {clock.log_path}")
     return write_summary(cfg, outp, time.monotonic() - t_wall)
+
+
+def announce_gui(out: Path, proc: Proc, timeout: float = 30.0) -> None:
+    """Print the page's address as soon as the GUI process serves it."""
+    url_file = out / "gui-main.url"
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.popen.poll() is None:
+        if url_file.exists() and url_file.read_text().strip():
+            print(f"teacher's page: {url_file.read_text().strip()}", file=sys.stderr, flush=True)
+            return
+        time.sleep(0.1)
+    log.warning("the GUI did not come up; see %s", proc.log_path)
 
 
 def read_records(out: Path) -> list[dict]:

@@ -8,6 +8,12 @@ from __future__ import annotations
 from collections import defaultdict
 
 
+def compact(ev) -> dict:
+    """One LCI event (fleet.bus.messages.LciEvent) of one tick as a record."""
+    return {"t": ev.tick, "time": ev.time, "e": ev.episode, "r": ev.robot, "k": ev.kind, "a": ev.action,
+            "p": ev.pending, "q": ev.request_id, "d": ev.demonstrations, "c": ev.corrections, "m": ev.mode}
+
+
 def by_tick(records: list[dict]) -> dict[int, list[dict]]:
     out: dict[int, list[dict]] = defaultdict(list)
     for r in records:

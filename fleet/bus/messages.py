@@ -166,6 +166,7 @@ class Ack(Msg):
 
 EventKind = Literal["autonomous", "request", "waiting", "demonstrated", "manual", "idle",
                     "demonstration", "correction", "undo", "mode"]
+PER_TICK = frozenset({"autonomous", "request", "waiting", "demonstrated", "manual", "idle"})  # one per tick
 
 
 class LciEvent(Msg):

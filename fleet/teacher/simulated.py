@@ -19,7 +19,7 @@ from typing import Optional
 import numpy as np
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent, TeacherTick
+from fleet.bus.messages import PER_TICK, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent, TeacherTick
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -28,8 +28,6 @@ from fleet.tasks import get_task
 from .selection import Pending, SelectionState, get_selection
 
 log = logging.getLogger(__name__)
-
-PER_TICK = {"autonomous", "request", "waiting", "demonstrated", "manual", "idle"}
 
 
 def flat(state) -> dict[str, float]:

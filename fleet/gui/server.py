@@ -1,0 +1,247 @@
+"""The teacher's web GUI: ``flexmlfd gui CONFIG --out DIR [--host H --port P]``.
+
+One more Zenoh node of the fleet, holding no learning state. It folds what the robots, LCIs and the
+clock publish into a ``FleetView`` and pushes it to every open page over a WebSocket; a click is a POST
+that goes through the LCI's queryables, exactly as the simulated teacher's commands do, and the page
+is told "done" only when the LCI's acknowledgement (sent once the record is on disk) comes back.
+"""
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import queue
+import socket
+import threading
+import time
+from pathlib import Path
+
+import uvicorn
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.requests import Request
+from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.routing import Mount, Route, WebSocketRoute
+from starlette.staticfiles import StaticFiles
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from fleet.bus.keys import Keys
+from fleet.bus.messages import (MODES, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent, ModeChange,
+                                Pose, RobotStatus, Undo)
+from fleet.bus.node import Node, id_of
+from fleet.bus.zconfig import ZenohSettings
+from fleet.config import Config
+
+from .view import FleetView
+
+log = logging.getLogger(__name__)
+STATIC = Path(__file__).parent / "static"
+OPS = ("demonstration", "correction", "undo", "mode")
+
+
+class CommandError(ValueError):
+    """A command from a page that cannot be sent; the message names the bad value."""
+
+
+def arena_of(cfg: Config) -> dict:
+    from sim.beacon_world import COLOURS, WorldParams  # the GUI draws the world the robots run in
+
+    p = WorldParams.from_dict(cfg.world)
+    return {"half_size": p.half_size, "beacons": [
+        {"id": i + 1, "x": x, "y": y, "colour": "#%02x%02x%02x" % tuple(int(255 * c) for c in COLOURS[i % 3][:3])}
+        for i, (x, y) in enumerate(p.beacons)]}
+
+
+def parse_command(body: object, actions: list[str], robots: list[str]) -> tuple[str, str, object]:
+    """Check a page's command; return (robot, zenoh key kind, message to send). Pure."""
+    if not isinstance(body, dict):
+        raise CommandError(f"command must be a JSON object, got {type(body).__name__}")
+    rid, op = body.get("robot"), body.get("op")
+    if rid not in robots:
+        raise CommandError(f"robot {rid!r} is not one of this fleet's robots {robots}")
+    if op not in OPS:
+        raise CommandError(f"op {op!r}: choose from {list(OPS)}")
+    teacher = f"gui:{body.get('teacher') or 'teacher'}"
+    if op in ("demonstration", "correction"):
+        action = body.get("action")
+        if action not in actions:
+            raise CommandError(f"action {action!r} is not one of {actions}")
+        for name in ("request_id", "tick"):
+            v = body.get(name)
+            if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
+                raise CommandError(f"{name} {v!r} is not a non-negative integer")
+        if op == "demonstration":
+            return rid, op, Demonstration(action=action, request_id=body.get("request_id"), teacher=teacher)
+        return rid, op, Correction(action=action, tick=body.get("tick"), teacher=teacher)
+    if op == "undo":
+        return rid, op, Undo(teacher=teacher)
+    mode = body.get("mode")
+    if mode not in MODES:
+        raise CommandError(f"mode {mode!r}: choose from {list(MODES)}")
+    return rid, op, ModeChange(mode=mode, teacher=teacher)
+
+
+class Gui:
+    def __init__(self, cfg: Config, settings: ZenohSettings, ident: str = "main", exit_on_stop: bool = True):
+        self.cfg, self.keys = cfg, Keys(cfg.fleet.name)
+        entries = cfg.robot_entries()
+        self.view = FleetView(cfg.fleet.name, [(e.id, e.platform) for e in entries], cfg.actions,
+                              {f.name: f.kind for f in cfg.features}, cfg.teacher.selection, cfg.clock.tick_s,
+                              cfg.clock.autonomy_window_s, arena_of(cfg), cfg.teacher.kind, cfg.clock.mode)
+        self.lock = threading.Lock()
+        self.exit_on_stop = exit_on_stop
+        self.stopped_at: float | None = None
+        self.node = Node(self.keys, "gui", ident, settings)
+        k = self.keys
+        self.node.subscribe(k.clock(), ClockTick, "clock")
+        self.node.subscribe(k.event("*"), LciEvent, "event")
+        self.node.subscribe(k.request("*"), DemoRequest, "request")
+        self.node.subscribe(k.pose("*"), Pose, "pose")
+        self.node.subscribe(k.status("*"), RobotStatus, "status")
+        for role in ("robot", "lci", "policy"):
+            self.node.watch_alive(role, f"alive:{role}")
+        self._quit = threading.Event()
+        self.pump = threading.Thread(target=self._pump, name="gui-pump", daemon=True)
+        self.pump.start()
+
+    # ------------------------------------------------------------ Zenoh -> view
+    def _pump(self) -> None:
+        v = self.view
+        while not self._quit.is_set():
+            try:
+                item = self.node.inbox.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            with self.lock:
+                if item.tag == "clock":
+                    v.on_clock(item.msg)
+                    if item.msg.stop and self.stopped_at is None:
+                        self.stopped_at = time.monotonic()
+                elif item.tag == "event":
+                    v.on_event(item.msg)
+                elif item.tag == "request":
+                    v.on_request(item.msg)
+                elif item.tag == "pose":
+                    v.on_pose(self.keys.robot_of(item.key), item.msg)
+                elif item.tag == "status":
+                    v.on_status(self.keys.robot_of(item.key), item.msg)
+                elif item.tag.startswith("alive:"):
+                    v.on_alive(item.tag.split(":", 1)[1], id_of(item.key), bool(item.msg))
+
+    def snapshot_json(self) -> tuple[int, str]:
+        with self.lock:
+            return self.view.version, json.dumps(self.view.snapshot())
+
+    # ------------------------------------------------------------ page -> LCI
+    def command(self, body: object) -> tuple[int, dict]:
+        """Send one command and wait for the LCI's acknowledgement. Returns (HTTP status, reply)."""
+        with self.lock:
+            robots = list(self.view.robots)
+        try:
+            rid, op, msg = parse_command(body, self.cfg.actions, robots)
+        except CommandError as exc:
+            return 400, {"ok": False, "error": str(exc)}
+        with self.lock:
+            r = self.view.robots[rid]
+            connected = r.lci_alive
+        if not connected:
+            return 503, {"ok": False, "robot": rid, "op": op,
+                         "error": f"{rid}: its LCI is not connected; the {op} was not sent"}
+        key = getattr(self.keys, op)(rid)
+        t = self.cfg.gui.ack_timeout_s
+        replies = self.node.get(key, msg, Ack, timeout=t)
+        if not replies:
+            return 504, {"ok": False, "robot": rid, "op": op,
+                         "error": f"{rid}: no acknowledgement from its LCI within {t:g} s; the {op} is not recorded"}
+        ack = replies[0][1]
+        out = {"ok": ack.ok, "robot": rid, "op": op, "seq": ack.seq, "mode": ack.mode, "trained": ack.trained,
+               "action": getattr(msg, "action", None)}
+        if not ack.ok:
+            out["error"] = f"{rid}: the LCI refused the {op}: {ack.error}"
+            return 409, out
+        return 200, out
+
+    def close(self) -> None:
+        self._quit.set()
+        self.pump.join(timeout=2)
+        self.node.close()
+
+    # ------------------------------------------------------------ the web app
+    def app(self) -> Starlette:
+        async def index(_req: Request):
+            return FileResponse(STATIC / "index.html")
+
+        async def state(_req: Request):
+            _v, body = await run_in_threadpool(self.snapshot_json)
+            return JSONResponse(json.loads(body))
+
+        async def command(req: Request):
+            try:
+                body = await req.json()
+            except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+                return JSONResponse({"ok": False, "error": f"request body is not JSON: {exc}"}, status_code=400)
+            status, reply = await run_in_threadpool(self.command, body)
+            if not reply["ok"]:
+                log.warning("gui: %s", reply["error"])
+            return JSONResponse(reply, status_code=status)
+
+        async def ws(sock: WebSocket):
+            await sock.accept()
+            last = -1
+            try:
+                while True:
+                    v, body = await run_in_threadpool(self.snapshot_json) if self.view.version != last else (last, None)
+                    if body is not None:
+                        await sock.send_text(body)
+                        last = v
+                    await asyncio.sleep(0.1)
+            except (WebSocketDisconnect, RuntimeError, ConnectionError):
+                return
+
+        async def favicon(_req: Request):
+            return Response(status_code=204)
+
+        return Starlette(routes=[Route("/", index), Route("/favicon.ico", favicon), Route("/api/state", state),
+                                 Route("/api/command", command, methods=["POST"]), WebSocketRoute("/ws", ws),
+                                 Mount("/static", StaticFiles(directory=STATIC), name="static")])
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """The page's listening socket, bound before anything is served (port 0: any free port)."""
+    fam = socket.AF_INET6 if ":" in host else socket.AF_INET
+    s = socket.socket(fam, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        s.bind((host, port))
+    except OSError as exc:
+        s.close()
+        raise OSError(f"gui: cannot listen on {host}:{port}: {exc.strerror}") from None
+    s.listen(64)
+    return s
+
+
+def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", host: str | None = None, port: int | None = None,
+         ident: str = "main", exit_on_stop: bool = True) -> int:
+    host = host or cfg.gui.host
+    port = cfg.gui.port if port is None else port
+    sock = bind(host, port)
+    url = f"http://{host if ':' not in host else '[' + host + ']'}:{sock.getsockname()[1]}/"
+    gui = Gui(cfg, settings, ident, exit_on_stop)
+    server = uvicorn.Server(uvicorn.Config(gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio"))
+
+    def watch_stop() -> None:  # the run is over: give pages a moment to show the end, then exit
+        while not server.should_exit:
+            if gui.exit_on_stop and gui.stopped_at is not None and time.monotonic() - gui.stopped_at > 2.0:
+                server.should_exit = True
+            time.sleep(0.2)
+
+    threading.Thread(target=watch_stop, daemon=True).start()
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    (Path(out_dir) / f"gui-{ident}.url").write_text(url + "\n")
+    print(f"teacher's page: {url}", flush=True)
+    log.info("gui %s serving %s", ident, url)
+    try:
+        server.run(sockets=[sock])  # uvicorn handles SIGTERM/SIGINT: a clean exit
+    finally:
+        gui.close()
+    return 0

@@ -1,0 +1,209 @@
+"""What the teacher's page shows, as plain data: the fleet's live state folded from the messages the
+GUI node hears. No Zenoh here and no learning state: everything is rebuilt from what the robots,
+LCIs and the clock publish, so any number of pages (and a restarted GUI) see the same thing.
+
+``FleetView.snapshot()`` is the JSON the page renders.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+import numpy as np
+
+from fleet import metrics
+from fleet.bus.messages import PER_TICK, ClockTick, DemoRequest, LciEvent, Pose, RobotStatus
+from fleet.teacher.selection import Pending, SelectionState, get_selection
+
+
+def bar(robot_alive: bool, lci_alive: bool, pending: bool) -> str:
+    """The paper's colour bar: not connected / waiting for a demonstration / executing."""
+    if not (robot_alive and lci_alive):
+        return "disconnected"
+    return "waiting" if pending else "executing"
+
+
+def queue_order(pending: list[Pending], selection: str, last: Optional[str], robots: list[str],
+                seed: int = 0) -> list[str]:
+    """The pending requests in the order the selection function f(D) would take them, one after the
+    other (for ``random``, one fixed draw per call)."""
+    select = get_selection(selection)
+    state = SelectionState(rng=np.random.default_rng(seed), last=last, robots=list(robots))
+    left = list(pending)
+    out: list[str] = []
+    while left:
+        rid = select(left, state)
+        out.append(rid)
+        state.last = rid
+        left = [p for p in left if p.robot != rid]
+    return out
+
+
+@dataclass
+class RobotView:
+    id: str
+    platform: str = ""
+    robot_alive: bool = False
+    lci_alive: bool = False
+    mode: Optional[str] = None
+    kind: Optional[str] = None  # the LCI's last per-tick event
+    action: Optional[str] = None  # what the robot executes now
+    tick: Optional[int] = None
+    episode: int = 0
+    policy: str = ""
+    state: dict[str, dict[str, float]] = field(default_factory=dict)  # by kind: private / shared / calculated
+    confidence: Optional[float] = None
+    request: Optional[DemoRequest] = None
+    last_autonomous: Optional[dict] = None  # {tick, action}: what a correction would relabel
+    demonstrations: int = 0
+    corrections: int = 0
+    undos: int = 0
+    pose: Optional[dict] = None
+    status: Optional[str] = None
+
+
+class FleetView:
+    """The fleet as the page shows it; every ``on_*`` folds one message in and bumps ``version``."""
+
+    def __init__(self, fleet: str, robots: list[tuple[str, str]], actions: list[str], features: dict[str, str],
+                 selection: str, tick_s: float, window_s: float, arena: dict, teacher: str, clock_mode: str,
+                 activity: int = 60):
+        self.fleet, self.actions, self.features = fleet, list(actions), dict(features)
+        self.selection, self.tick_s, self.window_s = selection, tick_s, window_s
+        self.arena, self.teacher, self.clock_mode = arena, teacher, clock_mode
+        self.robots: dict[str, RobotView] = {rid: RobotView(rid, platform) for rid, platform in robots}
+        self.policy_alive = False
+        self.clock: Optional[ClockTick] = None
+        self.records: list[dict] = []
+        self.activity: deque = deque(maxlen=activity)
+        self.last_answered: Optional[str] = None
+        self.finished = False
+        self.version = 0
+        self._figures: Optional[dict] = None
+        self._figures_at = -1
+
+    def robot(self, rid: str) -> RobotView:
+        if rid not in self.robots:  # a robot the config did not name (a replay of another fleet)
+            self.robots[rid] = RobotView(rid)
+        return self.robots[rid]
+
+    # ------------------------------------------------------------ folding messages in
+    def on_clock(self, msg: ClockTick) -> None:
+        self.clock = msg
+        self.finished = msg.stop
+        self.version += 1
+
+    def on_event(self, ev: LciEvent) -> None:
+        r = self.robot(ev.robot)
+        r.mode, r.policy, r.episode = ev.mode, ev.policy, ev.episode
+        r.demonstrations, r.corrections, r.undos = ev.demonstrations, ev.corrections, ev.undos
+        if ev.kind in PER_TICK:
+            r.kind, r.tick, r.action, r.confidence = ev.kind, ev.tick, ev.action, ev.confidence
+            if ev.state is not None:
+                r.state = {"private": dict(ev.state.private), "shared": dict(ev.state.shared),
+                           "calculated": dict(ev.state.calculated)}
+            if ev.kind == "autonomous":
+                r.last_autonomous = {"tick": ev.tick, "action": ev.action}
+            if not ev.pending:
+                r.request = None
+            self.records.append(metrics.compact(ev))
+        else:
+            if ev.kind == "demonstration":
+                self.last_answered = ev.robot
+            self.activity.appendleft({"time": ev.time, "robot": ev.robot, "kind": ev.kind, "action": ev.action,
+                                      "mode": ev.mode})
+        self.version += 1
+
+    def on_request(self, req: DemoRequest) -> None:
+        r = self.robot(req.robot)
+        if req.pending:
+            if r.request is None or req.request_id >= r.request.request_id:
+                r.request = req
+        elif r.request is not None and r.request.request_id == req.request_id:
+            r.request = None
+        self.version += 1
+
+    def on_pose(self, rid: str, p: Pose) -> None:
+        self.robot(rid).pose = {"x": p.x, "y": p.y, "yaw": p.yaw, "r": p.radius, "tick": p.tick}
+        self.version += 1
+
+    def on_status(self, rid: str, s: RobotStatus) -> None:
+        self.robot(rid).status = s.status
+        self.version += 1
+
+    def on_alive(self, role: str, ident: str, present: bool) -> None:
+        if role == "robot":
+            self.robot(ident).robot_alive = present
+        elif role == "lci":
+            r = self.robot(ident)
+            r.lci_alive = present
+            if not present:
+                r.request = None  # its pending request died with it
+        elif role == "policy":
+            self.policy_alive = present
+        self.version += 1
+
+    # ------------------------------------------------------------ what the page shows
+    def now(self) -> float:
+        return self.clock.time if self.clock else 0.0
+
+    def queue(self) -> list[dict]:
+        pend = [(r.id, r.request) for r in self.robots.values() if r.request is not None and r.lci_alive]
+        order = list(self.robots)
+        d = [Pending(rid, q.request_id, q.time, q.confidence, order.index(rid)) for rid, q in pend]
+        by_id = dict(pend)
+        now = self.now()
+        return [{"robot": rid, "request_id": by_id[rid].request_id, "since": by_id[rid].time,
+                 "wait_s": round(max(0.0, now - by_id[rid].time), 3),
+                 "recommendation": by_id[rid].recommendation, "confidence": by_id[rid].confidence}
+                for rid in queue_order(d, self.selection, self.last_answered, order)]
+
+    def figures(self) -> dict:
+        """Live figures, from the same metric functions as summary.json (recomputed when ticks advance)."""
+        n = len(self.records)
+        if self._figures is not None and self._figures_at == n:
+            return self._figures
+        rec = self.records
+        per_robot_auto = {}
+        for rid in self.robots:
+            s = metrics.autonomy_series(rec, self.tick_s, self.window_s, robot=rid)
+            per_robot_auto[rid] = s[-1][1] if s else 0.0
+        series = metrics.autonomy_series(rec, self.tick_s, self.window_s)
+        demos = {rid: r.demonstrations for rid, r in self.robots.items()}
+        self._figures = {
+            "demonstrations": demos,
+            "demonstrations_total": sum(demos.values()),
+            "corrections_total": sum(r.corrections for r in self.robots.values()),
+            "autonomy": per_robot_auto,
+            "autonomy_series": series[-200:],
+            "longest_request_period_s": metrics.longest_request_period(rec, self.tick_s),
+            "mean_wait_s": round(metrics.mean_wait(rec, self.tick_s), 3),
+        }
+        self._figures_at = n
+        return self._figures
+
+    def snapshot(self) -> dict[str, Any]:
+        robots = []
+        for r in self.robots.values():
+            req = r.request
+            robots.append({
+                "id": r.id, "platform": r.platform, "robot_alive": r.robot_alive, "lci_alive": r.lci_alive,
+                "bar": bar(r.robot_alive, r.lci_alive, req is not None), "mode": r.mode, "kind": r.kind,
+                "action": r.action, "tick": r.tick, "episode": r.episode, "policy": r.policy,
+                "state": r.state, "confidence": r.confidence, "status": r.status,
+                "request": None if req is None else {
+                    "id": req.request_id, "since": req.time, "recommendation": req.recommendation,
+                    "confidence": req.confidence, "state": {"private": req.state.private, "shared": req.state.shared,
+                                                            "calculated": req.state.calculated}},
+                "last_autonomous": r.last_autonomous, "demonstrations": r.demonstrations,
+                "corrections": r.corrections, "undos": r.undos, "pose": r.pose,
+            })
+        c = self.clock
+        return {
+            "fleet": self.fleet, "actions": self.actions, "features": self.features, "selection": self.selection,
+            "teacher": self.teacher, "clock_mode": self.clock_mode, "arena": self.arena,
+            "clock": None if c is None else {"tick": c.tick, "time": c.time, "episode": c.episode},
+            "finished": self.finished, "policy_alive": self.policy_alive, "robots": robots, "queue": self.queue(),
+            "figures": self.figures(), "activity": list(self.activity), "version": self.version,
+        }
