@@ -64,8 +64,16 @@ class Proc:
     def start(self, env) -> None:
         f = open(self.log_path, "ab")
         self.popen = subprocess.Popen(self.argv, stdout=f, stderr=subprocess.STDOUT, env=env,
-                                      start_new_session=True)
+                                      start_new_session=True, preexec_fn=_die_with_parent)
         f.close()
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM it if the launcher dies, so a killed launcher leaves no orphans (Linux)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def overrides_from(robots: int | None, policy: str | None, seed: int | None, teacher: str | None = None,

@@ -100,6 +100,7 @@ class Gui:
         self.node.subscribe(k.status("*"), RobotStatus, "status")
         for role in ("robot", "lci", "policy"):
             self.node.watch_alive(role, f"alive:{role}")
+        self._cache: tuple[int, str] = (-1, "")
         self._quit = threading.Event()
         self.pump = threading.Thread(target=self._pump, name="gui-pump", daemon=True)
         self.pump.start()
@@ -129,8 +130,11 @@ class Gui:
                     v.on_alive(item.tag.split(":", 1)[1], id_of(item.key), bool(item.msg))
 
     def snapshot_json(self) -> tuple[int, str]:
+        """The view as JSON, built once per version however many pages are open."""
         with self.lock:
-            return self.view.version, json.dumps(self.view.snapshot())
+            if self._cache[0] != self.view.version:
+                self._cache = (self.view.version, json.dumps(self.view.snapshot()))
+            return self._cache
 
     # ------------------------------------------------------------ page -> LCI
     def command(self, body: object) -> tuple[int, dict]:

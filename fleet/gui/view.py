@@ -6,6 +6,7 @@ LCIs and the clock publish, so any number of pages (and a restarted GUI) see the
 """
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -68,7 +69,7 @@ class FleetView:
 
     def __init__(self, fleet: str, robots: list[tuple[str, str]], actions: list[str], features: dict[str, str],
                  selection: str, tick_s: float, window_s: float, arena: dict, teacher: str, clock_mode: str,
-                 activity: int = 60):
+                 activity: int = 60, refresh_s: float = 0.5, wall=time.monotonic):
         self.fleet, self.actions, self.features = fleet, list(actions), dict(features)
         self.selection, self.tick_s, self.window_s = selection, tick_s, window_s
         self.arena, self.teacher, self.clock_mode = arena, teacher, clock_mode
@@ -82,6 +83,8 @@ class FleetView:
         self.version = 0
         self._figures: Optional[dict] = None
         self._figures_at = -1
+        self._figures_wall = -1e9
+        self.refresh_s, self.wall = refresh_s, wall  # record-based figures: recomputed at most every refresh_s
 
     def robot(self, rid: str) -> RobotView:
         if rid not in self.robots:  # a robot the config did not name (a replay of another fleet)
@@ -160,28 +163,26 @@ class FleetView:
                 for rid in queue_order(d, self.selection, self.last_answered, order)]
 
     def figures(self) -> dict:
-        """Live figures, from the same metric functions as summary.json (recomputed when ticks advance)."""
+        """Live figures, from the same metric functions as summary.json (the record-based ones are
+        recomputed only when new ticks came in)."""
         n = len(self.records)
-        if self._figures is not None and self._figures_at == n:
-            return self._figures
-        rec = self.records
-        per_robot_auto = {}
-        for rid in self.robots:
-            s = metrics.autonomy_series(rec, self.tick_s, self.window_s, robot=rid)
-            per_robot_auto[rid] = s[-1][1] if s else 0.0
-        series = metrics.autonomy_series(rec, self.tick_s, self.window_s)
+        now = self.wall()
+        if self._figures is None or (self._figures_at != n and now - self._figures_wall >= self.refresh_s):
+            rec = self.records
+            per_robot_auto = {}
+            for rid in self.robots:
+                s = metrics.autonomy_series(rec, self.tick_s, self.window_s, robot=rid)
+                per_robot_auto[rid] = s[-1][1] if s else 0.0
+            self._figures = {
+                "autonomy": per_robot_auto,
+                "autonomy_series": metrics.autonomy_series(rec, self.tick_s, self.window_s)[-200:],
+                "longest_request_period_s": metrics.longest_request_period(rec, self.tick_s),
+                "mean_wait_s": round(metrics.mean_wait(rec, self.tick_s), 3),
+            }
+            self._figures_at, self._figures_wall = n, now
         demos = {rid: r.demonstrations for rid, r in self.robots.items()}
-        self._figures = {
-            "demonstrations": demos,
-            "demonstrations_total": sum(demos.values()),
-            "corrections_total": sum(r.corrections for r in self.robots.values()),
-            "autonomy": per_robot_auto,
-            "autonomy_series": series[-200:],
-            "longest_request_period_s": metrics.longest_request_period(rec, self.tick_s),
-            "mean_wait_s": round(metrics.mean_wait(rec, self.tick_s), 3),
-        }
-        self._figures_at = n
-        return self._figures
+        return {**self._figures, "demonstrations": demos, "demonstrations_total": sum(demos.values()),
+                "corrections_total": sum(r.corrections for r in self.robots.values())}
 
     def snapshot(self) -> dict[str, Any]:
         robots = []

@@ -4,6 +4,7 @@
 
 let S = null;            // the last snapshot
 let selected = null;     // the robot the keyboard acts on
+const answered = {};     // robot -> request id this page answered (until the next state shows it gone)
 const panels = {};       // robot id -> {root, parts}
 const KINDS = [["private", "private"], ["shared", "passive-shared"], ["calculated", "calculated"]];
 const $ = (id) => document.getElementById(id);
@@ -53,7 +54,7 @@ function demonstrate(robot, action) {
   const r = S && S.robots.find((x) => x.id === robot);
   const req = r && r.request;
   return send(robot, {op: "demonstration", action, request_id: req ? req.id : null}).then((reply) => {
-    if (reply.ok && req) advance(robot);
+    if (reply.ok && req) { answered[robot] = req.id; hideAnswered(); render(); advance(robot); }
     return reply;
   });
 }
@@ -115,6 +116,9 @@ function updatePanel(r) {
   p.root.dataset.bar = r.bar;
   p.root.dataset.mode = r.mode || "";
   p.root.dataset.pending = r.request ? String(r.request.id) : "";
+  p.root.dataset.kind = r.kind || "";
+  p.root.dataset.tick = r.tick === null ? "" : String(r.tick);
+  p.root.dataset.action = r.action || "";
   p.barText.textContent = labels[r.bar] + (r.lci_alive ? "" : " (LCI)") + (r.robot_alive ? "" : " (robot)");
   if (document.activeElement !== p.mode && r.mode) p.mode.value = r.mode;
   const req = r.request;
@@ -211,6 +215,17 @@ function drawFigures() {
   g.stroke();
 }
 
+function hideAnswered() {
+  // a request this page has had acknowledged is answered, even if the next state has not come yet
+  for (const r of S.robots) {
+    if (r.request && answered[r.id] !== undefined && r.request.id <= answered[r.id]) {
+      r.request = null;
+      if (r.bar === "waiting") r.bar = "executing";
+    }
+  }
+  S.queue = S.queue.filter((q) => !(answered[q.robot] !== undefined && q.request_id <= answered[q.robot]));
+}
+
 function render() {
   $("fleet").textContent = `${S.fleet} · teacher: ${S.teacher} · f(D): ${S.selection}`;
   $("clock").textContent = S.clock ? `t ${S.clock.tick} · ${fmt(S.clock.time, 1)} s · episode ${S.clock.episode} (${S.clock_mode})` : "clock: waiting";
@@ -258,7 +273,7 @@ $("help-btn").onclick = () => $("help").classList.toggle("hidden");
 function connect() {
   const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
   ws.onopen = () => { $("link").textContent = "page: live"; $("link").className = "chip good"; };
-  ws.onmessage = (m) => { S = JSON.parse(m.data); render(); };
+  ws.onmessage = (m) => { S = JSON.parse(m.data); hideAnswered(); render(); };
   ws.onclose = () => {
     $("link").textContent = "page: GUI not reachable, retrying"; $("link").className = "chip bad";
     for (const p of Object.values(panels)) { p.bar.className = "bar bar-disconnected"; p.root.dataset.bar = "disconnected"; p.barText.textContent = "not connected (GUI)"; }

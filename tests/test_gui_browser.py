@@ -1,0 +1,248 @@
+"""The teacher's page in a real headless Chromium (Debian's chromium, driven by Playwright), in front of a
+real fleet: separate processes, real Zenoh peers, real PyBullet worlds, real MCAP logs read back.
+
+The test plays a person: it reads each robot's state off the page, decides with the task's rules, and
+answers by clicking and by keyboard; every click's acknowledgement is then looked up in the logs."""
+import json
+import os
+import shutil
+import signal
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from fleet.bus.zconfig import ZenohSettings, free_port
+from fleet.bus.keys import Keys
+from fleet.bus.node import Node
+from fleet.config import load_config
+from fleet.launcher import overrides_from, plan, run
+from fleet.tasks import get_task
+from lci.log import read_log
+from tests.conftest import CONFIG, ROOT
+
+pytestmark = pytest.mark.integration
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARTIFACTS = Path(os.environ.get("FLEXMLFD_ARTIFACTS", ROOT / "test-artifacts"))
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run", "--disable-quic"]
+
+# the page's view of each robot: what a person reads off the panel
+READ_PANELS = """() => [...document.querySelectorAll('.panel')].map(p => ({
+  robot: p.dataset.robot, bar: p.dataset.bar, mode: p.dataset.mode, pending: p.dataset.pending,
+  kind: p.dataset.kind, tick: p.dataset.tick, action: p.dataset.action,
+  features: Object.fromEntries([...p.querySelectorAll('td[data-feature]')]
+      .filter(td => td.dataset.value !== undefined).map(td => [td.dataset.feature, Number(td.dataset.value)])),
+}))"""
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not os.path.exists(CHROMIUM):
+        pytest.fail(f"{CHROMIUM} is missing: `make test` installs Debian's chromium package")
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+        yield b
+        b.close()
+
+
+def wait_file(path: Path, timeout: float = 60.0) -> str:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and path.read_text().strip():
+            return path.read_text().strip()
+        time.sleep(0.1)
+    raise AssertionError(f"{path} never appeared")
+
+
+def open_page(browser, url: str):
+    page = browser.new_page(viewport={"width": 1400, "height": 900})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    acks: list[dict] = []
+    page.on("response", lambda r: acks.append(r.json()) if r.url.endswith("/api/command") else None)
+    page.goto(url)
+    page.wait_for_selector(".panel[data-bar]")
+    return page, acks, errors
+
+
+def acked(page, acks: list, act) -> dict:
+    """Do ``act`` (a click or key press that sends one command) and return the command's reply."""
+    n = len(acks)
+    act()
+    deadline = time.monotonic() + 30
+    while len(acks) <= n:
+        assert time.monotonic() < deadline, "the page never got a reply to its command"
+        page.wait_for_timeout(20)
+    return acks[-1]
+
+
+def shot(page, name: str) -> Path:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    path = ARTIFACTS / name
+    page.screenshot(path=str(path), full_page=True)
+    return path
+
+
+def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path, browser):
+    over = overrides_from(1, "individual", 1, "human", {"gui.port": 0, "clock.speed": 4.0})
+    cfg = load_config(CONFIG, over)
+    task = get_task(cfg.fleet.task)
+    ctx = task.context(cfg)
+    result: dict = {}
+    procs: list = []
+
+    def go():
+        try:
+            result["summary"] = run(str(CONFIG), str(tmp_path), over, on_started=lambda ps, _s: procs.extend(ps))
+        except Exception as exc:  # reported by the test below
+            result["error"] = exc
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    page, acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+    key_of = {a: f"Digit{i + 1}" for i, a in enumerate(cfg.actions)}
+    done = {"undo": False, "manual": False, "click": 0, "key": 0}
+
+    def complete(feats: dict) -> bool:
+        return len(feats) == len(cfg.features)
+
+    def demonstrate(p: dict) -> dict | None:
+        if (done["click"] + done["key"]) % 2 == 0:  # by mouse
+            best, _ok = task.oracle(p["features"], ctx)
+            done["click"] += 1
+            return acked(page, acks, lambda: page.click(
+                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]'))
+        # by keyboard: take the next request from the queue, read its state, pick the action
+        page.locator("aside h2").first.click()  # focus the page, not a control
+        page.keyboard.press("n")
+        rid = page.evaluate("document.body.dataset.selected")
+        q = next((q for q in page.evaluate(READ_PANELS) if q["robot"] == rid), None)
+        if q is None or q["bar"] != "waiting" or not complete(q["features"]):
+            return None
+        best, _ok = task.oracle(q["features"], ctx)
+        done["key"] += 1
+        return acked(page, acks, lambda: page.keyboard.press(key_of[best]))
+
+    def teach_once() -> bool:
+        """Look at the page once and give at most one command; True if one was given."""
+        for p in page.evaluate(READ_PANELS):
+            rid, feats = p["robot"], p["features"]
+            if p["bar"] == "waiting" and p["mode"] == "cba" and complete(feats):
+                a = demonstrate(p)
+                if a and not done["undo"] and a.get("ok") and a.get("seq"):
+                    # undo the demonstration just given, from the keyboard
+                    page.click(f'.panel[data-robot="{a["robot"]}"] .bar')
+                    u = acked(page, acks, lambda: page.keyboard.press("u"))
+                    assert u["ok"] and u["op"] == "undo" and u["robot"] == a["robot"], u
+                    done["undo"] = True
+                return True
+            if p["bar"] == "executing" and p["kind"] == "autonomous" and complete(feats):
+                best, ok = task.oracle(feats, ctx)
+                if p["action"] not in ok:  # a wrong autonomous step: correct it
+                    acked(page, acks, lambda: page.click(
+                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]'))
+                    return True
+        return False
+
+    def manual_mode() -> None:
+        """From the page: manual mode, where a button drives the robot and nothing is learned; back to CBA."""
+        rid = cfg.robot_ids[-1]
+        page.select_option(f'.panel[data-robot="{rid}"] select', "manual")
+        page.wait_for_selector(f'.panel[data-robot="{rid}"][data-mode="manual"]')
+        m = acked(page, acks, lambda: page.click(
+            f'.panel[data-robot="{rid}"] button[data-op="demonstration"][data-action="Search"]'))
+        assert m["ok"] and m["seq"] is None and m["mode"] == "manual", m
+        page.select_option(f'.panel[data-robot="{rid}"] select', "cba")
+        page.wait_for_selector(f'.panel[data-robot="{rid}"][data-mode="cba"]')
+        done["manual"] = True
+
+    deadline = time.monotonic() + 480
+    try:
+        while t.is_alive() and time.monotonic() < deadline:
+            if not done["manual"] and done["click"] + done["key"] >= 6:
+                manual_mode()
+            if not teach_once():
+                page.wait_for_timeout(30)
+        shot(page, "gui-human-teacher.png")
+        page.close()
+    finally:
+        if t.is_alive():  # not learned in time: end the run as Ctrl-C would, leave no process behind
+            clock = next((p for p in procs if p.role == "clock"), None)
+            if clock is not None and clock.popen.poll() is None:
+                clock.popen.send_signal(signal.SIGTERM)
+        t.join(timeout=60)
+    assert "error" not in result, result.get("error")
+    assert "summary" in result, "the fleet did not learn within the test's time"
+    s = result["summary"]
+    assert s["learned"] is True
+    assert not errors, errors
+    assert done["click"] > 0 and done["key"] > 0 and done["undo"] and done["manual"]
+    # every demonstration and correction the page had acknowledged is in the robot's log, as given
+    recs = {rid: {r.seq: r for _, r, _ in read_log(tmp_path / "logs" / f"{rid}.mcap").records} for rid in cfg.robot_ids}
+    made = [a for a in acks if a.get("ok") and a.get("seq")]
+    assert len([a for a in made if a["op"] == "demonstration"]) == s["demonstrations_total"]
+    for a in made:
+        r = recs[a["robot"]][a["seq"]]
+        assert r.kind == a["op"] and r.teacher == "gui:teacher"
+        if a["op"] != "undo":
+            assert r.action == a["action"]
+    undo = next(a for a in made if a["op"] == "undo")
+    undone = recs[undo["robot"]][recs[undo["robot"]][undo["seq"]].undoes]
+    assert undone.kind == "demonstration"
+    assert sum(a["op"] == "correction" for a in made) == s["corrections_total"]
+    # the manual-mode click drove the robot for a tick and taught nothing
+    events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
+    assert any(e["r"] == cfg.robot_ids[-1] and e["k"] == "manual" and e["a"] == "Search" for e in events)
+
+
+def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, browser):
+    over = overrides_from(2, "individual", 1, "human", {"gui.port": 0})
+    cfg = load_config(CONFIG, over)
+    resolved = tmp_path / "config.json"
+    resolved.write_text(cfg.model_dump_json())
+    port = free_port()
+    child = ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"], listen=["tcp/127.0.0.1:0"])
+    procs = plan(cfg, resolved, tmp_path, child, gui=True)  # started by hand: nobody restarts the LCI
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    with Node(Keys(cfg.fleet.name), "launcher", "test", ZenohSettings(listen=[f"tcp/127.0.0.1:{port}"])):
+        for p in procs:
+            p.start(env)
+        try:
+            page, acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+            for rid in cfg.robot_ids:
+                page.wait_for_selector(f'.panel[data-robot="{rid}"][data-bar="waiting"]', timeout=60000)
+            lci = next(p for p in procs if p.role == "lci" and p.ident == "robot1")
+            lci.popen.send_signal(signal.SIGKILL)
+            lci.popen.wait()
+            page.wait_for_selector('.panel[data-robot="robot1"][data-bar="disconnected"]', timeout=30000)
+            assert "not connected" in page.inner_text('.panel[data-robot="robot1"] .bar')
+            r1 = acked(page, acks, lambda: page.click(
+                '.panel[data-robot="robot1"] button[data-op="demonstration"][data-action="Search"]'))
+            assert r1["ok"] is False and r1["robot"] == "robot1"
+            err = page.wait_for_selector("#errors .err")
+            assert "robot1" in err.inner_text() and "not connected" in err.inner_text()
+            page.wait_for_selector('.panel[data-robot="robot1"] .ack:has-text("not done")')
+            # the rest of the fleet is untouched: robot2 is still connected and takes a demonstration
+            assert page.get_attribute('.panel[data-robot="robot2"]', "data-bar") == "waiting"
+            r2 = acked(page, acks, lambda: page.click(
+                '.panel[data-robot="robot2"] button[data-op="demonstration"][data-action="Search"]'))
+            assert r2["ok"] is True and r2["robot"] == "robot2" and r2["seq"] == 1, r2
+            # a second tab sees the same state
+            page2, _, _ = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+            page2.wait_for_selector('.panel[data-robot="robot1"][data-bar="disconnected"]')
+            shot(page, "gui-lci-killed.png")
+            assert not errors, errors
+        finally:
+            clock = next(p for p in procs if p.role == "clock")
+            clock.popen.send_signal(signal.SIGTERM)  # the stop tick ends every other role
+            for p in procs:
+                try:
+                    p.popen.wait(timeout=20)
+                except Exception:
+                    p.popen.kill()
+    recs = [r for _, r, _ in read_log(tmp_path / "logs" / "robot2.mcap").records]
+    assert [r.action for r in recs if r.kind == "demonstration"] == ["Search"]

@@ -1,0 +1,122 @@
+"""The GUI's pure parts: the fleet view folded from messages, the queue order, command checking."""
+import pytest
+
+from fleet.bus.messages import ClockTick, DemoRequest, LciEvent, Pose, StateSnapshot
+from fleet.gui.server import CommandError, arena_of, parse_command
+from fleet.gui.view import FleetView, bar, queue_order
+from fleet.teacher.selection import Pending
+
+ACTIONS = ["Forward", "Left", "Right", "Search", "Stop"]
+
+
+def state(v=1.0):
+    return StateSnapshot(vector=[v, v], private={"B1_d": v}, shared={"myBeaconID": -1.0}, calculated={"B1_nr": 0.0})
+
+
+def view(cfg):
+    return FleetView("beacon", [("r1", "wheeled"), ("r2", "wheeled")], ACTIONS,
+                     {"B1_d": "private", "myBeaconID": "shared", "B1_nr": "calculated"}, "fifo", 0.5, 30.0,
+                     arena_of(cfg), "human", "wall", refresh_s=0.0)
+
+
+def ev(robot, tick, kind, pending=False, rid=None, d=0, c=0, action=None, mode="cba"):
+    return LciEvent(robot=robot, tick=tick, time=tick * 0.5, episode=0, mode=mode, kind=kind, action=action,
+                    pending=pending, request_id=rid, state=state(tick), demonstrations=d, corrections=c)
+
+
+def req(robot, rid, tick, pending=True, rec=None, conf=None):
+    return DemoRequest(robot=robot, request_id=rid, tick=tick, time=tick * 0.5, pending=pending, state=state(tick),
+                       recommendation=rec, confidence=conf)
+
+
+def test_colour_bar():
+    assert bar(False, True, False) == "disconnected"
+    assert bar(True, False, True) == "disconnected"
+    assert bar(True, True, True) == "waiting"
+    assert bar(True, True, False) == "executing"
+
+
+def test_queue_follows_the_selection_function():
+    d = [Pending("r1", 1, 5.0, 0.9, 0), Pending("r2", 1, 2.0, 0.1, 1), Pending("r3", 1, 3.0, 0.5, 2)]
+    assert queue_order(d, "fifo", None, ["r1", "r2", "r3"]) == ["r2", "r3", "r1"]
+    assert queue_order(d, "lowest_confidence", None, ["r1", "r2", "r3"]) == ["r2", "r3", "r1"]
+    assert queue_order(d, "round_robin", "r1", ["r1", "r2", "r3"]) == ["r2", "r3", "r1"]
+    assert sorted(queue_order(d, "random", None, ["r1", "r2", "r3"])) == ["r1", "r2", "r3"]
+
+
+def test_view_folds_requests_events_liveliness_and_figures(cfg):
+    v = view(cfg)
+    for r in ("r1", "r2"):
+        v.on_alive("robot", r, True)
+        v.on_alive("lci", r, True)
+    v.on_clock(ClockTick(tick=4, time=2.0, episode=0))
+    v.on_request(req("r1", 1, 1, rec="Left", conf=0.4))
+    v.on_request(req("r2", 1, 0))
+    v.on_event(ev("r1", 1, "request", pending=True, rid=1))
+    s = v.snapshot()
+    assert [q["robot"] for q in s["queue"]] == ["r2", "r1"]  # fifo: r2 asked first (tick 0)
+    assert s["queue"][1]["wait_s"] == pytest.approx(1.5)
+    v.on_event(ev("r2", 1, "autonomous", action="Forward"))
+    s = v.snapshot()
+    by = {r["id"]: r for r in s["robots"]}
+    assert by["r1"]["bar"] == "waiting" and by["r1"]["request"]["recommendation"] == "Left"
+    assert by["r1"]["state"]["private"] == {"B1_d": 1.0}
+    # r2's event says nothing is pending: its request is gone, it executes
+    assert by["r2"]["bar"] == "executing" and by["r2"]["request"] is None
+    assert by["r2"]["last_autonomous"] == {"tick": 1, "action": "Forward"}
+    # the answer arrives: withdrawal, then the durable demonstration's event
+    v.on_request(req("r1", 1, 1, pending=False))
+    v.on_event(ev("r1", 2, "demonstration", d=1, action="Left"))
+    s = v.snapshot()
+    assert s["queue"] == [] and s["figures"]["demonstrations"] == {"r1": 1, "r2": 0}
+    assert s["activity"][0]["kind"] == "demonstration" and s["activity"][0]["robot"] == "r1"
+    # an LCI that goes away: not connected, its request gone
+    v.on_request(req("r1", 2, 3))
+    v.on_alive("lci", "r1", False)
+    s = v.snapshot()
+    r1 = next(r for r in s["robots"] if r["id"] == "r1")
+    assert r1["bar"] == "disconnected" and r1["request"] is None and s["queue"] == []
+    v.on_pose("r2", Pose(tick=3, time=1.5, episode=0, x=0.5, y=-0.2, yaw=1.0, radius=0.12))
+    assert next(r for r in v.snapshot()["robots"] if r["id"] == "r2")["pose"]["x"] == 0.5
+
+
+def test_a_stale_request_does_not_replace_a_newer_one(cfg):
+    v = view(cfg)
+    v.on_request(req("r1", 3, 5))
+    v.on_request(req("r1", 2, 4))
+    assert v.robots["r1"].request.request_id == 3
+    v.on_request(req("r1", 2, 4, pending=False))  # withdrawal of the old one leaves the new one
+    assert v.robots["r1"].request.request_id == 3
+
+
+def test_figures_use_the_run_metrics(cfg):
+    v = view(cfg)
+    for t in range(4):
+        v.on_event(ev("r1", t, "request" if t == 0 else "waiting", pending=t < 3, rid=1))
+        v.on_event(ev("r2", t, "autonomous", action="Stop"))
+    f = v.snapshot()["figures"]
+    assert f["longest_request_period_s"] == pytest.approx(1.5)
+    assert f["mean_wait_s"] == pytest.approx(1.5)
+    assert f["autonomy"]["r2"] == 1.0 and f["autonomy"]["r1"] == 0.0
+
+
+@pytest.mark.parametrize("body, needle", [
+    ("x", "JSON object"),
+    ({"robot": "nobody", "op": "undo"}, "'nobody'"),
+    ({"robot": "robot1", "op": "dance"}, "'dance'"),
+    ({"robot": "robot1", "op": "demonstration", "action": "Jump"}, "'Jump'"),
+    ({"robot": "robot1", "op": "demonstration", "action": "Left", "request_id": -3}, "-3"),
+    ({"robot": "robot1", "op": "correction", "action": "Left", "tick": "7"}, "'7'"),
+    ({"robot": "robot1", "op": "mode", "mode": "turbo"}, "'turbo'"),
+])
+def test_bad_commands_name_the_bad_value(cfg, body, needle):
+    with pytest.raises(CommandError, match=needle):
+        parse_command(body, cfg.actions, cfg.robot_ids)
+
+
+def test_commands_become_the_teachers_messages(cfg):
+    rid, op, msg = parse_command({"robot": "robot2", "op": "correction", "action": "Stop", "tick": 12,
+                                  "teacher": "ann"}, cfg.actions, cfg.robot_ids)
+    assert (rid, op, msg.action, msg.tick, msg.teacher) == ("robot2", "correction", "Stop", 12, "gui:ann")
+    _, op, msg = parse_command({"robot": "robot1", "op": "mode", "mode": "manual"}, cfg.actions, cfg.robot_ids)
+    assert op == "mode" and msg.mode == "manual"
