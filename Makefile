@@ -4,6 +4,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
+CHROMIUM := /usr/bin/chromium
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
+
 .PHONY: run test bench clean
 
 $(STAMP): pyproject.toml
@@ -16,7 +19,12 @@ run: $(STAMP)
 	rm -rf runs/default
 	$(BIN)/flexmlfd run configs/beacon_homing.toml --robots 3 --seed 1 --out runs/default
 
-test: $(STAMP)
+# the GUI tests drive Debian's chromium through Playwright (no browser download)
+$(CHROMIUM):
+	$(SUDO) apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium
+
+test: $(STAMP) $(CHROMIUM)
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
