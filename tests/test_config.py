@@ -94,11 +94,35 @@ def test_cli_stops_on_bad_config_before_starting_anything(tmp_path, capsys):
     assert not (tmp_path / "out").exists()
 
 
-def test_human_teacher_is_refused_until_the_gui_exists():
+def test_a_human_teacher_needs_the_wall_clock():
     r = raw()
     r["teacher"]["kind"] = "human"
-    with pytest.raises(ConfigError, match="teacher.kind = 'human'"):
+    with pytest.raises(ConfigError, match="clock.mode = 'lockstep' with teacher.kind = 'human'"):
         validate(parse_config(r, "x.toml"), "x.toml")
+    r["clock"]["mode"] = "wall"
+    validate(parse_config(r, "x.toml"), "x.toml")
+
+
+def test_a_gui_port_in_use_stops_the_run_before_anything_starts(tmp_path):
+    import socket
+
+    from fleet.launcher import overrides_from, run
+    busy = socket.socket()
+    busy.bind(("127.0.0.1", 0))
+    busy.listen(1)
+    port = busy.getsockname()[1]
+    try:
+        with pytest.raises(ConfigError, match=f"gui.host/gui.port = 127.0.0.1:{port}"):
+            run(str(CONFIG), str(tmp_path / "out"), overrides_from(1, None, None, "human", {"gui.port": port}))
+    finally:
+        busy.close()
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("key,value", [("clock.speed", 0), ("clock.speed", 1000), ("gui.port", 70000)])
+def test_bad_gui_and_speed_values_name_the_key(key, value):
+    with pytest.raises(ConfigError, match=re.escape(f"{key} = {value}")):
+        load_config(CONFIG, {key: value})
 
 
 def test_run_refuses_an_out_dir_that_holds_logs(tmp_path):
