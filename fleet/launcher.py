@@ -68,12 +68,25 @@ class Proc:
         f.close()
 
 
-def _die_with_parent() -> None:
-    """In the child: SIGTERM it if the launcher dies, so a killed launcher leaves no orphans (Linux)."""
-    if sys.platform.startswith("linux"):
-        import ctypes
+def _load_prctl():
+    if not sys.platform.startswith("linux"):
+        return None
+    import ctypes
 
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+
+
+_PRCTL = _load_prctl()  # looked up before any fork: the child runs no import between fork and exec
+
+
+def _die_with_parent() -> None:
+    """In the child: SIGTERM it when the launcher's thread that started it dies, so a killed launcher
+    leaves no orphans (Linux's PR_SET_PDEATHSIG; elsewhere nothing)."""
+    if _PRCTL is not None:
+        _PRCTL(1, signal.SIGTERM)
 
 
 def overrides_from(robots: int | None, policy: str | None, seed: int | None, teacher: str | None = None,
