@@ -66,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--host")
     g.add_argument("--port", type=int)
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
+    g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
     return ap
 
 
@@ -86,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1
-        cfg = load_config(args.config)
+        cfg = load_config(args.config, {"fleet.name": args.fleet} if getattr(args, "fleet", None) else None)
         settings = zconfig.from_args(args)
         if args.cmd == "robot":
             from sim.robot_node import main as m

@@ -3,7 +3,8 @@
 lockstep: publish tick t, wait until every live LCI has published its event of t and the simulated
 teacher is done with t, then decide about the episode and publish t+1. Deterministic for a seed and
 as fast as the slowest hop. wall: tick every tick_s / speed of real time, waiting for nobody (a human
-teacher); an LCI event that misses its tick is not counted.
+teacher); an LCI event that comes after its tick is over is still recorded, but not in that tick's
+episode verdict.
 
 Episodes: reset to the start; run until every robot occupies a beacon (the task's ``episode_done``);
 repeat until one whole episode passes with no request and no correction. Every per-tick LCI event is
@@ -143,14 +144,15 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
                     stopping = True
                     break
                 if item.tag == "event" and item.msg.kind in PER_TICK:
-                    events.setdefault(item.msg.tick, {})[item.msg.robot] = item.msg
+                    if item.msg.tick < tick:  # wall mode: late for its tick's verdict, still a record
+                        evf.write(json.dumps(metrics.compact(item.msg)) + "\n")
+                    else:
+                        events.setdefault(item.msg.tick, {})[item.msg.robot] = item.msg
                 elif item.tag == "teacher":
                     teacher_done.add(item.msg.tick)
                 elif item.tag == "alive_lci":
                     (gone.discard if item.msg else gone.add)(id_of(item.key))
             got = events.pop(tick, {})
-            for late in [t for t in events if t < tick]:  # wall mode: an event that missed its tick
-                del events[late]
             for r in ids:
                 if r in got:
                     evf.write(json.dumps(metrics.compact(got[r])) + "\n")

@@ -231,7 +231,8 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", host: str | N
     sock = bind(host, port)
     url = f"http://{host if ':' not in host else '[' + host + ']'}:{sock.getsockname()[1]}/"
     gui = Gui(cfg, settings, ident, exit_on_stop)
-    server = uvicorn.Server(uvicorn.Config(gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio"))
+    server = uvicorn.Server(uvicorn.Config(gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio",
+                                           timeout_graceful_shutdown=1))
 
     def watch_stop() -> None:  # the run is over: give pages a moment to show the end, then exit
         while not server.should_exit:
