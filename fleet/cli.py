@@ -15,6 +15,7 @@ import logging
 import os
 import sys
 
+from . import cli_logs
 from .bus import zconfig
 from .config import ConfigError, load_config
 
@@ -48,11 +49,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="runs/latest")
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
+    r.add_argument("--record", metavar="FILE", help="also record the whole session to this MCAP file")
     _role_parser(sub, "robot", "one robot: its PyBullet world, sensing and primitives", True)
     _role_parser(sub, "lci", "one robot's Learning Control Interface", True)
     _role_parser(sub, "policy-service", "the fleet's policies", False)
     _role_parser(sub, "teacher", "the simulated teacher (Algorithm 1)", True)
     _role_parser(sub, "clock", "the clock and episode manager", False)
+    cli_logs.register(sub)
     return ap
 
 
@@ -65,10 +68,12 @@ def main(argv: list[str] | None = None) -> int:
 
             extra = {"teacher.selection": args.selection} if args.selection else {}
             s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra),
-                    resume=args.resume)
+                    resume=args.resume, record=args.record)
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1
+        if args.cmd in cli_logs.COMMANDS:
+            return cli_logs.dispatch(args)
         cfg = load_config(args.config)
         settings = zconfig.from_args(args)
         if args.cmd == "robot":

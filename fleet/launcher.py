@@ -121,9 +121,12 @@ def stop_all(procs: list[Proc], grace: float = 10.0) -> None:
             p.popen.wait()
 
 
-def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False) -> dict:
+def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False,
+        record: str | None = None) -> dict:
     """Run one training session to the end; returns the summary (also in OUT/summary.json).
-    With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on."""
+    With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on.
+    With ``record`` a session recorder (fleet/recorder.py) writes every message to that MCAP file:
+    it starts before the others and stops after them."""
     t_wall = time.monotonic()
     cfg = load_config(config, overrides)
     validate(cfg, config)
@@ -133,6 +136,8 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     if old and not resume:
         raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
                           "pass --resume to go on training from them, or choose another --out")
+    if record and Path(record).exists():
+        raise ConfigError(f"--record {record}: exists; choose another file")
     outp.mkdir(parents=True, exist_ok=True)
     for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl"):
         (outp / stale).unlink(missing_ok=True)
@@ -143,12 +148,22 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     child = ZenohSettings(mode=cfg.zenoh.mode, connect=cfg.zenoh.connect or [rendezvous],
                           listen=cfg.zenoh.listen or ["tcp/127.0.0.1:0"], multicast=cfg.zenoh.multicast)
     procs = plan(cfg, resolved, outp, child)
+    recorder = None
+    if record:
+        recorder = Proc("recorder", "session", [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out",
+                                                str(record), *child.to_args()], outp / "proc" / "recorder.log")
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")  # tiny matrices: BLAS threads only fight the other processes for 2 cores
     keys = Keys(cfg.fleet.name)
-    with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))):
+    with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
+        if recorder:
+            recorder.start(env)
+            up = node.wait_alive("recorder", {"session"}, timeout=cfg.clock.peer_timeout_s * 3)
+            if "session" not in up:
+                stop_all([recorder])
+                raise RuntimeError(f"the session recorder did not come up; see {recorder.log_path}")
         for p in procs:
             p.start(env)
         if on_started:
@@ -169,6 +184,8 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
                     elif p.popen.returncode != 0:
                         failed = f"{p.role} {p.ident} exited with {p.popen.returncode}; see {p.log_path}"
                         break
+                if recorder and not failed and recorder.popen.poll() is not None:
+                    failed = f"the session recorder exited with {recorder.popen.returncode}; see {recorder.log_path}"
                 if failed:
                     break
         except KeyboardInterrupt:
@@ -179,6 +196,9 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
             while time.monotonic() < deadline and any(p.popen.poll() is None for p in procs) and not failed:
                 time.sleep(0.1)
             stop_all(procs)
+            if recorder:  # last: it has heard everything the others said
+                time.sleep(0.3)
+                stop_all([recorder])
     if failed:
         raise RuntimeError(f"run failed: {failed}")
     if clock.popen.returncode != 0:

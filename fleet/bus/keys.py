@@ -114,9 +114,21 @@ class Keys:
         """The robot id in robot/<rid>/..., lci/<rid>/... or policy/<pid>/..."""
         return self.parse(key)[1]
 
+    def rebase(self, key: str, to: "Keys") -> str:
+        """The same key under another fleet's prefix (a replay that must not collide with a live fleet)."""
+        return f"{to.prefix}/" + "/".join(self.parse(key))
+
     def kind_of(self, key: str) -> str:
         """private | shared | calculated | control, for the session log's per-kind counts."""
         parts = self.parse(key)
         if len(parts) >= 4 and parts[0] == "robot" and parts[2] == "state":
             return parts[3]
         return "control"
+
+
+def fleet_of(key: str) -> str:
+    """The fleet name of a key under ``flexmlfd/<fleet>/``; ValueError if the key is not a fleet's."""
+    parts = str(key).split("/")
+    if len(parts) < 3 or parts[0] != ROOT or not _CHUNK.match(parts[1]):
+        raise ValueError(f"key {key!r} is not under {ROOT}/<fleet>/")
+    return parts[1]

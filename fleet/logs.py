@@ -1,0 +1,360 @@
+"""Reading MCAP logs (session logs of the recorder and the LCIs' demonstration logs), as pure functions.
+
+``read_mcap`` yields every message of every complete chunk, also of a file whose writer was killed
+(then ``truncated`` is set and says how much was recovered). ``info`` is the rosbag-style summary of
+``flexmlfd log info``; ``select`` filters by topic (glob or Zenoh key expression) and time for
+``log cat`` and ``log replay``; ``session_summary`` recomputes a run's summary.json from a session
+log alone.
+"""
+from __future__ import annotations
+
+import fnmatch
+import json
+import struct
+from collections import Counter, defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from mcap.exceptions import McapError
+from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
+
+from .bus.keys import FEATURE_KINDS, Keys, fleet_of
+
+MAGIC = b"\x89MCAP0\r\n"
+ZENOH_ENCODING = "zenoh.encoding"  # channel metadata: the Zenoh encoding the message arrived with
+SESSION_PROFILE = "flexmlfd.session"
+KINDS = (*FEATURE_KINDS, "control")
+
+
+class LogError(ValueError):
+    """A log file or a selection that cannot be used; the message names the file or the value."""
+
+
+@dataclass
+class LogMessage:
+    topic: str
+    schema: str  # schema name, e.g. flexmlfd.LciEvent
+    encoding: str  # the Zenoh encoding to republish with
+    log_time: int  # ns
+    publish_time: int  # ns
+    sequence: int
+    data: bytes
+
+
+@dataclass
+class McapContents:
+    path: str
+    profile: str = ""
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    messages: list[LogMessage] = field(default_factory=list)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    chunks: int = 0  # complete chunks read
+    truncated: bool = False
+    error: str = ""
+    bytes_read: int = 0  # up to the end of the last complete record
+    bytes_total: int = 0
+
+    @property
+    def kind(self) -> str:
+        """session | demonstrations (an LCI's log) | mcap (something else)."""
+        if self.profile == SESSION_PROFILE or "session" in self.metadata:
+            return "session"
+        if any(s.name == "flexmlfd.LogRecord" for s in self.schemas.values()) or "robot" in self.metadata.get(
+                "flexmlfd", {}):
+            return "demonstrations"
+        return "mcap"
+
+
+def _check_magic(p: Path) -> None:
+    if not p.exists():
+        raise LogError(f"{p}: no such file")
+    if p.is_dir():
+        raise LogError(f"{p}: is a directory, not an MCAP file")
+    with open(p, "rb") as f:
+        head = f.read(len(MAGIC))
+    if head != MAGIC:
+        raise LogError(f"{p}: not an MCAP file (it starts with {head!r}; an MCAP file starts with {MAGIC!r})")
+
+
+def read_mcap(path: str | Path) -> McapContents:
+    """Every message of every complete record; a file cut short (writer killed) is read up to its last
+    complete chunk and marked truncated."""
+    p = Path(path)
+    _check_magic(p)
+    out = McapContents(str(p), bytes_total=p.stat().st_size)
+    footer = False
+    with open(p, "rb") as f:
+        reader = StreamReader(f, skip_magic=False, emit_chunks=True)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Chunk):
+                    inner = breakup_chunk(rec)
+                    out.chunks += 1
+                else:
+                    inner = [rec]
+                for r in inner:
+                    _take(out, r)
+                out.bytes_read = f.tell()
+                if isinstance(rec, Footer):
+                    footer = True
+        except (McapError, EOFError, ValueError, OSError, struct.error, KeyError) as exc:
+            out.truncated = True
+            out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        if not footer and not out.truncated:
+            out.truncated, out.error = True, "no footer"
+        if footer:
+            out.bytes_read = out.bytes_total
+    return out
+
+
+def _take(out: McapContents, r) -> None:
+    from mcap.records import Header
+
+    if isinstance(r, Header):
+        out.profile = r.profile
+    elif isinstance(r, Schema):
+        out.schemas[r.id] = r
+    elif isinstance(r, Channel):
+        out.channels[r.id] = r
+    elif isinstance(r, Metadata):
+        out.metadata[r.name] = dict(r.metadata)
+    elif isinstance(r, Message):
+        ch = out.channels.get(r.channel_id)
+        if ch is None:  # a message before its channel: not a file this project writes
+            raise McapError(f"message on unknown channel {r.channel_id}")
+        sc = out.schemas.get(ch.schema_id)
+        name = sc.name if sc else ""
+        enc = ch.metadata.get(ZENOH_ENCODING) or (f"application/json;{name}" if name else "application/json")
+        out.messages.append(LogMessage(ch.topic, name, enc, r.log_time, r.publish_time, r.sequence, r.data))
+
+
+def read_many(paths: list[str | Path]) -> list[McapContents]:
+    return [read_mcap(p) for p in paths]
+
+
+# ------------------------------------------------------------------ selection
+def topic_matcher(patterns: list[str] | None, topics: list[str], source: str):
+    """A predicate on topics for ``--topics``: each pattern is a glob (fnmatch) or a Zenoh key
+    expression. A pattern that matches no topic of the log is an error that names it."""
+    if not patterns:
+        return lambda t: True
+    import zenoh
+
+    tests = []
+    for pat in patterns:
+        ke = None
+        try:
+            ke = zenoh.KeyExpr(pat)
+        except Exception:  # not a key expression: a glob only
+            ke = None
+
+        def test(t, pat=pat, ke=ke):
+            if fnmatch.fnmatchcase(t, pat):
+                return True
+            if ke is not None:
+                try:
+                    return ke.includes(zenoh.KeyExpr(t))
+                except Exception:
+                    return False
+            return False
+
+        if not any(test(t) for t in topics):
+            shown = ", ".join(sorted(topics)[:8]) + (", ..." if len(topics) > 8 else "")
+            raise LogError(f"--topics {pat!r}: matches no channel of {source} (channels: {shown or 'none'})")
+        tests.append(test)
+    return lambda t: any(x(t) for x in tests)
+
+
+def select(contents: McapContents, topics: list[str] | None = None, start: float | None = None,
+           end: float | None = None, clock: str = "log") -> list[LogMessage]:
+    """Messages in file order whose topic matches and whose time, in seconds from the first message
+    (log time, or publish time = simulated time with ``clock="publish"``), is in [start, end]."""
+    if clock not in ("log", "publish"):
+        raise LogError(f"--clock {clock!r}: choose log or publish")
+    msgs = contents.messages
+    match = topic_matcher(topics, sorted({m.topic for m in msgs}), contents.path)
+    if not msgs:
+        return []
+    attr = "log_time" if clock == "log" else "publish_time"
+    t0 = min(getattr(m, attr) for m in msgs)
+    lo = None if start is None else t0 + int(start * 1e9)
+    hi = None if end is None else t0 + int(end * 1e9)
+    if start is not None and end is not None and end < start:
+        raise LogError(f"--end {end} is before --start {start}")
+    return [m for m in msgs if match(m.topic) and (lo is None or getattr(m, attr) >= lo)
+            and (hi is None or getattr(m, attr) <= hi)]
+
+
+def as_json(m: LogMessage) -> dict:
+    try:
+        body = json.loads(m.data)
+    except ValueError:
+        body = {"_raw": m.data.decode("utf-8", "replace")}
+    return {"topic": m.topic, "schema": m.schema, "log_time": m.log_time, "publish_time": m.publish_time,
+            "sequence": m.sequence, "message": body}
+
+
+# ------------------------------------------------------------------ info
+def kind_of(topic: str) -> str:
+    try:
+        return Keys(fleet_of(topic)).kind_of(topic)
+    except ValueError:
+        return "control"
+
+
+def _robot_of(topic: str) -> str | None:
+    try:
+        parts = Keys(fleet_of(topic)).parse(topic)
+    except ValueError:
+        return None
+    return parts[1] if len(parts) >= 2 and parts[0] in ("robot", "lci") else None
+
+
+def info(c: McapContents) -> dict:
+    """The rosbag-style summary of one log, as plain data."""
+    msgs = c.messages
+    per_channel = Counter(m.topic for m in msgs)
+    schema_of = {m.topic: m.schema for m in msgs}
+    per_kind = {k: 0 for k in KINDS}
+    for t, n in per_channel.items():
+        per_kind[kind_of(t)] += n
+    robots = sorted({r for r in (_robot_of(t) for t in per_channel) if r})
+    counts: dict[str, dict[str, int]] = defaultdict(lambda: {"demonstrations": 0, "corrections": 0, "undos": 0})
+    episodes: set[int] = set()
+    sim_times: list[float] = []
+    names = {"demonstration": "demonstrations", "correction": "corrections", "undo": "undos"}
+    for m in msgs:
+        if m.schema == "flexmlfd.LciEvent":
+            ev = json.loads(m.data)
+            episodes.add(ev["episode"])
+            if ev["kind"] in names:
+                counts[ev["robot"]][names[ev["kind"]]] += 1
+        elif m.schema == "flexmlfd.ClockTick":
+            ck = json.loads(m.data)
+            if not ck["stop"]:
+                episodes.add(ck["episode"])
+            sim_times.append(ck["time"])
+        elif m.schema == "flexmlfd.LogRecord":
+            rec = json.loads(m.data)
+            episodes.add(rec["episode"])
+            counts[rec["robot"]][names[rec["kind"]]] += 1
+            sim_times.append(rec["time"])
+    for r in robots:
+        counts[r]  # every robot listed, also one without demonstrations
+    undone = 0
+    if c.kind == "demonstrations":
+        recs = [json.loads(m.data) for m in msgs if m.schema == "flexmlfd.LogRecord"]
+        undone = sum(1 for r in recs if r["kind"] == "undo")
+    lt = [m.log_time for m in msgs]
+    md = c.metadata.get("session") or c.metadata.get("flexmlfd") or {}
+    return {
+        "path": c.path,
+        "type": c.kind,
+        "fleet": md.get("fleet", ""),
+        "truncated": c.truncated,
+        "error": c.error,
+        "bytes_read": c.bytes_read,
+        "bytes_total": c.bytes_total,
+        "chunks": c.chunks,
+        "messages": len(msgs),
+        "start_ns": min(lt) if lt else None,
+        "end_ns": max(lt) if lt else None,
+        "duration_s": (max(lt) - min(lt)) / 1e9 if lt else 0.0,
+        "sim_duration_s": (max(sim_times) - min(sim_times)) if sim_times else None,
+        "channels": {t: {"schema": schema_of[t], "messages": n, "kind": kind_of(t)} for t, n in sorted(per_channel.items())},
+        "per_kind": per_kind,
+        "robots": robots or sorted(counts),
+        "episodes": len(episodes),
+        "per_robot": {r: counts[r] for r in sorted(counts)},
+        "undos_total": undone if c.kind == "demonstrations" else sum(v["undos"] for v in counts.values()),
+        "metadata": {k: (v if k != "config" else {"json": "(%d chars)" % len(v.get("json", ""))})
+                     for k, v in c.metadata.items()},
+    }
+
+
+def format_info(i: dict) -> str:
+    rows = [("file", i["path"]), ("type", i["type"] + (f" (fleet {i['fleet']})" if i["fleet"] else ""))]
+    if i["truncated"]:
+        pct = 100.0 * i["bytes_read"] / i["bytes_total"] if i["bytes_total"] else 0.0
+        rows.append(("status", f"TRUNCATED ({i['error']}): recovered {i['messages']} messages in {i['chunks']} "
+                               f"complete chunks, {i['bytes_read']} of {i['bytes_total']} bytes ({pct:.1f} %)"))
+    else:
+        rows.append(("status", f"complete ({i['chunks']} chunks, {i['bytes_total']} bytes)"))
+    dur = f"{i['duration_s']:.2f} s log time"
+    if i["sim_duration_s"] is not None:
+        dur += f", {i['sim_duration_s']:.2f} s simulated"
+    rows += [("duration", dur), ("messages", i["messages"]),
+             ("per kind", "  ".join(f"{k} {v}" for k, v in i["per_kind"].items())),
+             ("robots", " ".join(i["robots"]) or "-"), ("episodes", i["episodes"])]
+    w = max(len(k) for k, _ in rows)
+    lines = [f"{k:<{w}}  {v}" for k, v in rows]
+    if i["per_robot"]:
+        lines.append("")
+        lines.append(f"{'robot':<12} {'demonstrations':>14} {'corrections':>11} {'undos':>5}")
+        for r, v in i["per_robot"].items():
+            lines.append(f"{r:<12} {v['demonstrations']:>14} {v['corrections']:>11} {v['undos']:>5}")
+    if i["channels"]:
+        lines.append("")
+        tw = max(len(t) for t in i["channels"])
+        lines.append(f"{'channel':<{tw}}  {'kind':<10} {'messages':>8}  schema")
+        for t, v in i["channels"].items():
+            lines.append(f"{t:<{tw}}  {v['kind']:<10} {v['messages']:>8}  {v['schema']}")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ a run's summary from its session log
+def session_config(c: McapContents):
+    from .config import parse_config
+
+    raw = c.metadata.get("config", {}).get("json")
+    if not raw:
+        raise LogError(f"{c.path}: has no config metadata (not a session log of `flexmlfd record`?)")
+    return parse_config(json.loads(raw), f"{c.path} (config metadata)")
+
+
+def session_summary(c: McapContents, cfg=None) -> dict:
+    """summary.json of the recorded run, from the session log alone: the LCIs' per-tick events and the
+    clock's ticks go through the same episode bookkeeping and metrics as in the clock and launcher
+    (wall-clock figures aside)."""
+    from . import metrics
+    from .bus.messages import ClockTick, LciEvent
+    from .clock import Episodes, compact
+    from .tasks import get_task
+    from .teacher.simulated import PER_TICK, flat
+
+    cfg = cfg or session_config(c)
+    task = get_task(cfg.fleet.task)
+    ctx = task.context(cfg)
+    ids = cfg.robot_ids
+    keys = Keys(cfg.fleet.name)
+    events: dict[int, dict[str, LciEvent]] = defaultdict(dict)
+    ticks = 0
+    last_tick = -1
+    for m in c.messages:
+        if m.topic == keys.clock() and m.schema == "flexmlfd.ClockTick":
+            ck = ClockTick.model_validate_json(m.data)
+            last_tick = max(last_tick, ck.tick)
+            if ck.stop:
+                ticks = ck.tick
+        elif m.schema == "flexmlfd.LciEvent":
+            ev = LciEvent.model_validate_json(m.data)
+            if ev.kind in PER_TICK:
+                events[ev.tick][ev.robot] = ev  # the last one of a tick wins, as in the clock
+    if not ticks:
+        ticks = last_tick + 1  # no stop tick (a truncated log): what was recorded
+    eps = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s)
+    records = []
+    learned = False
+    for t in range(ticks):
+        got = events.get(t, {})
+        for r in ids:
+            if r in got:
+                records.append(compact(got[r]))
+        states = {r: {**flat(e.state), "action": e.action} for r, e in got.items() if e.state is not None}
+        done = len(states) == len(ids) and task.episode_done(states, ctx)
+        eps.on_tick(t, t * cfg.clock.tick_s, got, done)
+        learned = learned or eps.learned
+    return metrics.summary(records, eps.list, learned, ticks, cfg.clock.tick_s, robots=ids, policy=cfg.policy.mode,
+                           seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s)

@@ -1,0 +1,231 @@
+"""The session recorder: ``flexmlfd record CONFIG --out FILE [--keys KE ...]``, and the extra process
+``flexmlfd run --record FILE`` starts first and stops last.
+
+It subscribes to everything under the fleet's prefix (or the key expressions given) and writes one
+MCAP file: channel topic = Zenoh key (one channel per key and encoding; the encoding is kept in the
+channel's metadata), one jsonschema schema per message type (the pydantic model's JSON schema),
+log_time = receipt (wall clock, ns), publish_time = the message's simulated time (its ``time``, else
+``tick`` x tick_s, else the receipt time), sequence = per-channel count from 1. Metadata: the whole
+config, versions (flexmlfd, zenoh, python, mcap, pydantic), seed, key expressions.
+
+Every put is recorded; queries and their replies are not (a subscriber cannot see them, and a
+queryable on ``**`` would change who answers a get). What a demonstration query carries is on the
+bus anyway: the LCI's ``lci/<rid>/event`` of kind demonstration / correction / undo, put once the
+record is durable, holds the action, the state and the cumulative counts. Every message is validated
+like everywhere else: a malformed one is counted, logged and not written.
+
+Chunks close every ``flush_s`` seconds or ``chunk_bytes`` of payload, whichever comes first, and each
+closed chunk is flushed to the OS at once, so a SIGKILLed recorder loses at most the last chunk.
+SIGTERM / SIGINT undeclare the subscriptions, write what is queued and close the file (summary,
+indexes, footer).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import platform
+import queue
+import time
+from importlib import metadata as _md
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+
+from .bus.messages import SCHEMAS, MessageError, decode
+from .logs import SESSION_PROFILE, ZENOH_ENCODING
+
+log = logging.getLogger(__name__)
+
+
+def versions() -> dict[str, str]:
+    from . import __version__
+
+    out = {"flexmlfd": __version__, "python": platform.python_version()}
+    for dist, name in (("eclipse-zenoh", "zenoh"), ("mcap", "mcap"), ("pydantic", "pydantic")):
+        try:
+            out[name] = _md.version(dist)
+        except _md.PackageNotFoundError:
+            out[name] = "?"
+    return out
+
+
+def publish_time_ns(msg, tick_s: float, log_time: int) -> int:
+    """The source's simulated time: ``time`` if the message has one, else ``tick`` x tick_s."""
+    t = getattr(msg, "time", None)
+    if isinstance(t, (int, float)):
+        return int(round(t * 1e9))
+    tick = getattr(msg, "tick", None)
+    if isinstance(tick, int):
+        return int(round(tick * tick_s * 1e9))
+    return log_time
+
+
+class SessionWriter:
+    """Plain state of the recorder (no Zenoh): channels, schemas, sequences, chunking."""
+
+    def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]], tick_s: float,
+                 chunk_bytes: int = 256 * 1024, flush_s: float = 0.5, compression: str = "zstd"):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.tick_s = tick_s
+        self.chunk_bytes, self.flush_s = chunk_bytes, flush_s
+        self._f = open(self.path, "wb")
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        # the writer never closes a chunk by itself (its threshold is far above ours): every chunk is
+        # closed by ``flush`` and reaches the OS at once
+        self._w = Writer(self._f, chunk_size=max(16 * chunk_bytes, 1 << 24), compression=comp)
+        self._w.start(profile=SESSION_PROFILE, library="flexmlfd recorder")
+        for name, md in metadata.items():
+            self._w.add_metadata(name, {k: str(v) for k, v in md.items()})
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[tuple[str, str], int] = {}
+        self._seq: dict[int, int] = {}
+        self.written = 0
+        self.dropped = 0
+        self.chunks = 0
+        self._pending_bytes = 0
+        self._pending = 0
+        self._last_flush = time.monotonic()
+        self.flush()
+
+    def _schema_id(self, name: str) -> int:
+        sid = self._schemas.get(name)
+        if sid is None:
+            model = SCHEMAS[name]
+            sid = self._w.register_schema(name, "jsonschema", json.dumps(model.model_json_schema()).encode())
+            self._schemas[name] = sid
+        return sid
+
+    def _channel_id(self, key: str, encoding: str, schema: str) -> int:
+        cid = self._channels.get((key, encoding))
+        if cid is None:
+            cid = self._w.register_channel(key, "json", self._schema_id(schema), {ZENOH_ENCODING: encoding})
+            self._channels[(key, encoding)] = cid
+            self._seq[cid] = 0
+        return cid
+
+    def add(self, key: str, encoding: str, payload: bytes, log_time: int) -> bool:
+        """Validate and write one received put; False (and counted) if it was malformed."""
+        schema = encoding.split(";", 1)[1] if ";" in encoding else ""
+        model = SCHEMAS.get(schema)
+        try:
+            if model is None:
+                raise MessageError(f"{key}: encoding {encoding!r} names no flexmlfd message type")
+            msg = decode(payload, encoding, model, key)
+        except MessageError as exc:
+            self.dropped += 1
+            log.warning("recorder: dropped malformed message: %s", exc)
+            return False
+        cid = self._channel_id(key, encoding, schema)
+        self._seq[cid] += 1
+        self._w.add_message(cid, log_time=log_time, data=payload,
+                            publish_time=publish_time_ns(msg, self.tick_s, log_time), sequence=self._seq[cid])
+        self.written += 1
+        self._pending += 1
+        self._pending_bytes += len(payload)
+        if self._pending_bytes >= self.chunk_bytes:
+            self.flush()
+        return True
+
+    def maybe_flush(self) -> None:
+        if self._pending and time.monotonic() - self._last_flush >= self.flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand it to the OS (survives a SIGKILL, not a power cut)."""
+        if self._pending:
+            self.chunks += 1
+        self._w.flush()
+        self._pending = self._pending_bytes = 0
+        self._last_flush = time.monotonic()
+
+    def close(self, stats: dict[str, str] | None = None) -> None:
+        if self._f.closed:
+            return
+        self.flush()
+        if stats:
+            self._w.add_metadata("recorder", {k: str(v) for k, v in stats.items()})
+        self._w.finish()
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+
+
+def session_metadata(cfg, key_exprs: list[str]) -> dict[str, dict[str, str]]:
+    return {
+        "session": {"fleet": cfg.fleet.name, "task": cfg.fleet.task, "seed": str(cfg.fleet.seed),
+                    "robots": json.dumps(cfg.robot_ids), "policy": cfg.policy.mode, "tick_s": repr(cfg.clock.tick_s),
+                    "clock": cfg.clock.mode, "keys": json.dumps(key_exprs),
+                    "started_unix_ns": str(time.time_ns())},
+        "versions": versions(),
+        "config": {"json": cfg.model_dump_json()},
+        "features": {"order": json.dumps(cfg.feature_names),
+                     "kinds": json.dumps({f.name: f.kind for f in cfg.features})},
+    }
+
+
+def check_key_exprs(key_exprs: list[str]) -> list[str]:
+    import zenoh
+
+    for ke in key_exprs:
+        try:
+            zenoh.KeyExpr(ke)
+        except Exception as exc:
+            raise ValueError(f"--keys {ke!r} is not a Zenoh key expression: {exc}") from None
+    return key_exprs
+
+
+def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str = "session",
+         until_stop: bool = False, flush_s: float = 0.5) -> int:
+    """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time)."""
+    import zenoh
+
+    from .bus.keys import Keys
+    from .bus.node import Node
+
+    keys = Keys(cfg.fleet.name)
+    kes = check_key_exprs(list(key_exprs or [keys.all()]))
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    writer = SessionWriter(out, session_metadata(cfg, kes), cfg.clock.tick_s, flush_s=flush_s)
+    received = 0
+    with Node(keys, "recorder", ident, settings) as node:
+        stop = node.stop_on_signals()
+
+        def callback(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                inbox.put((str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(), time.time_ns()))
+
+        subs = [node.session.declare_subscriber(ke, callback) for ke in kes]
+        log.info("recorder %s: recording %s to %s", ident, kes, out)
+        clock_key = keys.clock()
+        try:
+            while not stop.is_set():
+                try:
+                    item = inbox.get(timeout=0.1)
+                except queue.Empty:
+                    writer.maybe_flush()
+                    continue
+                received += 1
+                ok = writer.add(*item)
+                writer.maybe_flush()
+                if until_stop and ok and item[0] == clock_key and b'"stop":true' in item[2]:
+                    break
+        finally:
+            for s in subs:
+                try:
+                    s.undeclare()
+                except Exception:
+                    pass
+            while True:  # what arrived before the subscriptions went
+                try:
+                    item = inbox.get_nowait()
+                except queue.Empty:
+                    break
+                received += 1
+                writer.add(*item)
+            writer.close({"received": received, "written": writer.written, "dropped_malformed": writer.dropped,
+                          "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
+            log.info("recorder %s: %d messages written, %d malformed dropped, %d chunks", ident, writer.written,
+                     writer.dropped, writer.chunks)
+    return 0

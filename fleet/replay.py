@@ -1,0 +1,102 @@
+"""``flexmlfd log replay FILE``: republish a log over Zenoh with its original timing scaled.
+
+Payloads go out byte-identical with the encoding they were recorded with, in file order (= the
+order the recorder received them), from one session, reliable and with congestion control BLOCK
+(a fast replay waits for the network instead of dropping). ``--remap FLEET`` moves every key to
+``flexmlfd/FLEET/...`` so a replay never collides with a live fleet.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+from .bus.keys import ROOT, Keys, check_chunk, fleet_of
+from .logs import LogError, LogMessage
+
+log = logging.getLogger(__name__)
+
+
+def target_fleet(remap: str | None) -> str | None:
+    """--remap takes a fleet name or a whole prefix flexmlfd/<fleet>."""
+    if remap is None:
+        return None
+    r = remap.strip("/")
+    if r.startswith(ROOT + "/"):
+        r = r[len(ROOT) + 1:]
+    try:
+        return check_chunk(r, "--remap fleet")
+    except ValueError as exc:
+        raise LogError(f"--remap {remap!r}: give a fleet name or {ROOT}/<fleet> ({exc})") from None
+
+
+def remapped(msgs: list[LogMessage], fleet: str | None) -> list[tuple[str, LogMessage]]:
+    if fleet is None:
+        return [(m.topic, m) for m in msgs]
+    to = Keys(fleet)
+    out = []
+    for m in msgs:
+        try:
+            out.append((Keys(fleet_of(m.topic)).rebase(m.topic, to), m))
+        except ValueError:
+            raise LogError(f"--remap: topic {m.topic!r} is not under {ROOT}/<fleet>/ and cannot be remapped") from None
+    return out
+
+
+def schedule(msgs: list[LogMessage], rate: float) -> list[float]:
+    """Seconds after the start at which each message goes out (rate 0: all at once, in order)."""
+    if rate < 0:
+        raise LogError(f"--rate {rate}: must be >= 0 (0 = as fast as possible)")
+    if not msgs or rate == 0:
+        return [0.0] * len(msgs)
+    t0 = msgs[0].log_time
+    due, last = [], 0.0
+    for m in msgs:
+        last = max(last, (m.log_time - t0) / 1e9 / rate)  # never earlier than the message before
+        due.append(last)
+    return due
+
+
+def replay(plan: list[tuple[str, LogMessage]], settings, rate: float = 1.0, loop: bool = False,
+           wait_s: float = 2.0, linger_s: float = 1.0, on_round=None) -> int:
+    """The shell: one Zenoh session, one publisher per (key, encoding). Returns messages sent."""
+    import zenoh
+
+    from .bus.zconfig import build_config
+
+    due = schedule([m for _, m in plan], rate)
+    sent = 0
+    session = zenoh.open(build_config(settings))
+    pubs: dict[tuple[str, str], object] = {}
+    try:
+        for key, m in plan:
+            if (key, m.encoding) not in pubs:
+                pubs[(key, m.encoding)] = session.declare_publisher(
+                    key, encoding=zenoh.Encoding(m.encoding), congestion_control=zenoh.CongestionControl.BLOCK)
+        # give subscribers a moment to be known: until every key has one, or wait_s
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and not all(p.matching_status for p in pubs.values()):
+            time.sleep(0.02)
+        rounds = 0
+        while True:
+            start = time.monotonic()
+            for (key, m), d in zip(plan, due):
+                if d:
+                    left = start + d - time.monotonic()
+                    if left > 0:
+                        time.sleep(left)
+                pubs[(key, m.encoding)].put(m.data)
+                sent += 1
+            rounds += 1
+            if on_round:
+                on_round(rounds, sent)
+            if not loop:
+                break
+        time.sleep(linger_s)  # let the last puts leave before the session goes
+    finally:
+        for p in pubs.values():
+            try:
+                p.undeclare()
+            except Exception:
+                pass
+        session.close()
+    return sent
