@@ -95,6 +95,14 @@ def dispatch(args) -> int:
         return 2
     except BrokenPipeError:  # `log cat ... | head`
         return 0
+    except KeyboardInterrupt:
+        return 130
+
+
+def _warn_alone(settings, what: str) -> None:
+    if settings.mode == "peer" and not settings.connect and not settings.multicast:
+        log.warning("%s: no --zenoh-connect and multicast scouting off: only peers that connect to this "
+                    "process (it listens on %s) will be reached", what, settings.listen)
 
 
 def _dispatch(args) -> int:
@@ -111,7 +119,9 @@ def _dispatch(args) -> int:
             check_key_exprs(args.keys or [])
         except ValueError as exc:
             raise LogError(str(exc)) from None
-        return record(load_config(args.config), zconfig.from_args(args), str(out), args.keys, args.id,
+        settings = zconfig.from_args(args)
+        _warn_alone(settings, "record")
+        return record(load_config(args.config), settings, str(out), args.keys, args.id,
                       args.until_stop, args.flush_s)
     if args.cmd == "log":
         if args.log_cmd == "info":
@@ -138,7 +148,9 @@ def _dispatch(args) -> int:
                 log.warning("%s is truncated (%s): replaying the %d messages recovered", args.file, c.error,
                             len(c.messages))
             plan = remapped(select(c, args.topics, args.start, args.end, args.clock), target_fleet(args.remap))
-            n = replay(plan, zconfig.from_args(args), rate=args.rate, loop=args.loop, wait_s=args.wait)
+            settings = zconfig.from_args(args)
+            _warn_alone(settings, "replay")
+            n = replay(plan, settings, rate=args.rate, loop=args.loop, wait_s=args.wait)
             print(f"replayed {n} messages", file=sys.stderr)
             return 0
     if args.cmd == "policy" and args.policy_cmd == "fit":

@@ -282,12 +282,17 @@ def format_info(i: dict) -> str:
                                f"complete chunks, {i['bytes_read']} of {i['bytes_total']} bytes ({pct:.1f} %)"))
     else:
         rows.append(("status", f"complete ({i['chunks']} chunks, {i['bytes_total']} bytes)"))
-    dur = f"{i['duration_s']:.2f} s log time"
-    if i["sim_duration_s"] is not None:
-        dur += f", {i['sim_duration_s']:.2f} s simulated"
+    if i["type"] == "demonstrations":  # an LCI's log is stamped with simulated time only
+        dur = f"{i['sim_duration_s'] or 0.0:.2f} s simulated, first to last record"
+        ep = ("episodes", f"{i['episodes']} with a record")
+    else:
+        dur = f"{i['duration_s']:.2f} s log time"
+        if i["sim_duration_s"] is not None:
+            dur += f", {i['sim_duration_s']:.2f} s simulated"
+        ep = ("episodes", f"{i['episodes']} seen")
     rows += [("duration", dur), ("messages", i["messages"]),
              ("per kind", "  ".join(f"{k} {v}" for k, v in i["per_kind"].items())),
-             ("robots", " ".join(i["robots"]) or "-"), ("episodes", i["episodes"])]
+             ("robots", " ".join(i["robots"]) or "-"), ep]
     w = max(len(k) for k, _ in rows)
     lines = [f"{k:<{w}}  {v}" for k, v in rows]
     if i["per_robot"]:

@@ -172,7 +172,8 @@ def check_key_exprs(key_exprs: list[str]) -> list[str]:
         try:
             zenoh.KeyExpr(ke)
         except Exception as exc:
-            raise ValueError(f"--keys {ke!r} is not a Zenoh key expression: {exc}") from None
+            why = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
+            raise ValueError(f"--keys {ke!r} is not a Zenoh key expression: {why}") from None
     return key_exprs
 
 
