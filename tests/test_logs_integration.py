@@ -79,7 +79,8 @@ def test_the_session_log_alone_gives_back_the_runs_summary(run5):
         assert i["per_robot"][rid]["corrections"] == s["corrections_per_robot"][rid] == \
             sum(r.kind == "correction" for r in recs)
     assert set(i["per_kind"]) == {"private", "shared", "calculated", "control"}
-    assert i["per_kind"]["private"] == i["per_kind"]["calculated"] == 5 * s["ticks"]
+    # one private and one calculated state per robot and tick (more if a stalled tick was re-announced)
+    assert i["per_kind"]["private"] == i["per_kind"]["calculated"] >= 5 * s["ticks"]
     assert sum(i["per_kind"].values()) == i["messages"]
     md = c.metadata
     assert md["session"]["seed"] == "1" and json.loads(md["config"]["json"])["robots"]["count"] == 5
