@@ -198,7 +198,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
             stop_all(procs)
             if recorder:  # last: it has heard everything the others said
                 time.sleep(0.3)
-                stop_all([recorder])
+                stop_all([recorder], grace=30.0)  # it may still be writing a backlog
     if failed:
         raise RuntimeError(f"run failed: {failed}")
     if clock.popen.returncode != 0:
