@@ -59,6 +59,7 @@ def register(sub) -> None:
     f.add_argument("--policy", choices=["individual", "common"], required=True)
     f.add_argument("--classifier", help="dotted path of a classifier with predict_proba (default: the logs' config)")
     f.add_argument("--params", help="classifier parameters as JSON (default: the config's, for its classifier)")
+    f.add_argument("--first", type=int, help="only the first N demonstrations and corrections of each log")
     f.add_argument("--out", required=True, help="joblib file to write")
 
     e = sub.add_parser("evaluate", help="fresh episodes in autonomous mode with policies from logs, no teacher")
@@ -69,6 +70,7 @@ def register(sub) -> None:
     src.add_argument("--policy-file", help="a joblib file written by `flexmlfd policy fit`")
     e.add_argument("--policy", choices=["individual", "common"], help="how to use the logs (default: config)")
     e.add_argument("--classifier")
+    e.add_argument("--first", type=int, help="with --from-logs: only the first N records of each log")
     e.add_argument("--episodes", type=int, default=20)
     e.add_argument("--seed", type=int, default=None, help="world seed (default: the config's + 1000)")
     e.add_argument("--max-episode-s", type=float, help="episode time limit (simulated s; default: the config's)")
@@ -157,7 +159,7 @@ def _dispatch(args) -> int:
         from .offline import fit_from_logs, save
 
         params = _params(args.params)
-        b = fit_from_logs(args.logs, args.policy, args.classifier, params)
+        b = fit_from_logs(args.logs, args.policy, args.classifier, params, args.first)
         save(b, args.out)
         for pid, c in b.counts.items():
             print(f"{pid}: {c['points']} points ({c['demonstrations']} demonstrations, {c['corrections']} corrections, "
@@ -176,7 +178,7 @@ def _dispatch(args) -> int:
             if args.policy and args.policy != b.mode:
                 raise LogError(f"--policy {args.policy}: {args.policy_file} holds {b.mode} policies")
         else:
-            b = fit_from_logs(args.from_logs, cfg.policy.mode, args.classifier)
+            b = fit_from_logs(args.from_logs, cfg.policy.mode, args.classifier, first=args.first)
         seed = args.seed if args.seed is not None else cfg.fleet.seed + 1000
         r = evaluate(cfg, b, args.episodes, seed)
         if args.out:

@@ -81,7 +81,10 @@ def load_logs(paths: list[Path]):
     return out
 
 
-def fit_from_logs(items: list[str], mode: str, classifier: str | None = None, params: dict | None = None) -> Bundle:
+def fit_from_logs(items: list[str], mode: str, classifier: str | None = None, params: dict | None = None,
+                  first: int | None = None) -> Bundle:
+    """``first``: only each log's first N records (demonstrations and corrections, before undos are
+    applied), i.e. the policies as they could have been after N answers per robot."""
     from lci.log import effective
     from policy_service.classifiers import make_classifier
     from policy_service.node import params_of
@@ -103,6 +106,12 @@ def fit_from_logs(items: list[str], mode: str, classifier: str | None = None, pa
     seen_robots: dict[str, Path] = {}
     for p, _cfg, r in logs:
         recs = [rec for _, rec, _ in r.records]
+        if first is not None:
+            if first < 1:
+                raise LogError(f"--first {first}: must be at least 1")
+            idx = [i for i, rec in enumerate(recs) if rec.kind != "undo"]
+            if len(idx) > first:
+                recs = recs[:idx[first]]
         if not recs:
             continue
         robot = recs[0].robot

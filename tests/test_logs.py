@@ -167,6 +167,9 @@ def test_fit_individual_and_common_leave_undone_out(tmp_path, cfg):
                         "sklearn.neighbors.KNeighborsClassifier", {"n_neighbors": 3})
     assert list(com.models) == ["common"] and com.counts["common"]["points"] == 80
     assert "Stop" not in set(com.models["common"].estimator.classes_)  # the undone demonstration is out
+    early = fit_from_logs([str(tmp_path)], "common", "sklearn.neighbors.KNeighborsClassifier", {"n_neighbors": 3},
+                          first=10)
+    assert early.counts["common"]["points"] == 20
     save(com, tmp_path / "p.joblib")
     back = load(tmp_path / "p.joblib")
     x = com.params.normalise([[0.0] * len(cfg.features)])
