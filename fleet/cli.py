@@ -16,6 +16,7 @@ import logging
 import os
 import sys
 
+from . import cli_logs
 from .bus import zconfig
 from .config import ConfigError, load_config
 
@@ -56,6 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="runs/latest")
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
+    r.add_argument("--record", metavar="FILE", help="also record the whole session to this MCAP file")
     _role_parser(sub, "robot", "one robot: its PyBullet world, sensing and primitives", True)
     _role_parser(sub, "lci", "one robot's Learning Control Interface", True)
     _role_parser(sub, "policy-service", "the fleet's policies", False)
@@ -67,6 +69,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--port", type=int)
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
+    cli_logs.register(sub)
     return ap
 
 
@@ -83,10 +86,12 @@ def main(argv: list[str] | None = None) -> int:
                 if val is not None:
                     extra[key] = val
             s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra),
-                    resume=args.resume, gui=args.gui)
+                    resume=args.resume, gui=args.gui, record=args.record)
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1
+        if args.cmd in cli_logs.COMMANDS:
+            return cli_logs.dispatch(args)
         cfg = load_config(args.config, {"fleet.name": args.fleet} if getattr(args, "fleet", None) else None)
         settings = zconfig.from_args(args)
         if args.cmd == "robot":

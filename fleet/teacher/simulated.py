@@ -19,7 +19,8 @@ from typing import Optional
 import numpy as np
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import PER_TICK, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent, TeacherTick
+from fleet.bus.messages import (PER_TICK, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent,
+                                TeacherTick)
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
