@@ -155,11 +155,16 @@ def _dispatch(args) -> int:
                 _warn_alone(settings, "replay")
             try:
                 n = replay(plan, settings, rate=args.rate, loop=args.loop, wait_s=args.wait)
-            finally:
+                print(f"replayed {n} messages", file=sys.stderr)
                 if gui is not None:
+                    print("the page keeps the replay's last state; Ctrl-C to stop", file=sys.stderr, flush=True)
+                    gui.wait()
+            except KeyboardInterrupt:
+                pass
+            finally:
+                if gui is not None and gui.poll() is None:
                     gui.terminate()
                     gui.wait(timeout=10)
-            print(f"replayed {n} messages", file=sys.stderr)
             return 0
     if args.cmd == "policy" and args.policy_cmd == "fit":
         from .offline import fit_from_logs, save
@@ -204,6 +209,7 @@ def _replay_gui(c, args, settings):
     from .bus.zconfig import free_port
     from .gui.server import bind
     from .logs import LogError, session_config
+    from .replay import target_fleet
 
     cfg = session_config(c)
     try:

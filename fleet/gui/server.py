@@ -101,6 +101,7 @@ class Gui:
         for role in ("robot", "lci", "policy"):
             self.node.watch_alive(role, f"alive:{role}")
         self._cache: tuple[int, str] = (-1, "")
+        self.server = None  # the uvicorn server, once serving: its should_exit ends the WebSocket loops
         self._quit = threading.Event()
         self.pump = threading.Thread(target=self._pump, name="gui-pump", daemon=True)
         self.pump.start()
@@ -193,12 +194,13 @@ class Gui:
             await sock.accept()
             last = -1
             try:
-                while True:
+                while not (self.server is not None and self.server.should_exit):
                     v, body = await run_in_threadpool(self.snapshot_json) if self.view.version != last else (last, None)
                     if body is not None:
                         await sock.send_text(body)
                         last = v
                     await asyncio.sleep(0.1)
+                await sock.close(code=1001)  # going away: the page says the GUI is not reachable
             except (WebSocketDisconnect, RuntimeError, ConnectionError):
                 return
 
@@ -240,6 +242,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", host: str | N
                 server.should_exit = True
             time.sleep(0.2)
 
+    gui.server = server
     threading.Thread(target=watch_stop, daemon=True).start()
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     (Path(out_dir) / f"gui-{ident}.url").write_text(url + "\n")
