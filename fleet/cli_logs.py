@@ -208,6 +208,7 @@ def _replay_gui(c, args, settings):
 
     from .bus.zconfig import free_port
     from .gui.server import bind
+    from .launcher import die_with_parent
     from .logs import LogError, session_config
     from .replay import target_fleet
 
@@ -222,7 +223,7 @@ def _replay_gui(c, args, settings):
     fleet = target_fleet(args.remap) or cfg.fleet.name
     proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", "gui", str(tmp / "config.json"), "--out", str(tmp),
                              "--fleet", fleet, "--port", str(args.port), "--stay",
-                             "--zenoh-listen", f"tcp/127.0.0.1:{zport}"])
+                             "--zenoh-listen", f"tcp/127.0.0.1:{zport}"], preexec_fn=die_with_parent)
     settings.connect.append(f"tcp/127.0.0.1:{zport}")
     deadline = time.monotonic() + 30
     url = tmp / "gui-main.url"

@@ -64,7 +64,7 @@ class Proc:
     def start(self, env) -> None:
         f = open(self.log_path, "ab")
         self.popen = subprocess.Popen(self.argv, stdout=f, stderr=subprocess.STDOUT, env=env,
-                                      start_new_session=True, preexec_fn=_die_with_parent)
+                                      start_new_session=True, preexec_fn=die_with_parent)
         f.close()
 
 
@@ -82,7 +82,7 @@ def _load_prctl():
 _PRCTL = _load_prctl()  # looked up before any fork: the child runs no import between fork and exec
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     """In the child: SIGTERM it when the launcher's thread that started it dies, so a killed launcher
     leaves no orphans (Linux's PR_SET_PDEATHSIG; elsewhere nothing)."""
     if _PRCTL is not None:
