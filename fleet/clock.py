@@ -35,8 +35,9 @@ def compact(ev: LciEvent) -> dict:
 class Episodes:
     """Episode bookkeeping on plain data."""
 
-    def __init__(self, tick_s: float, max_episode_s: float):
+    def __init__(self, tick_s: float, max_episode_s: float, all_in_s: float = 0.0):
         self.tick_s, self.max_ticks = tick_s, max(1, int(round(max_episode_s / tick_s)))
+        self.all_in_s = all_in_s  # staggered robots: only an episode started with every robot in can be clean
         self.episode = 0
         self.start_tick = 0
         self.start_counts: dict[str, tuple[int, int]] | None = None
@@ -56,7 +57,8 @@ class Episodes:
             demos = sum(counts[r][0] - v["counts"][r][0] for r in counts if r in v["counts"])
             corrs = sum(counts[r][1] - v["counts"][r][1] for r in counts if r in v["counts"])
             v["record"].update(demonstrations=demos, corrections=corrs)
-            v["record"]["clean"] = v["record"]["completed"] and demos == 0 and corrs == 0 and v["record"]["requests"] == 0
+            v["record"]["clean"] = (v["record"]["completed"] and demos == 0 and corrs == 0 and v["record"]["requests"] == 0
+                                    and v["record"]["start_tick"] * self.tick_s + 1e-9 >= self.all_in_s)
             self.learned = self.learned or v["record"]["clean"]
             self.pending_verdict = None
         if self.start_counts is None:
@@ -86,7 +88,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
     tick_s = cfg.clock.tick_s
     out = Path(out_dir)
     ids = cfg.robot_ids
-    eps = Episodes(tick_s, cfg.clock.max_episode_s)
+    eps = Episodes(tick_s, cfg.clock.max_episode_s, cfg.all_started_s)
     max_ticks = int(round(cfg.clock.max_training_s / tick_s))
     with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", "w") as evf:
         stop = node.stop_on_signals()
@@ -156,7 +158,8 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
                 if r in got:
                     evf.write(json.dumps(compact(got[r])) + "\n")
             states = {r: {**flat(e.state), "action": e.action} for r, e in got.items() if e.state is not None}
-            done = len(states) == len(ids) and task.episode_done(states, ctx)
+            joined = [r for r in ids if now + 1e-9 >= cfg.start_time(r)]  # all of them unless staggered
+            done = all(r in states for r in joined) and task.episode_done({r: states[r] for r in joined}, ctx)
             reset = eps.on_tick(tick, now, got, done)
             if eps.learned:
                 learned = True

@@ -57,6 +57,7 @@ class RobotsSection(_Strict):
     platform: str = "wheeled"
     id_prefix: str = "robot"
     entries: list[RobotEntry] = []
+    stagger_s: float = Field(default=0.0, ge=0)  # robot k (0-based) joins at k x stagger_s simulated seconds
 
     @model_validator(mode="after")
     def _one(self) -> "RobotsSection":
@@ -106,6 +107,12 @@ class TeacherSection(_Strict):
     correction_response_s: float = Field(default=2.0, ge=0)
     selection: str = "fifo"
     correct: bool = True
+    # a teacher closer to a person (defaults: the papers' constant-time oracle)
+    response: Literal["constant", "lognormal"] = "constant"  # lognormal: median = the *_response_s above
+    response_sigma: float = Field(default=0.5, ge=0, le=3)  # sigma of log(response time), lognormal only
+    switch_cost_s: float = Field(default=0.0, ge=0)  # added when the teacher turns to another robot
+    miss_probability: float = Field(default=0.0, ge=0, le=1)  # chance of not noticing a wrong action, per look
+    settle_radius: float = Field(default=0.1, gt=0)  # settle_most: states this close (range-scaled) are neighbours
 
 
 class ClockSection(_Strict):
@@ -198,6 +205,14 @@ class Config(_Strict):
 
     def index_of(self, rid: str) -> int:
         return self.robot_ids.index(rid)
+
+    def start_time(self, rid: str) -> float:
+        """Simulated time at which robot ``rid`` joins the fleet (robots.stagger_s; 0 for all by default)."""
+        return self.index_of(rid) * self.robots.stagger_s
+
+    @property
+    def all_started_s(self) -> float:
+        return max((self.start_time(r) for r in self.robot_ids), default=0.0)
 
 
 def _format(exc: ValidationError, source: str, raw: dict) -> str:

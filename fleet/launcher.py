@@ -134,7 +134,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
         raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
                           "pass --resume to go on training from them, or choose another --out")
     outp.mkdir(parents=True, exist_ok=True)
-    for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl"):
+    for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json"):
         (outp / stale).unlink(missing_ok=True)
     resolved = outp / "config.json"
     resolved.write_text(cfg.model_dump_json(indent=1))
@@ -191,11 +191,28 @@ def read_records(out: Path) -> list[dict]:
         return [json.loads(line) for line in f if line.strip()]
 
 
+def teacher_time(cfg: Config, out: Path) -> float | None:
+    """Simulated seconds the simulated teacher spent (its own account, else its command log)."""
+    if cfg.teacher.kind != "simulated":
+        return None
+    rep = out / "teacher-sim.json"
+    if rep.exists():
+        return float(json.loads(rep.read_text())["busy_s"])
+    cmds = out / "teacher-sim.jsonl"
+    if not cmds.exists():
+        return None
+    with open(cmds) as f:
+        rows = [json.loads(line) for line in f if line.strip()]
+    default = {"demonstration": cfg.teacher.demo_response_s, "correction": cfg.teacher.correction_response_s}
+    return sum(r.get("dur", default.get(r["kind"], 0.0)) for r in rows)
+
+
 def write_summary(cfg: Config, out: Path, wall: float) -> dict:
     records = read_records(out)
     eps = json.loads((out / "episodes.json").read_text())
     s = metrics.summary(records, eps["episodes"], eps["learned"], eps["ticks"], eps["tick_s"], robots=cfg.robot_ids,
-                        policy=cfg.policy.mode, seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s)
+                        policy=cfg.policy.mode, seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
+                        teacher_busy_s=teacher_time(cfg, out))
     s["wall_time_s"] = round(wall, 3)
     s["clock_wall_time_s"] = round(eps["wall_time_s"], 3)
     s["ticks_per_s"] = round(eps["ticks"] / max(eps["wall_time_s"], 1e-9), 1)

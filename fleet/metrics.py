@@ -82,14 +82,40 @@ def autonomy_series(records: list[dict], tick_s: float, window_s: float, every_s
     return out
 
 
+ACTIVE = ("cba", "non_interactive", "autonomous")  # modes in which a robot takes steps (not off, not manual)
+
+
 def waiting_fraction(records: list[dict]) -> dict[str, float]:
-    """Per robot, the fraction of its steps spent waiting for a demonstration."""
+    """Per robot, the fraction of its steps spent waiting for a demonstration (steps: ticks in an
+    active mode, so a staggered robot's ticks before it joined do not count)."""
     n: dict[str, int] = defaultdict(int)
     w: dict[str, int] = defaultdict(int)
     for r in records:
+        if r.get("m", "cba") not in ACTIVE:
+            continue
         n[r["r"]] += 1
         w[r["r"]] += 1 if r["p"] else 0
     return {k: w[k] / n[k] for k in sorted(n)}
+
+
+def waiting_series(records: list[dict], tick_s: float, bin_s: float) -> list[list[float]]:
+    """[end of bin, fraction of robot-steps spent waiting for a demonstration] per bin of ``bin_s``
+    over training (Fig. 11 / 10): the fleet's mean percentage of time waiting as training goes on."""
+    per = max(1, int(round(bin_s / tick_s)))
+    n: dict[int, int] = defaultdict(int)
+    w: dict[int, int] = defaultdict(int)
+    for r in records:
+        if r.get("m", "cba") not in ACTIVE:
+            continue
+        b = r["t"] // per
+        n[b] += 1
+        w[b] += 1 if r["p"] else 0
+    return [[round((b + 1) * per * tick_s, 6), round(w[b] / n[b], 6)] for b in sorted(n)]
+
+
+def return_on_human_effort(successes: int, teacher_s: float) -> float:
+    """Fleet-DAgger's ROHE, here successful (completed) episodes per minute of teacher time."""
+    return successes / (teacher_s / 60.0) if teacher_s > 0 else float("inf") if successes else 0.0
 
 
 def final_counts(records: list[dict]) -> tuple[dict[str, int], dict[str, int]]:
@@ -115,12 +141,17 @@ def summary(records: list[dict], episodes: list[dict], learned: bool, ticks: int
     demos = {r: demos.get(r, 0) for r in robots}
     corrs = {r: corrs.get(r, 0) for r in robots}
     train_s = training_time(episodes, learned, ticks, tick_s)
+    completed = sum(1 for e in episodes if e.get("completed"))
+    extra = {}
+    if teacher_busy_s is not None:
+        extra = {"teacher_time_s": round(teacher_busy_s, 6),
+                 "return_on_human_effort": round(return_on_human_effort(completed, teacher_busy_s), 6)}
     return {
         "robots": len(robots),
         "policy": policy,
         "seed": seed,
         "episodes": len(episodes),
-        "episodes_completed": sum(1 for e in episodes if e.get("completed")),
+        "episodes_completed": completed,
         "demonstrations_total": sum(demos.values()),
         "demonstrations_per_robot": demos,
         "corrections_total": sum(corrs.values()),
@@ -132,6 +163,8 @@ def summary(records: list[dict], episodes: list[dict], learned: bool, ticks: int
         "time_with_k_requests_s": {str(k): round(v, 6) for k, v in simultaneous_requests(records, tick_s).items()},
         "waiting_fraction": {k: round(v, 6) for k, v in waiting_fraction(records).items()},
         "autonomy": autonomy_series(records, tick_s, window_s),
+        "waiting_over_time": waiting_series(records, tick_s, window_s),
+        **extra,
         "learned": bool(learned),
         "ticks": ticks,
     }

@@ -41,7 +41,9 @@ class Lci:
         self.cfg, self.rid, self.node, self.keys = cfg, rid, node, node.keys
         self.pid = cfg.policy_id(rid)
         self.shared_policy = sum(cfg.policy_id(r) == self.pid for r in cfg.robot_ids) > 1
-        self.core = LciCore(rid, self.pid, tuple(cfg.actions), mode=cfg.lci.initial_mode)
+        self.start_s = cfg.start_time(rid)  # a staggered robot stays off until it joins the fleet
+        self.join_mode = cfg.lci.initial_mode if self.start_s > 0 else None
+        self.core = LciCore(rid, self.pid, tuple(cfg.actions), mode="off" if self.join_mode else cfg.lci.initial_mode)
         topics = {k: getattr(self.keys, k)(rid) for k in ("demonstration", "correction", "undo")}
         meta = {
             "flexmlfd": {"version": __version__, "robot": rid, "policy": self.pid, "task": cfg.fleet.task,
@@ -175,6 +177,9 @@ class Lci:
     def do_tick(self, t: int) -> None:
         clk = self.clock[t]
         self.tick, self.time, self.episode = t, clk.time, clk.episode
+        if self.join_mode is not None and clk.time + 1e-9 >= self.start_s:
+            self.core.set_mode(self.join_mode)
+            self.join_mode = None
         if clk.reset:
             old = self.core.new_episode()
             if old is not None:

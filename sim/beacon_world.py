@@ -109,6 +109,16 @@ class BeaconWorld:
         self.bc.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
         self.set_teammates({j: starts[j] for j in self.mates})
 
+    def place_self(self, episode: int) -> None:
+        """Put this robot at its start pose of ``episode`` (a staggered robot joining mid-episode)."""
+        x, y, yaw = start_poses(self.n, episode, self.seed)[self.me]
+        self.bc.resetBasePositionAndOrientation(self.body, [x, y, self.z], self.bc.getQuaternionFromEuler([0, 0, yaw]))
+        self.bc.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
+
+    def hidden_pose(self) -> tuple[float, float, float]:
+        """Where teammates keep this robot before it joins: outside the arena, as hide_teammate does."""
+        return float(10 + self.me), 10.0, 0.0
+
     def set_teammates(self, poses: dict[int, tuple[float, float, float]]) -> None:
         for j, (x, y, yaw) in poses.items():
             body = self.mates.get(j)

@@ -80,6 +80,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     lockstep = cfg.clock.mode == "lockstep"
     timeout = cfg.clock.peer_timeout_s
     st = RobotState(rid, ids)
+    start_s = cfg.start_time(rid)  # staggered: out of the arena, not moving, until this simulated time
+    joined = start_s <= 0
     shared_now: dict[str, tuple[float, int, int]] = {}  # name -> (value, tick, version)
     version = 0
     with Node(keys, "robot", rid, settings) as node:
@@ -154,9 +156,14 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
             clk = st.clock[tick]
             if clk.stop:
                 break
+            was_joined, joined = joined, joined or clk.time + 1e-9 >= start_s
             if clk.reset or tick == 0:
                 world.reset(clk.episode)
+            elif not joined:
+                pass  # not in the fleet yet: no physics, teammates see it outside the arena
             else:
+                if not was_joined:
+                    world.place_self(clk.episode)  # joins now, at its start pose of this episode
                 if lockstep:
                     wait_for(lambda: (st.lci_gone or (tick - 1) in st.actions)
                              and all(r in st.gone_robots or ((tick - 1) in st.poses[r] and st.shared_version[r]
@@ -179,13 +186,13 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
             for i in range(len(params.beacons)):
                 cvals[f"B{i + 1}_nr"] = float(counts[i])
                 cvals[f"B{i + 1}_full"] = float(full[i])
-            svals = {"myBeaconID": float(beacon)}
+            svals = {"myBeaconID": float(beacon) if joined else -1.0}
             for name in shared_names:
                 if name not in shared_now or shared_now[name][0] != svals[name]:
                     version += 1
                     shared_now[name] = (svals[name], tick, version)
                     node.publish(keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name], version=version))
-            x, y, yaw = world.pose()
+            x, y, yaw = world.pose() if joined else world.hidden_pose()
             last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
             out = [(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
                                          radius=params.robot_radius, shared_version=version)),

@@ -1,10 +1,18 @@
 """Selection functions f(D): which pending demonstration request the teacher answers next.
 
 Each takes the pending requests (plain tuples) and the selection state, and returns a robot id.
-Deterministic for a seed (ties broken by robot order).
+Deterministic for a seed (ties broken by request time, then robot order).
+
+Each robot has at most one pending request, so "the request pending longest" is fifo. ``longest_wait``
+is the fairness variant: the robot with the most waiting so far (its answered requests plus the one
+pending now). ``settle_most`` is for a shared policy: the request with the most other pending requests
+of the same policy within ``settle_radius`` of its state (range-scaled features, Euclidean), since one
+demonstration there is likely to make those neighbours confident too. The teacher knows nothing of the
+policy's model: it measures plain distances between the states the requests carry.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -16,6 +24,8 @@ class Pending:
     time: float  # when the request was made (simulated s)
     confidence: Optional[float]
     order: int  # the robot's index in the fleet
+    vector: Optional[tuple[float, ...]] = None  # the request's state, scaled by the features' ranges
+    policy: Optional[str] = None  # the policy the robot learns (a demonstration only helps its own policy)
 
 
 @dataclass
@@ -23,6 +33,9 @@ class SelectionState:
     rng: object  # numpy Generator
     last: Optional[str] = None
     robots: list[str] = field(default_factory=list)
+    now: float = 0.0  # simulated time of the choice
+    waited: dict[str, float] = field(default_factory=dict)  # per robot, waiting of its answered requests
+    radius: float = 0.1  # settle_most: neighbouring states
 
 
 def fifo(d: list[Pending], s: SelectionState) -> str:
@@ -46,11 +59,33 @@ def lowest_confidence(d: list[Pending], s: SelectionState) -> str:
     return min(d, key=lambda p: (p.confidence if p.confidence is not None else 0.0, p.time, p.order)).robot
 
 
+def longest_wait(d: list[Pending], s: SelectionState) -> str:
+    return min(d, key=lambda p: (-(s.waited.get(p.robot, 0.0) + s.now - p.time), p.time, p.order)).robot
+
+
+def distance(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    return math.sqrt(sum((x - y) ** 2 for x, y in zip(a, b)))
+
+
+def settles(p: Pending, d: list[Pending], radius: float) -> int:
+    """How many other pending requests of p's policy have a state within ``radius`` of p's."""
+    if p.vector is None:
+        return 0
+    return sum(1 for q in d if q is not p and q.policy == p.policy and q.vector is not None
+               and distance(p.vector, q.vector) <= radius)
+
+
+def settle_most(d: list[Pending], s: SelectionState) -> str:
+    return min(d, key=lambda p: (-settles(p, d, s.radius), p.time, p.order)).robot
+
+
 SELECTIONS: dict[str, Callable[[list[Pending], SelectionState], str]] = {
     "fifo": fifo,
     "random": random_,
     "round_robin": round_robin,
     "lowest_confidence": lowest_confidence,
+    "longest_wait": longest_wait,
+    "settle_most": settle_most,
 }
 
 

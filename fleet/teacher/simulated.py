@@ -6,6 +6,11 @@
 It sees only what a teacher could see: the requests and events the LCIs publish. Each
 demonstration takes ``demo_response_s`` and each correction ``correction_response_s`` of simulated
 time, during which the teacher attends to nothing else.
+
+A teacher closer to a person (``TeacherModel``, all off by default): response times drawn from a
+lognormal whose median is the configured time, a cost for turning to another robot than the last one
+attended, and a chance of not noticing a wrong autonomous action each time it is looked at. Its draws
+come from their own random stream, so the default teacher is unchanged.
 """
 from __future__ import annotations
 
@@ -44,6 +49,7 @@ class Job:
     action: str
     request_id: Optional[int] = None
     tick: Optional[int] = None
+    dur: float = 0.0
 
 
 @dataclass
@@ -53,17 +59,39 @@ class Command:
     action: str
     request_id: Optional[int] = None
     tick: Optional[int] = None
+    dur: float = 0.0  # teacher time this command took (simulated s)
+
+
+@dataclass(frozen=True)
+class TeacherModel:
+    response: str = "constant"  # constant | lognormal (median = the configured response time)
+    sigma: float = 0.5
+    switch_cost_s: float = 0.0
+    miss_probability: float = 0.0
+
+    @classmethod
+    def from_config(cls, t) -> "TeacherModel":
+        return cls(t.response, t.response_sigma, t.switch_cost_s, t.miss_probability)
 
 
 class TeacherCore:
     """Algorithm 1 on plain data."""
 
     def __init__(self, task, ctx, robots: list[str], selection: str, demo_s: float, corr_s: float, seed: int,
-                 correct: bool = True):
+                 correct: bool = True, model: TeacherModel | None = None, policy_of: dict[str, str] | None = None,
+                 ranges: list[tuple[float, float]] | None = None, settle_radius: float = 0.1):
         self.task, self.ctx, self.robots = task, ctx, robots
         self.select = get_selection(selection)
-        self.sel = SelectionState(rng=np.random.default_rng([seed, 11]), robots=list(robots))
+        self.sel = SelectionState(rng=np.random.default_rng([seed, 11]), robots=list(robots), radius=settle_radius)
         self.demo_s, self.corr_s, self.correct = demo_s, corr_s, correct
+        self.model = model or TeacherModel()
+        self.mrng = np.random.default_rng([seed, 13])  # the person model's own stream
+        self.policy_of = policy_of or {}
+        self.ranges = ranges
+        self.attending: Optional[str] = None  # the robot the teacher last turned to
+        self.switches = 0
+        self.missed = 0
+        self.counts = {"demonstration": 0, "correction": 0}
         self.pending: dict[str, DemoRequest] = {}
         self.seen: dict[str, int] = {}  # highest request id heard of, per robot
         self.withdrawn: dict[str, int] = {}
@@ -94,15 +122,38 @@ class TeacherCore:
             if p is not None and (not ev.pending or ev.request_id != p.request_id):
                 del self.pending[rid]
 
+    def scaled(self, vector: list[float]) -> Optional[tuple[float, ...]]:
+        if not self.ranges or len(self.ranges) != len(vector):
+            return None
+        return tuple((x - lo) / (hi - lo) for x, (lo, hi) in zip(vector, self.ranges))
+
+    def duration(self, kind: str, robot: str) -> float:
+        """Teacher time for one demonstration or correction of ``robot``, under the person model."""
+        base = self.demo_s if kind == "demonstration" else self.corr_s
+        m = self.model
+        if m.response == "lognormal" and m.sigma > 0 and base > 0:
+            base = float(base * np.exp(m.sigma * self.mrng.standard_normal()))
+        if self.attending is not None and robot != self.attending:
+            self.switches += 1
+            base += m.switch_cost_s
+        self.attending = robot
+        return base
+
+    def _job(self, kind: str, rid: str, now: float, action: str, **kw) -> Job:
+        dur = self.duration(kind, rid)
+        return Job(kind, rid, now + dur, action, dur=dur, **kw)
+
     def _start(self, now: float, events: dict[str, LciEvent]) -> None:
         if self.pending:
-            d = [Pending(r.robot, r.request_id, r.time, r.confidence, self.robots.index(r.robot))
+            d = [Pending(r.robot, r.request_id, r.time, r.confidence, self.robots.index(r.robot),
+                         self.scaled(r.state.vector), self.policy_of.get(r.robot, r.robot))
                  for r in self.pending.values() if r.robot in self.robots]
             if d:
+                self.sel.now = now
                 rid = self.select(d, self.sel)
                 req = self.pending[rid]
                 best, _ok = self.task.oracle(flat(req.state), self.ctx)
-                self.busy = Job("demonstration", rid, now + self.demo_s, best, request_id=req.request_id)
+                self.busy = self._job("demonstration", rid, now, best, request_id=req.request_id)
                 return
         if not self.correct:
             return
@@ -112,7 +163,10 @@ class TeacherCore:
                 continue
             best, ok = self.task.oracle(flat(ev.state), self.ctx)
             if ev.action not in ok:
-                self.busy = Job("correction", rid, now + self.corr_s, best, tick=ev.tick)
+                if self.model.miss_probability > 0 and self.mrng.random() < self.model.miss_probability:
+                    self.missed += 1  # not noticed this time
+                    continue
+                self.busy = self._job("correction", rid, now, best, tick=ev.tick)
                 return
 
     def on_tick(self, now: float, events: dict[str, LciEvent]) -> list[Command]:
@@ -127,22 +181,34 @@ class TeacherCore:
             if now + 1e-9 < self.busy.due:
                 break
             job, self.busy = self.busy, None
-            self.busy_s += self.demo_s if job.kind == "demonstration" else self.corr_s
+            self.busy_s += job.dur
             if job.kind == "demonstration":
                 req = self.pending.get(job.robot)
                 if req is None or req.request_id != job.request_id:
                     continue  # withdrawn meanwhile: nothing to do
                 del self.pending[job.robot]
                 self.sel.last = job.robot
-            out.append(Command(job.kind, job.robot, job.action, job.request_id, job.tick))
+                self.sel.waited[job.robot] = self.sel.waited.get(job.robot, 0.0) + max(0.0, now - req.time)
+            self.counts[job.kind] += 1
+            out.append(Command(job.kind, job.robot, job.action, job.request_id, job.tick, job.dur))
         return out
+
+    def report(self) -> dict:
+        """What the teacher spent: written to OUT/teacher-<id>.json at the end of a run."""
+        return {"busy_s": round(self.busy_s, 6), "switches": self.switches, "missed_wrong_actions": self.missed,
+                "demonstrations": self.counts["demonstration"], "corrections": self.counts["correction"],
+                "model": {"response": self.model.response, "sigma": self.model.sigma,
+                          "switch_cost_s": self.model.switch_cost_s, "miss_probability": self.model.miss_probability}}
 
 
 def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> int:
     keys = Keys(cfg.fleet.name)
     task = get_task(cfg.fleet.task)
     core = TeacherCore(task, task.context(cfg), cfg.robot_ids, cfg.teacher.selection, cfg.teacher.demo_response_s,
-                       cfg.teacher.correction_response_s, cfg.fleet.seed, cfg.teacher.correct)
+                       cfg.teacher.correction_response_s, cfg.fleet.seed, cfg.teacher.correct,
+                       model=TeacherModel.from_config(cfg.teacher),
+                       policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
+                       ranges=[(f.min, f.max) for f in cfg.features], settle_radius=cfg.teacher.settle_radius)
     lockstep = cfg.clock.mode == "lockstep"
     acks = open(Path(out_dir) / f"teacher-{tid}.jsonl", "a", buffering=1)
     with Node(keys, "teacher", tid, settings) as node:
@@ -190,7 +256,8 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     if not ack.ok:
                         log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
                     acks.write(json.dumps({"tick": tick, "time": clk.time, "kind": cmd.kind, "robot": cmd.robot,
-                                           "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error}) + "\n")
+                                           "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error,
+                                           "dur": round(cmd.dur, 6)}) + "\n")
                 if lockstep:
                     node.publish(keys.teacher_tick(tid), TeacherTick(tick=tick, teacher=tid))
                 for d in (clocks, events):
@@ -198,4 +265,5 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                         del d[k]
                 tick += 1
         acks.close()
+        (Path(out_dir) / f"teacher-{tid}.json").write_text(json.dumps(core.report(), indent=1))
     return 0
