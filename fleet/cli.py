@@ -6,6 +6,7 @@
     flexmlfd policy-service CONFIG
     flexmlfd teacher CONFIG --id sim --out runs/a
     flexmlfd clock CONFIG --out runs/a
+    flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # see fleet/cli_experiment.py
 """
 from __future__ import annotations
 
@@ -44,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--policy", choices=["individual", "common"])
     r.add_argument("--seed", type=int)
     r.add_argument("--teacher", choices=["simulated", "human"], help="human: needs the web GUI (not built yet)")
-    r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence")
+    r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence, longest_wait, settle_most")
     r.add_argument("--out", default="runs/latest")
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
@@ -53,6 +54,8 @@ def build_parser() -> argparse.ArgumentParser:
     _role_parser(sub, "policy-service", "the fleet's policies", False)
     _role_parser(sub, "teacher", "the simulated teacher (Algorithm 1)", True)
     _role_parser(sub, "clock", "the clock and episode manager", False)
+    from . import cli_experiment
+    cli_experiment.register(sub)
     return ap
 
 
@@ -60,6 +63,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _setup_logging(args.log_level)
     try:
+        if args.cmd == "experiment":
+            from . import cli_experiment
+            return cli_experiment.main(args)
         if args.cmd == "run":
             from .launcher import overrides_from, run, table
 

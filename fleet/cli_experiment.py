@@ -1,0 +1,134 @@
+"""``flexmlfd experiment``: the papers' evaluation, rerun.
+
+    flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal
+    flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --policy common --selection fifo,settle_most --out exp/sel
+    flexmlfd experiment common-vs-individual --robots 7 --seeds 3 --out exp/cvi
+
+Every run is a real ``flexmlfd run`` in OUT/runs/<run>/ (its MCAP logs kept there); runs go in
+parallel (--jobs); an interrupted experiment resumes from its finished runs. Writes OUT/results.json,
+OUT/report.md and the figures as PNG.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import sys
+from pathlib import Path
+
+# the teacher closer to a person, as --teacher-model person sets it (each can be changed with --set)
+PERSON = {"teacher.response": "lognormal", "teacher.response_sigma": 0.5, "teacher.switch_cost_s": 1.0,
+          "teacher.miss_probability": 0.1}
+
+
+def _ints(text: str) -> list[int]:
+    try:
+        out = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a comma-separated list of integers, e.g. 1,3,5,7") from None
+    if not out or any(n < 1 for n in out):
+        raise argparse.ArgumentTypeError(f"{text!r}: every number of robots must be at least 1")
+    return out
+
+
+def _floats(text: str) -> list[float]:
+    try:
+        out = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give seconds, or a comma-separated list of them") from None
+    if any(x < 0 for x in out):
+        raise argparse.ArgumentTypeError(f"{text!r}: a stagger cannot be negative")
+    return out or [0.0]
+
+
+def _names(choices: list[str] | None = None):
+    def parse(text: str) -> list[str]:
+        out = [x.strip() for x in text.split(",") if x.strip()]
+        bad = [x for x in out if choices and x not in choices]
+        if bad or not out:
+            raise argparse.ArgumentTypeError(f"{text!r}: choose from {', '.join(choices or [])}")
+        return out
+    return parse
+
+
+def _set(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"{text!r}: give KEY=VALUE, e.g. teacher.demo_response_s=3")
+    try:
+        return key.strip(), json.loads(value)
+    except json.JSONDecodeError:
+        return key.strip(), value
+
+
+def register(sub) -> None:
+    from fleet.teacher.selection import SELECTIONS
+
+    e = sub.add_parser("experiment", help="rerun the papers' evaluation: many runs, results.json, report.md, plots")
+    esub = e.add_subparsers(dest="experiment", required=True)
+    for name, help_ in (("scalability", "1, 3, 5, 7 robots (or any list) x seeds: Figs. 5-11 of the papers"),
+                        ("common-vs-individual", "the same fleet with individual and with a common policy")):
+        p = esub.add_parser(name, help=help_)
+        p.add_argument("--robots", type=_ints, default=[1, 3, 5, 7] if name == "scalability" else [7])
+        p.add_argument("--seeds", type=int, default=3, help="seeds per configuration (1..SEEDS)")
+        p.add_argument("--first-seed", type=int, default=1)
+        if name == "scalability":
+            p.add_argument("--policy", type=_names(["individual", "common"]), default=["individual"],
+                           help="individual | common (or both: individual,common)")
+        p.add_argument("--selection", type=_names(sorted(SELECTIONS)), default=["fifo"],
+                       help=f"f(D), or a comma-separated list to compare: {', '.join(sorted(SELECTIONS))}")
+        p.add_argument("--stagger", type=_floats, default=[0.0],
+                       help="robot k starts k x SECONDS later (simulated); a list compares several")
+        p.add_argument("--features", type=_names(["nr", "capacity-bool"]), default=["nr"],
+                       help="nr: robots-at-beacon counts b_nr (the papers); capacity-bool: boolean 'beacon full'")
+        p.add_argument("--teacher-model", choices=["oracle", "person"], default="oracle",
+                       help="person: lognormal response times, a switch cost, missed wrong actions "
+                            f"({', '.join(f'{k}={v}' for k, v in PERSON.items())}; change with --set)")
+        p.add_argument("--set", type=_set, action="append", default=[], metavar="KEY=VALUE",
+                       help="a config override for every run, e.g. clock.max_training_s=3600 (repeatable)")
+        p.add_argument("--config", default=None, help="the task config (default configs/beacon_homing.toml)")
+        p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (default: cores)")
+        p.add_argument("--out", required=True)
+        p.add_argument("--report-only", action="store_true",
+                       help="write results.json, report.md and the plots from the finished runs; run nothing")
+
+
+def main(args) -> int:
+    from fleet.config import ConfigError, load_config
+    from fleet.experiments import runner, study
+    from fleet.launcher import validate
+
+    config = str(Path(args.config).resolve()) if args.config else str(runner.DEFAULT_CONFIG)
+    sets = dict(PERSON) if args.teacher_model == "person" else {}
+    sets.update(dict(args.set))
+    policies = args.policy if args.experiment == "scalability" else ["individual", "common"]
+    if args.seeds < 1 or args.jobs < 1:
+        print("flexmlfd: --seeds and --jobs must be at least 1", file=sys.stderr)
+        return 2
+    specs = runner.plan(args.robots, args.seeds, policies, args.selection, args.stagger, args.features, config,
+                        sets, args.teacher_model, args.first_seed)
+    # every distinct configuration is validated before anything starts
+    seen = set()
+    for s in specs:
+        key = (s.robots, s.policy, s.selection, s.stagger, s.features)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            validate(load_config(s.config, s.overrides()), s.config)
+        except ConfigError as exc:
+            print(f"flexmlfd: bad config for run {s.name}:\n{exc}", file=sys.stderr)
+            return 2
+    command = "flexmlfd " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["experiment"] \
+        else f"flexmlfd experiment {args.experiment} ..."
+    try:
+        res = study.run_experiment(args.experiment, Path(args.out), specs, args.jobs, command,
+                                   report_only=args.report_only, log=lambda m: print(m, file=sys.stderr))
+    except KeyboardInterrupt:
+        print("flexmlfd: interrupted; run the same command again to resume", file=sys.stderr)
+        return 130
+    m = res["meta"]
+    print(f"{m['finished']}/{m['planned']} runs finished; {Path(args.out) / 'report.md'}, "
+          f"{Path(args.out) / 'results.json'}, {len(res['figures'])} figures")
+    return 0 if m["finished"] == m["planned"] else 1

@@ -1,0 +1,174 @@
+"""OUT/report.md: tables of every run and of the aggregates, the papers' numbers beside ours, the
+figures, and sentences about the trends computed from the numbers (nothing here is hard-coded but
+the papers' values in ``aggregate.PAPER``)."""
+from __future__ import annotations
+
+from .aggregate import LABELS, PAPER_NOTES, compare, group, paper_value
+
+TABLE_METRICS = ["learned", "training_time_s", "demonstrations_total", "demonstrations_per_robot", "corrections_total",
+                 "longest_request_period_s", "mean_wait_s", "waiting_fraction", "time_with_several_requests_s",
+                 "teacher_time_s", "return_on_human_effort", "wall_time_s"]
+SHORT = {"learned": "learned", "training_time_s": "training (s)", "demonstrations_total": "demos",
+         "demonstrations_per_robot": "demos/robot", "corrections_total": "corrections",
+         "longest_request_period_s": "longest req. period (s)", "mean_wait_s": "mean wait (s)",
+         "waiting_fraction": "waiting", "time_with_several_requests_s": ">=2 pending (s)",
+         "teacher_time_s": "teacher (s)", "return_on_human_effort": "ROHE (ep/min)", "wall_time_s": "wall (s)"}
+
+
+def fmt(v, digits: int = 1) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float) and abs(v) >= 1000:
+        return f"{v:.0f}"
+    return f"{v:.{digits}f}"
+
+
+def cell(row: dict, m: str) -> str:
+    r = row[m]
+    if r["mean"] is None:
+        return "–"
+    if m == "learned":
+        return f"{round(r['mean'] * r['n'])}/{r['n']}"
+    if m == "waiting_fraction":
+        return f"{100 * r['mean']:.0f} % ± {100 * r['std']:.0f}"
+    d = 2 if m in ("mean_wait_s", "return_on_human_effort") else 0
+    return f"{fmt(r['mean'], d)} ± {fmt(r['std'], d)}" if r["n"] > 1 else fmt(r["mean"], d)
+
+
+def paper_cell(policy: str, n: int, metric: str) -> str:
+    v = paper_value(policy, n, metric)
+    if v is None:
+        return ""
+    note = PAPER_NOTES.get((policy, n, metric))
+    return f" (paper: {fmt(v, 1 if v < 100 else 0)}{'*' if note else ''})"
+
+
+def runs_table(runs: list[dict]) -> list[str]:
+    lines = ["| run | robots | seed | learned | episodes | demos | per robot | corrections | training (s) | "
+             "longest req. period (s) | mean wait (s) | teacher (s) | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for s in sorted(runs, key=lambda s: (s["run"])):
+        per = list(s["demonstrations_per_robot"].values())
+        lines.append(f"| {s['run']} | {s['robots']} | {s['seed']} | {'yes' if s['learned'] else '**no**'} | "
+                     f"{s['episodes']} | {s['demonstrations_total']} | {min(per)}–{max(per)} | "
+                     f"{s['corrections_total']} | {s['training_time_s']:.0f} | {s['longest_request_period_s']:.1f} | "
+                     f"{s['mean_wait_s']:.2f} | {s.get('teacher_time_s', float('nan')):.0f} | "
+                     f"{s.get('wall_time_s', 0):.0f} |")
+    return lines
+
+
+def aggregate_table(agg: dict) -> list[str]:
+    lines = []
+    for key, a in agg.items():
+        pol = a["variant"]["policy"]
+        lines += [f"#### {key}", "", "| robots | seeds | " + " | ".join(SHORT[m] for m in TABLE_METRICS) + " |",
+                  "|---|---|" + "---|" * len(TABLE_METRICS)]
+        for n, row in a["by_robots"].items():
+            lines.append(f"| {n} | {len(row['seeds'])} | " + " | ".join(
+                cell(row, m) + paper_cell(pol, int(n), m) for m in TABLE_METRICS) + " |")
+        f = a["training_time_fit"]
+        if f["slope"] is not None:
+            r2 = "undefined" if f["r2"] is None else f"{f['r2']:.3f}"
+            few = len(a["by_robots"]) < 3
+            lines += ["", f"Training time against N, least squares over all {f['n']} runs: "
+                          f"{f['slope']:.0f} s per robot {'+' if f['intercept'] >= 0 else '-'} {abs(f['intercept']):.0f} s, "
+                          f"R² = {r2}" + (" (two fleet sizes only: a line through two means says little)." if few else ".")
+                      + ("" if a["all_learned"] else " Some runs hit the training cap: their training time is "
+                                                      "the cap, a lower bound, so the fit understates the growth.")]
+        lines.append("")
+    return lines
+
+
+def trend_notes(agg: dict) -> list[str]:
+    """Sentences about the papers' three trends, computed from our numbers."""
+    out = []
+    for key, a in agg.items():
+        rows = a["by_robots"]
+        ns = [int(n) for n in rows]
+        if len(ns) < 2:
+            continue
+        lo, hi = str(min(ns)), str(max(ns))
+        f = a["training_time_fit"]
+        if f["r2"] is not None and len(ns) >= 3:
+            out.append(f"- **{key}**: training time vs N has R² = {f['r2']:.2f} for a straight line "
+                       f"({'strongly linear, as in the papers' if f['r2'] >= 0.9 else 'roughly linear' if f['r2'] >= 0.7 else 'not a good straight line'}).")
+        w0, w1 = rows[lo]["mean_wait_s"]["mean"], rows[hi]["mean_wait_s"]["mean"]
+        out.append(f"- **{key}**: mean demonstration delay {w0:.2f} s with {lo} robot(s), {w1:.2f} s with {hi} "
+                   f"({'grows with N, as in the papers: 2 s to 12 s for 1 to 7' if w1 > w0 else 'does not grow with N, unlike the papers'}).")
+        d0, d1 = rows[lo]["demonstrations_per_robot"]["mean"], rows[hi]["demonstrations_per_robot"]["mean"]
+        out.append(f"- **{key}**: demonstrations per robot {d0:.0f} with {lo}, {d1:.0f} with {hi} "
+                   f"(x{d1 / d0:.1f}; the papers: a slight increase)." if d0 else "")
+    pols = {a["variant"]["policy"]: k for k, a in agg.items()
+            if a["variant"].get("features", "nr") == "nr" and a["variant"].get("selection") == "fifo"
+            and not a["variant"].get("stagger")}
+    if "common" in pols and "individual" in pols:
+        ci, cc = agg[pols["individual"]]["by_robots"], agg[pols["common"]]["by_robots"]
+        for n in sorted({int(n) for n in ci} & {int(n) for n in cc}):
+            c = compare(agg, pols["individual"], pols["common"], n, ["demonstrations_total", "training_time_s",
+                                                                     "mean_wait_s"])
+            r = c["demonstrations_total"]["ratio"]
+            t = c["training_time_s"]["ratio"]
+            if r is not None:
+                out.append(f"- common vs individual, {n} robots: common needs {100 * r:.0f} % of the individual "
+                           f"demonstrations (the papers: roughly half, ~140 vs ~300) and {100 * (t or 0):.0f} % of "
+                           f"the training time (the papers: 23 vs 95 min, 24 %)"
+                           + ("; the individual runs hit the cap, so both ratios are upper bounds." if
+                              ci[str(n)]["learned"]["mean"] < 1 else "."))
+    return [x for x in out if x]
+
+
+def comparison_table(agg: dict, keys: list[str], robots: int) -> list[str]:
+    ms = ["learned", "training_time_s", "demonstrations_total", "demonstrations_per_robot", "longest_request_period_s",
+          "mean_wait_s", "waiting_fraction", "time_with_several_requests_s", "teacher_time_s", "return_on_human_effort"]
+    lines = [f"| variant ({robots} robots) | " + " | ".join(SHORT[m] for m in ms) + " |", "|---|" + "---|" * len(ms)]
+    for k in keys:
+        row = agg[k]["by_robots"].get(str(robots))
+        if row:
+            pol = agg[k]["variant"]["policy"]
+            lines.append(f"| {k} | " + " | ".join(cell(row, m) + paper_cell(pol, robots, m) for m in ms) + " |")
+    return lines
+
+
+def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], failures: list[str]) -> str:
+    L = [f"# Experiment: {meta['kind']}", "",
+         f"Command: `{meta['command']}`  ", f"Code: commit `{meta.get('commit', '?')}`; written {meta['written']}.  ",
+         f"Runs: {len(runs)} finished of {meta['planned']} planned; wall time of the runs "
+         f"{meta['runs_wall_s'] / 60:.1f} min (summed over runs), of the experiment {meta['experiment_wall_s'] / 60:.1f} min "
+         f"with --jobs {meta['jobs']} on {meta['cores']} cores.", ""]
+    if failures:
+        L += ["**Unfinished or failed runs:** " + ", ".join(failures), ""]
+    L += ["## Setup", "",
+          "Every run is a real `flexmlfd run`: one policy service, one robot process (its own PyBullet world) and "
+          "one LCI per robot, the simulated teacher and the lockstep clock, all separate OS processes over Zenoh, "
+          "each run keeping its MCAP demonstration logs in its folder under `runs/`. Times are simulated seconds; "
+          "the teacher is the simulated oracle of `fleet/teacher/` (the papers had a person), 0.5 s ticks, training "
+          f"stops after one whole episode with no request and no correction or at the cap "
+          f"({meta.get('max_training_s', 14400):.0f} s). Mean and spread are over seeds: mean ± sample standard "
+          "deviation. The papers' numbers (human teacher, Sony AIBOs) are in parentheses where the text gives "
+          "them; * marks a value we derived or read from garbled text (see `aggregate.PAPER_NOTES`).", ""]
+    if meta.get("sets"):
+        L += ["Overrides: " + ", ".join(f"`{k} = {v}`" for k, v in meta["sets"].items()), ""]
+    L += ["## Trends against the papers", ""] + trend_notes(agg) + [""]
+    L += ["## Aggregates (mean ± sd over seeds)", ""] + aggregate_table(agg)
+    keys = list(agg)
+    if len(keys) > 1:
+        ns = sorted({int(n) for k in keys for n in agg[k]["by_robots"]})
+        common_n = [n for n in ns if all(str(n) in agg[k]["by_robots"] for k in keys)]
+        if common_n:
+            n = max(common_n)
+            L += [f"## Variants compared at {n} robots", ""] + comparison_table(agg, keys, n) + [""]
+    L += ["## Figures", ""]
+    for title, path in figures.items():
+        L += [f"### {title}", "", f"![{title}]({path})", ""]
+    L += ["## Every run", ""] + runs_table(runs) + [""]
+    L += ["## Definitions", "",
+          "- training time: start to the end of the first clean episode (all robots at beacons, no request, no "
+          "correction); the cap if none. With `--stagger`, counted from the first robot's start, and only an "
+          "episode begun with every robot in the fleet counts as clean.",
+          "- longest request period: the longest run of ticks with at least one request pending (attention demand).",
+          "- mean wait: mean time from a request to its answer or withdrawal, over all requests.",
+          "- waiting: per robot, the share of its active ticks with a request pending; averaged over robots.",
+          "- teacher time: simulated seconds the teacher spent on demonstrations and corrections (response "
+          "times, switch costs); ROHE (return on human effort, Fleet-DAgger): completed episodes per teacher-minute.",
+          ""]
+    return "\n".join(L)

@@ -1,0 +1,228 @@
+"""Plan, run and collect an experiment's runs.
+
+Every run is a real ``fleet.launcher.run`` (its own policy service, robots, LCIs, teacher and clock
+processes over Zenoh) in its own folder ``OUT/runs/<name>/``, started as a child process
+(``python -m fleet.experiments.worker``) so runs go in parallel and one run's failure is only that
+run's. A run is finished when its summary.json exists; an interrupted experiment skips those, and
+starts an unfinished run again from scratch (a lockstep run is deterministic, so it gives what it
+would have given; resuming from its half-written logs would not).
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from fleet import metrics
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIGS = ROOT / "configs"
+DEFAULT_CONFIG = CONFIGS / "beacon_homing.toml"
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    robots: int
+    seed: int
+    policy: str = "individual"
+    selection: str = "fifo"
+    stagger: float = 0.0
+    features: str = "nr"  # nr (b_nr counts) | capacity-bool (B_full)
+    teacher: str = "oracle"  # oracle | person (the person model of the teacher table, from --set)
+    config: str = str(DEFAULT_CONFIG)
+    sets: tuple[tuple[str, object], ...] = field(default_factory=tuple)  # extra dotted overrides
+
+    @property
+    def variant(self) -> dict:
+        return {"policy": self.policy, "features": self.features, "selection": self.selection,
+                "stagger": self.stagger, "teacher": self.teacher}
+
+    @property
+    def name(self) -> str:
+        parts = [self.policy, self.features, self.selection]
+        if self.stagger:
+            parts.append(f"stagger{self.stagger:g}")
+        if self.teacher != "oracle":
+            parts.append(self.teacher)
+        return "-".join(parts) + f"-n{self.robots:02d}-seed{self.seed}"
+
+    def overrides(self) -> dict:
+        """The dotted overrides this run gives ``load_config``."""
+        o = {"robots.count": self.robots, "policy.mode": self.policy, "fleet.seed": self.seed,
+             "teacher.selection": self.selection}
+        if self.stagger:
+            o["robots.stagger_s"] = self.stagger
+        feats = features_for(self.config, self.features, self.robots)
+        if feats is not None:
+            o["features"] = feats
+        o.update(dict(self.sets))
+        return o
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "RunSpec":
+        d = json.loads(text)
+        d["sets"] = tuple(tuple(x) for x in d.get("sets", ()))
+        return cls(**d)
+
+
+def features_for(config: str, kind: str, robots: int) -> list[dict] | None:
+    """The config's feature list for ``kind``: nr keeps b_nr (its range widened to N-1 if the config's
+    is narrower, so more than 7 robots stay in range); capacity-bool puts the boolean B<b>_full
+    ("beacon full", the paper's proposal) in place of each B<b>_nr. None: the config's list as it is."""
+    raw = tomllib.loads(Path(config).read_text())
+    feats = [dict(f) for f in raw.get("features", [])]
+    changed = False
+    out = []
+    for f in feats:
+        name = f["name"]
+        if name.endswith("_nr") and kind == "capacity-bool":
+            out.append({"name": name[:-3] + "_full", "kind": "calculated", "type": "bool", "min": 0.0, "max": 1.0})
+            changed = True
+            continue
+        if name.endswith("_nr") and f.get("max", 0) < robots - 1:
+            f["max"] = float(robots - 1)
+            changed = True
+        out.append(f)
+    if kind not in ("nr", "capacity-bool"):
+        raise ValueError(f"--features {kind!r}: choose nr or capacity-bool")
+    return out if changed else None
+
+
+def plan(robots: list[int], seeds: int, policies: list[str], selections: list[str], staggers: list[float],
+         features: list[str], config: str = str(DEFAULT_CONFIG), sets: dict | None = None,
+         teacher: str = "oracle", first_seed: int = 1) -> list[RunSpec]:
+    st = tuple(sorted((sets or {}).items()))
+    return [RunSpec(n, seed, p, sel, stg, feat, teacher, config, st)
+            for p in policies for feat in features for sel in selections for stg in staggers
+            for n in robots for seed in range(first_seed, first_seed + seeds)]
+
+
+def finished(run_dir: Path) -> bool:
+    return (run_dir / "summary.json").exists()
+
+
+def split(specs: list[RunSpec], runs_dir: Path) -> tuple[list[RunSpec], list[RunSpec]]:
+    """(finished, to do)."""
+    done = [s for s in specs if finished(runs_dir / s.name)]
+    return done, [s for s in specs if not finished(runs_dir / s.name)]
+
+
+def cost(s: RunSpec) -> float:
+    """A rough wall-time guess, to start the longest runs first (better packing over the jobs)."""
+    return s.robots ** 2 * (4.0 if s.policy == "individual" else 1.0)
+
+
+# --------------------------------------------------------------------------------------------------
+@dataclass
+class Outcome:
+    spec: RunSpec
+    ok: bool
+    wall_s: float
+    error: str = ""
+
+
+def _start(spec: RunSpec, runs_dir: Path, env: dict) -> subprocess.Popen:
+    d = runs_dir / spec.name
+    if d.exists():  # unfinished: start again from scratch (see the module docstring)
+        shutil.rmtree(d)
+    d.mkdir(parents=True)
+    (d / "spec.json").write_text(spec.to_json())
+    logf = open(d / "run.log", "wb")
+    p = subprocess.Popen([sys.executable, "-m", "fleet.experiments.worker", str(d / "spec.json"), str(d)],
+                         stdout=logf, stderr=subprocess.STDOUT, env=env, cwd=os.getcwd())
+    logf.close()
+    return p
+
+
+def execute(todo: list[RunSpec], runs_dir: Path, jobs: int, progress=None, log=print) -> list[Outcome]:
+    """Run ``todo`` with at most ``jobs`` at a time; ``progress`` is called with each outcome.
+    Ctrl-C (or SIGTERM) stops the runs in flight cleanly; finished runs stay finished."""
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    queue = sorted(todo, key=cost, reverse=True)
+    env = dict(os.environ)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")
+    running: dict[subprocess.Popen, tuple[RunSpec, float]] = {}
+    out: list[Outcome] = []
+    old_term = signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+    try:
+        while queue or running:
+            while queue and len(running) < max(1, jobs):
+                spec = queue.pop(0)
+                running[_start(spec, runs_dir, env)] = (spec, time.monotonic())
+            time.sleep(0.5)
+            for p in [p for p in running if p.poll() is not None]:
+                spec, t0 = running.pop(p)
+                ok = p.returncode == 0 and finished(runs_dir / spec.name)
+                err = "" if ok else f"exit {p.returncode}; see {runs_dir / spec.name / 'run.log'}"
+                o = Outcome(spec, ok, time.monotonic() - t0, err)
+                out.append(o)
+                if not ok:
+                    log(f"run {spec.name} failed: {err}")
+                if progress:
+                    progress(o)
+    except KeyboardInterrupt:
+        log(f"interrupted: stopping {len(running)} run(s) in flight; finished runs are kept")
+        for p in running:
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)  # the launcher stops its processes on KeyboardInterrupt
+        for p in running:
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+def read_events(run_dir: Path) -> list[dict]:
+    with open(run_dir / "events.jsonl") as f:
+        return [json.loads(line) for line in f if line.strip()]
+
+
+def extras(run_dir: Path, window_s: float = 30.0) -> dict:
+    """Per-robot autonomy over time (Fig. 5 shows one robot), computed from the run's events.jsonl
+    once and kept in extras.json beside the summary."""
+    p = run_dir / "extras.json"
+    if p.exists():
+        return json.loads(p.read_text())
+    s = json.loads((run_dir / "summary.json").read_text())
+    eps = json.loads((run_dir / "episodes.json").read_text())
+    recs = read_events(run_dir)
+    robots = sorted(s["demonstrations_per_robot"])
+    tick_s = eps["tick_s"]
+    e = {"autonomy_per_robot": {r: metrics.autonomy_series(recs, tick_s, window_s, every_s=window_s, robot=r)
+                                for r in robots}}
+    p.write_text(json.dumps(e))
+    return e
+
+
+def load(specs: list[RunSpec], runs_dir: Path) -> list[dict]:
+    """The summaries of the finished runs among ``specs``, each with its variant and run folder."""
+    out = []
+    for spec in specs:
+        d = runs_dir / spec.name
+        if not finished(d):
+            continue
+        s = json.loads((d / "summary.json").read_text())
+        s["variant"] = spec.variant
+        s["run"] = spec.name
+        tj = d / "teacher-sim.json"
+        if tj.exists():
+            s["teacher"] = json.loads(tj.read_text())
+        out.append(s)
+    return out

@@ -1,0 +1,35 @@
+"""One run of an experiment, as its own OS process: ``python -m fleet.experiments.worker SPEC.json DIR``.
+
+Calls ``fleet.launcher.run`` (which starts the fleet's processes) into DIR; exits 0 once DIR/summary.json
+is written (learned or not), 3 if the run failed.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+from fleet.config import ConfigError
+from fleet.experiments.runner import RunSpec, extras
+from fleet.launcher import run
+
+
+def main(argv: list[str]) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    spec = RunSpec.from_json(Path(argv[0]).read_text())
+    out = Path(argv[1])
+    try:
+        s = run(spec.config, str(out), spec.overrides())
+    except (ConfigError, RuntimeError) as exc:
+        print(f"run failed: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        return 130
+    extras(out)
+    print(f"{spec.name}: learned={s['learned']} demonstrations={s['demonstrations_total']} "
+          f"training={s['training_time_s']:.0f} s wall={s['wall_time_s']:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
