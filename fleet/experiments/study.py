@@ -17,6 +17,9 @@ from . import runner
 
 
 def commit_of(root: Path) -> str:
+    """The code's commit (FLEXMLFD_COMMIT if set: an experiment run from an exported copy of a commit)."""
+    if os.environ.get("FLEXMLFD_COMMIT"):
+        return os.environ["FLEXMLFD_COMMIT"]
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
                               timeout=10).stdout.strip()
