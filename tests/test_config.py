@@ -108,3 +108,22 @@ def test_run_refuses_an_out_dir_that_holds_logs(tmp_path):
     with pytest.raises(ConfigError, match="--resume"):
         run(str(CONFIG), str(tmp_path))
     assert (tmp_path / "logs" / "robot1.mcap").read_bytes() == b"x"  # nothing lost
+
+
+@pytest.mark.parametrize("path,value,expect", [
+    (("teacher", "miss_probability"), 1.5, "teacher.miss_probability = 1.5"),
+    (("teacher", "response"), "gamma", "teacher.response = 'gamma'"),
+    (("teacher", "switch_cost_s"), -1, "teacher.switch_cost_s = -1"),
+    (("robots", "stagger_s"), -5, "robots.stagger_s = -5"),
+])
+def test_person_teacher_and_stagger_values_are_validated(path, value, expect):
+    r = raw()
+    r.setdefault(path[0], {})[path[1]] = value
+    with pytest.raises(ConfigError) as e:
+        parse_config(r, "x.toml")
+    assert expect in str(e.value) and "x.toml" in str(e.value)
+
+
+def test_stagger_start_times():
+    c = load_config(CONFIG, {"robots.count": 3, "robots.stagger_s": 20.0})
+    assert [c.start_time(r) for r in c.robot_ids] == [0.0, 20.0, 40.0] and c.all_started_s == 40.0

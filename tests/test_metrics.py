@@ -41,3 +41,16 @@ def test_training_time_is_the_end_of_the_first_clean_episode():
     eps = [{"end_time": 10.0, "clean": False}, {"end_time": 25.0, "clean": True}]
     assert metrics.training_time(eps, True, 200, 0.5) == 25.0
     assert metrics.training_time(eps[:1], False, 200, 0.5) == 100.0
+
+
+def test_waiting_series_and_ticks_before_a_robot_joined():
+    # C is off (not yet in the fleet) for ticks 0-3: its ticks count for nothing
+    recs = RECS + [r(t, "C", "idle", mode="off") for t in range(4)] + [r(t, "C", "request", True, 1) for t in (4, 5)]
+    assert metrics.waiting_fraction(recs)["C"] == 1.0
+    s = metrics.waiting_series(RECS, 0.5, bin_s=1.0)  # bins of 2 ticks
+    assert s == [[1.0, 0.25], [2.0, 0.75], [3.0, 0.25]]
+
+
+def test_return_on_human_effort():
+    assert metrics.return_on_human_effort(6, 120.0) == 3.0
+    assert metrics.return_on_human_effort(0, 0.0) == 0.0

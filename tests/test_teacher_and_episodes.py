@@ -64,3 +64,43 @@ def test_episodes_learned_after_a_clean_episode():
     assert not e.learned
     e.on_tick(3, 1.5, {"r1": ev("r1", 3, "autonomous", d=1)}, False)
     assert e.list[1]["clean"] is True and e.learned
+
+
+def test_person_model_lognormal_times_switch_cost_and_missed_actions():
+    from fleet.teacher.simulated import TeacherModel
+
+    t = TeacherCore(BeaconHoming(), CTX, ["r1", "r2"], "fifo", demo_s=2.0, corr_s=2.0, seed=0,
+                    model=TeacherModel("lognormal", 0.5, 1.5, 0.0))
+    d = [t.duration("demonstration", "r1") for _ in range(2000)]
+    d.sort()
+    assert 1.85 < d[1000] < 2.15 and d[0] < 1.0 and d[-1] > 5.0  # median 2 s, a real spread
+    assert t.switches == 0
+    assert t.duration("demonstration", "r2") > 1.5  # a draw plus the switch cost
+    assert t.switches == 1  # turning to r2 costs the switch
+    c = TeacherCore(BeaconHoming(), CTX, ["r1"], "fifo", 1.0, 1.0, seed=0, model=TeacherModel(switch_cost_s=1.5))
+    assert c.duration("correction", "r1") == 1.0 and c.duration("correction", "r1") == 1.0
+    c.attending = "r2"
+    assert c.duration("correction", "r1") == 2.5
+    # a teacher who always misses wrong actions never corrects
+    blind = TeacherCore(BeaconHoming(), CTX, ["r1", "r2"], "fifo", 1.0, 1.0, seed=0,
+                        model=TeacherModel(miss_probability=1.0))
+    events = {"r1": ev("r1", 3, "autonomous", "Forward", snap()), "r2": ev("r2", 3, "autonomous", "Search", snap())}
+    assert blind.on_tick(1.5, events) == [] and blind.on_tick(2.5, {}) == [] and blind.busy is None
+    assert blind.missed == 1
+
+
+def test_default_teacher_spends_the_constant_response_times():
+    t = teacher()
+    events = {"r1": ev("r1", 3, "autonomous", "Forward", snap()), "r2": ev("r2", 3, "autonomous", "Search", snap())}
+    t.on_tick(1.5, events)
+    cmds = t.on_tick(2.5, {})
+    assert [c.dur for c in cmds] == [1.0] and t.report()["busy_s"] == 1.0 and t.report()["corrections"] == 1
+
+
+def test_a_staggered_fleet_is_learned_only_after_an_episode_with_everyone_in():
+    e = Episodes(0.5, 100.0, all_in_s=1.0)  # the last robot joins at 1.0 s
+    e.on_tick(0, 0.0, {"r1": ev("r1", 0, "autonomous")}, True)  # episode 0: clean, but r2 not in yet
+    e.on_tick(1, 0.5, {"r1": ev("r1", 1, "autonomous")}, True)  # episode 1 starts at 0.5 s: still not
+    e.on_tick(2, 1.0, {"r1": ev("r1", 2, "autonomous")}, True)  # episode 2 starts at 1.0 s: everyone in
+    e.on_tick(3, 1.5, {"r1": ev("r1", 3, "autonomous")}, False)
+    assert [x["clean"] for x in e.list] == [False, False, True] and e.learned

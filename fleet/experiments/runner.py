@@ -131,12 +131,20 @@ class Outcome:
     error: str = ""
 
 
-def _start(spec: RunSpec, runs_dir: Path, env: dict) -> subprocess.Popen:
+def prepare(spec: RunSpec, runs_dir: Path) -> Path:
+    """A clean folder for a run that is not finished (a half-done one is started again from scratch)."""
     d = runs_dir / spec.name
-    if d.exists():  # unfinished: start again from scratch (see the module docstring)
+    if finished(d):
+        raise ValueError(f"run {spec.name} is finished; it is not run again")
+    if d.exists():
         shutil.rmtree(d)
     d.mkdir(parents=True)
     (d / "spec.json").write_text(spec.to_json())
+    return d
+
+
+def _start(spec: RunSpec, runs_dir: Path, env: dict) -> subprocess.Popen:
+    d = prepare(spec, runs_dir)
     logf = open(d / "run.log", "wb")
     p = subprocess.Popen([sys.executable, "-m", "fleet.experiments.worker", str(d / "spec.json"), str(d)],
                          stdout=logf, stderr=subprocess.STDOUT, env=env, cwd=os.getcwd())
