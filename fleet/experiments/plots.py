@@ -94,6 +94,7 @@ def simultaneous(runs: list[dict], path: Path, title: str) -> Path:
             shares = [share_with_k(s) for s in by_n[n]]
             ys = [100 * sum(sh.get(k, 0.0) for sh in shares) / len(shares) for k in range(kmax + 1)]
             ax.bar([k + (j - (len(ns) - 1) / 2) * width for k in range(kmax + 1)], ys, width, label=f"{n} robots")
+        ax.set_xticks(range(kmax + 1))
         ax.set_xlabel("requests pending at once")
         ax.set_ylabel("% of training time")
         ax.set_title(key, fontsize=9)

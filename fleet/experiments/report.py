@@ -108,6 +108,10 @@ def trend_notes(agg: dict) -> list[str]:
                                                                      "mean_wait_s"])
             r = c["demonstrations_total"]["ratio"]
             t = c["training_time_s"]["ratio"]
+            w = c["mean_wait_s"]
+            if w["ratio"] is not None:
+                out.append(f"- common vs individual, {n} robots: mean wait {w[pols['common']]:.2f} s against "
+                           f"{w[pols['individual']]:.2f} s (the papers: 1.2 s against 12 s).")
             if r is not None:
                 out.append(f"- common vs individual, {n} robots: common needs {100 * r:.0f} % of the individual "
                            f"demonstrations (the papers: roughly half, ~140 vs ~300) and {100 * (t or 0):.0f} % of "
