@@ -116,7 +116,7 @@ def trend_notes(agg: dict) -> list[str]:
                 out.append(f"- common vs individual, {n} robots: common needs {100 * r:.0f} % of the individual "
                            f"demonstrations (the papers: roughly half, ~140 vs ~300) and {100 * (t or 0):.0f} % of "
                            f"the training time (the papers: 23 vs 95 min, 24 %)"
-                           + ("; the individual runs hit the cap, so both ratios are upper bounds." if
+                           + ("; at least one individual run hit the training cap, so both ratios are upper bounds." if
                               ci[str(n)]["learned"]["mean"] < 1 else "."))
     return [x for x in out if x]
 
