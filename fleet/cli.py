@@ -7,6 +7,7 @@
     flexmlfd teacher CONFIG --id sim --out runs/a
     flexmlfd clock CONFIG --out runs/a
     flexmlfd gui CONFIG --out runs/a --port 8080  # the teacher's web page
+    flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # see fleet/cli_experiment.py
 """
 from __future__ import annotations
 
@@ -53,7 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--clock", choices=["lockstep", "wall"], help="clock.mode: lockstep (as fast as the fleet, "
                    "deterministic) or wall (real time x --speed; a person can watch)")
     r.add_argument("--speed", type=float, help="wall clock: simulated seconds per wall second (clock.speed)")
-    r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence")
+    r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence, longest_wait, settle_most")
     r.add_argument("--out", default="runs/latest")
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
@@ -70,6 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
     cli_logs.register(sub)
+    from . import cli_experiment
+    cli_experiment.register(sub)
     return ap
 
 
@@ -77,6 +80,9 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _setup_logging(args.log_level)
     try:
+        if args.cmd == "experiment":
+            from . import cli_experiment
+            return cli_experiment.main(args)
         if args.cmd == "run":
             from .launcher import overrides_from, run, table
 

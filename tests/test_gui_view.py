@@ -42,6 +42,12 @@ def test_queue_follows_the_selection_function():
     assert queue_order(d, "lowest_confidence", None, ["r1", "r2", "r3"]) == ["r2", "r3", "r1"]
     assert queue_order(d, "round_robin", "r1", ["r1", "r2", "r3"]) == ["r2", "r3", "r1"]
     assert sorted(queue_order(d, "random", None, ["r1", "r2", "r3"])) == ["r1", "r2", "r3"]
+    # longest_wait counts the waiting of answered requests too
+    assert queue_order(d, "longest_wait", None, ["r1", "r2", "r3"], now=6.0, waited={"r1": 10.0})[0] == "r1"
+    # settle_most: the request with the most neighbours of the same policy goes first
+    near = [Pending("r1", 1, 1.0, None, 0, (0.0, 0.0), "common"), Pending("r2", 1, 2.0, None, 1, (0.5, 0.5), "common"),
+            Pending("r3", 1, 3.0, None, 2, (0.55, 0.5), "common"), Pending("r4", 1, 4.0, None, 3, (0.5, 0.55), "common")]
+    assert queue_order(near, "settle_most", None, ["r1", "r2", "r3", "r4"], radius=0.1)[0] == "r2"
 
 
 def test_view_folds_requests_events_liveliness_and_figures(cfg):

@@ -87,7 +87,10 @@ class Gui:
         entries = cfg.robot_entries()
         self.view = FleetView(cfg.fleet.name, [(e.id, e.platform) for e in entries], cfg.actions,
                               {f.name: f.kind for f in cfg.features}, cfg.teacher.selection, cfg.clock.tick_s,
-                              cfg.clock.autonomy_window_s, arena_of(cfg), cfg.teacher.kind, cfg.clock.mode)
+                              cfg.clock.autonomy_window_s, arena_of(cfg), cfg.teacher.kind, cfg.clock.mode,
+                              ranges=[(f.min, f.max) for f in cfg.features],
+                              policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
+                              settle_radius=cfg.teacher.settle_radius)
         self.lock = threading.Lock()
         self.exit_on_stop = exit_on_stop
         self.stopped_at: float | None = None

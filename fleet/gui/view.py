@@ -15,7 +15,7 @@ import numpy as np
 
 from fleet import metrics
 from fleet.bus.messages import PER_TICK, ClockTick, DemoRequest, LciEvent, Pose, RobotStatus
-from fleet.teacher.selection import Pending, SelectionState, get_selection
+from fleet.teacher.selection import Pending, SelectionState, get_selection, scale
 
 
 def bar(robot_alive: bool, lci_alive: bool, pending: bool) -> str:
@@ -26,11 +26,13 @@ def bar(robot_alive: bool, lci_alive: bool, pending: bool) -> str:
 
 
 def queue_order(pending: list[Pending], selection: str, last: Optional[str], robots: list[str],
-                seed: int = 0) -> list[str]:
+                seed: int = 0, now: float = 0.0, waited: Optional[dict[str, float]] = None,
+                radius: float = 0.1) -> list[str]:
     """The pending requests in the order the selection function f(D) would take them, one after the
     other (for ``random``, one fixed draw per call)."""
     select = get_selection(selection)
-    state = SelectionState(rng=np.random.default_rng(seed), last=last, robots=list(robots))
+    state = SelectionState(rng=np.random.default_rng(seed), last=last, robots=list(robots), now=now,
+                           waited=dict(waited or {}), radius=radius)
     left = list(pending)
     out: list[str] = []
     while left:
@@ -69,11 +71,15 @@ class FleetView:
 
     def __init__(self, fleet: str, robots: list[tuple[str, str]], actions: list[str], features: dict[str, str],
                  selection: str, tick_s: float, window_s: float, arena: dict, teacher: str, clock_mode: str,
-                 activity: int = 60, refresh_s: float = 0.5, wall=time.monotonic):
+                 activity: int = 60, refresh_s: float = 0.5, wall=time.monotonic,
+                 ranges: Optional[list[tuple[float, float]]] = None, policy_of: Optional[dict[str, str]] = None,
+                 settle_radius: float = 0.1):
         self.fleet, self.actions, self.features = fleet, list(actions), dict(features)
         self.selection, self.tick_s, self.window_s = selection, tick_s, window_s
         self.arena, self.teacher, self.clock_mode = arena, teacher, clock_mode
         self.robots: dict[str, RobotView] = {rid: RobotView(rid, platform) for rid, platform in robots}
+        self.ranges, self.policy_of, self.settle_radius = list(ranges or []), dict(policy_of or {}), settle_radius
+        self.waited: dict[str, float] = {}  # per robot: waiting of its answered requests (longest_wait)
         self.policy_alive = False
         self.clock: Optional[ClockTick] = None
         self.records: list[dict] = []
@@ -124,6 +130,8 @@ class FleetView:
             if r.request is None or req.request_id >= r.request.request_id:
                 r.request = req
         elif r.request is not None and r.request.request_id == req.request_id:
+            if req.reason == "answered":
+                self.waited[req.robot] = self.waited.get(req.robot, 0.0) + max(0.0, self.now() - req.time)
             r.request = None
         self.version += 1
 
@@ -154,13 +162,15 @@ class FleetView:
     def queue(self) -> list[dict]:
         pend = [(r.id, r.request) for r in self.robots.values() if r.request is not None and r.lci_alive]
         order = list(self.robots)
-        d = [Pending(rid, q.request_id, q.time, q.confidence, order.index(rid)) for rid, q in pend]
+        d = [Pending(rid, q.request_id, q.time, q.confidence, order.index(rid), scale(q.state.vector, self.ranges),
+                     self.policy_of.get(rid, rid)) for rid, q in pend]
         by_id = dict(pend)
         now = self.now()
         return [{"robot": rid, "request_id": by_id[rid].request_id, "since": by_id[rid].time,
                  "wait_s": round(max(0.0, now - by_id[rid].time), 3),
                  "recommendation": by_id[rid].recommendation, "confidence": by_id[rid].confidence}
-                for rid in queue_order(d, self.selection, self.last_answered, order)]
+                for rid in queue_order(d, self.selection, self.last_answered, order, now=now, waited=self.waited,
+                                       radius=self.settle_radius)]
 
     def figures(self) -> dict:
         """Live figures, from the same metric functions as summary.json (the record-based ones are
