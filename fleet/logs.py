@@ -347,6 +347,9 @@ def session_summary(c: McapContents, cfg=None) -> dict:
             ev = LciEvent.model_validate_json(m.data)
             if ev.kind in PER_TICK:
                 events[ev.tick][ev.robot] = ev  # the last one of a tick wins, as in the clock
+    if last_tick < 0 or not events:
+        raise LogError(f"{c.path}: holds no clock ticks or no LCI events (recorded with --keys that leave "
+                       f"them out?); a run's summary needs {keys.clock()} and {keys.event('*')}")
     if not ticks:
         ticks = last_tick + 1  # no stop tick (a truncated log): what was recorded
     eps = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s)

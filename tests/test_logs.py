@@ -118,6 +118,15 @@ def test_replay_plan_remaps_keeps_order_and_scales_time(tmp_path, cfg):
     assert fleet_of(K.pose("r1")) == "beacon" and K.rebase(K.pose("r1"), Keys("x")) == Keys("x").pose("r1")
 
 
+def test_a_summary_needs_clock_and_events(tmp_path, cfg):
+    from fleet.logs import session_summary
+
+    w, _ = write_session(tmp_path / "s.mcap", cfg)
+    w.close()
+    with pytest.raises(LogError, match="no clock ticks or no LCI events"):
+        session_summary(read_mcap(tmp_path / "s.mcap"))
+
+
 def test_publish_time_falls_back_to_receipt():
     from fleet.bus.messages import Undo
     assert publish_time_ns(Undo(), 0.5, 123) == 123
