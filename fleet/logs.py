@@ -324,7 +324,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     clock's ticks go through the same episode bookkeeping and metrics as in the clock and launcher
     (wall-clock figures aside)."""
     from . import metrics
-    from .bus.messages import PER_TICK, ClockTick, LciEvent
+    from .bus.messages import PER_TICK, ClockTick, LciEvent, TeacherTick
     from .clock import Episodes
     from .metrics import compact
     from .tasks import get_task
@@ -338,12 +338,16 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     events: dict[int, dict[str, LciEvent]] = defaultdict(dict)
     ticks = 0
     last_tick = -1
+    busy: dict[str, float] = {}  # teacher -> its time spent, as of its last tick
     for m in c.messages:
         if m.topic == keys.clock() and m.schema == "flexmlfd.ClockTick":
             ck = ClockTick.model_validate_json(m.data)
             last_tick = max(last_tick, ck.tick)
             if ck.stop:
                 ticks = ck.tick
+        elif m.schema == "flexmlfd.TeacherTick":
+            tt = TeacherTick.model_validate_json(m.data)
+            busy[tt.teacher] = max(busy.get(tt.teacher, 0.0), tt.busy_s)
         elif m.schema == "flexmlfd.LciEvent":
             ev = LciEvent.model_validate_json(m.data)
             if ev.kind in PER_TICK:
@@ -366,4 +370,5 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         eps.on_tick(t, t * cfg.clock.tick_s, got, done)
         learned = learned or eps.learned
     return metrics.summary(records, eps.list, learned, ticks, cfg.clock.tick_s, robots=ids, policy=cfg.policy.mode,
-                           seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s)
+                           seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
+                           teacher_busy_s=sum(busy.values()) if busy else None)

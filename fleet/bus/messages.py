@@ -52,6 +52,7 @@ class TeacherTick(Msg):
 
     tick: int = Field(ge=0)
     teacher: str
+    busy_s: float = Field(default=0.0, ge=0)  # simulated seconds the teacher has spent so far
 
 
 # ---------------------------------------------------------------- robot

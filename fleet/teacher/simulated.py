@@ -256,7 +256,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                                            "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error,
                                            "dur": round(cmd.dur, 6)}) + "\n")
                 if lockstep:
-                    node.publish(keys.teacher_tick(tid), TeacherTick(tick=tick, teacher=tid))
+                    node.publish(keys.teacher_tick(tid), TeacherTick(tick=tick, teacher=tid, busy_s=round(core.busy_s, 6)))
                 for d in (clocks, events):
                     for k in [k for k in d if k <= tick]:
                         del d[k]
