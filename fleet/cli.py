@@ -7,6 +7,9 @@
     flexmlfd teacher CONFIG --id sim --out runs/a
     flexmlfd clock CONFIG --out runs/a
     flexmlfd gui CONFIG --out runs/a --port 8080  # the teacher's web page
+    flexmlfd router                            # the Zenoh router (ZENOH_CONFIG, --users)
+    flexmlfd credentials CONFIG --robots 7 --out secrets   # Zenoh users, ACL, per-service configs
+    flexmlfd compose CONFIG --robots 7 > docker-compose.7.yml
 """
 from __future__ import annotations
 
@@ -31,6 +34,8 @@ def _role_parser(sub, name: str, help_: str, needs_id: bool):
     if needs_id:
         p.add_argument("--id", required=True)
     p.add_argument("--out", default=".")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value (dotted key, JSON or plain string value), e.g. robots.count=7")
     zconfig.add_arguments(p)
     return p
 
@@ -66,7 +71,23 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--host")
     g.add_argument("--port", type=int)
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
+    from . import compose_cli
+    compose_cli.add_parsers(sub)
     return ap
+
+
+def parse_sets(items: list[str]) -> dict:
+    """--set KEY=VALUE pairs; the value is JSON if it parses (7, 0.5, true, "x"), else a plain string."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. robots.count=7")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -86,7 +107,10 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1
-        cfg = load_config(args.config)
+        if args.cmd in ("router", "compose", "credentials"):
+            from . import compose_cli
+            return compose_cli.run(args)
+        cfg = load_config(args.config, parse_sets(args.set))
         settings = zconfig.from_args(args)
         if args.cmd == "robot":
             from sim.robot_node import main as m

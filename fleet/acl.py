@@ -1,0 +1,114 @@
+"""Who may write what on a fleet's bus behind a router: Zenoh's own ``access_control`` block, built
+from the key expressions of ``fleet.bus.keys`` (nobody writes a key by hand here either).
+
+Pure functions on plain data: ``services(cfg, teacher)`` names every process of a fleet with its
+role and id, ``acl(cfg, services)`` gives the router's ``access_control`` JSON. The router applies it
+to every message that crosses it (all services are Zenoh clients of the router, so every message
+does):
+
+- everything is denied unless a rule allows it (``default_permission: deny``);
+- egress (router -> a service): every message under the fleet's prefix, to every authenticated
+  service (the fleet's members may read the fleet; an unauthenticated process never gets a session);
+- ingress (a service -> router): subscriptions and liveliness reads under the prefix for everyone;
+  writes only on the service's own keys: a robot under ``robot/<its id>/``, an LCI its robot's action
+  and ``lci/<its id>/`` (queryables, replies, events, requests) and queries to its own policy; only
+  the teacher and the GUI may query ``lci/*/demonstration|correction|undo|mode``; the clock puts
+  the clock; the policy service serves ``policy/*``; each its own liveliness token.
+
+Subjects are Zenoh usernames (``transport/auth/usrpwd``), one per service.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .bus.keys import Keys
+
+ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
+                "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+READ_MESSAGES = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+
+
+@dataclass(frozen=True)
+class Service:
+    """One process of the fleet: compose service name, CLI role, id (None for one-of roles), and
+    the liveliness role it announces itself with."""
+
+    name: str
+    role: str  # CLI command: robot, lci, policy-service, teacher, gui, clock, record
+    ident: str | None
+    alive_role: str  # fleet.bus.keys.ROLES
+
+    @property
+    def user(self) -> str:
+        return self.name
+
+
+def services(cfg, teacher: str = "simulated", record: bool = False) -> list[Service]:
+    """Every process of a fleet behind a router, in start order (the router itself is not one)."""
+    out = [Service("policy", "policy-service", None, "policy")]
+    for rid in cfg.robot_ids:
+        out.append(Service(rid, "robot", rid, "robot"))
+    for rid in cfg.robot_ids:
+        out.append(Service(f"lci-{rid}", "lci", rid, "lci"))
+    if teacher == "simulated":
+        out.append(Service("teacher", "teacher", "sim", "teacher"))
+    else:
+        out.append(Service("gui", "gui", "main", "gui"))
+    if record:
+        out.append(Service("recorder", "record", "main", "recorder"))
+    out.append(Service("clock", "clock", None, "clock"))
+    return out
+
+
+def _rule(rid: str, flows: list[str], messages: list[str], key_exprs: list[str]) -> dict:
+    return {"id": rid, "permission": "allow", "flows": flows, "messages": messages, "key_exprs": key_exprs}
+
+
+def writes(keys: Keys, cfg, s: Service) -> list[tuple[list[str], list[str]]]:
+    """(messages, key expressions) a service may send into the router beyond reading."""
+    p = keys.prefix
+    alive = ["liveliness_token"], [keys.alive(s.alive_role, s.ident or ("service" if s.role == "policy-service"
+                                                                          else "main"))]
+    teach = [keys.demonstration("*"), keys.correction("*"), keys.undo("*"), keys.mode("*")] \
+        if False else [f"{p}/lci/*/demonstration", f"{p}/lci/*/correction", f"{p}/lci/*/undo", f"{p}/lci/*/mode"]
+    if s.role == "robot":
+        rid = s.ident
+        own = f"{p}/robot/{rid}/**"
+        return [alive, (["put", "delete", "declare_queryable", "reply"], [own]),
+                (["query"], [keys.shared_any("*")])]
+    if s.role == "lci":
+        rid = s.ident
+        pid = cfg.policy_id(rid)
+        return [alive, (["put"], [keys.action(rid), keys.request(rid), keys.event(rid)]),
+                (["declare_queryable", "reply"], [keys.demonstration(rid), keys.correction(rid), keys.undo(rid),
+                                                  keys.mode(rid)]),
+                (["query"], [keys.policy_query(pid), keys.policy_train(pid), keys.shared_any(rid)])]
+    if s.role == "policy-service":
+        return [alive, (["declare_queryable", "reply"], [keys.policy_query("*"), keys.policy_train("*")])]
+    if s.role == "teacher":
+        return [alive, (["query"], teach), (["put"], [keys.teacher_tick(s.ident)])]
+    if s.role == "gui":
+        return [alive, (["query"], teach)]
+    if s.role == "clock":
+        return [alive, (["put"], [keys.clock()])]
+    if s.role == "record":
+        return [alive]
+    raise ValueError(f"service {s.name!r}: unknown role {s.role!r}")
+
+
+def acl(cfg, svcs: list[Service]) -> dict:
+    """The router's ``access_control`` block for these services."""
+    keys = Keys(cfg.fleet.name)
+    rules = [_rule("read-egress", ["egress"], ALL_MESSAGES, [keys.all()]),
+             _rule("read-ingress", ["ingress"], READ_MESSAGES, [keys.all()])]
+    subjects, policies = [], []
+    for s in svcs:
+        names = []
+        for i, (messages, key_exprs) in enumerate(writes(keys, cfg, s)):
+            rid = f"{s.name}-w{i}"
+            rules.append(_rule(rid, ["ingress"], messages, key_exprs))
+            names.append(rid)
+        subjects.append({"id": s.name, "usernames": [s.user]})
+        policies.append({"id": s.name, "rules": ["read-egress", "read-ingress", *names], "subjects": [s.name]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+            "policies": policies}

@@ -1,0 +1,198 @@
+"""A fleet as docker compose services behind one Zenoh router with authentication and access control.
+
+    flexmlfd credentials configs/beacon_homing.toml --robots 7 --out secrets   # users, ACL, per-service configs
+    flexmlfd compose configs/beacon_homing.toml --robots 7 > docker-compose.7.yml
+
+Pure functions on plain data: ``compose_file`` returns the compose document as a dict (no secrets in
+it: those are files the services mount), ``credentials`` returns {file name: text}. The service list
+is ``fleet.acl.services``, so the compose file, the credentials and the ACL name the same services.
+
+Every service is a Zenoh client of the router by explicit endpoint (``tcp/router:7447``; multicast does
+not cross container networks), with its own ``ZENOH_CONFIG`` (a compose secret) holding its
+username and password; a client started before the router keeps trying (``connect/timeout_ms: -1``).
+"""
+from __future__ import annotations
+
+import json
+import secrets as _secrets
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+
+from .acl import Service, acl, services
+
+ROUTER_PORT = 7447
+ROUTER_ENDPOINT = f"tcp/router:{ROUTER_PORT}"
+SECRET_DIR = "/run/secrets"  # where compose mounts secrets
+TASK_TARGET = "/etc/flexmlfd/task"  # + the config's suffix
+RUNS = "/runs"
+OUT = "/runs/compose"
+GUI_PORT = 8080
+IMAGE = "flexmlfd:latest"
+
+
+class ComposeError(ValueError):
+    pass
+
+
+@dataclass(frozen=True)
+class Fleet:
+    """What a generated fleet is: the config file (as the compose file names it), the settings."""
+
+    config: str  # path of the task config, relative to the compose file's folder (or absolute)
+    robots: int
+    teacher: str = "simulated"  # or "human"
+    policy: str | None = None  # None: the config's policy.mode
+    seed: int | None = None
+    secrets_dir: str = "./secrets"
+
+    def __post_init__(self) -> None:
+        if self.robots < 1:
+            raise ComposeError(f"--robots {self.robots}: a fleet needs at least one robot")
+        if self.teacher not in ("simulated", "human"):
+            raise ComposeError(f"--teacher {self.teacher!r}: choose simulated or human")
+        if self.policy not in (None, "individual", "common"):
+            raise ComposeError(f"--policy {self.policy!r}: choose individual or common")
+
+
+def overrides(f: Fleet) -> dict:
+    """The config settings every role gets as ``--set`` (so all roles see the same fleet)."""
+    o: dict = {"robots.count": f.robots}
+    if f.policy:
+        o["policy.mode"] = f.policy
+    if f.seed is not None:
+        o["fleet.seed"] = f.seed
+    if f.teacher == "human":
+        o.update({"teacher.kind": "human", "clock.mode": "wall", "gui.host": "0.0.0.0", "gui.port": GUI_PORT})
+    return o
+
+
+def set_args(o: dict) -> list[str]:
+    out: list[str] = []
+    for k, v in o.items():
+        out += ["--set", f"{k}={v if isinstance(v, str) else json.dumps(v)}"]
+    return out
+
+
+def task_target(f: Fleet) -> str:
+    return TASK_TARGET + (PurePosixPath(f.config).suffix or ".toml")
+
+
+def command(f: Fleet, s: Service) -> list[str]:
+    """The service's command (the image's entrypoint is ``flexmlfd``)."""
+    cmd = [s.role, task_target(f)]
+    if s.role in ("robot", "lci", "teacher"):
+        cmd += ["--id", s.ident]
+    if s.role in ("lci", "teacher", "clock", "gui", "record"):
+        cmd += ["--out", OUT]
+    if s.role == "gui":
+        cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay"]
+    return cmd + ["--zenoh-mode", "client", *set_args(overrides(f))]
+
+
+def secret_name(s: str) -> str:
+    return f"zenoh-{s}"
+
+
+def compose_file(cfg, f: Fleet, record: bool = False) -> dict:
+    """The compose document for ``cfg`` (already loaded with ``overrides(f)``)."""
+    svcs = services(cfg, f.teacher, record)
+    doc: dict = {"name": f"flexmlfd-{cfg.fleet.name}", "services": {}}
+    doc["services"]["router"] = {
+        "image": IMAGE, "build": ".",
+        "command": ["router", "--users", f"{SECRET_DIR}/users.txt"],
+        "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5"},
+        "secrets": [{"source": secret_name("router"), "target": "zenoh.json5"},
+                    {"source": "zenoh-users", "target": "users.txt"}],
+        "ports": [f"{ROUTER_PORT}:{ROUTER_PORT}"],
+        "restart": "unless-stopped",
+    }
+    for s in svcs:
+        svc: dict = {
+            "image": IMAGE,
+            "command": command(f, s),
+            "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5", "OMP_NUM_THREADS": "1",
+                            "OPENBLAS_NUM_THREADS": "1"},
+            "secrets": [{"source": secret_name(s.name), "target": "zenoh.json5"}],
+            "configs": [{"source": "task", "target": task_target(f)}],
+            "depends_on": ["router"],
+            "stop_grace_period": "15s",
+        }
+        if "--out" in svc["command"]:
+            svc["volumes"] = [f"runs:{RUNS}"]
+        if s.role == "lci":
+            svc["restart"] = "on-failure"  # a restarted LCI rebuilds its policy from its log
+        if s.role == "gui":
+            svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
+        doc["services"][s.name] = svc
+    doc["configs"] = {"task": {"file": f.config}}
+    names = ["router", *[s.name for s in svcs]]
+    doc["secrets"] = {"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"},
+                      **{secret_name(n): {"file": f"{f.secrets_dir}/{n}.json5"} for n in names}}
+    doc["volumes"] = {"runs": {}}
+    return doc
+
+
+HEADER = """\
+# Generated by `flexmlfd compose {config} --robots {robots}{extra}`: do not edit, regenerate.
+# A flexmlfd fleet as containers behind one Zenoh router with authentication and access control.
+# First: `flexmlfd credentials {config} --robots {robots}{extra} --out {secrets}` writes the secrets
+# this file mounts (one Zenoh user per service, the router's ACL). Then: `docker compose up`.
+# Logs and summaries go to the "runs" volume ({out}).
+"""
+
+
+def dump(doc: dict, f: Fleet) -> str:
+    import yaml
+
+    extra = (f" --teacher {f.teacher}" if f.teacher != "simulated" else "") + \
+        (f" --policy {f.policy}" if f.policy else "") + (f" --seed {f.seed}" if f.seed is not None else "")
+    head = HEADER.format(config=f.config, robots=f.robots, extra=extra, secrets=f.secrets_dir, out=OUT)
+    return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120)
+
+
+# ------------------------------------------------------------------ credentials
+def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT) -> dict:
+    return {
+        "mode": "client",
+        # -1: keep trying until the router is there (a client started first must not give up)
+        "connect": {"endpoints": [endpoint], "timeout_ms": -1, "exit_on_failure": False},
+        "listen": {"endpoints": []},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {"auth": {"usrpwd": {"user": user, "password": password}}},
+    }
+
+
+def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT) -> dict:
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [f"tcp/0.0.0.0:{port}"]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        # the dictionary file is named by `flexmlfd router --users FILE`
+        "access_control": acl(cfg, svcs),
+    }
+
+
+def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: bool = False,
+                endpoint: str = ROUTER_ENDPOINT) -> dict[str, str]:
+    """{file name: text}: users.txt, router.json5, and <service>.json5 for every service."""
+    svcs = services(cfg, f.teacher, record)
+    pw = dict(passwords or {})
+    for s in svcs:
+        pw.setdefault(s.user, _secrets.token_urlsafe(18))
+    files = {"users.txt": "".join(f"{s.user}:{pw[s.user]}\n" for s in svcs),
+             "router.json5": json.dumps(router_config(cfg, svcs), indent=1) + "\n"}
+    for s in svcs:
+        files[f"{s.name}.json5"] = json.dumps(client_config(s.user, pw[s.user], endpoint), indent=1) + "\n"
+    return files
+
+
+def write_credentials(files: dict[str, str], out: str | Path) -> list[Path]:
+    d = Path(out)
+    d.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, text in files.items():
+        p = d / name
+        p.write_text(text)
+        p.chmod(0o600 if name != "router.json5" else 0o644)
+        written.append(p)
+    return written

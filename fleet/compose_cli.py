@@ -1,0 +1,62 @@
+"""The ``router``, ``credentials`` and ``compose`` commands (kept out of fleet/cli.py)."""
+from __future__ import annotations
+
+import sys
+
+from .config import ConfigError, load_config
+
+
+def _fleet_args(p) -> None:
+    p.add_argument("config")
+    p.add_argument("--robots", type=int, required=True)
+    p.add_argument("--teacher", choices=["simulated", "human"], default="simulated",
+                   help="human: the GUI instead of the simulated teacher, on host port 8080, wall clock")
+    p.add_argument("--policy", choices=["individual", "common"])
+    p.add_argument("--seed", type=int)
+    p.add_argument("--secrets", default="./secrets", help="the folder `credentials` wrote (as the compose file names it)")
+
+
+def add_parsers(sub) -> None:
+    r = sub.add_parser("router", help="the fleet's Zenoh router (authentication and ACL from ZENOH_CONFIG)")
+    r.add_argument("--users", help="usrpwd dictionary file (user:password per line)")
+    r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
+    c = sub.add_parser("credentials", help="a Zenoh user per service, the router's ACL, per-service ZENOH_CONFIG files")
+    _fleet_args(c)
+    c.add_argument("--out", required=True, help="folder for users.txt, router.json5, <service>.json5")
+    c.add_argument("--endpoint", default=None, help="the router endpoint clients connect to (default tcp/router:7447)")
+    g = sub.add_parser("compose", help="print a docker compose file for a fleet behind a Zenoh router")
+    _fleet_args(g)
+
+
+def fleet_of(args):
+    from .compose import Fleet, overrides
+    from .launcher import validate
+
+    f = Fleet(config=args.config, robots=args.robots, teacher=args.teacher, policy=args.policy, seed=args.seed,
+              secrets_dir=args.secrets.rstrip("/") or ".")
+    cfg = load_config(args.config, overrides(f))
+    validate(cfg, args.config)
+    return f, cfg
+
+
+def run(args) -> int:
+    from .compose import ComposeError, ROUTER_ENDPOINT, compose_file, credentials, dump, write_credentials
+    from .router import RouterError
+
+    try:
+        if args.cmd == "router":
+            from .router import main
+            return main(None, args.users, args.zenoh_listen)
+        f, cfg = fleet_of(args)
+        if args.cmd == "compose":
+            sys.stdout.write(dump(compose_file(cfg, f), f))
+            return 0
+        files = credentials(cfg, f, endpoint=args.endpoint or ROUTER_ENDPOINT)
+        for p in write_credentials(files, args.out):
+            print(p, file=sys.stderr)
+        return 0
+    except (ComposeError, RouterError) as exc:
+        print(f"flexmlfd {args.cmd}: {exc}", file=sys.stderr)
+        return 2
+    except ConfigError:
+        raise
