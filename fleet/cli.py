@@ -17,6 +17,7 @@ import argparse
 import json
 import logging
 import os
+import signal
 import sys
 
 from .bus import zconfig
@@ -76,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _stop_early(signum, _frame):
+    raise SystemExit(0)
+
+
 def parse_sets(items: list[str]) -> dict:
     """--set KEY=VALUE pairs; the value is JSON if it parses (7, 0.5, true, "x"), else a plain string."""
     out = {}
@@ -93,6 +98,10 @@ def parse_sets(items: list[str]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _setup_logging(args.log_level)
+    if args.cmd != "run":
+        # a role told to stop while it still imports or waits for its router exits cleanly (status 0);
+        # once up, each role's own handler takes over (fleet.bus.node.Node.stop_on_signals)
+        signal.signal(signal.SIGTERM, _stop_early)
     try:
         if args.cmd == "run":
             from .launcher import overrides_from, run, table

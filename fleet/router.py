@@ -17,7 +17,7 @@ from pathlib import Path
 
 import zenoh
 
-from .bus.zconfig import ENV
+from .bus.zconfig import ENV, open_session
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +88,7 @@ def main(config_file: str | None = None, users: str | None = None, listen: list[
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    session = zenoh.open(conf)
+    session = open_session(conf)
     try:
         log.info("router %s up: config %s, %d users, access control %s", session.info.zid(), info["config"],
                  len(info["users"]), "on" if info["acl"] else "OFF")

@@ -18,7 +18,7 @@ import zenoh
 
 from .keys import Keys
 from .messages import Ack, Msg, MessageError, decode, encode
-from .zconfig import ZenohSettings, build_config
+from .zconfig import ZenohSettings, build_config, open_session
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +42,7 @@ class Node:
         self.dropped = 0  # malformed messages dropped
         self._decls: list[Any] = []
         self._stop = threading.Event()
-        self.session = zenoh.open(build_config(settings or ZenohSettings()))
+        self.session = open_session(build_config(settings or ZenohSettings()))
         self._publishers: dict[str, Any] = {}
         self._token = self.session.liveliness().declare_token(keys.alive(role, ident))
 

@@ -89,3 +89,41 @@ def from_args(args) -> ZenohSettings:
         listen=list(args.zenoh_listen) or ["tcp/127.0.0.1:0"],
         multicast=bool(args.zenoh_multicast),
     )
+
+
+class Stopped(SystemExit):
+    """SIGTERM/SIGINT while the session was still waiting for its router: a clean exit (status 0)."""
+
+
+def open_session(conf: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open`` that a SIGTERM or SIGINT can interrupt. A client whose config says to wait for
+    its router (``connect/timeout_ms: -1``) blocks in ``zenoh.open`` until the router is there; that
+    wait runs on a helper thread so the process still stops cleanly if told to meanwhile."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return zenoh.open(conf)
+    result: dict = {}
+
+    def target() -> None:
+        try:
+            result["session"] = zenoh.open(conf)
+        except BaseException as exc:  # reported in the caller's thread
+            result["error"] = exc
+
+    def stopped(signum, _frame):
+        raise Stopped(0)
+
+    old = {s: signal.signal(s, stopped) for s in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        t = threading.Thread(target=target, name="zenoh-open", daemon=True)
+        t.start()
+        while t.is_alive():
+            t.join(0.2)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if "error" in result:
+        raise result["error"]
+    return result["session"]
