@@ -64,13 +64,20 @@ def _rule(rid: str, flows: list[str], messages: list[str], key_exprs: list[str])
     return {"id": rid, "permission": "allow", "flows": flows, "messages": messages, "key_exprs": key_exprs}
 
 
+def teacher_keys(keys: Keys) -> list[str]:
+    """lci/*/demonstration|correction|undo|mode: what only a teacher may query."""
+    return [k(_ANY).replace(f"/{_ANY}/", "/*/") for k in (keys.demonstration, keys.correction, keys.undo, keys.mode)]
+
+
+_ANY = "any-robot"
+
+
 def writes(keys: Keys, cfg, s: Service) -> list[tuple[list[str], list[str]]]:
     """(messages, key expressions) a service may send into the router beyond reading."""
     p = keys.prefix
     alive = ["liveliness_token"], [keys.alive(s.alive_role, s.ident or ("service" if s.role == "policy-service"
                                                                           else "main"))]
-    teach = [keys.demonstration("*"), keys.correction("*"), keys.undo("*"), keys.mode("*")] \
-        if False else [f"{p}/lci/*/demonstration", f"{p}/lci/*/correction", f"{p}/lci/*/undo", f"{p}/lci/*/mode"]
+    teach = teacher_keys(keys)
     if s.role == "robot":
         rid = s.ident
         own = f"{p}/robot/{rid}/**"

@@ -108,7 +108,7 @@ def compose_file(cfg, f: Fleet, record: bool = False) -> dict:
     }
     for s in svcs:
         svc: dict = {
-            "image": IMAGE,
+            "image": IMAGE, "build": ".",
             "command": command(f, s),
             "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5", "OMP_NUM_THREADS": "1",
                             "OPENBLAS_NUM_THREADS": "1"},

@@ -1,0 +1,141 @@
+"""The compose generator, the credentials and the router's ACL as plain data; the committed
+docker-compose.yml is the generator's 3-robot output and valid against the Compose specification's
+JSON schema (tests/data/compose-spec.json, vendored: compose-spec/schema/compose-spec.json as shipped
+in the `schemastore` 0.2.3 package's cache)."""
+import json
+import subprocess
+import sys
+
+import jsonschema
+import pytest
+import yaml
+
+from fleet.acl import services
+from fleet.bus.keys import Keys
+from fleet.compose import ComposeError, Fleet, compose_file, credentials, dump, overrides
+from fleet.config import load_config
+from fleet.router import RouterError, load_router_config, read_users
+from tests.conftest import CONFIG, ROOT
+
+SCHEMA = json.loads((ROOT / "tests" / "data" / "compose-spec.json").read_text())
+
+
+def generated(robots=3, **kw) -> tuple[str, Fleet, object]:
+    f = Fleet(config="configs/beacon_homing.toml", robots=robots, **kw)
+    cfg = load_config(CONFIG, overrides(f))
+    return dump(compose_file(cfg, f), f), f, cfg
+
+
+def schema_errors(doc) -> list[str]:
+    return [f"{'/'.join(map(str, e.path))}: {e.message}" for e in jsonschema.Draft201909Validator(SCHEMA).iter_errors(doc)]
+
+
+def test_the_committed_compose_file_is_the_generated_three_robot_one():
+    assert (ROOT / "docker-compose.yml").read_text() == generated(3)[0]
+
+
+def test_compose_files_are_valid_against_the_compose_spec_schema():
+    committed = yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+    assert schema_errors(committed) == []
+    for kw in ({"robots": 7}, {"robots": 2, "teacher": "human", "policy": "common"}):
+        assert schema_errors(yaml.safe_load(generated(**kw)[0])) == [], kw
+    broken = dict(committed, services=dict(committed["services"], router={**committed["services"]["router"],
+                                                                          "ports": "7447", "bogus": 1}))
+    assert len(schema_errors(broken)) == 2  # the schema really checks
+
+
+def test_services_are_zenoh_clients_of_the_router_with_their_own_credentials():
+    text, f, cfg = generated(2, teacher="human")
+    doc = yaml.safe_load(text)
+    names = set(doc["services"])
+    assert names == {"router", "policy", "robot1", "robot2", "lci-robot1", "lci-robot2", "gui", "clock"}
+    assert doc["services"]["gui"]["ports"] == ["8080:8080"] and doc["services"]["router"]["ports"] == ["7447:7447"]
+    for name, svc in doc["services"].items():
+        (secret,) = [s for s in svc["secrets"] if s["target"] == "zenoh.json5"]
+        assert secret["source"] == f"zenoh-{name}" and doc["secrets"][secret["source"]]["file"] == f"./secrets/{name}.json5"
+        assert svc["environment"]["ZENOH_CONFIG"] == "/run/secrets/zenoh.json5"
+        if name != "router":
+            assert svc["command"][svc["command"].index("--zenoh-mode") + 1] == "client"
+            assert "robots.count=2" in svc["command"] and "teacher.kind=human" in svc["command"]
+    files = credentials(cfg, f)
+    users = dict(line.split(":", 1) for line in files["users.txt"].splitlines())
+    assert set(users) == names - {"router"} and len(set(users.values())) == len(users)
+    for name in names - {"router"}:
+        c = json.loads(files[f"{name}.json5"])
+        assert c["mode"] == "client" and c["connect"]["endpoints"] == ["tcp/router:7447"]
+        assert c["connect"]["timeout_ms"] == -1  # started before the router: keep trying
+        assert c["transport"]["auth"]["usrpwd"] == {"user": name, "password": users[name]}
+    assert "password" not in text and users["robot1"] not in text  # no secret in the compose file
+
+
+def _allowed(acl: dict, user: str, message: str, key: str) -> bool:
+    """Does the ACL let ``user`` send ``message`` on ``key`` into the router (exact keys only)?"""
+    from fnmatch import fnmatchcase
+
+    subj = {s["id"] for s in acl["subjects"] if user in s["usernames"]}
+    rules = {r["id"]: r for r in acl["rules"]}
+    for p in acl["policies"]:
+        if subj & set(p["subjects"]):
+            for rid in p["rules"]:
+                r = rules[rid]
+                if "ingress" in r["flows"] and message in r["messages"] and any(
+                        fnmatchcase(key, ke.replace("**", "*")) if "**" in ke else
+                        len(ke.split("/")) == len(key.split("/")) and fnmatchcase(key, ke) for ke in r["key_exprs"]):
+                    return True
+    return False
+
+
+def test_the_acl_lets_only_teachers_teach_and_everyone_write_only_under_their_own_id():
+    _t, f, cfg = generated(2, policy="individual")
+    acl = json.loads(credentials(cfg, f)["router.json5"])["access_control"]
+    assert acl["enabled"] and acl["default_permission"] == "deny"
+    k = Keys(cfg.fleet.name)
+    for key in (k.demonstration("robot1"), k.correction("robot1"), k.undo("robot1"), k.mode("robot1")):
+        assert _allowed(acl, "teacher", "query", key)
+        for other in ("robot1", "robot2", "lci-robot1", "lci-robot2", "policy", "clock"):
+            assert not _allowed(acl, other, "query", key), (other, key)
+    assert _allowed(acl, "robot1", "put", k.pose("robot1")) and not _allowed(acl, "robot1", "put", k.pose("robot2"))
+    assert _allowed(acl, "robot1", "put", k.shared("robot1", "myBeaconID"))
+    assert not _allowed(acl, "robot2", "put", k.shared("robot1", "myBeaconID"))
+    assert _allowed(acl, "lci-robot1", "put", k.action("robot1")) and not _allowed(acl, "lci-robot1", "put", k.action("robot2"))
+    assert _allowed(acl, "lci-robot1", "query", k.policy_train("robot1"))
+    assert not _allowed(acl, "lci-robot1", "query", k.policy_train("robot2"))
+    assert _allowed(acl, "lci-robot1", "liveliness_token", k.alive("lci", "robot1"))
+    assert not _allowed(acl, "lci-robot1", "liveliness_token", k.alive("lci", "robot2"))
+    assert _allowed(acl, "clock", "put", k.clock()) and not _allowed(acl, "teacher", "put", k.clock())
+    assert not _allowed(acl, "rogue", "put", k.pose("robot1"))
+
+
+def test_bad_input_is_refused_naming_the_value():
+    with pytest.raises(ComposeError, match="--robots 0"):
+        Fleet(config="c.toml", robots=0)
+    with pytest.raises(ComposeError, match="'robot'"):
+        Fleet(config="c.toml", robots=1, teacher="robot")
+    r = subprocess.run([sys.executable, "-m", "fleet.cli", "compose", "configs/nope.toml", "--robots", "2"],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2 and "configs/nope.toml" in r.stderr
+
+
+def test_a_bad_credentials_file_is_an_error_naming_the_file_and_line(tmp_path):
+    p = tmp_path / "users.txt"
+    p.write_text("teacher:pw\nrobot1\n")
+    with pytest.raises(RouterError, match=r"users.txt' line 2: expected 'user:password', got 'robot1'"):
+        read_users(p)
+    with pytest.raises(RouterError, match="No such file"):
+        read_users(tmp_path / "missing.txt")
+    _t, f, cfg = generated(1)
+    files = credentials(cfg, f)
+    (tmp_path / "router.json5").write_text(files["router.json5"])
+    p.write_text("teacher:pw\n")  # the ACL names users this dictionary lacks
+    with pytest.raises(RouterError, match=r"does not have"):
+        load_router_config(str(tmp_path / "router.json5"), str(p), [])
+    (tmp_path / "bad.json5").write_text("{ mode: ")
+    with pytest.raises(RouterError, match="bad.json5"):
+        load_router_config(str(tmp_path / "bad.json5"), None, [])
+
+
+def test_services_list_names_every_role_once():
+    cfg = load_config(CONFIG, {"robots.count": 3})
+    s = services(cfg)
+    assert [x.name for x in s] == ["policy", "robot1", "robot2", "robot3", "lci-robot1", "lci-robot2", "lci-robot3",
+                                   "teacher", "clock"]
