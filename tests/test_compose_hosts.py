@@ -1,0 +1,163 @@
+"""A compose file run without Docker: every service's command as a real process on its own "host" (a
+Linux network namespace with its own address on a bridge), through the real router (zenoh-python in
+router mode) with usrpwd authentication and access control. Needs root (`ip netns`)."""
+import json
+import os
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+import yaml
+
+from fleet.compose import Fleet, compose_file, credentials, dump, overrides, write_credentials
+from fleet.config import load_config
+from lci.log import read_log
+from tests.compose_hosts import Hosts, run_services
+from tests.conftest import CONFIG, ROOT
+from tests.test_compose_file import schema_errors
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture
+def hosts(request):
+    if os.geteuid() != 0:
+        pytest.fail("these tests make network namespaces: run them as root")
+    made: list[Hosts] = []
+
+    def make(tag: str) -> Hosts:
+        h = Hosts(tag)
+        made.append(h)
+        return h
+
+    yield make
+    for h in made:
+        h.close()
+
+
+def generate(tmp: Path, **kw) -> tuple[dict, Fleet]:
+    """Write credentials and a compose file for a fleet into ``tmp``, as a user would; read it back."""
+    f = Fleet(config=str(CONFIG), secrets_dir=str(tmp / "secrets"), **kw)
+    cfg = load_config(CONFIG, overrides(f))
+    write_credentials(credentials(cfg, f), tmp / "secrets")
+    (tmp / "docker-compose.yml").write_text(dump(compose_file(cfg, f), f))
+    doc = yaml.safe_load((tmp / "docker-compose.yml").read_text())
+    assert schema_errors(doc) == []
+    return doc, f
+
+
+def wait_for(what: str, cond, timeout: float, procs: dict | None = None):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = cond()
+        if v:
+            return v
+        for n, p in (procs or {}).items():
+            assert p.poll() is None or n == "clock", f"{n} exited with {p.returncode} while waiting for {what}"
+        time.sleep(0.3)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
+    doc, _f = generate(tmp_path, robots=2, policy="common", seed=3)
+    h = hosts("a")
+    # robots and LCIs come up before the router: they keep trying until it is there
+    first = ["robot1", "lci-robot1", "robot2", "lci-robot2"]
+    run_services(h, doc, tmp_path, tmp_path, first)
+    time.sleep(3)
+    run_services(h, doc, tmp_path, tmp_path, [n for n in doc["services"] if n not in first])
+    clock = h.procs["clock"]
+    try:
+        clock.wait(timeout=240)
+    except subprocess.TimeoutExpired:
+        raise AssertionError("the fleet did not finish in 240 s; see " + str(tmp_path / "proc"))
+    out = tmp_path / "volumes" / "runs" / "compose"
+    eps = json.loads((out / "episodes.json").read_text())
+    assert clock.returncode == 0 and eps["learned"] is True
+    deadline = time.monotonic() + 30  # everyone ends on the clock's stop tick
+    while time.monotonic() < deadline and any(p.poll() is None for n, p in h.procs.items() if n != "router"):
+        time.sleep(0.2)
+    codes = h.stop()  # SIGTERM whatever is left (the router)
+    assert codes == {n: 0 for n in codes}, codes
+    router_log = (tmp_path / "proc" / "router.log").read_text()
+    assert "access control on" in router_log
+    for rid in ("robot1", "robot2"):
+        recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
+        assert recs and all(r.teacher == "sim" for r in recs)
+        assert "rebuilt policy" not in (tmp_path / "proc" / f"lci-{rid}.log").read_text()
+
+
+def gui_state(url: str) -> dict | None:
+    try:
+        with urllib.request.urlopen(url + "api/state", timeout=2) as r:
+            return json.loads(r.read())
+    except OSError:
+        return None
+
+
+def robot(state: dict | None, rid: str) -> dict:
+    return next((r for r in (state or {}).get("robots", []) if r["id"] == rid), {})
+
+
+def post(url: str, body: dict) -> dict:
+    req = urllib.request.Request(url + "api/command", data=json.dumps(body).encode(), method="POST",
+                                 headers={"Content-Type": "application/json"})
+    try:
+        with urllib.request.urlopen(req, timeout=15) as r:
+            return json.loads(r.read())
+    except urllib.error.HTTPError as exc:
+        return json.loads(exc.read())
+
+
+def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothing(tmp_path, hosts):
+    doc, _f = generate(tmp_path, robots=2, teacher="human", policy="individual")
+    h = hosts("b")
+    run_services(h, doc, tmp_path, tmp_path)
+    url = f"http://{h.hosts['gui']['ip']}:8080/"
+    both = lambda s: all(robot(s, r).get("robot_alive") and robot(s, r).get("lci_alive") for r in ("robot1", "robot2"))
+    s = wait_for("the GUI to see both robots connected", lambda: (lambda st: st if both(st) and st["clock"] else None)(
+        gui_state(url)), 90, h.procs)
+    assert robot(s, "robot1")["mode"] == "cba"
+
+    # rogues on another host: no credentials, a wrong password, and a robot's own credentials
+    h.add("rogue")
+    h.write_hosts_files()
+    users = dict(line.split(":", 1) for line in (tmp_path / "secrets" / "users.txt").read_text().splitlines())
+    results = []
+    for cred in ([], ["gui", "wrong-" + users["gui"]], ["robot2", users["robot2"]]):
+        r = subprocess.run(["ip", "netns", "exec", h.hosts["rogue"]["ns"], sys.executable, str(ROOT / "tests" / "rogue_client.py"),
+                            "beacon", "tcp/router:7447", *cred], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        results.append(json.loads(r.stdout.strip().splitlines()[-1]))
+    none, wrong, stolen = results
+    assert none["opened"] is False and wrong["opened"] is False  # the router refuses them: they learn nothing
+    assert stolen["opened"] is True and all(v == [] for v in stolen["replies"].values()), stolen  # the ACL drops them
+    time.sleep(1.0)
+    s = gui_state(url)
+    assert robot(s, "robot1")["mode"] == "cba" and robot(s, "robot1")["demonstrations"] == 0
+    logs = tmp_path / "volumes" / "runs" / "compose" / "logs"
+    assert not (logs / "robot1.mcap").exists() or read_log(logs / "robot1.mcap").records == []
+    assert "rogue" not in (tmp_path / "proc" / "lci-robot1.log").read_text()
+
+    # cut robot1's host off: its panel goes grey, robot2 and the clock go on
+    h.link("robot1", up=False)
+    tick0 = s["clock"]["tick"]
+    s = wait_for("the GUI to see robot1 not connected", lambda: (lambda st: st if st and not robot(st, "robot1").get(
+        "robot_alive") else None)(gui_state(url)), 60, h.procs)
+    assert robot(s, "robot1")["bar"] == "disconnected"
+    assert robot(s, "robot2")["robot_alive"] and robot(s, "robot2")["bar"] != "disconnected"
+    wait_for("the clock to go on", lambda: (gui_state(url) or {}).get("clock", {}).get("tick", 0) > tick0 + 4, 30)
+    # plug it back in: it rejoins
+    h.link("robot1", up=True)
+    s = wait_for("robot1 to rejoin", lambda: (lambda st: st if robot(st, "robot1").get("robot_alive") and
+                                               robot(st, "robot1").get("lci_alive") else None)(gui_state(url)), 90, h.procs)
+    assert robot(s, "robot1")["bar"] != "disconnected"
+
+    # the real teacher (the GUI, authenticated as gui) can do what the rogues could not
+    ack = post(url, {"robot": "robot1", "op": "mode", "mode": "manual"})
+    assert ack["ok"] is True, ack
+    wait_for("robot1 in manual mode", lambda: robot(gui_state(url), "robot1").get("mode") == "manual", 30)
+    codes = h.stop()
+    assert all(c == 0 for n, c in codes.items()), codes
