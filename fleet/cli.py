@@ -120,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             from . import compose_cli
             return compose_cli.run(args)
         cfg = load_config(args.config, parse_sets(args.set))
+        os.makedirs(args.out, exist_ok=True)  # e.g. a fresh volume: whoever starts first makes it
         settings = zconfig.from_args(args)
         if args.cmd == "robot":
             from sim.robot_node import main as m
