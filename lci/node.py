@@ -218,6 +218,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             log.info("lci %s: rebuilt policy %s from %d logged records", rid, lci.pid, len(lci.log.records))
         log.info("lci %s up (policy %s, mode %s)", rid, lci.pid, lci.core.mode)
         next_tick = None
+        wall = cfg.clock.mode == "wall"
         try:
             while not stop.is_set():
                 try:
@@ -241,6 +242,13 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     lci.shared_version = max(lci.shared_version, item.msg.version)
                 elif item.tag == "teacher":
                     lci.handle(item)
+                if wall and next_tick is not None and not lci.ready(next_tick):
+                    # wall clock: states of ticks its robot missed (its link was down) never come
+                    later = [t for t in lci.private if t > next_tick and lci.ready(t)]
+                    if later:
+                        log.info("lci %s: no state for ticks %d..%d, going on from %d", rid, next_tick,
+                                 min(later) - 1, min(later))
+                        next_tick = min(later)
                 while next_tick is not None and lci.ready(next_tick):
                     if lci.clock[next_tick].stop:
                         stop.set()

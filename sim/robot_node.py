@@ -147,10 +147,15 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
             take(item)
         log.info("robot %s up (platform %s, %d substeps per tick)", rid, platform.name, world.substeps)
         while not stop.is_set():
-            if not wait_for(lambda: tick in st.clock, f"clock tick {tick}"):
+            # wall clock: ticks this robot missed (its link was down) are gone; go on from the next it has
+            if not wait_for(lambda: tick in st.clock or (not lockstep and any(t > tick for t in st.clock)),
+                            f"clock tick {tick}"):
                 if stop.is_set():
                     break
                 continue
+            if tick not in st.clock:
+                skipped, tick = tick, min(t for t in st.clock if t > tick)
+                log.info("robot %s: missed clock ticks %d..%d, going on from %d", rid, skipped, tick - 1, tick)
             clk = st.clock[tick]
             if clk.stop:
                 break

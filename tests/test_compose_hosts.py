@@ -132,6 +132,7 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
                             "beacon", "tcp/router:7447", *cred], capture_output=True, text=True, timeout=60, cwd=ROOT)
         results.append(json.loads(r.stdout.strip().splitlines()[-1]))
     none, wrong, stolen = results
+    print("rogues:", results)
     assert none["opened"] is False and wrong["opened"] is False  # the router refuses them: they learn nothing
     assert stolen["opened"] is True and all(v == [] for v in stolen["replies"].values()), stolen  # the ACL drops them
     time.sleep(1.0)
@@ -143,17 +144,23 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
 
     # cut robot1's host off: its panel goes grey, robot2 and the clock go on
     h.link("robot1", up=False)
+    t_cut = time.monotonic()
     tick0 = s["clock"]["tick"]
     s = wait_for("the GUI to see robot1 not connected", lambda: (lambda st: st if st and not robot(st, "robot1").get(
         "robot_alive") else None)(gui_state(url)), 60, h.procs)
     assert robot(s, "robot1")["bar"] == "disconnected"
+    print(f"robot1 shown not connected {time.monotonic() - t_cut:.1f} s after its link went down")
     assert robot(s, "robot2")["robot_alive"] and robot(s, "robot2")["bar"] != "disconnected"
     wait_for("the clock to go on", lambda: (gui_state(url) or {}).get("clock", {}).get("tick", 0) > tick0 + 4, 30)
     # plug it back in: it rejoins
     h.link("robot1", up=True)
+    t_up = time.monotonic()
     s = wait_for("robot1 to rejoin", lambda: (lambda st: st if robot(st, "robot1").get("robot_alive") and
                                                robot(st, "robot1").get("lci_alive") else None)(gui_state(url)), 90, h.procs)
     assert robot(s, "robot1")["bar"] != "disconnected"
+    print(f"robot1 connected again {time.monotonic() - t_up:.1f} s after its link came back")
+    t1 = robot(s, "robot1").get("tick") or 0
+    wait_for("robot1's LCI to step again", lambda: (robot(gui_state(url), "robot1").get("tick") or 0) > t1 + 2, 30)
 
     # the real teacher (the GUI, authenticated as gui) can do what the rogues could not
     ack = post(url, {"robot": "robot1", "op": "mode", "mode": "manual"})
