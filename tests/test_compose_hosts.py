@@ -3,6 +3,7 @@ Linux network namespace with its own address on a bridge), through the real rout
 router mode) with usrpwd authentication and access control. Needs root (`ip netns`)."""
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -67,7 +68,11 @@ def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
     # robots and LCIs come up before the router: they keep trying until it is there
     first = ["robot1", "lci-robot1", "robot2", "lci-robot2"]
     run_services(h, doc, tmp_path, tmp_path, first)
-    time.sleep(3)
+    logs = {n: tmp_path / "proc" / f"{n}.log" for n in first}
+    wait_for("the robots to open their sessions", lambda: all("argv[0]" in logs[r].read_text()
+                                                              for r in ("robot1", "robot2")), 60, h.procs)
+    time.sleep(2)
+    assert not any(" up " in logs[n].read_text() for n in first)  # nobody is up without the router
     run_services(h, doc, tmp_path, tmp_path, [n for n in doc["services"] if n not in first])
     clock = h.procs["clock"]
     try:
@@ -168,3 +173,25 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     wait_for("robot1 in manual mode", lambda: robot(gui_state(url), "robot1").get("mode") == "manual", 30)
     codes = h.stop()
     assert all(c == 0 for n, c in codes.items()), codes
+
+
+def test_a_role_waiting_for_its_router_stops_cleanly_on_sigterm(tmp_path):
+    from fleet.bus.zconfig import free_port
+
+    f = Fleet(config=str(CONFIG), robots=1, secrets_dir=str(tmp_path))
+    cfg = load_config(CONFIG, overrides(f))
+    write_credentials(credentials(cfg, f, endpoint=f"tcp/127.0.0.1:{free_port()}"), tmp_path)  # nobody there
+    log = tmp_path / "robot1.log"
+    with open(log, "w") as out:
+        p = subprocess.Popen([sys.executable, "-m", "fleet.cli", "robot", str(CONFIG), "--id", "robot1",
+                              "--zenoh-mode", "client"], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
+                             env=dict(os.environ, ZENOH_CONFIG=str(tmp_path / "robot1.json5"), PYTHONUNBUFFERED="1"))
+    try:
+        wait_for("the robot to open its session", lambda: "argv[0]" in log.read_text(), 60)
+        time.sleep(2)
+        assert p.poll() is None and " up " not in log.read_text()  # still waiting for a router
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=20) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
