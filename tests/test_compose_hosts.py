@@ -95,6 +95,25 @@ def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
         assert "rebuilt policy" not in (tmp_path / "proc" / f"lci-{rid}.log").read_text()
 
 
+def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_path, hosts):
+    """docker-compose.yml as committed (3 robots, simulated teacher): every service up through the router,
+    the clock ticking, then `docker compose down` (SIGTERM to every service): all exit with status 0."""
+    (tmp_path / "docker-compose.yml").write_text((ROOT / "docker-compose.yml").read_text())
+    (tmp_path / "configs").symlink_to(ROOT / "configs")
+    doc = yaml.safe_load((tmp_path / "docker-compose.yml").read_text())
+    assert schema_errors(doc) == []
+    f = Fleet(config="configs/beacon_homing.toml", robots=3)
+    write_credentials(credentials(load_config(CONFIG, overrides(f)), f), tmp_path / "secrets")
+    h = hosts("c")
+    run_services(h, doc, tmp_path, tmp_path)
+    events = tmp_path / "volumes" / "runs" / "compose" / "events.jsonl"
+    wait_for("the fleet to run 20 ticks", lambda: events.exists() and len(events.read_text().splitlines()) >= 60,
+             120, h.procs)
+    codes = h.stop()
+    assert codes == {n: 0 for n in doc["services"]}, codes
+    assert "fleet up" in (tmp_path / "proc" / "clock.log").read_text()
+
+
 def gui_state(url: str) -> dict | None:
     try:
         with urllib.request.urlopen(url + "api/state", timeout=2) as r:
