@@ -24,7 +24,12 @@ $(CHROMIUM):
 	$(SUDO) apt-get update -qq
 	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium
 
-test: $(STAMP) $(CHROMIUM)
+# the compose tests run each service on its own network namespace (`ip netns`, veth, a bridge; as root)
+/bin/ip:
+	$(SUDO) apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq iproute2
+
+test: $(STAMP) $(CHROMIUM) /bin/ip
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
