@@ -23,8 +23,27 @@ def sh(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     return subprocess.run(list(args), check=check, capture_output=True, text=True)
 
 
+def sweep_stale() -> None:
+    """Remove namespaces, links and hosts files left by a test run that was killed outright."""
+    import re
+
+    pat = re.compile(r"^fx(\d+)[a-z]")
+    names = sh("ip", "netns", "list", check=False).stdout.split()
+    links = re.findall(r"^\d+: (fx[^:@]+)", sh("ip", "-o", "link", "show", check=False).stdout, re.M)
+    for name in {*names, *links, *(os.listdir("/etc/netns") if os.path.isdir("/etc/netns") else [])}:
+        m = pat.match(name)
+        if not m or os.path.exists(f"/proc/{m.group(1)}"):
+            continue
+        if name in names:
+            sh("ip", "netns", "del", name, check=False)
+        if name in links:
+            sh("ip", "link", "del", name, check=False)
+        shutil.rmtree(Path("/etc/netns") / name, ignore_errors=True)
+
+
 class Hosts:
     def __init__(self, tag: str):
+        sweep_stale()
         pid = os.getpid()
         self.prefix = f"fx{pid}{tag}"[:10]
         self.net = f"10.{200 + pid % 50}.{(pid // 50) % 250}"
