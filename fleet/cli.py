@@ -8,6 +8,9 @@
     flexmlfd clock CONFIG --out runs/a
     flexmlfd gui CONFIG --out runs/a --port 8080  # the teacher's web page
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # see fleet/cli_experiment.py
+    flexmlfd router                            # the Zenoh router (ZENOH_CONFIG, --users)
+    flexmlfd credentials CONFIG --robots 7 --out secrets   # Zenoh users, ACL, per-service configs
+    flexmlfd compose CONFIG --robots 7 > docker-compose.7.yml
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ import argparse
 import json
 import logging
 import os
+import signal
 import sys
 
 from . import cli_logs
@@ -33,6 +37,8 @@ def _role_parser(sub, name: str, help_: str, needs_id: bool):
     if needs_id:
         p.add_argument("--id", required=True)
     p.add_argument("--out", default=".")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value (dotted key, JSON or plain string value), e.g. robots.count=7")
     zconfig.add_arguments(p)
     return p
 
@@ -73,12 +79,36 @@ def build_parser() -> argparse.ArgumentParser:
     cli_logs.register(sub)
     from . import cli_experiment
     cli_experiment.register(sub)
+    from . import compose_cli
+    compose_cli.add_parsers(sub)
     return ap
+
+
+def _stop_early(signum, _frame):
+    raise SystemExit(0)
+
+
+def parse_sets(items: list[str]) -> dict:
+    """--set KEY=VALUE pairs; the value is JSON if it parses (7, 0.5, true, "x"), else a plain string."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. robots.count=7")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _setup_logging(args.log_level)
+    if args.cmd != "run":
+        # a role told to stop while it still imports or waits for its router exits cleanly (status 0);
+        # once up, each role's own handler takes over (fleet.bus.node.Node.stop_on_signals)
+        signal.signal(signal.SIGTERM, _stop_early)
     try:
         if args.cmd == "experiment":
             from . import cli_experiment
@@ -98,7 +128,14 @@ def main(argv: list[str] | None = None) -> int:
             return 0 if s["learned"] else 1
         if args.cmd in cli_logs.COMMANDS:
             return cli_logs.dispatch(args)
-        cfg = load_config(args.config, {"fleet.name": args.fleet} if getattr(args, "fleet", None) else None)
+        if args.cmd in ("router", "compose", "credentials"):
+            from . import compose_cli
+            return compose_cli.run(args)
+        over = parse_sets(args.set)
+        if getattr(args, "fleet", None):
+            over["fleet.name"] = args.fleet
+        cfg = load_config(args.config, over or None)
+        os.makedirs(args.out, exist_ok=True)  # e.g. a fresh volume: whoever starts first makes it
         settings = zconfig.from_args(args)
         if args.cmd == "robot":
             from sim.robot_node import main as m
