@@ -2,7 +2,7 @@
 # A flexmlfd fleet as containers behind one Zenoh router with authentication and access control.
 # First: `flexmlfd credentials configs/beacon_homing.toml --robots 3 --out ./secrets` writes the secrets
 # this file mounts (one Zenoh user per service, the router's ACL). Then: `docker compose up`.
-# Logs and summaries go to the "runs" volume (/runs/compose).
+# Logs, summaries and the session recording (session.mcap) go to the "runs" volume (/runs/compose).
 name: flexmlfd-beacon
 services:
   router:
@@ -110,10 +110,24 @@ services:
     depends_on: [router]
     stop_grace_period: 15s
     volumes: ['runs:/runs']
+  recorder:
+    image: flexmlfd:latest
+    build: .
+    command: [record, /etc/flexmlfd/task.toml, --out, /runs/compose/session.mcap, --id, main, --until-stop, --zenoh-mode,
+      client, --set, robots.count=3]
+    environment: {ZENOH_CONFIG: /run/secrets/zenoh.json5, OMP_NUM_THREADS: '1', OPENBLAS_NUM_THREADS: '1'}
+    secrets:
+    - {source: zenoh-recorder, target: zenoh.json5}
+    configs:
+    - {source: task, target: /etc/flexmlfd/task.toml}
+    depends_on: [router]
+    stop_grace_period: 15s
+    volumes: ['runs:/runs']
   clock:
     image: flexmlfd:latest
     build: .
-    command: [clock, /etc/flexmlfd/task.toml, --out, /runs/compose, --zenoh-mode, client, --set, robots.count=3]
+    command: [clock, /etc/flexmlfd/task.toml, --out, /runs/compose, --wait-for, recorder/main, --zenoh-mode, client, --set,
+      robots.count=3]
     environment: {ZENOH_CONFIG: /run/secrets/zenoh.json5, OMP_NUM_THREADS: '1', OPENBLAS_NUM_THREADS: '1'}
     secrets:
     - {source: zenoh-clock, target: zenoh.json5}
@@ -135,6 +149,7 @@ secrets:
   zenoh-lci-robot2: {file: ./secrets/lci-robot2.json5}
   zenoh-lci-robot3: {file: ./secrets/lci-robot3.json5}
   zenoh-teacher: {file: ./secrets/teacher.json5}
+  zenoh-recorder: {file: ./secrets/recorder.json5}
   zenoh-clock: {file: ./secrets/clock.json5}
 volumes:
   runs: {}

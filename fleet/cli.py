@@ -69,7 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     _role_parser(sub, "lci", "one robot's Learning Control Interface", True)
     _role_parser(sub, "policy-service", "the fleet's policies", False)
     _role_parser(sub, "teacher", "the simulated teacher (Algorithm 1)", True)
-    _role_parser(sub, "clock", "the clock and episode manager", False)
+    ck = _role_parser(sub, "clock", "the clock and episode manager", False)
+    ck.add_argument("--wait-for", action="append", default=[], metavar="ROLE/ID",
+                    help="another peer to wait for before tick 0, e.g. recorder/main (repeatable)")
     g = _role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
     g.add_argument("--id", default="main")
     g.add_argument("--host")
@@ -151,7 +153,10 @@ def main(argv: list[str] | None = None) -> int:
             return m(cfg, args.id, settings, args.out)
         if args.cmd == "clock":
             from .clock import main as m
-            return m(cfg, settings, args.out)
+            bad = [w for w in args.wait_for if "/" not in w or not all(w.partition("/")[::2])]
+            if bad:
+                raise ConfigError(f"--wait-for {bad[0]!r}: expected ROLE/ID, e.g. recorder/main")
+            return m(cfg, settings, args.out, args.wait_for)
         if args.cmd == "gui":
             from .gui.server import main as m
             return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay)

@@ -30,6 +30,7 @@ def register(sub) -> None:
     r.add_argument("--until-stop", action="store_true", help="exit after the clock's stop tick")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     r.add_argument("--flush-s", type=float, default=0.5, help="close a chunk at least this often (s)")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
     zconfig.add_arguments(r)
 
     lg = sub.add_parser("log", help="inspect, print, summarise and replay MCAP logs")
@@ -124,7 +125,9 @@ def _dispatch(args) -> int:
             raise LogError(str(exc)) from None
         settings = zconfig.from_args(args)
         _warn_alone(settings, "record")
-        return record(load_config(args.config), settings, str(out), args.keys, args.id,
+        from .cli import parse_sets
+
+        return record(load_config(args.config, parse_sets(args.set) or None), settings, str(out), args.keys, args.id,
                       args.until_stop, args.flush_s)
     if args.cmd == "log":
         if args.log_cmd == "info":

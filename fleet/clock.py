@@ -77,7 +77,8 @@ class Episodes:
         return False
 
 
-def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
+def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None) -> int:
+    """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0."""
     keys = Keys(cfg.fleet.name)
     task = get_task(cfg.fleet.task)
     ctx = task.context(cfg)
@@ -104,6 +105,12 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".") -> int:
             got = node.wait_alive(role, want, timeout=cfg.clock.peer_timeout_s * 6)
             if not want <= got:
                 log.error("clock: %s %s never came up", role, sorted(want - got))
+                return 2
+        for extra in wait_for or []:
+            role, _, ident = extra.partition("/")
+            got = node.wait_alive(role, {ident}, timeout=cfg.clock.peer_timeout_s * 6)
+            if ident not in got:
+                log.error("clock: %s never came up", extra)
                 return 2
         _time.sleep(0.3)  # let every peer's subscriptions settle before tick 0
         log.info("clock: fleet up in %.1f s; %s, tick %.3f s", _time.monotonic() - t0, cfg.clock.mode, tick_s)

@@ -77,13 +77,17 @@ def task_target(f: Fleet) -> str:
     return TASK_TARGET + (PurePosixPath(f.config).suffix or ".toml")
 
 
-def command(f: Fleet, s: Service) -> list[str]:
+def command(f: Fleet, s: Service, recorder: str | None = None) -> list[str]:
     """The service's command (the image's entrypoint is ``flexmlfd``)."""
     cmd = [s.role, task_target(f)]
     if s.role in ("robot", "lci", "teacher"):
         cmd += ["--id", s.ident]
-    if s.role in ("lci", "teacher", "clock", "gui", "record"):
+    if s.role in ("lci", "teacher", "clock", "gui"):
         cmd += ["--out", OUT]
+    if s.role == "record":  # the whole session, on the runs volume; it ends with the clock's stop tick
+        cmd += ["--out", f"{OUT}/session.mcap", "--id", s.ident, "--until-stop"]
+    if s.role == "clock" and recorder is not None:  # tick 0 only once the recorder hears it
+        cmd += ["--wait-for", f"recorder/{recorder}"]
     if s.role == "gui":
         cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay"]
     return cmd + ["--zenoh-mode", "client", *set_args(overrides(f))]
@@ -93,7 +97,7 @@ def secret_name(s: str) -> str:
     return f"zenoh-{s}"
 
 
-def compose_file(cfg, f: Fleet, record: bool = False) -> dict:
+def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
     """The compose document for ``cfg`` (already loaded with ``overrides(f)``)."""
     svcs = services(cfg, f.teacher, record)
     doc: dict = {"name": f"flexmlfd-{cfg.fleet.name}", "services": {}}
@@ -106,10 +110,11 @@ def compose_file(cfg, f: Fleet, record: bool = False) -> dict:
         "ports": [f"{ROUTER_PORT}:{ROUTER_PORT}"],
         "restart": "unless-stopped",
     }
+    rec = next((s.ident for s in svcs if s.role == "record"), None)
     for s in svcs:
         svc: dict = {
             "image": IMAGE, "build": ".",
-            "command": command(f, s),
+            "command": command(f, s, rec),
             "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5", "OMP_NUM_THREADS": "1",
                             "OPENBLAS_NUM_THREADS": "1"},
             "secrets": [{"source": secret_name(s.name), "target": "zenoh.json5"}],
@@ -137,7 +142,7 @@ HEADER = """\
 # A flexmlfd fleet as containers behind one Zenoh router with authentication and access control.
 # First: `flexmlfd credentials {config} --robots {robots}{extra} --out {secrets}` writes the secrets
 # this file mounts (one Zenoh user per service, the router's ACL). Then: `docker compose up`.
-# Logs and summaries go to the "runs" volume ({out}).
+# Logs, summaries and the session recording (session.mcap) go to the "runs" volume ({out}).
 """
 
 
@@ -172,7 +177,7 @@ def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT) -> dict:
     }
 
 
-def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: bool = False,
+def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: bool = True,
                 endpoint: str = ROUTER_ENDPOINT) -> dict[str, str]:
     """{file name: text}: users.txt, router.json5, and <service>.json5 for every service."""
     svcs = services(cfg, f.teacher, record)

@@ -13,6 +13,8 @@ def _fleet_args(p) -> None:
                    help="human: the GUI instead of the simulated teacher, on host port 8080, wall clock")
     p.add_argument("--policy", choices=["individual", "common"])
     p.add_argument("--seed", type=int)
+    p.add_argument("--no-record", dest="record", action="store_false",
+                   help="leave out the session recorder (default: it writes OUT/session.mcap on the runs volume)")
     p.add_argument("--secrets", default="./secrets", help="the folder `credentials` wrote (as the compose file names it)")
 
 
@@ -49,9 +51,9 @@ def run(args) -> int:
             return main(None, args.users, args.zenoh_listen)
         f, cfg = fleet_of(args)
         if args.cmd == "compose":
-            sys.stdout.write(dump(compose_file(cfg, f), f))
+            sys.stdout.write(dump(compose_file(cfg, f, record=args.record), f))
             return 0
-        files = credentials(cfg, f, endpoint=args.endpoint or ROUTER_ENDPOINT)
+        files = credentials(cfg, f, endpoint=args.endpoint or ROUTER_ENDPOINT, record=args.record)
         for p in write_credentials(files, args.out):
             print(p, file=sys.stderr)
         return 0

@@ -48,7 +48,7 @@ def test_services_are_zenoh_clients_of_the_router_with_their_own_credentials():
     text, f, cfg = generated(2, teacher="human")
     doc = yaml.safe_load(text)
     names = set(doc["services"])
-    assert names == {"router", "policy", "robot1", "robot2", "lci-robot1", "lci-robot2", "gui", "clock"}
+    assert names == {"router", "policy", "robot1", "robot2", "lci-robot1", "lci-robot2", "gui", "recorder", "clock"}
     assert doc["services"]["gui"]["ports"] == ["8080:8080"] and doc["services"]["router"]["ports"] == ["7447:7447"]
     for name, svc in doc["services"].items():
         (secret,) = [s for s in svc["secrets"] if s["target"] == "zenoh.json5"]

@@ -15,6 +15,7 @@ import yaml
 
 from fleet.compose import Fleet, compose_file, credentials, dump, overrides, write_credentials
 from fleet.config import load_config
+from fleet.logs import read_mcap, session_summary
 from lci.log import read_log
 from tests.compose_hosts import Hosts, run_services
 from tests.conftest import CONFIG, ROOT
@@ -93,6 +94,14 @@ def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
         recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
         assert recs and all(r.teacher == "sim" for r in recs)
         assert "rebuilt policy" not in (tmp_path / "proc" / f"lci-{rid}.log").read_text()
+    # the session recorder on the runs volume heard the whole run through the router
+    session = read_mcap(out / "session.mcap")
+    assert not session.truncated and session.kind == "session"
+    again = session_summary(session)
+    assert again["learned"] is True
+    for rid in ("robot1", "robot2"):
+        recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
+        assert again["demonstrations_per_robot"][rid] == sum(r.kind == "demonstration" for r in recs)
 
 
 def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_path, hosts):
