@@ -83,7 +83,9 @@ def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, 
     cfg = load_config(specs[0].config, specs[0].overrides()) if specs else None
     invocations = list(prev.get("invocations", [])) + ([{"at": now(), "wall_s": round(elapsed, 1)}] if elapsed else [])
     meta = {"kind": kind, "command": command, "commit": commit_of(runner.ROOT), "written": now(),
-            "planned": len(specs), "finished": len(runs), "jobs": jobs, "cores": os.cpu_count(),
+            "planned": len(specs), "finished": len(runs),
+            "jobs": jobs if elapsed or "jobs" not in prev else prev["jobs"],  # --report-only runs nothing
+            "cores": os.cpu_count(),
             "runs_wall_s": sum(s.get("wall_time_s", 0.0) for s in runs),
             "experiment_wall_s": sum(i["wall_s"] for i in invocations), "invocations": invocations,
             "max_training_s": cfg.clock.max_training_s if cfg else None,
