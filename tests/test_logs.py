@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fleet.bus.keys import Keys, fleet_of
-from fleet.bus.messages import ClockTick, FeatureValues, LciEvent, SharedFeature, StateSnapshot, encode
+from fleet.bus.messages import ClockTick, FeatureValues, SharedFeature, StateSnapshot, encode
 from fleet.logs import LogError, info, read_mcap, select, topic_matcher
 from fleet.recorder import SessionWriter, publish_time_ns, session_metadata
 from fleet.replay import remapped, schedule, target_fleet
