@@ -114,8 +114,8 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         if (done["click"] + done["key"]) % 2 == 0:  # by mouse
             best, _ok = task.oracle(p["features"], ctx)
             done["click"] += 1
-            return acked(page, acks, lambda: page.click(
-                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]'))
+            return checked(p, acked(page, acks, lambda: page.click(
+                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]')))
         # by keyboard: take the next request from the queue, read its state, pick the action
         page.locator("aside h2").first.click()  # focus the page, not a control
         page.keyboard.press("n")
@@ -125,7 +125,18 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             return None
         best, _ok = task.oracle(q["features"], ctx)
         done["key"] += 1
-        return acked(page, acks, lambda: page.keyboard.press(key_of[best]))
+        return checked(q, acked(page, acks, lambda: page.keyboard.press(key_of[best])))
+
+    def checked(seen: dict, a: dict) -> dict:
+        """The page moved on between reading and clicking (a new request, a newer step): the label was for
+        another state. Undo it, as a careful person would."""
+        if a.get("ok") and a.get("seq") and (
+                (a["op"] == "demonstration" and str(a.get("request_id")) != seen["pending"])
+                or (a["op"] == "correction" and str(a.get("tick")) != seen["tick"])):
+            u = acked(page, acks, lambda: page.click(f'.panel[data-robot="{a["robot"]}"] button.undo'))
+            assert u["ok"] and u["op"] == "undo", u
+            return None
+        return a
 
     def teach_once() -> bool:
         """Look at the page once and give at most one command; True if one was given."""
@@ -133,7 +144,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             rid, feats = p["robot"], p["features"]
             if p["bar"] == "waiting" and p["mode"] == "cba" and complete(feats):
                 a = demonstrate(p)
-                if a and not done["undo"] and a.get("ok") and a.get("seq"):
+                if a and not done["undo"] and a.get("ok") and a.get("seq") and a["op"] == "demonstration":
                     # undo the demonstration just given, from the keyboard
                     page.click(f'.panel[data-robot="{a["robot"]}"] .bar')
                     u = acked(page, acks, lambda: page.keyboard.press("u"))
@@ -143,8 +154,8 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             if p["bar"] == "executing" and p["kind"] == "autonomous" and complete(feats):
                 best, ok = task.oracle(feats, ctx)
                 if p["action"] not in ok:  # a wrong autonomous step: correct it
-                    acked(page, acks, lambda: page.click(
-                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]'))
+                    checked(p, acked(page, acks, lambda: page.click(
+                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]')))
                     return True
         return False
 
@@ -156,6 +167,8 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         m = acked(page, acks, lambda: page.click(
             f'.panel[data-robot="{rid}"] button[data-op="demonstration"][data-action="Search"]'))
         assert m["ok"] and m["seq"] is None and m["mode"] == "manual", m
+        # the robot runs the driven action on its next tick (the panel says so), then back to CBA
+        page.wait_for_selector(f'.panel[data-robot="{rid}"][data-last-manual$=":Search"]')
         page.select_option(f'.panel[data-robot="{rid}"] select', "cba")
         page.wait_for_selector(f'.panel[data-robot="{rid}"][data-mode="cba"]')
         done["manual"] = True
@@ -190,11 +203,10 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         assert r.kind == a["op"] and r.teacher == "gui:teacher"
         if a["op"] != "undo":
             assert r.action == a["action"]
-    undo = next(a for a in made if a["op"] == "undo")
-    undone = recs[undo["robot"]][recs[undo["robot"]][undo["seq"]].undoes]
-    assert undone.kind == "demonstration"
+    for undo in (a for a in made if a["op"] == "undo"):  # each undid one of the robot's records
+        assert recs[undo["robot"]][recs[undo["robot"]][undo["seq"]].undoes].kind in ("demonstration", "correction")
     assert sum(a["op"] == "correction" for a in made) == s["corrections_total"]
-    # the manual-mode click drove the robot for a tick and taught nothing
+    # the manual-mode click drove the robot for a tick (in the records too) and taught nothing
     events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
     assert any(e["r"] == cfg.robot_ids[-1] and e["k"] == "manual" and e["a"] == "Search" for e in events)
 

@@ -70,6 +70,8 @@ def test_view_folds_requests_events_liveliness_and_figures(cfg):
     # r2's event says nothing is pending: its request is gone, it executes
     assert by["r2"]["bar"] == "executing" and by["r2"]["request"] is None
     assert by["r2"]["last_autonomous"] == {"tick": 1, "action": "Forward"}
+    v.on_event(ev("r2", 2, "manual", action="Search", mode="manual"))
+    assert next(r for r in v.snapshot()["robots"] if r["id"] == "r2")["last_manual"] == {"tick": 2, "action": "Search"}
     # the answer arrives: withdrawal, then the durable demonstration's event
     v.on_request(req("r1", 1, 1, pending=False))
     v.on_event(ev("r1", 2, "demonstration", d=1, action="Left"))

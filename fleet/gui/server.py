@@ -163,7 +163,8 @@ class Gui:
                          "error": f"{rid}: no acknowledgement from its LCI within {t:g} s; the {op} is not recorded"}
         ack = replies[0][1]
         out = {"ok": ack.ok, "robot": rid, "op": op, "seq": ack.seq, "mode": ack.mode, "trained": ack.trained,
-               "action": getattr(msg, "action", None)}
+               "action": getattr(msg, "action", None), "request_id": getattr(msg, "request_id", None),
+               "tick": getattr(msg, "tick", None)}
         if not ack.ok:
             out["error"] = f"{rid}: the LCI refused the {op}: {ack.error}"
             return 409, out

@@ -59,6 +59,7 @@ class RobotView:
     confidence: Optional[float] = None
     request: Optional[DemoRequest] = None
     last_autonomous: Optional[dict] = None  # {tick, action}: what a correction would relabel
+    last_manual: Optional[dict] = None  # {tick, action}: the last step the teacher drove in manual mode
     demonstrations: int = 0
     corrections: int = 0
     undos: int = 0
@@ -114,6 +115,8 @@ class FleetView:
                            "calculated": dict(ev.state.calculated)}
             if ev.kind == "autonomous":
                 r.last_autonomous = {"tick": ev.tick, "action": ev.action}
+            elif ev.kind == "manual":
+                r.last_manual = {"tick": ev.tick, "action": ev.action}
             if not ev.pending:
                 r.request = None
             self.records.append(metrics.compact(ev))
@@ -207,7 +210,7 @@ class FleetView:
                     "id": req.request_id, "since": req.time, "recommendation": req.recommendation,
                     "confidence": req.confidence, "state": {"private": req.state.private, "shared": req.state.shared,
                                                             "calculated": req.state.calculated}},
-                "last_autonomous": r.last_autonomous, "demonstrations": r.demonstrations,
+                "last_autonomous": r.last_autonomous, "last_manual": r.last_manual, "demonstrations": r.demonstrations,
                 "corrections": r.corrections, "undos": r.undos, "pose": r.pose,
             })
         c = self.clock

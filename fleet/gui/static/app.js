@@ -119,12 +119,14 @@ function updatePanel(r) {
   p.root.dataset.kind = r.kind || "";
   p.root.dataset.tick = r.tick === null ? "" : String(r.tick);
   p.root.dataset.action = r.action || "";
+  p.root.dataset.lastManual = r.last_manual ? `${r.last_manual.tick}:${r.last_manual.action}` : "";
   p.barText.textContent = labels[r.bar] + (r.lci_alive ? "" : " (LCI)") + (r.robot_alive ? "" : " (robot)");
   if (document.activeElement !== p.mode && r.mode) p.mode.value = r.mode;
   const req = r.request;
   if (r.bar === "disconnected") p.doing.textContent = "—";
   else if (req) p.doing.textContent = `waiting: request #${req.id} for ${fmt(S.clock ? S.clock.time - req.since : 0, 1)} s`;
-  else p.doing.textContent = `${r.kind || "—"}: ${r.action || "(holding still)"}`;
+  else p.doing.textContent = `${r.kind || "—"}: ${r.action || "(holding still)"}` +
+    (r.mode === "manual" && r.last_manual ? ` · last driven: ${r.last_manual.action} (tick ${r.last_manual.tick})` : "");
   p.rec.textContent = req && req.recommendation ? `policy suggests ${req.recommendation} (confidence ${fmt(req.confidence)})`
     : (req ? "policy has no suggestion yet" : "");
   p.demo.querySelectorAll("button").forEach((b) => b.classList.toggle("rec-btn", !!(req && b.dataset.action === req.recommendation)));
