@@ -13,7 +13,6 @@ agreement with the task rules (the simulated teacher's oracle) on every visited 
 from __future__ import annotations
 
 import json
-import math
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -171,7 +170,7 @@ def model_for(bundle: Bundle, rid: str):
 def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
     """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
     from sim.beacon_world import BeaconWorld, WorldParams
-    from sim.sensing import beacon_counts, beacon_full
+    from sim.sensing import calculated, default_capacity
 
     from .tasks import get_task
 
@@ -186,7 +185,7 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
     tick_s = cfg.clock.tick_s
     max_ticks = max(1, int(round(cfg.clock.max_episode_s / tick_s)))
     wp = WorldParams.from_dict(cfg.world)
-    capacity = int(cfg.task.get("capacity", math.ceil(n / 3)))
+    capacity = default_capacity(cfg.task, n)
     pol = {rid: model_for(bundle, rid) for rid in ids}
     worlds = [BeaconWorld(wp, n, i, seed, tick_s, capacity) for i in range(n)]
     rngs = [np.random.default_rng([seed, i, 7]) for i in range(n)]
@@ -213,11 +212,7 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
                 sensed = [w.sense(rngs[i]) for i, w in enumerate(worlds)]
                 rows, flats = [], []
                 for i, (values, beacon) in enumerate(sensed):
-                    counts = beacon_counts([prev_beacon[j] for j in range(n) if j != i], len(wp.beacons))
-                    full = beacon_full(counts, capacity)
-                    cv = {}
-                    for b in range(len(wp.beacons)):
-                        cv[f"B{b + 1}_nr"], cv[f"B{b + 1}_full"] = float(counts[b]), float(full[b])
+                    cv = calculated([prev_beacon[j] for j in range(n) if j != i], len(wp.beacons), capacity)
                     f = {**{k: values[k] for k in priv}, "myBeaconID": float(beacon), **{k: cv[k] for k in calc}}
                     flats.append(f)
                     rows.append([float(f[k]) for k in order])

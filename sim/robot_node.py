@@ -8,7 +8,6 @@ robot uses at t was published at t-1, so a lockstep run is deterministic for a s
 from __future__ import annotations
 
 import logging
-import math
 import queue
 import time
 
@@ -22,7 +21,7 @@ from fleet.config import Config
 
 from .beacon_world import BeaconWorld, WorldParams
 from .platforms import PLATFORMS
-from .sensing import beacon_counts, beacon_full
+from .sensing import calculated, default_capacity
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +70,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     me = cfg.index_of(rid)
     platform = PLATFORMS[cfg.robot_entries()[me].platform]
     params = WorldParams.from_dict(cfg.world)
-    capacity = int(cfg.task.get("capacity", math.ceil(len(ids) / 3)))
+    capacity = default_capacity(cfg.task, len(ids))
     world = BeaconWorld(params, len(ids), me, cfg.fleet.seed, cfg.clock.tick_s, capacity)
     rng = np.random.default_rng([cfg.fleet.seed, me, 7])
     priv = [f.name for f in cfg.features_of("private")]
@@ -184,13 +183,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 action = st.actions.get(tick - 1) if lockstep else (max(st.actions.items())[1] if st.actions else None)
                 world.step(None if st.lci_gone else action)
             values, beacon = world.sense(rng)
-            counts = beacon_counts([int(st.shared_at(r, tick - 1)) for r in st.shared
-                                    if r not in st.gone_robots], len(params.beacons))
-            full = beacon_full(counts, capacity)
-            cvals = {}
-            for i in range(len(params.beacons)):
-                cvals[f"B{i + 1}_nr"] = float(counts[i])
-                cvals[f"B{i + 1}_full"] = float(full[i])
+            cvals = calculated([int(st.shared_at(r, tick - 1)) for r in st.shared if r not in st.gone_robots],
+                               len(params.beacons), capacity)
             svals = {"myBeaconID": float(beacon) if joined else -1.0}
             for name in shared_names:
                 if name not in shared_now or shared_now[name][0] != svals[name]:

@@ -65,6 +65,21 @@ def beacon_full(counts: list[int], capacity: int) -> list[int]:
     return [1 if c >= capacity else 0 for c in counts]
 
 
+def default_capacity(task: dict, n_robots: int) -> int:
+    """Robots per beacon: the task's ``capacity``, else ceil(N / 3)."""
+    return int(task.get("capacity", -(-n_robots // 3)))
+
+
+def calculated(teammate_beacons: list[int], n_beacons: int, capacity: int) -> dict[str, float]:
+    """Every calculated feature a robot offers, from its teammates' myBeaconID: B<b>_nr and B<b>_full."""
+    counts = beacon_counts(teammate_beacons, n_beacons)
+    full = beacon_full(counts, capacity)
+    out: dict[str, float] = {}
+    for b in range(n_beacons):
+        out[f"B{b + 1}_nr"], out[f"B{b + 1}_full"] = float(counts[b]), float(full[b])
+    return out
+
+
 def start_poses(n: int, episode: int, seed: int, radius_m: float = 0.35) -> list[tuple[float, float, float]]:
     """Start poses near the centre, the same in every robot's process for a (seed, episode)."""
     import numpy as np
