@@ -31,6 +31,11 @@ def test_overrides_set_robots_and_common_policy():
     (("fleet", "name"), "a/b", "fleet.name = 'a/b'"),
     (("lci", "initial_mode"), "turbo", "lci.initial_mode = 'turbo'"),
     (("clock", "tikc_s"), 1, "clock.tikc_s"),
+    # the person-like teacher and the staggered start
+    (("teacher", "miss_probability"), 1.5, "teacher.miss_probability = 1.5"),
+    (("teacher", "response"), "gamma", "teacher.response = 'gamma'"),
+    (("teacher", "switch_cost_s"), -1, "teacher.switch_cost_s = -1"),
+    (("robots", "stagger_s"), -5, "robots.stagger_s = -5"),
 ])
 def test_bad_values_name_key_and_value(path, value, expect):
     r = raw()
@@ -132,20 +137,6 @@ def test_run_refuses_an_out_dir_that_holds_logs(tmp_path):
     with pytest.raises(ConfigError, match="--resume"):
         run(str(CONFIG), str(tmp_path))
     assert (tmp_path / "logs" / "robot1.mcap").read_bytes() == b"x"  # nothing lost
-
-
-@pytest.mark.parametrize("path,value,expect", [
-    (("teacher", "miss_probability"), 1.5, "teacher.miss_probability = 1.5"),
-    (("teacher", "response"), "gamma", "teacher.response = 'gamma'"),
-    (("teacher", "switch_cost_s"), -1, "teacher.switch_cost_s = -1"),
-    (("robots", "stagger_s"), -5, "robots.stagger_s = -5"),
-])
-def test_person_teacher_and_stagger_values_are_validated(path, value, expect):
-    r = raw()
-    r.setdefault(path[0], {})[path[1]] = value
-    with pytest.raises(ConfigError) as e:
-        parse_config(r, "x.toml")
-    assert expect in str(e.value) and "x.toml" in str(e.value)
 
 
 def test_stagger_start_times():
