@@ -98,7 +98,7 @@ def bench_physics():
         t_step = (time.perf_counter() - t0) / 200
         t0 = time.perf_counter()
         for _ in range(200):
-            w.sense(rng)
+            w.sense_private(rng)
         t_sense = (time.perf_counter() - t0) / 200
         print(f"physics, {n} bodies in the world: one 0.5 s tick ({w.substeps} substeps) {t_step * 1e6:.0f} us, "
               f"sensing {t_sense * 1e6:.0f} us")

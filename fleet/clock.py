@@ -20,7 +20,7 @@ from pathlib import Path
 
 from . import metrics
 from .bus.keys import Keys
-from .bus.messages import PER_TICK, ClockTick, LciEvent, TeacherTick
+from .bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
 from .bus.node import Node, id_of
 from .bus.zconfig import ZenohSettings
 from .config import Config
@@ -93,6 +93,11 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         stop = node.stop_on_signals()
         node.subscribe(keys.event("*"), LciEvent, "event")
         node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher")
+        # a task whose goal only the world can see (all balls sorted) reads the robots' status facts
+        facts_needed = bool(getattr(task, "uses_world_facts", False))
+        if facts_needed:
+            node.subscribe(keys.status("*"), RobotStatus, "status")
+        facts: dict[int, dict[str, dict]] = {}
         node.watch_alive("lci", "alive_lci")
         need = {("robot", r) for r in ids} | {("lci", r) for r in ids} | {("policy", "service")}
         t0 = _time.monotonic()
@@ -131,7 +136,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             reannounce = _time.monotonic() + 1.0
             while True:
                 got = events.get(tick, {})
-                have_all = all(r in got for r in ids if r not in gone)
+                have_all = all(r in got and (not facts_needed or r in facts.get(tick, {})) for r in ids if r not in gone)
                 if lockstep and have_all and (not simulated or tick in teacher_done or "sim" in gone):
                     break
                 if deadline is not None and _time.monotonic() >= deadline:
@@ -157,6 +162,9 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                         evf.write(json.dumps(metrics.compact(item.msg)) + "\n")
                     else:
                         events.setdefault(item.msg.tick, {})[item.msg.robot] = item.msg
+                elif item.tag == "status":
+                    if item.msg.tick >= tick:
+                        facts.setdefault(item.msg.tick, {})[keys.robot_of(item.key)] = item.msg.world
                 elif item.tag == "teacher":
                     teacher_done.add(item.msg.tick)
                 elif item.tag == "alive_lci":
@@ -165,7 +173,11 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             for r in ids:
                 if r in got:
                     evf.write(json.dumps(metrics.compact(got[r])) + "\n")
-            states = {r: {**flat(e.state), "action": e.action} for r, e in got.items() if e.state is not None}
+            seen = facts.pop(tick, {})
+            for t in [t for t in facts if t < tick]:
+                del facts[t]
+            states = {r: {**flat(e.state), "action": e.action, "world": seen.get(r, {})}
+                      for r, e in got.items() if e.state is not None}
             joined = [r for r in ids if now + 1e-9 >= cfg.start_time(r)]  # all of them unless staggered
             done = all(r in states for r in joined) and task.episode_done({r: states[r] for r in joined}, ctx)
             reset = eps.on_tick(tick, now, got, done)

@@ -44,6 +44,8 @@ class RobotEntry(_Strict):
     id: str
     platform: str
     policy: Optional[str] = None  # policy group; default: own id (individual) or "common"
+    space: Optional[str] = None  # its features and actions: spaces.<name>; default: the space named
+    # like its platform if there is one, else the top-level features and actions
 
     @field_validator("id")
     @classmethod
@@ -99,6 +101,12 @@ class Feature(_Strict):
         if not (math.isfinite(self.min) and math.isfinite(self.max)) or self.max <= self.min:
             raise ValueError(f"feature {self.name!r}: range [{self.min}, {self.max}] is empty")
         return self
+
+
+class Space(_Strict):
+    """A state and action set: the robots of one platform (or any group) may use their own."""
+    features: list[Feature] = Field(min_length=1)
+    actions: list[str] = Field(min_length=2)
 
 
 class TeacherSection(_Strict):
@@ -157,8 +165,9 @@ class Config(_Strict):
     fleet: FleetSection
     robots: RobotsSection
     policy: PolicySection = PolicySection()
-    features: list[Feature]
-    actions: list[str] = Field(min_length=2)
+    features: list[Feature] = []  # the default space: robots without a space of their own
+    actions: list[str] = []
+    spaces: dict[str, Space] = {}  # heterogeneous fleets: named state and action sets
     teacher: TeacherSection = TeacherSection()
     clock: ClockSection = ClockSection()
     log: LogSection = LogSection()
@@ -170,15 +179,33 @@ class Config(_Strict):
 
     @model_validator(mode="after")
     def _unique(self) -> "Config":
-        names = [f.name for f in self.features]
-        dup = {n for n in names if names.count(n) > 1}
-        if dup:
-            raise ValueError(f"features: {sorted(dup)} listed twice")
-        if len(set(self.actions)) != len(self.actions):
-            raise ValueError(f"actions: {self.actions} has duplicates")
+        for where, feats, acts in [("", self.features, self.actions)] + [
+                (f"spaces.{n}.", s.features, s.actions) for n, s in self.spaces.items()]:
+            names = [f.name for f in feats]
+            dup = {n for n in names if names.count(n) > 1}
+            if dup:
+                raise ValueError(f"{where}features: {sorted(dup)} listed twice")
+            if len(set(acts)) != len(acts):
+                raise ValueError(f"{where}actions: {acts} has duplicates")
         ids = [r.id for r in self.robot_entries()]
         if len(set(ids)) != len(ids):
             raise ValueError(f"robots: duplicate ids in {ids}")
+        for r in self.robot_entries():
+            if r.space is not None and r.space not in self.spaces:
+                raise ValueError(f"robots: robot {r.id!r} space = {r.space!r}: no such space; "
+                                 f"spaces are {sorted(self.spaces)}")
+            name = self.space_of(r.id)
+            if name == "default" and (not self.features or len(self.actions) < 2):
+                raise ValueError(f"robot {r.id!r} has no space of its own, so the top-level features (at least "
+                                 f"one) and actions (at least two) are needed; got {len(self.features)} features, "
+                                 f"actions {self.actions}")
+        spaces_of: dict[str, set[str]] = {}
+        for rid in ids:
+            spaces_of.setdefault(self.policy_id(rid), set()).add(self.space_of(rid))
+        for pid, names in spaces_of.items():
+            if len(names) > 1:
+                raise ValueError(f"robots: policy {pid!r} is learned by robots of different spaces {sorted(names)}; "
+                                 f"one policy needs one state and action set")
         return self
 
     # ---------------------------------------------------------- derived
@@ -203,6 +230,34 @@ class Config(_Strict):
     @property
     def policy_ids(self) -> list[str]:
         return sorted({self.policy_id(r) for r in self.robot_ids})
+
+    def space_of(self, rid: str) -> str:
+        """The name of robot ``rid``'s state and action set ("default": the top-level ones)."""
+        for r in self.robot_entries():
+            if r.id == rid:
+                if r.space:
+                    return r.space
+                return r.platform if r.platform in self.spaces else "default"
+        raise ConfigError(f"robot id {rid!r} is not in this config's robots {self.robot_ids}")
+
+    def for_robot(self, rid: str) -> "Config":
+        """This config as robot ``rid`` sees it: its own space as the top-level features and actions."""
+        name = self.space_of(rid)
+        if name == "default":
+            return self
+        sp = self.spaces[name]
+        return self.model_copy(update={"features": list(sp.features), "actions": list(sp.actions)})
+
+    def for_policy(self, pid: str) -> "Config":
+        """The config of any robot that learns into policy ``pid`` (they share one space)."""
+        for rid in self.robot_ids:
+            if self.policy_id(rid) == pid:
+                return self.for_robot(rid)
+        raise ConfigError(f"policy {pid!r} is not learned by any robot of {self.robot_ids}")
+
+    @property
+    def heterogeneous(self) -> bool:
+        return len({self.space_of(r) for r in self.robot_ids}) > 1
 
     def features_of(self, kind: str) -> list[Feature]:
         return [f for f in self.features if f.kind == kind]

@@ -44,9 +44,9 @@ def validate(cfg: Config, source: str) -> None:
         get_selection(cfg.teacher.selection)
     except ValueError as exc:
         raise ConfigError(f"{source}: {exc}") from None
-    from sim.beacon_world import WorldParams
+    from sim.world import world_kind
     try:
-        WorldParams.from_dict(cfg.world)
+        world_kind(cfg.fleet.task).check(cfg)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: world: {exc}") from None
 

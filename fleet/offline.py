@@ -209,7 +209,7 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
                     for i, w in enumerate(worlds):
                         w.set_teammates({j: poses[j] for j in range(n) if j != i})
                         w.step(actions[i])
-                sensed = [w.sense(rngs[i]) for i, w in enumerate(worlds)]
+                sensed = [w.sense_private(rngs[i]) for i, w in enumerate(worlds)]
                 rows, flats = [], []
                 for i, (values, beacon) in enumerate(sensed):
                     cv = calculated([prev_beacon[j] for j in range(n) if j != i], len(wp.beacons), capacity)

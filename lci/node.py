@@ -38,6 +38,7 @@ class Lci:
     """The LCI's shell state: core + log + the latest inputs by tick."""
 
     def __init__(self, cfg: Config, rid: str, node: Node, out_dir: str):
+        cfg = cfg.for_robot(rid)  # this robot's own features and actions (a heterogeneous fleet)
         self.cfg, self.rid, self.node, self.keys = cfg, rid, node, node.keys
         self.pid = cfg.policy_id(rid)
         self.shared_policy = sum(cfg.policy_id(r) == self.pid for r in cfg.robot_ids) > 1
@@ -172,7 +173,8 @@ class Lci:
             if f.name not in src:
                 raise ValueError(f"robot {self.rid} sent no {f.kind} feature {f.name!r} at tick {t}")
             vec.append(float(src[f.name]))
-        return StateSnapshot(vector=vec, private=dict(priv), shared=dict(self.shared), calculated=dict(calc))
+        shared = {f.name: self.shared[f.name] for f in self.cfg.features_of("shared")}
+        return StateSnapshot(vector=vec, private=dict(priv), shared=shared, calculated=dict(calc))
 
     def do_tick(self, t: int) -> None:
         clk = self.clock[t]

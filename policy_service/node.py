@@ -45,11 +45,12 @@ class PolicyService:
     """Pure state of the service (no Zenoh): datasets and current models per policy id."""
 
     def __init__(self, cfg: Config):
-        self.params = params_of(cfg)
-        self.estimator = make_classifier(cfg.policy.classifier, cfg.policy.params)
         self.pids = set(cfg.policy_ids)
+        # each policy has its own state and action set (a heterogeneous fleet: one per space)
+        self.params_by = {p: params_of(cfg.for_policy(p)) for p in self.pids}
+        self.estimator = make_classifier(cfg.policy.classifier, cfg.policy.params)
         self.datasets = {p: Dataset() for p in self.pids}
-        self.models: dict[str, Model] = {p: empty_model(self.params) for p in self.pids}
+        self.models: dict[str, Model] = {p: empty_model(self.params_by[p]) for p in self.pids}
         self.fit_seconds: list[float] = []
 
     def check_pid(self, pid: str) -> None:
@@ -59,11 +60,12 @@ class PolicyService:
     def answer(self, pid: str, q: PolicyQuery) -> PolicyReply:
         self.check_pid(pid)
         model = self.models[pid]
-        width = len(self.params.lows)
+        params = self.params_by[pid]
+        width = len(params.lows)
         for s in q.states:
             if len(s) != width:
                 raise ValueError(f"state has {len(s)} features, policy {pid!r} expects {width}")
-        rows = model.query(self.params.normalise(np.asarray(q.states)))
+        rows = model.query(params.normalise(np.asarray(q.states)))
         return PolicyReply(
             answers=[PolicyAnswer(action=a, confidence=c, nn_distance=min(d, 1e9), autonomous=ok) for a, c, d, ok in rows],
             thresholds=Thresholds(confidence=model.tau_conf, distance=model.tau_dist),
@@ -71,17 +73,18 @@ class PolicyService:
 
     def apply(self, pid: str, req: TrainRequest) -> tuple[dict, int]:
         self.check_pid(pid)
-        width = len(self.params.lows)
+        params = self.params_by[pid]
+        width = len(params.lows)
         for p in req.add:
             if len(p.x) != width:
                 raise ValueError(f"point {p.id!r} has {len(p.x)} features, policy {pid!r} expects {width}")
         ds = self.datasets[pid]
-        ds.apply([(p.id, p.x, p.label) for p in req.add], req.remove, self.params.actions)
+        ds.apply([(p.id, p.x, p.label) for p in req.add], req.remove, params.actions)
         return dict(ds.points), ds.version
 
     def refit(self, pid: str, points: dict, version: int) -> Model:
         t0 = time.perf_counter()
-        model = fit(points, version, self.params, self.estimator)
+        model = fit(points, version, self.params_by[pid], self.estimator)
         self.fit_seconds.append(time.perf_counter() - t0)
         return model
 

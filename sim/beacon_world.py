@@ -9,7 +9,8 @@ from dataclasses import dataclass, field, replace
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from .sensing import SensorSpec, in_view, my_beacon, observe, relative, start_poses
+from .sensing import SensorSpec, calculated, default_capacity, in_view, my_beacon, observe, relative, start_poses
+from .world import Peers
 
 COLOURS = [(1, 0, 0, 1), (0, 0.8, 0, 1), (0, 0.3, 1, 1)]
 
@@ -61,6 +62,7 @@ class BeaconWorld:
         if params.at_beacon_m is None:
             params = replace(params, at_beacon_m=0.35 + 0.15 * capacity)
         self.p = params
+        self.capacity = capacity
         self.n = n_robots
         self.me = me
         self.seed = seed
@@ -100,6 +102,26 @@ class BeaconWorld:
 
     def close(self) -> None:
         self.bc.disconnect()
+
+    # ---------------------------------------------------------------- the World interface
+    @property
+    def radius(self) -> float:
+        return self.p.robot_radius
+
+    def sense(self, rng, peers: Peers) -> dict[str, float]:
+        """Every feature the wheeled platform offers: B<b>_d/_a, myBeaconID, B<b>_nr, B<b>_full."""
+        values, beacon = self.sense_private(rng)
+        mates = [int(sh.get("myBeaconID", -1)) for sh in peers.shared.values()]
+        return {**values, "myBeaconID": float(beacon), **calculated(mates, len(self.p.beacons), self.capacity)}
+
+    def take_handovers(self) -> list:
+        return []  # nothing changes hands in beacon homing
+
+    def receive(self, sender: int, item: dict) -> None:
+        raise ValueError(f"beacon homing: robot {sender} handed over {item!r}, but nothing changes hands here")
+
+    def facts(self) -> dict[str, float]:
+        return {}
 
     # ---------------------------------------------------------------- poses
     def reset(self, episode: int) -> None:
@@ -163,7 +185,7 @@ class BeaconWorld:
         hits = self.bc.rayTestBatch(froms, tos)
         return [h[0] == bid for h, bid in zip(hits, self.beacon_ids)]
 
-    def sense(self, rng) -> tuple[dict[str, float], int]:
+    def sense_private(self, rng) -> tuple[dict[str, float], int]:
         """Private features (noisy) and myBeaconID."""
         pose = self.pose()
         rel = [relative(pose, b) for b in self.p.beacons]
@@ -174,3 +196,25 @@ class BeaconWorld:
             od, oa = observe(d, a, c and l, self.p.sensor, rng)
             out[f"B{i + 1}_d"], out[f"B{i + 1}_a"] = od, oa
         return out, my_beacon(pose, list(self.p.beacons), self.p.at_beacon_m)
+
+
+class BeaconKind:
+    """The beacon homing world as a plug-in of ``sim.world``."""
+
+    name = "beacon_homing"
+
+    def check(self, cfg) -> None:
+        p = WorldParams.from_dict(cfg.world)
+        if not p.beacons:
+            raise ValueError("world.beacons: at least one beacon is needed")
+
+    def make(self, cfg, rid: str) -> BeaconWorld:
+        n = len(cfg.robot_ids)
+        return BeaconWorld(WorldParams.from_dict(cfg.world), n, cfg.index_of(rid), cfg.fleet.seed, cfg.clock.tick_s,
+                           default_capacity(cfg.task, n))
+
+    def arena(self, cfg) -> dict:
+        p = WorldParams.from_dict(cfg.world)
+        return {"half_size": p.half_size, "marks": [
+            {"x": x, "y": y, "label": f"B{i + 1}", "colour": "#%02x%02x%02x" % tuple(int(255 * c) for c in COLOURS[i % 3][:3])}
+            for i, (x, y) in enumerate(p.beacons)]}

@@ -1,9 +1,11 @@
-"""Robot process: ``flexmlfd robot CONFIG --id ROBOT``. A thin shell around the world.
+"""Robot process: ``flexmlfd robot CONFIG --id ROBOT``. A thin shell around the task's world
+(``sim.world``): it knows no task.
 
-Each tick t (after the clock's tick t): run the action the LCI chose at t-1 for one tick of physics,
-with teammates' kinematic copies at their poses of t-1; sense; publish passive-shared features (only
-on change), then private and calculated features, pose and status, all tagged with t. Everything a
-robot uses at t was published at t-1, so a lockstep run is deterministic for a seed.
+Each tick t (after the clock's tick t): take the objects teammates handed over at t-1; run the action
+the LCI chose at t-1 for one tick of physics, with teammates' kinematic copies at their poses of t-1;
+publish what the world hands to teammates; sense; publish passive-shared features (only on change),
+then private and calculated features, pose and status, all tagged with t. Everything a robot uses at
+t was published at t-1, so a lockstep run is deterministic for a seed.
 """
 from __future__ import annotations
 
@@ -14,14 +16,13 @@ import time
 import numpy as np
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import ActionCommand, ClockTick, FeatureValues, Pose, RobotStatus, SharedFeature
+from fleet.bus.messages import ActionCommand, ClockTick, FeatureValues, Handover, Pose, RobotStatus, SharedFeature
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 
-from .beacon_world import BeaconWorld, WorldParams
 from .platforms import PLATFORMS
-from .sensing import calculated, default_capacity
+from .world import Peers, world_kind
 
 log = logging.getLogger(__name__)
 
@@ -35,19 +36,24 @@ class RobotState:
         self.clock: dict[int, ClockTick] = {}
         self.actions: dict[int, str | None] = {}
         self.poses: dict[str, dict[int, Pose]] = {r: {} for r in ids if r != me}
-        self.shared: dict[str, list[tuple[int, float]]] = {r: [] for r in ids if r != me}  # myBeaconID history
+        # passive-shared history: peer -> feature -> [(tick, value)]
+        self.shared: dict[str, dict[str, list[tuple[int, float]]]] = {r: {} for r in ids if r != me}
         self.shared_version: dict[str, int] = {r: 0 for r in ids if r != me}
+        self.handovers: dict[str, list[Handover]] = {r: [] for r in ids if r != me}  # addressed to me, not taken
+        self.handovers_seen: dict[str, int] = {r: 0 for r in ids if r != me}  # the sender's seq, to anyone
         # peers whose liveliness token went away: not waited for, hidden. Until a token is seen going,
         # a peer counts as present, so a lockstep run never depends on when liveliness news arrives.
         self.gone_robots: set[str] = set()
         self.lci_gone = False
 
-    def shared_at(self, rid: str, tick: int, default: float = -1.0) -> float:
-        v = default
-        for t, val in self.shared.get(rid, []):
-            if t <= tick:
-                v = val
-        return v
+    def shared_at(self, rid: str, tick: int) -> dict[str, float]:
+        """Peer ``rid``'s passive-shared values as of ``tick`` (a feature never heard of is absent)."""
+        out = {}
+        for name, hist in self.shared.get(rid, {}).items():
+            for t, val in hist:
+                if t <= tick:
+                    out[name] = val
+        return out
 
     def prune(self, tick: int) -> None:
         for hist in self.poses.values():
@@ -57,25 +63,31 @@ class RobotState:
             del self.clock[t]
         for t in [t for t in self.actions if t < tick - 2]:
             del self.actions[t]
-        for rid, hist in self.shared.items():
-            if len(hist) > 8:
-                keep = [(t, v) for t, v in hist if t >= tick - 2]
-                older = [(t, v) for t, v in hist if t < tick - 2]
-                self.shared[rid] = older[-1:] + keep
+        for per in self.shared.values():
+            for name, hist in per.items():
+                if len(hist) > 8:
+                    keep = [(t, v) for t, v in hist if t >= tick - 2]
+                    older = [(t, v) for t, v in hist if t < tick - 2]
+                    per[name] = older[-1:] + keep
 
 
 def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     keys = Keys(cfg.fleet.name)
     ids = cfg.robot_ids
     me = cfg.index_of(rid)
-    platform = PLATFORMS[cfg.robot_entries()[me].platform]
-    params = WorldParams.from_dict(cfg.world)
-    capacity = default_capacity(cfg.task, len(ids))
-    world = BeaconWorld(params, len(ids), me, cfg.fleet.seed, cfg.clock.tick_s, capacity)
+    entries = cfg.robot_entries()
+    platform = PLATFORMS[entries[me].platform]
+    world = world_kind(cfg.fleet.task).make(cfg, rid)
     rng = np.random.default_rng([cfg.fleet.seed, me, 7])
-    priv = [f.name for f in cfg.features_of("private")]
-    calc = [f.name for f in cfg.features_of("calculated")]
-    shared_names = [f.name for f in cfg.features_of("shared")]
+    mine = cfg.for_robot(rid)  # this robot's own state and action set
+    priv = [f.name for f in mine.features_of("private")]
+    calc = [f.name for f in mine.features_of("calculated")]
+    # every passive-shared feature the platform offers is published (teammates may compute theirs from
+    # it); a robot not yet in the fleet publishes each at its minimum (myBeaconID -1: at no beacon)
+    shared_names = [f.name for f in platform.features if f.kind == "shared"]
+    absent = {f.name: f.min for f in platform.features if f.kind == "shared"}
+    platforms = {j: e.platform for j, e in enumerate(entries) if j != me}
+    handed = 0  # objects handed to teammates so far
     lockstep = cfg.clock.mode == "lockstep"
     timeout = cfg.clock.peer_timeout_s
     st = RobotState(rid, ids)
@@ -89,6 +101,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
         node.subscribe(keys.action(rid), ActionCommand, "action")
         node.subscribe(keys.pose("*"), Pose, "pose")
         node.subscribe(keys.shared_any("*"), SharedFeature, "shared")
+        node.subscribe(keys.handover("*", "*"), Handover, "handover")
         node.queryable(keys.shared_any(rid), None, "shared_get")
         node.watch_alive("robot", "alive_robot")
         node.watch_alive("lci", "alive_lci")
@@ -116,8 +129,13 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 r = keys.robot_of(item.key)
                 if r != rid and r in st.shared:
                     st.shared_version[r] = max(st.shared_version[r], item.msg.version)
-                    if id_of(item.key) == "myBeaconID":
-                        st.shared[r].append((item.msg.tick, item.msg.value))
+                    st.shared[r].setdefault(id_of(item.key), []).append((item.msg.tick, item.msg.value))
+            elif item.tag == "handover":
+                r = keys.robot_of(item.key)
+                if r != rid and r in st.handovers:
+                    st.handovers_seen[r] = max(st.handovers_seen[r], item.msg.seq)
+                    if item.msg.to == rid:
+                        st.handovers[r].append(item.msg)
             elif item.tag == "shared_get":
                 for name, (val, t, v) in shared_now.items():
                     node.reply(item, SharedFeature(tick=t, value=val, version=v), key=keys.shared(rid, name), final=False)
@@ -171,7 +189,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 if lockstep:
                     wait_for(lambda: (st.lci_gone or (tick - 1) in st.actions)
                              and all(r in st.gone_robots or ((tick - 1) in st.poses[r] and st.shared_version[r]
-                                                             >= st.poses[r][tick - 1].shared_version)
+                                                             >= st.poses[r][tick - 1].shared_version
+                                                             and st.handovers_seen[r] >= st.poses[r][tick - 1].handovers)
                                      for r in st.poses),
                              f"action and teammates' poses of tick {tick - 1}")
                 for r in st.poses:
@@ -180,12 +199,25 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                         world.hide_teammate(ids.index(r))
                     elif p is not None and p.episode == clk.episode:
                         world.set_teammates({ids.index(r): (p.x, p.y, p.yaw)})
+                for r in st.handovers:  # in the order each sender handed them, senders in robot order
+                    for h in sorted(st.handovers[r], key=lambda h: h.seq):
+                        if h.tick <= tick - 1 or not lockstep:
+                            world.receive(ids.index(r), h.item)
+                    st.handovers[r] = [h for h in st.handovers[r] if h.tick > tick - 1 and lockstep]
                 action = st.actions.get(tick - 1) if lockstep else (max(st.actions.items())[1] if st.actions else None)
                 world.step(None if st.lci_gone else action)
-            values, beacon = world.sense(rng)
-            cvals = calculated([int(st.shared_at(r, tick - 1)) for r in st.shared if r not in st.gone_robots],
-                               len(params.beacons), capacity)
-            svals = {"myBeaconID": float(beacon) if joined else -1.0}
+                for j, item in world.take_handovers():
+                    handed += 1
+                    node.publish(keys.handover(rid, ids[j]), Handover(tick=tick, to=ids[j], seq=handed, item=item))
+            if clk.reset or tick == 0:
+                for r in st.handovers:
+                    st.handovers[r].clear()  # a new episode: objects in flight belong to the old one
+            peers = Peers(shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
+                          poses={ids.index(r): (p.x, p.y, p.yaw) for r in st.poses if r not in st.gone_robots
+                                 for p in [st.poses[r].get(tick - 1)] if p is not None},
+                          platforms=platforms)
+            values = world.sense(rng, peers)
+            svals = {k: (values[k] if joined else absent[k]) for k in shared_names}
             for name in shared_names:
                 if name not in shared_now or shared_now[name][0] != svals[name]:
                     version += 1
@@ -194,15 +226,16 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
             x, y, yaw = world.pose() if joined else world.hidden_pose()
             last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
             out = [(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
-                                         radius=params.robot_radius, shared_version=version)),
+                                         radius=world.radius, shared_version=version, handovers=handed)),
                    (keys.state(rid, "private"), FeatureValues(tick=tick, time=clk.time,
                                                               values={k: values[k] for k in priv},
                                                               shared_version=version))]
             if calc:
                 out.append((keys.state(rid, "calculated"), FeatureValues(tick=tick, time=clk.time,
-                                                                         values={k: cvals[k] for k in calc},
+                                                                         values={k: values[k] for k in calc},
                                                                          shared_version=version)))
-            out.append((keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last)))
+            out.append((keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last,
+                                                      world=world.facts())))
             for key, msg in out:
                 node.publish(key, msg)
             sent.clear()

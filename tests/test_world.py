@@ -33,11 +33,11 @@ def test_teammate_occludes_a_beacon():
         yaw = math.atan2(by, bx)
         w.bc.resetBasePositionAndOrientation(w.body, [0, 0, w.z], w.bc.getQuaternionFromEuler([0, 0, yaw]))
         w.set_teammates({1: (10, 10, 0)})
-        seen, _ = w.sense(np.random.default_rng(0))
+        seen, _ = w.sense_private(np.random.default_rng(0))
         assert seen["B1_d"] < 4000
         d = math.hypot(bx, by)
         w.set_teammates({1: (0.28 * bx / d, 0.28 * by / d, 0)})  # right in front of the camera
-        hidden, _ = w.sense(np.random.default_rng(0))
+        hidden, _ = w.sense_private(np.random.default_rng(0))
         assert hidden["B1_d"] == 4000 and hidden["B1_a"] == 1.8
     finally:
         w.close()
@@ -49,7 +49,7 @@ def test_my_beacon_id_near_a_beacon():
     try:
         bx, by = p.beacons[2]
         w.bc.resetBasePositionAndOrientation(w.body, [bx - 0.3, by, w.z], [0, 0, 0, 1])
-        _, mine = w.sense(np.random.default_rng(0))
+        _, mine = w.sense_private(np.random.default_rng(0))
         assert mine == 3
     finally:
         w.close()

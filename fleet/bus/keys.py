@@ -55,6 +55,10 @@ class Keys:
     def pose(self, rid: str = "*") -> str:
         return f"{self.prefix}/robot/{rid}/pose"
 
+    def handover(self, sender: str = "*", to: str = "*") -> str:
+        """robot -> teammate: an object passed from one robot's world into another's."""
+        return f"{self.prefix}/robot/{sender}/handover/{to}"
+
     def action(self, rid: str) -> str:
         return f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/action"
 

@@ -7,7 +7,7 @@ raises ``MessageError`` naming the key, the schema and what was wrong.
 from __future__ import annotations
 
 import math
-from typing import Literal, Optional
+from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -91,6 +91,18 @@ class Pose(Msg):
     yaw: float
     radius: float = Field(gt=0)
     shared_version: int = Field(default=0, ge=0)  # passive-shared puts of this robot so far
+    handovers: int = Field(default=0, ge=0)  # objects this robot has handed to teammates so far
+
+
+class Handover(Msg):
+    """Robot -> teammate: an object leaves the sender's world and arrives in the receiver's (a ball
+    passed down the teammate's ramp). Deterministic in lockstep: the receiver takes, before tick t,
+    every handover its teammates' poses of t-1 announce."""
+
+    tick: int = Field(ge=0)
+    to: str
+    seq: int = Field(ge=1)  # the sender's running count, as its Pose.handovers
+    item: dict[str, Any] = {}
 
 
 class ActionCommand(Msg):
@@ -104,6 +116,9 @@ class RobotStatus(Msg):
     tick: int = Field(ge=0)
     status: Literal["idle", "executing"]
     action: Optional[str] = None
+    # what the world itself says about the task's progress (balls still to sort, a class led out);
+    # read by the episode manager, never by the LCI or the policy
+    world: dict[str, float] = {}
 
 
 # ---------------------------------------------------------------- LCI <-> teachers
@@ -236,7 +251,7 @@ class TrainReply(Msg):
 
 SCHEMAS: dict[str, type[Msg]] = {
     m.schema_name(): m
-    for m in (ClockTick, TeacherTick, FeatureValues, SharedFeature, Pose, ActionCommand, RobotStatus,
+    for m in (ClockTick, TeacherTick, FeatureValues, SharedFeature, Pose, Handover, ActionCommand, RobotStatus,
               DemoRequest, Demonstration, Correction, Undo, ModeChange, Ack, LciEvent, PolicyQuery,
               PolicyReply, TrainRequest, TrainReply)
 }

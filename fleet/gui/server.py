@@ -44,12 +44,9 @@ class CommandError(ValueError):
 
 
 def arena_of(cfg: Config) -> dict:
-    from sim.beacon_world import COLOURS, WorldParams  # the GUI draws the world the robots run in
+    from sim.world import world_kind  # the GUI draws the world the robots run in
 
-    p = WorldParams.from_dict(cfg.world)
-    return {"half_size": p.half_size, "beacons": [
-        {"id": i + 1, "x": x, "y": y, "colour": "#%02x%02x%02x" % tuple(int(255 * c) for c in COLOURS[i % 3][:3])}
-        for i, (x, y) in enumerate(p.beacons)]}
+    return world_kind(cfg.fleet.task).arena(cfg)
 
 
 def parse_command(body: object, actions: list[str], robots: list[str]) -> tuple[str, str, object]:

@@ -78,8 +78,12 @@ class TeacherCore:
 
     def __init__(self, task, ctx, robots: list[str], selection: str, demo_s: float, corr_s: float, seed: int,
                  correct: bool = True, model: TeacherModel | None = None, policy_of: dict[str, str] | None = None,
-                 ranges: list[tuple[float, float]] | None = None, settle_radius: float = 0.1):
+                 ranges: list[tuple[float, float]] | dict[str, list[tuple[float, float]]] | None = None,
+                 settle_radius: float = 0.1):
         self.task, self.ctx, self.robots = task, ctx, robots
+        # a task may give each robot its own view of the rules (its station, its class)
+        for_robot = getattr(task, "for_robot", None)
+        self.ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in robots}
         self.select = get_selection(selection)
         self.sel = SelectionState(rng=np.random.default_rng([seed, 11]), robots=list(robots), radius=settle_radius)
         self.demo_s, self.corr_s, self.correct = demo_s, corr_s, correct
@@ -121,8 +125,9 @@ class TeacherCore:
             if p is not None and (not ev.pending or ev.request_id != p.request_id):
                 del self.pending[rid]
 
-    def scaled(self, vector: list[float]) -> Optional[tuple[float, ...]]:
-        return scale(vector, self.ranges)
+    def scaled(self, vector: list[float], robot: str) -> Optional[tuple[float, ...]]:
+        ranges = self.ranges.get(robot) if isinstance(self.ranges, dict) else self.ranges
+        return scale(vector, ranges)
 
     def duration(self, kind: str, robot: str) -> float:
         """Teacher time for one demonstration or correction of ``robot``, under the person model."""
@@ -143,13 +148,13 @@ class TeacherCore:
     def _start(self, now: float, events: dict[str, LciEvent]) -> None:
         if self.pending:
             d = [Pending(r.robot, r.request_id, r.time, r.confidence, self.robots.index(r.robot),
-                         self.scaled(r.state.vector), self.policy_of.get(r.robot, r.robot))
+                         self.scaled(r.state.vector, r.robot), self.policy_of.get(r.robot, r.robot))
                  for r in self.pending.values() if r.robot in self.robots]
             if d:
                 self.sel.now = now
                 rid = self.select(d, self.sel)
                 req = self.pending[rid]
-                best, _ok = self.task.oracle(flat(req.state), self.ctx)
+                best, _ok = self.task.oracle(flat(req.state), self.ctxs.get(rid, self.ctx))
                 self.busy = self._job("demonstration", rid, now, best, request_id=req.request_id)
                 return
         if not self.correct:
@@ -158,7 +163,7 @@ class TeacherCore:
             ev = events.get(rid)
             if ev is None or ev.kind != "autonomous" or ev.state is None:
                 continue
-            best, ok = self.task.oracle(flat(ev.state), self.ctx)
+            best, ok = self.task.oracle(flat(ev.state), self.ctxs.get(rid, self.ctx))
             if ev.action not in ok:
                 if self.model.miss_probability > 0 and self.mrng.random() < self.model.miss_probability:
                     self.missed += 1  # not noticed this time
@@ -205,7 +210,8 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                        cfg.teacher.correction_response_s, cfg.fleet.seed, cfg.teacher.correct,
                        model=TeacherModel.from_config(cfg.teacher),
                        policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
-                       ranges=[(f.min, f.max) for f in cfg.features], settle_radius=cfg.teacher.settle_radius)
+                       ranges={r: [(f.min, f.max) for f in cfg.for_robot(r).features] for r in cfg.robot_ids},
+                       settle_radius=cfg.teacher.settle_radius)
     lockstep = cfg.clock.mode == "lockstep"
     acks = open(Path(out_dir) / f"teacher-{tid}.jsonl", "a", buffering=1)
     with Node(keys, "teacher", tid, settings) as node:

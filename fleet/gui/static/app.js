@@ -172,9 +172,9 @@ function drawMap() {
   const X = (x) => m + (x + a.half_size) * k, Y = (y) => m + (a.half_size - y) * k;
   g.clearRect(0, 0, W, W);
   g.strokeStyle = "#333"; g.lineWidth = 2; g.strokeRect(m, m, W - 2 * m, W - 2 * m);
-  for (const b of a.beacons) {
+  for (const b of a.marks || []) {
     g.fillStyle = b.colour; g.beginPath(); g.arc(X(b.x), Y(b.y), 7, 0, 7); g.fill();
-    g.fillStyle = "#000"; g.fillText(`B${b.id}`, X(b.x) + 9, Y(b.y) + 4);
+    g.fillStyle = "#000"; g.fillText(b.label, X(b.x) + 9, Y(b.y) + 4);
   }
   const col = {disconnected: "#6b7280", executing: "#16a34a", waiting: "#dc2626"};
   for (const r of S.robots) {

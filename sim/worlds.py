@@ -1,0 +1,6 @@
+"""The registry of worlds, by task name (``fleet.task``). A new domain adds its world here."""
+from __future__ import annotations
+
+from .beacon_world import BeaconKind
+
+WORLDS = {w.name: w for w in (BeaconKind(),)}
