@@ -217,8 +217,9 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                                  for p in [st.poses[r].get(tick - 1)] if p is not None},
                           platforms=platforms)
             values = world.sense(rng, peers)
-            svals = {k: (values[k] if joined else absent[k]) for k in shared_names}
-            for name in shared_names:
+            # the passive-shared features this world senses (a platform may offer more than a task uses)
+            svals = {k: (values[k] if joined else absent[k]) for k in shared_names if k in values}
+            for name in svals:
                 if name not in shared_now or shared_now[name][0] != svals[name]:
                     version += 1
                     shared_now[name] = (svals[name], tick, version)
