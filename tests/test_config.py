@@ -142,3 +142,49 @@ def test_run_refuses_an_out_dir_that_holds_logs(tmp_path):
 def test_stagger_start_times():
     c = load_config(CONFIG, {"robots.count": 3, "robots.stagger_s": 20.0})
     assert [c.start_time(r) for r in c.robot_ids] == [0.0, 20.0, 40.0] and c.all_started_s == 40.0
+
+
+def hetero_raw():
+    """Two kinds of robot, each with its own state and action set, one policy per kind."""
+    r = raw()
+    r.pop("features"), r.pop("actions")
+    r["spaces"] = {
+        "humanoid": {"features": [{"name": "Bell", "kind": "private", "type": "bool", "min": 0, "max": 1},
+                                  {"name": "CalledAIBOs", "kind": "shared", "type": "bool", "min": 0, "max": 1}],
+                     "actions": ["Talk", "CallAIBOs", "Wait"]},
+        "quadruped": {"features": [{"name": "Q1d", "kind": "private", "min": 0, "max": 4000},
+                                   {"name": "RecvdQRIOCall", "kind": "calculated", "type": "bool", "min": 0, "max": 1}],
+                      "actions": ["Forward", "Stop", "Play"]},
+    }
+    r["robots"] = {"entries": [{"id": "q1", "platform": "humanoid", "policy": "humanoids"},
+                               {"id": "a1", "platform": "quadruped", "policy": "quadrupeds"},
+                               {"id": "a2", "platform": "quadruped", "policy": "quadrupeds"}]}
+    return r
+
+
+def test_spaces_give_each_robot_its_own_features_and_actions():
+    c = parse_config(hetero_raw())
+    assert c.heterogeneous and c.policy_ids == ["humanoids", "quadrupeds"]
+    assert c.space_of("q1") == "humanoid" and c.space_of("a2") == "quadruped"
+    q, a = c.for_robot("q1"), c.for_robot("a1")
+    assert q.feature_names == ["Bell", "CalledAIBOs"] and q.actions == ["Talk", "CallAIBOs", "Wait"]
+    assert a.feature_names == ["Q1d", "RecvdQRIOCall"] and [f.name for f in a.features_of("calculated")] == ["RecvdQRIOCall"]
+    assert c.for_policy("quadrupeds").actions == ["Forward", "Stop", "Play"]
+    # the policy service builds each policy on its own space
+    from policy_service.node import PolicyService
+    svc = PolicyService(c)
+    assert svc.params_by["humanoids"].actions == ("Talk", "CallAIBOs", "Wait")
+    assert len(svc.params_by["quadrupeds"].lows) == 2
+
+
+@pytest.mark.parametrize("change,needle", [
+    (lambda r: r["robots"]["entries"][1].update(policy="humanoids"), "policy 'humanoids' is learned by robots of different spaces"),
+    (lambda r: r["robots"]["entries"][0].update(space="flying"), "space = 'flying': no such space"),
+    (lambda r: r["robots"]["entries"][0].update(platform="wheeled"), "top-level features"),
+    (lambda r: r["spaces"]["humanoid"].update(actions=["Talk", "Talk"]), "spaces.humanoid.actions"),
+])
+def test_bad_spaces_name_the_robot_and_the_value(change, needle):
+    r = hetero_raw()
+    change(r)
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        parse_config(r, "hetero.toml")

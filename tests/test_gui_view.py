@@ -128,3 +128,21 @@ def test_commands_become_the_teachers_messages(cfg):
     assert (rid, op, msg.action, msg.tick, msg.teacher) == ("robot2", "correction", "Stop", 12, "gui:ann")
     _, op, msg = parse_command({"robot": "robot1", "op": "mode", "mode": "manual"}, cfg.actions, cfg.robot_ids)
     assert op == "mode" and msg.mode == "manual"
+
+
+def test_panels_and_commands_follow_each_robots_own_space():
+    from fleet.config import parse_config
+    from fleet.gui.server import spaces_of
+    from tests.test_config import hetero_raw
+
+    c = parse_config(hetero_raw())
+    sp = spaces_of(c)
+    v = FleetView(c.fleet.name, [(e.id, e.platform) for e in c.robot_entries()], c.actions, {}, "fifo", 0.5, 30.0,
+                  {"half_size": 1, "marks": []}, "human", "wall", spaces=sp)
+    snap = {r["id"]: r for r in v.snapshot()["robots"]}
+    assert snap["q1"]["actions"] == ["Talk", "CallAIBOs", "Wait"]
+    assert snap["a1"]["features"] == {"Q1d": "private", "RecvdQRIOCall": "calculated"}
+    acts = {r: v.actions_of(r) for r in c.robot_ids}
+    assert parse_command({"robot": "q1", "op": "demonstration", "action": "CallAIBOs"}, acts, c.robot_ids)[0] == "q1"
+    with pytest.raises(CommandError, match="'Play' is not one of robot q1's actions"):
+        parse_command({"robot": "q1", "op": "demonstration", "action": "Play"}, acts, c.robot_ids)

@@ -49,8 +49,19 @@ def arena_of(cfg: Config) -> dict:
     return world_kind(cfg.fleet.task).arena(cfg)
 
 
-def parse_command(body: object, actions: list[str], robots: list[str]) -> tuple[str, str, object]:
-    """Check a page's command; return (robot, zenoh key kind, message to send). Pure."""
+def spaces_of(cfg: Config) -> dict[str, dict]:
+    """Each robot's own actions, features (name -> kind, in order) and ranges, for the panels."""
+    out = {}
+    for rid in cfg.robot_ids:
+        mine = cfg.for_robot(rid)
+        out[rid] = {"actions": list(mine.actions), "features": {f.name: f.kind for f in mine.features},
+                    "ranges": [(f.min, f.max) for f in mine.features]}
+    return out
+
+
+def parse_command(body: object, actions: list[str] | dict[str, list[str]], robots: list[str]) -> tuple[str, str, object]:
+    """Check a page's command; return (robot, zenoh key kind, message to send). Pure. ``actions``: the
+    fleet's actions, or each robot's own (a heterogeneous fleet)."""
     if not isinstance(body, dict):
         raise CommandError(f"command must be a JSON object, got {type(body).__name__}")
     rid, op = body.get("robot"), body.get("op")
@@ -61,8 +72,9 @@ def parse_command(body: object, actions: list[str], robots: list[str]) -> tuple[
     teacher = f"gui:{body.get('teacher') or 'teacher'}"
     if op in ("demonstration", "correction"):
         action = body.get("action")
-        if action not in actions:
-            raise CommandError(f"action {action!r} is not one of {actions}")
+        mine = actions.get(rid, []) if isinstance(actions, dict) else actions
+        if action not in mine:
+            raise CommandError(f"action {action!r} is not one of robot {rid}'s actions {mine}")
         for name in ("request_id", "tick"):
             v = body.get(name)
             if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < 0):
@@ -87,7 +99,7 @@ class Gui:
                               cfg.clock.autonomy_window_s, arena_of(cfg), cfg.teacher.kind, cfg.clock.mode,
                               ranges=[(f.min, f.max) for f in cfg.features],
                               policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
-                              settle_radius=cfg.teacher.settle_radius)
+                              settle_radius=cfg.teacher.settle_radius, spaces=spaces_of(cfg))
         self.lock = threading.Lock()
         self.exit_on_stop = exit_on_stop
         self.stopped_at: float | None = None
@@ -143,7 +155,7 @@ class Gui:
         with self.lock:
             robots = list(self.view.robots)
         try:
-            rid, op, msg = parse_command(body, self.cfg.actions, robots)
+            rid, op, msg = parse_command(body, {r: self.view.actions_of(r) for r in robots}, robots)
         except CommandError as exc:
             return 400, {"ok": False, "error": str(exc)}
         with self.lock:

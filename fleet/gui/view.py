@@ -47,6 +47,9 @@ def queue_order(pending: list[Pending], selection: str, last: Optional[str], rob
 class RobotView:
     id: str
     platform: str = ""
+    actions: list[str] = field(default_factory=list)  # this robot's own actions (a heterogeneous fleet)
+    features: dict[str, str] = field(default_factory=dict)  # its own features: name -> kind, in order
+    ranges: list[tuple[float, float]] = field(default_factory=list)
     robot_alive: bool = False
     lci_alive: bool = False
     mode: Optional[str] = None
@@ -74,12 +77,15 @@ class FleetView:
                  selection: str, tick_s: float, window_s: float, arena: dict, teacher: str, clock_mode: str,
                  activity: int = 60, refresh_s: float = 0.5, wall=time.monotonic,
                  ranges: Optional[list[tuple[float, float]]] = None, policy_of: Optional[dict[str, str]] = None,
-                 settle_radius: float = 0.1):
+                 settle_radius: float = 0.1, spaces: Optional[dict[str, dict]] = None):
+        """``spaces``: per robot {"actions", "features" (name -> kind), "ranges"} where robots differ;
+        a robot not in it has the fleet-wide ``actions``, ``features`` and ``ranges``."""
         self.fleet, self.actions, self.features = fleet, list(actions), dict(features)
         self.selection, self.tick_s, self.window_s = selection, tick_s, window_s
         self.arena, self.teacher, self.clock_mode = arena, teacher, clock_mode
-        self.robots: dict[str, RobotView] = {rid: RobotView(rid, platform) for rid, platform in robots}
         self.ranges, self.policy_of, self.settle_radius = list(ranges or []), dict(policy_of or {}), settle_radius
+        self.spaces = dict(spaces or {})
+        self.robots: dict[str, RobotView] = {rid: self._new(rid, platform) for rid, platform in robots}
         self.waited: dict[str, float] = {}  # per robot: waiting of its answered requests (longest_wait)
         self.policy_alive = False
         self.clock: Optional[ClockTick] = None
@@ -93,9 +99,17 @@ class FleetView:
         self._figures_wall = -1e9
         self.refresh_s, self.wall = refresh_s, wall  # record-based figures: recomputed at most every refresh_s
 
+    def _new(self, rid: str, platform: str = "") -> RobotView:
+        sp = self.spaces.get(rid, {})
+        return RobotView(rid, platform, actions=list(sp.get("actions", self.actions)),
+                         features=dict(sp.get("features", self.features)), ranges=list(sp.get("ranges", self.ranges)))
+
+    def actions_of(self, rid: str) -> list[str]:
+        return self.robots[rid].actions if rid in self.robots else list(self.actions)
+
     def robot(self, rid: str) -> RobotView:
         if rid not in self.robots:  # a robot the config did not name (a replay of another fleet)
-            self.robots[rid] = RobotView(rid)
+            self.robots[rid] = self._new(rid)
         return self.robots[rid]
 
     # ------------------------------------------------------------ folding messages in
@@ -165,7 +179,7 @@ class FleetView:
     def queue(self) -> list[dict]:
         pend = [(r.id, r.request) for r in self.robots.values() if r.request is not None and r.lci_alive]
         order = list(self.robots)
-        d = [Pending(rid, q.request_id, q.time, q.confidence, order.index(rid), scale(q.state.vector, self.ranges),
+        d = [Pending(rid, q.request_id, q.time, q.confidence, order.index(rid), scale(q.state.vector, self.robots[rid].ranges if rid in self.robots else self.ranges),
                      self.policy_of.get(rid, rid)) for rid, q in pend]
         by_id = dict(pend)
         now = self.now()
@@ -202,7 +216,8 @@ class FleetView:
         for r in self.robots.values():
             req = r.request
             robots.append({
-                "id": r.id, "platform": r.platform, "robot_alive": r.robot_alive, "lci_alive": r.lci_alive,
+                "id": r.id, "platform": r.platform, "actions": r.actions, "features": r.features,
+                "robot_alive": r.robot_alive, "lci_alive": r.lci_alive,
                 "bar": bar(r.robot_alive, r.lci_alive, req is not None), "mode": r.mode, "kind": r.kind,
                 "action": r.action, "tick": r.tick, "episode": r.episode, "policy": r.policy,
                 "state": r.state, "confidence": r.confidence, "status": r.status,

@@ -75,7 +75,7 @@ function makePanel(r) {
   parts.rec = el("div", {class: "rec"});
   parts.demo = el("div", {class: "row"}, el("span", {text: "demonstrate:"}));
   parts.corr = el("div", {class: "row"}, parts.corrLbl = el("span", {text: "correct last step:"}));
-  S.actions.forEach((a, i) => {
+  (r.actions || S.actions).forEach((a, i) => {
     parts.demo.append(el("button", {class: "demo", "data-action": a, "data-op": "demonstration",
       title: `key ${i + 1}`, text: `${i + 1} ${a}`, onclick: () => demonstrate(r.id, a)}));
     parts.corr.append(el("button", {class: "corr", "data-action": a, "data-op": "correction",
@@ -87,7 +87,7 @@ function makePanel(r) {
   parts.state = el("table", {class: "state"});
   parts.cells = {};
   for (const [kind, label] of KINDS) {
-    const names = Object.entries(S.features).filter(([, k]) => k === kind).map(([n]) => n);
+    const names = Object.entries(r.features || S.features).filter(([, k]) => k === kind).map(([n]) => n);
     if (!names.length) continue;
     parts.state.append(el("tr", {}, el("th", {colspan: 6, text: label})));
     for (let i = 0; i < names.length; i += 3) {
@@ -234,7 +234,9 @@ function render() {
   $("policy").textContent = `policy service: ${S.policy_alive ? "up" : "down"}`;
   $("policy").className = `chip ${S.policy_alive ? "good" : "bad"}`;
   $("finished").classList.toggle("hidden", !S.finished);
-  $("help-actions").textContent = S.actions.map((a, i) => `${i + 1} ${a}`).join(", ");
+  const sel = S.robots.find((x) => x.id === selected);
+  $("help-actions").textContent = ((sel && sel.actions) || S.actions).map((a, i) => `${i + 1} ${a}`).join(", ") +
+    (sel ? ` (${sel.id})` : "");
   for (const r of S.robots) updatePanel(r);
   renderQueue();
   drawMap();
@@ -254,9 +256,10 @@ document.addEventListener("keydown", (e) => {
     if (S.queue.length) select(S.queue[0].robot); else showError("no pending request to take");
   } else if (digit) {
     e.preventDefault();
-    const a = S.actions[Number(digit[1]) - 1];
-    if (!a) return;
     if (!selected) { showError("select a robot first (n takes the next request)"); return; }
+    const sel = S.robots.find((x) => x.id === selected);
+    const a = ((sel && sel.actions) || S.actions)[Number(digit[1]) - 1];
+    if (!a) return;
     (e.shiftKey ? correct : demonstrate)(selected, a);
   } else if (e.key === "u" && selected) {
     send(selected, {op: "undo"});
