@@ -4,8 +4,8 @@
 pooled) with the policy service's own ``fit`` (same thresholds, same normalisation); undone
 demonstrations and corrections are left out (``lci.log.effective``).
 
-``evaluate`` runs the beacon homing worlds in this one process (one PyBullet world per robot, each
-with its teammates as kinematic bodies at their poses of the tick before, as the robot processes do),
+``evaluate`` runs the task's worlds in this one process (``fleet.inproc``: one PyBullet world per robot, each
+with its teammates at their poses of the tick before, as the robot processes do),
 every robot in autonomous mode (the policy's best action every tick, no requests, no teacher), and
 scores: episodes finished (the task's ``episode_done``, as the clock decides it), ticks to finish, and
 agreement with the task rules (the simulated teacher's oracle) on every visited state.
@@ -169,59 +169,40 @@ def model_for(bundle: Bundle, rid: str):
 
 def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
     """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
-    from sim.beacon_world import BeaconWorld, WorldParams
-    from sim.sensing import calculated, default_capacity
-
+    from .inproc import InProcessFleet
     from .tasks import get_task
 
+    if cfg.heterogeneous:
+        raise LogError("evaluate: robots with different spaces (a heterogeneous fleet) are not supported yet")
     if cfg.feature_names != bundle.features:
         raise LogError(f"config features {cfg.feature_names} differ from the policies' {bundle.features}")
     if episodes < 1:
         raise LogError(f"--episodes {episodes}: must be at least 1")
     task = get_task(cfg.fleet.task)
     ctx = task.context(cfg)
+    for_robot = getattr(task, "for_robot", None)
+    ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}
     ids = cfg.robot_ids
     n = len(ids)
     tick_s = cfg.clock.tick_s
     max_ticks = max(1, int(round(cfg.clock.max_episode_s / tick_s)))
-    wp = WorldParams.from_dict(cfg.world)
-    capacity = default_capacity(cfg.task, n)
     pol = {rid: model_for(bundle, rid) for rid in ids}
-    worlds = [BeaconWorld(wp, n, i, seed, tick_s, capacity) for i in range(n)]
-    rngs = [np.random.default_rng([seed, i, 7]) for i in range(n)]
-    priv = [f.name for f in cfg.features_of("private")]
-    calc = [f.name for f in cfg.features_of("calculated")]
     order = cfg.feature_names
-    prev_beacon = [-1] * n  # myBeaconID each robot put last (teammates read the value of the tick before)
     actions: list[str | None] = [None] * n
     per_ep = []
     states = agree = agree_best = confident_n = 0
     per_robot = {r: [0, 0] for r in ids}
-    try:
+    with InProcessFleet(cfg, seed) as fleet:
         for ep in range(episodes):
             finished = None
             for t in range(max_ticks):
-                if t == 0:
-                    for w in worlds:
-                        w.reset(ep)
-                else:
-                    poses = [w.pose() for w in worlds]  # everyone's pose of t-1, before anyone moves
-                    for i, w in enumerate(worlds):
-                        w.set_teammates({j: poses[j] for j in range(n) if j != i})
-                        w.step(actions[i])
-                sensed = [w.sense_private(rngs[i]) for i, w in enumerate(worlds)]
-                rows, flats = [], []
-                for i, (values, beacon) in enumerate(sensed):
-                    cv = calculated([prev_beacon[j] for j in range(n) if j != i], len(wp.beacons), capacity)
-                    f = {**{k: values[k] for k in priv}, "myBeaconID": float(beacon), **{k: cv[k] for k in calc}}
-                    flats.append(f)
-                    rows.append([float(f[k]) for k in order])
-                prev_beacon = [b for _, b in sensed]
-                answers = _query(bundle, pol, ids, rows)
+                view = fleet.tick(ep, t == 0, actions)
+                flats = [view.features[rid] for rid in ids]
+                answers = _query(bundle, pol, ids, [[f[k] for k in order] for f in flats])
                 by_robot = {}
                 for i, rid in enumerate(ids):
                     a, _c, _d, conf_ok = answers[i]
-                    best, ok = task.oracle(flats[i], ctx)
+                    best, ok = task.oracle(flats[i], ctxs[rid])
                     states += 1
                     agree += a in ok
                     agree_best += a == best
@@ -229,14 +210,11 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
                     per_robot[rid][0] += 1
                     per_robot[rid][1] += a in ok
                     actions[i] = a
-                    by_robot[rid] = {**flats[i], "action": a}
+                    by_robot[rid] = {**flats[i], "action": a, "world": view.facts[rid]}
                 if task.episode_done(by_robot, ctx):
                     finished = t + 1
                     break
             per_ep.append({"episode": ep, "completed": finished is not None, "ticks": finished or max_ticks})
-    finally:
-        for w in worlds:
-            w.close()
     done = [e["ticks"] for e in per_ep if e["completed"]]
     return {
         "robots": n,

@@ -1,0 +1,100 @@
+"""A whole fleet's worlds stepped in this one process, with the robot process's timing: at tick t each
+world takes the objects handed to it at t-1, sees its teammates at their poses of t-1, runs the action
+chosen at t-1 and senses with its teammates' passive-shared values of t-1 (``sim/robot_node.py`` does
+the same over Zenoh). Each robot keeps its own PyBullet world.
+
+Used where no teacher or Zenoh is wanted: ``flexmlfd evaluate`` (learned policies on fresh episodes)
+and the domain conformance test (the task's own rules, acting alone, must finish an episode).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from fleet.config import Config
+
+
+@dataclass
+class TickView:
+    """What one tick gave: per robot its configured features (flat), and its world's facts."""
+
+    features: dict[str, dict[str, float]] = field(default_factory=dict)
+    facts: dict[str, dict[str, float]] = field(default_factory=dict)
+    handovers: int = 0  # objects that changed worlds this tick
+
+
+class InProcessFleet:
+    def __init__(self, cfg: Config, seed: int | None = None):
+        from sim.platforms import PLATFORMS
+        from sim.world import world_kind
+
+        self.cfg = cfg
+        self.seed = cfg.fleet.seed if seed is None else seed
+        if self.seed != cfg.fleet.seed:
+            cfg = cfg.model_copy(update={"fleet": cfg.fleet.model_copy(update={"seed": self.seed})})
+        self.ids = cfg.robot_ids
+        kind = world_kind(cfg.fleet.task)
+        entries = cfg.robot_entries()
+        self.platforms = {i: e.platform for i, e in enumerate(entries)}
+        self.shared_names = [[f.name for f in PLATFORMS[e.platform].features if f.kind == "shared"] for e in entries]
+        self.order = {rid: cfg.for_robot(rid).feature_names for rid in self.ids}
+        self.worlds = []
+        try:
+            for rid in self.ids:
+                self.worlds.append(kind.make(cfg, rid))
+        except Exception:
+            self.close()
+            raise
+        self.rngs = [np.random.default_rng([self.seed, i, 7]) for i in range(len(self.ids))]
+        self.poses: dict[int, tuple] = {}  # of the last tick
+        self.shared: dict[int, dict[str, float]] = {}  # of the last tick
+        self.in_flight: list[tuple[int, int, dict]] = []  # (sender, receiver, item) handed over last tick
+
+    def close(self) -> None:
+        for w in self.worlds:
+            w.close()
+        self.worlds = []
+
+    def __enter__(self) -> "InProcessFleet":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def tick(self, episode: int, reset: bool, actions: list[str | None]) -> TickView:
+        """One tick: ``reset`` starts ``episode``; else each world runs ``actions[i]`` (the last tick's)."""
+        from sim.world import Peers
+
+        n = len(self.worlds)
+        moved = 0
+        if reset:
+            for w in self.worlds:
+                w.reset(episode)
+            self.in_flight = []
+        else:
+            arrivals, self.in_flight = self.in_flight, []
+            for sender, to, item in arrivals:  # in the order they were handed over, senders in robot order
+                self.worlds[to].receive(sender, item)
+                moved += 1
+            for i, w in enumerate(self.worlds):
+                w.set_teammates({j: p for j, p in self.poses.items() if j != i})
+                w.step(actions[i])
+                for j, item in w.take_handovers():
+                    self.in_flight.append((i, j, item))
+        out = TickView(handovers=moved)
+        sensed = []
+        for i, w in enumerate(self.worlds):
+            peers = Peers(shared={j: v for j, v in self.shared.items() if j != i},
+                          poses={j: p for j, p in self.poses.items() if j != i},
+                          platforms={j: p for j, p in self.platforms.items() if j != i})
+            sensed.append(w.sense(self.rngs[i], peers))
+        for i, (rid, w, values) in enumerate(zip(self.ids, self.worlds, sensed)):
+            missing = [k for k in self.order[rid] if k not in values]
+            if missing:
+                raise ValueError(f"world {self.cfg.fleet.task!r} senses no {missing} for robot {rid}")
+            out.features[rid] = {k: float(values[k]) for k in self.order[rid]}
+            out.facts[rid] = dict(w.facts())
+            self.shared[i] = {k: float(values[k]) for k in self.shared_names[i] if k in values}
+            self.poses[i] = w.pose()
+        return out
