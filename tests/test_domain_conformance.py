@@ -1,0 +1,145 @@
+"""What every domain must do, checked for each task in the registry (``fleet.tasks.TASKS``) with its
+shipped config ``configs/<task>.toml``: real PyBullet worlds, one per robot, stepped in this process
+with the robot process's timing (``fleet.inproc``); no Zenoh, no teacher, no learning."""
+import ast
+import math
+from pathlib import Path
+
+import pytest
+
+from fleet.config import load_config
+from fleet.inproc import InProcessFleet
+from fleet.launcher import validate
+from fleet.tasks import TASKS
+from sim.platforms import PLATFORMS
+from sim.world import world_kind
+
+ROOT = Path(__file__).resolve().parents[1]
+DOMAINS = sorted(TASKS)
+
+
+@pytest.fixture(params=DOMAINS)
+def cfg(request):
+    path = ROOT / "configs" / f"{request.param}.toml"
+    assert path.exists(), f"task {request.param!r} has no shipped config {path}"
+    c = load_config(path)
+    validate(c, path.name)
+    assert c.fleet.task == request.param
+    return c
+
+
+def contexts(cfg):
+    task = TASKS[cfg.fleet.task]
+    ctx = task.context(cfg)
+    for_robot = getattr(task, "for_robot", None)
+    return task, ctx, {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}
+
+
+def check_in_range(cfg, rid, values):
+    for f in cfg.for_robot(rid).features:
+        v = values[f.name]
+        where = f"{cfg.fleet.task}: robot {rid} feature {f.name} = {v}"
+        assert math.isfinite(v), where
+        assert f.min - 1e-6 <= v <= f.max + 1e-6, f"{where} outside [{f.min}, {f.max}]"
+        if f.type == "bool":
+            assert v in (0.0, 1.0), where
+        elif f.type == "discrete":
+            assert v == round(v), where
+
+
+def run_rules(cfg, episode, max_ticks=None):
+    """The task's own rules drive every robot (the teacher's best action each tick). Returns the tick the
+    episode was done at (or None) and every (robot, features, best, acceptable) seen."""
+    task, ctx, ctxs = contexts(cfg)
+    ids = cfg.robot_ids
+    max_ticks = max_ticks or int(round(cfg.clock.max_episode_s / cfg.clock.tick_s))
+    seen = []
+    actions = [None] * len(ids)
+    with InProcessFleet(cfg) as fleet:
+        for t in range(max_ticks):
+            view = fleet.tick(episode, t == 0, actions)
+            by_robot = {}
+            for i, rid in enumerate(ids):
+                f = view.features[rid]
+                best, ok = task.oracle(f, ctxs[rid])
+                seen.append((rid, f, best, ok, view.facts[rid]))
+                actions[i] = best
+                by_robot[rid] = {**f, "action": best, "world": view.facts[rid]}
+            if task.episode_done(by_robot, ctx):
+                return t + 1, seen
+    return None, seen
+
+
+def test_every_task_has_a_world_and_a_config():
+    for name in DOMAINS:
+        assert world_kind(name).name == name
+        assert (ROOT / "configs" / f"{name}.toml").exists()
+
+
+def test_worlds_sense_every_configured_feature_in_range_under_every_primitive(cfg):
+    ids = cfg.robot_ids
+    with InProcessFleet(cfg) as fleet:
+        view = fleet.tick(0, True, [None] * len(ids))
+        for rid in ids:
+            check_in_range(cfg, rid, view.features[rid])
+        longest = max(len(cfg.for_robot(r).actions) for r in ids)
+        for k in range(longest):  # every robot runs each of its primitives for a few ticks
+            acts = [cfg.for_robot(r).actions[k % len(cfg.for_robot(r).actions)] for r in ids]
+            for _ in range(3):
+                view = fleet.tick(0, False, acts)
+                for rid in ids:
+                    check_in_range(cfg, rid, view.features[rid])
+                    assert all(math.isfinite(v) for v in view.facts[rid].values())
+
+
+def test_worlds_sense_only_what_the_platform_offers(cfg):
+    from sim.world import Peers
+    import numpy as np
+
+    kind = world_kind(cfg.fleet.task)
+    for e in cfg.robot_entries():
+        w = kind.make(cfg, e.id)
+        try:
+            w.reset(0)
+            values = w.sense(np.random.default_rng(0), Peers())
+        finally:
+            w.close()
+        offered = {f.name for f in PLATFORMS[e.platform].features}
+        assert set(values) <= offered, f"{e.id}: senses {sorted(set(values) - offered)} its platform does not offer"
+
+
+def test_the_rules_answer_with_each_robots_own_actions_and_alone_finish_an_episode(cfg):
+    for episode in (0, 1):
+        done, seen = run_rules(cfg, episode)
+        assert done is not None, f"{cfg.fleet.task}: the task's rules did not finish episode {episode}"
+        for rid, f, best, ok, _ in seen:
+            actions = set(cfg.for_robot(rid).actions)
+            assert best in ok <= actions, (rid, f, best, ok)
+
+
+def test_a_seed_gives_the_same_episode(cfg):
+    a = run_rules(cfg, 0, max_ticks=40)[1]
+    b = run_rules(cfg, 0, max_ticks=40)[1]
+    assert [(r, f, best) for r, f, best, _, _ in a] == [(r, f, best) for r, f, best, _, _ in b]
+
+
+def test_the_map_has_an_arena(cfg):
+    a = world_kind(cfg.fleet.task).arena(cfg)
+    assert a["half_size"] > 0
+    for m in a["marks"]:
+        assert {"x", "y", "colour", "label"} <= set(m)
+
+
+def test_the_learning_parts_import_no_world_and_no_task_rules():
+    for pkg in ("lci", "policy_service"):
+        for path in (ROOT / pkg).rglob("*.py"):
+            tree = ast.parse(path.read_text())
+            for node in ast.walk(tree):
+                names = []
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.module:
+                    names = [node.module]
+                for n in names:
+                    assert not (n == "sim" or n.startswith("sim.") or n.startswith("fleet.tasks")
+                                or n.startswith("fleet.teacher")), f"{path}: imports {n}"
