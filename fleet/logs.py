@@ -324,7 +324,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     clock's ticks go through the same episode bookkeeping and metrics as in the clock and launcher
     (wall-clock figures aside)."""
     from . import metrics
-    from .bus.messages import PER_TICK, ClockTick, LciEvent, TeacherTick
+    from .bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
     from .clock import Episodes
     from .metrics import compact
     from .tasks import get_task
@@ -339,6 +339,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     ticks = 0
     last_tick = -1
     busy: dict[str, float] = {}  # teacher -> its time spent, as of its last tick
+    facts: dict[int, dict[str, dict]] = defaultdict(dict)  # what the worlds said, by tick and robot
     for m in c.messages:
         if m.topic == keys.clock() and m.schema == "flexmlfd.ClockTick":
             ck = ClockTick.model_validate_json(m.data)
@@ -348,6 +349,9 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         elif m.schema == "flexmlfd.TeacherTick":
             tt = TeacherTick.model_validate_json(m.data)
             busy[tt.teacher] = max(busy.get(tt.teacher, 0.0), tt.busy_s)
+        elif m.schema == "flexmlfd.RobotStatus":
+            st = RobotStatus.model_validate_json(m.data)
+            facts[st.tick][keys.robot_of(m.topic)] = st.world
         elif m.schema == "flexmlfd.LciEvent":
             ev = LciEvent.model_validate_json(m.data)
             if ev.kind in PER_TICK:
@@ -365,7 +369,9 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         for r in ids:
             if r in got:
                 records.append(compact(got[r]))
-        states = {r: {**flat(e.state), "action": e.action} for r, e in got.items() if e.state is not None}
+        states = {r: {**flat(e.state), "action": e.action, "world": facts.get(t, {}).get(r, {})}
+                  for r, e in got.items() if e.state is not None}
+        facts.pop(t, None)
         done = len(states) == len(ids) and task.episode_done(states, ctx)
         eps.on_tick(t, t * cfg.clock.tick_s, got, done)
         learned = learned or eps.learned
