@@ -258,3 +258,64 @@ def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, brows
                     p.popen.kill()
     recs = [r for _, r, _ in read_log(tmp_path / "logs" / "robot2.mcap").records]
     assert [r.action for r in recs if r.kind == "demonstration"] == ["Search"]
+
+
+def test_panels_adapt_to_each_robots_own_features_and_actions(tmp_path, browser):
+    """A heterogeneous fleet (the playground: humanoids and quadrupeds): each panel shows its robot's own
+    features and buttons, the digit keys follow the selected robot's actions, and a demonstration of a
+    quadruped-only action reaches the quadruped's log."""
+    path = ROOT / "configs" / "playground.toml"
+    cfg = load_config(path, {"teacher.kind": "human", "clock.mode": "wall", "gui.port": 0})
+    resolved = tmp_path / "config.json"
+    resolved.write_text(cfg.model_dump_json())
+    port = free_port()
+    child = ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"], listen=["tcp/127.0.0.1:0"])
+    procs = plan(cfg, resolved, tmp_path, child, gui=True)
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    hum = next(e.id for e in cfg.robot_entries() if e.platform == "humanoid")
+    quad = next(e.id for e in cfg.robot_entries() if e.platform == "quadruped")
+    with Node(Keys(cfg.fleet.name), "launcher", "test", ZenohSettings(listen=[f"tcp/127.0.0.1:{port}"])):
+        for p in procs:
+            p.start(env)
+        try:
+            page, acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+            for rid in (hum, quad):
+                page.wait_for_selector(f'.panel[data-robot="{rid}"][data-bar="waiting"]', timeout=60000)
+
+            def buttons(rid):
+                return page.eval_on_selector_all(f'.panel[data-robot="{rid}"] button[data-op="demonstration"]',
+                                                 "bs => bs.map(b => b.dataset.action)")
+
+            def features(rid):
+                return page.eval_on_selector_all(f'.panel[data-robot="{rid}"] td[data-feature]',
+                                                 "ts => ts.map(t => t.dataset.feature)")
+
+            for rid in (hum, quad):
+                mine = cfg.for_robot(rid)
+                assert buttons(rid) == mine.actions
+                assert sorted(features(rid)) == sorted(mine.feature_names)
+            assert "Play" not in buttons(hum) and "Talk" not in buttons(quad)
+            # the humanoid by mouse, the quadruped by keyboard: select it, press the digit of "Play"
+            r1 = acked(page, acks, lambda: page.click(
+                f'.panel[data-robot="{hum}"] button[data-op="demonstration"][data-action="Talk"]'))
+            assert r1["ok"] is True and r1["robot"] == hum, r1
+            page.click(f'.panel[data-robot="{quad}"] .bar')
+            page.locator("aside h2").first.click()  # focus the page, not a control
+            digit = cfg.for_robot(quad).actions.index("Play") + 1
+            r2 = acked(page, acks, lambda: page.keyboard.press(f"Digit{digit}"))
+            assert r2["ok"] is True and r2["robot"] == quad, r2
+            shot(page, "gui-heterogeneous.png")
+            assert not errors, errors
+        finally:
+            clock = next(p for p in procs if p.role == "clock")
+            clock.popen.send_signal(signal.SIGTERM)
+            for p in procs:
+                try:
+                    p.popen.wait(timeout=20)
+                except Exception:
+                    p.popen.kill()
+    for rid, action in ((hum, "Talk"), (quad, "Play")):
+        log = read_log(tmp_path / "logs" / f"{rid}.mcap")
+        recs = [r for _, r, _ in log.records if r.kind == "demonstration"]
+        assert [r.action for r in recs] == [action]
+        assert list(json.loads(log.metadata["features"]["order"])) == cfg.for_robot(rid).feature_names
