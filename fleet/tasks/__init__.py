@@ -15,9 +15,10 @@ policy_service/). Each task is a plug-in: ``TASKS[name]`` is an object with
 """
 from __future__ import annotations
 
+from .ball_sorting import BallSorting
 from .beacon_homing import BeaconHoming
 
-TASKS = {t.name: t for t in (BeaconHoming(),)}
+TASKS = {t.name: t for t in (BeaconHoming(), BallSorting())}
 
 
 def get_task(name: str):
