@@ -260,6 +260,12 @@ def test_a_reset_starts_the_schedule_again(station):
     assert w.to_come == first and w.balls == [] and w.binned == [] and w.facts()["sorted_right"] == 0
 
 
+def test_the_map_marks_four_bins():
+    a = BallSortingKind().arena(load_config(CONFIG))
+    assert a["half_size"] > 0 and len(a["marks"]) == 4
+    assert all(abs(m["x"]) <= a["half_size"] and abs(m["y"]) <= a["half_size"] for m in a["marks"])
+
+
 # ------------------------------------------------------------------ the whole fleet
 @pytest.mark.integration
 def test_ball_sorting_learns(tmp_path):
