@@ -324,7 +324,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     clock's ticks go through the same episode bookkeeping and metrics as in the clock and launcher
     (wall-clock figures aside)."""
     from . import metrics
-    from .bus.messages import PER_TICK, ClockTick, LciEvent, TeacherTick
+    from .bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
     from .clock import Episodes
     from .metrics import compact
     from .tasks import get_task
@@ -336,6 +336,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     ids = cfg.robot_ids
     keys = Keys(cfg.fleet.name)
     events: dict[int, dict[str, LciEvent]] = defaultdict(dict)
+    facts: dict[int, dict[str, dict]] = defaultdict(dict)
     ticks = 0
     last_tick = -1
     busy: dict[str, float] = {}  # teacher -> its time spent, as of its last tick
@@ -352,6 +353,9 @@ def session_summary(c: McapContents, cfg=None) -> dict:
             ev = LciEvent.model_validate_json(m.data)
             if ev.kind in PER_TICK:
                 events[ev.tick][ev.robot] = ev  # the last one of a tick wins, as in the clock
+        elif m.schema == "flexmlfd.RobotStatus":  # the worlds' facts, for tasks whose goal only they see
+            st = RobotStatus.model_validate_json(m.data)
+            facts[st.tick][keys.robot_of(m.topic)] = st.world
     if last_tick < 0 or not events:
         raise LogError(f"{c.path}: holds no clock ticks or no LCI events (recorded with --keys that leave "
                        f"them out?); a run's summary needs {keys.clock()} and {keys.event('*')}")
@@ -365,7 +369,8 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         for r in ids:
             if r in got:
                 records.append(compact(got[r]))
-        states = {r: {**flat(e.state), "action": e.action} for r, e in got.items() if e.state is not None}
+        states = {r: {**flat(e.state), "action": e.action, "world": facts.get(t, {}).get(r, {})}
+                  for r, e in got.items() if e.state is not None}
         done = len(states) == len(ids) and task.episode_done(states, ctx)
         eps.on_tick(t, t * cfg.clock.tick_s, got, done)
         learned = learned or eps.learned
