@@ -267,10 +267,13 @@ def test_the_map_marks_four_bins():
 
 
 # ------------------------------------------------------------------ the whole fleet
+WALL = {"wall_time_s", "clock_wall_time_s", "ticks_per_s"}
+
+
 @pytest.mark.integration
 def test_ball_sorting_learns(tmp_path):
     from fleet.launcher import run
-    from fleet.logs import read_mcap
+    from fleet.logs import read_mcap, session_summary
     from lci.log import read_log
 
     session = tmp_path / "session.mcap"
@@ -298,3 +301,6 @@ def test_ball_sorting_learns(tmp_path):
             received[rid] = max(received.get(rid, 0), json.loads(m.data).get("world", {}).get("received", 0))
     targets = {m.topic.split("/")[-1] for m in handovers}
     assert all(received.get(t, 0) >= 1 for t in targets)
+    # the session log alone gives the same summary (episodes end on the worlds' facts there too)
+    again = session_summary(rec)
+    assert {k: v for k, v in s.items() if k not in WALL} == {k: v for k, v in again.items() if k not in WALL}
