@@ -66,7 +66,8 @@ class RobotsSection(_Strict):
         if not self.count and not self.entries:
             raise ValueError("give robots.count (with robots.platform) or a robots.entries of {id, platform}")
         if self.count and self.entries:
-            raise ValueError("give robots.count or robots.entries, not both")
+            raise ValueError(f"robots.count = {self.count} and robots.entries ({len(self.entries)} robots) are both "
+                             "given; a fleet listed robot by robot cannot be resized with robots.count or --robots")
         return self
 
 
