@@ -85,6 +85,144 @@ class CalibratedSVC(ClassifierMixin, BaseEstimator):
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
 
+def platt(f: np.ndarray, target: np.ndarray, iters: int = 100) -> tuple[float, float]:
+    """Platt's sigmoid P(target | f) = 1 / (1 + exp(A f + B)), fitted as libsvm does (Lin, Lin & Weng
+    2007): Newton's method with backtracking on targets smoothed by the class priors, so a perfectly
+    separated pair gets a steep but finite sigmoid."""
+    f = np.asarray(f, dtype=float)
+    pos = np.asarray(target, dtype=bool)
+    n_pos, n_neg = int(pos.sum()), int((~pos).sum())
+    t = np.where(pos, (n_pos + 1.0) / (n_pos + 2.0), 1.0 / (n_neg + 2.0))
+    a, b = 0.0, float(np.log((n_neg + 1.0) / (n_pos + 1.0)))
+    sigma, eps = 1e-12, 1e-5
+
+    def loss(a, b):
+        z = f * a + b
+        return float(np.sum(np.where(z >= 0, t * z + np.log1p(np.exp(-z)), (t - 1) * z + np.log1p(np.exp(z)))))
+
+    fval = loss(a, b)
+    for _ in range(iters):
+        z = f * a + b
+        p = np.where(z >= 0, np.exp(-np.clip(z, 0, None)) / (1 + np.exp(-np.clip(z, 0, None))),
+                     1 / (1 + np.exp(np.clip(z, None, 0))))
+        q = 1 - p
+        d2 = p * q
+        h11, h22, h21 = sigma + np.sum(f * f * d2), sigma + np.sum(d2), np.sum(f * d2)
+        d1 = t - p
+        g1, g2 = np.sum(f * d1), np.sum(d1)
+        if abs(g1) < eps and abs(g2) < eps:
+            break
+        det = h11 * h22 - h21 * h21
+        da, db = -(h22 * g1 - h21 * g2) / det, -(-h21 * g1 + h11 * g2) / det
+        gd = g1 * da + g2 * db
+        step = 1.0
+        while step >= 1e-10:
+            na, nb = a + step * da, b + step * db
+            nf = loss(na, nb)
+            if nf < fval + 1e-4 * step * gd:
+                a, b, fval = na, nb, nf
+                break
+            step /= 2
+        else:
+            break
+    return a, b
+
+
+def couple(r: np.ndarray) -> np.ndarray:
+    """Class probabilities from pairwise ones (Wu, Lin & Weng 2004, method 2, as libsvm's ``-b 1``):
+    ``r[n, i, j]`` = P(i | i or j, x); minimises sum_i sum_j (r_ji p_i - r_ij p_j)^2 with sum p = 1."""
+    n, k, _ = r.shape
+    rt = np.swapaxes(r, 1, 2)
+    off = np.eye(k, dtype=bool)[None]
+    Q = np.where(off, 0.0, -rt * r)  # Q_ij = -r_ji r_ij
+    diag = np.sum(np.where(off, 0.0, rt * rt), axis=2)  # Q_ii = sum_j r_ji^2
+    Q[:, np.arange(k), np.arange(k)] = diag
+    A = np.zeros((n, k + 1, k + 1))
+    A[:, :k, :k] = Q
+    A[:, :k, k] = 1.0
+    A[:, k, :k] = 1.0
+    rhs = np.zeros((n, k + 1))
+    rhs[:, k] = 1.0
+    p = np.linalg.solve(A, rhs[..., None])[..., 0][:, :k]
+    p = np.clip(p, 0.0, None)
+    return p / p.sum(axis=1, keepdims=True)
+
+
+class CoupledSVC(ClassifierMixin, BaseEstimator):
+    """The papers' classifier as libsvm computes it with ``-b 1``: an RBF SVC, one-against-one; each
+    pair's decision value Platt-calibrated on out-of-fold values of that pair's points; the pairwise
+    probabilities coupled into class probabilities (Wu, Lin & Weng). Unlike ``CalibratedSVC`` (one
+    sigmoid per class on one-against-one vote counts, whose probabilities crowd into a narrow band so a
+    wrong answer looks as sure as a right one), the confidence follows each pair's margin.
+    Keeps its out-of-fold probabilities (``oof_proba_``) for the CBA thresholds, as ``CalibratedSVC``."""
+
+    def __init__(self, C: float = 1000.0, gamma: str | float = "scale", cv: int = 3, random_state: int = 0):
+        self.C = C
+        self.gamma = gamma
+        self.cv = cv
+        self.random_state = random_state
+
+    def _svc(self) -> SVC:
+        return SVC(kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovo",
+                   random_state=self.random_state)
+
+    def _toward_i(self, dec: np.ndarray) -> np.ndarray:
+        """Pairwise decision values, positive towards the first class of each pair (i < j)."""
+        return -dec[:, None] if dec.ndim == 1 else dec  # scikit-learn's binary case: positive = classes_[1]
+
+    def fit(self, X, y):
+        X = np.asarray(X, dtype=float)
+        y = np.asarray(y)
+        n = len(y)
+        classes, counts = np.unique(y, return_counts=True)
+        if len(classes) < 2:
+            raise ValueError(f"CoupledSVC needs at least 2 classes, got {list(classes)}")
+        Xf, yf = X, y
+        rare = classes[counts < 2]
+        if len(rare):
+            extra = np.isin(y, rare)
+            Xf, yf = np.vstack([X, X[extra]]), np.concatenate([y, y[extra]])
+            counts = np.unique(yf, return_counts=True)[1]
+        folds = int(max(2, min(self.cv, counts.min())))
+        split = StratifiedKFold(n_splits=folds, shuffle=True, random_state=self.random_state)
+        oof = self._toward_i(cross_val_predict(self._svc(), Xf, yf, cv=split, method="decision_function"))
+        k = len(classes)
+        self.classes_ = classes
+        self.pairs_ = [(i, j) for i in range(k) for j in range(i + 1, k)]
+        ab = []
+        for p, (i, j) in enumerate(self.pairs_):
+            m = (yf == classes[i]) | (yf == classes[j])
+            ab.append(platt(oof[m, p], yf[m] == classes[i]))
+        self.platt_ = np.array(ab)  # (pairs, 2): P(i | i or j) = 1 / (1 + exp(A f + B))
+        self.oof_proba_ = self._proba(oof)[:n]
+        self.svc_ = self._svc().fit(X, y)
+        self._fast_ = _FastRBF(self.svc_)
+        probe = X[: min(len(X), 8)]
+        if not np.allclose(self._fast_.pairwise(probe), self.svc_.decision_function(probe).reshape(len(probe), -1),
+                           atol=1e-6):
+            self._fast_ = None  # a layout this code does not know: use scikit-learn's own path
+        return self
+
+    def _proba(self, dec: np.ndarray) -> np.ndarray:
+        k = len(self.classes_)
+        z = dec * self.platt_[:, 0] + self.platt_[:, 1]
+        rij = np.clip(1.0 / (1.0 + np.exp(np.clip(z, -500, 500))), 1e-7, 1 - 1e-7)
+        r = np.full((len(dec), k, k), 0.5)
+        for p, (i, j) in enumerate(self.pairs_):
+            r[:, i, j] = rij[:, p]
+            r[:, j, i] = 1.0 - rij[:, p]
+        return couple(r)
+
+    def predict_proba(self, X):
+        X = np.asarray(X, dtype=float)
+        dec = self._fast_.pairwise(X) if self._fast_ is not None else self.svc_.decision_function(X)
+        return self._proba(self._toward_i(dec.reshape(len(X)) if dec.ndim == 2 and dec.shape[1] == 1 and
+                                          len(self.classes_) == 2 else dec))
+
+    def predict(self, X):
+        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+
 class _FastRBF:
     """The fitted SVC's ovr-shaped decision values in plain numpy (one-against-one pairs, then
     voting as scikit-learn does): ~10x less overhead per single-row query than ``decision_function``.
@@ -109,10 +247,15 @@ class _FastRBF:
         self.pi = np.array([p[0] for p in pairs])
         self.pj = np.array([p[1] for p in pairs])
 
-    def __call__(self, X: np.ndarray) -> np.ndarray:
+    def pairwise(self, X: np.ndarray) -> np.ndarray:
+        """The one-against-one decision values, as scikit-learn's ``decision_function_shape="ovo"``:
+        (n, pairs) positive towards the pair's first class; (n, 1) positive towards classes_[1] if k = 2."""
         d2 = np.sum(X ** 2, axis=1)[:, None] + self.sv_sq[None, :] - 2.0 * X @ self.sv.T
         K = np.exp(-self.gamma * np.maximum(d2, 0.0))
-        dec = K @ self.W.T + self.b  # (n, pairs), > 0 votes for i
+        return K @ self.W.T + self.b
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        dec = self.pairwise(X)  # (n, pairs), > 0 votes for i
         if self.k == 2:
             return _ovr(dec[:, 0])
         votes = np.zeros((len(X), self.k))

@@ -104,3 +104,56 @@ def test_boundary_thresholds_are_per_pair_of_best_and_runner_up():
     conf = np.array([0.6, 0.9, 0.7, 0.8])
     t = boundary_thresholds(y, best, second, conf, no_error=0.4)
     assert t == {"A|B": 0.6, "A|C": 0.7, "*": 0.4}
+
+
+def test_coupling_recovers_consistent_pairwise_probabilities():
+    from policy_service.classifiers import couple
+
+    p = np.array([[0.6, 0.3, 0.1], [0.2, 0.2, 0.6]])
+    r = p[:, :, None] / (p[:, :, None] + p[:, None, :])  # r_ij = p_i / (p_i + p_j)
+    assert np.allclose(couple(r), p, atol=1e-9)
+
+
+def test_platt_sigmoid_is_finite_on_separated_values():
+    from policy_service.classifiers import platt
+
+    f = np.array([-3.0, -2.0, -1.5, 1.0, 2.0, 4.0])
+    a, b = platt(f, f < 0)  # P(target | f) = 1 / (1 + exp(a f + b)): negative f is the target
+    assert np.isfinite(a) and np.isfinite(b) and a > 0
+    p = 1 / (1 + np.exp(a * f + b))
+    assert (p[f < 0] > 0.5).all() and (p[f > 0] < 0.5).all()
+
+
+@pytest.mark.parametrize("k", [2, 3, 5])
+def test_coupled_svc_probabilities_follow_the_margin(k):
+    from policy_service.classifiers import CoupledSVC
+
+    X, y = _blobs(k, 150, seed=1)
+    m = CoupledSVC().fit(X, y)
+    assert m._fast_ is not None
+    p = m.predict_proba(X)
+    assert np.allclose(p.sum(axis=1), 1.0) and (p >= 0).all()
+    assert (m.predict(X) == y).mean() > 0.9
+    assert m.oof_proba_.shape == (len(y), k)
+    # the fast path is scikit-learn's own one-against-one decision, coupled the same way
+    ref = m._proba(m._toward_i(m.svc_.decision_function(X[:20])))
+    assert np.allclose(p[:20], ref, atol=1e-9)
+    # far from every blob centre's neighbours, between two classes, the confidence drops
+    centres = np.array([X[y == c].mean(axis=0) for c in m.classes_])
+    mid = (centres[0] + centres[1]) / 2
+    assert m.predict_proba(mid[None])[0].max() < p[np.argmin(np.linalg.norm(X - centres[0], axis=1))].max()
+
+
+def test_coupled_svc_wrong_answers_are_less_sure_than_right_ones():
+    """The reason for the coupling: on overlapping classes the out-of-fold confidence of a wrong answer
+    is lower than that of a right one (with one sigmoid per class on vote counts it was not)."""
+    from policy_service.classifiers import CoupledSVC
+
+    rng = np.random.default_rng(3)
+    X = rng.uniform(-1, 1, (300, 3))
+    y = np.where(X[:, 0] > 0.15, "L", np.where(X[:, 0] < -0.15, "R", "F"))
+    m = CoupledSVC().fit(X, y)
+    conf = m.oof_proba_.max(axis=1)
+    right = m.classes_[m.oof_proba_.argmax(axis=1)] == y
+    assert (~right).sum() >= 5
+    assert np.median(conf[~right]) < np.median(conf[right]) - 0.1
