@@ -146,7 +146,8 @@ def test_coupled_svc_probabilities_follow_the_margin(k):
 
 def test_coupled_svc_wrong_answers_are_less_sure_than_right_ones():
     """The reason for the coupling: on overlapping classes the out-of-fold confidence of a wrong answer
-    is lower than that of a right one (with one sigmoid per class on vote counts it was not)."""
+    is clearly lower than that of a right one (CalibratedSVC, one sigmoid per class on vote counts: 0.79
+    against 0.97 on this data, and no gap at all on beacon homing logs; CoupledSVC: 0.56 against 0.99)."""
     from policy_service.classifiers import CoupledSVC
 
     rng = np.random.default_rng(3)
