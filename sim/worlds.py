@@ -2,5 +2,6 @@
 from __future__ import annotations
 
 from .beacon_world import BeaconKind
+from .playground_world import PlaygroundKind
 
-WORLDS = {w.name: w for w in (BeaconKind(),)}
+WORLDS = {w.name: w for w in (BeaconKind(), PlaygroundKind())}

@@ -16,8 +16,9 @@ policy_service/). Each task is a plug-in: ``TASKS[name]`` is an object with
 from __future__ import annotations
 
 from .beacon_homing import BeaconHoming
+from .playground import Playground
 
-TASKS = {t.name: t for t in (BeaconHoming(),)}
+TASKS = {t.name: t for t in (BeaconHoming(), Playground())}
 
 
 def get_task(name: str):
