@@ -30,16 +30,18 @@ HUMANOID, QUADRUPED = "humanoid", "quadruped"
 
 @dataclass(frozen=True)
 class PlaygroundParams:
-    half_size: float = 2.6  # the playground is a walled square of side 2 * half_size (m)
+    half_size: float = 3.0  # the playground is a walled square of side 2 * half_size (m)
     # humanoids, in config order: where they talk, their open-space spot and their side's exit
-    talk_spots: tuple[tuple[float, float], ...] = ((-0.35, 1.3), (0.35, 1.3))
-    open_spaces: tuple[tuple[float, float], ...] = ((-1.6, 0.2), (1.6, 0.2))
-    exits: tuple[tuple[float, float], ...] = ((-2.25, 0.2), (2.25, 0.2))
+    # (the talk spots are beyond the quadrupeds' camera range from the play area: playing students
+    # do not see their teachers chatting across the playground, but do see them at the open spaces)
+    talk_spots: tuple[tuple[float, float], ...] = ((-0.35, 2.5), (0.35, 2.5))
+    open_spaces: tuple[tuple[float, float], ...] = ((-1.7, -0.3), (1.7, -0.3))
+    exits: tuple[tuple[float, float], ...] = ((-2.5, -0.3), (2.5, -0.3))
     open_space_radius: float = 0.25  # InOpenSpace: within this of its spot (m)
     exit_radius: float = 0.15  # at its exit: within this (m)
     follow_radius: float = 0.9  # NumStudents: its class's quadrupeds within this (m, centre to centre)
-    play_centre: tuple[float, float] = (0.0, -0.7)
-    play_radius: float = 0.75  # the quadrupeds start and wander inside this disc
+    play_centre: tuple[float, float] = (0.0, -1.2)
+    play_radius: float = 0.7  # the quadrupeds start and wander inside this disc
     bell_window: tuple[float, float] = (4.0, 8.0)  # simulated s after the episode's start
     classes: dict[str, list[str]] | None = None  # humanoid id -> its quadrupeds; default: in config order
     # bodies
@@ -51,7 +53,7 @@ class PlaygroundParams:
     quadruped_mass: float = 2.0
     camera_height: float = 0.2  # the quadruped's head camera
     # primitives' speeds
-    walk_mps: float = 0.3  # WalkToOpenSpace
+    walk_mps: float = 0.4  # WalkToOpenSpace
     lead_mps: float = 0.12  # LeadAIBOs: slower than a quadruped, so the class keeps up
     humanoid_turn_rps: float = 1.0
     forward_mps: float = 0.3  # quadruped Forward
@@ -60,7 +62,7 @@ class PlaygroundParams:
     play_mps: float = 0.2
     physics_hz: float = 40.0
     servo_gain: float = 12.0  # 1/s
-    sensor: SensorSpec = field(default_factory=SensorSpec)
+    sensor: SensorSpec = field(default_factory=lambda: SensorSpec(max_range_mm=2800.0))  # the quadruped's camera
 
     @classmethod
     def from_dict(cls, d: dict) -> "PlaygroundParams":
@@ -79,7 +81,7 @@ class PlaygroundParams:
                 d[k] = tuple(map(float, d[k]))
         if d.get("classes") is not None:
             d["classes"] = {str(h): [str(q) for q in qs] for h, qs in dict(d["classes"]).items()}
-        return cls(**d, sensor=SensorSpec(**sens))
+        return cls(**d, sensor=SensorSpec(**{"max_range_mm": 2800.0, **sens}))
 
 
 # ---------------------------------------------------------------------------- pure functions

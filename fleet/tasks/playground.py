@@ -30,9 +30,10 @@ class Ctx:
     class_size: int = 2  # a humanoid's students
     humanoids: tuple[str, ...] = ()
     roles: dict = field(default_factory=dict)  # rid -> (platform, class size)
-    align_rad: float = 0.2  # |Q1a| above this: turn towards the humanoid
+    align_rad: float = 0.35  # |Q1a| above this: turn towards the humanoid (wide enough that the Forward
+    # strip between Left and Right is not thin against the classifier's kernel)
     align_tolerance_rad: float = 0.08  # corrections only: near the alignment threshold both pass
-    stop_mm: float = 550.0  # Q1d at or below this: stop (centre to centre)
+    stop_mm: float = 700.0  # Q1d at or below this: stop (centre to centre; bodies touch at 320)
     stop_tolerance_mm: float = 60.0  # corrections only: near the stop distance both pass
 
 
