@@ -17,8 +17,9 @@ from __future__ import annotations
 
 from .ball_sorting import BallSorting
 from .beacon_homing import BeaconHoming
+from .playground import Playground
 
-TASKS = {t.name: t for t in (BeaconHoming(), BallSorting())}
+TASKS = {t.name: t for t in (BeaconHoming(), BallSorting(), Playground())}
 
 
 def get_task(name: str):
