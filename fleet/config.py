@@ -232,6 +232,17 @@ class Config(_Strict):
     def policy_ids(self) -> list[str]:
         return sorted({self.policy_id(r) for r in self.robot_ids})
 
+    @property
+    def policy_kind(self) -> str:
+        """"individual" (a policy per robot), "common" (one for all) or "groups" (robots' entries name
+        policy groups that are neither): what a summary reports as its ``policy``."""
+        pids = [self.policy_id(r) for r in self.robot_ids]
+        if len(set(pids)) == len(pids) and all(p == r for p, r in zip(pids, self.robot_ids)):
+            return "individual"
+        if len(set(pids)) == 1 and len(pids) > 1:
+            return "common"
+        return "groups" if any(e.policy for e in self.robot_entries()) else self.policy.mode
+
     def space_of(self, rid: str) -> str:
         """The name of robot ``rid``'s state and action set ("default": the top-level ones)."""
         for r in self.robot_entries():

@@ -291,8 +291,9 @@ def write_summary(cfg: Config, out: Path, wall: float) -> dict:
     records = read_records(out)
     eps = json.loads((out / "episodes.json").read_text())
     s = metrics.summary(records, eps["episodes"], eps["learned"], eps["ticks"], eps["tick_s"], robots=cfg.robot_ids,
-                        policy=cfg.policy.mode, seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
+                        policy=cfg.policy_kind, seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
                         teacher_busy_s=teacher_time(cfg, out))
+    s["policy_of"] = {r: cfg.policy_id(r) for r in cfg.robot_ids}  # each robot's policy (group)
     s["wall_time_s"] = round(wall, 3)
     s["clock_wall_time_s"] = round(eps["wall_time_s"], 3)
     s["ticks_per_s"] = round(eps["ticks"] / max(eps["wall_time_s"], 1e-9), 1)

@@ -188,3 +188,9 @@ def test_bad_spaces_name_the_robot_and_the_value(change, needle):
     change(r)
     with pytest.raises(ConfigError, match=re.escape(needle)):
         parse_config(r, "hetero.toml")
+
+
+def test_what_a_summary_calls_the_policy():
+    assert load_config(CONFIG).policy_kind == "individual"
+    assert load_config(CONFIG, {"policy.mode": "common"}).policy_kind == "common"
+    assert parse_config(hetero_raw()).policy_kind == "groups"
