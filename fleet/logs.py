@@ -376,7 +376,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         eps.on_tick(t, t * cfg.clock.tick_s, got, done)
         learned = learned or eps.learned
     s = metrics.summary(records, eps.list, learned, ticks, cfg.clock.tick_s, robots=ids, policy=cfg.policy_kind,
-                           seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
-                           teacher_busy_s=sum(busy.values()) if busy else None)
+                        seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
+                        teacher_busy_s=sum(busy.values()) if busy else None)
     s["policy_of"] = {r: cfg.policy_id(r) for r in ids}
     return s
