@@ -8,7 +8,8 @@ from .config import ConfigError, load_config
 
 def _fleet_args(p) -> None:
     p.add_argument("config")
-    p.add_argument("--robots", type=int, required=True)
+    p.add_argument("--robots", type=int, default=None,
+                   help="robots.count (default: the config's robots; not for a fleet listed robot by robot)")
     p.add_argument("--teacher", choices=["simulated", "human"], default="simulated",
                    help="human: the GUI instead of the simulated teacher, on host port 8080, wall clock")
     p.add_argument("--policy", choices=["individual", "common"])

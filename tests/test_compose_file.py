@@ -139,3 +139,19 @@ def test_services_list_names_every_role_once():
     s = services(cfg)
     assert [x.name for x in s] == ["policy", "robot1", "robot2", "robot3", "lci-robot1", "lci-robot2", "lci-robot3",
                                    "teacher", "clock"]
+
+
+@pytest.mark.parametrize("name", ["ball_sorting", "playground"])
+def test_a_fleet_listed_robot_by_robot_composes_and_may_hand_objects_only_from_its_own_world(name):
+    f = Fleet(config=f"configs/{name}.toml")
+    cfg = load_config(ROOT / "configs" / f"{name}.toml", overrides(f))
+    doc = yaml.safe_load(dump(compose_file(cfg, f), f))
+    assert schema_errors(doc) == []
+    for rid in cfg.robot_ids:
+        assert rid in doc["services"] and f"lci-{rid}" in doc["services"]
+    acl = json.loads(credentials(cfg, f)["router.json5"])["access_control"]
+    k = Keys(cfg.fleet.name)
+    a, b = cfg.robot_ids[:2]
+    assert _allowed(acl, a, "put", k.handover(a, b)) and not _allowed(acl, b, "put", k.handover(a, b))
+    with pytest.raises(Exception, match="robots.count"):
+        load_config(ROOT / "configs" / f"{name}.toml", overrides(Fleet(config="x", robots=3)))
