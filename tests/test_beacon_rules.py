@@ -1,4 +1,4 @@
-from fleet.tasks.beacon_homing import Ctx, episode_done, oracle
+from fleet.tasks.beacon_homing import Ctx, demonstration, episode_done, oracle
 
 CTX = Ctx(n_robots=3, capacity=1)
 
@@ -47,3 +47,40 @@ def test_episode_done_needs_everyone_stopped_at_a_beacon_within_capacity():
     assert not episode_done({"r1": at(1), "r2": at(1), "r3": at(3)}, CTX)
     assert not episode_done({"r1": at(1), "r2": at(2), "r3": at(-1)}, CTX)
     assert not episode_done({"r1": at(1), "r2": at(2), "r3": at(3, "Forward")}, CTX)
+
+
+def test_the_teacher_goes_along_with_an_acceptable_recommendation():
+    near = state(B1_d=2000.0, B1_a=0.22)  # within the tolerance band: Left is best, Forward fine too
+    assert demonstration(near, CTX, "Forward") == "Forward"
+    assert demonstration(near, CTX, "Left") == "Left"
+    assert demonstration(near, CTX, None) == "Left"  # no recommendation: the best action
+    assert demonstration(near, CTX, "Right") == "Left"  # not acceptable: the best action
+    assert demonstration(near, CTX, "Stop") == "Left"
+
+
+def test_outside_the_band_the_demonstration_is_the_best_action_whatever_the_robot_says():
+    for rec in ("Forward", "Left", "Right", "Search", "Stop", None):
+        assert demonstration(state(B1_d=2000.0, B1_a=0.6), CTX, rec) == "Left"
+        assert demonstration(state(B1_d=2000.0, B1_a=0.0), CTX, rec) == "Forward"
+        assert demonstration(state(), CTX, rec) == "Search"
+        assert demonstration(state(B1_d=400.0, B1_a=0.0, myBeaconID=1.0), CTX, rec) == "Stop"
+        assert demonstration(state(B1_d=400.0, B1_a=0.0, myBeaconID=1.0, B1_nr=1.0), CTX, rec) == "Search"
+
+
+def test_a_second_beacon_about_as_centred_lets_the_robot_keep_its_choice():
+    two = state(B1_d=2000.0, B1_a=0.05, B2_d=2500.0, B2_a=-0.15)  # B1 the target, B2 within tie_rad
+    assert oracle(two, CTX)[0] == "Forward"
+    assert demonstration(two, CTX, "Forward") == "Forward"
+    assert demonstration(two, CTX, "Right") == "Right"  # heading for B2 instead is fine
+    assert demonstration(two, CTX, "Left") == "Forward"
+
+
+def test_the_tolerance_band_can_reach_further_out_for_forward_than_in_for_a_turn():
+    assert oracle(state(B1_d=2000.0, B1_a=0.31), CTX)[1] == {"Left"}  # the default band: 0.1 either side of 0.2
+    assert oracle(state(B1_d=2000.0, B1_a=0.09), CTX)[1] == {"Forward"}
+    wide = Ctx(n_robots=3, capacity=1, tolerance_rad=0.04, forward_tolerance_rad=0.25)
+    assert oracle(state(B1_d=2000.0, B1_a=0.4), wide) == ("Left", frozenset({"Left", "Forward"}))
+    assert oracle(state(B1_d=2000.0, B1_a=-0.17), wide) == ("Forward", frozenset({"Right", "Forward"}))
+    assert oracle(state(B1_d=2000.0, B1_a=0.1), wide)[1] == {"Forward"}  # a turn from here would overshoot
+    assert oracle(state(B1_d=2000.0, B1_a=0.5), wide)[1] == {"Left"}
+    assert demonstration(state(B1_d=2000.0, B1_a=0.4), wide, "Forward") == "Forward"

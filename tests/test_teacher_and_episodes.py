@@ -104,3 +104,16 @@ def test_a_staggered_fleet_is_learned_only_after_an_episode_with_everyone_in():
     e.on_tick(2, 1.0, {"r1": ev("r1", 2, "autonomous")}, True)  # episode 2 starts at 1.0 s: everyone in
     e.on_tick(3, 1.5, {"r1": ev("r1", 3, "autonomous")}, False)
     assert [x["clean"] for x in e.list] == [False, False, True] and e.learned
+
+
+def test_a_request_near_the_alignment_boundary_is_answered_with_the_robots_acceptable_recommendation():
+    for rec, want in (("Forward", "Forward"), ("Right", "Left"), (None, "Left")):
+        t = teacher()
+        req = DemoRequest(robot="r1", request_id=1, tick=0, time=0.0, pending=True, state=snap(B1_d=2000.0, B1_a=0.22),
+                          recommendation=rec, confidence=0.4)
+        t.on_request(req)
+        events = {"r1": ev("r1", 0, "request", state=req.state, pending=True, q=1),
+                  "r2": ev("r2", 0, "autonomous", "Search", snap())}
+        t.on_tick(0.0, events)
+        cmds = t.on_tick(1.0, events)
+        assert [(c.kind, c.action) for c in cmds] == [("demonstration", want)], rec

@@ -18,7 +18,8 @@ class Ctx:
     capacity: int
     n_beacons: int = 3
     align_rad: float = 0.2  # |angle| above this: turn towards the beacon
-    tolerance_rad: float = 0.1  # near the alignment boundary both answers are fine
+    tolerance_rad: float = 0.1  # near the alignment boundary both answers are fine: a turn from align - this
+    forward_tolerance_rad: float | None = None  # ... and Forward up to align + this (None: tolerance_rad)
     tie_rad: float = 0.15  # beacons this much less centred than the target are fine targets too
 
 
@@ -38,7 +39,8 @@ def _steer(angle: float, ctx: Ctx) -> tuple[str, set[str]]:
     side = "Left" if angle > 0 else "Right"
     best = side if abs(angle) > ctx.align_rad else "Forward"
     ok = {best}
-    if abs(abs(angle) - ctx.align_rad) <= ctx.tolerance_rad:
+    fwd = ctx.tolerance_rad if ctx.forward_tolerance_rad is None else ctx.forward_tolerance_rad
+    if ctx.align_rad - ctx.tolerance_rad <= abs(angle) <= ctx.align_rad + fwd:
         ok |= {side, "Forward"}
     return best, ok
 
@@ -57,6 +59,16 @@ def oracle(f: dict, ctx: Ctx) -> tuple[str, frozenset[str]]:
         if b != target and abs(f[f"B{b}_a"]) <= abs(f[f"B{target}_a"]) + ctx.tie_rad:
             ok |= _steer(f[f"B{b}_a"], ctx)[1]
     return best, frozenset(ok)
+
+
+def demonstration(f: dict, ctx: Ctx, recommendation: str | None = None) -> str:
+    """The action the teacher demonstrates when the robot asks: the robot's own recommendation if the rules
+    accept it (near the alignment boundary, or with a second beacon about as centred as the target), else
+    the best action. A person goes along with a fine suggestion rather than flipping between two fine
+    answers, and labels that follow the policy where either answer is right give the classifier fewer
+    conflicting points there (measured in docs/results/issue2_teacher_labels.md)."""
+    best, ok = oracle(f, ctx)
+    return recommendation if recommendation in ok else best
 
 
 def episode_done(by_robot: dict[str, dict], ctx: Ctx) -> bool:
@@ -104,4 +116,5 @@ class BeaconHoming:
             raise ValueError(f"task.capacity = {ctx.capacity}: {ctx.n_beacons} beacons cannot hold {ctx.n_robots} robots")
 
     oracle = staticmethod(oracle)
+    demonstration = staticmethod(demonstration)
     episode_done = staticmethod(episode_done)

@@ -3,6 +3,9 @@
     loop: if requests are pending: pick one with f(D) and demonstrate
           else: watch the robots acting autonomously and correct a wrong action
 
+What it demonstrates is the task's ``demonstration(features, ctx, recommendation)`` if the task has one
+(beacon homing: the robot's own recommendation when the rules accept it), else the oracle's best action.
+
 It sees only what a teacher could see: the requests and events the LCIs publish. Each
 demonstration takes ``demo_response_s`` and each correction ``correction_response_s`` of simulated
 time, during which the teacher attends to nothing else.
@@ -140,6 +143,15 @@ class TeacherCore:
         dur = self.duration(kind, rid)
         return Job(kind, rid, now + dur, action, dur=dur, **kw)
 
+    def demonstrate(self, req: DemoRequest) -> str:
+        """The action to demonstrate for a request: the task's choice given the robot's recommendation
+        (``task.demonstration``), else the oracle's best action."""
+        f = flat(req.state)
+        choose = getattr(self.task, "demonstration", None)
+        if choose is not None:
+            return choose(f, self.ctx, req.recommendation)
+        return self.task.oracle(f, self.ctx)[0]
+
     def _start(self, now: float, events: dict[str, LciEvent]) -> None:
         if self.pending:
             d = [Pending(r.robot, r.request_id, r.time, r.confidence, self.robots.index(r.robot),
@@ -149,8 +161,7 @@ class TeacherCore:
                 self.sel.now = now
                 rid = self.select(d, self.sel)
                 req = self.pending[rid]
-                best, _ok = self.task.oracle(flat(req.state), self.ctx)
-                self.busy = self._job("demonstration", rid, now, best, request_id=req.request_id)
+                self.busy = self._job("demonstration", rid, now, self.demonstrate(req), request_id=req.request_id)
                 return
         if not self.correct:
             return
