@@ -111,7 +111,8 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
                 time.sleep(0.5)
                 put_keys = [keys.clock(), keys.action("robot1"), keys.pose("robot1"), keys.shared("robot1", "myBeaconID"),
                             keys.state("robot1", "private"), keys.state("robot1", "calculated"),
-                            keys.request("robot1"), keys.event("robot1"), keys.teacher_tick("sim")]
+                            keys.request("robot1"), keys.event("robot1"), keys.teacher_tick("sim"),
+                            keys.handover("robot2", "robot1"), keys.status("robot1")]
                 for k in put_keys:
                     for payload in BAD:
                         for enc in ("application/json;flexmlfd.ClockTick", "text/plain", "application/json;flexmlfd.Pose"):
