@@ -20,6 +20,21 @@ def _ovr(decision: np.ndarray) -> np.ndarray:
     return np.column_stack([-decision, decision]) if decision.ndim == 1 else decision
 
 
+def _folds(X: np.ndarray, y: np.ndarray, cv: int, random_state: int):
+    """The data for the out-of-fold decision values and its split: a class seen once is duplicated
+    (libsvm faces the same problem and copes internally) and the fold count shrinks to the smallest
+    class, so every fold holds every class."""
+    classes, counts = np.unique(y, return_counts=True)
+    Xf, yf = X, y
+    rare = classes[counts < 2]
+    if len(rare):
+        extra = np.isin(y, rare)
+        Xf, yf = np.vstack([X, X[extra]]), np.concatenate([y, y[extra]])
+        counts = np.unique(yf, return_counts=True)[1]
+    folds = int(max(2, min(cv, counts.min())))
+    return classes, Xf, yf, StratifiedKFold(n_splits=folds, shuffle=True, random_state=random_state)
+
+
 class CalibratedSVC(ClassifierMixin, BaseEstimator):
     """RBF SVC (one-against-one voting, ovr-shaped decision values) + per-class sigmoid calibration.
 
@@ -41,17 +56,9 @@ class CalibratedSVC(ClassifierMixin, BaseEstimator):
         X = np.asarray(X, dtype=float)
         y = np.asarray(y)
         n = len(y)
-        classes, counts = np.unique(y, return_counts=True)
+        classes, Xf, yf, split = _folds(X, y, self.cv, self.random_state)
         if len(classes) < 2:
             raise ValueError(f"CalibratedSVC needs at least 2 classes, got {list(classes)}")
-        Xf, yf = X, y
-        rare = classes[counts < 2]
-        if len(rare):
-            extra = np.isin(y, rare)
-            Xf, yf = np.vstack([X, X[extra]]), np.concatenate([y, y[extra]])
-            counts = np.unique(yf, return_counts=True)[1]
-        folds = int(max(2, min(self.cv, counts.min())))
-        split = StratifiedKFold(n_splits=folds, shuffle=True, random_state=self.random_state)
         oof = _ovr(cross_val_predict(self._svc(), Xf, yf, cv=split, method="decision_function"))
         self.classes_ = classes
         self.calibrators_ = []
@@ -174,17 +181,9 @@ class CoupledSVC(ClassifierMixin, BaseEstimator):
         X = np.asarray(X, dtype=float)
         y = np.asarray(y)
         n = len(y)
-        classes, counts = np.unique(y, return_counts=True)
+        classes, Xf, yf, split = _folds(X, y, self.cv, self.random_state)
         if len(classes) < 2:
             raise ValueError(f"CoupledSVC needs at least 2 classes, got {list(classes)}")
-        Xf, yf = X, y
-        rare = classes[counts < 2]
-        if len(rare):
-            extra = np.isin(y, rare)
-            Xf, yf = np.vstack([X, X[extra]]), np.concatenate([y, y[extra]])
-            counts = np.unique(yf, return_counts=True)[1]
-        folds = int(max(2, min(self.cv, counts.min())))
-        split = StratifiedKFold(n_splits=folds, shuffle=True, random_state=self.random_state)
         oof = self._toward_i(cross_val_predict(self._svc(), Xf, yf, cv=split, method="decision_function"))
         k = len(classes)
         self.classes_ = classes

@@ -10,6 +10,7 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from .sensing import SensorSpec, calculated, default_capacity, in_view, my_beacon, observe, relative, start_poses
+from .servo import push
 from .world import Peers
 
 COLOURS = [(1, 0, 0, 1), (0, 0.8, 0, 1), (0, 0.3, 1, 1)]
@@ -163,10 +164,7 @@ class BeaconWorld:
             pos, orn = bc.getBasePositionAndOrientation(body)
             lin, ang = bc.getBaseVelocity(body)
             yaw = bc.getEulerFromQuaternion(orn)[2]
-            fx = m * k * (v * math.cos(yaw) - lin[0])
-            fy = m * k * (v * math.sin(yaw) - lin[1])
-            bc.applyExternalForce(body, -1, [fx, fy, 0.0], pos, pybullet.WORLD_FRAME)
-            bc.applyExternalTorque(body, -1, [0.0, 0.0, self.inertia_z * k * (w - ang[2])], pybullet.WORLD_FRAME)
+            push(bc, body, pos, yaw, lin, ang, v, w, m, self.inertia_z, k)
             bc.stepSimulation()
         self.steps += self.substeps
 

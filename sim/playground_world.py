@@ -23,6 +23,7 @@ import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
 from .sensing import SensorSpec, in_view, observe, relative, wrap
+from .servo import push
 from .world import Peers
 
 HUMANOID, QUADRUPED = "humanoid", "quadruped"
@@ -324,10 +325,7 @@ class PlaygroundWorld:
                 # a humanoid keeps its balance: bumps push it but never topple it
                 bc.resetBasePositionAndOrientation(body, [pos[0], pos[1], self.z], bc.getQuaternionFromEuler([0, 0, yaw]))
                 bc.resetBaseVelocity(body, [lin[0], lin[1], 0.0], [0.0, 0.0, ang[2]])
-            fx = m * k * (v * math.cos(yaw) - lin[0])
-            fy = m * k * (v * math.sin(yaw) - lin[1])
-            bc.applyExternalForce(body, -1, [fx, fy, 0.0], pos, pybullet.WORLD_FRAME)
-            bc.applyExternalTorque(body, -1, [0.0, 0.0, self.inertia_z * k * (w - ang[2])], pybullet.WORLD_FRAME)
+            push(bc, body, pos, yaw, lin, ang, v, w, m, self.inertia_z, k)
             bc.stepSimulation()
         self.t += self.tick_s
 
