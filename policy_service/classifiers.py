@@ -1,9 +1,11 @@
-"""Classifiers with ``predict_proba``. The default is the papers': a multiclass RBF SVM,
-one-against-one, with probability estimates by Platt scaling on cross-validated decision values (as
-libsvm's ``-b 1`` does; scikit-learn 1.9 deprecates ``SVC(probability=True)``, so it is explicit here).
+"""Classifiers with ``predict_proba``: multiclass RBF SVMs, one-against-one, as in the papers, with
+probability estimates from cross-validated decision values (scikit-learn 1.9 deprecates
+``SVC(probability=True)``, so it is explicit here). ``CalibratedSVC`` (the shipped default): one Platt
+sigmoid per class on the voting decision values. ``CoupledSVC``: what libsvm's ``-b 1`` does, a Platt
+sigmoid per pair coupled into class probabilities (docs/results/classifier.md compares them).
 
-``CalibratedSVC`` also keeps its out-of-fold probabilities (``oof_proba_``), so the CBA confidence
-thresholds come from the same cross-validation instead of a second one: k+1 SVM fits per retrain.
+Both keep their out-of-fold probabilities (``oof_proba_``), so the CBA confidence thresholds come from
+the same cross-validation instead of a second one: k+1 SVM fits per retrain.
 """
 from __future__ import annotations
 
@@ -35,18 +37,25 @@ def _folds(X: np.ndarray, y: np.ndarray, cv: int, random_state: int):
     return classes, Xf, yf, StratifiedKFold(n_splits=folds, shuffle=True, random_state=random_state)
 
 
-class CalibratedSVC(ClassifierMixin, BaseEstimator):
-    """RBF SVC (one-against-one voting, ovr-shaped decision values) + per-class sigmoid calibration.
-
-    A class seen once is duplicated for the folds (libsvm faces the same problem and copes
-    internally); the fold count shrinks to the smallest class so every fold holds every class.
-    """
+class _RbfSVM(ClassifierMixin, BaseEstimator):
+    """What both SVM classifiers share: their parameters and predict (the most probable class)."""
 
     def __init__(self, C: float = 1000.0, gamma: str | float = "scale", cv: int = 3, random_state: int = 0):
         self.C = C
         self.gamma = gamma
         self.cv = cv
         self.random_state = random_state
+
+    def predict(self, X):
+        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
+
+
+class CalibratedSVC(_RbfSVM):
+    """RBF SVC (one-against-one voting, ovr-shaped decision values) + per-class sigmoid calibration.
+
+    A class seen once is duplicated for the folds (libsvm faces the same problem and copes
+    internally); the fold count shrinks to the smallest class so every fold holds every class.
+    """
 
     def _svc(self) -> SVC:
         return SVC(kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovr",
@@ -87,9 +96,6 @@ class CalibratedSVC(ClassifierMixin, BaseEstimator):
 
     def predict_proba(self, X):
         return self._calibrate(self.decision(X))
-
-    def predict(self, X):
-        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
 
 def platt(f: np.ndarray, target: np.ndarray, iters: int = 100) -> tuple[float, float]:
@@ -155,19 +161,13 @@ def couple(r: np.ndarray) -> np.ndarray:
     return p / p.sum(axis=1, keepdims=True)
 
 
-class CoupledSVC(ClassifierMixin, BaseEstimator):
+class CoupledSVC(_RbfSVM):
     """The papers' classifier as libsvm computes it with ``-b 1``: an RBF SVC, one-against-one; each
     pair's decision value Platt-calibrated on out-of-fold values of that pair's points; the pairwise
     probabilities coupled into class probabilities (Wu, Lin & Weng). Unlike ``CalibratedSVC`` (one
     sigmoid per class on one-against-one vote counts, whose probabilities crowd into a narrow band so a
     wrong answer looks as sure as a right one), the confidence follows each pair's margin.
     Keeps its out-of-fold probabilities (``oof_proba_``) for the CBA thresholds, as ``CalibratedSVC``."""
-
-    def __init__(self, C: float = 1000.0, gamma: str | float = "scale", cv: int = 3, random_state: int = 0):
-        self.C = C
-        self.gamma = gamma
-        self.cv = cv
-        self.random_state = random_state
 
     def _svc(self) -> SVC:
         return SVC(kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovo",
@@ -217,9 +217,6 @@ class CoupledSVC(ClassifierMixin, BaseEstimator):
         dec = self._fast_.pairwise(X) if self._fast_ is not None else self.svc_.decision_function(X)
         return self._proba(self._toward_i(dec.reshape(len(X)) if dec.ndim == 2 and dec.shape[1] == 1 and
                                           len(self.classes_) == 2 else dec))
-
-    def predict(self, X):
-        return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
 
 class _FastRBF:
