@@ -202,7 +202,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 for r in st.handovers:  # in the order each sender handed them, senders in robot order
                     for h in sorted(st.handovers[r], key=lambda h: h.seq):
                         if h.tick <= tick - 1 or not lockstep:
-                            world.receive(ids.index(r), h.item)
+                            try:
+                                world.receive(ids.index(r), h.item)
+                            except ValueError as exc:  # an object this world cannot take: dropped, said
+                                log.warning("robot %s: dropped malformed handover from %s: %s", rid, r, exc)
                     st.handovers[r] = [h for h in st.handovers[r] if h.tick > tick - 1 and lockstep]
                 action = st.actions.get(tick - 1) if lockstep else (max(st.actions.items())[1] if st.actions else None)
                 world.step(None if st.lci_gone else action)
