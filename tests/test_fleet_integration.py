@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import Ack
+from fleet.bus.messages import Ack, Handover
 from fleet.bus.node import Node
 from fleet.launcher import overrides_from, run
 from lci.log import read_log
@@ -117,6 +117,9 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
                     for payload in BAD:
                         for enc in ("application/json;flexmlfd.ClockTick", "text/plain", "application/json;flexmlfd.Pose"):
                             node.session.put(k, payload, encoding=enc)
+                # well-formed, but an object the beacon world cannot take
+                node.publish(keys.handover("robot2", "robot1"),
+                             Handover(tick=0, to="robot1", seq=1, item={"colour": "purple"}))
                 replies = []
                 for k in (keys.policy_query("common"), keys.policy_train("common"), keys.demonstration("robot1"),
                           keys.correction("robot1"), keys.undo("robot1"), keys.mode("robot1")):
@@ -136,5 +139,6 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
     logs = {p.name: p.read_text() for p in (tmp_path / "proc").glob("*.log")}
     for name in ("robot-robot1.log", "lci-robot1.log", "policy-service.log", "teacher-sim.log", "clock.log"):
         assert "dropped malformed" in logs[name], name
+    assert "dropped malformed handover from robot2" in logs["robot-robot1.log"]
     for rec in (r for _, r, _ in read_log(tmp_path / "logs" / "robot1.mcap").records):
         assert rec.teacher == "sim"  # nothing from the rogue reached the log
