@@ -65,6 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
     r.add_argument("--record", metavar="FILE", help="also record the whole session to this MCAP file")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value (dotted key, JSON or plain string value), e.g. "
+                        "policy.classifier=policy_service.classifiers.CoupledSVC")
     _role_parser(sub, "robot", "one robot: its PyBullet world, sensing and primitives", True)
     _role_parser(sub, "lci", "one robot's Learning Control Interface", True)
     _role_parser(sub, "policy-service", "the fleet's policies", False)
@@ -118,7 +121,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "run":
             from .launcher import overrides_from, run, table
 
-            extra = {"teacher.selection": args.selection} if args.selection else {}
+            extra = parse_sets(args.set)
+            if args.selection:
+                extra["teacher.selection"] = args.selection
             for key, val in (("gui.host", args.host), ("gui.port", args.port), ("clock.speed", args.speed),
                              ("clock.mode", args.clock)):
                 if val is not None:

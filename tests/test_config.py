@@ -97,6 +97,12 @@ def test_cli_stops_on_bad_config_before_starting_anything(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "clock.tick_s = 0" in err
     assert not (tmp_path / "out").exists()
+    # run --set: the same check, naming the key and the value that came from the command line
+    assert main(["run", str(CONFIG), "--set", "policy.dist_multiplier=-1", "--out", str(tmp_path / "out")]) == 2
+    assert "policy.dist_multiplier = -1" in capsys.readouterr().err
+    assert main(["run", str(CONFIG), "--set", "oops", "--out", str(tmp_path / "out")]) == 2
+    assert "--set 'oops'" in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_human_teacher_needs_the_wall_clock():
