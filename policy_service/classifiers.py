@@ -49,6 +49,15 @@ class _RbfSVM(ClassifierMixin, BaseEstimator):
     def predict(self, X):
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
+    def _out_of_fold(self, X, y):
+        """(X, y, classes, the fold labels, out-of-fold decision values of ``self._svc()``)."""
+        X = np.asarray(X, dtype=float)
+        y = np.asarray(y)
+        classes, Xf, yf, split = _folds(X, y, self.cv, self.random_state)
+        if len(classes) < 2:
+            raise ValueError(f"{type(self).__name__} needs at least 2 classes, got {list(classes)}")
+        return X, y, classes, yf, cross_val_predict(self._svc(), Xf, yf, cv=split, method="decision_function")
+
 
 class CalibratedSVC(_RbfSVM):
     """RBF SVC (one-against-one voting, ovr-shaped decision values) + per-class sigmoid calibration.
@@ -62,13 +71,9 @@ class CalibratedSVC(_RbfSVM):
                    random_state=self.random_state)
 
     def fit(self, X, y):
-        X = np.asarray(X, dtype=float)
-        y = np.asarray(y)
+        X, y, classes, yf, dec = self._out_of_fold(X, y)
         n = len(y)
-        classes, Xf, yf, split = _folds(X, y, self.cv, self.random_state)
-        if len(classes) < 2:
-            raise ValueError(f"CalibratedSVC needs at least 2 classes, got {list(classes)}")
-        oof = _ovr(cross_val_predict(self._svc(), Xf, yf, cv=split, method="decision_function"))
+        oof = _ovr(dec)
         self.classes_ = classes
         self.calibrators_ = []
         for j, c in enumerate(classes):
@@ -178,13 +183,9 @@ class CoupledSVC(_RbfSVM):
         return -dec[:, None] if dec.ndim == 1 else dec  # scikit-learn's binary case: positive = classes_[1]
 
     def fit(self, X, y):
-        X = np.asarray(X, dtype=float)
-        y = np.asarray(y)
+        X, y, classes, yf, dec = self._out_of_fold(X, y)
         n = len(y)
-        classes, Xf, yf, split = _folds(X, y, self.cv, self.random_state)
-        if len(classes) < 2:
-            raise ValueError(f"CoupledSVC needs at least 2 classes, got {list(classes)}")
-        oof = self._toward_i(cross_val_predict(self._svc(), Xf, yf, cv=split, method="decision_function"))
+        oof = self._toward_i(dec)
         k = len(classes)
         self.classes_ = classes
         self.pairs_ = [(i, j) for i in range(k) for j in range(i + 1, k)]
