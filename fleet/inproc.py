@@ -21,7 +21,6 @@ class TickView:
 
     features: dict[str, dict[str, float]] = field(default_factory=dict)
     facts: dict[str, dict[str, float]] = field(default_factory=dict)
-    handovers: int = 0  # objects that changed worlds this tick
 
 
 class InProcessFleet:
@@ -66,8 +65,6 @@ class InProcessFleet:
         """One tick: ``reset`` starts ``episode``; else each world runs ``actions[i]`` (the last tick's)."""
         from sim.world import Peers
 
-        n = len(self.worlds)
-        moved = 0
         if reset:
             for w in self.worlds:
                 w.reset(episode)
@@ -76,13 +73,12 @@ class InProcessFleet:
             arrivals, self.in_flight = self.in_flight, []
             for sender, to, item in arrivals:  # in the order they were handed over, senders in robot order
                 self.worlds[to].receive(sender, item)
-                moved += 1
             for i, w in enumerate(self.worlds):
                 w.set_teammates({j: p for j, p in self.poses.items() if j != i})
                 w.step(actions[i])
                 for j, item in w.take_handovers():
                     self.in_flight.append((i, j, item))
-        out = TickView(handovers=moved)
+        out = TickView()
         sensed = []
         for i, w in enumerate(self.worlds):
             peers = Peers(shared={j: v for j, v in self.shared.items() if j != i},
