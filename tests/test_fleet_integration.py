@@ -12,6 +12,8 @@ import pytest
 from fleet.bus.keys import Keys
 from fleet.bus.messages import Ack, Handover
 from fleet.bus.node import Node
+from fleet.config import load_config
+from fleet.inproc_training import train
 from fleet.launcher import overrides_from, run
 from lci.log import read_log
 from tests.conftest import CONFIG
@@ -58,6 +60,12 @@ def test_same_config_and_seed_give_the_same_summary(tmp_path):
         for k in ("wall_time_s", "clock_wall_time_s", "ticks_per_s"):
             s.pop(k)
     assert a == b
+    # the same pure logic wired together in one process (fleet/inproc_training.py, for studies) gives the
+    # same session: same demonstrations and corrections per robot, episodes and simulated time
+    r = train(load_config(CONFIG, overrides_from(2, "common", 4)))
+    assert (r.learned, r.demonstrations, r.corrections, r.episodes, r.training_time_s, r.ticks) == (
+        a["learned"], a["demonstrations_per_robot"], a["corrections_per_robot"], a["episodes"], a["training_time_s"],
+        a["ticks"])
 
 
 def test_a_killed_lci_loses_no_acknowledged_demonstration(tmp_path):
