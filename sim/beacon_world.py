@@ -32,6 +32,7 @@ class WorldParams:
     search_rps: float = 1.2
     physics_hz: float = 40.0
     servo_gain: float = 12.0  # 1/s
+    lateral_gain: float = 12.0  # 1/s, across the heading; softer: a robot slides around a teammate it runs into
     sensor: SensorSpec = field(default_factory=SensorSpec)
 
     @classmethod
@@ -164,7 +165,7 @@ class BeaconWorld:
             pos, orn = bc.getBasePositionAndOrientation(body)
             lin, ang = bc.getBaseVelocity(body)
             yaw = bc.getEulerFromQuaternion(orn)[2]
-            push(bc, body, pos, yaw, lin, ang, v, w, m, self.inertia_z, k)
+            push(bc, body, pos, yaw, lin, ang, v, w, m, self.inertia_z, k, self.p.lateral_gain)
             bc.stepSimulation()
         self.steps += self.substeps
 
