@@ -9,7 +9,8 @@ from dataclasses import dataclass, field, replace
 import pybullet
 from pybullet_utils.bullet_client import BulletClient
 
-from .sensing import SensorSpec, calculated, default_capacity, in_view, my_beacon, observe, relative, start_poses
+from .sensing import (SensorSpec, calculated, default_capacity, in_view, joined_beacon, my_beacon, observe, relative,
+                      start_poses)
 from .servo import push
 from .world import Peers
 
@@ -32,7 +33,9 @@ class WorldParams:
     search_rps: float = 1.2
     physics_hz: float = 40.0
     servo_gain: float = 12.0  # 1/s
-    lateral_gain: float = 12.0  # 1/s, across the heading; softer: a robot slides around a teammate it runs into
+    join_crowd: bool = True  # a robot touching a teammate at a beacon, close enough to it, is at it too
+    lateral_gain: float = 1.0  # 1/s, across the heading: soft, so a robot slides around a teammate it runs into
+    # rather than pushing against it head-on for the rest of the episode (servo_gain here: the old behaviour)
     sensor: SensorSpec = field(default_factory=SensorSpec)
 
     @classmethod
@@ -113,6 +116,12 @@ class BeaconWorld:
     def sense(self, rng, peers: Peers) -> dict[str, float]:
         """Every feature the wheeled platform offers: B<b>_d/_a, myBeaconID, B<b>_nr, B<b>_full."""
         values, beacon = self.sense_private(rng)
+        if beacon == -1 and self.p.join_crowd:
+            pose = self.pose()
+            crowd = [(p[0], p[1], int(peers.shared[j].get("myBeaconID", -1))) for j, p in peers.poses.items()
+                     if j in peers.shared]
+            beacon = joined_beacon(pose, list(self.p.beacons), self.p.at_beacon_m, crowd,
+                                   2 * self.p.robot_radius + 0.04, self.capacity)
         mates = [int(sh.get("myBeaconID", -1)) for sh in peers.shared.values()]
         return {**values, "myBeaconID": float(beacon), **calculated(mates, len(self.p.beacons), self.capacity)}
 

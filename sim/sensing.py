@@ -51,6 +51,28 @@ def my_beacon(pose: tuple[float, float, float], beacons: list[tuple[float, float
     return best
 
 
+def joined_beacon(pose: tuple[float, float, float], beacons: list[tuple[float, float]], radius_m: float,
+                  mates: list[tuple[float, float, int]], touch_m: float, capacity: int) -> int:
+    """myBeaconID with crowds: the beacon within ``radius_m``; else the beacon of a teammate (x, y, its
+    myBeaconID) this robot touches (centres within ``touch_m``), if this robot is within a crowd's reach
+    of that beacon (``radius_m`` + (capacity - 1) x ``touch_m``). A robot that comes up behind the robots
+    already at its beacon, which stop on the rim of ``radius_m`` and are in its way, joins them there;
+    the capacity rule then decides who stays. -1 if neither."""
+    own = my_beacon(pose, beacons, radius_m)
+    if own != -1:
+        return own
+    reach = radius_m + max(0, capacity - 1) * touch_m
+    best, best_d = -1, math.inf
+    for mx, my, mb in mates:
+        if not 1 <= mb <= len(beacons) or math.hypot(mx - pose[0], my - pose[1]) > touch_m:
+            continue
+        bx, by = beacons[mb - 1]
+        d = math.hypot(bx - pose[0], by - pose[1])
+        if d <= reach and d < best_d:
+            best, best_d = mb, d
+    return best
+
+
 def beacon_counts(teammate_beacons: list[int], n_beacons: int) -> list[int]:
     """b_nr: robots (teammates) at each beacon, from their published myBeaconID."""
     counts = [0] * n_beacons

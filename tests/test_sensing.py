@@ -3,7 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.sensing import (FAR_MM, FAR_RAD, SensorSpec, beacon_counts, beacon_full, in_view, my_beacon, observe,
+from sim.sensing import (FAR_MM, FAR_RAD, SensorSpec, beacon_counts, beacon_full, in_view, joined_beacon, my_beacon,
+                         observe,
                          relative, start_poses)
 
 
@@ -43,3 +44,22 @@ def test_calculated_features_from_teammates_beacons():
     assert calculated([1, 1, 3, -1], 3, 2) == {"B1_nr": 2.0, "B1_full": 1.0, "B2_nr": 0.0, "B2_full": 0.0,
                                                 "B3_nr": 1.0, "B3_full": 0.0}
     assert default_capacity({}, 7) == 3 and default_capacity({}, 3) == 1 and default_capacity({"capacity": 5}, 7) == 5
+
+
+def test_a_robot_behind_the_crowd_at_a_beacon_joins_it():
+    beacons = [(0.0, 1.7), (-1.6, -0.9)]
+    r, touch = 0.8, 0.28
+    # A stopped on the rim of beacon 1; B right behind it, outside r, in A's way to the beacon
+    a = (0.0, 1.7 - 0.79)
+    b = (0.0, 1.7 - 0.79 - 0.25, 0.0)
+    assert my_beacon(b, beacons, r) == -1
+    assert joined_beacon(b, beacons, r, [(a[0], a[1], 1)], touch, capacity=3) == 1
+    # not if the teammate it touches is at no beacon, or too far from the beacon for a crowd of 3
+    assert joined_beacon(b, beacons, r, [(a[0], a[1], -1)], touch, capacity=3) == -1
+    far = (0.0, 1.7 - r - 2 * touch - 0.1, 0.0)
+    assert joined_beacon(far, beacons, r, [(0.0, far[1] + 0.25, 1)], touch, capacity=3) == -1
+    # capacity 1: nobody joins (the rim is the crowd); a teammate out of touch does not count
+    assert joined_beacon(b, beacons, r, [(a[0], a[1], 1)], touch, capacity=1) == -1
+    assert joined_beacon(b, beacons, r, [(0.5, a[1], 1)], touch, capacity=3) == -1
+    # within r of a beacon: that beacon, whatever the teammates
+    assert joined_beacon((0.0, 1.2, 0.0), beacons, r, [(0.0, 1.0, 2)], touch, capacity=3) == 1
