@@ -27,7 +27,7 @@ class WorldParams:
     robot_radius: float = 0.12
     robot_mass: float = 2.0
     at_beacon_m: float | None = None  # r: within this of a beacon, myBeaconID is that beacon;
-    # default 0.35 + 0.15 m for capacity m, so m robots fit around a beacon without blocking the way in
+    # default 0.35 + 0.25 m for capacity m, so m robots fit around a beacon
     forward_mps: float = 0.35
     turn_rps: float = 0.6
     search_rps: float = 1.2
@@ -65,7 +65,7 @@ def command(action: str | None, p: WorldParams) -> tuple[float, float]:
 class BeaconWorld:
     def __init__(self, params: WorldParams, n_robots: int, me: int, seed: int, tick_s: float, capacity: int = 1):
         if params.at_beacon_m is None:
-            params = replace(params, at_beacon_m=0.35 + 0.15 * capacity)
+            params = replace(params, at_beacon_m=0.35 + 0.25 * capacity)
         self.p = params
         self.capacity = capacity
         self.n = n_robots
