@@ -99,9 +99,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
         stop = node.stop_on_signals()
         node.subscribe(keys.clock(), ClockTick, "clock")
         node.subscribe(keys.action(rid), ActionCommand, "action")
-        node.subscribe(keys.pose("*"), Pose, "pose")
-        node.subscribe(keys.shared_any("*"), SharedFeature, "shared")
-        node.subscribe(keys.handover("*", "*"), Handover, "handover")
+        # teammates' puts only: its own pose, shared values and handovers would come straight back
+        node.subscribe(keys.pose("*"), Pose, "pose", remote_only=True)
+        node.subscribe(keys.shared_any("*"), SharedFeature, "shared", remote_only=True)
+        node.subscribe(keys.handover("*", "*"), Handover, "handover", remote_only=True)
         node.queryable(keys.shared_any(rid), None, "shared_get")
         node.watch_alive("robot", "alive_robot")
         node.watch_alive("lci", "alive_lci")

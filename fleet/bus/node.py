@@ -3,6 +3,12 @@
 Zenoh callbacks only validate and enqueue; the process's own thread takes items from the inbox and
 does the work, so no handler blocks a Zenoh thread and no state needs a lock. A malformed message is
 logged with its key and reason and dropped; it never reaches the process's logic.
+
+Callbacks run directly on Zenoh's network thread (``Callback(..., indirect=False)``), not on one extra
+Python thread per subscription as zenoh-python does by default: they only validate and enqueue, so
+they never hold that thread for long, and each message then costs one thread hand-off (network
+thread -> the process's own thread) instead of two. The inbox is a ``queue.SimpleQueue`` (C, no
+Condition), which is also safe to put into from a signal handler.
 """
 from __future__ import annotations
 
@@ -38,7 +44,7 @@ class Node:
         self.keys = keys
         self.role = role
         self.ident = ident
-        self.inbox: queue.Queue[Item] = queue.Queue()
+        self.inbox: queue.SimpleQueue[Item] = queue.SimpleQueue()
         self.dropped = 0  # malformed messages dropped
         self._decls: list[Any] = []
         self._stop = threading.Event()
@@ -95,8 +101,11 @@ class Node:
             self._publishers[key] = pub
         pub.put(encode(msg))
 
-    def subscribe(self, key: str, expected, tag: str, on_item: Callable[[Item], None] | None = None) -> None:
-        """Validate every sample on ``key`` against ``expected``; enqueue valid ones (or call ``on_item``)."""
+    def subscribe(self, key: str, expected, tag: str, on_item: Callable[[Item], None] | None = None,
+                  remote_only: bool = False) -> None:
+        """Validate every sample on ``key`` against ``expected``; enqueue valid ones (or call ``on_item``).
+        ``remote_only``: not this session's own puts (a robot subscribed to every robot's pose does not
+        need its own back)."""
         sink = on_item or self.inbox.put
 
         def callback(sample: zenoh.Sample) -> None:
@@ -111,7 +120,8 @@ class Node:
                 return
             sink(Item(tag, k, msg))
 
-        self._decls.append(self.session.declare_subscriber(key, callback))
+        origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        self._decls.append(self.session.declare_subscriber(key, direct(callback), allowed_origin=origin))
 
     def queryable(self, key: str, expected, tag: str) -> None:
         """Enqueue valid queries; a malformed query gets an error reply at once (and is logged)."""
@@ -133,7 +143,7 @@ class Node:
                 return
             self.inbox.put(Item(tag, k, msg, query))
 
-        self._decls.append(self.session.declare_queryable(key, callback))
+        self._decls.append(self.session.declare_queryable(key, direct(callback)))
 
     def reply(self, item: Item, msg: Msg, key: str | None = None, final: bool = True) -> None:
         item.query.reply(key or item.key, encode(msg), encoding=zenoh.Encoding(msg.encoding()))
@@ -171,7 +181,7 @@ class Node:
             self.inbox.put(Item(tag, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
         self._decls.append(self.session.liveliness().declare_subscriber(self.keys.alive(role, "*"),
-                                                                         callback, history=True))
+                                                                         direct(callback), history=True))
 
     def alive_now(self, role: str, timeout: float = 1.0) -> set[str]:
         ids = set()
@@ -190,6 +200,11 @@ class Node:
                 return seen
             time.sleep(0.05)
         return seen
+
+
+def direct(callback: Callable) -> "zenoh.handlers.Callback":
+    """``callback`` run on the Zenoh thread that received the data (see the module's docstring)."""
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def id_of(key: str) -> str:
