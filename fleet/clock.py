@@ -1,7 +1,8 @@
 """The clock and episode manager: ``flexmlfd clock CONFIG --out DIR``.
 
-lockstep: publish tick t, wait until every live LCI has published its event of t and the simulated
-teacher is done with t, then decide about the episode and publish t+1. Deterministic for a seed and
+lockstep: publish tick t, wait until every live LCI has published its event of t, every live robot
+its pose of t, and the simulated teacher is done with t, then decide about the episode and publish
+t+1, which carries the robots' poses of t (each robot places its teammates' copies from them). Deterministic for a seed and
 as fast as the slowest hop. wall: tick every tick_s / speed of real time, waiting for nobody (a human
 teacher); an LCI event that comes after its tick is over is still recorded, but not in that tick's
 episode verdict.
@@ -20,7 +21,7 @@ from pathlib import Path
 
 from . import metrics
 from .bus.keys import Keys
-from .bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
+from .bus.messages import PER_TICK, ClockTick, LciEvent, Pose, RobotStatus, TeacherTick
 from .bus.node import Node, id_of
 from .bus.zconfig import ZenohSettings
 from .config import Config
@@ -98,7 +99,14 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         if facts_needed:
             node.subscribe(keys.status("*"), RobotStatus, "status")
         facts: dict[int, dict[str, dict]] = {}
+        # the robots' poses, relayed to every robot in the next tick's message: one message per robot
+        # and tick instead of one from each of its teammates
+        node.subscribe(keys.pose("*"), Pose, "pose")
+        heard: dict[int, dict[str, Pose]] = {}  # tick -> robot -> pose (lockstep)
+        latest: dict[str, Pose] = {}  # robot -> its latest pose (wall clock)
+        robots_gone: set[str] = set()
         node.watch_alive("lci", "alive_lci")
+        node.watch_alive("robot", "alive_robot")
         need = {("robot", r) for r in ids} | {("lci", r) for r in ids} | {("policy", "service")}
         t0 = _time.monotonic()
         for role in ("policy", "robot", "lci", "teacher"):
@@ -128,7 +136,12 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         while True:
             now = tick * tick_s
             stopping = stopping or stop.is_set()
-            node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset, stop=stopping))
+            poses = ({r: p for r, p in heard.get(tick - 1, {}).items() if r not in robots_gone} if lockstep
+                     else {r: p for r, p in latest.items() if r not in robots_gone})
+            for t in [t for t in heard if t < tick]:
+                del heard[t]
+            node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset, stop=stopping,
+                                                 poses=poses))
             if stopping:
                 break
             deadline = wall0 + (tick + 1) * tick_s / cfg.clock.speed if not lockstep else None
@@ -136,14 +149,16 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             reannounce = _time.monotonic() + 1.0
             while True:
                 got = events.get(tick, {})
-                have_all = all(r in got and (not facts_needed or r in facts.get(tick, {})) for r in ids if r not in gone)
+                have_all = (all(r in got and (not facts_needed or r in facts.get(tick, {})) for r in ids if r not in gone)
+                            and all(r in heard.get(tick, {}) for r in ids if r not in robots_gone))
                 if lockstep and have_all and (not simulated or tick in teacher_done or "sim" in gone):
                     break
                 if deadline is not None and _time.monotonic() >= deadline:
                     break
                 if lockstep and _time.monotonic() > reannounce:
                     # a peer that (re)joined after this tick went out hears it now; robots resend their state
-                    node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset))
+                    node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset,
+                                                         poses=poses))
                     reannounce = _time.monotonic() + 1.0
                 if lockstep and _time.monotonic() > wait_until:
                     log.warning("clock: tick %d still waiting for %s", tick,
@@ -165,10 +180,20 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 elif item.tag == "status":
                     if item.msg.tick >= tick:
                         facts.setdefault(item.msg.tick, {})[keys.robot_of(item.key)] = item.msg.world
+                elif item.tag == "pose":
+                    r = keys.robot_of(item.key)
+                    if r not in ids:
+                        continue
+                    if item.msg.tick >= tick:
+                        heard.setdefault(item.msg.tick, {})[r] = item.msg
+                    if r not in latest or item.msg.tick >= latest[r].tick:
+                        latest[r] = item.msg
                 elif item.tag == "teacher":
                     teacher_done.add(item.msg.tick)
                 elif item.tag == "alive_lci":
                     (gone.discard if item.msg else gone.add)(id_of(item.key))
+                elif item.tag == "alive_robot":
+                    (robots_gone.discard if item.msg else robots_gone.add)(id_of(item.key))
             got = events.pop(tick, {})
             for r in ids:
                 if r in got:

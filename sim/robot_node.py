@@ -2,7 +2,9 @@
 (``sim.world``): it knows no task.
 
 Each tick t (after the clock's tick t): take the objects teammates handed over at t-1; run the action
-the LCI chose at t-1 for one tick of physics, with teammates' kinematic copies at their poses of t-1;
+the LCI chose at t-1 for one tick of physics, with teammates' kinematic copies at their poses of t-1
+(which the clock's tick t carries: the clock relays every robot's pose, so a robot hears its teammates'
+poses in one message rather than one from each teammate);
 publish what the world hands to teammates; sense; publish passive-shared features (only on change),
 then private and calculated features, pose and status, all tagged with t. Everything a robot uses at
 t was published at t-1, so a lockstep run is deterministic for a seed.
@@ -99,8 +101,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
         stop = node.stop_on_signals()
         node.subscribe(keys.clock(), ClockTick, "clock")
         node.subscribe(keys.action(rid), ActionCommand, "action")
-        # teammates' puts only: its own pose, shared values and handovers would come straight back
-        node.subscribe(keys.pose("*"), Pose, "pose", remote_only=True)
+        # teammates' puts only: its own shared values and handovers would come straight back. Teammates'
+        # poses come with the clock's ticks.
         node.subscribe(keys.shared_any("*"), SharedFeature, "shared", remote_only=True)
         node.subscribe(keys.handover("*", "*"), Handover, "handover", remote_only=True)
         node.queryable(keys.shared_any(rid), None, "shared_get")
@@ -120,12 +122,11 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                         node.publish(key, msg)
                     return
                 st.clock[item.msg.tick] = item.msg
+                for r, p in item.msg.poses.items():
+                    if r != rid and r in st.poses:
+                        st.poses[r][p.tick] = p
             elif item.tag == "action":
                 st.actions[item.msg.tick] = item.msg.action
-            elif item.tag == "pose":
-                r = keys.robot_of(item.key)
-                if r != rid and r in st.poses:
-                    st.poses[r][item.msg.tick] = item.msg
             elif item.tag == "shared":
                 r = keys.robot_of(item.key)
                 if r != rid and r in st.shared:

@@ -45,6 +45,10 @@ class ClockTick(Msg):
     episode: int = Field(ge=0)
     reset: bool = False  # start of an episode: robots go back to their start poses
     stop: bool = False  # the run is over: every process exits
+    # every robot's latest pose as the clock heard it on robot/<rid>/pose (lockstep: the poses of
+    # tick - 1, all of them): robots place their teammates' copies from these, so each robot gets
+    # its teammates' poses in one message instead of one message from each teammate
+    poses: dict[str, "Pose"] = {}
 
 
 class TeacherTick(Msg):
@@ -92,6 +96,9 @@ class Pose(Msg):
     radius: float = Field(gt=0)
     shared_version: int = Field(default=0, ge=0)  # passive-shared puts of this robot so far
     handovers: int = Field(default=0, ge=0)  # objects this robot has handed to teammates so far
+
+
+ClockTick.model_rebuild()
 
 
 class Handover(Msg):
