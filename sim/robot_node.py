@@ -217,6 +217,14 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
             if clk.reset or tick == 0:
                 for r in st.handovers:
                     st.handovers[r].clear()  # a new episode: objects in flight belong to the old one
+            if lockstep and tick > 0 and (clk.reset or not joined):
+                # no physics this tick, but sensing still reads teammates' passive-shared values of t-1:
+                # wait for every put their poses of t-1 announce (they come with the clock's tick), or
+                # the calculated features of a reset tick would depend on what happened to arrive first
+                wait_for(lambda: all(r in st.gone_robots or ((tick - 1) in st.poses[r] and st.shared_version[r]
+                                                             >= st.poses[r][tick - 1].shared_version)
+                                     for r in st.poses),
+                         f"teammates' passive-shared values of tick {tick - 1}")
             peers = Peers(shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
                           poses={ids.index(r): (p.x, p.y, p.yaw) for r in st.poses if r not in st.gone_robots
                                  for p in [st.poses[r].get(tick - 1)] if p is not None},
