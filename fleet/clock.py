@@ -131,6 +131,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         teacher_done: set[int] = set()
         gone: set[str] = set()
         tick, reset, stopping = 0, True, False
+        starts = {r: cfg.start_time(r) for r in ids}  # once: cfg.start_time rebuilds the robot list
         wall0 = _time.monotonic()
         learned = False
         while True:
@@ -147,10 +148,12 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             deadline = wall0 + (tick + 1) * tick_s / cfg.clock.speed if not lockstep else None
             wait_until = _time.monotonic() + cfg.clock.peer_timeout_s
             reannounce = _time.monotonic() + 1.0
+            live_lcis, live_robots = set(ids) - gone, set(ids) - robots_gone
             while True:
                 got = events.get(tick, {})
-                have_all = (all(r in got and (not facts_needed or r in facts.get(tick, {})) for r in ids if r not in gone)
-                            and all(r in heard.get(tick, {}) for r in ids if r not in robots_gone))
+                # set comparisons: this is checked after every message the clock takes
+                have_all = (live_lcis <= got.keys() and (not facts_needed or live_lcis <= facts.get(tick, {}).keys())
+                            and live_robots <= heard.get(tick, {}).keys())
                 if lockstep and have_all and (not simulated or tick in teacher_done or "sim" in gone):
                     break
                 if deadline is not None and _time.monotonic() >= deadline:
@@ -192,8 +195,10 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                     teacher_done.add(item.msg.tick)
                 elif item.tag == "alive_lci":
                     (gone.discard if item.msg else gone.add)(id_of(item.key))
+                    live_lcis = set(ids) - gone
                 elif item.tag == "alive_robot":
                     (robots_gone.discard if item.msg else robots_gone.add)(id_of(item.key))
+                    live_robots = set(ids) - robots_gone
             got = events.pop(tick, {})
             for r in ids:
                 if r in got:
@@ -203,7 +208,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 del facts[t]
             states = {r: {**flat(e.state), "action": e.action, "world": seen.get(r, {})}
                       for r, e in got.items() if e.state is not None}
-            joined = [r for r in ids if now + 1e-9 >= cfg.start_time(r)]  # all of them unless staggered
+            joined = [r for r in ids if now + 1e-9 >= starts[r]]  # all of them unless staggered
             done = all(r in states for r in joined) and task.episode_done({r: states[r] for r in joined}, ctx)
             reset = eps.on_tick(tick, now, got, done)
             if eps.learned:

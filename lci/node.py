@@ -67,6 +67,8 @@ class Lci:
         self.shared: dict[str, float] = {f.name: f.min for f in cfg.features_of("shared")}
         self.shared_version = 0
         self.has_calc = bool(cfg.features_of("calculated"))
+        self.layout = [(f.name, f.kind) for f in cfg.features]  # the policy's input vector, in order
+        self.shared_names = [f.name for f in cfg.features_of("shared")]
         self.tick = -1
         self.time = 0.0
         self.episode = 0
@@ -168,12 +170,12 @@ class Lci:
         priv = self.private[t].values
         calc = self.calculated[t].values if self.has_calc else {}
         vec = []
-        for f in self.cfg.features:
-            src = priv if f.kind == "private" else calc if f.kind == "calculated" else self.shared
-            if f.name not in src:
-                raise ValueError(f"robot {self.rid} sent no {f.kind} feature {f.name!r} at tick {t}")
-            vec.append(float(src[f.name]))
-        shared = {f.name: self.shared[f.name] for f in self.cfg.features_of("shared")}
+        for name, kind in self.layout:
+            src = priv if kind == "private" else calc if kind == "calculated" else self.shared
+            if name not in src:
+                raise ValueError(f"robot {self.rid} sent no {kind} feature {name!r} at tick {t}")
+            vec.append(float(src[name]))
+        shared = {name: self.shared[name] for name in self.shared_names}
         return StateSnapshot(vector=vec, private=dict(priv), shared=shared, calculated=dict(calc))
 
     def do_tick(self, t: int) -> None:

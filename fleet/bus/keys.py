@@ -32,6 +32,7 @@ class Keys:
 
     def __post_init__(self) -> None:
         check_chunk(self.fleet, "fleet name")
+        object.__setattr__(self, "_robot_of", {})  # key -> robot id: asked for every message received
 
     @property
     def prefix(self) -> str:
@@ -116,7 +117,13 @@ class Keys:
 
     def robot_of(self, key: str) -> str:
         """The robot id in robot/<rid>/..., lci/<rid>/... or policy/<pid>/..."""
-        return self.parse(key)[1]
+        cache = self._robot_of
+        rid = cache.get(key)
+        if rid is None:
+            rid = self.parse(key)[1]
+            if len(cache) < 4096:  # a fleet has few keys; a stream of odd ones must not grow it forever
+                cache[key] = rid
+        return rid
 
     def rebase(self, key: str, to: "Keys") -> str:
         """The same key under another fleet's prefix (a replay that must not collide with a live fleet)."""

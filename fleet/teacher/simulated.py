@@ -236,6 +236,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         clocks: dict[int, ClockTick] = {}
         events: dict[int, dict[str, LciEvent]] = {}
         tick = None
+        robots = cfg.robot_ids  # once: the property builds the robot entries anew at each call
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
         while not stop.is_set():
             try:
@@ -259,7 +260,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     stop.set()
                     break
                 got = events.get(tick, {})
-                if lockstep and not (all(r in got for r in cfg.robot_ids if r not in gone) and core.consistent(got)):
+                if lockstep and not (all(r in got for r in robots if r not in gone) and core.consistent(got)):
                     break
                 for cmd in core.on_tick(clk.time, got):
                     if cmd.kind == "demonstration":
