@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import ClockTick, PolicyQuery, PolicyReply, PolicyAnswer, Thresholds, TrainReply, TrainRequest
+from fleet.bus.messages import PolicyQuery, PolicyReply, PolicyAnswer, Thresholds, TrainReply, TrainRequest
 from fleet.bus.node import Item, Node
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -96,7 +96,9 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
         stop = node.stop_on_signals()
         node.queryable(keys.policy_query("*"), PolicyQuery, "query")
         node.queryable(keys.policy_train("*"), TrainRequest, "train")
-        node.subscribe(keys.clock(), ClockTick, "clock")
+        # the run is over when the clock is: its liveliness token going away says so (the service needs
+        # nothing else from the clock, so it does not take every tick's message just to look for a stop)
+        node.watch_alive("clock", "alive_clock")
         jobs: queue.Queue = queue.Queue()
 
         def worker() -> None:
@@ -157,7 +159,7 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                     svc.models[pid] = result
                 if queued.get(pid):
                     start_fit(pid, queued.pop(pid))
-            elif item.tag == "clock" and item.msg.stop:
+            elif item.tag == "alive_clock" and not item.msg:
                 break
         jobs.put(None)
         if svc.fit_seconds:
