@@ -1,8 +1,10 @@
 """The clock and episode manager: ``flexmlfd clock CONFIG --out DIR``.
 
-lockstep: publish tick t, wait until every live LCI has published its event of t, every live robot
-its pose of t, and the simulated teacher is done with t, then decide about the episode and publish
-t+1, which carries the robots' poses of t (each robot places its teammates' copies from them). Deterministic for a seed and
+lockstep: publish tick t, wait until every live LCI has published its event of t and every live robot
+its pose of t, then decide about the episode and publish t+1, which carries the robots' poses of t
+(each robot places its teammates' copies from them). The simulated teacher's "done with t" is not
+waited for here: each LCI waits for it before its tick t+1 (so t+1 still sees what was taught at t),
+while the robots already run t+1's physics. Only before the stop tick does the clock wait for it. Deterministic for a seed and
 as fast as the slowest hop. wall: tick every tick_s / speed of real time, waiting for nobody (a human
 teacher); an LCI event that comes after its tick is over is still recorded, but not in that tick's
 episode verdict.
@@ -154,7 +156,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 # set comparisons: this is checked after every message the clock takes
                 have_all = (live_lcis <= got.keys() and (not facts_needed or live_lcis <= facts.get(tick, {}).keys())
                             and live_robots <= heard.get(tick, {}).keys())
-                if lockstep and have_all and (not simulated or tick in teacher_done or "sim" in gone):
+                if lockstep and have_all:
                     break
                 if deadline is not None and _time.monotonic() >= deadline:
                     break
@@ -216,7 +218,17 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 stopping = True
             if tick + 1 >= max_ticks:
                 stopping = True
-            teacher_done.discard(tick)
+            if stopping and lockstep and simulated:  # let the teacher finish what it does at this tick
+                until = _time.monotonic() + cfg.clock.peer_timeout_s
+                while tick not in teacher_done and not stop.is_set() and _time.monotonic() < until:
+                    try:
+                        item = node.inbox.get(timeout=0.2)
+                    except queue.Empty:
+                        continue
+                    if item.tag == "teacher":
+                        teacher_done.add(item.msg.tick)
+            for t in [t for t in teacher_done if t < tick]:
+                teacher_done.discard(t)
             tick += 1
         wall = _time.monotonic() - wall0
         (out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": learned, "ticks": tick,

@@ -16,7 +16,7 @@ from fleet import __version__
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
                                 LciEvent, ModeChange, PolicyQuery, PolicyReply, SharedFeature, StateSnapshot,
-                                TrainPoint, TrainReply, TrainRequest, Undo)
+                                TeacherTick, TrainPoint, TrainReply, TrainRequest, Undo)
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -72,6 +72,13 @@ class Lci:
         self.tick = -1
         self.time = 0.0
         self.episode = 0
+        # lockstep with the simulated teacher: tick t runs only once the teacher is done with t-1 (every
+        # demonstration and correction of t-1 is in the log and the policy), except the first tick
+        # after (re)joining, whose predecessor's "done" may have gone out before this LCI listened
+        self.wait_teacher = cfg.clock.mode == "lockstep" and cfg.teacher.kind == "simulated"
+        self.teacher_done = -1
+        self.teacher_gone = False
+        self.first_tick: int | None = None
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
@@ -164,7 +171,9 @@ class Lci:
     def ready(self, t: int) -> bool:
         p = self.private.get(t)
         return (t in self.clock and (self.clock[t].stop or (
-            p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version)))
+            p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version
+            and (not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
+                 or (self.first_tick is not None and t <= self.first_tick)))))
 
     def snapshot(self, t: int) -> StateSnapshot:
         priv = self.private[t].values
@@ -218,6 +227,9 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         for kind, schema in (("demonstration", Demonstration), ("correction", Correction), ("undo", Undo),
                              ("mode", ModeChange)):
             node.queryable(getattr(keys, kind)(rid), schema, "teacher")
+        if lci.wait_teacher:
+            node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher_done")
+            node.watch_alive("teacher", "alive_teacher")
         for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=2.0):
             lci.shared[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
             lci.shared_version = max(lci.shared_version, msg.version)
@@ -240,6 +252,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     lci.clock[item.msg.tick] = item.msg
                     if next_tick is None:
                         next_tick = item.msg.tick  # joined (or rejoined) a running fleet here
+                        lci.first_tick = next_tick
                         if next_tick > 0:  # the robot may be waiting for an action of the tick before
                             node.publish(keys.action(rid), ActionCommand(tick=next_tick - 1, action=None))
                 elif item.tag == "private":
@@ -251,6 +264,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     lci.shared_version = max(lci.shared_version, item.msg.version)
                 elif item.tag == "teacher":
                     lci.handle(item)
+                elif item.tag == "teacher_done":
+                    lci.teacher_done = max(lci.teacher_done, item.msg.tick)
+                elif item.tag == "alive_teacher":
+                    lci.teacher_gone = not item.msg
                 if wall and next_tick is not None and not lci.ready(next_tick):
                     # wall clock: states of ticks its robot missed (its link was down) never come
                     later = [t for t in lci.private if t > next_tick and lci.ready(t)]
