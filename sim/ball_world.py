@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
+from . import bullet
 from .world import Peers
 
 COLOURS: dict[str, tuple[float, float, float]] = {"red": (1.0, 0.0, 0.0), "yellow": (1.0, 1.0, 0.0),
@@ -105,7 +105,7 @@ class BallWorld:
         self.bins = bins  # (left colour, right colour)
         self.station_pose = pose
         self.substeps = max(1, round(tick_s * params.physics_hz))
-        self.bc = bc = BulletClient(connection_mode=pybullet.DIRECT)
+        self.bc = bc = bullet.direct()
         bc.setGravity(0, 0, -9.81)
         bc.setTimeStep(tick_s / self.substeps)
         bc.setPhysicsEngineParameter(numSolverIterations=10)

@@ -7,8 +7,8 @@ import math
 from dataclasses import dataclass, field, replace
 
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
+from . import bullet
 from .sensing import SensorSpec, calculated, default_capacity, in_view, my_beacon, observe, relative, start_poses
 from .servo import push
 from .world import Peers
@@ -68,7 +68,7 @@ class BeaconWorld:
         self.me = me
         self.seed = seed
         self.substeps = max(1, round(tick_s * params.physics_hz))
-        self.bc = BulletClient(connection_mode=pybullet.DIRECT)
+        self.bc = bullet.direct()
         bc = self.bc
         bc.setGravity(0, 0, -9.81)
         bc.setTimeStep(tick_s / self.substeps)

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet
-from pybullet_utils.bullet_client import BulletClient
 
+from . import bullet
 from .sensing import SensorSpec, in_view, observe, relative, wrap
 from .servo import push
 from .world import Peers
@@ -191,7 +191,7 @@ class PlaygroundWorld:
             self.q1 = self.ids.index(own)
             self.q2 = next((h for h in self.humanoids if h != self.q1), None)
         self.substeps = max(1, round(tick_s * p.physics_hz))
-        bc = self.bc = BulletClient(connection_mode=pybullet.DIRECT)
+        bc = self.bc = bullet.direct()
         bc.setGravity(0, 0, -9.81)
         bc.setTimeStep(tick_s / self.substeps)
         bc.setPhysicsEngineParameter(numSolverIterations=5)
