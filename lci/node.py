@@ -16,7 +16,7 @@ from fleet import __version__
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
                                 LciEvent, ModeChange, PolicyQuery, PolicyReply, SharedFeature, StateSnapshot,
-                                TrainPoint, TrainReply, TrainRequest, Undo)
+                                TeacherTick, TrainPoint, TrainReply, TrainRequest, Undo)
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -67,9 +67,18 @@ class Lci:
         self.shared: dict[str, float] = {f.name: f.min for f in cfg.features_of("shared")}
         self.shared_version = 0
         self.has_calc = bool(cfg.features_of("calculated"))
+        self.layout = [(f.name, f.kind) for f in cfg.features]  # the policy's input vector, in order
+        self.shared_names = [f.name for f in cfg.features_of("shared")]
         self.tick = -1
         self.time = 0.0
         self.episode = 0
+        # lockstep with the simulated teacher: tick t runs only once the teacher is done with t-1 (every
+        # demonstration and correction of t-1 is in the log and the policy), except the first tick
+        # after (re)joining, whose predecessor's "done" may have gone out before this LCI listened
+        self.wait_teacher = cfg.clock.mode == "lockstep" and cfg.teacher.kind == "simulated"
+        self.teacher_done = -1
+        self.teacher_gone = False
+        self.first_tick: int | None = None
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
@@ -162,18 +171,20 @@ class Lci:
     def ready(self, t: int) -> bool:
         p = self.private.get(t)
         return (t in self.clock and (self.clock[t].stop or (
-            p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version)))
+            p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version
+            and (not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
+                 or (self.first_tick is not None and t <= self.first_tick)))))
 
     def snapshot(self, t: int) -> StateSnapshot:
         priv = self.private[t].values
         calc = self.calculated[t].values if self.has_calc else {}
         vec = []
-        for f in self.cfg.features:
-            src = priv if f.kind == "private" else calc if f.kind == "calculated" else self.shared
-            if f.name not in src:
-                raise ValueError(f"robot {self.rid} sent no {f.kind} feature {f.name!r} at tick {t}")
-            vec.append(float(src[f.name]))
-        shared = {f.name: self.shared[f.name] for f in self.cfg.features_of("shared")}
+        for name, kind in self.layout:
+            src = priv if kind == "private" else calc if kind == "calculated" else self.shared
+            if name not in src:
+                raise ValueError(f"robot {self.rid} sent no {kind} feature {name!r} at tick {t}")
+            vec.append(float(src[name]))
+        shared = {name: self.shared[name] for name in self.shared_names}
         return StateSnapshot(vector=vec, private=dict(priv), shared=shared, calculated=dict(calc))
 
     def do_tick(self, t: int) -> None:
@@ -216,6 +227,9 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         for kind, schema in (("demonstration", Demonstration), ("correction", Correction), ("undo", Undo),
                              ("mode", ModeChange)):
             node.queryable(getattr(keys, kind)(rid), schema, "teacher")
+        if lci.wait_teacher:
+            node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher_done")
+            node.watch_alive("teacher", "alive_teacher")
         for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=2.0):
             lci.shared[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
             lci.shared_version = max(lci.shared_version, msg.version)
@@ -238,6 +252,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     lci.clock[item.msg.tick] = item.msg
                     if next_tick is None:
                         next_tick = item.msg.tick  # joined (or rejoined) a running fleet here
+                        lci.first_tick = next_tick
                         if next_tick > 0:  # the robot may be waiting for an action of the tick before
                             node.publish(keys.action(rid), ActionCommand(tick=next_tick - 1, action=None))
                 elif item.tag == "private":
@@ -249,6 +264,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     lci.shared_version = max(lci.shared_version, item.msg.version)
                 elif item.tag == "teacher":
                     lci.handle(item)
+                elif item.tag == "teacher_done":
+                    lci.teacher_done = max(lci.teacher_done, item.msg.tick)
+                elif item.tag == "alive_teacher":
+                    lci.teacher_gone = not item.msg
                 if wall and next_tick is not None and not lci.ready(next_tick):
                     # wall clock: states of ticks its robot missed (its link was down) never come
                     later = [t for t in lci.private if t > next_tick and lci.ready(t)]
