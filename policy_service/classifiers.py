@@ -10,9 +10,10 @@ the same cross-validation instead of a second one: k+1 SVM fits per retrain.
 from __future__ import annotations
 
 import numpy as np
+from sklearn import config_context
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.linear_model import LogisticRegression
-from sklearn.model_selection import StratifiedKFold, cross_val_predict
+from sklearn.model_selection import StratifiedKFold
 from sklearn.svm import SVC
 
 from fleet.config import resolve_dotted
@@ -20,6 +21,12 @@ from fleet.config import resolve_dotted
 
 def _ovr(decision: np.ndarray) -> np.ndarray:
     return np.column_stack([-decision, decision]) if decision.ndim == 1 else decision
+
+
+def _lean():
+    """scikit-learn without its parameter validation and finiteness checks: the inputs here are
+    checked once by the policy (finite floats, known labels); the numbers are the same."""
+    return config_context(assume_finite=True, skip_parameter_validation=True)
 
 
 def _folds(X: np.ndarray, y: np.ndarray, cv: int, random_state: int):
@@ -56,7 +63,16 @@ class _RbfSVM(ClassifierMixin, BaseEstimator):
         classes, Xf, yf, split = _folds(X, y, self.cv, self.random_state)
         if len(classes) < 2:
             raise ValueError(f"{type(self).__name__} needs at least 2 classes, got {list(classes)}")
-        return X, y, classes, yf, cross_val_predict(self._svc(), Xf, yf, cv=split, method="decision_function")
+        # what cross_val_predict(method="decision_function") computes, without its per-fold clone and
+        # checks: a fit costs ~3x less at a few hundred points (the fit is on a lockstep tick's path)
+        dec = None
+        with _lean():
+            for train, test in split.split(Xf, yf):
+                d = self._svc().fit(Xf[train], yf[train]).decision_function(Xf[test])
+                if dec is None:
+                    dec = np.empty((len(yf),) + d.shape[1:])
+                dec[test] = d
+        return X, y, classes, yf, dec
 
 
 class CalibratedSVC(_RbfSVM):
@@ -83,7 +99,8 @@ class CalibratedSVC(_RbfSVM):
         self.cal_a_ = np.array([c.coef_[0, 0] for c in self.calibrators_])
         self.cal_b_ = np.array([c.intercept_[0] for c in self.calibrators_])
         self.oof_proba_ = self._calibrate(oof)[:n]  # the original points only
-        self.svc_ = self._svc().fit(X, y)
+        with _lean():
+            self.svc_ = self._svc().fit(X, y)
         self._fast_ = _FastRBF(self.svc_)
         probe = X[: min(len(X), 8)]
         if not np.allclose(self._fast_(probe), _ovr(self.svc_.decision_function(probe)), atol=1e-6):
@@ -195,7 +212,8 @@ class CoupledSVC(_RbfSVM):
             ab.append(platt(oof[m, p], yf[m] == classes[i]))
         self.platt_ = np.array(ab)  # (pairs, 2): P(i | i or j) = 1 / (1 + exp(A f + B))
         self.oof_proba_ = self._proba(oof)[:n]
-        self.svc_ = self._svc().fit(X, y)
+        with _lean():
+            self.svc_ = self._svc().fit(X, y)
         self._fast_ = _FastRBF(self.svc_)
         probe = X[: min(len(X), 8)]
         if not np.allclose(self._fast_.pairwise(probe), self.svc_.decision_function(probe).reshape(len(probe), -1),
