@@ -164,5 +164,6 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
         jobs.put(None)
         if svc.fit_seconds:
             fs = sorted(svc.fit_seconds)
-            log.info("fits: %d, median %.1f ms, max %.1f ms", len(fs), 1e3 * fs[len(fs) // 2], 1e3 * fs[-1])
+            log.info("fits: %d, median %.1f ms, max %.1f ms, total %.1f s", len(fs), 1e3 * fs[len(fs) // 2],
+                     1e3 * fs[-1], sum(fs))
     return 0
