@@ -145,8 +145,10 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
           "Every run is a real `flexmlfd run`: one policy service, one robot process (its own PyBullet world) and "
           "one LCI per robot, the simulated teacher and the lockstep clock, all separate OS processes over Zenoh, "
           "each run keeping its MCAP demonstration logs in its folder under `runs/`. Times are simulated seconds; "
-          "the teacher is the simulated oracle of `fleet/teacher/` (the papers had a person), 0.5 s ticks, training "
-          f"stops after one whole episode with no request and no correction or at the cap "
+          "the teacher is the simulated oracle of `fleet/teacher/` (the papers had a person), "
+          + (f"{meta['tick_s']:g} s ticks, " if meta.get("tick_s") else "")
+          + (f"classifier `{meta['classifier']}`, " if meta.get("classifier") else "")
+          + f"training stops after one whole episode with no request and no correction or at the cap "
           f"({meta.get('max_training_s', 14400):.0f} s). Mean and spread are over seeds: mean ± sample standard "
           "deviation. The papers' numbers (human teacher, Sony AIBOs) are in parentheses where the text gives "
           "them; * marks a value we derived or read from garbled text (see `aggregate.PAPER_NOTES`).", ""]

@@ -89,6 +89,8 @@ def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, 
             "runs_wall_s": sum(s.get("wall_time_s", 0.0) for s in runs),
             "experiment_wall_s": sum(i["wall_s"] for i in invocations), "invocations": invocations,
             "max_training_s": cfg.clock.max_training_s if cfg else None,
+            "tick_s": cfg.clock.tick_s if cfg else None,
+            "classifier": cfg.policy.classifier if cfg else None,
             "config": specs[0].config if specs else None,
             "sets": dict(specs[0].sets) if specs else {}}
     figures = make_figures(kind, out, runs, agg, runs_dir) if runs else {}
