@@ -143,8 +143,9 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                      else {r: p for r, p in latest.items() if r not in robots_gone})
             for t in [t for t in heard if t < tick]:
                 del heard[t]
+            last = tick + 1 >= max_ticks
             node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset, stop=stopping,
-                                                 poses=poses))
+                                                 last=last, poses=poses))
             if stopping:
                 break
             deadline = wall0 + (tick + 1) * tick_s / cfg.clock.speed if not lockstep else None
@@ -163,7 +164,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 if lockstep and _time.monotonic() > reannounce:
                     # a peer that (re)joined after this tick went out hears it now; robots resend their state
                     node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset,
-                                                         poses=poses))
+                                                         last=last, poses=poses))
                     reannounce = _time.monotonic() + 1.0
                 if lockstep and _time.monotonic() > wait_until:
                     log.warning("clock: tick %d still waiting for %s", tick,

@@ -137,7 +137,7 @@ def train(cfg: Config, max_training_s: float | None = None, observe=None) -> Res
                                        demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos,
                                        policy=pids[rid])
                 states[rid] = {**flat(state), "action": step.action, "world": view.facts.get(rid, {})}
-            for cmd in teacher.on_tick(now, events):
+            for cmd in ([] if tick + 1 >= max_ticks else teacher.on_tick(now, events)):  # as ClockTick.last
                 core = cores[cmd.robot]
                 try:
                     if cmd.kind == "demonstration":

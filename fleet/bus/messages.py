@@ -45,6 +45,8 @@ class ClockTick(Msg):
     episode: int = Field(ge=0)
     reset: bool = False  # start of an episode: robots go back to their start poses
     stop: bool = False  # the run is over: every process exits
+    last: bool = False  # the run stops after this tick (the training cap): the teacher teaches nothing at it,
+    # since no later tick would count or use it (the summary and the logs then agree)
     # every robot's latest pose as the clock heard it on robot/<rid>/pose (lockstep: the poses of
     # tick - 1, all of them): robots place their teammates' copies from these, so each robot gets
     # its teammates' poses in one message instead of one message from each teammate

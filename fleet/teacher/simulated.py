@@ -262,7 +262,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 got = events.get(tick, {})
                 if lockstep and not (all(r in got for r in robots if r not in gone) and core.consistent(got)):
                     break
-                for cmd in core.on_tick(clk.time, got):
+                for cmd in ([] if clk.last else core.on_tick(clk.time, got)):
                     if cmd.kind == "demonstration":
                         msg, key = Demonstration(action=cmd.action, request_id=cmd.request_id, teacher=tid), keys.demonstration(cmd.robot)
                     else:
