@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import queue
+import time
 from pathlib import Path
 
 from fleet import __version__
@@ -175,6 +176,19 @@ class Lci:
             and (not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
                  or (self.first_tick is not None and t <= self.first_tick)))))
 
+    def missing(self, t: int) -> list[str]:
+        """What tick ``t`` still waits for (for the log when a tick stalls)."""
+        p = self.private.get(t)
+        out = [what for what, ok in (
+            ("the clock's tick", t in self.clock), ("the robot's private state", p is not None),
+            ("the robot's calculated state", not self.has_calc or t in self.calculated),
+            (f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
+             p is None or self.shared_version >= p.shared_version),
+            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})",
+             not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
+             or (self.first_tick is not None and t <= self.first_tick))) if not ok]
+        return out
+
     def snapshot(self, t: int) -> StateSnapshot:
         priv = self.private[t].values
         calc = self.calculated[t].values if self.has_calc else {}
@@ -240,12 +254,17 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         log.info("lci %s up (policy %s, mode %s)", rid, lci.pid, lci.core.mode)
         next_tick = None
         wall = cfg.clock.mode == "wall"
+        quiet_since = time.monotonic()
         try:
             while not stop.is_set():
                 try:
                     item = node.inbox.get(timeout=0.5)
                 except queue.Empty:
                     continue
+                finally:
+                    if next_tick is not None and time.monotonic() - quiet_since > cfg.clock.peer_timeout_s:
+                        log.warning("lci %s: tick %d still waiting for %s", rid, next_tick, lci.missing(next_tick))
+                        quiet_since = time.monotonic()
                 if item.tag == "clock":
                     if next_tick is not None and item.msg.tick < next_tick:
                         continue  # a re-announced tick this LCI is done with
@@ -281,6 +300,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                         break
                     lci.do_tick(next_tick)
                     next_tick += 1
+                    quiet_since = time.monotonic()
         finally:
             lci.log.close()
     return 0

@@ -233,15 +233,24 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         node.subscribe(keys.event("*"), LciEvent, "event")
         node.watch_alive("lci", "alive")
         gone: set[str] = set()  # LCIs whose liveliness token went away: not waited for
+        # an LCI that comes back is waited for from the first tick it takes part in (its first event), not
+        # before: the clock may be ticks ahead of this teacher, so it may (re)join at a later tick
+        joined_at: dict[str, int] = {}
+        back: set[str] = set()  # gone LCIs whose liveliness token is there again
         clocks: dict[int, ClockTick] = {}
         events: dict[int, dict[str, LciEvent]] = {}
         tick = None
         robots = cfg.robot_ids  # once: the property builds the robot entries anew at each call
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
+        done: TeacherTick | None = None  # the last "done with t" published
         while not stop.is_set():
             try:
                 item = node.inbox.get(timeout=0.5)
             except queue.Empty:
+                # nothing for 0.5 s: say again what is done, for an LCI that (re)joined and missed it (it
+                # waits for the teacher's done with t-1 before its tick t), as the clock re-announces ticks
+                if done is not None:
+                    node.publish(keys.teacher_tick(tid), done)
                 continue
             if item.tag == "clock":
                 clocks[item.msg.tick] = item.msg
@@ -252,15 +261,25 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             elif item.tag == "event":
                 if item.msg.kind in PER_TICK:
                     events.setdefault(item.msg.tick, {})[item.msg.robot] = item.msg
+                    if item.msg.robot in gone and item.msg.robot in back:
+                        gone.discard(item.msg.robot)
+                        back.discard(item.msg.robot)
+                        joined_at[item.msg.robot] = item.msg.tick
             elif item.tag == "alive":
-                (gone.discard if item.msg else gone.add)(id_of(item.key))
+                r = id_of(item.key)
+                if not item.msg:
+                    gone.add(r)
+                    back.discard(r)
+                elif r in gone:  # back again: waited for once its first event comes (above)
+                    back.add(r)
             while tick is not None and tick in clocks:
                 clk = clocks[tick]
                 if clk.stop:
                     stop.set()
                     break
                 got = events.get(tick, {})
-                if lockstep and not (all(r in got for r in robots if r not in gone) and core.consistent(got)):
+                if lockstep and not (all(r in got for r in robots if r not in gone and joined_at.get(r, -1) <= tick)
+                                     and core.consistent(got)):
                     break
                 for cmd in ([] if clk.last else core.on_tick(clk.time, got)):
                     if cmd.kind == "demonstration":
@@ -275,7 +294,8 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                                            "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error,
                                            "dur": round(cmd.dur, 6)}) + "\n")
                 if lockstep:
-                    node.publish(keys.teacher_tick(tid), TeacherTick(tick=tick, teacher=tid, busy_s=round(core.busy_s, 6)))
+                    done = TeacherTick(tick=tick, teacher=tid, busy_s=round(core.busy_s, 6))
+                    node.publish(keys.teacher_tick(tid), done)
                 for d in (clocks, events):
                     for k in [k for k in d if k <= tick]:
                         del d[k]
