@@ -151,8 +151,10 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     run_services(h, doc, tmp_path, tmp_path)
     url = f"http://{h.hosts['gui']['ip']}:8080/"
     both = lambda s: all(robot(s, r).get("robot_alive") and robot(s, r).get("lci_alive") for r in ("robot1", "robot2"))
-    s = wait_for("the GUI to see both robots connected", lambda: (lambda st: st if both(st) and st["clock"] else None)(
-        gui_state(url)), 90, h.procs)
+    # connected, ticking, and robot1's LCI has reported a tick (its mode comes with its events; with a
+    # human teacher and wall time the first event may come a tick after the first clock tick)
+    s = wait_for("the GUI to see both robots connected", lambda: (lambda st: st if both(st) and st["clock"] and robot(
+        st, "robot1").get("mode") else None)(gui_state(url)), 90, h.procs)
     assert robot(s, "robot1")["mode"] == "cba"
 
     # rogues on another host: no credentials, a wrong password, and a robot's own credentials
