@@ -6,7 +6,7 @@ plain calls instead of Zenoh messages, in the order a lockstep tick has (see ``l
 
 It is for studies that need many runs (a classifier's parameters, a task's thresholds): it gives the
 same demonstrations, episodes and simulated times as ``flexmlfd run`` for the same config and seed
-(``tests/test_inproc_training.py`` checks that on a short run), at a fraction of the wall time, because no
+(``tests/test_fleet_integration.py``, the same-seed test, checks that on a short run), at a fraction of the wall time, because no
 message is serialised, sent and validated. It is not the product's run: that one is the fleet of
 processes, and every figure quoted as a result comes from it.
 """
@@ -128,14 +128,13 @@ def train(cfg: Config, max_training_s: float | None = None, observe=None) -> Res
                 if step.new_request is not None:
                     teacher.on_request(_request(rid, step.new_request, True))
                     requests += 1
-                c = core
-                events[rid] = LciEvent(robot=rid, tick=tick, time=now, episode=episode, mode=c.mode, kind=step.kind,
-                                       action=step.action,
+                events[rid] = LciEvent(robot=rid, tick=tick, time=now, episode=episode, mode=core.mode,
+                                       kind=step.kind, action=step.action,
                                        confidence=step.answer.confidence if step.answer else None,
-                                       autonomous=step.kind == "autonomous", pending=c.pending is not None,
-                                       request_id=c.pending.id if c.pending else None, state=state,
-                                       demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos,
-                                       policy=pids[rid])
+                                       autonomous=step.kind == "autonomous", pending=core.pending is not None,
+                                       request_id=core.pending.id if core.pending else None, state=state,
+                                       demonstrations=core.demonstrations, corrections=core.corrections,
+                                       undos=core.undos, policy=pids[rid])
                 states[rid] = {**flat(state), "action": step.action, "world": view.facts.get(rid, {})}
             for cmd in ([] if tick + 1 >= max_ticks else teacher.on_tick(now, events)):  # as ClockTick.last
                 core = cores[cmd.robot]

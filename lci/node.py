@@ -173,8 +173,12 @@ class Lci:
         p = self.private.get(t)
         return (t in self.clock and (self.clock[t].stop or (
             p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version
-            and (not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
-                 or (self.first_tick is not None and t <= self.first_tick)))))
+            and self.teacher_ok(t))))
+
+    def teacher_ok(self, t: int) -> bool:
+        """The simulated teacher is done with t-1 (or is not waited for: gone, or t is the first tick back)."""
+        return (not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
+                or (self.first_tick is not None and t <= self.first_tick))
 
     def missing(self, t: int) -> list[str]:
         """What tick ``t`` still waits for (for the log when a tick stalls)."""
@@ -184,9 +188,7 @@ class Lci:
             ("the robot's calculated state", not self.has_calc or t in self.calculated),
             (f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
              p is None or self.shared_version >= p.shared_version),
-            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})",
-             not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
-             or (self.first_tick is not None and t <= self.first_tick))) if not ok]
+            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t))) if not ok]
         return out
 
     def snapshot(self, t: int) -> StateSnapshot:
