@@ -11,37 +11,22 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fleet.cli import parse_sets
 from fleet.config import load_config
-from fleet.inproc import InProcessFleet
-from fleet.tasks import get_task
+from fleet.inproc import InProcessFleet, run_rules
 
 
 def main() -> None:
     path, n_eps, *sets = sys.argv[1:]
     cfg = load_config(path, parse_sets(sets))
-    task = get_task(cfg.fleet.task)
-    ctx = task.context(cfg)
-    ids = cfg.robot_ids
-    ctxs = {r: (task.for_robot(ctx, r) if hasattr(task, "for_robot") else ctx) for r in ids}
-    max_ticks = int(round(cfg.clock.max_episode_s / cfg.clock.tick_s))
+    cap = cfg.clock.max_episode_s
     durations, actions_taken = [], collections.Counter()
     with InProcessFleet(cfg) as fleet:
         for ep in range(int(n_eps)):
-            actions: list = [None] * len(ids)
-            view = fleet.tick(ep, True, actions)
-            for t in range(max_ticks):
-                states = {}
-                for i, r in enumerate(ids):
-                    f = view.features[r]
-                    actions[i] = task.oracle(f, ctxs[r])[0]
-                    actions_taken[actions[i]] += 1
-                    states[r] = {**f, "action": actions[i], "world": view.facts.get(r, {})}
-                if task.episode_done(states, ctx):
-                    break
-                view = fleet.tick(ep, False, actions)
-            durations.append((t + 1) * cfg.clock.tick_s)
+            ticks, seen = run_rules(fleet, ep)
+            durations.append(cap if ticks is None else ticks * cfg.clock.tick_s)
+            actions_taken.update(best for _, _, best, _, _ in seen)
     d = sorted(durations)
-    print(f"{len(d)} episodes, {len(ids)} robots: mean {sum(d) / len(d):.1f} s, median {d[len(d) // 2]:.1f} s, "
-          f"max {d[-1]:.1f} s, over 60 s: {sum(x > 60 for x in d)}, timed out: {sum(x >= cfg.clock.max_episode_s for x in d)}")
+    print(f"{len(d)} episodes, {len(cfg.robot_ids)} robots: mean {sum(d) / len(d):.1f} s, median {d[len(d) // 2]:.1f} s, "
+          f"max {d[-1]:.1f} s, over 60 s: {sum(x > 60 for x in d)}, timed out: {sum(x >= cap for x in d)}")
     print("durations (s):", durations)
     print("actions:", dict(actions_taken))
 

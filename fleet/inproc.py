@@ -94,3 +94,31 @@ class InProcessFleet:
             self.shared[i] = {k: float(values[k]) for k in self.shared_names[i] if k in values}
             self.poses[i] = w.pose()
         return out
+
+
+def run_rules(fleet: InProcessFleet, episode: int, max_ticks: int | None = None):
+    """One episode with the task's own rules driving every robot (the teacher's best action each tick).
+    Returns the number of ticks the episode took (None: not done within ``max_ticks``, by default the
+    config's episode cap) and every (robot, features, best action, acceptable actions, world facts) seen."""
+    from fleet.tasks import get_task
+
+    cfg = fleet.cfg
+    task = get_task(cfg.fleet.task)
+    ctx = task.context(cfg)
+    for_robot = getattr(task, "for_robot", None)
+    ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in fleet.ids}
+    max_ticks = max_ticks or int(round(cfg.clock.max_episode_s / cfg.clock.tick_s))
+    seen = []
+    actions: list[str | None] = [None] * len(fleet.ids)
+    for t in range(max_ticks):
+        view = fleet.tick(episode, t == 0, actions)
+        by_robot = {}
+        for i, rid in enumerate(fleet.ids):
+            f = view.features[rid]
+            best, ok = task.oracle(f, ctxs[rid])
+            seen.append((rid, f, best, ok, view.facts[rid]))
+            actions[i] = best
+            by_robot[rid] = {**f, "action": best, "world": view.facts[rid]}
+        if task.episode_done(by_robot, ctx):
+            return t + 1, seen
+    return None, seen

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from fleet.config import load_config
+from fleet import inproc
 from fleet.inproc import InProcessFleet
 from fleet.launcher import validate
 from fleet.tasks import TASKS
@@ -48,26 +49,9 @@ def check_in_range(cfg, rid, values):
 
 
 def run_rules(cfg, episode, max_ticks=None):
-    """The task's own rules drive every robot (the teacher's best action each tick). Returns the tick the
-    episode was done at (or None) and every (robot, features, best, acceptable) seen."""
-    task, ctx, ctxs = contexts(cfg)
-    ids = cfg.robot_ids
-    max_ticks = max_ticks or int(round(cfg.clock.max_episode_s / cfg.clock.tick_s))
-    seen = []
-    actions = [None] * len(ids)
+    """The task's own rules drive every robot (fleet.inproc.run_rules) in a fresh fleet."""
     with InProcessFleet(cfg) as fleet:
-        for t in range(max_ticks):
-            view = fleet.tick(episode, t == 0, actions)
-            by_robot = {}
-            for i, rid in enumerate(ids):
-                f = view.features[rid]
-                best, ok = task.oracle(f, ctxs[rid])
-                seen.append((rid, f, best, ok, view.facts[rid]))
-                actions[i] = best
-                by_robot[rid] = {**f, "action": best, "world": view.facts[rid]}
-            if task.episode_done(by_robot, ctx):
-                return t + 1, seen
-    return None, seen
+        return inproc.run_rules(fleet, episode, max_ticks)
 
 
 def test_every_task_has_a_world_and_a_config():
