@@ -217,7 +217,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             if eps.learned:
                 learned = True
                 stopping = True
-            if tick + 1 >= max_ticks:
+            if last:  # the cap: this tick was announced as the last
                 stopping = True
             if stopping and lockstep and simulated:  # let the teacher finish what it does at this tick
                 until = _time.monotonic() + cfg.clock.peer_timeout_s

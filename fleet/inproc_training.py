@@ -50,7 +50,7 @@ def _request(rid: str, req, pending: bool, reason: str = "") -> DemoRequest:
                        recommendation=req.recommendation, confidence=req.confidence, reason=reason)
 
 
-def train(cfg: Config, max_training_s: float | None = None, observe=None) -> Result:
+def train(cfg: Config, observe=None) -> Result:
     """Run training to the end (learned, or the simulated-time cap) and return what it took.
     ``observe(tick, robot, step, model)``, if given, sees every LCI step and the policy model it was
     decided with (for analyses of why robots ask)."""
@@ -75,8 +75,7 @@ def train(cfg: Config, max_training_s: float | None = None, observe=None) -> Res
                           settle_radius=cfg.teacher.settle_radius)
     tick_s = cfg.clock.tick_s
     eps = Episodes(tick_s, cfg.clock.max_episode_s)
-    cap = cfg.clock.max_training_s if max_training_s is None else max_training_s
-    max_ticks = int(round(cap / tick_s))
+    max_ticks = int(round(cfg.clock.max_training_s / tick_s))
     fit_s = 0.0
     requests = 0
 
@@ -98,6 +97,7 @@ def train(cfg: Config, max_training_s: float | None = None, observe=None) -> Res
         while tick < max_ticks:
             now = tick * tick_s
             episode = eps.episode
+            last = tick + 1 >= max_ticks  # as ClockTick.last: the teacher teaches nothing at the cap's last tick
             view = fleet.tick(episode, reset, actions)
             events: dict[str, LciEvent] = {}
             states: dict[str, dict] = {}
@@ -136,7 +136,7 @@ def train(cfg: Config, max_training_s: float | None = None, observe=None) -> Res
                                        demonstrations=core.demonstrations, corrections=core.corrections,
                                        undos=core.undos, policy=pids[rid])
                 states[rid] = {**flat(state), "action": step.action, "world": view.facts.get(rid, {})}
-            for cmd in ([] if tick + 1 >= max_ticks else teacher.on_tick(now, events)):  # as ClockTick.last
+            for cmd in ([] if last else teacher.on_tick(now, events)):
                 core = cores[cmd.robot]
                 try:
                     if cmd.kind == "demonstration":
