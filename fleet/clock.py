@@ -10,7 +10,8 @@ teacher); an LCI event that comes after its tick is over is still recorded, but 
 episode verdict.
 
 Episodes: reset to the start; run until every robot occupies a beacon (the task's ``episode_done``);
-repeat until one whole episode passes with no request and no correction. Every per-tick LCI event is
+repeat until one whole episode passes with no request and no correction (``clock.clean_episodes``:
+that many in a row). Every per-tick LCI event is
 kept as a compact record in OUT/events.jsonl, from which fleet.metrics computes the summary.
 """
 from __future__ import annotations
@@ -33,12 +34,23 @@ from .teacher.simulated import flat
 log = logging.getLogger(__name__)
 
 
+def episode_verdict(task, ctx, states: dict[str, dict], modes: dict[str, str], joined) -> bool:
+    """Whether this tick ends the episode: the task's ``episode_done`` over the robots that take part,
+    i.e. have joined and are in a mode in which they act. A robot the teacher has switched off or to
+    manual does not hold the episode up (DESIGN.md); one switched to autonomous does. ``states[rid]``:
+    the robot's features with its action (as ``episode_done`` takes them); ``modes[rid]``: its mode."""
+    who = [r for r in joined if modes.get(r, "cba") in metrics.ACTIVE]
+    return bool(who) and all(r in states for r in who) and task.episode_done({r: states[r] for r in who}, ctx)
+
+
 class Episodes:
     """Episode bookkeeping on plain data."""
 
-    def __init__(self, tick_s: float, max_episode_s: float, all_in_s: float = 0.0):
+    def __init__(self, tick_s: float, max_episode_s: float, all_in_s: float = 0.0, clean_needed: int = 1):
         self.tick_s, self.max_ticks = tick_s, max(1, int(round(max_episode_s / tick_s)))
         self.all_in_s = all_in_s  # staggered robots: only an episode started with every robot in can be clean
+        self.clean_needed = clean_needed  # learned: this many clean episodes in a row (DESIGN.md: one)
+        self.clean_run = 0
         self.episode = 0
         self.start_tick = 0
         self.start_counts: dict[str, tuple[int, int]] | None = None
@@ -60,7 +72,10 @@ class Episodes:
             v["record"].update(demonstrations=demos, corrections=corrs)
             v["record"]["clean"] = (v["record"]["completed"] and demos == 0 and corrs == 0 and v["record"]["requests"] == 0
                                     and v["record"]["start_tick"] * self.tick_s + 1e-9 >= self.all_in_s)
-            self.learned = self.learned or v["record"]["clean"]
+            self.clean_run = self.clean_run + 1 if v["record"]["clean"] else 0
+            if not self.learned and self.clean_run >= self.clean_needed:
+                self.learned = True
+                v["record"]["learned"] = True
             self.pending_verdict = None
         if self.start_counts is None:
             self.start_counts = counts
@@ -90,7 +105,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
     tick_s = cfg.clock.tick_s
     out = Path(out_dir)
     ids = cfg.robot_ids
-    eps = Episodes(tick_s, cfg.clock.max_episode_s, cfg.all_started_s)
+    eps = Episodes(tick_s, cfg.clock.max_episode_s, cfg.all_started_s, cfg.clock.clean_episodes)
     max_ticks = int(round(cfg.clock.max_training_s / tick_s))
     with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", "w") as evf:
         stop = node.stop_on_signals()
@@ -212,7 +227,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             states = {r: {**flat(e.state), "action": e.action, "world": seen.get(r, {})}
                       for r, e in got.items() if e.state is not None}
             joined = [r for r in ids if now + 1e-9 >= starts[r]]  # all of them unless staggered
-            done = all(r in states for r in joined) and task.episode_done({r: states[r] for r in joined}, ctx)
+            done = episode_verdict(task, ctx, states, {r: e.mode for r, e in got.items()}, joined)
             reset = eps.on_tick(tick, now, got, done)
             if eps.learned:
                 learned = True

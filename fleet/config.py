@@ -79,7 +79,10 @@ class PolicySection(_Strict):
     conf_no_error: float = Field(default=0.5, ge=0, le=1)
     min_points: int = Field(default=10, ge=1)  # fewer points: every step is a request
     cv_folds: int = Field(default=3, ge=2)
-    thresholds: Literal["action", "boundary"] = "action"  # tau_conf per action, or per decision boundary
+    thresholds: Literal["action", "boundary", "precision"] = "action"  # tau_conf per action, per decision
+    #   boundary, or per action the lowest confidence above which held-out answers are right often enough
+    max_error: float = Field(default=0.1, gt=0, lt=1)  # thresholds = "precision": the error rate allowed above tau
+    discrete_novelty: bool = False  # d_NN with a discrete feature's unit step as long as a real feature's range
 
     @field_validator("classifier")
     @classmethod
@@ -122,6 +125,12 @@ class TeacherSection(_Strict):
     switch_cost_s: float = Field(default=0.0, ge=0)  # added when the teacher turns to another robot
     miss_probability: float = Field(default=0.0, ge=0, le=1)  # chance of not noticing a wrong action, per look
     settle_radius: float = Field(default=0.1, gt=0)  # settle_most: states this close (range-scaled) are neighbours
+    # the LCI's modes as the papers' teacher uses them: a robot that has shown it knows the task is switched
+    # to autonomous (it asks no more; the teacher corrects its wrong actions), and back to CBA if it errs often
+    autonomy_after: int = Field(default=0, ge=0)  # quiet episodes in a row before the switch (0: never)
+    autonomy_requests: int = Field(default=0, ge=0)  # quiet: at most this many requests, no correction
+    cba_after: int = Field(default=0, ge=0)  # corrections of an autonomous robot in one episode: back to cba (0: never)
+    mode_response_s: float = Field(default=2.0, ge=0)  # simulated seconds per mode switch (one click)
 
 
 class ClockSection(_Strict):
@@ -129,6 +138,7 @@ class ClockSection(_Strict):
     tick_s: float = Field(default=0.25, gt=0, le=5)
     max_training_s: float = Field(default=14400.0, gt=0)
     max_episode_s: float = Field(default=240.0, gt=0)
+    clean_episodes: int = Field(default=1, ge=1)  # learned: this many episodes in a row with no request, no correction
     autonomy_window_s: float = Field(default=30.0, gt=0)
     peer_timeout_s: float = Field(default=20.0, gt=0)
     speed: float = Field(default=1.0, gt=0, le=100)  # wall mode: simulated seconds per wall second

@@ -16,12 +16,12 @@ import time as _time
 from dataclasses import dataclass, field
 
 from fleet.bus.messages import DemoRequest, LciEvent, StateSnapshot
-from fleet.clock import Episodes
+from fleet.clock import Episodes, episode_verdict
 from fleet.config import Config
 from fleet.inproc import InProcessFleet
-from fleet.metrics import training_time
+from fleet.metrics import compact, training_time
 from fleet.tasks import get_task
-from fleet.teacher.simulated import TeacherCore, TeacherModel, flat
+from fleet.teacher.simulated import TeacherCore, flat
 from lci.cba import Answer, LciCore, Refused, needs_query
 from policy_service.node import PolicyService
 from policy_service.policy import fit
@@ -39,6 +39,13 @@ class Result:
     requests: int = 0
     wall_time_s: float = 0.0
     fit_s: float = 0.0
+    switches: int = 0  # the teacher's mode changes
+    records: list = field(default_factory=list)  # every LCI event as fleet.metrics.compact records (keep=True)
+    models: dict = field(default_factory=dict)  # pid -> the final policy_service.policy.Model
+    params: dict = field(default_factory=dict)  # pid -> its Params
+    datasets: dict = field(default_factory=dict)  # pid -> {point id: (state vector, action)}
+    log: dict = field(default_factory=dict)  # robot -> its demonstration log records (lci.log.LogRecord)
+    episode_list: list = field(default_factory=list)
 
     @property
     def demonstrations_total(self) -> int:
@@ -50,10 +57,11 @@ def _request(rid: str, req, pending: bool, reason: str = "") -> DemoRequest:
                        recommendation=req.recommendation, confidence=req.confidence, reason=reason)
 
 
-def train(cfg: Config, observe=None) -> Result:
+def train(cfg: Config, observe=None, keep: bool = False) -> Result:
     """Run training to the end (learned, or the simulated-time cap) and return what it took.
     ``observe(tick, robot, step, model)``, if given, sees every LCI step and the policy model it was
-    decided with (for analyses of why robots ask)."""
+    decided with (for analyses of why robots ask). ``keep``: also return every LCI event as a compact
+    record (``Result.records``, what OUT/events.jsonl holds for a fleet run)."""
     wall0 = _time.perf_counter()
     if cfg.clock.mode != "lockstep" or cfg.teacher.kind != "simulated":
         raise ValueError("in-process training needs clock.mode = lockstep and a simulated teacher")
@@ -68,16 +76,13 @@ def train(cfg: Config, observe=None) -> Result:
     pids = {r: cfg.policy_id(r) for r in ids}
     shared_policy = {r: sum(p == pids[r] for p in pids.values()) > 1 for r in ids}
     cores = {r: LciCore(r, pids[r], tuple(cfgs[r].actions), mode=cfg.lci.initial_mode) for r in ids}
-    teacher = TeacherCore(task, ctx, ids, cfg.teacher.selection, cfg.teacher.demo_response_s,
-                          cfg.teacher.correction_response_s, cfg.fleet.seed, cfg.teacher.correct,
-                          model=TeacherModel.from_config(cfg.teacher), policy_of=pids,
-                          ranges={r: [(f.min, f.max) for f in cfgs[r].features] for r in ids},
-                          settle_radius=cfg.teacher.settle_radius)
+    teacher = TeacherCore.from_config(cfg)
     tick_s = cfg.clock.tick_s
-    eps = Episodes(tick_s, cfg.clock.max_episode_s)
+    eps = Episodes(tick_s, cfg.clock.max_episode_s, clean_needed=cfg.clock.clean_episodes)
     max_ticks = int(round(cfg.clock.max_training_s / tick_s))
     fit_s = 0.0
     requests = 0
+    records: list[dict] = []
 
     def refit(pid: str) -> None:
         nonlocal fit_s
@@ -136,8 +141,15 @@ def train(cfg: Config, observe=None) -> Result:
                                        demonstrations=core.demonstrations, corrections=core.corrections,
                                        undos=core.undos, policy=pids[rid])
                 states[rid] = {**flat(state), "action": step.action, "world": view.facts.get(rid, {})}
+                if keep:
+                    records.append(compact(events[rid]))
             for cmd in ([] if last else teacher.on_tick(now, events)):
                 core = cores[cmd.robot]
+                if cmd.kind == "mode":
+                    old = core.set_mode(cmd.action)
+                    if old is not None:
+                        teacher.on_request(_request(cmd.robot, old, False, "mode"))
+                    continue
                 try:
                     if cmd.kind == "demonstration":
                         rec = core.plan_demonstration(cmd.action, cmd.request_id, episode, "sim")
@@ -151,7 +163,7 @@ def train(cfg: Config, observe=None) -> Result:
                 add(cmd.robot, rec)
                 if answered is not None:
                     teacher.on_request(_request(cmd.robot, answered, False, "answered"))
-            done = task.episode_done(states, ctx)
+            done = episode_verdict(task, ctx, states, {r: e.mode for r, e in events.items()}, ids)
             reset = eps.on_tick(tick, now, events, done)
             tick += 1
             if eps.learned:
@@ -160,4 +172,8 @@ def train(cfg: Config, observe=None) -> Result:
                   training_time_s=training_time(eps.list, eps.learned, tick, tick_s),
                   episodes=len(eps.list), demonstrations={r: cores[r].demonstrations for r in ids},
                   corrections={r: cores[r].corrections for r in ids}, requests=requests,
-                  wall_time_s=_time.perf_counter() - wall0, fit_s=fit_s)
+                  wall_time_s=_time.perf_counter() - wall0, fit_s=fit_s, switches=teacher.counts["mode"],
+                  records=records, models=dict(service.models), params=dict(service.params_by),
+                  datasets={p: dict(d.points) for p, d in service.datasets.items()},
+                  log={r: list(cores[r].records) for r in ids},
+                  episode_list=list(eps.list))

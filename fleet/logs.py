@@ -325,7 +325,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     (wall-clock figures aside)."""
     from . import metrics
     from .bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
-    from .clock import Episodes
+    from .clock import Episodes, episode_verdict
     from .metrics import compact
     from .tasks import get_task
     from .teacher.simulated import flat
@@ -361,7 +361,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
                        f"them out?); a run's summary needs {keys.clock()} and {keys.event('*')}")
     if not ticks:
         ticks = last_tick + 1  # no stop tick (a truncated log): what was recorded
-    eps = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s)
+    eps = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s, clean_needed=cfg.clock.clean_episodes)
     records = []
     learned = False
     for t in range(ticks):
@@ -372,7 +372,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         states = {r: {**flat(e.state), "action": e.action, "world": facts.get(t, {}).get(r, {})}
                   for r, e in got.items() if e.state is not None}
         facts.pop(t, None)
-        done = len(states) == len(ids) and task.episode_done(states, ctx)
+        done = episode_verdict(task, ctx, states, {r: e.mode for r, e in got.items()}, ids)
         eps.on_tick(t, t * cfg.clock.tick_s, got, done)
         learned = learned or eps.learned
     s = metrics.summary(records, eps.list, learned, ticks, cfg.clock.tick_s, robots=ids, policy=cfg.policy_kind,

@@ -119,6 +119,36 @@ def waiting_series(records: list[dict], tick_s: float, bin_s: float) -> list[lis
     return [[round((b + 1) * per * tick_s, 6), round(w[b] / n[b], 6)] for b in sorted(n)]
 
 
+def requests_per_episode(records: list[dict]) -> dict[str, list[int]]:
+    """Per robot, the demonstration requests it made in each episode, episode 0 first: the tail of
+    training (how long each robot keeps asking after it first had a quiet episode)."""
+    n = 1 + max((r["e"] for r in records), default=-1)
+    out: dict[str, list[int]] = {}
+    for r in records:
+        row = out.setdefault(r["r"], [0] * n)
+        if r["k"] == "request":
+            row[r["e"]] += 1
+    return dict(sorted(out.items()))
+
+
+def mode_changes(records: list[dict]) -> dict[str, int]:
+    """Per robot, how often its mode changed after it first took part (a staggered robot's join from
+    "off" is not a change): the teacher's switches to autonomous, back to CBA, off or manual."""
+    last: dict[str, str] = {}
+    out: dict[str, int] = defaultdict(int)
+    for r in sorted(records, key=lambda r: (r["t"], r["r"])):
+        m = r.get("m", "cba")
+        prev = last.get(r["r"])
+        if prev is None:
+            if m in ACTIVE:
+                last[r["r"]] = m
+            continue
+        if m != prev:
+            out[r["r"]] += 1
+            last[r["r"]] = m
+    return {k: out.get(k, 0) for k in sorted(set(last) | set(out))}
+
+
 def return_on_human_effort(successes: int, teacher_s: float) -> float:
     """Fleet-DAgger's ROHE, here successful (completed) episodes per minute of teacher time."""
     return successes / (teacher_s / 60.0) if teacher_s > 0 else float("inf") if successes else 0.0
@@ -134,9 +164,11 @@ def final_counts(records: list[dict]) -> tuple[dict[str, int], dict[str, int]]:
 
 
 def training_time(episodes: list[dict], learned: bool, ticks: int, tick_s: float) -> float:
-    """Start to learned: the end of the first clean episode, else the whole run."""
+    """Start to learned: the end of the episode that made the run learned (the last of
+    ``clock.clean_episodes`` clean ones in a row), else the whole run."""
+    marked = any(ep.get("learned") for ep in episodes)  # episode lists written before the mark: the first clean
     for ep in episodes:
-        if ep.get("clean"):
+        if ep.get("learned") if marked else ep.get("clean"):
             return ep["end_time"]
     return ticks * tick_s
 
@@ -163,6 +195,7 @@ def summary(records: list[dict], episodes: list[dict], learned: bool, ticks: int
         "corrections_total": sum(corrs.values()),
         "corrections_per_robot": corrs,
         "requests_total": len(request_waits(records, tick_s)),
+        "mode_changes_total": sum(mode_changes(records).values()),
         "training_time_s": round(train_s, 6),
         "longest_request_period_s": round(longest_request_period(records, tick_s), 6),
         "mean_wait_s": round(mean_wait(records, tick_s), 6),

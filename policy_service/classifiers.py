@@ -47,18 +47,39 @@ def _folds(X: np.ndarray, y: np.ndarray, cv: int, random_state: int):
 class _RbfSVM(ClassifierMixin, BaseEstimator):
     """What both SVM classifiers share: their parameters and predict (the most probable class)."""
 
-    def __init__(self, C: float = 1000.0, gamma: str | float = "scale", cv: int = 3, random_state: int = 0):
+    def __init__(self, C: float = 1000.0, gamma: str | float = "scale", cv: int = 3, random_state: int = 0,
+                 scaling: str = "none"):
         self.C = C
         self.gamma = gamma
         self.cv = cv
         self.random_state = random_state
+        self.scaling = scaling  # none: the inputs as given (the policy's range-normalised features) | standard
 
     def predict(self, X):
         return self.classes_[np.argmax(self.predict_proba(X), axis=1)]
 
-    def _out_of_fold(self, X, y):
-        """(X, y, classes, the fold labels, out-of-fold decision values of ``self._svc()``)."""
+    def _fit_scaling(self, X: np.ndarray) -> None:
+        """``scaling = "standard"``: each feature to zero mean and unit variance over the training
+        points (a constant feature keeps its scale), so a discrete feature whose steps are small against
+        its declared range (a count, an id) weighs in the RBF distance as much as a real one."""
+        if self.scaling not in ("none", "standard"):
+            raise ValueError(f"scaling {self.scaling!r}: choose none or standard")
+        if self.scaling == "standard":
+            sd = X.std(axis=0)
+            self.mean_, self.scale_ = X.mean(axis=0), np.where(sd > 1e-9, sd, 1.0)
+        else:
+            self.mean_, self.scale_ = None, None
+
+    def _scaled(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
+        return X if self.mean_ is None else (X - self.mean_) / self.scale_
+
+    def _out_of_fold(self, X, y):
+        """(X, y, classes, the fold labels, out-of-fold decision values of ``self._svc()``); X as the
+        SVM sees it (after ``scaling``)."""
+        X = np.asarray(X, dtype=float)
+        self._fit_scaling(X)
+        X = self._scaled(X)
         y = np.asarray(y)
         classes, Xf, yf, split = _folds(X, y, self.cv, self.random_state)
         if len(classes) < 2:
@@ -113,7 +134,7 @@ class CalibratedSVC(_RbfSVM):
         return np.where(s > 0, p / np.where(s > 0, s, 1), 1.0 / p.shape[1])
 
     def decision(self, X) -> np.ndarray:
-        X = np.asarray(X, dtype=float)
+        X = self._scaled(X)
         return self._fast_(X) if self._fast_ is not None else _ovr(self.svc_.decision_function(X))
 
     def predict_proba(self, X):
@@ -232,7 +253,7 @@ class CoupledSVC(_RbfSVM):
         return couple(r)
 
     def predict_proba(self, X):
-        X = np.asarray(X, dtype=float)
+        X = self._scaled(X)
         dec = self._fast_.pairwise(X) if self._fast_ is not None else self.svc_.decision_function(X)
         return self._proba(self._toward_i(dec.reshape(len(X)) if dec.ndim == 2 and dec.shape[1] == 1 and
                                           len(self.classes_) == 2 else dec))

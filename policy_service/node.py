@@ -38,6 +38,9 @@ def params_of(cfg: Config) -> Params:
         cv_folds=cfg.policy.cv_folds,
         seed=cfg.fleet.seed,
         boundary=cfg.policy.thresholds == "boundary",
+        precision=cfg.policy.max_error if cfg.policy.thresholds == "precision" else None,
+        novelty_weights=(tuple(f.max - f.min if f.type != "real" else 1.0 for f in cfg.features)
+                         if cfg.policy.discrete_novelty else None),
     )
 
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from .classifiers import fresh
 from .thresholds import (confidence_thresholds, confident, distance_threshold, misclassified_confidence,
-                         nearest_distance)
+                         nearest_distance, precision_thresholds)
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,8 @@ class Params:
     cv_folds: int = 3
     seed: int = 0
     boundary: bool = False  # tau_conf per decision boundary (best, runner-up) instead of per action
+    precision: float | None = None  # tau_conf(a): the lowest confidence above which held-out errors <= this
+    novelty_weights: tuple[float, ...] | None = None  # per feature, a factor on its normalised value in d_NN
 
     def normalise(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
@@ -34,11 +36,12 @@ class Params:
 @dataclass(frozen=True)
 class Model:
     version: int
-    X: np.ndarray  # normalised
+    X: np.ndarray  # normalised (and weighted by Params.novelty_weights: the space of d_NN)
     estimator: object | None
     tau_conf: dict
     tau_dist: float
     boundary: bool = False
+    weights: np.ndarray | None = None  # Params.novelty_weights, applied to a query's d_NN
 
     @property
     def points(self) -> int:
@@ -46,12 +49,13 @@ class Model:
 
     def query(self, Xn: np.ndarray):
         """[(action, confidence, nn_distance, autonomous)] for normalised states."""
+        Xw = Xn if self.weights is None else Xn * self.weights
         if self.estimator is None:  # no data, or one action only: every step is a request
-            nn = nearest_distance(self.X, Xn)
+            nn = nearest_distance(self.X, Xw)
             return [(None, 0.0, float(d), False) for d in nn]
         proba = self.estimator.predict_proba(Xn)
         order = np.argsort(-proba, axis=1, kind="stable")  # ties: the first class, as argmax
-        nn = nearest_distance(self.X, Xn)
+        nn = nearest_distance(self.X, Xw)
         classes = self.estimator.classes_
         out = []
         for i in range(len(Xn)):
@@ -66,7 +70,8 @@ class Model:
 
 
 def empty_model(params: Params) -> Model:
-    return Model(0, np.zeros((0, len(params.lows))), None, {a: 1.0 for a in params.actions}, 0.0)
+    w = None if params.novelty_weights is None else np.asarray(params.novelty_weights, dtype=float)
+    return Model(0, np.zeros((0, len(params.lows))), None, {a: 1.0 for a in params.actions}, 0.0, weights=w)
 
 
 @dataclass
@@ -93,8 +98,11 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
     keys = sorted(dataset_points)  # deterministic order
     X = params.normalise([dataset_points[k][0] for k in keys])
     y = np.array([dataset_points[k][1] for k in keys])
+    w = None if params.novelty_weights is None else np.asarray(params.novelty_weights, dtype=float)
+    Xw = X if w is None else X * w
+    tau_dist = distance_threshold(Xw, params.dist_multiplier)
     if len(np.unique(y)) < 2 or len(y) < params.min_points:
-        return Model(version, X, None, {a: 1.0 for a in params.actions}, distance_threshold(X, params.dist_multiplier))
+        return Model(version, Xw, None, {a: 1.0 for a in params.actions}, tau_dist, weights=w)
     est = fresh(estimator).fit(X, y)
     oof = getattr(est, "oof_proba_", None)
     if oof is not None:  # the classifier's own cross-validation already held every point out once
@@ -103,13 +111,14 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
         best, conf = classes[order[:, 0]], oof[np.arange(len(y)), order[:, 0]]
         if params.boundary and oof.shape[1] > 1:
             tau_conf = boundary_thresholds(y, best, classes[order[:, 1]], conf, params.conf_no_error)
+        elif params.precision is not None:
+            tau_conf = precision_thresholds(y, best, conf, params.actions, params.precision, params.conf_no_error)
         else:
             tau_conf = misclassified_confidence(y, best, conf, params.actions, params.conf_no_error)
     else:
         tau_conf = confidence_thresholds(estimator, X, y, params.actions, params.cv_folds, params.conf_no_error,
                                          params.min_points, params.seed)
-    return Model(version, X, est, tau_conf, distance_threshold(X, params.dist_multiplier),
-                 boundary=params.boundary and "*" in tau_conf)
+    return Model(version, Xw, est, tau_conf, tau_dist, boundary=params.boundary and "*" in tau_conf, weights=w)
 
 
 def boundary_key(a: str, b: str) -> str:

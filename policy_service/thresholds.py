@@ -48,6 +48,28 @@ def misclassified_confidence(y_true, y_pred, conf, actions, no_error: float) -> 
     return out
 
 
+def precision_thresholds(y_true, y_pred, conf, actions, max_error: float, no_error: float) -> dict[str, float]:
+    """Per predicted action a, the lowest confidence c such that, of the held-out predictions of a with
+    confidence >= c, at most ``max_error`` are wrong (and ``no_error`` if none is wrong at all): a
+    threshold calibrated on held-out answers, not the mean of the wrong ones."""
+    out = {}
+    for a in actions:
+        m = y_pred == a
+        if not np.any(m & (y_true != a)):
+            out[a] = float(no_error)
+            continue
+        c = np.asarray(conf)[m]
+        wrong = (np.asarray(y_true)[m] != a).astype(float)
+        order = np.argsort(-c, kind="stable")
+        c, wrong = c[order], wrong[order]
+        rate = np.cumsum(wrong) / np.arange(1, len(c) + 1)  # error rate of the k most confident
+        ok = np.nonzero(rate <= max_error)[0]
+        # the largest prefix whose error rate is within bounds; none (its most confident answer is wrong):
+        # nothing predicted as a is confident
+        out[a] = float(c[ok[-1]]) if len(ok) else min(float(c[0]) + 1e-9, 1.0)
+    return out
+
+
 def cross_validated(estimator, X: np.ndarray, y: np.ndarray, folds: int, seed: int = 0):
     """Held-out predictions and confidences; points whose class is missing from their training fold
     (too rare to judge) are left out. Returns (y_true, y_pred, conf)."""

@@ -153,3 +153,22 @@ def bars(agg: dict, keys: list[str], robots: int, metrics: list[str], path: Path
         ax.grid(alpha=0.3, axis="y")
     fig.suptitle(f"{title} ({robots} robots; star: the papers' value)")
     return _save(fig, path)
+
+
+def tail(panels: dict[str, dict[str, list[int]]], path: Path, title: str) -> Path:
+    """Requests per episode for each robot over training, one panel per run (the tail: how long each
+    robot keeps asking after its first quiet episode)."""
+    n = max(1, len(panels))
+    fig, axes = plt.subplots(n, 1, figsize=(7.0, 2.6 * n), squeeze=False, sharex=False)
+    for ax, (label, per_robot) in zip(axes[:, 0], panels.items()):
+        for i, (rid, row) in enumerate(sorted(per_robot.items())):
+            ax.plot(range(len(row)), row, "-", lw=1.0, color=f"C{i % 10}", alpha=0.8, label=rid)
+        ax.set_title(label, fontsize=9)
+        ax.set_ylabel("requests")
+        ax.grid(alpha=0.3)
+        if len(per_robot) <= 10:
+            ax.legend(fontsize=7, ncol=min(5, len(per_robot)), loc="upper right")
+    axes[-1, 0].set_xlabel("episode")
+    fig.suptitle(title, fontsize=10)
+    return _save(fig, path)
+

@@ -6,13 +6,15 @@ from __future__ import annotations
 from .aggregate import PAPER_NOTES, compare, paper_value
 
 TABLE_METRICS = ["learned", "training_time_s", "demonstrations_total", "demonstrations_per_robot", "corrections_total",
+                 "labels_total", "fresh_completed", "fresh_acceptable",
                  "longest_request_period_s", "mean_wait_s", "waiting_fraction", "time_with_several_requests_s",
                  "teacher_time_s", "return_on_human_effort", "wall_time_s"]
 SHORT = {"learned": "learned", "training_time_s": "training (s)", "demonstrations_total": "demos",
          "demonstrations_per_robot": "demos/robot", "corrections_total": "corrections",
          "longest_request_period_s": "longest req. period (s)", "mean_wait_s": "mean wait (s)",
          "waiting_fraction": "waiting", "time_with_several_requests_s": ">=2 pending (s)",
-         "teacher_time_s": "teacher (s)", "return_on_human_effort": "ROHE (ep/min)", "wall_time_s": "wall (s)"}
+         "teacher_time_s": "teacher (s)", "return_on_human_effort": "ROHE (ep/min)", "wall_time_s": "wall (s)",
+         "labels_total": "demos + corr.", "fresh_completed": "fresh: completed", "fresh_acceptable": "fresh: acceptable"}
 
 
 def fmt(v, digits: int = 1) -> str:
@@ -29,7 +31,7 @@ def cell(row: dict, m: str) -> str:
         return "–"
     if m == "learned":
         return f"{round(r['mean'] * r['n'])}/{r['n']}"
-    if m == "waiting_fraction":
+    if m in ("waiting_fraction", "fresh_completed", "fresh_acceptable"):
         return f"{100 * r['mean']:.0f} % ± {100 * r['std']:.0f}"
     d = 2 if m in ("mean_wait_s", "return_on_human_effort") else 0
     return f"{fmt(r['mean'], d)} ± {fmt(r['std'], d)}" if r["n"] > 1 else fmt(r["mean"], d)
@@ -44,14 +46,18 @@ def paper_cell(policy: str, n: int, metric: str) -> str:
 
 
 def runs_table(runs: list[dict]) -> list[str]:
-    lines = ["| run | robots | seed | learned | episodes | demos | per robot | corrections | training (s) | "
-             "longest req. period (s) | mean wait (s) | teacher (s) | wall (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| run | robots | seed | learned | episodes | demos | per robot | corrections | mode switches | "
+             "training (s) | fresh: completed | fresh: acceptable | longest req. period (s) | mean wait (s) | "
+             "teacher (s) | wall (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in sorted(runs, key=lambda s: (s["run"])):
         per = list(s["demonstrations_per_robot"].values())
+        ev = s.get("evaluation")
+        fresh = (f"{ev['completed']}/{ev['episodes']} | {100 * ev['agreement']:.1f} %" if ev else "– | –")
         lines.append(f"| {s['run']} | {s['robots']} | {s['seed']} | {'yes' if s['learned'] else '**no**'} | "
                      f"{s['episodes']} | {s['demonstrations_total']} | {min(per)}–{max(per)} | "
-                     f"{s['corrections_total']} | {s['training_time_s']:.0f} | {s['longest_request_period_s']:.1f} | "
+                     f"{s['corrections_total']} | {s.get('mode_changes_total', 0)} | "
+                     f"{s['training_time_s']:.0f} | {fresh} | {s['longest_request_period_s']:.1f} | "
                      f"{s['mean_wait_s']:.2f} | {s.get('teacher_time_s', float('nan')):.0f} | "
                      f"{s.get('wall_time_s', 0):.0f} |")
     return lines
@@ -133,6 +139,10 @@ def comparison_table(agg: dict, keys: list[str], robots: int) -> list[str]:
     return lines
 
 
+def _episodes(k: int) -> str:
+    return "one whole episode" if k == 1 else f"{k} whole episodes in a row"
+
+
 def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], failures: list[str]) -> str:
     L = [f"# Experiment: {meta['kind']}", "",
          f"Command: `{meta['command']}`  ", f"Code: commit `{meta.get('commit', '?')}`; written {meta['written']}.  ",
@@ -148,7 +158,11 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
           "the teacher is the simulated oracle of `fleet/teacher/` (the papers had a person), "
           + (f"{meta['tick_s']:g} s ticks, " if meta.get("tick_s") else "")
           + (f"classifier `{meta['classifier']}`, " if meta.get("classifier") else "")
-          + f"training stops after one whole episode with no request and no correction or at the cap "
+          + (f"the teacher switches a robot to autonomous after {meta['autonomy_after']} episode(s) in which it "
+             "asked little and needed no correction, and corrects it when it is wrong; "
+             if meta.get("autonomy_after") else "")
+          + f"training stops after {_episodes(meta.get('clean_episodes', 1))} with no request and no correction "
+          "or at the cap "
           f"({meta.get('max_training_s', 14400):.0f} s). Mean and spread are over seeds: mean ± sample standard "
           "deviation. The papers' numbers (human teacher, Sony AIBOs) are in parentheses where the text gives "
           "them; * marks a value we derived or read from garbled text (see `aggregate.PAPER_NOTES`).", ""]
@@ -168,13 +182,21 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
         L += [f"### {title}", "", f"![{title}]({path})", ""]
     L += ["## Every run", ""] + runs_table(runs) + [""]
     L += ["## Definitions", "",
-          "- training time: start to the end of the first clean episode (all robots at beacons, no request, no "
+          "- training time: start to the end of the episode that made the run learned (the last of "
+          "`clock.clean_episodes` clean episodes in a row: all robots at beacons, no request, no "
           "correction); the cap if none. With `--stagger`, counted from the first robot's start, and only an "
           "episode begun with every robot in the fleet counts as clean.",
           "- longest request period: the longest run of ticks with at least one request pending (attention demand).",
           "- mean wait: mean time from a request to its answer or withdrawal, over all requests.",
           "- waiting: per robot, the share of its active ticks with a request pending; averaged over robots.",
-          "- teacher time: simulated seconds the teacher spent on demonstrations and corrections (response "
-          "times, switch costs); ROHE (return on human effort, Fleet-DAgger): completed episodes per teacher-minute.",
+          "- teacher time: simulated seconds the teacher spent on demonstrations, corrections and mode switches "
+          "(response times, switch costs); ROHE (return on human effort, Fleet-DAgger): completed episodes per "
+          "teacher-minute.",
+          "- demos + corr.: every label the teacher gave (a correction is a demonstration given after a wrong "
+          "autonomous action); mode switches: robots the teacher switched to autonomous or back to CBA.",
+          "- fresh: the run's learned policies (fitted from its demonstration logs) in "
+          "20 fresh episodes (seed + 1000), every robot autonomous, no teacher (`flexmlfd evaluate`): the share "
+          "of episodes completed within the episode cap, and the share of all steps whose action the task's "
+          "rules accept.",
           ""]
     return "\n".join(L)

@@ -214,9 +214,32 @@ def extras(run_dir: Path, window_s: float = 30.0) -> dict:
     robots = sorted(s["demonstrations_per_robot"])
     tick_s = eps["tick_s"]
     e = {"autonomy_per_robot": {r: metrics.autonomy_series(recs, tick_s, window_s, every_s=window_s, robot=r)
-                                for r in robots}}
+                                for r in robots},
+         "requests_per_episode": metrics.requests_per_episode(recs)}
     p.write_text(json.dumps(e))
     return e
+
+
+EVAL_EPISODES = 20  # fresh episodes every study run's learned policies are judged on
+EVAL_SEED_OFFSET = 1000  # their seed: the run's seed + this (not an episode the run trained on)
+
+
+def evaluation(run_dir: Path, spec: RunSpec, episodes: int = EVAL_EPISODES) -> dict:
+    """The run's learned policies (fitted from its demonstration logs, as ``flexmlfd evaluate
+    --from-logs``) in ``episodes`` fresh episodes, every robot autonomous, no teacher; kept in
+    evaluation.json beside the summary."""
+    from fleet.config import load_config
+    from fleet.offline import evaluate, fit_from_logs
+
+    p = run_dir / "evaluation.json"
+    if p.exists():
+        return json.loads(p.read_text())
+    cfg = load_config(spec.config, spec.overrides())
+    bundle = fit_from_logs([str(run_dir / cfg.log.dir)], spec.policy)
+    r = evaluate(cfg, bundle, episodes, spec.seed + EVAL_SEED_OFFSET)
+    r.pop("per_episode", None)
+    p.write_text(json.dumps(r, indent=1))
+    return r
 
 
 def load(specs: list[RunSpec], runs_dir: Path) -> list[dict]:
@@ -232,5 +255,8 @@ def load(specs: list[RunSpec], runs_dir: Path) -> list[dict]:
         tj = d / "teacher-sim.json"
         if tj.exists():
             s["teacher"] = json.loads(tj.read_text())
+        ev = d / "evaluation.json"
+        if ev.exists():
+            s["evaluation"] = json.loads(ev.read_text())
         out.append(s)
     return out

@@ -77,6 +77,10 @@ def run_experiment(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int,
 def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, command: str, prev: dict,
                   elapsed: float) -> dict:
     runs_dir = out / "runs"
+    for spec in specs:  # a run finished before its fresh-episode evaluation was (interrupted, or older code)
+        d = runs_dir / spec.name
+        if runner.finished(d) and not (d / "evaluation.json").exists() and (d / "logs").is_dir():
+            runner.evaluation(d, spec)
     runs = runner.load(specs, runs_dir)
     missing = [s.name for s in specs if not runner.finished(runs_dir / s.name)]
     agg = A.aggregate(runs)
@@ -91,6 +95,8 @@ def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, 
             "max_training_s": cfg.clock.max_training_s if cfg else None,
             "tick_s": cfg.clock.tick_s if cfg else None,
             "classifier": cfg.policy.classifier if cfg else None,
+            "clean_episodes": cfg.clock.clean_episodes if cfg else 1,
+            "autonomy_after": cfg.teacher.autonomy_after if cfg else 0,
             "config": specs[0].config if specs else None,
             "sets": dict(specs[0].sets) if specs else {}}
     figures = make_figures(kind, out, runs, agg, runs_dir) if runs else {}
@@ -156,6 +162,16 @@ def make_figures(kind: str, out: Path, runs: list[dict], agg: dict, runs_dir: Pa
         add("Return on human effort vs number of robots",
             P.vs_robots(runs, agg, "return_on_human_effort", out / "rohe.png", "return on human effort",
                         paper=False))
+    panels = {}
+    for key, by_n in A.group(runs).items():  # the largest fleet of each variant, its first seed
+        n = max(by_n)
+        s = min(by_n[n], key=lambda s: s["seed"])
+        per = runner.extras(runs_dir / s["run"]).get("requests_per_episode")
+        if per:
+            panels[f"{key}, {n} robots, seed {s['seed']}"] = per
+    if panels:
+        add("Requests per episode for each robot over training (the tail)",
+            P.tail(panels, out / "tail.png", "requests per episode, each robot"))
     add("Distribution of the number of simultaneous requests (Fig. 8 of 001)",
         P.simultaneous(runs, out / "simultaneous.png", "time with k requests pending"))
     add("Percentage of time a robot spends waiting, over training (Fig. 11 / 10)",

@@ -1,7 +1,8 @@
 """One run of an experiment, as its own OS process: ``python -m fleet.experiments.worker SPEC.json DIR``.
 
-Calls ``fleet.launcher.run`` (which starts the fleet's processes) into DIR; exits 0 once DIR/summary.json
-is written (learned or not), 3 if the run failed.
+Calls ``fleet.launcher.run`` (which starts the fleet's processes) into DIR, then judges the learned policies
+on fresh episodes (``runner.evaluation``: DIR/evaluation.json); exits 0 once DIR/summary.json is written
+(learned or not), 3 if the run failed.
 """
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import sys
 from pathlib import Path
 
 from fleet.config import ConfigError
-from fleet.experiments.runner import RunSpec, extras
+from fleet.experiments.runner import RunSpec, evaluation, extras
 from fleet.launcher import run
 
 
@@ -26,8 +27,10 @@ def main(argv: list[str]) -> int:
     except KeyboardInterrupt:
         return 130
     extras(out)
+    ev = evaluation(out, spec)
     print(f"{spec.name}: learned={s['learned']} demonstrations={s['demonstrations_total']} "
-          f"training={s['training_time_s']:.0f} s wall={s['wall_time_s']:.0f} s")
+          f"training={s['training_time_s']:.0f} s wall={s['wall_time_s']:.0f} s; fresh episodes: "
+          f"{100 * ev['success_rate']:.0f} % completed, {100 * ev['agreement']:.1f} % of steps acceptable")
     return 0
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (PER_TICK, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent,
-                                TeacherTick)
+                                ModeChange, TeacherTick)
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -45,7 +45,7 @@ def flat(state) -> dict[str, float]:
 
 @dataclass
 class Job:
-    kind: str  # demonstration | correction
+    kind: str  # demonstration | correction | mode
     robot: str
     due: float
     action: str
@@ -76,13 +76,34 @@ class TeacherModel:
         return cls(t.response, t.response_sigma, t.switch_cost_s, t.miss_probability)
 
 
+@dataclass
+class Watch:
+    """What the teacher has seen of one robot in the current episode (for its mode switches)."""
+
+    episode: int = -1
+    start: tuple[int, int] = (0, 0)  # (demonstrations, corrections) at the episode's first event
+    asked: int = 0  # requests it made in this episode
+    last_ok: bool = False  # its last step's action was acceptable to the rules
+    corrected: int = 0  # corrections the teacher gave it in this episode
+    streak: int = 0  # quiet episodes in a row
+    mode: str = "cba"
+
+
 class TeacherCore:
-    """Algorithm 1 on plain data."""
+    """Algorithm 1 on plain data.
+
+    With ``autonomy_after`` = k > 0 the teacher also uses the LCI's modes as the papers' person does: a
+    robot in CBA mode that has gone k whole episodes in a row without a request and without a
+    correction, its last step of each acceptable to the rules, has shown it knows the task; the teacher
+    switches it to autonomous (it asks no more, and the teacher corrects its wrong actions as it sees
+    them). With ``cba_after`` = j > 0 an autonomous robot that needed j corrections in one episode goes
+    back to CBA. Each switch is a command of kind "mode" that takes ``mode_s`` of the teacher's time."""
 
     def __init__(self, task, ctx, robots: list[str], selection: str, demo_s: float, corr_s: float, seed: int,
                  correct: bool = True, model: TeacherModel | None = None, policy_of: dict[str, str] | None = None,
                  ranges: list[tuple[float, float]] | dict[str, list[tuple[float, float]]] | None = None,
-                 settle_radius: float = 0.1):
+                 settle_radius: float = 0.1, autonomy_after: int = 0, cba_after: int = 0, mode_s: float = 2.0,
+                 autonomy_requests: int = 0):
         self.task, self.ctx, self.robots = task, ctx, robots
         # a task may give each robot its own view of the rules (its station, its class)
         for_robot = getattr(task, "for_robot", None)
@@ -103,6 +124,49 @@ class TeacherCore:
         self.withdrawn: dict[str, int] = {}
         self.busy: Optional[Job] = None
         self.busy_s = 0.0  # teacher time spent
+        self.autonomy_after, self.cba_after, self.mode_s = autonomy_after, cba_after, mode_s
+        self.autonomy_requests = autonomy_requests
+        self.watch = {r: Watch() for r in robots}
+        self.switch_to: dict[str, str] = {}  # robot -> the mode the teacher has decided to switch it to
+        self.counts["mode"] = 0
+
+    @classmethod
+    def from_config(cls, cfg) -> "TeacherCore":
+        """The simulated teacher of ``cfg`` (fleet.config.Config), as the teacher process and the
+        in-process trainer build it."""
+        task = get_task(cfg.fleet.task)
+        t = cfg.teacher
+        ids = cfg.robot_ids
+        return cls(task, task.context(cfg), ids, t.selection, t.demo_response_s, t.correction_response_s,
+                   cfg.fleet.seed, t.correct, model=TeacherModel.from_config(t),
+                   policy_of={r: cfg.policy_id(r) for r in ids},
+                   ranges={r: [(f.min, f.max) for f in cfg.for_robot(r).features] for r in ids},
+                   settle_radius=t.settle_radius, autonomy_after=t.autonomy_after, cba_after=t.cba_after,
+                   mode_s=t.mode_response_s, autonomy_requests=t.autonomy_requests)
+
+    def observe_modes(self, events: dict[str, LciEvent]) -> None:
+        """Follow each robot through its episodes and decide its mode switches (``autonomy_after``)."""
+        if not self.autonomy_after:
+            return
+        for rid, ev in events.items():
+            w = self.watch.get(rid)
+            if w is None:
+                continue
+            w.mode = ev.mode
+            counts = (ev.demonstrations, ev.corrections)
+            if ev.episode != w.episode:
+                if w.episode >= 0:  # the robot's last episode is over: was it quiet?
+                    quiet = (w.asked <= self.autonomy_requests and counts[1] == w.start[1] and w.last_ok)
+                    w.streak = w.streak + 1 if quiet else 0
+                    if ev.mode == "cba" and w.streak >= self.autonomy_after and rid not in self.switch_to:
+                        self.switch_to[rid] = "autonomous"
+                w.episode, w.start, w.asked, w.corrected = ev.episode, counts, 0, 0
+            if ev.kind == "request":
+                w.asked += 1
+            if ev.state is not None and ev.action is not None:
+                w.last_ok = ev.action in self.task.oracle(flat(ev.state), self.ctxs.get(rid, self.ctx))[1]
+            elif ev.kind != "idle":
+                w.last_ok = False
 
     def on_request(self, req: DemoRequest) -> None:
         self.seen[req.robot] = max(self.seen.get(req.robot, 0), req.request_id)
@@ -159,6 +223,11 @@ class TeacherCore:
         return self.task.oracle(f, ctx)[0]
 
     def _start(self, now: float, events: dict[str, LciEvent]) -> None:
+        if self.switch_to:  # a decided mode switch first: it stops requests or mistakes at once
+            rid = next(iter(self.switch_to))
+            mode = self.switch_to.pop(rid)
+            self.busy = Job("mode", rid, now + self.mode_s, mode, dur=self.mode_s)
+            return
         if self.pending:
             d = [Pending(r.robot, r.request_id, r.time, r.confidence, self.robots.index(r.robot),
                          self.scaled(r.state.vector, r.robot), self.policy_of.get(r.robot, r.robot))
@@ -187,6 +256,7 @@ class TeacherCore:
         """Commands to carry out now (the shell sends them and waits for each acknowledgement)."""
         out: list[Command] = []
         self.reconcile(events)
+        self.observe_modes(events)
         for _ in range(len(self.robots) + 1):
             if self.busy is None:
                 self._start(now, events)
@@ -203,6 +273,16 @@ class TeacherCore:
                 del self.pending[job.robot]
                 self.sel.last = job.robot
                 self.sel.waited[job.robot] = self.sel.waited.get(job.robot, 0.0) + max(0.0, now - req.time)
+            if job.kind == "correction" and self.cba_after:
+                w = self.watch[job.robot]
+                w.corrected += 1
+                if w.mode == "autonomous" and w.corrected >= self.cba_after and job.robot not in self.switch_to:
+                    self.switch_to[job.robot] = "cba"  # it errs too often on its own: let it ask again
+                    w.streak = 0
+            if job.kind == "mode":
+                self.watch[job.robot].mode = job.action
+                if job.action != "autonomous":
+                    self.watch[job.robot].streak = 0
             self.counts[job.kind] += 1
             out.append(Command(job.kind, job.robot, job.action, job.request_id, job.tick, job.dur))
         return out
@@ -211,19 +291,14 @@ class TeacherCore:
         """What the teacher spent: written to OUT/teacher-<id>.json at the end of a run."""
         return {"busy_s": round(self.busy_s, 6), "switches": self.switches, "missed_wrong_actions": self.missed,
                 "demonstrations": self.counts["demonstration"], "corrections": self.counts["correction"],
+                "mode_changes": self.counts["mode"],
                 "model": {"response": self.model.response, "sigma": self.model.sigma,
                           "switch_cost_s": self.model.switch_cost_s, "miss_probability": self.model.miss_probability}}
 
 
 def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> int:
     keys = Keys(cfg.fleet.name)
-    task = get_task(cfg.fleet.task)
-    core = TeacherCore(task, task.context(cfg), cfg.robot_ids, cfg.teacher.selection, cfg.teacher.demo_response_s,
-                       cfg.teacher.correction_response_s, cfg.fleet.seed, cfg.teacher.correct,
-                       model=TeacherModel.from_config(cfg.teacher),
-                       policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
-                       ranges={r: [(f.min, f.max) for f in cfg.for_robot(r).features] for r in cfg.robot_ids},
-                       settle_radius=cfg.teacher.settle_radius)
+    core = TeacherCore.from_config(cfg)
     lockstep = cfg.clock.mode == "lockstep"
     acks = open(Path(out_dir) / f"teacher-{tid}.jsonl", "a", buffering=1)
     with Node(keys, "teacher", tid, settings) as node:
@@ -284,6 +359,8 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 for cmd in ([] if clk.last else core.on_tick(clk.time, got)):
                     if cmd.kind == "demonstration":
                         msg, key = Demonstration(action=cmd.action, request_id=cmd.request_id, teacher=tid), keys.demonstration(cmd.robot)
+                    elif cmd.kind == "mode":
+                        msg, key = ModeChange(mode=cmd.action, teacher=tid), keys.mode(cmd.robot)
                     else:
                         msg, key = Correction(action=cmd.action, tick=cmd.tick, teacher=tid), keys.correction(cmd.robot)
                     replies = node.get(key, msg, Ack, timeout=cfg.clock.peer_timeout_s)

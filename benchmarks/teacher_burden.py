@@ -1,0 +1,136 @@
+"""Where the teacher's effort goes, and what a variant changes: whole training sessions in one process
+(``fleet.inproc_training``: the same demonstrations and simulated time as ``flexmlfd run``), then the
+learned policies judged on fresh episodes with no teacher (``fleet.offline.evaluate``, as
+``flexmlfd evaluate``).
+
+For each variant, robot count and seed it prints one row: demonstrations, corrections and mode
+switches (the teacher's labels and clicks), demonstrations per robot, episodes, whether it learned,
+the share of demonstrations given after each robot's first request-free episode (the tail), and the
+fresh-episode scores (episodes completed, steps whose action the rules accept). Then the means per
+variant and robot count.
+
+    .venv/bin/python benchmarks/teacher_burden.py --robots 1,7 --seeds 1,2,3 --policy individual \\
+        --variant base: --variant auto1:teacher.autonomy_after=1 [--episodes 20] [--jobs 2] [--json OUT]
+
+A variant is NAME:KEY=VALUE,KEY=VALUE (dotted config overrides, as ``--set``, and ``features=nr`` or
+``features=capacity-bool`` as ``experiment --features``); ``NAME:`` alone is the config as it is.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def parse_variant(text: str) -> tuple[str, dict]:
+    from fleet.cli import parse_sets
+
+    name, _, rest = text.partition(":")
+    return name, parse_sets([kv for kv in rest.split(",") if kv])
+
+
+def one(job: tuple) -> dict:
+    from fleet import metrics
+    from fleet.config import load_config
+    from fleet.inproc_training import train
+    from fleet.offline import Bundle, evaluate
+
+    from fleet.experiments.runner import features_for
+
+    config, name, sets, robots, policy, seed, episodes = job
+    sets = dict(sets)
+    feats = features_for(config, sets.pop("features", "nr"), robots)  # nr | capacity-bool, as `experiment`
+    cfg = load_config(config, {**sets, **({"features": feats} if feats else {}), "robots.count": robots,
+                               "policy.mode": policy, "fleet.seed": seed})
+    t0 = time.perf_counter()
+    r = train(cfg, keep=True)
+    per_ep = metrics.requests_per_episode(r.records)
+    # demonstrations after each robot's first episode without a request (the tail)
+    tail = 0
+    first_quiet = {}
+    by_robot_demos = {}
+    for rec in r.records:
+        by_robot_demos.setdefault(rec["r"], []).append((rec["e"], rec["d"]))
+    for rid, row in per_ep.items():
+        q = next((e for e, n in enumerate(row) if n == 0), None)
+        first_quiet[rid] = q
+        if q is not None:
+            before = max((d for e, d in by_robot_demos[rid] if e <= q), default=0)
+            tail += r.demonstrations[rid] - before
+    out = {"variant": name, "sets": sets, "robots": robots, "policy": policy, "seed": seed, "learned": r.learned,
+           "demonstrations": r.demonstrations_total, "corrections": sum(r.corrections.values()),
+           "mode_switches": r.switches, "per_robot": r.demonstrations, "episodes": r.episodes,
+           "training_time_s": r.training_time_s, "tail_demonstrations": tail, "first_quiet_episode": first_quiet,
+           "requests_per_episode": per_ep, "train_wall_s": round(r.wall_time_s, 1), "fit_s": round(r.fit_s, 1)}
+    if episodes:
+        pid0 = next(iter(r.params))
+        bundle = Bundle(policy, r.models, r.params[pid0], list(cfg.feature_names), list(cfg.actions),
+                        cfg.policy.classifier, counts={p: {"points": m.points} for p, m in r.models.items()})
+        ev = evaluate(cfg, bundle, episodes, seed=1000 + seed)
+        out.update(eval_completed=ev["success_rate"], eval_acceptable=ev["agreement"])
+    out["wall_s"] = round(time.perf_counter() - t0, 1)
+    return out
+
+
+def fmt(r: dict) -> str:
+    pr = list(r["per_robot"].values())
+    ev = (f"{100 * r['eval_completed']:5.0f} % {100 * r['eval_acceptable']:5.1f} %" if "eval_completed" in r
+          else "      -       -")
+    return (f"{r['variant']:<14} {r['robots']:>3} {r['policy']:<10} {r['seed']:>4} {str(r['learned']):<5} "
+            f"{r['demonstrations']:>6} {r['corrections']:>5} {r['mode_switches']:>4} {min(pr):>4}-{max(pr):<4} "
+            f"{r['episodes']:>4} {r['training_time_s']:>7.0f} {r['tail_demonstrations']:>6} {ev} {r['wall_s']:>6.1f}")
+
+
+HEAD = (f"{'variant':<14} {'N':>3} {'policy':<10} {'seed':>4} {'lrnd':<5} {'demos':>6} {'corr':>5} {'mode':>4} "
+        f"{'per robot':<9} {'eps':>4} {'train_s':>7} {'tail':>6} {'fresh ok':>7} {'accept':>7} {'wall':>6}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", default=str(ROOT / "configs" / "beacon_homing.toml"))
+    ap.add_argument("--robots", default="1,7")
+    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument("--policy", default="individual")
+    ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=VALUE,... (repeat)")
+    ap.add_argument("--episodes", type=int, default=20, help="fresh episodes to judge each learned policy (0: none)")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--json", help="also write every row to this JSON file")
+    a = ap.parse_args()
+    variants = [parse_variant(v) for v in (a.variant or ["config:"])]
+    jobs = [(a.config, name, sets, n, pol, s, a.episodes) for name, sets in variants
+            for pol in a.policy.split(",") for n in map(int, a.robots.split(",")) for s in map(int, a.seeds.split(","))]
+    print(HEAD, flush=True)
+    rows = []
+    with mp.get_context("spawn").Pool(max(1, a.jobs)) as pool:
+        for r in pool.imap(one, jobs):
+            rows.append(r)
+            print(fmt(r), flush=True)
+    print("\nmeans over seeds:  demos (labels = demos + corrections)  per robot  fresh completed / acceptable")
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["variant"], r["policy"], r["robots"]), []).append(r)
+    for (v, pol, n), rs in groups.items():
+        d = [r["demonstrations"] for r in rs]
+        lab = [r["demonstrations"] + r["corrections"] for r in rs]
+        sd = statistics.stdev(d) if len(d) > 1 else 0.0
+        ev = ""
+        if all("eval_completed" in r for r in rs):
+            ev = (f"  {100 * statistics.fmean(r['eval_completed'] for r in rs):.0f} % / "
+                  f"{100 * statistics.fmean(r['eval_acceptable'] for r in rs):.1f} % "
+                  f"(worst {100 * min(r['eval_completed'] for r in rs):.0f} % / {100 * min(r['eval_acceptable'] for r in rs):.1f} %)")
+        print(f"  {v:<14} {pol:<10} N={n:<3} demos {statistics.fmean(d):7.1f} ± {sd:5.1f}  labels "
+              f"{statistics.fmean(lab):7.1f}  per robot {statistics.fmean(d) / n:6.1f}  "
+              f"learned {sum(r['learned'] for r in rs)}/{len(rs)}{ev}")
+    if a.json:
+        Path(a.json).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
