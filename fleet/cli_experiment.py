@@ -80,8 +80,9 @@ def register(sub) -> None:
                        help=f"f(D), or a comma-separated list to compare: {', '.join(sorted(SELECTIONS))}")
         p.add_argument("--stagger", type=_floats, default=[0.0],
                        help="robot k starts k x SECONDS later (simulated); a list compares several")
-        p.add_argument("--features", type=_names(["nr", "capacity-bool"]), default=["nr"],
-                       help="nr: robots-at-beacon counts b_nr (the papers); capacity-bool: boolean 'beacon full'")
+        p.add_argument("--features", type=_names(["nr", "capacity-bool"]), default=None,
+                       help="nr: robots-at-beacon counts b_nr; capacity-bool: boolean 'beacon full' (the papers' "
+                            "proposal); a list compares them (default: what the config has)")
         p.add_argument("--teacher-model", choices=["oracle", "person"], default="oracle",
                        help="person: lognormal response times, a switch cost, missed wrong actions "
                             f"({', '.join(f'{k}={v}' for k, v in PERSON.items())}; change with --set)")
@@ -106,7 +107,8 @@ def main(args) -> int:
     if args.seeds < 1 or args.jobs < 1:
         print("flexmlfd: --seeds and --jobs must be at least 1", file=sys.stderr)
         return 2
-    specs = runner.plan(args.robots, args.seeds, policies, args.selection, args.stagger, args.features, config,
+    features = args.features or [runner.config_features(config)]  # default: what the config has
+    specs = runner.plan(args.robots, args.seeds, policies, args.selection, args.stagger, features, config,
                         sets, args.teacher_model, args.first_seed)
     # every distinct configuration is validated before anything starts
     seen = set()

@@ -104,9 +104,10 @@ def trend_notes(agg: dict) -> list[str]:
         d0, d1 = rows[lo]["demonstrations_per_robot"]["mean"], rows[hi]["demonstrations_per_robot"]["mean"]
         out.append(f"- **{key}**: demonstrations per robot {d0:.0f} with {lo}, {d1:.0f} with {hi} "
                    f"(x{d1 / d0:.1f}; the papers: a slight increase)." if d0 else "")
-    pols = {a["variant"]["policy"]: k for k, a in agg.items()
-            if a["variant"].get("features", "nr") == "nr" and a["variant"].get("selection") == "fifo"
-            and not a["variant"].get("stagger")}
+    plain = [(k, a) for k, a in agg.items() if a["variant"].get("selection") == "fifo" and not a["variant"].get("stagger")]
+    feats = [a["variant"].get("features", "nr") for _, a in plain]
+    first = feats[0] if feats else "nr"  # compare the policies with the first variant's features
+    pols = {a["variant"]["policy"]: k for k, a in plain if a["variant"].get("features", "nr") == first}
     if "common" in pols and "individual" in pols:
         ci, cc = agg[pols["individual"]]["by_robots"], agg[pols["common"]]["by_robots"]
         for n in sorted({int(n) for n in ci} & {int(n) for n in cc}):

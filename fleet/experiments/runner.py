@@ -75,10 +75,19 @@ class RunSpec:
         return cls(**d)
 
 
+def config_features(config: str) -> str:
+    """Which kind of calculated beacon features a config has: nr (B<b>_nr counts) or capacity-bool (B<b>_full)."""
+    names = [f["name"] for f in tomllib.loads(Path(config).read_text()).get("features", [])]
+    return "capacity-bool" if any(n.endswith("_full") for n in names) and not any(n.endswith("_nr") for n in names) \
+        else "nr"
+
+
 def features_for(config: str, kind: str, robots: int) -> list[dict] | None:
-    """The config's feature list for ``kind``: nr keeps b_nr (its range widened to N-1 if the config's
-    is narrower, so more than 7 robots stay in range); capacity-bool puts the boolean B<b>_full
-    ("beacon full", the paper's proposal) in place of each B<b>_nr. None: the config's list as it is."""
+    """The config's feature list for ``kind``: nr has b_nr (B<b>_full of the config replaced by B<b>_nr; a
+    range narrower than N-1 widened, so more than 7 robots stay in range); capacity-bool has the boolean
+    B<b>_full ("beacon full", the paper's proposal) in place of each B<b>_nr. None: the config's list as it is."""
+    if kind not in ("nr", "capacity-bool"):
+        raise ValueError(f"--features {kind!r}: choose nr or capacity-bool")
     raw = tomllib.loads(Path(config).read_text())
     feats = [dict(f) for f in raw.get("features", [])]
     changed = False
@@ -89,12 +98,13 @@ def features_for(config: str, kind: str, robots: int) -> list[dict] | None:
             out.append({"name": name[:-3] + "_full", "kind": "calculated", "type": "bool", "min": 0.0, "max": 1.0})
             changed = True
             continue
-        if name.endswith("_nr") and f.get("max", 0) < robots - 1:
+        if name.endswith("_full") and kind == "nr":
+            f = {"name": name[:-5] + "_nr", "kind": "calculated", "type": "discrete", "min": 0.0, "max": 6.0}
+            changed = True
+        if f["name"].endswith("_nr") and f.get("max", 0) < robots - 1:
             f["max"] = float(robots - 1)
             changed = True
         out.append(f)
-    if kind not in ("nr", "capacity-bool"):
-        raise ValueError(f"--features {kind!r}: choose nr or capacity-bool")
     return out if changed else None
 
 
