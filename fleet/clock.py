@@ -21,7 +21,7 @@ import queue
 import time as _time
 from pathlib import Path
 
-from . import metrics
+from . import metrics, plausible
 from .bus.keys import Keys
 from .bus.messages import PER_TICK, ClockTick, LciEvent, Pose, RobotStatus, TeacherTick
 from .bus.node import Node, id_of
@@ -31,6 +31,7 @@ from .tasks import get_task
 from .teacher.simulated import flat
 
 log = logging.getLogger(__name__)
+CHECKED = frozenset({"event", "pose", "status", "teacher"})  # inputs judged by fleet.plausible.for_clock
 
 
 class Episodes:
@@ -178,6 +179,11 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 if item.tag == "stop":
                     stopping = True
                     break
+                if item.tag in CHECKED:  # a tick not yet put, a robot not in the fleet: dropped, logged
+                    why = plausible.for_clock(item.tag, item.msg, keys.robot_of(item.key), tick, ids)
+                    if why:
+                        node.refuse(item.key, why)
+                        continue
                 if item.tag == "event" and item.msg.kind in PER_TICK:
                     if item.msg.tick < tick:  # wall mode: late for its tick's verdict, still a record
                         evf.write(json.dumps(metrics.compact(item.msg)) + "\n")
@@ -227,7 +233,11 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                     except queue.Empty:
                         continue
                     if item.tag == "teacher":
-                        teacher_done.add(item.msg.tick)
+                        why = plausible.for_clock(item.tag, item.msg, "", tick, ids)
+                        if why:
+                            node.refuse(item.key, why)
+                        else:
+                            teacher_done.add(item.msg.tick)
             for t in [t for t in teacher_done if t < tick]:
                 teacher_done.discard(t)
             tick += 1

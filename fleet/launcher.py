@@ -19,6 +19,7 @@ from pathlib import Path
 from . import metrics
 from .bus.keys import Keys
 from .bus.node import Node
+from .bus.trust import TOKEN_ENV, new_token
 from .bus.zconfig import ZenohSettings, free_port
 from .config import Config, ConfigError, check_classifier, load_config
 from .tasks import get_task
@@ -194,6 +195,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
         recorder = Proc("recorder", "session", [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out",
                                                 str(record), *child.to_args()], outp / "proc" / "recorder.log")
     env = dict(os.environ)
+    env.setdefault(TOKEN_ENV, new_token())  # every child signs what it sends with it (fleet/bus/trust.py)
     env.setdefault("PYTHONUNBUFFERED", "1")
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")  # tiny matrices: BLAS threads only fight the other processes for 2 cores

@@ -195,7 +195,12 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
 
         def callback(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
-                inbox.put((str(sample.key_expr), str(sample.encoding), sample.payload.to_bytes(), time.time_ns()))
+                k, body = str(sample.key_expr), sample.payload.to_bytes()
+                why = node.foreign(k, body, sample.attachment)  # not this session's: not in its log
+                if why:
+                    node.refuse(k, why)
+                    return
+                inbox.put((k, str(sample.encoding), body, time.time_ns()))
 
         subs = [node.session.declare_subscriber(ke, callback) for ke in kes]
         log.info("recorder %s: recording %s to %s", ident, kes, out)

@@ -20,12 +20,14 @@ from fleet.bus.messages import (Ack, ActionCommand, ClockTick, Correction, Demon
                                 TeacherTick, TrainPoint, TrainReply, TrainRequest, Undo)
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
+from fleet import plausible
 from fleet.config import Config
 
 from .cba import Answer, LciCore, Refused, needs_query
 from .log import DemoLog, LogRecord
 
 log = logging.getLogger(__name__)
+CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.plausible.for_lci
 
 
 def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
@@ -80,6 +82,8 @@ class Lci:
         self.teacher_done = -1
         self.teacher_gone = False
         self.first_tick: int | None = None
+        self.latest_clock: int | None = None  # the latest clock tick taken (fleet.plausible judges by it)
+        self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
@@ -148,6 +152,7 @@ class Lci:
             else:
                 self.node.reply(item, Ack(ok=False, error=f"unexpected {type(msg).__name__}"))
         except Refused as exc:
+            self.node.refuse(item.key, f"{type(msg).__name__} from {getattr(msg, 'teacher', '?')}: {exc}", "refused")
             self.node.reply(item, Ack(ok=False, error=str(exc), mode=self.core.mode))
         except OSError as exc:  # the log could not be written: nothing is acknowledged
             log.error("lci %s: log write failed: %s", self.rid, exc)
@@ -247,6 +252,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher_done")
             node.watch_alive("teacher", "alive_teacher")
         for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=2.0):
+            why = plausible.shared_value(id_of(key), msg.value, lci.ranges)
+            if why:
+                node.refuse(key, why)
+                continue
             lci.shared[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
             lci.shared_version = max(lci.shared_version, msg.version)
         if lci.untrained or lci.unremoved:
@@ -267,10 +276,18 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     if next_tick is not None and time.monotonic() - quiet_since > cfg.clock.peer_timeout_s:
                         log.warning("lci %s: tick %d still waiting for %s", rid, next_tick, lci.missing(next_tick))
                         quiet_since = time.monotonic()
+                if item.tag in CHECKED:  # implausible for this LCI's view of time, out of range: dropped, logged
+                    why = (plausible.shared_value(id_of(item.key), item.msg.value, lci.ranges) if item.tag == "shared"
+                           else plausible.for_lci(item.tag, item.msg, lci.latest_clock, next_tick,
+                                                  not wall, lci.ranges))
+                    if why:
+                        node.refuse(item.key, why)
+                        continue
                 if item.tag == "clock":
                     if next_tick is not None and item.msg.tick < next_tick:
                         continue  # a re-announced tick this LCI is done with
                     lci.clock[item.msg.tick] = item.msg
+                    lci.latest_clock = max(item.msg.tick, lci.latest_clock if lci.latest_clock is not None else -1)
                     if next_tick is None:
                         next_tick = item.msg.tick  # joined (or rejoined) a running fleet here
                         lci.first_tick = next_tick

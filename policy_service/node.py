@@ -18,6 +18,7 @@ import numpy as np
 from fleet.bus.keys import Keys
 from fleet.bus.messages import PolicyQuery, PolicyReply, PolicyAnswer, Thresholds, TrainReply, TrainRequest
 from fleet.bus.node import Item, Node
+from fleet.bus.trust import vector_out_of_range
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 
@@ -61,10 +62,10 @@ class PolicyService:
         self.check_pid(pid)
         model = self.models[pid]
         params = self.params_by[pid]
-        width = len(params.lows)
-        for s in q.states:
-            if len(s) != width:
-                raise ValueError(f"state has {len(s)} features, policy {pid!r} expects {width}")
+        for s in q.states:  # finite and within the declared ranges, as the LCI builds them
+            why = vector_out_of_range(s, params.lows, params.highs)
+            if why:
+                raise ValueError(f"policy {pid!r}: {why}")
         rows = model.query(params.normalise(np.asarray(q.states)))
         return PolicyReply(
             answers=[PolicyAnswer(action=a, confidence=c, nn_distance=min(d, 1e9), autonomous=ok) for a, c, d, ok in rows],
@@ -74,10 +75,12 @@ class PolicyService:
     def apply(self, pid: str, req: TrainRequest) -> tuple[dict, int]:
         self.check_pid(pid)
         params = self.params_by[pid]
-        width = len(params.lows)
-        for p in req.add:
-            if len(p.x) != width:
-                raise ValueError(f"point {p.id!r} has {len(p.x)} features, policy {pid!r} expects {width}")
+        for p in req.add:  # every point checked before any is taken: a bad one leaves the dataset as it was
+            why = vector_out_of_range(p.x, params.lows, params.highs, f"point {p.id!r}")
+            if why:
+                raise ValueError(f"policy {pid!r}: {why}")
+            if p.label not in params.actions:
+                raise ValueError(f"point {p.id!r}: label {p.label!r} is not one of the actions {list(params.actions)}")
         ds = self.datasets[pid]
         ds.apply([(p.id, p.x, p.label) for p in req.add], req.remove, params.actions)
         return dict(ds.points), ds.version
@@ -133,7 +136,7 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                 try:
                     node.reply(item, svc.answer(pid, item.msg))
                 except ValueError as exc:
-                    log.warning("%s: %s", item.key, exc)
+                    node.refuse(item.key, str(exc), "refused")
                     item.query.reply_err(str(exc))
                     item.query.drop()
             elif item.tag == "train":
@@ -141,7 +144,7 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                 try:
                     svc.apply(pid, item.msg)
                 except ValueError as exc:
-                    log.warning("%s: %s", item.key, exc)
+                    node.refuse(item.key, str(exc), "refused")
                     node.reply(item, TrainReply(ok=False, error=str(exc)))
                     continue
                 if pid in in_flight:

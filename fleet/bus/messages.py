@@ -7,7 +7,7 @@ raises ``MessageError`` naming the key, the schema and what was wrong.
 from __future__ import annotations
 
 import math
-from typing import Any, Literal, Optional
+from typing import Annotated, Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -19,8 +19,25 @@ class MessageError(ValueError):
     """A message that failed validation on receipt."""
 
 
+# Every number on the wire is finite (``allow_inf_nan=False`` on every float, nested ones too) and in a
+# range: ticks, episodes, counts and ids below MAX_COUNT (a 1 s tick: 30 years), simulated times below
+# MAX_TIME, positions within MAX_COORD metres, angles within MAX_ANGLE radians, confidences in [0, 1].
+# The same check runs when a message is built (``revalidate_instances``: nested messages too), so a
+# process cannot send, or relay inside its own message, what every receiver would reject.
+MAX_COUNT = 10**9
+MAX_TIME = 1e9
+MAX_COORD = 1e4
+MAX_ANGLE = 100.0
+Tick = Annotated[int, Field(ge=0, le=MAX_COUNT)]
+Count = Annotated[int, Field(ge=0, le=MAX_COUNT)]
+Time = Annotated[float, Field(ge=0, le=MAX_TIME)]
+Coord = Annotated[float, Field(ge=-MAX_COORD, le=MAX_COORD)]
+Angle = Annotated[float, Field(ge=-MAX_ANGLE, le=MAX_ANGLE)]
+Unit = Annotated[float, Field(ge=0, le=1 + 1e-9)]  # a probability (a normalised sum may end 1 ulp above 1)
+
+
 class Msg(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=False)
+    model_config = ConfigDict(extra="forbid", frozen=False, allow_inf_nan=False, revalidate_instances="always")
 
     @classmethod
     def schema_name(cls) -> str:
@@ -40,9 +57,9 @@ def _finite(values: dict[str, float]) -> dict[str, float]:
 
 # ---------------------------------------------------------------- time
 class ClockTick(Msg):
-    tick: int = Field(ge=0)
-    time: float = Field(ge=0)  # simulated seconds
-    episode: int = Field(ge=0)
+    tick: Tick
+    time: Time  # simulated seconds
+    episode: Count
     reset: bool = False  # start of an episode: robots go back to their start poses
     stop: bool = False  # the run is over: every process exits
     last: bool = False  # the run stops after this tick (the training cap): the teacher teaches nothing at it,
@@ -56,19 +73,19 @@ class ClockTick(Msg):
 class TeacherTick(Msg):
     """A simulated teacher is done with this tick (every reply it waited for has come back)."""
 
-    tick: int = Field(ge=0)
+    tick: Tick
     teacher: str
-    busy_s: float = Field(default=0.0, ge=0)  # simulated seconds the teacher has spent so far
+    busy_s: Time = 0.0  # simulated seconds the teacher has spent so far
 
 
 # ---------------------------------------------------------------- robot
 class FeatureValues(Msg):
     """All private (or all calculated) features of one robot at one tick."""
 
-    tick: int = Field(ge=0)
-    time: float = Field(ge=0)
+    tick: Tick
+    time: Time
     values: dict[str, float]
-    shared_version: int = Field(default=0, ge=0)  # how many passive-shared puts preceded this message
+    shared_version: Count = 0  # how many passive-shared puts preceded this message
 
     _check = field_validator("values")(_finite)
 
@@ -76,9 +93,9 @@ class FeatureValues(Msg):
 class SharedFeature(Msg):
     """A passive-shared feature, put only when its value changes."""
 
-    tick: int = Field(ge=0)
+    tick: Tick
     value: float
-    version: int = Field(ge=1)
+    version: int = Field(ge=1, le=MAX_COUNT)
 
     @field_validator("value")
     @classmethod
@@ -89,15 +106,15 @@ class SharedFeature(Msg):
 
 
 class Pose(Msg):
-    tick: int = Field(ge=0)
-    time: float = Field(ge=0)
-    episode: int = Field(ge=0)
-    x: float
-    y: float
-    yaw: float
-    radius: float = Field(gt=0)
-    shared_version: int = Field(default=0, ge=0)  # passive-shared puts of this robot so far
-    handovers: int = Field(default=0, ge=0)  # objects this robot has handed to teammates so far
+    tick: Tick
+    time: Time
+    episode: Count
+    x: Coord
+    y: Coord
+    yaw: Angle
+    radius: float = Field(gt=0, le=MAX_COORD)
+    shared_version: Count = 0  # passive-shared puts of this robot so far
+    handovers: Count = 0  # objects this robot has handed to teammates so far
 
 
 ClockTick.model_rebuild()
@@ -108,21 +125,21 @@ class Handover(Msg):
     passed down the teammate's ramp). Deterministic in lockstep: the receiver takes, before tick t,
     every handover its teammates' poses of t-1 announce."""
 
-    tick: int = Field(ge=0)
+    tick: Tick
     to: str
-    seq: int = Field(ge=1)  # the sender's running count, as its Pose.handovers
+    seq: int = Field(ge=1, le=MAX_COUNT)  # the sender's running count, as its Pose.handovers
     item: dict[str, Any] = {}
 
 
 class ActionCommand(Msg):
     """LCI -> robot: the primitive to run during the next tick (None: hold still, the robot is paused)."""
 
-    tick: int = Field(ge=0)
+    tick: Tick
     action: Optional[str] = None
 
 
 class RobotStatus(Msg):
-    tick: int = Field(ge=0)
+    tick: Tick
     status: Literal["idle", "executing"]
     action: Optional[str] = None
     # what the world itself says about the task's progress (balls still to sort, a class led out);
@@ -144,13 +161,13 @@ class DemoRequest(Msg):
     """A pending demonstration request, or its withdrawal (pending=False)."""
 
     robot: str
-    request_id: int = Field(ge=1)
-    tick: int = Field(ge=0)
-    time: float = Field(ge=0)
+    request_id: int = Field(ge=1, le=MAX_COUNT)
+    tick: Tick
+    time: Time
     pending: bool
     state: StateSnapshot
     recommendation: Optional[str] = None
-    confidence: Optional[float] = None
+    confidence: Optional[Unit] = None
     reason: str = ""  # why withdrawn: answered | confident | mode | episode
 
 
@@ -158,7 +175,7 @@ class Demonstration(Msg):
     """teacher -> LCI: the action for the pending request (or, in manual mode, the action to run)."""
 
     action: str
-    request_id: Optional[int] = None  # None: whatever request is pending now
+    request_id: Optional[Annotated[int, Field(ge=1, le=MAX_COUNT)]] = None  # None: whatever request is pending now
     teacher: str = "teacher"
 
 
@@ -166,7 +183,7 @@ class Correction(Msg):
     """teacher -> LCI: relabel the state of an autonomous step (tick None: the last one)."""
 
     action: str
-    tick: Optional[int] = None
+    tick: Optional[Tick] = None
     teacher: str = "teacher"
 
 
@@ -184,7 +201,7 @@ class Ack(Msg):
 
     ok: bool
     error: str = ""
-    seq: Optional[int] = None
+    seq: Optional[Count] = None
     trained: bool = False
     mode: Optional[Mode] = None
 
@@ -199,20 +216,20 @@ class LciEvent(Msg):
     per demonstration, correction, undo or mode change when it is durable."""
 
     robot: str
-    tick: int = Field(ge=0)
-    time: float = Field(ge=0)
-    episode: int = Field(ge=0)
+    tick: Tick
+    time: Time
+    episode: Count
     mode: Mode
     kind: EventKind
     action: Optional[str] = None
-    confidence: Optional[float] = None
+    confidence: Optional[Unit] = None
     autonomous: bool = False
     pending: bool = False
-    request_id: Optional[int] = None
+    request_id: Optional[Count] = None
     state: Optional[StateSnapshot] = None
-    demonstrations: int = Field(default=0, ge=0)  # cumulative counts, so a lost event loses no total
-    corrections: int = Field(default=0, ge=0)
-    undos: int = Field(default=0, ge=0)
+    demonstrations: Count = 0  # cumulative counts, so a lost event loses no total
+    corrections: Count = 0
+    undos: Count = 0
     policy: str = ""
 
 
@@ -222,22 +239,22 @@ class PolicyQuery(Msg):
 
 
 class Thresholds(Msg):
-    confidence: dict[str, float]
-    distance: float
+    confidence: dict[str, Unit]
+    distance: float = Field(ge=0, le=1e9)
 
 
 class PolicyAnswer(Msg):
     action: Optional[str]
-    confidence: float
-    nn_distance: float
+    confidence: Unit
+    nn_distance: float = Field(ge=0, le=1e9)
     autonomous: bool
 
 
 class PolicyReply(Msg):
     answers: list[PolicyAnswer]
     thresholds: Thresholds
-    points: int
-    version: int
+    points: Count
+    version: Count
 
 
 class TrainPoint(Msg):
@@ -254,8 +271,8 @@ class TrainRequest(Msg):
 class TrainReply(Msg):
     ok: bool
     error: str = ""
-    points: int = 0
-    version: int = 0
+    points: Count = 0
+    version: Count = 0
 
 
 SCHEMAS: dict[str, type[Msg]] = {

@@ -9,6 +9,11 @@ Python thread per subscription as zenoh-python does by default: they only valida
 they never hold that thread for long, and each message then costs one thread hand-off (network
 thread -> the process's own thread) instead of two. The inbox is a ``queue.SimpleQueue`` (C, no
 Condition), which is also safe to put into from a signal handler.
+
+With a session token in the environment (``fleet.bus.trust``: the launcher hands one to every child),
+every put, query and reply carries the session's signature as its attachment, and whatever arrives
+without a valid one is dropped before it is even decoded. Every drop and every refusal goes through
+``refuse``: logged with its reason, rate-limited per key, and counted in the node's last log line.
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ import zenoh
 
 from .keys import Keys
 from .messages import Ack, Msg, MessageError, decode, encode
+from .trust import Rejections, Signer, token_from_env
 from .zconfig import ZenohSettings, build_config, open_session
 
 log = logging.getLogger(__name__)
@@ -45,7 +51,9 @@ class Node:
         self.role = role
         self.ident = ident
         self.inbox: queue.SimpleQueue[Item] = queue.SimpleQueue()
-        self.dropped = 0  # malformed messages dropped
+        self.dropped = 0  # messages dropped (malformed, foreign, implausible)
+        self.signer = Signer(token_from_env())
+        self.rejections = Rejections()
         self._decls: list[Any] = []
         self._stop = threading.Event()
         self.session = open_session(build_config(settings or ZenohSettings()))
@@ -62,6 +70,8 @@ class Node:
     def close(self) -> None:
         if self.session is None:
             return
+        for line in self.rejections.flush():
+            log.warning("%s/%s: rejected %s", self.role, self.ident, line)
         for d in reversed(self._decls):
             try:
                 d.undeclare()
@@ -78,6 +88,22 @@ class Node:
             pass
         self.session.close()
         self.session = None
+        log.info("%s/%s: closed; %s", self.role, self.ident, self.rejections.summary())
+
+    # ------------------------------------------------------------ what is not taken
+    def refuse(self, key: str, reason: str, kind: str = "rejected") -> None:
+        """A message dropped (``rejected``) or a command refused (``refused``): logged with its reason,
+        the first few per key and then a count every 10 s, and counted for the last log line."""
+        if kind == "rejected":
+            self.dropped += 1
+        for line in self.rejections.note(key, reason, kind):
+            log.warning("%s/%s: %s", self.role, self.ident, line)
+
+    def foreign(self, key: str, payload: bytes, attachment) -> str | None:
+        """Why a message is not this session's (no or a wrong signature), or None (or no token: not checked)."""
+        if not self.signer.active:
+            return None
+        return self.signer.check(key, payload, attachment.to_bytes() if attachment is not None else None)
 
     def stop_on_signals(self) -> threading.Event:
         """SIGTERM/SIGINT set the returned event (and wake the inbox) so the process can exit cleanly."""
@@ -99,7 +125,8 @@ class Node:
         if pub is None:
             pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(msg.encoding()))
             self._publishers[key] = pub
-        pub.put(encode(msg))
+        payload = encode(msg)
+        pub.put(payload, attachment=self.signer.sign(key, payload))
 
     def subscribe(self, key: str, expected, tag: str, on_item: Callable[[Item], None] | None = None,
                   remote_only: bool = False) -> None:
@@ -112,11 +139,15 @@ class Node:
             k = str(sample.key_expr)
             if sample.kind != zenoh.SampleKind.PUT:
                 return
+            payload = sample.payload.to_bytes()
+            why = self.foreign(k, payload, sample.attachment)
+            if why:
+                self.refuse(k, why)
+                return
             try:
-                msg = decode(sample.payload.to_bytes(), str(sample.encoding), expected, k)
+                msg = decode(payload, str(sample.encoding), expected, k)
             except MessageError as exc:
-                self.dropped += 1
-                log.warning("dropped malformed message: %s", exc)
+                self.refuse(k, f"dropped malformed message: {exc}")
                 return
             sink(Item(tag, k, msg))
 
@@ -130,15 +161,18 @@ class Node:
             if expected is None:  # a plain read (e.g. a late joiner's get of passive-shared values)
                 self.inbox.put(Item(tag, k, None, query))
                 return
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            why = self.foreign(k, payload, query.attachment)
             try:
-                payload = query.payload
-                if payload is None:
+                if why:
+                    raise MessageError(f"{k}: {why}")
+                if query.payload is None:
                     raise MessageError(f"{k}: query has no payload")
-                msg = decode(payload.to_bytes(), str(query.encoding), expected, k)
+                msg = decode(payload, str(query.encoding), expected, k)
             except MessageError as exc:
-                self.dropped += 1
-                log.warning("dropped malformed query: %s", exc)
-                query.reply(k, encode(Ack(ok=False, error=str(exc))), encoding=zenoh.Encoding(Ack.encoding()))
+                self.refuse(k, str(exc) if why else f"dropped malformed query: {exc}")
+                body = encode(Ack(ok=False, error=str(exc)))
+                query.reply(k, body, encoding=zenoh.Encoding(Ack.encoding()), attachment=self.signer.sign(k, body))
                 query.drop()
                 return
             self.inbox.put(Item(tag, k, msg, query))
@@ -146,7 +180,8 @@ class Node:
         self._decls.append(self.session.declare_queryable(key, direct(callback)))
 
     def reply(self, item: Item, msg: Msg, key: str | None = None, final: bool = True) -> None:
-        item.query.reply(key or item.key, encode(msg), encoding=zenoh.Encoding(msg.encoding()))
+        k, body = key or item.key, encode(msg)
+        item.query.reply(k, body, encoding=zenoh.Encoding(msg.encoding()), attachment=self.signer.sign(k, body))
         if final:
             item.query.drop()
 
@@ -156,8 +191,9 @@ class Node:
         if msg is None:
             replies = self.session.get(key, timeout=timeout)
         else:
-            replies = self.session.get(key, payload=encode(msg), encoding=zenoh.Encoding(msg.encoding()),
-                                       timeout=timeout)
+            body = encode(msg)
+            replies = self.session.get(key, payload=body, encoding=zenoh.Encoding(msg.encoding()),
+                                       attachment=self.signer.sign(key, body), timeout=timeout)
         for reply in replies:
             if reply.ok is None:
                 why = reply.err.payload.to_string() if reply.err else "?"
@@ -167,11 +203,15 @@ class Node:
                 continue
             sample = reply.ok
             k = str(sample.key_expr)
+            body = sample.payload.to_bytes()
+            why = self.foreign(k, body, sample.attachment)
+            if why:  # a foreign queryable answering in the session's name
+                self.refuse(k, f"reply {why}")
+                continue
             try:
-                out.append((k, decode(sample.payload.to_bytes(), str(sample.encoding), expected, k)))
+                out.append((k, decode(body, str(sample.encoding), expected, k)))
             except MessageError as exc:
-                self.dropped += 1
-                log.warning("dropped malformed reply: %s", exc)
+                self.refuse(k, f"dropped malformed reply: {exc}")
         return out
 
     # ------------------------------------------------------------ liveliness

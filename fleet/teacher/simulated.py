@@ -26,6 +26,7 @@ from typing import Optional
 
 import numpy as np
 
+from fleet import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (PER_TICK, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent,
                                 TeacherTick)
@@ -239,7 +240,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         back: set[str] = set()  # gone LCIs whose liveliness token is there again
         clocks: dict[int, ClockTick] = {}
         events: dict[int, dict[str, LciEvent]] = {}
-        tick = None
+        tick = latest_clock = None
         robots = cfg.robot_ids  # once: the property builds the robot entries anew at each call
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
         done: TeacherTick | None = None  # the last "done with t" published
@@ -252,8 +253,15 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 if done is not None:
                     node.publish(keys.teacher_tick(tid), done)
                 continue
+            if item.tag in ("clock", "request", "event"):  # implausible for the teacher's view of time: dropped
+                why = plausible.for_teacher(item.tag, item.msg, None if item.tag == "clock" else keys.robot_of(item.key),
+                                            tick, latest_clock, lockstep)
+                if why:
+                    node.refuse(item.key, why)
+                    continue
             if item.tag == "clock":
                 clocks[item.msg.tick] = item.msg
+                latest_clock = max(item.msg.tick, -1 if latest_clock is None else latest_clock)
                 if tick is None:
                     tick = item.msg.tick
             elif item.tag == "request":
