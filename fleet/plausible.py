@@ -17,7 +17,7 @@ from .bus.trust import out_of_range, tick_ahead
 
 def wrong_robot(named: str, key_robot: str) -> str | None:
     """A message that names another robot than the key it came on."""
-    return None if named == key_robot else f"names robot {named!r} but came on {key_robot!r}'s key"
+    return None if named == key_robot else f"names robot {named!r} but came on the key of robot {key_robot!r}"
 
 
 def for_clock(tag: str, msg, key_robot: str, tick: int, ids) -> str | None:

@@ -12,6 +12,7 @@ import pytest
 from fleet.bus.keys import Keys
 from fleet.bus.messages import Ack, Handover
 from fleet.bus.node import Node
+from fleet.bus.trust import TOKEN_ENV
 from fleet.config import load_config
 from fleet.inproc_training import train
 from fleet.launcher import overrides_from, run
@@ -107,7 +108,10 @@ def test_a_killed_lci_loses_no_acknowledged_demonstration(tmp_path):
 BAD = [b"\x00not json", b'{"schema": "other"}', b'{"tick": -5}']
 
 
-def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
+def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path, monkeypatch):
+    # the rogue holds the session's token (a member gone wrong): a foreign peer's messages would not even
+    # be decoded (tests/test_hostile.py)
+    monkeypatch.setenv(TOKEN_ENV, "malformed-test-token")
     sent = {}
 
     def rogue(procs, settings):
@@ -124,7 +128,7 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
                 for k in put_keys:
                     for payload in BAD:
                         for enc in ("application/json;flexmlfd.ClockTick", "text/plain", "application/json;flexmlfd.Pose"):
-                            node.session.put(k, payload, encoding=enc)
+                            node.session.put(k, payload, encoding=enc, attachment=node.signer.sign(k, payload))
                 # well-formed, but an object the beacon world cannot take
                 node.publish(keys.handover("robot2", "robot1"),
                              Handover(tick=0, to="robot1", seq=1, item={"colour": "purple"}))
@@ -133,7 +137,7 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path):
                           keys.correction("robot1"), keys.undo("robot1"), keys.mode("robot1")):
                     for payload in BAD:
                         for r in node.session.get(k, payload=payload, encoding="application/json;flexmlfd.Demonstration",
-                                                  timeout=10):
+                                                  attachment=node.signer.sign(k, payload), timeout=10):
                             replies.append((k, r.ok is not None and Ack.model_validate_json(r.ok.payload.to_bytes()).ok))
                 sent["replies"] = replies
 

@@ -170,7 +170,7 @@ class Node:
                     raise MessageError(f"{k}: query has no payload")
                 msg = decode(payload, str(query.encoding), expected, k)
             except MessageError as exc:
-                self.refuse(k, str(exc) if why else f"dropped malformed query: {exc}")
+                self.refuse(k, why or f"dropped malformed query: {exc}")
                 body = encode(Ack(ok=False, error=str(exc)))
                 query.reply(k, body, encoding=zenoh.Encoding(Ack.encoding()), attachment=self.signer.sign(k, body))
                 query.drop()
@@ -188,12 +188,15 @@ class Node:
     def get(self, key: str, msg: Msg | None, expected, timeout: float = 5.0) -> list[tuple[str, Msg]]:
         """Query ``key``; return (key, message) of the valid replies (malformed ones are logged, dropped)."""
         out: list[tuple[str, Msg]] = []
+        # every reply, not one per key: a foreign queryable answering on the same key must not be the
+        # one Zenoh keeps (its reply is dropped below, the genuine one is still there)
+        every = zenoh.ConsolidationMode.NONE
         if msg is None:
-            replies = self.session.get(key, timeout=timeout)
+            replies = self.session.get(key, timeout=timeout, consolidation=every)
         else:
             body = encode(msg)
             replies = self.session.get(key, payload=body, encoding=zenoh.Encoding(msg.encoding()),
-                                       attachment=self.signer.sign(key, body), timeout=timeout)
+                                       attachment=self.signer.sign(key, body), timeout=timeout, consolidation=every)
         for reply in replies:
             if reply.ok is None:
                 why = reply.err.payload.to_string() if reply.err else "?"
