@@ -2,6 +2,7 @@
 Linux network namespace with its own address on a bridge), through the real router (zenoh-python in
 router mode) with usrpwd authentication and access control. Needs root (`ip netns`)."""
 import json
+import re
 import os
 import signal
 import subprocess
@@ -135,9 +136,15 @@ def robot(state: dict | None, rid: str) -> dict:
     return next((r for r in (state or {}).get("robots", []) if r["id"] == rid), {})
 
 
+def page_token(url: str) -> str:
+    """The token the GUI writes into its page; it takes commands only with it (fleet/gui/server.py)."""
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return re.search(r'<meta name="flexmlfd-token" content="([^"]+)">', r.read().decode()).group(1)
+
+
 def post(url: str, body: dict) -> dict:
     req = urllib.request.Request(url + "api/command", data=json.dumps(body).encode(), method="POST",
-                                 headers={"Content-Type": "application/json"})
+                                 headers={"Content-Type": "application/json", "X-Flexmlfd-Token": page_token(url)})
     try:
         with urllib.request.urlopen(req, timeout=15) as r:
             return json.loads(r.read())

@@ -80,6 +80,58 @@ def acked(page, acks: list, act) -> dict:
     return acks[-1]
 
 
+EVIL_PAGE = "<!doctype html><title>evil</title><p>a page of another site</p>"
+CROSS_SITE = """async (url) => {
+  const body = JSON.stringify({robot: "robot2", op: "mode", mode: "manual", teacher: "evil"});
+  const out = {};
+  try {  // the issue's attack: a "simple" request the browser sends without asking first
+    const r = await fetch(url + "api/command", {method: "POST", mode: "no-cors", headers: {"Content-Type": "text/plain"}, body});
+    out.simple = r.type;
+  } catch (e) { out.simple = "failed: " + e; }
+  try {  // as JSON: the browser asks first (CORS preflight), and the GUI does not allow another origin
+    const r = await fetch(url + "api/command", {method: "POST", headers: {"Content-Type": "application/json"}, body});
+    out.json = r.status;
+  } catch (e) { out.json = "failed: " + e; }
+  out.ws = await new Promise(done => {  // the fleet's state is not for other sites to read either
+    const ws = new WebSocket(url.replace("http", "ws") + "ws");
+    ws.onmessage = () => { done("read the state"); ws.close(); };
+    ws.onclose = () => done("closed");
+    ws.onerror = () => done("error");
+  });
+  return out;
+}"""
+
+
+def http_post(url: str, body: bytes, headers: dict) -> int:
+    import urllib.error
+    import urllib.request
+    req = urllib.request.Request(url + "api/command", data=body, method="POST", headers=headers)
+    try:
+        with urllib.request.urlopen(req, timeout=15) as r:
+            return r.status
+    except urllib.error.HTTPError as exc:
+        return exc.code
+
+
+def cross_site_attempts(browser, url: str) -> tuple[dict, list[int]]:
+    """A page of another site tries to change robot2's mode through a person's browser; then the same by
+    plain HTTP with every header an attacker can choose but the page token. Returns what each got."""
+    ctx = browser.new_context()
+    ctx.route("http://evil.example/**", lambda route: route.fulfill(body=EVIL_PAGE, content_type="text/html"))
+    evil = ctx.new_page()
+    evil.goto("http://evil.example/")
+    seen = evil.evaluate(CROSS_SITE, url)
+    ctx.close()
+    body = json.dumps({"robot": "robot2", "op": "mode", "mode": "manual", "teacher": "evil"}).encode()
+    origin = url.rstrip("/")
+    codes = [http_post(url, body, {"Content-Type": "text/plain", "Origin": "http://evil.example"}),
+             http_post(url, body, {"Content-Type": "application/json", "Origin": "http://evil.example",
+                                   "X-Flexmlfd-Token": "guessed"}),
+             http_post(url, body, {"Content-Type": "application/json", "Origin": origin}),  # no token
+             http_post(url, body, {"Content-Type": "application/json", "Origin": origin, "X-Flexmlfd-Token": "x"})]
+    return seen, codes
+
+
 def shot(page, name: str) -> Path:
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     path = ARTIFACTS / name
@@ -227,6 +279,13 @@ def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, brows
             page, acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
             for rid in cfg.robot_ids:
                 page.wait_for_selector(f'.panel[data-robot="{rid}"][data-bar="waiting"]', timeout=60000)
+            # another site cannot change a mode through the person's browser, nor anyone without the page
+            seen, codes = cross_site_attempts(browser, wait_file(tmp_path / "gui-main.url"))
+            assert seen["json"] != 200 and seen["ws"] != "read the state", seen
+            assert codes == [415, 403, 403, 403], codes
+            gui_log = (tmp_path / "proc" / "gui-main.log").read_text()
+            assert "refused gui/api/command from http://evil.example: commands must be sent as application/json" in gui_log
+            assert "commands need this page's token" in gui_log
             lci = next(p for p in procs if p.role == "lci" and p.ident == "robot1")
             lci.popen.send_signal(signal.SIGKILL)
             lci.popen.wait()
@@ -242,7 +301,8 @@ def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, brows
             assert page.get_attribute('.panel[data-robot="robot2"]', "data-bar") == "waiting"
             r2 = acked(page, acks, lambda: page.click(
                 '.panel[data-robot="robot2"] button[data-op="demonstration"][data-action="Search"]'))
-            assert r2["ok"] is True and r2["robot"] == "robot2" and r2["seq"] == 1, r2
+            # recorded (seq 1), so robot2 is still in cba mode, not the manual mode the other site asked for
+            assert r2["ok"] is True and r2["robot"] == "robot2" and r2["seq"] == 1 and r2["mode"] == "cba", r2
             # a second tab sees the same state
             page2, _, _ = open_page(browser, wait_file(tmp_path / "gui-main.url"))
             page2.wait_for_selector('.panel[data-robot="robot1"][data-bar="disconnected"]')

@@ -2,7 +2,7 @@
 import pytest
 
 from fleet.bus.messages import ClockTick, DemoRequest, LciEvent, Pose, StateSnapshot
-from fleet.gui.server import CommandError, arena_of, parse_command
+from fleet.gui.server import CommandError, arena_of, command_refusal, foreign_origin, parse_command
 from fleet.gui.view import FleetView, bar, queue_order
 from fleet.teacher.selection import Pending
 
@@ -146,3 +146,16 @@ def test_panels_and_commands_follow_each_robots_own_space():
     assert parse_command({"robot": "q1", "op": "demonstration", "action": "CallAIBOs"}, acts, c.robot_ids)[0] == "q1"
     with pytest.raises(CommandError, match="'Play' is not one of robot q1's actions"):
         parse_command({"robot": "q1", "op": "demonstration", "action": "Play"}, acts, c.robot_ids)
+
+
+def test_only_the_page_itself_may_send_commands():
+    h = lambda **kw: {k.replace("_", "-"): v for k, v in kw.items()}  # header names as a browser sends them
+    ok = h(content_type="application/json; charset=utf-8", host="127.0.0.1:8080", origin="http://127.0.0.1:8080")
+    assert command_refusal({**ok, "X-Flexmlfd-Token": "t"}, "http", "t") is None
+    assert command_refusal({**ok, "X-Flexmlfd-Token": "t", "origin": None}, "http", "t") is None  # not a browser
+    assert command_refusal({**ok, "content-type": "text/plain", "X-Flexmlfd-Token": "t"}, "http", "t")[0] == 415
+    assert command_refusal({**ok, "origin": "http://evil.example", "X-Flexmlfd-Token": "t"}, "http", "t")[0] == 403
+    assert command_refusal(ok, "http", "t")[0] == 403  # no token
+    assert command_refusal({**ok, "X-Flexmlfd-Token": "u"}, "http", "t")[0] == 403
+    assert foreign_origin("https://127.0.0.1:8080", "http", "127.0.0.1:8080")  # another scheme is another origin
+    assert not foreign_origin("https://h:1", "wss", "h:1") and not foreign_origin(None, "ws", "h:1")

@@ -4,11 +4,19 @@ One more Zenoh node of the fleet, holding no learning state. It folds what the r
 clock publish into a ``FleetView`` and pushes it to every open page over a WebSocket; a click is a POST
 that goes through the LCI's queryables, exactly as the simulated teacher's commands do, and the page
 is told "done" only when the LCI's acknowledgement (sent once the record is on disk) comes back.
+
+Only the page itself can send commands (``command_refusal``): a POST must say it is JSON, come from
+the page's own origin when the browser names one, and carry the page token that this process made
+at start and wrote into the page it serves; another site can make a browser POST but cannot read
+the page, so it has no token. The WebSocket refuses another origin too (the fleet's state is not for
+other sites to read).
 """
 from __future__ import annotations
 
 import asyncio
+import hmac
 import json
+import secrets
 import logging
 import queue
 import socket
@@ -20,7 +28,7 @@ import uvicorn
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
 from starlette.requests import Request
-from starlette.responses import FileResponse, JSONResponse, Response
+from starlette.responses import HTMLResponse, JSONResponse, Response
 from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
@@ -37,6 +45,32 @@ from .view import FleetView
 log = logging.getLogger(__name__)
 STATIC = Path(__file__).parent / "static"
 OPS = ("demonstration", "correction", "undo", "mode")
+
+
+TOKEN_HEADER = "X-Flexmlfd-Token"
+TOKEN_META = '<meta name="flexmlfd-token" content="{}">'
+
+
+def foreign_origin(origin: str | None, scheme: str, host: str | None) -> bool:
+    """An Origin header naming another site than the one the page is served from (absent: not a
+    browser's cross-site request, which always names its origin)."""
+    if origin is None:
+        return False
+    own = "https" if scheme in ("https", "wss") else "http"
+    return origin != f"{own}://{host}"
+
+
+def command_refusal(headers, scheme: str, token: str) -> tuple[int, str] | None:
+    """Why a POST to /api/command is refused before it is read, as (HTTP status, reason); None if it
+    may go on. ``headers``: a case-insensitive mapping (Starlette's)."""
+    ctype = (headers.get("content-type") or "").split(";", 1)[0].strip().lower()
+    if ctype != "application/json":
+        return 415, f"commands must be sent as application/json, not {ctype or 'no content type'!r}"
+    if foreign_origin(headers.get("origin"), scheme, headers.get("host")):
+        return 403, f"commands are taken only from this page, not from {headers.get('origin')!r}"
+    if not hmac.compare_digest((headers.get(TOKEN_HEADER) or "").encode(), token.encode()):
+        return 403, f"commands need this page's token ({TOKEN_HEADER}); reload the page"
+    return None
 
 
 class CommandError(ValueError):
@@ -102,6 +136,7 @@ class Gui:
                               settle_radius=cfg.teacher.settle_radius, spaces=spaces_of(cfg))
         self.lock = threading.Lock()
         self.exit_on_stop = exit_on_stop
+        self.page_token = secrets.token_urlsafe(18)  # written into the page; every command must carry it
         self.stopped_at: float | None = None
         self.node = Node(self.keys, "gui", ident, settings)
         k = self.keys
@@ -186,14 +221,21 @@ class Gui:
 
     # ------------------------------------------------------------ the web app
     def app(self) -> Starlette:
+        page = (STATIC / "index.html").read_text().replace("<head>", "<head>\n" + TOKEN_META.format(self.page_token), 1)
+
         async def index(_req: Request):
-            return FileResponse(STATIC / "index.html")
+            return HTMLResponse(page, headers={"Cache-Control": "no-store"})
 
         async def state(_req: Request):
             _v, body = await run_in_threadpool(self.snapshot_json)
             return JSONResponse(json.loads(body))
 
         async def command(req: Request):
+            refused = command_refusal(req.headers, req.url.scheme, self.page_token)
+            if refused is not None:
+                who = req.headers.get("origin") or (req.client.host if req.client else "?")
+                self.node.refuse(f"gui{req.url.path} from {who}", refused[1], "refused")
+                return JSONResponse({"ok": False, "error": refused[1]}, status_code=refused[0])
             try:
                 body = await req.json()
             except (json.JSONDecodeError, UnicodeDecodeError) as exc:
@@ -204,6 +246,10 @@ class Gui:
             return JSONResponse(reply, status_code=status)
 
         async def ws(sock: WebSocket):
+            if foreign_origin(sock.headers.get("origin"), sock.url.scheme, sock.headers.get("host")):
+                self.node.refuse(f"gui/ws from {sock.headers.get('origin')}", "another site's page", "refused")
+                await sock.close(code=1008)  # policy violation
+                return
             await sock.accept()
             last = -1
             try:

@@ -30,13 +30,16 @@ function showError(msg) {
 }
 
 // ---------------------------------------------------------------- commands
+// the page token the GUI wrote into this page: it takes commands only with it (another site cannot read it)
+const PAGE_TOKEN = (document.querySelector('meta[name="flexmlfd-token"]') || {}).content || "";
 async function send(robot, body) {
   const p = panels[robot];
   const what = body.op === "mode" ? `mode ${body.mode}` : `${body.op}${body.action ? " " + body.action : ""}`;
   if (p) { p.ack.textContent = `sending ${what}…`; p.ack.className = "ack busy"; }
   let reply;
   try {
-    const r = await fetch("/api/command", {method: "POST", headers: {"Content-Type": "application/json"},
+    const r = await fetch("/api/command", {method: "POST", headers: {"Content-Type": "application/json",
+                                                                     "X-Flexmlfd-Token": PAGE_TOKEN},
       body: JSON.stringify({...body, robot, teacher: $("teacher-name").value})});
     reply = await r.json();
   } catch (e) {
