@@ -8,7 +8,9 @@ does):
 
 - everything is denied unless a rule allows it (``default_permission: deny``);
 - egress (router -> a service): every message under the fleet's prefix, to every authenticated
-  service (the fleet's members may read the fleet; an unauthenticated process never gets a session);
+  service (the fleet's members may read the fleet; an unauthenticated process never gets a session),
+  except the robots' private state: data on ``robot/<id>/state/private`` goes only to that robot, its
+  own LCI and the session recorder (DESIGN.md's read fence; ``Keys.public`` lists the rest);
 - ingress (a service -> router): subscriptions and liveliness reads under the prefix for everyone;
   writes only on the service's own keys: a robot under ``robot/<its id>/``, an LCI its robot's action
   and ``lci/<its id>/`` (queryables, replies, events, requests) and queries to its own policy; only
@@ -26,6 +28,7 @@ from .bus.keys import Keys
 ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
 READ_MESSAGES = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+DATA_MESSAGES = ["put", "delete", "reply"]  # what carries a value to the service that receives it
 
 
 @dataclass(frozen=True)
@@ -103,19 +106,36 @@ def writes(keys: Keys, cfg, s: Service) -> list[tuple[list[str], list[str]]]:
     raise ValueError(f"service {s.name!r}: unknown role {s.role!r}")
 
 
+def private_reads(keys: Keys, s: Service) -> list[str]:
+    """Whose private state a service may receive: its own robot's (the robot, its LCI), everyone's (the
+    session recorder), nobody's (everyone else)."""
+    if s.role in ("robot", "lci"):
+        return [keys.private_any(s.ident)]
+    if s.role == "record":
+        return [keys.private_any("*")]
+    return []
+
+
 def acl(cfg, svcs: list[Service]) -> dict:
     """The router's ``access_control`` block for these services."""
     keys = Keys(cfg.fleet.name)
-    rules = [_rule("read-egress", ["egress"], ALL_MESSAGES, [keys.all()]),
+    rules = [_rule("read-egress", ["egress"], [m for m in ALL_MESSAGES if m not in DATA_MESSAGES], [keys.all()]),
+             _rule("read-egress-public", ["egress"], DATA_MESSAGES, keys.public()),
              _rule("read-ingress", ["ingress"], READ_MESSAGES, [keys.all()])]
     subjects, policies = [], []
     for s in svcs:
         names = []
+        private = private_reads(keys, s)
+        if private:
+            rid = f"{s.name}-r0"
+            rules.append(_rule(rid, ["egress"], DATA_MESSAGES, private))
+            names.append(rid)
         for i, (messages, key_exprs) in enumerate(writes(keys, cfg, s)):
             rid = f"{s.name}-w{i}"
             rules.append(_rule(rid, ["ingress"], messages, key_exprs))
             names.append(rid)
         subjects.append({"id": s.name, "usernames": [s.user]})
-        policies.append({"id": s.name, "rules": ["read-egress", "read-ingress", *names], "subjects": [s.name]})
+        policies.append({"id": s.name, "rules": ["read-egress", "read-egress-public", "read-ingress", *names],
+                         "subjects": [s.name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
             "policies": policies}

@@ -2,7 +2,8 @@
 
 ``python tests/rogue_client.py FLEET ENDPOINT [USER PASSWORD]``: a client on another host (the compose
 tests) that tries to teach robot1 and change its mode without being the teacher: whether its session
-opened, what it received, and what each attempt was answered.
+opened, what it received (and how much of other robots' private state), and what each attempt was
+answered.
 
 ``python tests/rogue_client.py --lockstep FLEET ENDPOINT [--token TOKEN] [--after N]``: a peer on a
 running ``flexmlfd run`` (the hostile-peer test). It waits for clock tick N, then sends, well-formed
@@ -66,7 +67,10 @@ def client_attempts() -> None:
     time.sleep(1.0)
     sub.undeclare()
     s.close()
-    out.update(replies=replies, received=len(seen))
+    me = cred[0] if cred else None
+    others_private = [k for k in seen if k.endswith("/state/private") and k != keys.state(me, "private")] if me \
+        else [k for k in seen if k.endswith("/state/private")]
+    out.update(replies=replies, received=len(seen), others_private=len(others_private))
     print(json.dumps(out), flush=True)
 
 

@@ -93,3 +93,44 @@ def test_no_session_without_the_right_password(fleet, tmp_path):
         conf["connect"] = dict(c["connect"], timeout_ms=2000)
         with pytest.raises(zenoh.ZError):
             zenoh.open(zenoh.Config.from_json5(json.dumps(conf)))
+
+
+def test_private_state_reaches_only_its_robots_lci(fleet):
+    """DESIGN.md: private features never leave the robot-LCI pair (and the session recorder); behind a
+    router the ACL enforces it for reads. Every other member still reads everything else."""
+    keys, client = fleet
+    robot1 = client("robot1")
+    readers = {name: client(name) for name in ("lci-robot1", "lci-robot2", "robot2", "teacher", "clock", "policy")}
+    got: dict[str, list[str]] = {name: [] for name in readers}
+    for name, s in readers.items():
+        s.declare_subscriber(keys.all(), lambda smp, n=name: got[n].append(str(smp.key_expr)))
+    time.sleep(0.5)
+    robot1.put(keys.state("robot1", "private"), b"{}")
+    robot1.put(keys.state("robot1", "calculated"), b"{}")
+    robot1.put(keys.pose("robot1"), b"{}")
+    assert wait(lambda: all(keys.pose("robot1") in g for g in got.values()))
+    time.sleep(0.3)
+    private = keys.state("robot1", "private")
+    assert private in got["lci-robot1"]
+    assert {n for n, g in got.items() if private in g} == {"lci-robot1"}, got
+    assert all(keys.state("robot1", "calculated") in g for g in got.values())
+
+
+def test_the_public_keys_cover_every_key_but_private_state():
+    """The read fence lists what is public; a key added to fleet.bus.keys and not listed would silently
+    not reach anyone behind a router, so every key of every kind is checked against the list."""
+    keys = Keys("f")
+    public = [zenoh.KeyExpr(k) for k in keys.public()]
+    samples = [keys.shared("r1", "myBeaconID"), keys.state("r1", "calculated"), keys.pose("r1"),
+               keys.handover("r1", "r2"), keys.action("r1"), keys.status("r1"), keys.request("r1"),
+               keys.demonstration("r1"), keys.correction("r1"), keys.undo("r1"), keys.mode("r1"), keys.event("r1"),
+               keys.policy_query("common"), keys.policy_train("r1"), keys.clock(), keys.teacher_tick("sim"),
+               keys.alive("robot", "r1")]
+    methods = {m for m in dir(Keys) if not m.startswith("_") and callable(getattr(Keys, m))}
+    assert methods - {"all", "parse", "robot_of", "rebase", "kind_of", "public", "state", "private_any",
+                      "shared_any"} == {"shared", "pose", "handover", "action", "status", "request", "demonstration",
+                                        "correction", "undo", "mode", "event", "policy_query", "policy_train", "clock",
+                                        "teacher_tick", "alive"}, "a new key: add it to the samples and Keys.public"
+    for key in samples:
+        assert any(p.includes(zenoh.KeyExpr(key)) for p in public), key
+    assert not any(p.intersects(zenoh.KeyExpr(keys.state("r1", "private"))) for p in public)

@@ -177,6 +177,8 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     print("rogues:", results)
     assert none["opened"] is False and wrong["opened"] is False  # the router refuses them: they learn nothing
     assert stolen["opened"] is True and all(v == [] for v in stolen["replies"].values()), stolen  # the ACL drops them
+    # it reads the fleet (poses, events, the clock), but not robot1's private state (the read fence)
+    assert stolen["received"] > 0 and stolen["others_private"] == 0, stolen
     time.sleep(1.0)
     s = gui_state(url)
     assert robot(s, "robot1")["mode"] == "cba" and robot(s, "robot1")["demonstrations"] == 0

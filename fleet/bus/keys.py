@@ -50,6 +50,18 @@ class Keys:
     def shared(self, rid: str, feature: str) -> str:
         return f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/shared/{check_chunk(feature, 'feature')}"
 
+    def private_any(self, rid: str = "*") -> str:
+        """robot/<rid>/state/private with a wildcard allowed (the router's read fence names it)."""
+        return f"{self.prefix}/robot/{rid}/state/private"
+
+    def public(self) -> list[str]:
+        """Every key expression except the robots' private state: what every member of a fleet may read
+        (DESIGN.md: private features never leave the robot-LCI pair, and the session recorder)."""
+        p = self.prefix
+        return [self.shared_any("*"), f"{p}/robot/*/state/calculated", self.pose("*"), f"{p}/robot/*/action",
+                self.status("*"), self.handover("*", "*"), f"{p}/lci/**", f"{p}/policy/**", self.clock(),
+                f"{p}/clock/**", f"{p}/alive/**"]
+
     def shared_any(self, rid: str = "*") -> str:
         return f"{self.prefix}/robot/{rid}/state/shared/*"
 
