@@ -14,6 +14,7 @@ username and password; a client started before the router keeps trying (``connec
 from __future__ import annotations
 
 import json
+import os
 import secrets as _secrets
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -193,12 +194,18 @@ def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: 
 
 
 def write_credentials(files: dict[str, str], out: str | Path) -> list[Path]:
+    """The secrets folder, mode 700; each file created private (600; the ACL 644) before anything is
+    written into it, so no secret is readable by others even for a moment."""
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
+    d.chmod(0o700)
     written = []
     for name, text in files.items():
         p = d / name
-        p.write_text(text)
-        p.chmod(0o600 if name != "router.json5" else 0o644)
+        mode = 0o600 if name != "router.json5" else 0o644
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        p.chmod(mode)
         written.append(p)
     return written

@@ -155,3 +155,17 @@ def test_a_fleet_listed_robot_by_robot_composes_and_may_hand_objects_only_from_i
     assert _allowed(acl, a, "put", k.handover(a, b)) and not _allowed(acl, b, "put", k.handover(a, b))
     with pytest.raises(Exception, match="robots.count"):
         load_config(ROOT / "configs" / f"{name}.toml", overrides(Fleet(config="x", robots=3)))
+
+
+def test_the_secrets_folder_and_its_files_are_private(tmp_path):
+    import stat
+
+    from fleet.compose import Fleet, credentials, overrides, write_credentials
+    from fleet.config import load_config
+    from tests.conftest import CONFIG
+
+    f = Fleet(config=str(CONFIG), robots=2)
+    paths = write_credentials(credentials(load_config(CONFIG, overrides(f)), f), tmp_path / "secrets")
+    assert stat.S_IMODE((tmp_path / "secrets").stat().st_mode) == 0o700
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in paths}
+    assert modes.pop("router.json5") == 0o644 and set(modes.values()) == {0o600}, modes
