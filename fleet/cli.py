@@ -80,6 +80,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--host")
     g.add_argument("--port", type=int)
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
+    g.add_argument("--password-file", help="the page's password (HTTP Basic); needed when --host is not loopback "
+                                           "(or FLEXMLFD_GUI_PASSWORD)")
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
     cli_logs.register(sub)
     from . import cli_experiment
@@ -164,7 +166,8 @@ def main(argv: list[str] | None = None) -> int:
             return m(cfg, settings, args.out, args.wait_for)
         if args.cmd == "gui":
             from .gui.server import main as m
-            return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay)
+            return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay,
+                     password_file=args.password_file)
     except ConfigError as exc:
         print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
         return 2

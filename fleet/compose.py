@@ -89,9 +89,12 @@ def command(f: Fleet, s: Service, recorder: str | None = None) -> list[str]:
         cmd += ["--out", f"{OUT}/session.mcap", "--id", s.ident, "--until-stop"]
     if s.role == "clock" and recorder is not None:  # tick 0 only once the recorder hears it
         cmd += ["--wait-for", f"recorder/{recorder}"]
-    if s.role == "gui":
-        cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay"]
+    if s.role == "gui":  # served to other hosts: with the page's password (credentials' gui-page.txt)
+        cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay", "--password-file", f"{SECRET_DIR}/{GUI_PAGE}"]
     return cmd + ["--zenoh-mode", "client", *set_args(overrides(f))]
+
+
+GUI_PAGE = "gui-page.txt"  # the teacher's page's password (HTTP Basic), for a fleet with a GUI
 
 
 def secret_name(s: str) -> str:
@@ -129,11 +132,14 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
             svc["restart"] = "on-failure"  # a restarted LCI rebuilds its policy from its log
         if s.role == "gui":
             svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
+            svc["secrets"].append({"source": "gui-page", "target": GUI_PAGE})
         doc["services"][s.name] = svc
     doc["configs"] = {"task": {"file": f.config}}
     names = ["router", *[s.name for s in svcs]]
     doc["secrets"] = {"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"},
                       **{secret_name(n): {"file": f"{f.secrets_dir}/{n}.json5"} for n in names}}
+    if any(s.role == "gui" for s in svcs):
+        doc["secrets"]["gui-page"] = {"file": f"{f.secrets_dir}/{GUI_PAGE}"}
     doc["volumes"] = {"runs": {}}
     return doc
 
@@ -187,6 +193,7 @@ def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: 
     for s in svcs:
         pw.setdefault(s.user, _secrets.token_urlsafe(18))
     files = {"users.txt": "".join(f"{s.user}:{pw[s.user]}\n" for s in svcs),
+             **({GUI_PAGE: _secrets.token_urlsafe(12) + "\n"} if any(s.role == "gui" for s in svcs) else {}),
              "router.json5": json.dumps(router_config(cfg, svcs), indent=1) + "\n"}
     for s in svcs:
         files[f"{s.name}.json5"] = json.dumps(client_config(s.user, pw[s.user], endpoint), indent=1) + "\n"

@@ -65,7 +65,13 @@ def test_services_are_zenoh_clients_of_the_router_with_their_own_credentials():
         assert c["mode"] == "client" and c["connect"]["endpoints"] == ["tcp/router:7447"]
         assert c["connect"]["timeout_ms"] == -1  # started before the router: keep trying
         assert c["transport"]["auth"]["usrpwd"] == {"user": name, "password": users[name]}
-    assert "password" not in text and users["robot1"] not in text  # no secret in the compose file
+    # no secret in the compose file (the GUI's command names the file its page password is in, no more)
+    assert "password:" not in text and not any(pw in text for pw in users.values())
+    assert files["gui-page.txt"].strip() not in text
+    gui = doc["services"]["gui"]
+    assert {"source": "gui-page", "target": "gui-page.txt"} in gui["secrets"]
+    assert gui["command"][gui["command"].index("--password-file") + 1] == "/run/secrets/gui-page.txt"
+    assert doc["secrets"]["gui-page"] == {"file": "./secrets/gui-page.txt"}
 
 
 def _allowed(acl: dict, user: str, message: str, key: str) -> bool:

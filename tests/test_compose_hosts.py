@@ -124,9 +124,17 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
     assert "fleet up" in (tmp_path / "proc" / "clock.log").read_text()
 
 
+PAGE_AUTH: dict[str, str] = {}  # the page's password as an HTTP Basic header (the GUI serves other hosts)
+
+
+def page_auth(password: str) -> dict[str, str]:
+    import base64
+    return {"Authorization": "Basic " + base64.b64encode(f"teacher:{password}".encode()).decode()}
+
+
 def gui_state(url: str) -> dict | None:
     try:
-        with urllib.request.urlopen(url + "api/state", timeout=2) as r:
+        with urllib.request.urlopen(urllib.request.Request(url + "api/state", headers=PAGE_AUTH), timeout=2) as r:
             return json.loads(r.read())
     except OSError:
         return None
@@ -138,13 +146,14 @@ def robot(state: dict | None, rid: str) -> dict:
 
 def page_token(url: str) -> str:
     """The token the GUI writes into its page; it takes commands only with it (fleet/gui/server.py)."""
-    with urllib.request.urlopen(url, timeout=5) as r:
+    with urllib.request.urlopen(urllib.request.Request(url, headers=PAGE_AUTH), timeout=5) as r:
         return re.search(r'<meta name="flexmlfd-token" content="([^"]+)">', r.read().decode()).group(1)
 
 
 def post(url: str, body: dict) -> dict:
     req = urllib.request.Request(url + "api/command", data=json.dumps(body).encode(), method="POST",
-                                 headers={"Content-Type": "application/json", "X-Flexmlfd-Token": page_token(url)})
+                                 headers={"Content-Type": "application/json", "X-Flexmlfd-Token": page_token(url),
+                                          **PAGE_AUTH})
     try:
         with urllib.request.urlopen(req, timeout=15) as r:
             return json.loads(r.read())
@@ -157,12 +166,22 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     h = hosts("b")
     run_services(h, doc, tmp_path, tmp_path)
     url = f"http://{h.hosts['gui']['ip']}:8080/"
+    password = (tmp_path / "secrets" / "gui-page.txt").read_text().strip()
+    PAGE_AUTH.clear()
+    PAGE_AUTH.update(page_auth(password))
     both = lambda s: all(robot(s, r).get("robot_alive") and robot(s, r).get("lci_alive") for r in ("robot1", "robot2"))
     # connected, ticking, and robot1's LCI has reported a tick (its mode comes with its events; with a
     # human teacher and wall time the first event may come a tick after the first clock tick)
     s = wait_for("the GUI to see both robots connected", lambda: (lambda st: st if both(st) and st["clock"] and robot(
         st, "robot1").get("mode") else None)(gui_state(url)), 90, h.procs)
     assert robot(s, "robot1")["mode"] == "cba"
+    # served to other hosts, the page wants its password: without it, or with a wrong one, nothing
+    for auth in ({}, page_auth("wrong-" + password)):
+        try:
+            urllib.request.urlopen(urllib.request.Request(url + "api/state", headers=auth), timeout=5)
+            raise AssertionError("the page answered without its password")
+        except urllib.error.HTTPError as exc:
+            assert exc.code == 401
 
     # rogues on another host: no credentials, a wrong password, and a robot's own credentials
     h.add("rogue")

@@ -2,7 +2,8 @@
 import pytest
 
 from fleet.bus.messages import ClockTick, DemoRequest, LciEvent, Pose, StateSnapshot
-from fleet.gui.server import CommandError, arena_of, command_refusal, foreign_origin, parse_command
+from fleet.gui.server import (CommandError, arena_of, command_refusal, foreign_origin, is_loopback, page_password,
+                              parse_command, password_ok)
 from fleet.gui.view import FleetView, bar, queue_order
 from fleet.teacher.selection import Pending
 
@@ -159,3 +160,24 @@ def test_only_the_page_itself_may_send_commands():
     assert command_refusal({**ok, "X-Flexmlfd-Token": "u"}, "http", "t")[0] == 403
     assert foreign_origin("https://127.0.0.1:8080", "http", "127.0.0.1:8080")  # another scheme is another origin
     assert not foreign_origin("https://h:1", "wss", "h:1") and not foreign_origin(None, "ws", "h:1")
+
+
+def test_a_page_served_beyond_loopback_needs_its_password(tmp_path):
+    import base64
+
+    basic = lambda user, pw: "Basic " + base64.b64encode(f"{user}:{pw}".encode()).decode()
+    assert password_ok(basic("teacher", "s3cret"), "s3cret") and password_ok(basic("", "s3cret"), "s3cret")
+    assert not password_ok(basic("teacher", "guess"), "s3cret") and not password_ok(None, "s3cret")
+    assert not password_ok("Basic !!!", "s3cret") and not password_ok("Bearer s3cret", "s3cret")
+    assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("10.0.0.5") and not is_loopback("gui.example")
+    assert page_password("127.0.0.1", None, env={}) is None  # loopback: the page token is enough
+    with pytest.raises(OSError, match="give it a password"):
+        page_password("0.0.0.0", None, env={})
+    f = tmp_path / "gui-page.txt"
+    f.write_text("from-file\n")
+    assert page_password("0.0.0.0", str(f), env={}) == "from-file"
+    assert page_password("0.0.0.0", None, env={"FLEXMLFD_GUI_PASSWORD": "from-env"}) == "from-env"
+    f.write_text("")
+    with pytest.raises(OSError, match="empty"):
+        page_password("0.0.0.0", str(f), env={})

@@ -9,12 +9,18 @@ Only the page itself can send commands (``command_refusal``): a POST must say it
 the page's own origin when the browser names one, and carry the page token that this process made
 at start and wrote into the page it serves; another site can make a browser POST but cannot read
 the page, so it has no token. The WebSocket refuses another origin too (the fleet's state is not for
-other sites to read).
+other sites to read). Bound to anything but loopback, the page asks for a password (HTTP Basic, any
+user name) on every request and WebSocket: ``--password-file`` (``flexmlfd credentials`` writes
+``gui-page.txt`` for a fleet with a GUI) or ``FLEXMLFD_GUI_PASSWORD``; without one it does not start.
 """
 from __future__ import annotations
 
 import asyncio
+import base64
+import binascii
 import hmac
+import ipaddress
+import os
 import json
 import secrets
 import logging
@@ -73,6 +79,73 @@ def command_refusal(headers, scheme: str, token: str) -> tuple[int, str] | None:
     return None
 
 
+PASSWORD_ENV = "FLEXMLFD_GUI_PASSWORD"
+
+
+def is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:  # a host name: it may be reachable from anywhere
+        return False
+
+
+def password_ok(authorization: str | None, password: str) -> bool:
+    """An HTTP Basic ``Authorization`` header with ``password`` (the user name is not checked)."""
+    scheme, _, value = (authorization or "").partition(" ")
+    if scheme.lower() != "basic":
+        return False
+    try:
+        _user, _, given = base64.b64decode(value.strip(), validate=True).decode("utf-8").partition(":")
+    except (binascii.Error, UnicodeDecodeError):
+        return False
+    return hmac.compare_digest(given.encode(), password.encode())
+
+
+def page_password(host: str, password_file: str | None, env=None) -> str | None:
+    """The page's password: from the file, else the environment; an error if the page would serve
+    other hosts without one."""
+    env = os.environ if env is None else env
+    pw = None
+    if password_file:
+        try:
+            pw = Path(password_file).read_text().strip()
+        except OSError as exc:
+            raise OSError(f"gui: --password-file {password_file}: {exc.strerror}") from None
+        if not pw:
+            raise OSError(f"gui: --password-file {password_file} is empty")
+    pw = pw or (env.get(PASSWORD_ENV) or "").strip() or None
+    if pw is None and not is_loopback(host):
+        raise OSError(f"gui: the page would serve other hosts ({host}) to anyone: give it a password "
+                      f"(--password-file, e.g. the gui-page.txt `flexmlfd credentials` writes, or {PASSWORD_ENV})")
+    return pw
+
+
+class PasswordGate:
+    """ASGI middleware: every HTTP request and WebSocket needs the page's password (HTTP Basic)."""
+
+    def __init__(self, app, password: str, on_refused=None):
+        self.app, self.password, self.on_refused = app, password, on_refused
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] in ("http", "websocket"):
+            auth = dict(scope.get("headers") or []).get(b"authorization", b"").decode("latin-1")
+            if not password_ok(auth, self.password):
+                if self.on_refused is not None:
+                    client = scope.get("client") or ("?",)
+                    self.on_refused(f"gui{scope.get('path', '')} from {client[0]}", "no or a wrong page password")
+                if scope["type"] == "websocket":
+                    await receive()  # websocket.connect
+                    await send({"type": "websocket.close", "code": 1008})
+                    return
+                await Response("the teacher's page needs its password", status_code=401,
+                               headers={"WWW-Authenticate": 'Basic realm="flexmlfd teacher", charset="UTF-8"'})(
+                    scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
 class CommandError(ValueError):
     """A command from a page that cannot be sent; the message names the bad value."""
 
@@ -125,7 +198,8 @@ def parse_command(body: object, actions: list[str] | dict[str, list[str]], robot
 
 
 class Gui:
-    def __init__(self, cfg: Config, settings: ZenohSettings, ident: str = "main", exit_on_stop: bool = True):
+    def __init__(self, cfg: Config, settings: ZenohSettings, ident: str = "main", exit_on_stop: bool = True,
+                 password: str | None = None):
         self.cfg, self.keys = cfg, Keys(cfg.fleet.name)
         entries = cfg.robot_entries()
         self.view = FleetView(cfg.fleet.name, [(e.id, e.platform) for e in entries], cfg.actions,
@@ -137,6 +211,7 @@ class Gui:
         self.lock = threading.Lock()
         self.exit_on_stop = exit_on_stop
         self.page_token = secrets.token_urlsafe(18)  # written into the page; every command must carry it
+        self.password = password  # HTTP Basic on every request, when the page serves other hosts
         self.stopped_at: float | None = None
         self.node = Node(self.keys, "gui", ident, settings)
         k = self.keys
@@ -266,9 +341,12 @@ class Gui:
         async def favicon(_req: Request):
             return Response(status_code=204)
 
-        return Starlette(routes=[Route("/", index), Route("/favicon.ico", favicon), Route("/api/state", state),
-                                 Route("/api/command", command, methods=["POST"]), WebSocketRoute("/ws", ws),
-                                 Mount("/static", StaticFiles(directory=STATIC), name="static")])
+        app = Starlette(routes=[Route("/", index), Route("/favicon.ico", favicon), Route("/api/state", state),
+                                Route("/api/command", command, methods=["POST"]), WebSocketRoute("/ws", ws),
+                                Mount("/static", StaticFiles(directory=STATIC), name="static")])
+        if self.password:
+            return PasswordGate(app, self.password, lambda key, why: self.node.refuse(key, why, "refused"))
+        return app
 
 
 def bind(host: str, port: int) -> socket.socket:
@@ -286,12 +364,13 @@ def bind(host: str, port: int) -> socket.socket:
 
 
 def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", host: str | None = None, port: int | None = None,
-         ident: str = "main", exit_on_stop: bool = True) -> int:
+         ident: str = "main", exit_on_stop: bool = True, password_file: str | None = None) -> int:
     host = host or cfg.gui.host
     port = cfg.gui.port if port is None else port
+    password = page_password(host, password_file)
     sock = bind(host, port)
     url = f"http://{host if ':' not in host else '[' + host + ']'}:{sock.getsockname()[1]}/"
-    gui = Gui(cfg, settings, ident, exit_on_stop)
+    gui = Gui(cfg, settings, ident, exit_on_stop, password)
     server = uvicorn.Server(uvicorn.Config(gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio",
                                            timeout_graceful_shutdown=1))
 
