@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from .acl import Service, acl, services
+from .tls import b64, certificates
 
 ROUTER_PORT = 7447
 ROUTER_ENDPOINT = f"tcp/router:{ROUTER_PORT}"
@@ -164,39 +165,62 @@ def dump(doc: dict, f: Fleet) -> str:
 
 
 # ------------------------------------------------------------------ credentials
-def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT) -> dict:
+def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT, ca: str | None = None) -> dict:
+    """A service's ZENOH_CONFIG; with ``ca`` (PEM) the link is TLS and only that CA's router is trusted."""
+    transport: dict = {"auth": {"usrpwd": {"user": user, "password": password}}}
+    if ca is not None:
+        transport["link"] = {"tls": {"root_ca_certificate_base64": b64(ca)}}
     return {
         "mode": "client",
         # -1: keep trying until the router is there (a client started first must not give up)
         "connect": {"endpoints": [endpoint], "timeout_ms": -1, "exit_on_failure": False},
         "listen": {"endpoints": []},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": user, "password": password}}},
+        "transport": transport,
     }
 
 
-def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT) -> dict:
-    return {
+def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT, tls: dict[str, str] | None = None) -> dict:
+    """The router's config; with ``tls`` (``fleet.tls.certificates``) it listens on TLS only."""
+    conf = {
         "mode": "router",
-        "listen": {"endpoints": [f"tcp/0.0.0.0:{port}"]},
+        "listen": {"endpoints": [f"{'tls' if tls else 'tcp'}/0.0.0.0:{port}"]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         # the dictionary file is named by `flexmlfd router --users FILE`
         "access_control": acl(cfg, svcs),
     }
+    if tls:
+        conf["transport"] = {"link": {"tls": {"listen_private_key_base64": b64(tls["key"]),
+                                              "listen_certificate_base64": b64(tls["cert"])}}}
+    return conf
+
+
+def tls_endpoint(endpoint: str) -> tuple[str, str]:
+    """(the endpoint over TLS, the host name its certificate must carry)."""
+    _proto, _, addr = endpoint.partition("/")
+    host = addr.rsplit(":", 1)[0].strip("[]")
+    return f"tls/{addr}", host
 
 
 def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: bool = True,
-                endpoint: str = ROUTER_ENDPOINT) -> dict[str, str]:
-    """{file name: text}: users.txt, router.json5, and <service>.json5 for every service."""
+                endpoint: str = ROUTER_ENDPOINT, tls: bool = False) -> dict[str, str]:
+    """{file name: text}: users.txt, router.json5, and <service>.json5 for every service. With ``tls``
+    the clients connect over TLS to a router whose certificate a fresh CA signed for the endpoint's
+    host (and ``router``, the compose service name); the router listens on TLS only."""
     svcs = services(cfg, f.teacher, record)
+    certs = None
+    if tls:
+        endpoint, host = tls_endpoint(endpoint)
+        certs = certificates(list(dict.fromkeys(["router", host])))
     pw = dict(passwords or {})
     for s in svcs:
         pw.setdefault(s.user, _secrets.token_urlsafe(18))
     files = {"users.txt": "".join(f"{s.user}:{pw[s.user]}\n" for s in svcs),
              **({GUI_PAGE: _secrets.token_urlsafe(12) + "\n"} if any(s.role == "gui" for s in svcs) else {}),
-             "router.json5": json.dumps(router_config(cfg, svcs), indent=1) + "\n"}
+             "router.json5": json.dumps(router_config(cfg, svcs, tls=certs), indent=1) + "\n"}
     for s in svcs:
-        files[f"{s.name}.json5"] = json.dumps(client_config(s.user, pw[s.user], endpoint), indent=1) + "\n"
+        files[f"{s.name}.json5"] = json.dumps(client_config(s.user, pw[s.user], endpoint,
+                                                            certs["ca"] if certs else None), indent=1) + "\n"
     return files
 
 
@@ -209,7 +233,7 @@ def write_credentials(files: dict[str, str], out: str | Path) -> list[Path]:
     written = []
     for name, text in files.items():
         p = d / name
-        mode = 0o600 if name != "router.json5" else 0o644
+        mode = 0o644 if name == "router.json5" and "private_key" not in text else 0o600  # the ACL is no secret
         fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
         with os.fdopen(fd, "w") as f:
             f.write(text)

@@ -27,6 +27,8 @@ def add_parsers(sub) -> None:
     _fleet_args(c)
     c.add_argument("--out", required=True, help="folder for users.txt, router.json5, <service>.json5")
     c.add_argument("--endpoint", default=None, help="the router endpoint clients connect to (default tcp/router:7447)")
+    c.add_argument("--tls", action="store_true", help="TLS between the router and every client: a fresh CA and a "
+                                                      "router certificate for the endpoint's host (needs openssl)")
     g = sub.add_parser("compose", help="print a docker compose file for a fleet behind a Zenoh router")
     _fleet_args(g)
 
@@ -45,6 +47,7 @@ def fleet_of(args):
 def run(args) -> int:
     from .compose import ComposeError, ROUTER_ENDPOINT, compose_file, credentials, dump, write_credentials
     from .router import RouterError
+    from .tls import TlsError
 
     try:
         if args.cmd == "router":
@@ -54,11 +57,11 @@ def run(args) -> int:
         if args.cmd == "compose":
             sys.stdout.write(dump(compose_file(cfg, f, record=args.record), f))
             return 0
-        files = credentials(cfg, f, endpoint=args.endpoint or ROUTER_ENDPOINT, record=args.record)
+        files = credentials(cfg, f, endpoint=args.endpoint or ROUTER_ENDPOINT, record=args.record, tls=args.tls)
         for p in write_credentials(files, args.out):
             print(p, file=sys.stderr)
         return 0
-    except (ComposeError, RouterError) as exc:
+    except (ComposeError, RouterError, TlsError) as exc:
         print(f"flexmlfd {args.cmd}: {exc}", file=sys.stderr)
         return 2
     except ConfigError:

@@ -134,3 +134,45 @@ def test_the_public_keys_cover_every_key_but_private_state():
     for key in samples:
         assert any(p.includes(zenoh.KeyExpr(key)) for p in public), key
     assert not any(p.intersects(zenoh.KeyExpr(keys.state("r1", "private"))) for p in public)
+
+
+def test_over_tls_members_talk_and_a_plain_tcp_client_gets_nothing(tmp_path):
+    """`flexmlfd credentials --tls`: the router listens on TLS only, with a certificate a fresh CA signed
+    for the endpoint's host; the clients trust that CA alone."""
+    import stat
+
+    from fleet.compose import write_credentials
+
+    port = free_port()
+    f = Fleet(config=str(CONFIG), robots=1, secrets_dir=str(tmp_path))
+    cfg = load_config(CONFIG, overrides(f))
+    paths = write_credentials(credentials(cfg, f, endpoint=f"tcp/127.0.0.1:{port}", tls=True), tmp_path)
+    assert stat.S_IMODE((tmp_path / "router.json5").stat().st_mode) == 0o600 and paths  # it holds a private key
+    lci = json.loads((tmp_path / "lci-robot1.json5").read_text())
+    assert lci["connect"]["endpoints"] == [f"tls/127.0.0.1:{port}"]
+    assert "root_ca_certificate_base64" in lci["transport"]["link"]["tls"]
+    conf, _info = load_router_config(str(tmp_path / "router.json5"), str(tmp_path / "users.txt"),
+                                     [f"tls/127.0.0.1:{port}"])
+    router = zenoh.open(conf)
+    sessions = []
+    try:
+        def client(name: str, **change):
+            c = json.loads((tmp_path / f"{name}.json5").read_text())
+            c["connect"] = dict(c["connect"], timeout_ms=3000, **change)
+            s = zenoh.open(zenoh.Config.from_json5(json.dumps(c)))
+            sessions.append(s)
+            return s
+
+        keys = Keys(cfg.fleet.name)
+        robot1, lci1 = client("robot1"), client("lci-robot1")
+        got: list[str] = []
+        lci1.declare_subscriber(keys.state("robot1", "private"), lambda s: got.append(s.payload.to_string()))
+        time.sleep(0.5)
+        robot1.put(keys.state("robot1", "private"), "over tls")
+        assert wait(lambda: got == ["over tls"])
+        with pytest.raises(zenoh.ZError):  # the right password, but plain TCP: no session
+            client("robot1", endpoints=[f"tcp/127.0.0.1:{port}"])
+    finally:
+        for s in sessions:
+            s.close()
+        router.close()

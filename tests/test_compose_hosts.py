@@ -41,11 +41,11 @@ def hosts(request):
         h.close()
 
 
-def generate(tmp: Path, **kw) -> tuple[dict, Fleet]:
+def generate(tmp: Path, tls: bool = False, **kw) -> tuple[dict, Fleet]:
     """Write credentials and a compose file for a fleet into ``tmp``, as a user would; read it back."""
     f = Fleet(config=str(CONFIG), secrets_dir=str(tmp / "secrets"), **kw)
     cfg = load_config(CONFIG, overrides(f))
-    write_credentials(credentials(cfg, f), tmp / "secrets")
+    write_credentials(credentials(cfg, f, tls=tls), tmp / "secrets")
     (tmp / "docker-compose.yml").write_text(dump(compose_file(cfg, f), f))
     doc = yaml.safe_load((tmp / "docker-compose.yml").read_text())
     assert schema_errors(doc) == []
@@ -65,7 +65,13 @@ def wait_for(what: str, cond, timeout: float, procs: dict | None = None):
 
 
 def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
-    doc, _f = generate(tmp_path, robots=2, policy="common", seed=3)
+    """Over TLS (`flexmlfd credentials --tls`): the router listens on TLS only, so every message of the
+    run crossed a TLS link. (The other tests here run the plain TCP links.)"""
+    doc, _f = generate(tmp_path, tls=True, robots=2, policy="common", seed=3)
+    for name in doc["services"]:
+        if name != "router":
+            c = json.loads((tmp_path / "secrets" / f"{name}.json5").read_text())
+            assert c["connect"]["endpoints"] == ["tls/router:7447"], name
     h = hosts("a")
     # robots and LCIs come up before the router: they keep trying until it is there
     first = ["robot1", "lci-robot1", "robot2", "lci-robot2"]
