@@ -85,6 +85,8 @@ def load_router_config(config_file: str | None, users: str | None, listen: list[
 
 def main(config_file: str | None = None, users: str | None = None, listen: list[str] | None = None) -> int:
     conf, info = load_router_config(config_file, users, list(listen or []))
+    if os.environ.get("RUST_LOG"):  # Zenoh's own log, e.g. its ACL denials (see docs/ARCHITECTURE.md)
+        zenoh.init_log_from_env_or("warn")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
