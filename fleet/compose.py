@@ -14,11 +14,13 @@ username and password; a client started before the router keeps trying (``connec
 from __future__ import annotations
 
 import json
+import os
 import secrets as _secrets
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
 from .acl import Service, acl, services
+from .tls import b64, certificates
 
 ROUTER_PORT = 7447
 ROUTER_ENDPOINT = f"tcp/router:{ROUTER_PORT}"
@@ -88,9 +90,12 @@ def command(f: Fleet, s: Service, recorder: str | None = None) -> list[str]:
         cmd += ["--out", f"{OUT}/session.mcap", "--id", s.ident, "--until-stop"]
     if s.role == "clock" and recorder is not None:  # tick 0 only once the recorder hears it
         cmd += ["--wait-for", f"recorder/{recorder}"]
-    if s.role == "gui":
-        cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay"]
+    if s.role == "gui":  # served to other hosts: with the page's password (credentials' gui-page.txt)
+        cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay", "--password-file", f"{SECRET_DIR}/{GUI_PAGE}"]
     return cmd + ["--zenoh-mode", "client", *set_args(overrides(f))]
+
+
+GUI_PAGE = "gui-page.txt"  # the teacher's page's password (HTTP Basic), for a fleet with a GUI
 
 
 def secret_name(s: str) -> str:
@@ -128,11 +133,14 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
             svc["restart"] = "on-failure"  # a restarted LCI rebuilds its policy from its log
         if s.role == "gui":
             svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
+            svc["secrets"].append({"source": "gui-page", "target": GUI_PAGE})
         doc["services"][s.name] = svc
     doc["configs"] = {"task": {"file": f.config}}
     names = ["router", *[s.name for s in svcs]]
     doc["secrets"] = {"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"},
                       **{secret_name(n): {"file": f"{f.secrets_dir}/{n}.json5"} for n in names}}
+    if any(s.role == "gui" for s in svcs):
+        doc["secrets"]["gui-page"] = {"file": f"{f.secrets_dir}/{GUI_PAGE}"}
     doc["volumes"] = {"runs": {}}
     return doc
 
@@ -157,48 +165,78 @@ def dump(doc: dict, f: Fleet) -> str:
 
 
 # ------------------------------------------------------------------ credentials
-def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT) -> dict:
+def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT, ca: str | None = None) -> dict:
+    """A service's ZENOH_CONFIG; with ``ca`` (PEM) the link is TLS and only that CA's router is trusted."""
+    transport: dict = {"auth": {"usrpwd": {"user": user, "password": password}}}
+    if ca is not None:
+        transport["link"] = {"tls": {"root_ca_certificate_base64": b64(ca)}}
     return {
         "mode": "client",
         # -1: keep trying until the router is there (a client started first must not give up)
         "connect": {"endpoints": [endpoint], "timeout_ms": -1, "exit_on_failure": False},
         "listen": {"endpoints": []},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {"auth": {"usrpwd": {"user": user, "password": password}}},
+        "transport": transport,
     }
 
 
-def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT) -> dict:
-    return {
+def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT, tls: dict[str, str] | None = None) -> dict:
+    """The router's config; with ``tls`` (``fleet.tls.certificates``) it listens on TLS only."""
+    conf = {
         "mode": "router",
-        "listen": {"endpoints": [f"tcp/0.0.0.0:{port}"]},
+        "listen": {"endpoints": [f"{'tls' if tls else 'tcp'}/0.0.0.0:{port}"]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         # the dictionary file is named by `flexmlfd router --users FILE`
         "access_control": acl(cfg, svcs),
     }
+    if tls:
+        conf["transport"] = {"link": {"tls": {"listen_private_key_base64": b64(tls["key"]),
+                                              "listen_certificate_base64": b64(tls["cert"])}}}
+    return conf
+
+
+def tls_endpoint(endpoint: str) -> tuple[str, str]:
+    """(the endpoint over TLS, the host name its certificate must carry)."""
+    _proto, _, addr = endpoint.partition("/")
+    host = addr.rsplit(":", 1)[0].strip("[]")
+    return f"tls/{addr}", host
 
 
 def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: bool = True,
-                endpoint: str = ROUTER_ENDPOINT) -> dict[str, str]:
-    """{file name: text}: users.txt, router.json5, and <service>.json5 for every service."""
+                endpoint: str = ROUTER_ENDPOINT, tls: bool = False) -> dict[str, str]:
+    """{file name: text}: users.txt, router.json5, and <service>.json5 for every service. With ``tls``
+    the clients connect over TLS to a router whose certificate a fresh CA signed for the endpoint's
+    host (and ``router``, the compose service name); the router listens on TLS only."""
     svcs = services(cfg, f.teacher, record)
+    certs = None
+    if tls:
+        endpoint, host = tls_endpoint(endpoint)
+        certs = certificates(list(dict.fromkeys(["router", host])))
     pw = dict(passwords or {})
     for s in svcs:
         pw.setdefault(s.user, _secrets.token_urlsafe(18))
     files = {"users.txt": "".join(f"{s.user}:{pw[s.user]}\n" for s in svcs),
-             "router.json5": json.dumps(router_config(cfg, svcs), indent=1) + "\n"}
+             **({GUI_PAGE: _secrets.token_urlsafe(12) + "\n"} if any(s.role == "gui" for s in svcs) else {}),
+             "router.json5": json.dumps(router_config(cfg, svcs, tls=certs), indent=1) + "\n"}
     for s in svcs:
-        files[f"{s.name}.json5"] = json.dumps(client_config(s.user, pw[s.user], endpoint), indent=1) + "\n"
+        files[f"{s.name}.json5"] = json.dumps(client_config(s.user, pw[s.user], endpoint,
+                                                            certs["ca"] if certs else None), indent=1) + "\n"
     return files
 
 
 def write_credentials(files: dict[str, str], out: str | Path) -> list[Path]:
+    """The secrets folder, mode 700; each file created private (600; the ACL 644) before anything is
+    written into it, so no secret is readable by others even for a moment."""
     d = Path(out)
     d.mkdir(parents=True, exist_ok=True)
+    d.chmod(0o700)
     written = []
     for name, text in files.items():
         p = d / name
-        p.write_text(text)
-        p.chmod(0o600 if name != "router.json5" else 0o644)
+        mode = 0o644 if name == "router.json5" and "private_key" not in text else 0o600  # the ACL is no secret
+        fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        p.chmod(mode)
         written.append(p)
     return written

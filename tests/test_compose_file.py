@@ -65,7 +65,13 @@ def test_services_are_zenoh_clients_of_the_router_with_their_own_credentials():
         assert c["mode"] == "client" and c["connect"]["endpoints"] == ["tcp/router:7447"]
         assert c["connect"]["timeout_ms"] == -1  # started before the router: keep trying
         assert c["transport"]["auth"]["usrpwd"] == {"user": name, "password": users[name]}
-    assert "password" not in text and users["robot1"] not in text  # no secret in the compose file
+    # no secret in the compose file (the GUI's command names the file its page password is in, no more)
+    assert "password:" not in text and not any(pw in text for pw in users.values())
+    assert files["gui-page.txt"].strip() not in text
+    gui = doc["services"]["gui"]
+    assert {"source": "gui-page", "target": "gui-page.txt"} in gui["secrets"]
+    assert gui["command"][gui["command"].index("--password-file") + 1] == "/run/secrets/gui-page.txt"
+    assert doc["secrets"]["gui-page"] == {"file": "./secrets/gui-page.txt"}
 
 
 def _allowed(acl: dict, user: str, message: str, key: str) -> bool:
@@ -155,3 +161,17 @@ def test_a_fleet_listed_robot_by_robot_composes_and_may_hand_objects_only_from_i
     assert _allowed(acl, a, "put", k.handover(a, b)) and not _allowed(acl, b, "put", k.handover(a, b))
     with pytest.raises(Exception, match="robots.count"):
         load_config(ROOT / "configs" / f"{name}.toml", overrides(Fleet(config="x", robots=3)))
+
+
+def test_the_secrets_folder_and_its_files_are_private(tmp_path):
+    import stat
+
+    from fleet.compose import Fleet, credentials, overrides, write_credentials
+    from fleet.config import load_config
+    from tests.conftest import CONFIG
+
+    f = Fleet(config=str(CONFIG), robots=2)
+    paths = write_credentials(credentials(load_config(CONFIG, overrides(f)), f), tmp_path / "secrets")
+    assert stat.S_IMODE((tmp_path / "secrets").stat().st_mode) == 0o700
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in paths}
+    assert modes.pop("router.json5") == 0o644 and set(modes.values()) == {0o600}, modes

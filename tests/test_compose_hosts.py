@@ -2,6 +2,7 @@
 Linux network namespace with its own address on a bridge), through the real router (zenoh-python in
 router mode) with usrpwd authentication and access control. Needs root (`ip netns`)."""
 import json
+import re
 import os
 import signal
 import subprocess
@@ -40,11 +41,11 @@ def hosts(request):
         h.close()
 
 
-def generate(tmp: Path, **kw) -> tuple[dict, Fleet]:
+def generate(tmp: Path, tls: bool = False, **kw) -> tuple[dict, Fleet]:
     """Write credentials and a compose file for a fleet into ``tmp``, as a user would; read it back."""
     f = Fleet(config=str(CONFIG), secrets_dir=str(tmp / "secrets"), **kw)
     cfg = load_config(CONFIG, overrides(f))
-    write_credentials(credentials(cfg, f), tmp / "secrets")
+    write_credentials(credentials(cfg, f, tls=tls), tmp / "secrets")
     (tmp / "docker-compose.yml").write_text(dump(compose_file(cfg, f), f))
     doc = yaml.safe_load((tmp / "docker-compose.yml").read_text())
     assert schema_errors(doc) == []
@@ -64,7 +65,13 @@ def wait_for(what: str, cond, timeout: float, procs: dict | None = None):
 
 
 def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
-    doc, _f = generate(tmp_path, robots=2, policy="common", seed=3)
+    """Over TLS (`flexmlfd credentials --tls`): the router listens on TLS only, so every message of the
+    run crossed a TLS link. (The other tests here run the plain TCP links.)"""
+    doc, _f = generate(tmp_path, tls=True, robots=2, policy="common", seed=3)
+    for name in doc["services"]:
+        if name != "router":
+            c = json.loads((tmp_path / "secrets" / f"{name}.json5").read_text())
+            assert c["connect"]["endpoints"] == ["tls/router:7447"], name
     h = hosts("a")
     # robots and LCIs come up before the router: they keep trying until it is there
     first = ["robot1", "lci-robot1", "robot2", "lci-robot2"]
@@ -123,9 +130,17 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
     assert "fleet up" in (tmp_path / "proc" / "clock.log").read_text()
 
 
+PAGE_AUTH: dict[str, str] = {}  # the page's password as an HTTP Basic header (the GUI serves other hosts)
+
+
+def page_auth(password: str) -> dict[str, str]:
+    import base64
+    return {"Authorization": "Basic " + base64.b64encode(f"teacher:{password}".encode()).decode()}
+
+
 def gui_state(url: str) -> dict | None:
     try:
-        with urllib.request.urlopen(url + "api/state", timeout=2) as r:
+        with urllib.request.urlopen(urllib.request.Request(url + "api/state", headers=PAGE_AUTH), timeout=2) as r:
             return json.loads(r.read())
     except OSError:
         return None
@@ -135,9 +150,16 @@ def robot(state: dict | None, rid: str) -> dict:
     return next((r for r in (state or {}).get("robots", []) if r["id"] == rid), {})
 
 
+def page_token(url: str) -> str:
+    """The token the GUI writes into its page; it takes commands only with it (fleet/gui/server.py)."""
+    with urllib.request.urlopen(urllib.request.Request(url, headers=PAGE_AUTH), timeout=5) as r:
+        return re.search(r'<meta name="flexmlfd-token" content="([^"]+)">', r.read().decode()).group(1)
+
+
 def post(url: str, body: dict) -> dict:
     req = urllib.request.Request(url + "api/command", data=json.dumps(body).encode(), method="POST",
-                                 headers={"Content-Type": "application/json"})
+                                 headers={"Content-Type": "application/json", "X-Flexmlfd-Token": page_token(url),
+                                          **PAGE_AUTH})
     try:
         with urllib.request.urlopen(req, timeout=15) as r:
             return json.loads(r.read())
@@ -150,12 +172,22 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     h = hosts("b")
     run_services(h, doc, tmp_path, tmp_path)
     url = f"http://{h.hosts['gui']['ip']}:8080/"
+    password = (tmp_path / "secrets" / "gui-page.txt").read_text().strip()
+    PAGE_AUTH.clear()
+    PAGE_AUTH.update(page_auth(password))
     both = lambda s: all(robot(s, r).get("robot_alive") and robot(s, r).get("lci_alive") for r in ("robot1", "robot2"))
     # connected, ticking, and robot1's LCI has reported a tick (its mode comes with its events; with a
     # human teacher and wall time the first event may come a tick after the first clock tick)
     s = wait_for("the GUI to see both robots connected", lambda: (lambda st: st if both(st) and st["clock"] and robot(
         st, "robot1").get("mode") else None)(gui_state(url)), 90, h.procs)
     assert robot(s, "robot1")["mode"] == "cba"
+    # served to other hosts, the page wants its password: without it, or with a wrong one, nothing
+    for auth in ({}, page_auth("wrong-" + password)):
+        try:
+            urllib.request.urlopen(urllib.request.Request(url + "api/state", headers=auth), timeout=5)
+            raise AssertionError("the page answered without its password")
+        except urllib.error.HTTPError as exc:
+            assert exc.code == 401
 
     # rogues on another host: no credentials, a wrong password, and a robot's own credentials
     h.add("rogue")
@@ -170,6 +202,8 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     print("rogues:", results)
     assert none["opened"] is False and wrong["opened"] is False  # the router refuses them: they learn nothing
     assert stolen["opened"] is True and all(v == [] for v in stolen["replies"].values()), stolen  # the ACL drops them
+    # it reads the fleet (poses, events, the clock), but not robot1's private state (the read fence)
+    assert stolen["received"] > 0 and stolen["others_private"] == 0, stolen
     time.sleep(1.0)
     s = gui_state(url)
     assert robot(s, "robot1")["mode"] == "cba" and robot(s, "robot1")["demonstrations"] == 0
