@@ -107,13 +107,20 @@ def test_resume_skips_finished_runs_and_restarts_unfinished_ones(tmp_path):
 
 
 def test_run_overrides_and_capacity_bool_features():
+    papers = str(runner.CONFIGS / "beacon_homing_papers.toml")  # b_nr counts
     s = runner.RunSpec(robots=5, seed=2, policy="common", selection="settle_most", stagger=30.0,
-                       features="capacity-bool")
+                       features="capacity-bool", config=papers)
     o = s.overrides()
     assert o["robots.count"] == 5 and o["policy.mode"] == "common" and o["robots.stagger_s"] == 30.0
     names = [f["name"] for f in o["features"]]
     assert "B1_full" in names and not any(n.endswith("_nr") for n in names)
     assert s.name == "common-capacity-bool-settle_most-stagger30-n05-seed2"
-    big = runner.RunSpec(robots=12, seed=1).overrides()  # b_nr's range widened to N-1
+    big = runner.RunSpec(robots=12, seed=1, config=papers).overrides()  # b_nr's range widened to N-1
     assert {f["max"] for f in big["features"] if f["name"].endswith("_nr")} == {11.0}
-    assert "features" not in runner.RunSpec(robots=7, seed=1).overrides()  # the shipped range fits 7
+    assert "features" not in runner.RunSpec(robots=7, seed=1, config=papers).overrides()  # the range fits 7
+    # the shipped config has 'beacon full'; nr puts the counts in its place, in the same order
+    assert runner.config_features(str(runner.DEFAULT_CONFIG)) == "capacity-bool"
+    assert runner.config_features(papers) == "nr"
+    assert "features" not in runner.RunSpec(robots=7, seed=1, features="capacity-bool").overrides()
+    nr = [f["name"] for f in runner.RunSpec(robots=7, seed=1, features="nr").overrides()["features"]]
+    assert nr[-3:] == ["B1_nr", "B2_nr", "B3_nr"] and not any(n.endswith("_full") for n in nr)

@@ -34,7 +34,7 @@ class RunSpec:
     policy: str = "individual"
     selection: str = "fifo"
     stagger: float = 0.0
-    features: str = "nr"  # nr (b_nr counts) | capacity-bool (B_full)
+    features: str = "capacity-bool"  # capacity-bool (B_full, as the shipped config) | nr (b_nr counts)
     teacher: str = "oracle"  # oracle | person (the person model of the teacher table, from --set)
     config: str = str(DEFAULT_CONFIG)
     sets: tuple[tuple[str, object], ...] = field(default_factory=tuple)  # extra dotted overrides
