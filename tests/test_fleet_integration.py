@@ -50,7 +50,7 @@ def test_three_robots_learn_and_every_demonstration_is_logged(tmp_path):
                 assert by_seq[a["seq"]].action == a["action"] and by_seq[a["seq"]].kind == a["kind"]
         assert set(recs[0].state.private) == {"B1_d", "B1_a", "B2_d", "B2_a", "B3_d", "B3_a"}
         assert set(recs[0].state.shared) == {"myBeaconID"}
-        assert set(recs[0].state.calculated) == {"B1_nr", "B2_nr", "B3_nr"}
+        assert set(recs[0].state.calculated) == {"B1_full", "B2_full", "B3_full"}
         assert log.metadata["flexmlfd"]["robot"] == rid
 
 

@@ -54,3 +54,12 @@ def test_waiting_series_and_ticks_before_a_robot_joined():
 def test_return_on_human_effort():
     assert metrics.return_on_human_effort(6, 120.0) == 3.0
     assert metrics.return_on_human_effort(0, 0.0) == 0.0
+
+
+def test_requests_per_episode_and_mode_changes():
+    recs = [dict(x, e=0 if x["t"] < 3 else 1) for x in RECS]
+    assert metrics.requests_per_episode(recs) == {"A": [1, 0], "B": [1, 1]}
+    modes = [r(0, "A", "idle", mode="off"), r(1, "A", "request"), r(2, "A", "autonomous", mode="autonomous"),
+             r(3, "A", "request"), r(0, "B", "autonomous"), r(1, "B", "idle", mode="manual")]
+    # A's join from "off" is not a change; to autonomous and back to cba are two; B to manual is one
+    assert metrics.mode_changes(modes) == {"A": 2, "B": 1}

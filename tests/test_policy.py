@@ -158,3 +158,41 @@ def test_coupled_svc_wrong_answers_are_less_sure_than_right_ones():
     right = m.classes_[m.oof_proba_.argmax(axis=1)] == y
     assert (~right).sum() >= 5
     assert np.median(conf[~right]) < np.median(conf[right]) - 0.1
+
+
+def test_precision_thresholds_are_the_lowest_confidence_with_few_errors_above():
+    from policy_service.thresholds import precision_thresholds
+    y_pred = np.array(["A"] * 10 + ["B"] * 3)
+    conf = np.array([0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5, 0.9, 0.8, 0.7])
+    y_true = np.array(["A"] * 7 + ["B", "B", "A"] + ["B"] * 3)  # A's errors at 0.6 and 0.55 only
+    t = precision_thresholds(y_true, y_pred, conf, ["A", "B", "C"], max_error=0.2, no_error=0.5)
+    assert t["A"] == 0.5  # the 10 most confident have 2 errors: 20 %
+    assert precision_thresholds(y_true, y_pred, conf, ["A"], max_error=0.1, no_error=0.5)["A"] == 0.65
+    assert t["B"] == 0.5 and t["C"] == 0.5  # never wrong: no_error
+    worst = precision_thresholds(np.array(["B", "A"]), np.array(["A", "A"]), np.array([0.9, 0.8]), ["A"], 0.1, 0.5)
+    assert worst["A"] > 0.9  # its most confident answer is wrong: nothing predicted A is confident
+
+
+def test_discrete_novelty_makes_an_unseen_discrete_value_novel():
+    actions = ("a", "b")
+    base = dict(actions=actions, lows=(0.0, 0.0), highs=(1.0, 6.0), dist_multiplier=3.0, min_points=2)
+    pts = {f"p{i}": ([i / 12, 0.0], "a" if i < 6 else "b") for i in range(12)}
+    plain = fit(pts, 1, Params(**base), CalibratedSVC())
+    weighted = fit(pts, 1, Params(**base, novelty_weights=(1.0, 6.0)), CalibratedSVC())
+    q = Params(**base).normalise([[0.25, 1.0]])  # a count of 1, never seen: 1/6 of its range away
+    assert plain.query(q)[0][2] < plain.tau_dist  # within tau_dist: not novel
+    assert weighted.query(q)[0][2] == pytest.approx(1.0) and weighted.query(q)[0][2] > weighted.tau_dist
+    assert weighted.tau_dist == pytest.approx(plain.tau_dist)  # the data's own spacing is unchanged
+
+
+def test_standard_scaling_is_an_option_of_the_svms():
+    from policy_service.classifiers import CoupledSVC
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(0, 1, 60), rng.integers(0, 2, 60) / 6.0])  # a bit that moves 1/6
+    y = np.where(X[:, 1] > 0.05, "b", "a")
+    for est in (CoupledSVC(scaling="standard"), CalibratedSVC(scaling="standard")):
+        est.fit(X, y)
+        assert (est.predict(X) == y).all()
+        assert np.allclose(est.mean_, X.mean(axis=0))
+    with pytest.raises(ValueError, match="scaling 'x'"):
+        CoupledSVC(scaling="x").fit(X, y)

@@ -119,3 +119,84 @@ def test_a_request_near_the_alignment_boundary_is_answered_with_the_robots_accep
         t.on_tick(0.0, events)
         cmds = t.on_tick(1.0, events)
         assert [(c.kind, c.action) for c in cmds] == [("demonstration", want)], (ctx, rec)
+
+
+# ---------------------------------------------------------------- the teacher's mode switches (issue 13)
+AT1 = {"B1_d": 300.0, "B1_a": 0.0}  # r1 at beacon 1, which has room: the rules say Stop
+
+
+def at_beacon():
+    return StateSnapshot(vector=[0.0], private={**FAR, **AT1}, shared={"myBeaconID": 1.0}, calculated=CALC)
+
+
+def ep_ev(rid, tick, episode, kind, action, mode="cba", c=0, state=None):
+    return LciEvent(robot=rid, tick=tick, time=float(tick), episode=episode, mode=mode, kind=kind, action=action,
+                    state=state or at_beacon(), corrections=c)
+
+
+def switcher(**kw):
+    return TeacherCore(BeaconHoming(), CTX, ["r1"], "fifo", demo_s=1.0, corr_s=1.0, seed=0, mode_s=1.0, **kw)
+
+
+def test_a_robot_that_went_a_quiet_episode_is_switched_to_autonomous():
+    t = switcher(autonomy_after=1)
+    assert t.on_tick(0.0, {"r1": ep_ev("r1", 0, 0, "autonomous", "Stop")}) == []
+    # the episode is over (it asked nothing, needed no correction, its last step was right): switch it
+    assert t.on_tick(1.0, {"r1": ep_ev("r1", 1, 1, "autonomous", "Stop")}) == []  # busy: one click takes 1 s
+    cmds = t.on_tick(2.0, {"r1": ep_ev("r1", 2, 1, "autonomous", "Stop")})
+    assert [(c.kind, c.robot, c.action) for c in cmds] == [("mode", "r1", "autonomous")]
+    assert t.report()["mode_changes"] == 1 and t.busy_s == 1.0
+
+
+def test_a_robot_that_asked_or_was_corrected_is_not_switched():
+    for first, second in ((ep_ev("r1", 0, 0, "request", None), ep_ev("r1", 1, 1, "autonomous", "Stop")),
+                          (ep_ev("r1", 0, 0, "autonomous", "Stop"), ep_ev("r1", 1, 1, "autonomous", "Stop", c=1))):
+        t = switcher(autonomy_after=1)
+        t.on_tick(0.0, {"r1": first})
+        assert all(c.kind != "mode" for c in t.on_tick(1.0, {"r1": second}) + t.on_tick(2.0, {"r1": second}))
+    # one request is allowed with autonomy_requests = 1
+    t = switcher(autonomy_after=1, autonomy_requests=1)
+    t.on_tick(0.0, {"r1": ep_ev("r1", 0, 0, "request", None)})
+    t.on_tick(1.0, {"r1": ep_ev("r1", 1, 0, "demonstrated", "Stop")})
+    t.on_tick(2.0, {"r1": ep_ev("r1", 2, 1, "autonomous", "Stop")})
+    assert [c.kind for c in t.on_tick(3.0, {"r1": ep_ev("r1", 3, 1, "autonomous", "Stop")})] == ["mode"]
+
+
+def test_the_default_teacher_never_switches_and_cba_after_sends_an_erring_robot_back():
+    t = switcher()
+    for k in range(6):
+        assert t.on_tick(float(k), {"r1": ep_ev("r1", k, k, "autonomous", "Stop")}) == []
+    t = switcher(autonomy_after=1, cba_after=2)
+    wrong = ep_ev("r1", 0, 0, "autonomous", "Search", mode="autonomous")  # at a beacon with room: Stop is right
+    t.on_tick(0.0, {"r1": wrong})
+    kinds = []
+    for k in range(1, 8):
+        kinds += [c.kind + ":" + c.action for c in t.on_tick(float(k), {"r1": wrong.model_copy(update={"tick": k})})]
+    assert kinds[:3] == ["correction:Stop", "correction:Stop", "mode:cba"]
+
+
+def test_robots_off_or_in_manual_do_not_hold_an_episode_up():
+    from fleet.clock import episode_verdict
+    from fleet.tasks.beacon_homing import BeaconHoming
+    ctx = Ctx(n_robots=3, capacity=1)
+    stopped = {"r1": {"myBeaconID": 1.0, "B1_nr": 0.0, "action": "Stop"},
+               "r2": {"myBeaconID": 2.0, "B2_nr": 0.0, "action": "Stop"},
+               "r3": {"myBeaconID": -1.0, "action": None}}
+    task = BeaconHoming()
+    assert not episode_verdict(task, ctx, stopped, {"r1": "cba", "r2": "autonomous", "r3": "cba"}, ["r1", "r2", "r3"])
+    for idle in ("off", "manual"):
+        assert episode_verdict(task, ctx, stopped, {"r1": "cba", "r2": "autonomous", "r3": idle}, ["r1", "r2", "r3"])
+    assert not episode_verdict(task, ctx, stopped, {r: "off" for r in stopped}, ["r1", "r2", "r3"])  # nobody acts
+
+
+def test_episodes_learned_after_clean_needed_clean_episodes_in_a_row():
+    e = Episodes(1.0, 100.0, clean_needed=2)
+    quiet = {"r1": ev("r1", 0, "autonomous")}
+    ends = []
+    for tick, clean in enumerate([True, False, True, True, True]):
+        e.on_tick(2 * tick, 2.0 * tick, quiet if clean else {"r1": ev("r1", 0, "request", pending=True, q=tick)}, False)
+        e.on_tick(2 * tick + 1, 2.0 * tick + 1, quiet, True)
+        ends.append(e.learned)
+    e.on_tick(10, 10.0, quiet, False)  # the verdict on the last episode comes with the next tick
+    assert ends == [False, False, False, False, True] and e.learned  # a verdict comes with the next tick
+    assert [ep.get("learned", False) for ep in e.list] == [False, False, False, True, False]
