@@ -5,9 +5,10 @@ learned policies judged on fresh episodes with no teacher (``fleet.offline.evalu
 
 For each variant, robot count and seed it prints one row: demonstrations, corrections and mode
 switches (the teacher's labels and clicks), demonstrations per robot, episodes, whether it learned,
-the share of demonstrations given after each robot's first request-free episode (the tail), and the
-fresh-episode scores (episodes completed, steps whose action the rules accept). Then the means per
-variant and robot count.
+the demonstrations given after each robot's first request-free episode (the tail), the fresh-episode
+scores (episodes completed, steps whose action the rules accept), and after each robot's first quiet
+episode the share of its episodes without a request (quiet) and the share in which the whole fleet
+was (fleetq: what the stopping rule waits for). Then the means per variant and robot count.
 
     .venv/bin/python benchmarks/teacher_burden.py --robots 1,7 --seeds 1,2,3 --policy individual \\
         --variant base: --variant auto1:teacher.autonomy_after=1 [--episodes 20] [--jobs 2] [--json OUT]
@@ -64,7 +65,16 @@ def one(job: tuple) -> dict:
         if q is not None:
             before = max((d for e, d in by_robot_demos[rid] if e <= q), default=0)
             tail += r.demonstrations[rid] - before
+    # after its first quiet episode, how often is a robot quiet, and how often is the whole fleet (the
+    # stopping rule needs every robot quiet in the same episode: about the product of the robots' shares)
+    shares = [sum(n == 0 for n in row[q:]) / len(row[q:]) for rid, row in per_ep.items()
+              if (q := first_quiet[rid]) is not None]
+    n_ep = len(next(iter(per_ep.values()), []))
+    start = max((q for q in first_quiet.values() if q is not None), default=0)
+    fleet_quiet = [all(row[e] == 0 for row in per_ep.values()) for e in range(start, n_ep)]
     out = {"variant": name, "sets": sets, "robots": robots, "policy": policy, "seed": seed, "learned": r.learned,
+           "robot_quiet_share": round(sum(shares) / len(shares), 3) if shares else None,
+           "fleet_quiet_share": round(sum(fleet_quiet) / len(fleet_quiet), 3) if fleet_quiet else None,
            "demonstrations": r.demonstrations_total, "corrections": sum(r.corrections.values()),
            "mode_switches": r.switches, "per_robot": r.demonstrations, "episodes": r.episodes,
            "training_time_s": r.training_time_s, "tail_demonstrations": tail, "first_quiet_episode": first_quiet,
@@ -85,11 +95,17 @@ def fmt(r: dict) -> str:
           else "      -       -")
     return (f"{r['variant']:<14} {r['robots']:>3} {r['policy']:<10} {r['seed']:>4} {str(r['learned']):<5} "
             f"{r['demonstrations']:>6} {r['corrections']:>5} {r['mode_switches']:>4} {min(pr):>4}-{max(pr):<4} "
-            f"{r['episodes']:>4} {r['training_time_s']:>7.0f} {r['tail_demonstrations']:>6} {ev} {r['wall_s']:>6.1f}")
+            f"{r['episodes']:>4} {r['training_time_s']:>7.0f} {r['tail_demonstrations']:>6} {ev} {r['wall_s']:>6.1f} "
+            f"{_pct(r['robot_quiet_share']):>6} {_pct(r['fleet_quiet_share']):>6}")
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
 
 
 HEAD = (f"{'variant':<14} {'N':>3} {'policy':<10} {'seed':>4} {'lrnd':<5} {'demos':>6} {'corr':>5} {'mode':>4} "
-        f"{'per robot':<9} {'eps':>4} {'train_s':>7} {'tail':>6} {'fresh ok':>7} {'accept':>7} {'wall':>6}")
+        f"{'per robot':<9} {'eps':>4} {'train_s':>7} {'tail':>6} {'fresh ok':>7} {'accept':>7} {'wall':>6} "
+        f"{'quiet':>6} {'fleetq':>6}")
 
 
 def main() -> None:
