@@ -200,3 +200,15 @@ def test_episodes_learned_after_clean_needed_clean_episodes_in_a_row():
     e.on_tick(10, 10.0, quiet, False)  # the verdict on the last episode comes with the next tick
     assert ends == [False, False, False, False, True] and e.learned  # a verdict comes with the next tick
     assert [ep.get("learned", False) for ep in e.list] == [False, False, False, True, False]
+
+
+def test_mode_switches_do_not_depend_on_the_order_events_arrive_in():
+    def switched(order):
+        t = TeacherCore(BeaconHoming(), CTX, ["r1", "r2"], "fifo", demo_s=1.0, corr_s=1.0, seed=0, mode_s=1.0,
+                        autonomy_after=1)
+        for k, ep in ((0, 0), (1, 1), (2, 1), (3, 1)):
+            evs = {r: ep_ev(r, k, ep, "autonomous", "Stop") for r in order}
+            out = [c.robot for c in t.on_tick(float(k), evs) if c.kind == "mode"]
+            if out:
+                return out
+    assert switched(["r1", "r2"]) == switched(["r2", "r1"]) == ["r1"]

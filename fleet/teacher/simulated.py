@@ -149,9 +149,9 @@ class TeacherCore:
         """Follow each robot through its episodes and decide its mode switches (``autonomy_after``)."""
         if not self.autonomy_after:
             return
-        for rid, ev in events.items():
-            w = self.watch.get(rid)
-            if w is None:
+        for rid in self.robots:  # in the fleet's order, not the events' arrival order: decisions are deterministic
+            ev, w = events.get(rid), self.watch.get(rid)
+            if ev is None or w is None:
                 continue
             w.mode = ev.mode
             counts = (ev.demonstrations, ev.corrections)

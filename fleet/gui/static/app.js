@@ -129,7 +129,9 @@ function updatePanel(r) {
   if (r.bar === "disconnected") p.doing.textContent = "—";
   else if (req) p.doing.textContent = `waiting: request #${req.id} for ${fmt(S.clock ? S.clock.time - req.since : 0, 1)} s`;
   else p.doing.textContent = `${r.kind || "—"}: ${r.action || "(holding still)"}` +
-    (r.mode === "manual" && r.last_manual ? ` · last driven: ${r.last_manual.action} (tick ${r.last_manual.tick})` : "");
+    (r.mode === "manual" && r.last_manual ? ` · last driven: ${r.last_manual.action} (tick ${r.last_manual.tick})` : "") +
+    // the clock's episode verdict and the learned test leave robots that are off or in manual out
+    (r.mode === "off" || r.mode === "manual" ? " · not counted for the episode's end or for learned" : "");
   p.rec.textContent = req && req.recommendation ? `policy suggests ${req.recommendation} (confidence ${fmt(req.confidence)})`
     : (req ? "policy has no suggestion yet" : "");
   p.demo.querySelectorAll("button").forEach((b) => b.classList.toggle("rec-btn", !!(req && b.dataset.action === req.recommendation)));
