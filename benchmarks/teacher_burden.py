@@ -11,7 +11,7 @@ episode the share of its episodes without a request (quiet) and the share in whi
 was (fleetq: what the stopping rule waits for). Then the means per variant and robot count.
 
     .venv/bin/python benchmarks/teacher_burden.py --robots 1,7 --seeds 1,2,3 --policy individual \\
-        --variant base: --variant auto1:teacher.autonomy_after=1 [--episodes 20] [--jobs 2] [--json OUT]
+        --variant base: --variant auto1:teacher.autonomy_after=1 [--episodes 20] [--jobs 2] [--json OUT] [--figure PNG]
 
 A variant is NAME:KEY=VALUE,KEY=VALUE (dotted config overrides, as ``--set``, and ``features=nr`` or
 ``features=capacity-bool`` as ``experiment --features``); ``NAME:`` alone is the config as it is.
@@ -118,6 +118,8 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=20, help="fresh episodes to judge each learned policy (0: none)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", help="also write every row to this JSON file")
+    ap.add_argument("--figure", help="also draw each variant's requests per episode, every robot, of its largest "
+                                     "fleet's first seed (PNG)")
     a = ap.parse_args()
     variants = [parse_variant(v) for v in (a.variant or ["config:"])]
     jobs = [(a.config, name, sets, n, pol, s, a.episodes) for name, sets in variants
@@ -146,6 +148,16 @@ def main() -> None:
               f"learned {sum(r['learned'] for r in rs)}/{len(rs)}{ev}")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
+    if a.figure:
+        from fleet.experiments.plots import tail
+
+        panels = {}
+        for (v, pol, n), rs in groups.items():
+            if n == max(k[2] for k in groups if k[:2] == (v, pol)):
+                r = min(rs, key=lambda r: r["seed"])
+                panels[f"{v}, {pol}, {n} robots, seed {r['seed']}: {r['demonstrations']} demonstrations, "
+                       f"{r['corrections']} corrections"] = r["requests_per_episode"]
+        print(f"figure: {tail(panels, Path(a.figure), 'requests per episode, each robot')}")
 
 
 if __name__ == "__main__":

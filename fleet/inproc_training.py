@@ -43,9 +43,6 @@ class Result:
     records: list = field(default_factory=list)  # every LCI event as fleet.metrics.compact records (keep=True)
     models: dict = field(default_factory=dict)  # pid -> the final policy_service.policy.Model
     params: dict = field(default_factory=dict)  # pid -> its Params
-    datasets: dict = field(default_factory=dict)  # pid -> {point id: (state vector, action)}
-    log: dict = field(default_factory=dict)  # robot -> its demonstration log records (lci.log.LogRecord)
-    episode_list: list = field(default_factory=list)
 
     @property
     def demonstrations_total(self) -> int:
@@ -173,7 +170,4 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
                   episodes=len(eps.list), demonstrations={r: cores[r].demonstrations for r in ids},
                   corrections={r: cores[r].corrections for r in ids}, requests=requests,
                   wall_time_s=_time.perf_counter() - wall0, fit_s=fit_s, switches=teacher.counts["mode"],
-                  records=records, models=dict(service.models), params=dict(service.params_by),
-                  datasets={p: dict(d.points) for p, d in service.datasets.items()},
-                  log={r: list(cores[r].records) for r in ids},
-                  episode_list=list(eps.list))
+                  records=records, models=dict(service.models), params=dict(service.params_by))

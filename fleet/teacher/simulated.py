@@ -94,8 +94,9 @@ class TeacherCore:
     """Algorithm 1 on plain data.
 
     With ``autonomy_after`` = k > 0 the teacher also uses the LCI's modes as the papers' person does: a
-    robot in CBA mode that has gone k whole episodes in a row without a request and without a
-    correction, its last step of each acceptable to the rules, has shown it knows the task; the teacher
+    robot in CBA mode that has gone k whole episodes in a row with at most ``autonomy_requests``
+    requests and no correction, its last step of each acceptable to the rules, has shown it knows the
+    task; the teacher
     switches it to autonomous (it asks no more, and the teacher corrects its wrong actions as it sees
     them). With ``cba_after`` = j > 0 an autonomous robot that needed j corrections in one episode goes
     back to CBA. Each switch is a command of kind "mode" that takes ``mode_s`` of the teacher's time."""
