@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
             from . import cli_experiment
             return cli_experiment.main(args)
         if args.cmd == "run":
-            from .launcher import overrides_from, run, table
+            from .launcher import Interrupted, overrides_from, run, table
 
             extra = parse_sets(args.set)
             if args.selection:
@@ -128,8 +128,16 @@ def main(argv: list[str] | None = None) -> int:
                              ("clock.mode", args.clock)):
                 if val is not None:
                     extra[key] = val
-            s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra),
-                    resume=args.resume, gui=args.gui, record=args.record)
+            try:
+                s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher,
+                                                              extra), resume=args.resume, gui=args.gui,
+                        record=args.record)
+            except Interrupted as stopped:  # SIGINT / SIGTERM: the session so far, and say so in the status
+                if stopped.summary is not None:
+                    print(json.dumps(stopped.summary, indent=1) if args.json else table(stopped.summary))
+                    print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
+                print(f"flexmlfd: interrupted by {stopped}; exit status {stopped.exit_status}", file=sys.stderr)
+                return stopped.exit_status
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1

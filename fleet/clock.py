@@ -92,7 +92,14 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
     ids = cfg.robot_ids
     eps = Episodes(tick_s, cfg.clock.max_episode_s, cfg.all_started_s)
     max_ticks = int(round(cfg.clock.max_training_s / tick_s))
+    def write_episodes(ticks: int, learned: bool, wall: float) -> None:
+        (out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": learned, "ticks": ticks,
+                                                       "tick_s": tick_s, "wall_time_s": wall}, indent=1))
+
     with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", "w") as evf:
+        # SIGTERM / SIGINT: the next tick is the last, then the session stops as at the training cap (the
+        # teacher teaches nothing at the last tick, so the summary and the logs agree); a second one, or
+        # a wind-down that stalls for peer_timeout_s, stops at once
         stop = node.stop_on_signals()
         node.subscribe(keys.event("*"), LciEvent, "event")
         node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher")
@@ -109,6 +116,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         robots_gone: set[str] = set()
         node.watch_alive("lci", "alive_lci")
         node.watch_alive("robot", "alive_robot")
+        node.watch_alive("teacher", "alive_teacher")
         need = {("robot", r) for r in ids} | {("lci", r) for r in ids} | {("policy", "service")}
         t0 = _time.monotonic()
         for role in ("policy", "robot", "lci", "teacher"):
@@ -118,12 +126,18 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                     continue
                 want = {"sim"}
             got = node.wait_alive(role, want, timeout=cfg.clock.peer_timeout_s * 6)
+            if stop.is_set():  # told to stop before tick 0: a session of no ticks
+                write_episodes(0, False, 0.0)
+                return 0
             if not want <= got:
                 log.error("clock: %s %s never came up", role, sorted(want - got))
                 return 2
         for extra in wait_for or []:
             role, _, ident = extra.partition("/")
             got = node.wait_alive(role, {ident}, timeout=cfg.clock.peer_timeout_s * 6)
+            if stop.is_set():
+                write_episodes(0, False, 0.0)
+                return 0
             if ident not in got:
                 log.error("clock: %s never came up", extra)
                 return 2
@@ -132,18 +146,26 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         events: dict[int, dict[str, LciEvent]] = {}
         teacher_done: set[int] = set()
         gone: set[str] = set()
+        teacher_gone = False
         tick, reset, stopping = 0, True, False
+        winding = False  # told to stop: the next tick is announced as the last
+        hard = False  # told twice, or the wind-down stalled: stop at once
         starts = {r: cfg.start_time(r) for r in ids}  # once: cfg.start_time rebuilds the robot list
         wall0 = _time.monotonic()
         learned = False
         while True:
             now = tick * tick_s
-            stopping = stopping or stop.is_set()
+            stopping = stopping or hard
             poses = ({r: p for r, p in heard.get(tick - 1, {}).items() if r not in robots_gone} if lockstep
                      else {r: p for r, p in latest.items() if r not in robots_gone})
+            # a robot the clock has no pose of t-1 from (gone, or restarting) is relayed at the last pose
+            # heard: a restarted robot comes back there, teammates keep its copy there and do not wait
+            for r in ids:
+                if r not in poses and r in latest:
+                    poses[r] = latest[r]
             for t in [t for t in heard if t < tick]:
                 del heard[t]
-            last = tick + 1 >= max_ticks
+            last = tick + 1 >= max_ticks or winding
             node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset, stop=stopping,
                                                  last=last, poses=poses))
             if stopping:
@@ -151,6 +173,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             deadline = wall0 + (tick + 1) * tick_s / cfg.clock.speed if not lockstep else None
             wait_until = _time.monotonic() + cfg.clock.peer_timeout_s
             reannounce = _time.monotonic() + 1.0
+            wind_until = _time.monotonic() + cfg.clock.peer_timeout_s if winding else None
             live_lcis, live_robots = set(ids) - gone, set(ids) - robots_gone
             while True:
                 got = events.get(tick, {})
@@ -166,6 +189,11 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                     node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset,
                                                          last=last, poses=poses))
                     reannounce = _time.monotonic() + 1.0
+                if wind_until is not None and _time.monotonic() > wind_until:
+                    log.warning("clock: the last tick %d stalled for %.0f s; stopping now", tick,
+                                cfg.clock.peer_timeout_s)
+                    hard = stopping = True
+                    break
                 if lockstep and _time.monotonic() > wait_until:
                     log.warning("clock: tick %d still waiting for %s", tick,
                                 sorted(set(ids) - set(got) - gone) or "the teacher")
@@ -176,8 +204,13 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 except queue.Empty:
                     continue
                 if item.tag == "stop":
-                    stopping = True
-                    break
+                    if winding or tick + 1 >= max_ticks:
+                        hard = stopping = True
+                        break
+                    winding = True  # this tick goes on as announced; the next one is the last
+                    wind_until = _time.monotonic() + 2 * cfg.clock.peer_timeout_s
+                    log.info("clock: told to stop; tick %d will be the last", tick + 1)
+                    continue
                 if item.tag == "event" and item.msg.kind in PER_TICK:
                     if item.msg.tick < tick:  # wall mode: late for its tick's verdict, still a record
                         evf.write(json.dumps(metrics.compact(item.msg)) + "\n")
@@ -202,6 +235,8 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 elif item.tag == "alive_robot":
                     (robots_gone.discard if item.msg else robots_gone.add)(id_of(item.key))
                     live_robots = set(ids) - robots_gone
+                elif item.tag == "alive_teacher":
+                    teacher_gone = not item.msg
             got = events.pop(tick, {})
             for r in ids:
                 if r in got:
@@ -221,18 +256,21 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 stopping = True
             if stopping and lockstep and simulated:  # let the teacher finish what it does at this tick
                 until = _time.monotonic() + cfg.clock.peer_timeout_s
-                while tick not in teacher_done and not stop.is_set() and _time.monotonic() < until:
+                while tick not in teacher_done and not hard and not teacher_gone and _time.monotonic() < until:
                     try:
                         item = node.inbox.get(timeout=0.2)
                     except queue.Empty:
                         continue
                     if item.tag == "teacher":
                         teacher_done.add(item.msg.tick)
+                    elif item.tag == "stop":
+                        hard = True
+                    elif item.tag == "alive_teacher":
+                        teacher_gone = not item.msg
             for t in [t for t in teacher_done if t < tick]:
                 teacher_done.discard(t)
             tick += 1
         wall = _time.monotonic() - wall0
-        (out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": learned, "ticks": tick,
-                                                       "tick_s": tick_s, "wall_time_s": wall}, indent=1))
+        write_episodes(tick, learned, wall)
         log.info("clock: %d ticks in %.1f s wall (%.0f ticks/s), learned=%s", tick, wall, tick / max(wall, 1e-9), learned)
     return 0

@@ -155,6 +155,13 @@ class LciSection(_Strict):
         return v
 
 
+class SupervisionSection(_Strict):
+    # `flexmlfd run` restarts a process that dies, at most max_restarts times in any restart_period_s
+    # seconds of wall time (per process); one that dies more often than that ends the run
+    max_restarts: int = Field(default=5, ge=0)
+    restart_period_s: float = Field(default=60.0, gt=0)
+
+
 class ZenohSection(_Strict):
     mode: Literal["peer", "client", "router"] = "peer"
     connect: list[str] = []
@@ -175,6 +182,7 @@ class Config(_Strict):
     lci: LciSection = LciSection()
     gui: GuiSection = GuiSection()
     zenoh: ZenohSection = ZenohSection()
+    supervision: SupervisionSection = SupervisionSection()
     world: dict[str, Any] = {}  # platform / world parameters, checked by sim/
     task: dict[str, Any] = {}  # task parameters, checked by the task
 

@@ -12,6 +12,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,7 @@ from .bus.keys import Keys
 from .bus.node import Node
 from .bus.zconfig import ZenohSettings, free_port
 from .config import Config, ConfigError, check_classifier, load_config
+from .supervision import RestartBudget, tail
 from .tasks import get_task
 
 log = logging.getLogger(__name__)
@@ -60,6 +62,7 @@ class Proc:
     popen: subprocess.Popen | None = None
     restarts: int = 0
     restartable: bool = False
+    budget: RestartBudget | None = None
 
     def start(self, env) -> None:
         f = open(self.log_path, "ab")
@@ -125,16 +128,21 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: b
     common = [str(cfg_path), "--out", str(out), *zargs]
     procs_dir = out / "proc"
     procs_dir.mkdir(parents=True, exist_ok=True)
-    procs = [Proc("policy", "service", py + ["policy-service", *common], procs_dir / "policy-service.log")]
+    # every role but the clock is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each
+    # recovers and from where)
+    procs = [Proc("policy", "service", py + ["policy-service", *common], procs_dir / "policy-service.log",
+                  restartable=True)]
     for rid in cfg.robot_ids:
-        procs.append(Proc("robot", rid, py + ["robot", *common, "--id", rid], procs_dir / f"robot-{rid}.log"))
+        procs.append(Proc("robot", rid, py + ["robot", *common, "--id", rid], procs_dir / f"robot-{rid}.log",
+                          restartable=True))
     for rid in cfg.robot_ids:
         procs.append(Proc("lci", rid, py + ["lci", *common, "--id", rid], procs_dir / f"lci-{rid}.log",
                           restartable=True))
     if cfg.teacher.kind == "simulated":
-        procs.append(Proc("teacher", "sim", py + ["teacher", *common, "--id", "sim"], procs_dir / "teacher-sim.log"))
+        procs.append(Proc("teacher", "sim", py + ["teacher", *common, "--id", "sim"], procs_dir / "teacher-sim.log",
+                          restartable=True))
     if wants_gui(cfg, gui):
-        procs.append(Proc("gui", "main", py + ["gui", *common], procs_dir / "gui-main.log"))
+        procs.append(Proc("gui", "main", py + ["gui", *common], procs_dir / "gui-main.log", restartable=True))
     procs.append(Proc("clock", "main", py + ["clock", *common], procs_dir / "clock.log"))
     return procs
 
@@ -156,15 +164,50 @@ def stop_all(procs: list[Proc], grace: float = 10.0) -> None:
             log.warning("%s %s did not stop on SIGTERM; killing it", p.role, p.ident)
             p.popen.kill()
             p.popen.wait()
+        if p.popen.returncode != 0:
+            log.warning("%s %s ended with exit status %s; see %s", p.role, p.ident, p.popen.returncode, p.log_path)
+
+
+class Interrupted(KeyboardInterrupt):
+    """``run`` was told to stop by SIGINT or SIGTERM. The session ended as the clock's stop ends it
+    (every process stopped, the last tick's teaching in the logs) and ``summary`` is the summary of
+    what happened so far (also in OUT/summary.json, with ``"interrupted": "SIGINT"`` or ``"SIGTERM"``),
+    or None if the clock never reached tick 0. A KeyboardInterrupt, so callers that know nothing of
+    it treat it as Ctrl-C."""
+
+    def __init__(self, signum: int, summary: dict | None):
+        super().__init__(signal.Signals(signum).name)
+        self.signum, self.summary = signum, summary
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum  # the shell's convention: 130 for SIGINT, 143 for SIGTERM
+
+
+def _catch_signals(got: list[int]) -> dict:
+    """SIGINT and SIGTERM append their number to ``got`` (the supervision loop acts on it); returns the
+    old handlers. Only the main thread can set handlers: elsewhere (a caller's worker thread) nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum, _frame):
+        got.append(signum)
+
+    return {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
 
 
 def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False,
         gui: bool = False, record: str | None = None) -> dict:
     """Run one training session to the end; returns the summary (also in OUT/summary.json).
-    With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on; with
-    ``gui`` (always with a human teacher) the teacher's web page is served too. With ``record`` a
-    session recorder (fleet/recorder.py) writes every message to that MCAP file: it starts before the
-    others and stops after them."""
+    With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on (the earlier
+    session's records are kept in OUT/earlier/<n>/); with ``gui`` (always with a human teacher) the
+    teacher's web page is served too. With ``record`` a session recorder (fleet/recorder.py) writes every
+    message to that MCAP file: it starts before the others and stops after them.
+
+    A process that dies is restarted, at most ``supervision.max_restarts`` times in any
+    ``supervision.restart_period_s`` seconds; one that dies more often ends the run (RuntimeError naming
+    it and quoting its log). SIGINT or SIGTERM end the session as the clock's stop does and raise
+    ``Interrupted`` carrying the summary so far."""
     t_wall = time.monotonic()
     cfg = load_config(config, overrides)
     validate(cfg, config)
@@ -179,8 +222,9 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     if record and Path(record).exists():
         raise ConfigError(f"--record {record}: exists; choose another file")
     outp.mkdir(parents=True, exist_ok=True)
-    for stale in ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json",
-                  "gui-main.url"):
+    if resume:
+        keep_earlier(outp)
+    for stale in SESSION_FILES + ("gui-main.url",):
         (outp / stale).unlink(missing_ok=True)
     resolved = outp / "config.json"
     resolved.write_text(cfg.model_dump_json(indent=1))
@@ -193,51 +237,117 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     if record:
         recorder = Proc("recorder", "session", [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out",
                                                 str(record), *child.to_args()], outp / "proc" / "recorder.log")
+    for p in procs:
+        p.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     env = dict(os.environ)
     env.setdefault("PYTHONUNBUFFERED", "1")
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")  # tiny matrices: BLAS threads only fight the other processes for 2 cores
     keys = Keys(cfg.fleet.name)
+    signals: list[int] = []  # SIGINT / SIGTERM received, in order
+    old_handlers = _catch_signals(signals)
+    try:
+        failed = supervise(cfg, keys, procs, recorder, env, outp, rendezvous, child, signals, gui, on_started)
+    finally:
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
+    clock = next(p for p in procs if p.role == "clock")
+    if failed:
+        raise RuntimeError(f"run failed: {failed}")
+    if signals:
+        summary = None
+        if clock.popen is not None and clock.popen.returncode == 0 and (outp / "episodes.json").exists():
+            summary = write_summary(cfg, outp, time.monotonic() - t_wall, interrupted=signal.Signals(signals[0]).name)
+        raise Interrupted(signals[0], summary)
+    if clock.popen.returncode != 0:
+        raise RuntimeError(f"run failed: the clock exited with {clock.popen.returncode}; see {clock.log_path}")
+    return write_summary(cfg, outp, time.monotonic() - t_wall)
+
+
+SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json")
+
+
+def keep_earlier(out: Path) -> Path | None:
+    """Before a resumed session: move the earlier session's records (events, episodes, summary, the
+    teacher's commands) into OUT/earlier/<n>/ (n = 1, 2, ...), so the history stays complete; the
+    demonstration logs stay where they are and go on growing. Returns the folder, or None if there was
+    nothing to keep."""
+    there = [f for f in SESSION_FILES if (out / f).exists()]
+    if not there:
+        return None
+    n = 1
+    while (out / "earlier" / str(n)).exists():
+        n += 1
+    dest = out / "earlier" / str(n)
+    dest.mkdir(parents=True)
+    for f in there:
+        (out / f).rename(dest / f)
+    return dest
+
+
+def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None, env: dict, outp: Path,
+              rendezvous: str, child: ZenohSettings, signals: list[int], gui: bool, on_started) -> str | None:
+    """Start the processes, restart those that die (within their budget), and stop them all when the
+    clock ends or a signal says so. Returns why the run failed, or None."""
+    clock = next(p for p in procs if p.role == "clock")
+    failed = None
     with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
         if recorder:
             recorder.start(env)
             up = node.wait_alive("recorder", {"session"}, timeout=cfg.clock.peer_timeout_s * 3)
             if "session" not in up:
                 stop_all([recorder])
-                raise RuntimeError(f"the session recorder did not come up; see {recorder.log_path}")
+                return f"the session recorder did not come up; see {recorder.log_path}"
+        if signals:  # told to stop before anything started
+            stop_all([recorder] if recorder else [])
+            return None
         for p in procs:
             p.start(env)
         if wants_gui(cfg, gui):
-            announce_gui(outp, next(p for p in procs if p.role == "gui"))
+            announce_gui(outp, next(p for p in procs if p.role == "gui"), signals)
         if on_started:
             on_started(procs, child)
-        clock = next(p for p in procs if p.role == "clock")
-        failed = None
+        told = 0  # stop requests sent to the clock (the first winds the session down, a second ends it at once)
+        told_at = 0.0
         try:
             while clock.popen.poll() is None:
                 time.sleep(0.2)
+                now = time.monotonic()
+                if signals and told < min(len(signals), 2):
+                    if not told:
+                        log.warning("%s: ending the session as the clock's stop does; the summary covers the "
+                                    "run so far", signal.Signals(signals[0]).name)
+                    clock.popen.send_signal(signal.SIGTERM)
+                    told, told_at = told + 1, now
+                elif told == 1 and now - told_at > 2 * cfg.clock.peer_timeout_s:
+                    clock.popen.send_signal(signal.SIGTERM)  # the wind-down is stuck: stop at once
+                    told, told_at = 2, now
+                elif told == 2 and now - told_at > cfg.clock.peer_timeout_s:
+                    log.error("the clock did not stop; stopping everything")
+                    break
                 for p in procs:
-                    if p is clock or p.popen.poll() is None:
+                    if p is clock or p.popen.poll() is None or p.popen.returncode == 0:
                         continue
-                    if p.restartable and p.popen.returncode != 0 and p.restarts < 5:
+                    if told:
+                        continue  # stopping anyway
+                    rc = p.popen.returncode
+                    if p.restartable and p.budget.allow(now):
                         p.restarts += 1
-                        log.warning("%s %s exited (%s); restarting it (restart %d)", p.role, p.ident,
-                                    p.popen.returncode, p.restarts)
+                        log.warning("%s %s exited (%s); restarting it (restart %d, %d in the last %.0f s)", p.role,
+                                    p.ident, rc, p.restarts, p.budget.recent(now), p.budget.period_s)
                         p.start(env)
-                    elif p.popen.returncode != 0:
-                        failed = f"{p.role} {p.ident} exited with {p.popen.returncode}; see {p.log_path}"
+                    else:
+                        why = (f"it died {p.budget.recent(now) + 1} times in {p.budget.period_s:.0f} s (at most "
+                               f"{p.budget.intensity} restarts allowed in that time)" if p.restartable
+                               else "it is not restarted")
+                        failed = (f"{p.role} {p.ident} exited with {rc}; {why}. The last lines of {p.log_path}:\n"
+                                  + tail(p.log_path))
                         break
                 if recorder and not failed and recorder.popen.poll() is not None:
-                    failed = f"the session recorder exited with {recorder.popen.returncode}; see {recorder.log_path}"
+                    failed = (f"the session recorder exited with {recorder.popen.returncode}; the last lines of "
+                              f"{recorder.log_path}:\n" + tail(recorder.log_path))
                 if failed:
                     break
-        except KeyboardInterrupt:  # Ctrl-C: end the session as the clock would, keep what was taught
-            log.warning("interrupted: stopping the fleet; the summary covers the run so far")
-            clock.popen.send_signal(signal.SIGTERM)
-            try:
-                clock.popen.wait(timeout=cfg.clock.peer_timeout_s)
-            except subprocess.TimeoutExpired:
-                failed = "interrupted, and the clock did not stop"
         finally:
             # the clock's stop tick ends everyone else; give them a moment, then SIGTERM
             deadline = time.monotonic() + 10
@@ -247,18 +357,14 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
             if recorder:  # last: it has heard everything the others said
                 time.sleep(0.3)
                 stop_all([recorder], grace=30.0)  # it may still be writing a backlog
-    if failed:
-        raise RuntimeError(f"run failed: {failed}")
-    if clock.popen.returncode != 0:
-        raise RuntimeError(f"run failed: the clock exited with {clock.popen.returncode}; see {clock.log_path}")
-    return write_summary(cfg, outp, time.monotonic() - t_wall)
+    return failed
 
 
-def announce_gui(out: Path, proc: Proc, timeout: float = 30.0) -> None:
+def announce_gui(out: Path, proc: Proc, signals: list[int] | None = None, timeout: float = 30.0) -> None:
     """Print the page's address as soon as the GUI process serves it."""
     url_file = out / "gui-main.url"
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and proc.popen.poll() is None:
+    while time.monotonic() < deadline and proc.popen.poll() is None and not signals:
         if url_file.exists() and url_file.read_text().strip():
             print(f"teacher's page: {url_file.read_text().strip()}", file=sys.stderr, flush=True)
             return
@@ -287,7 +393,7 @@ def teacher_time(cfg: Config, out: Path) -> float | None:
     return sum(r.get("dur", default.get(r["kind"], 0.0)) for r in rows)
 
 
-def write_summary(cfg: Config, out: Path, wall: float) -> dict:
+def write_summary(cfg: Config, out: Path, wall: float, interrupted: str | None = None) -> dict:
     records = read_records(out)
     eps = json.loads((out / "episodes.json").read_text())
     s = metrics.summary(records, eps["episodes"], eps["learned"], eps["ticks"], eps["tick_s"], robots=cfg.robot_ids,
@@ -297,6 +403,8 @@ def write_summary(cfg: Config, out: Path, wall: float) -> dict:
     s["wall_time_s"] = round(wall, 3)
     s["clock_wall_time_s"] = round(eps["wall_time_s"], 3)
     s["ticks_per_s"] = round(eps["ticks"] / max(eps["wall_time_s"], 1e-9), 1)
+    if interrupted:
+        s["interrupted"] = interrupted  # by this signal: the summary covers the run until then
     (out / "summary.json").write_text(json.dumps(s, indent=1))
     return s
 

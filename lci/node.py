@@ -23,7 +23,7 @@ from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 
 from .cba import Answer, LciCore, Refused, needs_query
-from .log import DemoLog, LogRecord
+from .log import DemoLog, LogRecord, effective
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +79,8 @@ class Lci:
         self.wait_teacher = cfg.clock.mode == "lockstep" and cfg.teacher.kind == "simulated"
         self.teacher_done = -1
         self.teacher_gone = False
+        self.teacher_back = False  # the teacher's token came back: say the pending request again
+        self.policy_gone = False
         self.first_tick: int | None = None
 
     # ------------------------------------------------------------ policy
@@ -106,6 +108,21 @@ class Lci:
         err = replies[0][1].error if replies else "no reply"
         log.warning("lci %s: policy %s did not take %d points: %s", self.rid, self.pid, len(req.add), err)
         return False
+
+    def policy_restarted(self) -> None:
+        """The policy service came back with nothing: send it every point this robot's policy holds
+        (the log's effective records; point ids make a resend harmless). Sent with the next tick, or
+        now if the service already listens."""
+        self.untrained = effective(self.core.records)
+        self.unremoved = []
+        log.info("lci %s: policy service back; resending %d points", self.rid, len(self.untrained))
+
+    def on_teacher_done(self, tick: int) -> None:
+        self.teacher_done = max(self.teacher_done, tick)
+        if self.teacher_back:  # a restarted teacher listens now (it says done only once subscribed)
+            self.teacher_back = False
+            if self.core.pending is not None:
+                self.publish_request(self.core.pending, pending=True)
 
     # ------------------------------------------------------------ teacher commands
     def durable(self, rec: LogRecord) -> bool:
@@ -245,7 +262,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             node.queryable(getattr(keys, kind)(rid), schema, "teacher")
         if lci.wait_teacher:
             node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher_done")
-            node.watch_alive("teacher", "alive_teacher")
+        node.watch_alive("teacher", "alive_teacher")  # a restarted teacher is told the pending request again
+        node.watch_alive("policy", "alive_policy")  # a restarted policy service is sent the points again
         for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=2.0):
             lci.shared[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
             lci.shared_version = max(lci.shared_version, msg.version)
@@ -286,9 +304,19 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 elif item.tag == "teacher":
                     lci.handle(item)
                 elif item.tag == "teacher_done":
-                    lci.teacher_done = max(lci.teacher_done, item.msg.tick)
+                    lci.on_teacher_done(item.msg.tick)
                 elif item.tag == "alive_teacher":
+                    if item.msg and lci.teacher_gone:
+                        lci.teacher_back = True
+                        if not lci.wait_teacher and lci.core.pending is not None:  # no "done" to wait for
+                            lci.publish_request(lci.core.pending, pending=True)
                     lci.teacher_gone = not item.msg
+                elif item.tag == "alive_policy":
+                    if not item.msg:
+                        lci.policy_gone = True
+                    elif lci.policy_gone:
+                        lci.policy_gone = False
+                        lci.policy_restarted()
                 if wall and next_tick is not None and not lci.ready(next_tick):
                     # wall clock: states of ticks its robot missed (its link was down) never come
                     later = [t for t in lci.private if t > next_tick and lci.ready(t)]

@@ -148,6 +148,13 @@ class BeaconWorld:
         self.bc.resetBasePositionAndOrientation(self.body, [x, y, self.z], self.bc.getQuaternionFromEuler([0, 0, yaw]))
         self.bc.resetBaseVelocity(self.body, [0, 0, 0], [0, 0, 0])
 
+    def resume(self, episode: int, pose: tuple[float, float, float]) -> None:
+        """A restarted robot process: ``episode`` as it was, this robot at ``pose`` (its last published
+        one), at rest. The pose is the whole of a beacon-homing robot's state."""
+        self.reset(episode)
+        x, y, yaw = pose
+        self.bc.resetBasePositionAndOrientation(self.body, [x, y, self.z], self.bc.getQuaternionFromEuler([0, 0, yaw]))
+
     def hidden_pose(self) -> tuple[float, float, float]:
         """Where teammates keep this robot before it joins: outside the arena, as hide_teammate does."""
         return float(10 + self.me), 10.0, 0.0

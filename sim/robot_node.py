@@ -112,12 +112,12 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
         for key, msg in node.get(keys.shared_any("*"), None, SharedFeature, timeout=0.5):
             late.append(Item("shared", key, msg))
 
-        tick = 0
+        tick = None  # the first tick heard: 0, or the clock's current tick for a robot that was restarted
         sent: dict[int, list] = {}  # the last tick's messages, resent if the clock announces that tick again
 
         def take(item) -> None:
             if item.tag == "clock":
-                if item.msg.tick in sent and item.msg.tick == tick - 1:
+                if tick is not None and item.msg.tick in sent and item.msg.tick == tick - 1:
                     for key, msg in sent[item.msg.tick]:
                         node.publish(key, msg)
                     return
@@ -167,6 +167,28 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
         for item in late:
             take(item)
         log.info("robot %s up (platform %s, %d substeps per tick)", rid, platform.name, world.substeps)
+        while tick is None and not stop.is_set():
+            wait_for(lambda: bool(st.clock), "the clock's first tick")
+            if st.clock:
+                tick = min(st.clock)
+        rejoined = tick is not None and tick > 0  # a restart: the fleet runs already
+        if rejoined:
+            # come back where this robot was: its last pose, as the clock relays it, with the counters
+            # (passive-shared version, objects handed over) teammates and the LCI compare against
+            clk = st.clock[tick]
+            own = clk.poses.get(rid)
+            if own is not None:
+                version, handed = own.shared_version, own.handovers
+            if not clk.reset:
+                restore = getattr(world, "resume", None)
+                if own is not None and own.episode == clk.episode and restore is not None:
+                    restore(clk.episode, (own.x, own.y, own.yaw))
+                else:
+                    world.reset(clk.episode)  # a world that cannot resume (or no pose): the episode's start
+            log.info("robot %s rejoined at tick %d (episode %d) %s", rid, tick, clk.episode,
+                     f"at its last pose of tick {own.tick}" if own is not None else "with no pose of its own")
+            joined = joined or clk.time + 1e-9 >= start_s  # a staggered robot that had joined stays where it was
+        first = tick
         while not stop.is_set():
             # wall clock: ticks this robot missed (its link was down) are gone; go on from the next it has
             if not wait_for(lambda: tick in st.clock or (not lockstep and any(t > tick for t in st.clock)),
@@ -189,10 +211,14 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 if not was_joined:
                     world.place_self(clk.episode)  # joins now, at its start pose of this episode
                 if lockstep:
-                    wait_for(lambda: (st.lci_gone or (tick - 1) in st.actions)
-                             and all(r in st.gone_robots or ((tick - 1) in st.poses[r] and st.shared_version[r]
-                                                             >= st.poses[r][tick - 1].shared_version
-                                                             and st.handovers_seen[r] >= st.poses[r][tick - 1].handovers)
+                    # teammates' poses come with the clock's tick: wait for what a pose of t-1 announces (a
+                    # teammate the clock relays at an older pose is gone or restarting: nothing to wait for).
+                    # A restarted robot does not wait for the action of the tick before it came back: its
+                    # LCI put that before this robot listened
+                    wait_for(lambda: (st.lci_gone or tick == first or (tick - 1) in st.actions)
+                             and all(r in st.gone_robots or (tick - 1) not in st.poses[r]
+                                     or (st.shared_version[r] >= st.poses[r][tick - 1].shared_version
+                                         and st.handovers_seen[r] >= st.poses[r][tick - 1].handovers)
                                      for r in st.poses),
                              f"action and teammates' poses of tick {tick - 1}")
                 for r in st.poses:
@@ -221,8 +247,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 # no physics this tick, but sensing still reads teammates' passive-shared values of t-1:
                 # wait for every put their poses of t-1 announce (they come with the clock's tick), or
                 # the calculated features of a reset tick would depend on what happened to arrive first
-                wait_for(lambda: all(r in st.gone_robots or ((tick - 1) in st.poses[r] and st.shared_version[r]
-                                                             >= st.poses[r][tick - 1].shared_version)
+                wait_for(lambda: all(r in st.gone_robots or (tick - 1) not in st.poses[r]
+                                     or st.shared_version[r] >= st.poses[r][tick - 1].shared_version
                                      for r in st.poses),
                          f"teammates' passive-shared values of tick {tick - 1}")
             peers = Peers(shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},

@@ -108,7 +108,9 @@ def plan(robots: list[int], seeds: int, policies: list[str], selections: list[st
 
 
 def finished(run_dir: Path) -> bool:
-    return (run_dir / "summary.json").exists()
+    """A summary that is not of an interrupted session (the launcher writes one then too, marked)."""
+    f = run_dir / "summary.json"
+    return f.exists() and "interrupted" not in json.loads(f.read_text())
 
 
 def split(specs: list[RunSpec], runs_dir: Path) -> tuple[list[RunSpec], list[RunSpec]]:

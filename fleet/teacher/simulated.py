@@ -215,6 +215,25 @@ class TeacherCore:
                           "switch_cost_s": self.model.switch_cost_s, "miss_probability": self.model.miss_probability}}
 
 
+def recover_account(core: TeacherCore, path: Path) -> None:
+    """What an earlier incarnation of this teacher did, from its command log: its teacher time and
+    counts go on from there (the summary's teacher time is the whole session's)."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):  # a line cut short by the kill: dropped, so appending stays JSON lines
+        data = data[:data.rfind(b"\n") + 1]
+        with open(path, "r+b") as f:
+            f.truncate(len(data))
+    for line in data.decode("utf-8", "replace").splitlines():
+        try:
+            row = json.loads(line)
+            core.busy_s += float(row.get("dur", 0.0))
+            core.counts[row["kind"]] = core.counts.get(row["kind"], 0) + 1
+        except (ValueError, KeyError, TypeError):
+            continue
+
+
 def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> int:
     keys = Keys(cfg.fleet.name)
     task = get_task(cfg.fleet.task)
@@ -225,7 +244,9 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                        ranges={r: [(f.min, f.max) for f in cfg.for_robot(r).features] for r in cfg.robot_ids},
                        settle_radius=cfg.teacher.settle_radius)
     lockstep = cfg.clock.mode == "lockstep"
-    acks = open(Path(out_dir) / f"teacher-{tid}.jsonl", "a", buffering=1)
+    acks_path = Path(out_dir) / f"teacher-{tid}.jsonl"
+    recover_account(core, acks_path)  # a restarted teacher: the time the earlier one spent counts too
+    acks = open(acks_path, "a", buffering=1)
     with Node(keys, "teacher", tid, settings) as node:
         stop = node.stop_on_signals()
         node.subscribe(keys.clock(), ClockTick, "clock")
@@ -240,6 +261,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         clocks: dict[int, ClockTick] = {}
         events: dict[int, dict[str, LciEvent]] = {}
         tick = None
+        rejoined = False  # came up while the fleet ran (a restart): LCIs are waited for once heard from
         robots = cfg.robot_ids  # once: the property builds the robot entries anew at each call
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
         done: TeacherTick | None = None  # the last "done with t" published
@@ -256,11 +278,21 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 clocks[item.msg.tick] = item.msg
                 if tick is None:
                     tick = item.msg.tick
+                    if tick > 0 and lockstep:
+                        # a restart: the LCIs may wait for a done with tick-1 that the last incarnation never
+                        # said; saying it also tells each LCI this teacher listens, so it sends its pending
+                        # request again (the requests are the teacher's whole view of the fleet)
+                        rejoined = True
+                        done = TeacherTick(tick=tick - 1, teacher=tid, busy_s=round(core.busy_s, 6))
+                        node.publish(keys.teacher_tick(tid), done)
+                        log.info("simulated teacher %s rejoined at tick %d", tid, tick)
             elif item.tag == "request":
                 core.on_request(item.msg)
             elif item.tag == "event":
                 if item.msg.kind in PER_TICK:
                     events.setdefault(item.msg.tick, {})[item.msg.robot] = item.msg
+                    if rejoined and item.msg.robot not in joined_at:
+                        joined_at[item.msg.robot] = item.msg.tick
                     if item.msg.robot in gone and item.msg.robot in back:
                         gone.discard(item.msg.robot)
                         back.discard(item.msg.robot)
@@ -278,7 +310,8 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                     stop.set()
                     break
                 got = events.get(tick, {})
-                if lockstep and not (all(r in got for r in robots if r not in gone and joined_at.get(r, -1) <= tick)
+                if lockstep and not (all(r in got for r in robots if r not in gone
+                                         and joined_at.get(r, tick + 1 if rejoined else -1) <= tick)
                                      and core.consistent(got)):
                     break
                 for cmd in ([] if clk.last else core.on_tick(clk.time, got)):

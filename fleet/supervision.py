@@ -1,0 +1,57 @@
+"""Process supervision on plain data: how often a process may be restarted, and what to quote when it
+may not be any more. Used by ``fleet.launcher``; no processes here.
+
+A restart budget is Erlang/OTP's restart intensity: at most ``intensity`` restarts in any window of
+``period_s`` seconds. A process that dies now and then (a reboot, an OOM kill, a chaos test) is
+restarted however long the run; one that keeps dying (a bug that kills it at start-up) exhausts the
+budget within the window and ends the run, instead of being restarted forever.
+"""
+from __future__ import annotations
+
+from collections import deque
+from pathlib import Path
+
+
+class RestartBudget:
+    """At most ``intensity`` restarts within any ``period_s`` seconds (times are the caller's clock,
+    e.g. ``time.monotonic()``: supervision, not task logic)."""
+
+    def __init__(self, intensity: int = 5, period_s: float = 60.0):
+        if intensity < 0 or period_s <= 0:
+            raise ValueError(f"restart budget: intensity {intensity} must be >= 0 and period {period_s} > 0")
+        self.intensity, self.period_s = intensity, period_s
+        self.times: deque[float] = deque()
+        self.total = 0
+
+    def _forget(self, now: float) -> None:
+        while self.times and self.times[0] <= now - self.period_s:
+            self.times.popleft()
+
+    def allow(self, now: float) -> bool:
+        """Whether a restart now is within the budget; if it is, it is counted."""
+        self._forget(now)
+        if len(self.times) >= self.intensity:
+            return False
+        self.times.append(now)
+        self.total += 1
+        return True
+
+    def recent(self, now: float) -> int:
+        """Restarts counted in the window ending now."""
+        self._forget(now)
+        return len(self.times)
+
+
+def tail(path: Path, lines: int = 12, max_bytes: int = 64 * 1024) -> str:
+    """The last ``lines`` lines of a (possibly large, possibly missing) log file."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(0, 2)
+            size = f.tell()
+            f.seek(max(0, size - max_bytes))
+            data = f.read()
+    except OSError as exc:
+        return f"(cannot read {path}: {exc})"
+    text = data.decode("utf-8", "replace").splitlines()
+    return "\n".join(text[-lines:]) if text else "(empty)"
+
