@@ -81,6 +81,9 @@ class Lci:
         self.teacher_gone = False
         self.teacher_back = False  # the teacher's token came back: say the pending request again
         self.policy_gone = False
+        # when a token went (wall clock, fault handling only): lockstep ticks wait this long for the
+        # teacher or the policy service to come back (restarted), then go on without
+        self.gone_since = {"teacher": 0.0, "policy": 0.0}
         self.first_tick: int | None = None
 
     # ------------------------------------------------------------ policy
@@ -98,6 +101,8 @@ class Lci:
         """Send every durable record the policy does not hold yet (ids make resends harmless)."""
         if not self.untrained and not self.unremoved:
             return True
+        if self.policy_gone:
+            return False  # sent when it is back (policy_restarted)
         req = TrainRequest(add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
                            remove=list(self.unremoved))
         replies = self.node.get(self.keys.policy_train(self.pid), req, TrainReply,
@@ -190,11 +195,19 @@ class Lci:
         p = self.private.get(t)
         return (t in self.clock and (self.clock[t].stop or (
             p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version
-            and self.teacher_ok(t))))
+            and self.teacher_ok(t) and self.policy_ok())))
+
+    def policy_ok(self) -> bool:
+        """Lockstep: a tick waits while the policy service is gone (restarting), up to peer_timeout_s: it
+        would only answer every state with a request. The wall clock waits for nobody."""
+        return not (self.policy_gone and self.cfg.clock.mode == "lockstep" and not self.given_up("policy"))
+
+    def given_up(self, role: str) -> bool:
+        return time.monotonic() - self.gone_since[role] > self.cfg.clock.peer_timeout_s
 
     def teacher_ok(self, t: int) -> bool:
         """The simulated teacher is done with t-1 (or is not waited for: gone, or t is the first tick back)."""
-        return (not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
+        return (not self.wait_teacher or (self.teacher_gone and self.given_up("teacher")) or self.teacher_done >= t - 1
                 or (self.first_tick is not None and t <= self.first_tick))
 
     def missing(self, t: int) -> list[str]:
@@ -205,7 +218,8 @@ class Lci:
             ("the robot's calculated state", not self.has_calc or t in self.calculated),
             (f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
              p is None or self.shared_version >= p.shared_version),
-            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t))) if not ok]
+            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t)),
+            ("the policy service (restarting)", self.policy_ok())) if not ok]
         return out
 
     def snapshot(self, t: int) -> StateSnapshot:
@@ -275,6 +289,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         next_tick = None
         wall = cfg.clock.mode == "wall"
         quiet_since = time.monotonic()
+        reread_at = 0.0
         try:
             while not stop.is_set():
                 try:
@@ -282,6 +297,15 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 except queue.Empty:
                     continue
                 finally:
+                    p = lci.private.get(next_tick) if next_tick is not None else None
+                    if (p is not None and p.shared_version > lci.shared_version and time.monotonic() > reread_at
+                            and time.monotonic() - quiet_since > 0.5):
+                        # a put of the robot's passive-shared values that this LCI will never hear (it was
+                        # put before a restarted LCI listened, or its first get had no route yet): read them
+                        reread_at = time.monotonic() + 0.5
+                        for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=1.0):
+                            lci.shared[id_of(key)] = msg.value
+                            lci.shared_version = max(lci.shared_version, msg.version)
                     if next_tick is not None and time.monotonic() - quiet_since > cfg.clock.peer_timeout_s:
                         log.warning("lci %s: tick %d still waiting for %s", rid, next_tick, lci.missing(next_tick))
                         quiet_since = time.monotonic()
@@ -306,6 +330,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 elif item.tag == "teacher_done":
                     lci.on_teacher_done(item.msg.tick)
                 elif item.tag == "alive_teacher":
+                    if not item.msg:
+                        lci.gone_since["teacher"] = time.monotonic()
                     if item.msg and lci.teacher_gone:
                         lci.teacher_back = True
                         if not lci.wait_teacher and lci.core.pending is not None:  # no "done" to wait for
@@ -314,6 +340,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 elif item.tag == "alive_policy":
                     if not item.msg:
                         lci.policy_gone = True
+                        lci.gone_since["policy"] = time.monotonic()
                     elif lci.policy_gone:
                         lci.policy_gone = False
                         lci.policy_restarted()

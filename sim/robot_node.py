@@ -176,6 +176,18 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
             # come back where this robot was: its last pose, as the clock relays it, with the counters
             # (passive-shared version, objects handed over) teammates and the LCI compare against
             clk = st.clock[tick]
+            # teammates' passive-shared values as they are now (put long ago, only on change): read until
+            # every version their relayed poses announce is in (the first get may go out before this
+            # session has routes to them)
+            for _ in range(10):
+                short = [r for r, p in clk.poses.items() if r in st.shared_version and r not in st.gone_robots
+                         and st.shared_version[r] < p.shared_version]
+                if not short or stop.is_set():
+                    break
+                for key, msg in node.get(keys.shared_any("*"), None, SharedFeature, timeout=1.0):
+                    take(Item("shared", key, msg))
+                if any(st.shared_version[r] < clk.poses[r].shared_version for r in short):
+                    time.sleep(0.2)
             own = clk.poses.get(rid)
             if own is not None:
                 version, handed = own.shared_version, own.handovers

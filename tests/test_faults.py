@@ -1,0 +1,153 @@
+"""Faults, as they happen to a real session: every component its own OS process over real Zenoh,
+killed or signalled from outside (DESIGN.md, "Faults"; docs/ARCHITECTURE.md, "Faults")."""
+import json
+import os
+import random
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from fleet.launcher import overrides_from, run
+from lci.log import read_log
+from tests.conftest import CONFIG, ROOT
+
+pytestmark = pytest.mark.integration
+UP = re.compile(r" up(?: \(|:)")  # a role's "... up (...)" or "... up: ..." line
+
+
+def teacher_acks(out: Path) -> list[dict]:
+    try:
+        with open(out / "teacher-sim.jsonl") as f:
+            return [json.loads(line) for line in f if line.endswith("\n")]
+    except FileNotFoundError:
+        return []
+
+
+def left_behind(out: Path) -> list[str]:
+    """Processes still running that were started for this session (their command line names OUT)."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if str(out) in cmd:
+            found.append(f"{d.name}: {cmd}")
+    return found
+
+
+def logged(out: Path, rid: str) -> dict:
+    recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
+    return {"demonstrations": sum(r.kind == "demonstration" for r in recs),
+            "corrections": sum(r.kind == "correction" for r in recs), "by_seq": {r.seq: r for r in recs}}
+
+
+def check_agrees_with_logs(out: Path, s: dict) -> None:
+    """summary.json's counts are what the robots' MCAP logs hold, and every command the teacher saw
+    acknowledged is in its robot's log with the action the teacher gave."""
+    assert json.loads((out / "summary.json").read_text()) == s
+    acks = [a for a in teacher_acks(out) if a["ok"]]
+    for rid in s["demonstrations_per_robot"]:
+        got = logged(out, rid)
+        assert (got["demonstrations"], got["corrections"]) == (s["demonstrations_per_robot"][rid],
+                                                               s["corrections_per_robot"][rid]), rid
+        for a in acks:
+            if a["robot"] == rid:
+                rec = got["by_seq"][a["seq"]]
+                assert (rec.kind, rec.action) == (a["kind"], a["action"])
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
+def test_a_signalled_run_stops_cleanly_writes_its_summary_and_says_it_was_interrupted(tmp_path, sig):
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "fleet.cli", "run", str(CONFIG), "--robots", "3", "--seed", "3",
+                          "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while len(teacher_acks(out)) < 10 and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert p.poll() is None, "the run ended before it was signalled"
+        p.send_signal(sig)
+        stdout, stderr = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 128 + sig, stderr[-3000:]
+    assert f"interrupted by {sig.name}; exit status {128 + sig}" in stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] == sig.name and s["learned"] is False and s["ticks"] > 0
+    assert "demonstrations" in stdout  # the table of the session so far
+    check_agrees_with_logs(out, s)
+    # every process stopped by itself on the clock's stop tick, none had to be signalled or killed
+    assert "did not stop" not in stderr and "ended with exit status" not in stderr, stderr[-3000:]
+    assert not left_behind(out)
+    assert (out / "teacher-sim.json").exists()  # the teacher's own account, written as it stopped
+
+
+def test_a_process_that_keeps_dying_ends_the_run_naming_it_and_quoting_its_log(tmp_path):
+    killed: list[int] = []
+
+    def keep_killing(procs, _settings):
+        robot = next(p for p in procs if p.role == "robot" and p.ident == "robot2")
+
+        def loop():
+            while len(killed) < 3:
+                pid = robot.popen.pid
+                if pid not in killed and robot.popen.poll() is None:
+                    killed.append(pid)
+                    os.kill(pid, signal.SIGKILL)
+                time.sleep(0.05)
+
+        threading.Thread(target=loop, daemon=True).start()
+
+    with pytest.raises(RuntimeError) as err:
+        run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 1, extra={"supervision.max_restarts": 2}),
+            on_started=keep_killing)
+    msg = str(err.value)
+    assert "robot robot2 exited with -9" in msg and "at most 2 restarts" in msg, msg
+    assert f"The last lines of {tmp_path / 'proc' / 'robot-robot2.log'}:" in msg, msg
+    assert len(killed) == 3
+    assert not left_behind(tmp_path)
+
+
+def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_path):
+    """A SIGKILL of each restartable role in turn (in a seeded random order), each after a few more
+    acknowledged commands: every one is restarted, rejoins and recovers what it owned."""
+    order = ["robot", "lci", "policy", "teacher"]
+    random.Random(16).shuffle(order)
+    kills: list[str] = []
+
+    def chaos(procs, _settings):
+        def loop():
+            rng = random.Random(7)
+            for role in order:
+                p = rng.choice([p for p in procs if p.role == role])
+                want = len(teacher_acks(tmp_path)) + 6
+                while len(teacher_acks(tmp_path)) < want:
+                    time.sleep(0.05)
+                ups = len(UP.findall(p.log_path.read_text()))
+                os.kill(p.popen.pid, signal.SIGKILL)
+                kills.append(f"{p.role} {p.ident}")
+                while len(UP.findall(p.log_path.read_text())) <= ups:
+                    time.sleep(0.05)  # restarted and up again before the next kill
+
+        threading.Thread(target=loop, daemon=True).start()
+
+    s = run(str(CONFIG), str(tmp_path), overrides_from(3, "common", 5), on_started=chaos)
+    assert len(kills) == len(order), kills
+    assert s["learned"] is True
+    check_agrees_with_logs(tmp_path, s)
+    logs = {p.stem: p.read_text() for p in (tmp_path / "proc").glob("*.log")}
+    for k in kills:
+        role, ident = k.split()
+        name = {"policy": "policy-service", "teacher": "teacher-sim"}.get(role, f"{role}-{ident}")
+        assert len(UP.findall(logs[name])) >= 2, (k, logs[name][-2000:])  # it came up again
+    assert not left_behind(tmp_path)
