@@ -26,6 +26,7 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    restart: on-failure
   robot1:
     image: flexmlfd:latest
     build: .
@@ -37,6 +38,7 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    restart: on-failure
   robot2:
     image: flexmlfd:latest
     build: .
@@ -48,6 +50,7 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    restart: on-failure
   robot3:
     image: flexmlfd:latest
     build: .
@@ -59,6 +62,7 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    restart: on-failure
   lci-robot1:
     image: flexmlfd:latest
     build: .
@@ -110,6 +114,7 @@ services:
     depends_on: [router]
     stop_grace_period: 15s
     volumes: ['runs:/runs']
+    restart: on-failure
   recorder:
     image: flexmlfd:latest
     build: .

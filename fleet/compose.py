@@ -124,8 +124,10 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
         }
         if "--out" in svc["command"]:
             svc["volumes"] = [f"runs:{RUNS}"]
-        if s.role == "lci":
-            svc["restart"] = "on-failure"  # a restarted LCI rebuilds its policy from its log
+        if s.role in ("lci", "robot", "policy-service", "teacher", "gui"):
+            # restarted when it dies, as under `flexmlfd run`; each takes back what it owned from its logs
+            # or its peers (docs/ARCHITECTURE.md, "Faults"). The clock and the recorder are not yet
+            svc["restart"] = "on-failure"
         if s.role == "gui":
             svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
         doc["services"][s.name] = svc

@@ -1,0 +1,146 @@
+"""Chaos: SIGKILL a random process of a training session every few seconds; does the session heal?
+
+    .venv/bin/python benchmarks/chaos.py --kills 100 --every 2 --out runs/chaos
+
+A 3-robot `flexmlfd run` (real processes, real Zenoh), and a thread that SIGKILLs one process of a
+random restartable role (robot, LCI, policy service, simulated teacher) every ``--every`` seconds of
+wall time until ``--kills`` kills or the session ends. For each kill it measures how long until the
+fleet ticks again (a clock tick later than the last one before the kill, heard on Zenoh) and until the
+killed process is up again (a new "up" line in its log). At the end: kills survived, acknowledged
+commands, acknowledged commands missing from the robots' MCAP logs (lost), whether the summary's
+counts equal the logs', whether it learned, and whether any process was left behind.
+
+The session has to last for the kills: with ``--kills 100 --every 2`` about 200 s of wall time, so the
+default is individual policies (the longer session) with 3 robots, and the restart budget is raised
+(``supervision.max_restarts``) since random picks can hit one process more than 5 times in a minute.
+The clock and the session recorder are not killed: they are not restarted yet (docs/ARCHITECTURE.md,
+"Faults"). Not part of the test suite (tests/test_faults.py has the short version).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import re
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fleet.bus.keys import Keys  # noqa: E402
+from fleet.bus.messages import ClockTick  # noqa: E402
+from fleet.bus.node import Node  # noqa: E402
+from fleet.config import load_config  # noqa: E402
+from fleet.launcher import Interrupted, overrides_from, run  # noqa: E402
+from lci.log import read_log  # noqa: E402
+
+UP = re.compile(r" up(?: \(|:)")
+ROLES = ("robot", "lci", "policy", "teacher")
+
+
+def acks(out: Path) -> list[dict]:
+    try:
+        with open(out / "teacher-sim.jsonl") as f:
+            return [json.loads(line) for line in f if line.endswith("\n")]
+    except FileNotFoundError:
+        return []
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", default=str(ROOT / "configs" / "beacon_homing.toml"))
+    ap.add_argument("--robots", type=int, default=3)
+    ap.add_argument("--policy", default="individual", choices=["individual", "common"])
+    ap.add_argument("--seed", type=int, default=2)
+    ap.add_argument("--kills", type=int, default=100)
+    ap.add_argument("--every", type=float, default=2.0, help="wall seconds between kills")
+    ap.add_argument("--chaos-seed", type=int, default=1, help="seeds the choice of victims")
+    ap.add_argument("--max-restarts", type=int, default=30, help="supervision.max_restarts per 60 s")
+    ap.add_argument("--out", default="runs/chaos")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        ap.error(f"--out {out} is not empty")
+    kills: list[dict] = []
+    ended = threading.Event()
+    fleet = load_config(args.config).fleet.name
+
+    def chaos(procs, settings):
+        ticks = {"last": -1}
+
+        def listen() -> None:
+            with Node(Keys(fleet), "gui", "chaos", settings) as node:
+                node.subscribe(node.keys.clock(), ClockTick, "clock",
+                               on_item=lambda item: ticks.__setitem__("last", max(ticks["last"], item.msg.tick)))
+                ended.wait()
+
+        def loop() -> None:
+            rng = random.Random(args.chaos_seed)
+            while ticks["last"] < 1 and not ended.is_set():
+                time.sleep(0.05)
+            while len(kills) < args.kills and not ended.is_set():
+                time.sleep(args.every)
+                p = rng.choice([p for p in procs if p.role in ROLES])
+                if p.popen.poll() is not None:
+                    continue  # still being restarted from the last kill
+                ups = len(UP.findall(p.log_path.read_text(errors="replace")))
+                tick, t0 = ticks["last"], time.monotonic()
+                os.kill(p.popen.pid, signal.SIGKILL)
+                k = {"process": f"{p.role} {p.ident}", "tick": tick, "ticking_s": None, "up_s": None}
+                kills.append(k)
+                while not ended.is_set() and time.monotonic() - t0 < 60 and (k["ticking_s"] is None or k["up_s"] is None):
+                    if k["ticking_s"] is None and ticks["last"] > tick:
+                        k["ticking_s"] = round(time.monotonic() - t0, 3)
+                    if k["up_s"] is None and len(UP.findall(p.log_path.read_text(errors="replace"))) > ups:
+                        k["up_s"] = round(time.monotonic() - t0, 3)
+                    time.sleep(0.02)
+                print(f"kill {len(kills):3d}: {k['process']:<16} at tick {tick:6d}: up again in {k['up_s']} s, "
+                      f"fleet ticking again in {k['ticking_s']} s", flush=True)
+
+        threading.Thread(target=listen, daemon=True).start()
+        threading.Thread(target=loop, daemon=True).start()
+
+    t0 = time.monotonic()
+    interrupted = False
+    try:
+        s = run(args.config, str(out), overrides_from(args.robots, args.policy, args.seed,
+                                                      extra={"supervision.max_restarts": args.max_restarts}),
+                on_started=chaos)
+    except Interrupted as exc:
+        s, interrupted = exc.summary, True
+    finally:
+        ended.set()
+    wall = time.monotonic() - t0
+    ok = [a for a in acks(out) if a["ok"]]
+    lost, agree = 0, True
+    for rid in (s or {}).get("demonstrations_per_robot", {}):
+        recs = {r.seq: r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records}
+        lost += sum(1 for a in ok if a["robot"] == rid and (a["seq"] not in recs or recs[a["seq"]].action != a["action"]))
+        agree &= (sum(r.kind == "demonstration" for r in recs.values()) == s["demonstrations_per_robot"][rid]
+                  and sum(r.kind == "correction" for r in recs.values()) == s["corrections_per_robot"][rid])
+    back = [k["ticking_s"] for k in kills if k["ticking_s"] is not None]
+    up = [k["up_s"] for k in kills if k["up_s"] is not None]
+    left = [d.name for d in Path("/proc").iterdir() if d.name.isdigit()
+            and str(out.resolve()) in (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            ] if Path("/proc").is_dir() else []
+    report = {
+        "kills": len(kills), "survived": bool(s) and not interrupted, "learned": bool(s and s["learned"]),
+        "acknowledged": len(ok), "lost": lost, "summary_agrees_with_logs": agree,
+        "ticking_again_s": {"max": max(back, default=None), "mean": round(sum(back) / len(back), 3) if back else None,
+                            "over_5_s": sum(1 for b in back if b > 5)},
+        "process_up_again_s": {"max": max(up, default=None), "mean": round(sum(up) / len(up), 3) if up else None},
+        "left_behind": len(left), "wall_s": round(wall, 1),
+        "demonstrations": s and s["demonstrations_total"], "episodes": s and s["episodes"],
+    }
+    (out / "chaos.json").write_text(json.dumps({"report": report, "kills": kills}, indent=1))
+    print(json.dumps(report, indent=1))
+    return 0 if report["survived"] and report["learned"] and not lost and agree else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
