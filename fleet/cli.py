@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     ck = _role_parser(sub, "clock", "the clock and episode manager", False)
     ck.add_argument("--wait-for", action="append", default=[], metavar="ROLE/ID",
                     help="another peer to wait for before tick 0, e.g. recorder/main (repeatable)")
+    ck.add_argument("--rejoin", action="store_true",
+                    help="a restart: go on from OUT/events.jsonl and OUT/clock.jsonl instead of starting the session")
     g = _role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
     g.add_argument("--id", default="main")
     g.add_argument("--host")
@@ -169,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
             bad = [w for w in args.wait_for if "/" not in w or not all(w.partition("/")[::2])]
             if bad:
                 raise ConfigError(f"--wait-for {bad[0]!r}: expected ROLE/ID, e.g. recorder/main")
-            return m(cfg, settings, args.out, args.wait_for)
+            return m(cfg, settings, args.out, args.wait_for, rejoin=args.rejoin)
         if args.cmd == "gui":
             from .gui.server import main as m
             return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay)

@@ -21,7 +21,7 @@ import queue
 import time as _time
 from pathlib import Path
 
-from . import metrics
+from . import clock_state, metrics
 from .bus.keys import Keys
 from .bus.messages import PER_TICK, ClockTick, LciEvent, Pose, RobotStatus, TeacherTick
 from .bus.node import Node, id_of
@@ -80,8 +80,11 @@ class Episodes:
         return False
 
 
-def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None) -> int:
-    """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0."""
+def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None,
+         rejoin: bool = False) -> int:
+    """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0.
+    ``rejoin``: a restart (the launcher's): go on from OUT/events.jsonl and OUT/clock.jsonl
+    (fleet/clock_state.py) instead of starting the session."""
     keys = Keys(cfg.fleet.name)
     task = get_task(cfg.fleet.task)
     ctx = task.context(cfg)
@@ -96,7 +99,17 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         (out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": learned, "ticks": ticks,
                                                        "tick_s": tick_s, "wall_time_s": wall}, indent=1))
 
-    with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", "w") as evf:
+    resumed = None
+    if rejoin:
+        resumed = clock_state.rebuild(eps, clock_state.read_lines(out / "events.jsonl"),
+                                      clock_state.read_lines(out / clock_state.STATE_FILE), tick_s)
+    if resumed is not None:  # only the decided ticks' events stay; the others come again
+        tmp = out / "events.jsonl.tmp"
+        tmp.write_text("".join(json.dumps(e) + "\n" for e in resumed.events))
+        tmp.replace(out / "events.jsonl")
+    mode = "a" if resumed is not None else "w"
+    with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", mode) as evf, \
+            open(out / clock_state.STATE_FILE, mode) as stf:
         # SIGTERM / SIGINT: the next tick is the last, then the session stops as at the training cap (the
         # teacher teaches nothing at the last tick, so the summary and the logs agree); a second one, or
         # a wind-down that stalls for peer_timeout_s, stops at once
@@ -148,11 +161,15 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         gone: set[str] = set()
         teacher_gone = False
         tick, reset, stopping = 0, True, False
+        if resumed is not None:
+            tick, reset, stopping = resumed.tick, resumed.reset, resumed.stop
+            log.info("clock: rejoined; going on with tick %d (episode %d, %d episodes so far)", tick, eps.episode,
+                     len(eps.list))
         winding = False  # told to stop: the next tick is announced as the last
         hard = False  # told twice, or the wind-down stalled: stop at once
         starts = {r: cfg.start_time(r) for r in ids}  # once: cfg.start_time rebuilds the robot list
         wall0 = _time.monotonic()
-        learned = False
+        learned = eps.learned
         while True:
             now = tick * tick_s
             stopping = stopping or hard
@@ -269,6 +286,9 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                         teacher_gone = not item.msg
             for t in [t for t in teacher_done if t < tick]:
                 teacher_done.discard(t)
+            evf.flush()  # to the OS at every tick: a restarted clock goes on from these two files
+            stf.write(clock_state.decision(tick, done, reset, stopping))
+            stf.flush()
             tick += 1
         wall = _time.monotonic() - wall0
         write_episodes(tick, learned, wall)

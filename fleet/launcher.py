@@ -63,10 +63,12 @@ class Proc:
     restarts: int = 0
     restartable: bool = False
     budget: RestartBudget | None = None
+    rejoin_args: tuple[str, ...] = ()  # added when it is restarted
 
     def start(self, env) -> None:
         f = open(self.log_path, "ab")
-        self.popen = subprocess.Popen(self.argv, stdout=f, stderr=subprocess.STDOUT, env=env,
+        argv = self.argv + list(self.rejoin_args) if self.restarts else self.argv
+        self.popen = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env,
                                       start_new_session=True, preexec_fn=die_with_parent)
         f.close()
 
@@ -128,8 +130,8 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: b
     common = [str(cfg_path), "--out", str(out), *zargs]
     procs_dir = out / "proc"
     procs_dir.mkdir(parents=True, exist_ok=True)
-    # every role but the clock is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each
-    # recovers and from where)
+    # every role is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each recovers and from
+    # where); the session recorder is not
     procs = [Proc("policy", "service", py + ["policy-service", *common], procs_dir / "policy-service.log",
                   restartable=True)]
     for rid in cfg.robot_ids:
@@ -143,7 +145,8 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: b
                           restartable=True))
     if wants_gui(cfg, gui):
         procs.append(Proc("gui", "main", py + ["gui", *common], procs_dir / "gui-main.log", restartable=True))
-    procs.append(Proc("clock", "main", py + ["clock", *common], procs_dir / "clock.log"))
+    procs.append(Proc("clock", "main", py + ["clock", *common], procs_dir / "clock.log", restartable=True,
+                      rejoin_args=("--rejoin",)))
     return procs
 
 
@@ -264,7 +267,8 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     return write_summary(cfg, outp, time.monotonic() - t_wall)
 
 
-SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json")
+SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json",
+                 "clock.jsonl")
 
 
 def keep_earlier(out: Path) -> Path | None:
@@ -310,7 +314,7 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
         told = 0  # stop requests sent to the clock (the first winds the session down, a second ends it at once)
         told_at = 0.0
         try:
-            while clock.popen.poll() is None:
+            while not (clock.popen.poll() is not None and (clock.popen.returncode == 0 or told)):
                 time.sleep(0.2)
                 now = time.monotonic()
                 if signals and told < min(len(signals), 2):
@@ -326,7 +330,7 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                     log.error("the clock did not stop; stopping everything")
                     break
                 for p in procs:
-                    if p is clock or p.popen.poll() is None or p.popen.returncode == 0:
+                    if p.popen.poll() is None or p.popen.returncode == 0:
                         continue
                     if told:
                         continue  # stopping anyway

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fleet import __version__
 from fleet.bus.keys import Keys
-from fleet.bus.messages import (Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
+from fleet.bus.messages import (PER_TICK, Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
                                 LciEvent, ModeChange, PolicyQuery, PolicyReply, SharedFeature, StateSnapshot,
                                 TeacherTick, TrainPoint, TrainReply, TrainRequest, Undo)
 from fleet.bus.node import Item, Node, id_of
@@ -85,6 +85,7 @@ class Lci:
         # teacher or the policy service to come back (restarted), then go on without
         self.gone_since = {"teacher": 0.0, "policy": 0.0}
         self.first_tick: int | None = None
+        self.last_event: LciEvent | None = None
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
@@ -183,12 +184,15 @@ class Lci:
 
     def publish_event(self, kind: str, action, state=None, answer: Answer | None = None) -> None:
         c = self.core
-        self.node.publish(self.keys.event(self.rid), LciEvent(
+        ev = LciEvent(
             robot=self.rid, tick=max(self.tick, 0), time=self.time, episode=self.episode, mode=c.mode, kind=kind,
             action=action, confidence=answer.confidence if answer else None,
             autonomous=kind == "autonomous", pending=c.pending is not None,
             request_id=c.pending.id if c.pending else None, state=state,
-            demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos, policy=self.pid))
+            demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos, policy=self.pid)
+        self.node.publish(self.keys.event(self.rid), ev)
+        if kind in PER_TICK:
+            self.last_event = ev  # put again if the clock announces this tick again (a restarted clock)
 
     # ------------------------------------------------------------ ticks
     def ready(self, t: int) -> bool:
@@ -311,7 +315,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                         quiet_since = time.monotonic()
                 if item.tag == "clock":
                     if next_tick is not None and item.msg.tick < next_tick:
-                        continue  # a re-announced tick this LCI is done with
+                        # a re-announced tick this LCI is done with: a restarted clock may not have its event
+                        if lci.last_event is not None and lci.last_event.tick == item.msg.tick:
+                            node.publish(keys.event(rid), lci.last_event)
+                        continue
                     lci.clock[item.msg.tick] = item.msg
                     if next_tick is None:
                         next_tick = item.msg.tick  # joined (or rejoined) a running fleet here

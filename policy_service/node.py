@@ -96,9 +96,12 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
         stop = node.stop_on_signals()
         node.queryable(keys.policy_query("*"), PolicyQuery, "query")
         node.queryable(keys.policy_train("*"), TrainRequest, "train")
-        # the run is over when the clock is: its liveliness token going away says so (the service needs
-        # nothing else from the clock, so it does not take every tick's message just to look for a stop)
+        # the run is over when the clock is: its liveliness token gone, and the LCIs' too (they end on the
+        # clock's stop tick; a clock that died and is being restarted leaves them waiting). The service needs
+        # nothing else from the clock, so it does not take every tick's message just to look for a stop
         node.watch_alive("clock", "alive_clock")
+        node.watch_alive("lci", "alive_lci")
+        clock_seen, clock_gone_at, lcis = False, None, set()
         jobs: queue.Queue = queue.Queue()
 
         def worker() -> None:
@@ -124,6 +127,9 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
 
         log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
         while not stop.is_set():
+            if clock_seen and clock_gone_at is not None and (
+                    not lcis or time.monotonic() - clock_gone_at > 3 * cfg.clock.peer_timeout_s):
+                break
             try:
                 item = node.inbox.get(timeout=0.5)
             except queue.Empty:
@@ -159,8 +165,11 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                     svc.models[pid] = result
                 if queued.get(pid):
                     start_fit(pid, queued.pop(pid))
-            elif item.tag == "alive_clock" and not item.msg:
-                break
+            elif item.tag == "alive_clock":
+                clock_seen = True
+                clock_gone_at = None if item.msg else time.monotonic()
+            elif item.tag == "alive_lci":
+                (lcis.add if item.msg else lcis.discard)(item.key)
         jobs.put(None)
         if svc.fit_seconds:
             fs = sorted(svc.fit_seconds)

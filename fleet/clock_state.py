@@ -1,0 +1,63 @@
+"""What a restarted clock takes back from what it wrote (plain data, no Zenoh).
+
+The clock writes every LCI event of a tick to OUT/events.jsonl and then its decision about the tick to
+OUT/clock.jsonl ({"t": tick, "done": the task said the episode is done, "reset": the next tick starts an
+episode, "stop": the next tick is the stop tick}), both flushed before it announces the next tick. A
+clock restarted by the launcher (``flexmlfd clock --rejoin``) feeds those back through ``Episodes`` and
+goes on with the tick after the last one it decided, announcing it as it was announced before.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import SimpleNamespace
+
+STATE_FILE = "clock.jsonl"
+
+
+def read_lines(path: Path) -> list[dict]:
+    """The JSON lines of ``path`` (none if it is missing); a last line cut short by a kill is dropped
+    from the file too, so appending to it stays JSON lines."""
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        data = data[:data.rfind(b"\n") + 1]
+        with open(path, "r+b") as f:
+            f.truncate(len(data))
+    out = []
+    for line in data.decode("utf-8", "replace").splitlines():
+        try:
+            out.append(json.loads(line))
+        except ValueError:
+            continue
+    return out
+
+
+def decision(tick: int, done: bool, reset: bool, stop: bool) -> str:
+    return json.dumps({"t": tick, "done": bool(done), "reset": bool(reset), "stop": bool(stop)}) + "\n"
+
+
+@dataclass
+class Resumed:
+    tick: int  # the next tick to announce
+    reset: bool  # it starts an episode
+    stop: bool  # it is the stop tick
+    events: list[dict] = field(default_factory=list)  # events.jsonl's records of the decided ticks
+
+
+def rebuild(eps, events: list[dict], decisions: list[dict], tick_s: float) -> Resumed | None:
+    """Feed the decided ticks' events through ``eps`` (a fresh ``fleet.clock.Episodes``) as the clock
+    did; None if nothing was decided yet. Events of a tick the clock had not decided when it died are
+    left out: they come again when that tick is announced again."""
+    if not decisions:
+        return None
+    last = decisions[-1]["t"]
+    by: dict[int, dict] = {}
+    for e in events:
+        if e["t"] <= last:
+            by.setdefault(e["t"], {})[e["r"]] = SimpleNamespace(demonstrations=e["d"], corrections=e["c"], kind=e["k"])
+    for d in decisions:
+        eps.on_tick(d["t"], d["t"] * tick_s, by.get(d["t"], {}), d["done"])
+    return Resumed(last + 1, decisions[-1]["reset"], decisions[-1]["stop"], [e for e in events if e["t"] <= last])
