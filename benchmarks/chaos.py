@@ -39,8 +39,8 @@ from fleet.config import load_config  # noqa: E402
 from fleet.launcher import Interrupted, overrides_from, run  # noqa: E402
 from lci.log import read_log  # noqa: E402
 
-UP = re.compile(r" up(?: \(|:)")
-ROLES = ("robot", "lci", "policy", "teacher")
+UP = re.compile(r" up(?: \(|:| in )")
+ROLES = ("robot", "lci", "policy", "teacher", "clock")
 
 
 def acks(out: Path) -> list[dict]:

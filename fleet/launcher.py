@@ -131,7 +131,7 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: b
     procs_dir = out / "proc"
     procs_dir.mkdir(parents=True, exist_ok=True)
     # every role is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each recovers and from
-    # where); the session recorder is not
+    # where); the session recorder too (in supervise), into a new file
     procs = [Proc("policy", "service", py + ["policy-service", *common], procs_dir / "policy-service.log",
                   restartable=True)]
     for rid in cfg.robot_ids:
@@ -240,6 +240,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     if record:
         recorder = Proc("recorder", "session", [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out",
                                                 str(record), *child.to_args()], outp / "proc" / "recorder.log")
+        recorder.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     for p in procs:
         p.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     env = dict(os.environ)
@@ -271,6 +272,11 @@ SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.j
                  "clock.jsonl")
 
 
+def recording_part(first: Path, n: int) -> Path:
+    """Where a session recorder restarted for the n-th time records: session.mcap -> session.<n>.mcap."""
+    return first.with_name(f"{first.stem}.{n}{first.suffix}")
+
+
 def keep_earlier(out: Path) -> Path | None:
     """Before a resumed session: move the earlier session's records (events, episodes, summary, the
     teacher's commands) into OUT/earlier/<n>/ (n = 1, 2, ...), so the history stays complete; the
@@ -295,6 +301,7 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
     clock ends or a signal says so. Returns why the run failed, or None."""
     clock = next(p for p in procs if p.role == "clock")
     failed = None
+    first_recording = Path(recorder.argv[recorder.argv.index("--out") + 1]) if recorder else None
     with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
         if recorder:
             recorder.start(env)
@@ -347,9 +354,19 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                         failed = (f"{p.role} {p.ident} exited with {rc}; {why}. The last lines of {p.log_path}:\n"
                                   + tail(p.log_path))
                         break
-                if recorder and not failed and recorder.popen.poll() is not None:
-                    failed = (f"the session recorder exited with {recorder.popen.returncode}; the last lines of "
-                              f"{recorder.log_path}:\n" + tail(recorder.log_path))
+                if recorder and not failed and not told and recorder.popen.poll() is not None:
+                    rc = recorder.popen.returncode
+                    if rc != 0 and recorder.budget.allow(now):
+                        # it goes on in a new file beside the first (whose complete chunks stay readable)
+                        recorder.restarts += 1
+                        at = recorder.argv.index("--out") + 1
+                        part = recording_part(first_recording, recorder.restarts)
+                        recorder.argv[at] = str(part)
+                        log.warning("the session recorder exited (%s); restarting it, recording to %s", rc, part)
+                        recorder.start(env)
+                    else:
+                        failed = (f"the session recorder exited with {rc}; the last lines of "
+                                  f"{recorder.log_path}:\n" + tail(recorder.log_path))
                 if failed:
                     break
         finally:

@@ -18,7 +18,7 @@ from lci.log import read_log
 from tests.conftest import CONFIG, ROOT
 
 pytestmark = pytest.mark.integration
-UP = re.compile(r" up(?: \(|:)")  # a role's "... up (...)" or "... up: ..." line
+UP = re.compile(r" up(?: \(|:| in )")  # a role's "... up (...)" or "... up: ..." line
 
 
 def teacher_acks(out: Path) -> list[dict]:
@@ -121,7 +121,7 @@ def test_a_process_that_keeps_dying_ends_the_run_naming_it_and_quoting_its_log(t
 def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_path):
     """A SIGKILL of each restartable role in turn (in a seeded random order), each after a few more
     acknowledged commands: every one is restarted, rejoins and recovers what it owned."""
-    order = ["robot", "lci", "policy", "teacher"]
+    order = ["robot", "lci", "policy", "teacher", "clock"]
     random.Random(16).shuffle(order)
     kills: list[str] = []
 
@@ -148,6 +148,6 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
     logs = {p.stem: p.read_text() for p in (tmp_path / "proc").glob("*.log")}
     for k in kills:
         role, ident = k.split()
-        name = {"policy": "policy-service", "teacher": "teacher-sim"}.get(role, f"{role}-{ident}")
+        name = {"policy": "policy-service", "teacher": "teacher-sim", "clock": "clock"}.get(role, f"{role}-{ident}")
         assert len(UP.findall(logs[name])) >= 2, (k, logs[name][-2000:])  # it came up again
     assert not left_behind(tmp_path)

@@ -42,3 +42,45 @@ def test_resume_keeps_the_earlier_sessions_records_beside(tmp_path):
     assert second == tmp_path / "earlier" / "2"
     assert (first / "teacher-sim.jsonl").read_text() == "first teacher-sim.jsonl\n"
     assert (second / "events.jsonl").read_text() == "second\n"
+
+
+def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
+    """The clock's bookkeeping fed the same ticks live and from its two files ends in the same state."""
+    import copy
+    import json
+    import random
+    from types import SimpleNamespace
+
+    from fleet import clock_state
+    from fleet.clock import Episodes
+
+    rng = random.Random(3)
+    live = Episodes(tick_s=1.0, max_episode_s=8.0)
+    counts = {"r1": [0, 0], "r2": [0, 0]}
+    events, decisions = [], []
+    for t in range(60):
+        got = {}
+        for r in counts:
+            kind = rng.choice(["autonomous", "autonomous", "request", "waiting"])
+            counts[r][0] += kind == "request" and rng.random() < 0.5
+            counts[r][1] += kind == "autonomous" and rng.random() < 0.1
+            got[r] = SimpleNamespace(demonstrations=counts[r][0], corrections=counts[r][1], kind=kind)
+            events.append({"t": t, "r": r, "k": kind, "d": counts[r][0], "c": counts[r][1]})
+        done = rng.random() < 0.15
+        reset = live.on_tick(t, float(t), got, done)
+        decisions.append(json.loads(clock_state.decision(t, done, reset, False)))
+        if t == 49:
+            at_49 = copy.deepcopy(live)  # the clock as it was when it died, after deciding tick 49
+    (tmp_path / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events) + '{"t": 60, "r"')
+    (tmp_path / "clock.jsonl").write_text("".join(json.dumps(d) + "\n" for d in decisions[:50]))
+    again = Episodes(tick_s=1.0, max_episode_s=8.0)
+    r = clock_state.rebuild(again, clock_state.read_lines(tmp_path / "events.jsonl"),
+                            clock_state.read_lines(tmp_path / "clock.jsonl"), 1.0)
+    assert r.tick == 50 and r.reset == decisions[49]["reset"] and r.stop is False
+    assert r.events == [e for e in events if e["t"] < 50]  # the undecided ticks' events come again
+    assert (tmp_path / "events.jsonl").read_text().endswith("}\n")  # the cut-short line is gone
+    assert again.list and again.list == at_49.list
+    assert (again.episode, again.start_tick, again.requests, again.learned, again.start_counts) == (
+        at_49.episode, at_49.start_tick, at_49.requests, at_49.learned, at_49.start_counts)
+    assert (again.pending_verdict is None) == (at_49.pending_verdict is None)
+    assert clock_state.rebuild(Episodes(1.0, 8.0), [], [], 1.0) is None  # nothing decided: a fresh start
