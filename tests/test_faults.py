@@ -13,12 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from fleet.launcher import overrides_from, run
+from fleet.launcher import Proc, overrides_from, run
+from fleet.logs import read_mcap
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT
 
 pytestmark = pytest.mark.integration
-UP = re.compile(r" up(?: \(|:| in )")  # a role's "... up (...)" or "... up: ..." line
+UP = re.compile(r" up(?: \(|:| in )")  # a role's "... up (...)", "... up: ..." or "fleet up in" line
+RECORDING = re.compile(r"recorder \w+: recording ")
 
 
 def teacher_acks(out: Path) -> list[dict]:
@@ -119,35 +121,60 @@ def test_a_process_that_keeps_dying_ends_the_run_naming_it_and_quoting_its_log(t
 
 
 def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_path):
-    """A SIGKILL of each restartable role in turn (in a seeded random order), each after a few more
-    acknowledged commands: every one is restarted, rejoins and recovers what it owned."""
-    order = ["robot", "lci", "policy", "teacher", "clock"]
+    """SIGKILLs of every role (robot, LCI, policy service, teacher, clock, recorder), two at a time in a
+    seeded random order, each pair after a few more acknowledged commands: every one is restarted,
+    rejoins and recovers what it owned."""
+    order = ["robot", "lci", "policy", "teacher", "clock", "recorder"]
     random.Random(16).shuffle(order)
     kills: list[str] = []
 
     def chaos(procs, _settings):
         def loop():
             rng = random.Random(7)
-            for role in order:
-                p = rng.choice([p for p in procs if p.role == role])
+            for pair in (order[0:2], order[2:4], order[4:6]):
+                victims = [rng.choice([p for p in procs + recorder if p.role == role]) for role in pair]
                 want = len(teacher_acks(tmp_path)) + 6
                 while len(teacher_acks(tmp_path)) < want:
                     time.sleep(0.05)
-                ups = len(UP.findall(p.log_path.read_text()))
-                os.kill(p.popen.pid, signal.SIGKILL)
-                kills.append(f"{p.role} {p.ident}")
-                while len(UP.findall(p.log_path.read_text())) <= ups:
-                    time.sleep(0.05)  # restarted and up again before the next kill
+                ups = {}
+                for p in victims:
+                    up = RECORDING if p.role == "recorder" else UP
+                    ups[p.role] = (up, len(up.findall(p.log_path.read_text())))
+                    os.kill(p.popen.pid, signal.SIGKILL)
+                    kills.append(f"{p.role} {p.ident}")
+                for p in victims:  # restarted and up again before the next kills
+                    up, n = ups[p.role]
+                    while len(up.findall(p.log_path.read_text())) <= n:
+                        time.sleep(0.05)
 
         threading.Thread(target=loop, daemon=True).start()
 
-    s = run(str(CONFIG), str(tmp_path), overrides_from(3, "common", 5), on_started=chaos)
+    recorder = []
+    real_start = Proc.start
+
+    def start(self, env):  # the launcher starts the recorder outside procs: keep a hand on it
+        if self.role == "recorder" and not recorder:
+            recorder.append(self)
+        real_start(self, env)
+
+    Proc.start = start
+    try:
+        s = run(str(CONFIG), str(tmp_path), overrides_from(3, "common", 5), on_started=chaos,
+                record=str(tmp_path / "session.mcap"))
+    finally:
+        Proc.start = real_start
     assert len(kills) == len(order), kills
+    # the recorder went on in a second file; the first one's complete chunks are all readable
+    assert read_mcap(tmp_path / "session.mcap").kind == "session"
+    second = read_mcap(tmp_path / "session.1.mcap")
+    assert second.kind == "session" and not second.truncated
     assert s["learned"] is True
     check_agrees_with_logs(tmp_path, s)
     logs = {p.stem: p.read_text() for p in (tmp_path / "proc").glob("*.log")}
     for k in kills:
         role, ident = k.split()
-        name = {"policy": "policy-service", "teacher": "teacher-sim", "clock": "clock"}.get(role, f"{role}-{ident}")
-        assert len(UP.findall(logs[name])) >= 2, (k, logs[name][-2000:])  # it came up again
+        name = {"policy": "policy-service", "teacher": "teacher-sim", "clock": "clock",
+                "recorder": "recorder"}.get(role, f"{role}-{ident}")
+        up = RECORDING if role == "recorder" else UP
+        assert len(up.findall(logs[name])) >= 2, (k, logs[name][-2000:])  # it came up again
     assert not left_behind(tmp_path)
