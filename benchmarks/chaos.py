@@ -3,18 +3,19 @@
     .venv/bin/python benchmarks/chaos.py --kills 100 --every 2 --out runs/chaos
 
 A 3-robot `flexmlfd run` (real processes, real Zenoh), and a thread that SIGKILLs one process of a
-random restartable role (robot, LCI, policy service, simulated teacher) every ``--every`` seconds of
+random role (robot, LCI, policy service, simulated teacher, clock) every ``--every`` seconds of
 wall time until ``--kills`` kills or the session ends. For each kill it measures how long until the
 fleet ticks again (a clock tick later than the last one before the kill, heard on Zenoh) and until the
-killed process is up again (a new "up" line in its log). At the end: kills survived, acknowledged
+killed process is up again (a new "up" line in its log) and until the fleet ticks on after that (the
+clock two ticks further than when it was up: "back"). At the end: kills survived, acknowledged
 commands, acknowledged commands missing from the robots' MCAP logs (lost), whether the summary's
 counts equal the logs', whether it learned, and whether any process was left behind.
 
 The session has to last for the kills: with ``--kills 100 --every 2`` about 200 s of wall time, so the
 default is individual policies (the longer session) with 3 robots, and the restart budget is raised
 (``supervision.max_restarts``) since random picks can hit one process more than 5 times in a minute.
-The clock and the session recorder are not killed: they are not restarted yet (docs/ARCHITECTURE.md,
-"Faults"). Not part of the test suite (tests/test_faults.py has the short version).
+Every role is a candidate (clock included); the session runs without a recorder (tests/test_faults.py
+kills one). Not part of the test suite (tests/test_faults.py has the short version).
 """
 from __future__ import annotations
 
@@ -93,14 +94,16 @@ def main(argv: list[str] | None = None) -> int:
                 os.kill(p.popen.pid, signal.SIGKILL)
                 k = {"process": f"{p.role} {p.ident}", "tick": tick, "ticking_s": None, "up_s": None}
                 kills.append(k)
-                while not ended.is_set() and time.monotonic() - t0 < 60 and (k["ticking_s"] is None or k["up_s"] is None):
-                    if k["ticking_s"] is None and ticks["last"] > tick:
-                        k["ticking_s"] = round(time.monotonic() - t0, 3)
+                up_tick = None  # the last tick heard when the process was up again
+                while not ended.is_set() and time.monotonic() - t0 < 60 and k["ticking_s"] is None:
                     if k["up_s"] is None and len(UP.findall(p.log_path.read_text(errors="replace"))) > ups:
                         k["up_s"] = round(time.monotonic() - t0, 3)
+                        up_tick = ticks["last"]
+                    if up_tick is not None and ticks["last"] > up_tick + 1:
+                        k["ticking_s"] = round(time.monotonic() - t0, 3)  # back, and the fleet ticks on
                     time.sleep(0.02)
                 print(f"kill {len(kills):3d}: {k['process']:<16} at tick {tick:6d}: up again in {k['up_s']} s, "
-                      f"fleet ticking again in {k['ticking_s']} s", flush=True)
+                      f"back and the fleet ticking on in {k['ticking_s']} s", flush=True)
 
         threading.Thread(target=listen, daemon=True).start()
         threading.Thread(target=loop, daemon=True).start()
@@ -125,13 +128,18 @@ def main(argv: list[str] | None = None) -> int:
                   and sum(r.kind == "correction" for r in recs.values()) == s["corrections_per_robot"][rid])
     back = [k["ticking_s"] for k in kills if k["ticking_s"] is not None]
     up = [k["up_s"] for k in kills if k["up_s"] is not None]
-    left = [d.name for d in Path("/proc").iterdir() if d.name.isdigit()
-            and str(out.resolve()) in (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-            ] if Path("/proc").is_dir() else []
+    left = []
+    for d in Path("/proc").iterdir() if Path("/proc").is_dir() else []:
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if d.name.isdigit() and "fleet.cli" in cmd and str(out) in cmd:
+            left.append(d.name)
     report = {
         "kills": len(kills), "survived": bool(s) and not interrupted, "learned": bool(s and s["learned"]),
         "acknowledged": len(ok), "lost": lost, "summary_agrees_with_logs": agree,
-        "ticking_again_s": {"max": max(back, default=None), "mean": round(sum(back) / len(back), 3) if back else None,
+        "back_and_ticking_s": {"max": max(back, default=None), "mean": round(sum(back) / len(back), 3) if back else None,
                             "over_5_s": sum(1 for b in back if b > 5)},
         "process_up_again_s": {"max": max(up, default=None), "mean": round(sum(up) / len(up), 3) if up else None},
         "left_behind": len(left), "wall_s": round(wall, 1),
