@@ -1,6 +1,7 @@
 """``flexmlfd run``: validate the config, start every component as its own OS process, supervise
-them (an LCI that dies is restarted and rebuilds its policy from its log), stop them cleanly, and
-write OUT/summary.json from the run's records.
+them (any that dies is restarted, within a budget per time window, and takes back what it owned:
+docs/ARCHITECTURE.md, "Faults"), stop them cleanly (also on SIGINT / SIGTERM), and write
+OUT/summary.json from the run's records.
 
     flexmlfd run configs/beacon_homing.toml --robots 7 --policy common --seed 1 --out runs/b
 """
