@@ -26,6 +26,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, policy/service, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     restart: on-failure
   robot1:
     image: flexmlfd:latest
@@ -38,6 +44,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, robot/robot1, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     restart: on-failure
   robot2:
     image: flexmlfd:latest
@@ -50,6 +62,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, robot/robot2, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     restart: on-failure
   robot3:
     image: flexmlfd:latest
@@ -62,6 +80,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, robot/robot3, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     restart: on-failure
   lci-robot1:
     image: flexmlfd:latest
@@ -74,6 +98,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, lci/robot1, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     volumes: ['runs:/runs']
     restart: on-failure
   lci-robot2:
@@ -87,6 +117,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, lci/robot2, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     volumes: ['runs:/runs']
     restart: on-failure
   lci-robot3:
@@ -100,6 +136,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, lci/robot3, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     volumes: ['runs:/runs']
     restart: on-failure
   teacher:
@@ -113,6 +155,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, teacher/sim, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     volumes: ['runs:/runs']
     restart: on-failure
   recorder:
@@ -127,6 +175,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, recorder/main, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     volumes: ['runs:/runs']
   clock:
     image: flexmlfd:latest
@@ -140,6 +194,12 @@ services:
     - {source: task, target: /etc/flexmlfd/task.toml}
     depends_on: [router]
     stop_grace_period: 15s
+    healthcheck:
+      test: [CMD, flexmlfd, alive, /etc/flexmlfd/task.toml, clock/main, --zenoh-mode, client, --set, robots.count=3]
+      interval: 30s
+      timeout: 15s
+      retries: 3
+      start_period: 60s
     volumes: ['runs:/runs']
 configs:
   task: {file: configs/beacon_homing.toml}

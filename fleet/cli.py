@@ -83,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--port", type=int)
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
+    al = sub.add_parser("alive", help="exit 0 if a process's liveliness token is up, else 1 (a healthcheck)")
+    al.add_argument("config")
+    al.add_argument("who", metavar="ROLE/ID", help="e.g. robot/robot1, policy/service, clock/main")
+    al.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the answer")
+    al.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    zconfig.add_arguments(al)
     cli_logs.register(sub)
     from . import cli_experiment
     cli_experiment.register(sub)
@@ -93,6 +99,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _stop_early(signum, _frame):
     raise SystemExit(0)
+
+
+def alive(args) -> int:
+    """``flexmlfd alive CONFIG ROLE/ID``: whether that process's liveliness token is up, asked with a
+    session of its own that declares no token (so it is no second copy of the process it checks)."""
+    from .bus.keys import Keys
+
+    role, _, ident = args.who.partition("/")
+    if not role or not ident:
+        raise ConfigError(f"alive {args.who!r}: expected ROLE/ID, e.g. robot/robot1")
+    cfg = load_config(args.config, parse_sets(args.set) or None)
+    session = zconfig.open_session(zconfig.build_config(zconfig.from_args(args)))
+    try:
+        key = Keys(cfg.fleet.name).alive(role, ident)
+        up = any(r.ok is not None for r in session.liveliness().get(key, timeout=args.timeout))
+    finally:
+        session.close()
+    print(f"{args.who}: {'up' if up else 'not up'}")
+    return 0 if up else 1
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -145,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0 if s["learned"] else 1
         if args.cmd in cli_logs.COMMANDS:
             return cli_logs.dispatch(args)
+        if args.cmd == "alive":
+            return alive(args)
         if args.cmd in ("router", "compose", "credentials"):
             from . import compose_cli
             return compose_cli.run(args)

@@ -93,6 +93,19 @@ def command(f: Fleet, s: Service, recorder: str | None = None) -> list[str]:
     return cmd + ["--zenoh-mode", "client", *set_args(overrides(f))]
 
 
+ALIVE_ID = {"policy-service": "service", "clock": "main"}  # the one-of roles' liveliness ids
+
+
+def healthcheck(f: Fleet, s: Service) -> dict:
+    """Healthy = the service's own liveliness token is up (asked through the router with its own
+    credentials, by a session that declares no token): the process is up and in the fleet, not only
+    started."""
+    who = f"{s.alive_role}/{s.ident or ALIVE_ID.get(s.role, 'main')}"
+    return {"test": ["CMD", "flexmlfd", "alive", task_target(f), who, "--zenoh-mode", "client",
+                     *set_args(overrides(f))],
+            "interval": "30s", "timeout": "15s", "retries": 3, "start_period": "60s"}
+
+
 def secret_name(s: str) -> str:
     return f"zenoh-{s}"
 
@@ -121,6 +134,7 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
             "configs": [{"source": "task", "target": task_target(f)}],
             "depends_on": ["router"],
             "stop_grace_period": "15s",
+            "healthcheck": healthcheck(f, s),
         }
         if "--out" in svc["command"]:
             svc["volumes"] = [f"runs:{RUNS}"]

@@ -127,9 +127,14 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
     order = ["robot", "lci", "policy", "teacher", "clock", "recorder"]
     random.Random(16).shuffle(order)
     kills: list[str] = []
+    health: dict[str, int] = {}
 
-    def chaos(procs, _settings):
+    def chaos(procs, settings):
         def loop():
+            # the compose healthcheck's command, through the run's own rendezvous: up / not up
+            for who in ("policy/service", "robot/robot9"):
+                health[who] = subprocess.run([sys.executable, "-m", "fleet.cli", "alive", str(CONFIG), who,
+                                              *settings.to_args()], cwd=ROOT, capture_output=True).returncode
             rng = random.Random(7)
             for pair in (order[0:2], order[2:4], order[4:6]):
                 victims = [rng.choice([p for p in procs + recorder if p.role == role]) for role in pair]
@@ -164,6 +169,7 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
     finally:
         Proc.start = real_start
     assert len(kills) == len(order), kills
+    assert health == {"policy/service": 0, "robot/robot9": 1}
     # the recorder went on in a second file; the first one's complete chunks are all readable
     assert read_mcap(tmp_path / "session.mcap").kind == "session"
     second = read_mcap(tmp_path / "session.1.mcap")
