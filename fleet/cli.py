@@ -110,10 +110,17 @@ def alive(args) -> int:
     if not role or not ident:
         raise ConfigError(f"alive {args.who!r}: expected ROLE/ID, e.g. robot/robot1")
     cfg = load_config(args.config, parse_sets(args.set) or None)
+    import time
+
     session = zconfig.open_session(zconfig.build_config(zconfig.from_args(args)))
     try:
         key = Keys(cfg.fleet.name).alive(role, ident)
-        up = any(r.ok is not None for r in session.liveliness().get(key, timeout=args.timeout))
+        deadline = time.monotonic() + args.timeout
+        up = False
+        while not up and time.monotonic() < deadline:  # a new session may not have its routes yet: ask again
+            up = any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0))
+            if not up:
+                time.sleep(0.2)
     finally:
         session.close()
     print(f"{args.who}: {'up' if up else 'not up'}")

@@ -169,3 +169,18 @@ def run_services(hosts: Hosts, doc: dict, base: Path, work: Path, order: list[st
         hosts.start(n, argv, env, log)
         info[n] = {"mounts": m, "log": log}
     return info
+
+
+def healthcheck(hosts: Hosts, doc: dict, name: str, base: Path, work: Path, timeout: float = 60.0) -> int:
+    """Run service ``name``'s compose healthcheck (``CMD flexmlfd ...``) on its host, as Docker would;
+    its exit status."""
+    svc = doc["services"][name]
+    m = service_mounts(doc, name, base, work / "volumes")
+    env = {k: v for k, v in os.environ.items() if k in ("PATH", "HOME", "LANG", "PYTHONPATH")}
+    env.update({k: mapped(str(v), m) for k, v in (svc.get("environment") or {}).items()})
+    test = svc["healthcheck"]["test"]
+    assert test[:2] == ["CMD", "flexmlfd"], test
+    argv = [sys.executable, "-m", "fleet.cli", *[mapped(str(a), m) for a in test[2:]]]
+    ns = hosts.hosts[name]["ns"]
+    return subprocess.run(["ip", "netns", "exec", ns, *argv], env=env, cwd=ROOT, capture_output=True,
+                          timeout=timeout).returncode

@@ -17,7 +17,7 @@ from fleet.compose import Fleet, compose_file, credentials, dump, overrides, wri
 from fleet.config import load_config
 from fleet.logs import read_mcap, session_summary
 from lci.log import read_log
-from tests.compose_hosts import Hosts, run_services
+from tests.compose_hosts import Hosts, healthcheck, run_services
 from tests.conftest import CONFIG, ROOT
 from tests.test_compose_file import schema_errors
 
@@ -118,6 +118,9 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
     events = tmp_path / "volumes" / "runs" / "compose" / "events.jsonl"
     wait_for("the fleet to run 20 ticks", lambda: events.exists() and len(events.read_text().splitlines()) >= 60,
              120, h.procs)
+    # each service's healthcheck, on its host through the router with its own credentials: its token is up
+    for name in ("policy", "robot1", "clock"):
+        assert healthcheck(h, doc, name, tmp_path, tmp_path) == 0, name
     codes = h.stop()
     assert codes == {n: 0 for n in doc["services"]}, codes
     assert "fleet up" in (tmp_path / "proc" / "clock.log").read_text()

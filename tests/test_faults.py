@@ -130,11 +130,17 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
     health: dict[str, int] = {}
 
     def chaos(procs, settings):
-        def loop():
+        def check_health():
             # the compose healthcheck's command, through the run's own rendezvous: up / not up
+            clock_log = next(p for p in procs if p.role == "clock").log_path
+            while "fleet up" not in clock_log.read_text():
+                time.sleep(0.05)
             for who in ("policy/service", "robot/robot9"):
                 health[who] = subprocess.run([sys.executable, "-m", "fleet.cli", "alive", str(CONFIG), who,
-                                              *settings.to_args()], cwd=ROOT, capture_output=True).returncode
+                                              "--timeout", "2", *settings.to_args()], cwd=ROOT,
+                                             capture_output=True).returncode
+
+        def loop():
             rng = random.Random(7)
             for pair in (order[0:2], order[2:4], order[4:6]):
                 victims = [rng.choice([p for p in procs + recorder if p.role == role]) for role in pair]
@@ -153,6 +159,7 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
                         time.sleep(0.05)
 
         threading.Thread(target=loop, daemon=True).start()
+        threading.Thread(target=check_health, daemon=True).start()
 
     recorder = []
     real_start = Proc.start
