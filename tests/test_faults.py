@@ -191,3 +191,24 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
         up = RECORDING if role == "recorder" else UP
         assert len(up.findall(logs[name])) >= 2, (k, logs[name][-2000:])  # it came up again
     assert not left_behind(tmp_path)
+
+
+def test_a_resumed_session_keeps_the_earlier_ones_records_and_its_summary_counts_both(tmp_path):
+    first = run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 4, extra={"clock.max_training_s": 60}))
+    assert first["learned"] is False  # stopped by the training cap
+    first_acks = teacher_acks(tmp_path)
+    first_events = (tmp_path / "events.jsonl").read_text()
+    assert first_acks and first_events
+    s = run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 4), resume=True)
+    assert s["learned"] is True
+    kept = tmp_path / "earlier" / "1"
+    assert json.loads((kept / "summary.json").read_text()) == first
+    assert (kept / "events.jsonl").read_text() == first_events
+    assert [json.loads(line) for line in open(kept / "teacher-sim.jsonl")] == first_acks
+    # the demonstration logs went on: the resumed summary counts the first session's demonstrations too,
+    # and every command acknowledged in either session is in them
+    check_agrees_with_logs(tmp_path, s)
+    assert s["demonstrations_total"] >= first["demonstrations_total"]
+    for a in (a for a in first_acks if a["ok"]):
+        rec = logged(tmp_path, a["robot"])["by_seq"][a["seq"]]
+        assert (rec.kind, rec.action) == (a["kind"], a["action"])
