@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     ck = _role_parser(sub, "clock", "the clock and episode manager", False)
     ck.add_argument("--wait-for", action="append", default=[], metavar="ROLE/ID",
                     help="another peer to wait for before tick 0, e.g. recorder/main (repeatable)")
+    ck.add_argument("--rejoin", action="store_true",
+                    help="a restart: go on from OUT/events.jsonl and OUT/clock.jsonl instead of starting the session")
     g = _role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
     g.add_argument("--id", default="main")
     g.add_argument("--host")
@@ -83,6 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--password-file", help="the page's password (HTTP Basic); needed when --host is not loopback "
                                            "(or FLEXMLFD_GUI_PASSWORD)")
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
+    al = sub.add_parser("alive", help="exit 0 if a process's liveliness token is up, else 1 (a healthcheck)")
+    al.add_argument("config")
+    al.add_argument("who", metavar="ROLE/ID", help="e.g. robot/robot1, policy/service, clock/main")
+    al.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the answer")
+    al.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config key")
+    zconfig.add_arguments(al)
     cli_logs.register(sub)
     from . import cli_experiment
     cli_experiment.register(sub)
@@ -93,6 +101,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _stop_early(signum, _frame):
     raise SystemExit(0)
+
+
+def alive(args) -> int:
+    """``flexmlfd alive CONFIG ROLE/ID``: whether that process's liveliness token is up, asked with a
+    session of its own that declares no token (so it is no second copy of the process it checks)."""
+    from .bus.keys import Keys
+
+    role, _, ident = args.who.partition("/")
+    if not role or not ident:
+        raise ConfigError(f"alive {args.who!r}: expected ROLE/ID, e.g. robot/robot1")
+    cfg = load_config(args.config, parse_sets(args.set) or None)
+    import time
+
+    session = zconfig.open_session(zconfig.build_config(zconfig.from_args(args)))
+    try:
+        key = Keys(cfg.fleet.name).alive(role, ident)
+        deadline = time.monotonic() + args.timeout
+        up = False
+        while not up and time.monotonic() < deadline:  # a new session may not have its routes yet: ask again
+            up = any(r.ok is not None for r in session.liveliness().get(key, timeout=1.0))
+            if not up:
+                time.sleep(0.2)
+    finally:
+        session.close()
+    print(f"{args.who}: {'up' if up else 'not up'}")
+    return 0 if up else 1
 
 
 def parse_sets(items: list[str]) -> dict:
@@ -121,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
             from . import cli_experiment
             return cli_experiment.main(args)
         if args.cmd == "run":
-            from .launcher import overrides_from, run, table
+            from .launcher import Interrupted, overrides_from, run, table
 
             extra = parse_sets(args.set)
             if args.selection:
@@ -130,13 +164,23 @@ def main(argv: list[str] | None = None) -> int:
                              ("clock.mode", args.clock)):
                 if val is not None:
                     extra[key] = val
-            s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra),
-                    resume=args.resume, gui=args.gui, record=args.record)
+            try:
+                s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher,
+                                                              extra), resume=args.resume, gui=args.gui,
+                        record=args.record)
+            except Interrupted as stopped:  # SIGINT / SIGTERM: the session so far, and say so in the status
+                if stopped.summary is not None:
+                    print(json.dumps(stopped.summary, indent=1) if args.json else table(stopped.summary))
+                    print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
+                print(f"flexmlfd: interrupted by {stopped}; exit status {stopped.exit_status}", file=sys.stderr)
+                return stopped.exit_status
             print(json.dumps(s, indent=1) if args.json else table(s))
             print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)
             return 0 if s["learned"] else 1
         if args.cmd in cli_logs.COMMANDS:
             return cli_logs.dispatch(args)
+        if args.cmd == "alive":
+            return alive(args)
         if args.cmd in ("router", "compose", "credentials"):
             from . import compose_cli
             return compose_cli.run(args)
@@ -163,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
             bad = [w for w in args.wait_for if "/" not in w or not all(w.partition("/")[::2])]
             if bad:
                 raise ConfigError(f"--wait-for {bad[0]!r}: expected ROLE/ID, e.g. recorder/main")
-            return m(cfg, settings, args.out, args.wait_for)
+            return m(cfg, settings, args.out, args.wait_for, rejoin=args.rejoin)
         if args.cmd == "gui":
             from .gui.server import main as m
             return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay,

@@ -22,7 +22,7 @@ import queue
 import time as _time
 from pathlib import Path
 
-from . import metrics, plausible
+from . import clock_state, metrics, plausible
 from .bus.keys import Keys
 from .bus.messages import PER_TICK, ClockTick, LciEvent, Pose, RobotStatus, TeacherTick
 from .bus.node import Node, id_of
@@ -96,8 +96,11 @@ class Episodes:
         return False
 
 
-def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None) -> int:
-    """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0."""
+def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None,
+         rejoin: bool = False) -> int:
+    """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0.
+    ``rejoin``: a restart (the launcher's): go on from OUT/events.jsonl and OUT/clock.jsonl
+    (fleet/clock_state.py) instead of starting the session."""
     keys = Keys(cfg.fleet.name)
     task = get_task(cfg.fleet.task)
     ctx = task.context(cfg)
@@ -108,7 +111,24 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
     ids = cfg.robot_ids
     eps = Episodes(tick_s, cfg.clock.max_episode_s, cfg.all_started_s, cfg.clock.clean_episodes)
     max_ticks = int(round(cfg.clock.max_training_s / tick_s))
-    with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", "w") as evf:
+    def write_episodes(ticks: int, learned: bool, wall: float) -> None:
+        (out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": learned, "ticks": ticks,
+                                                       "tick_s": tick_s, "wall_time_s": wall}, indent=1))
+
+    resumed = None
+    if rejoin:
+        resumed = clock_state.rebuild(eps, clock_state.read_lines(out / "events.jsonl"),
+                                      clock_state.read_lines(out / clock_state.STATE_FILE), tick_s)
+    if resumed is not None:  # only the decided ticks' events stay; the others come again
+        tmp = out / "events.jsonl.tmp"
+        tmp.write_text("".join(json.dumps(e) + "\n" for e in resumed.events))
+        tmp.replace(out / "events.jsonl")
+    mode = "a" if resumed is not None else "w"
+    with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", mode) as evf, \
+            open(out / clock_state.STATE_FILE, mode) as stf:
+        # SIGTERM / SIGINT: the next tick is the last, then the session stops as at the training cap (the
+        # teacher teaches nothing at the last tick, so the summary and the logs agree); a second one, or
+        # a wind-down that stalls for peer_timeout_s, stops at once
         stop = node.stop_on_signals()
         node.subscribe(keys.event("*"), LciEvent, "event")
         node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher")
@@ -125,6 +145,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         robots_gone: set[str] = set()
         node.watch_alive("lci", "alive_lci")
         node.watch_alive("robot", "alive_robot")
+        node.watch_alive("teacher", "alive_teacher")
         need = {("robot", r) for r in ids} | {("lci", r) for r in ids} | {("policy", "service")}
         t0 = _time.monotonic()
         for role in ("policy", "robot", "lci", "teacher"):
@@ -134,12 +155,18 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                     continue
                 want = {"sim"}
             got = node.wait_alive(role, want, timeout=cfg.clock.peer_timeout_s * 6)
+            if stop.is_set():  # told to stop before tick 0: a session of no ticks
+                write_episodes(0, False, 0.0)
+                return 0
             if not want <= got:
                 log.error("clock: %s %s never came up", role, sorted(want - got))
                 return 2
         for extra in wait_for or []:
             role, _, ident = extra.partition("/")
             got = node.wait_alive(role, {ident}, timeout=cfg.clock.peer_timeout_s * 6)
+            if stop.is_set():
+                write_episodes(0, False, 0.0)
+                return 0
             if ident not in got:
                 log.error("clock: %s never came up", extra)
                 return 2
@@ -148,18 +175,30 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         events: dict[int, dict[str, LciEvent]] = {}
         teacher_done: set[int] = set()
         gone: set[str] = set()
+        teacher_gone = False
         tick, reset, stopping = 0, True, False
+        if resumed is not None:
+            tick, reset, stopping = resumed.tick, resumed.reset, resumed.stop
+            log.info("clock: rejoined; going on with tick %d (episode %d, %d episodes so far)", tick, eps.episode,
+                     len(eps.list))
+        winding = False  # told to stop: the next tick is announced as the last
+        hard = False  # told twice, or the wind-down stalled: stop at once
         starts = {r: cfg.start_time(r) for r in ids}  # once: cfg.start_time rebuilds the robot list
         wall0 = _time.monotonic()
-        learned = False
+        learned = eps.learned
         while True:
             now = tick * tick_s
-            stopping = stopping or stop.is_set()
+            stopping = stopping or hard
             poses = ({r: p for r, p in heard.get(tick - 1, {}).items() if r not in robots_gone} if lockstep
                      else {r: p for r, p in latest.items() if r not in robots_gone})
+            # a robot the clock has no pose of t-1 from (gone, or restarting) is relayed at the last pose
+            # heard: a restarted robot comes back there, teammates keep its copy there and do not wait
+            for r in ids:
+                if r not in poses and r in latest:
+                    poses[r] = latest[r]
             for t in [t for t in heard if t < tick]:
                 del heard[t]
-            last = tick + 1 >= max_ticks
+            last = tick + 1 >= max_ticks or winding
             node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset, stop=stopping,
                                                  last=last, poses=poses))
             if stopping:
@@ -167,6 +206,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
             deadline = wall0 + (tick + 1) * tick_s / cfg.clock.speed if not lockstep else None
             wait_until = _time.monotonic() + cfg.clock.peer_timeout_s
             reannounce = _time.monotonic() + 1.0
+            wind_until = _time.monotonic() + cfg.clock.peer_timeout_s if winding else None
             live_lcis, live_robots = set(ids) - gone, set(ids) - robots_gone
             while True:
                 got = events.get(tick, {})
@@ -182,6 +222,11 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                     node.publish(keys.clock(), ClockTick(tick=tick, time=now, episode=eps.episode, reset=reset,
                                                          last=last, poses=poses))
                     reannounce = _time.monotonic() + 1.0
+                if wind_until is not None and _time.monotonic() > wind_until:
+                    log.warning("clock: the last tick %d stalled for %.0f s; stopping now", tick,
+                                cfg.clock.peer_timeout_s)
+                    hard = stopping = True
+                    break
                 if lockstep and _time.monotonic() > wait_until:
                     log.warning("clock: tick %d still waiting for %s", tick,
                                 sorted(set(ids) - set(got) - gone) or "the teacher")
@@ -192,8 +237,13 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 except queue.Empty:
                     continue
                 if item.tag == "stop":
-                    stopping = True
-                    break
+                    if winding or tick + 1 >= max_ticks:
+                        hard = stopping = True
+                        break
+                    winding = True  # this tick goes on as announced; the next one is the last
+                    wind_until = _time.monotonic() + 2 * cfg.clock.peer_timeout_s
+                    log.info("clock: told to stop; tick %d will be the last", tick + 1)
+                    continue
                 if item.tag in CHECKED:  # a tick not yet put, a robot not in the fleet: dropped, logged
                     why = plausible.for_clock(item.tag, item.msg, keys.robot_of(item.key), tick, ids)
                     if why:
@@ -223,6 +273,8 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 elif item.tag == "alive_robot":
                     (robots_gone.discard if item.msg else robots_gone.add)(id_of(item.key))
                     live_robots = set(ids) - robots_gone
+                elif item.tag == "alive_teacher":
+                    teacher_gone = not item.msg
             got = events.pop(tick, {})
             for r in ids:
                 if r in got:
@@ -242,7 +294,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 stopping = True
             if stopping and lockstep and simulated:  # let the teacher finish what it does at this tick
                 until = _time.monotonic() + cfg.clock.peer_timeout_s
-                while tick not in teacher_done and not stop.is_set() and _time.monotonic() < until:
+                while tick not in teacher_done and not hard and not teacher_gone and _time.monotonic() < until:
                     try:
                         item = node.inbox.get(timeout=0.2)
                     except queue.Empty:
@@ -253,11 +305,17 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                             node.refuse(item.key, why)
                         else:
                             teacher_done.add(item.msg.tick)
+                    elif item.tag == "stop":
+                        hard = True
+                    elif item.tag == "alive_teacher":
+                        teacher_gone = not item.msg
             for t in [t for t in teacher_done if t < tick]:
                 teacher_done.discard(t)
+            evf.flush()  # to the OS at every tick: a restarted clock goes on from these two files
+            stf.write(clock_state.decision(tick, done, reset, stopping))
+            stf.flush()
             tick += 1
         wall = _time.monotonic() - wall0
-        (out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": learned, "ticks": tick,
-                                                       "tick_s": tick_s, "wall_time_s": wall}, indent=1))
+        write_episodes(tick, learned, wall)
         log.info("clock: %d ticks in %.1f s wall (%.0f ticks/s), learned=%s", tick, wall, tick / max(wall, 1e-9), learned)
     return 0

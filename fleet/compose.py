@@ -98,6 +98,19 @@ def command(f: Fleet, s: Service, recorder: str | None = None) -> list[str]:
 GUI_PAGE = "gui-page.txt"  # the teacher's page's password (HTTP Basic), for a fleet with a GUI
 
 
+ALIVE_ID = {"policy-service": "service", "clock": "main"}  # the one-of roles' liveliness ids
+
+
+def healthcheck(f: Fleet, s: Service) -> dict:
+    """Healthy = the service's own liveliness token is up (asked through the router with its own
+    credentials, by a session that declares no token): the process is up and in the fleet, not only
+    started."""
+    who = f"{s.alive_role}/{s.ident or ALIVE_ID.get(s.role, 'main')}"
+    return {"test": ["CMD", "flexmlfd", "alive", task_target(f), who, "--zenoh-mode", "client",
+                     *set_args(overrides(f))],
+            "interval": "30s", "timeout": "15s", "retries": 3, "start_period": "60s"}
+
+
 def secret_name(s: str) -> str:
     return f"zenoh-{s}"
 
@@ -126,11 +139,14 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
             "configs": [{"source": "task", "target": task_target(f)}],
             "depends_on": ["router"],
             "stop_grace_period": "15s",
+            "healthcheck": healthcheck(f, s),
         }
         if "--out" in svc["command"]:
             svc["volumes"] = [f"runs:{RUNS}"]
-        if s.role == "lci":
-            svc["restart"] = "on-failure"  # a restarted LCI rebuilds its policy from its log
+        if s.role in ("lci", "robot", "policy-service", "teacher", "gui"):
+            # restarted when it dies, as under `flexmlfd run`; each takes back what it owned from its logs
+            # or its peers (docs/ARCHITECTURE.md, "Faults"). The clock and the recorder are not yet
+            svc["restart"] = "on-failure"
         if s.role == "gui":
             svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
             svc["secrets"].append({"source": "gui-page", "target": GUI_PAGE})

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from fleet import __version__
 from fleet.bus.keys import Keys
-from fleet.bus.messages import (Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
+from fleet.bus.messages import (PER_TICK, Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
                                 LciEvent, ModeChange, PolicyQuery, PolicyReply, SharedFeature, StateSnapshot,
                                 TeacherTick, TrainPoint, TrainReply, TrainRequest, Undo)
 from fleet.bus.node import Item, Node, id_of
@@ -24,7 +24,7 @@ from fleet import plausible
 from fleet.config import Config
 
 from .cba import Answer, LciCore, Refused, needs_query
-from .log import DemoLog, LogRecord
+from .log import DemoLog, LogRecord, effective
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.plausible.for_lci
@@ -81,9 +81,15 @@ class Lci:
         self.wait_teacher = cfg.clock.mode == "lockstep" and cfg.teacher.kind == "simulated"
         self.teacher_done = -1
         self.teacher_gone = False
+        self.teacher_back = False  # the teacher's token came back: say the pending request again
+        self.policy_gone = False
+        # when a token went (wall clock, fault handling only): lockstep ticks wait this long for the
+        # teacher or the policy service to come back (restarted), then go on without
+        self.gone_since = {"teacher": 0.0, "policy": 0.0}
         self.first_tick: int | None = None
         self.latest_clock: int | None = None  # the latest clock tick taken (fleet.plausible judges by it)
         self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
+        self.last_event: LciEvent | None = None
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
@@ -100,6 +106,8 @@ class Lci:
         """Send every durable record the policy does not hold yet (ids make resends harmless)."""
         if not self.untrained and not self.unremoved:
             return True
+        if self.policy_gone:
+            return False  # sent when it is back (policy_restarted)
         req = TrainRequest(add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
                            remove=list(self.unremoved))
         replies = self.node.get(self.keys.policy_train(self.pid), req, TrainReply,
@@ -110,6 +118,21 @@ class Lci:
         err = replies[0][1].error if replies else "no reply"
         log.warning("lci %s: policy %s did not take %d points: %s", self.rid, self.pid, len(req.add), err)
         return False
+
+    def policy_restarted(self) -> None:
+        """The policy service came back with nothing: send it every point this robot's policy holds
+        (the log's effective records; point ids make a resend harmless). Sent with the next tick, or
+        now if the service already listens."""
+        self.untrained = effective(self.core.records)
+        self.unremoved = []
+        log.info("lci %s: policy service back; resending %d points", self.rid, len(self.untrained))
+
+    def on_teacher_done(self, tick: int) -> None:
+        self.teacher_done = max(self.teacher_done, tick)
+        if self.teacher_back:  # a restarted teacher listens now (it says done only once subscribed)
+            self.teacher_back = False
+            if self.core.pending is not None:
+                self.publish_request(self.core.pending, pending=True)
 
     # ------------------------------------------------------------ teacher commands
     def durable(self, rec: LogRecord) -> bool:
@@ -166,23 +189,34 @@ class Lci:
 
     def publish_event(self, kind: str, action, state=None, answer: Answer | None = None) -> None:
         c = self.core
-        self.node.publish(self.keys.event(self.rid), LciEvent(
+        ev = LciEvent(
             robot=self.rid, tick=max(self.tick, 0), time=self.time, episode=self.episode, mode=c.mode, kind=kind,
             action=action, confidence=answer.confidence if answer else None,
             autonomous=kind == "autonomous", pending=c.pending is not None,
             request_id=c.pending.id if c.pending else None, state=state,
-            demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos, policy=self.pid))
+            demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos, policy=self.pid)
+        self.node.publish(self.keys.event(self.rid), ev)
+        if kind in PER_TICK:
+            self.last_event = ev  # put again if the clock announces this tick again (a restarted clock)
 
     # ------------------------------------------------------------ ticks
     def ready(self, t: int) -> bool:
         p = self.private.get(t)
         return (t in self.clock and (self.clock[t].stop or (
             p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version
-            and self.teacher_ok(t))))
+            and self.teacher_ok(t) and self.policy_ok())))
+
+    def policy_ok(self) -> bool:
+        """Lockstep: a tick waits while the policy service is gone (restarting), up to peer_timeout_s: it
+        would only answer every state with a request. The wall clock waits for nobody."""
+        return not (self.policy_gone and self.cfg.clock.mode == "lockstep" and not self.given_up("policy"))
+
+    def given_up(self, role: str) -> bool:
+        return time.monotonic() - self.gone_since[role] > self.cfg.clock.peer_timeout_s
 
     def teacher_ok(self, t: int) -> bool:
         """The simulated teacher is done with t-1 (or is not waited for: gone, or t is the first tick back)."""
-        return (not self.wait_teacher or self.teacher_gone or self.teacher_done >= t - 1
+        return (not self.wait_teacher or (self.teacher_gone and self.given_up("teacher")) or self.teacher_done >= t - 1
                 or (self.first_tick is not None and t <= self.first_tick))
 
     def missing(self, t: int) -> list[str]:
@@ -193,7 +227,8 @@ class Lci:
             ("the robot's calculated state", not self.has_calc or t in self.calculated),
             (f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
              p is None or self.shared_version >= p.shared_version),
-            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t))) if not ok]
+            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t)),
+            ("the policy service (restarting)", self.policy_ok())) if not ok]
         return out
 
     def snapshot(self, t: int) -> StateSnapshot:
@@ -250,7 +285,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             node.queryable(getattr(keys, kind)(rid), schema, "teacher")
         if lci.wait_teacher:
             node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher_done")
-            node.watch_alive("teacher", "alive_teacher")
+        node.watch_alive("teacher", "alive_teacher")  # a restarted teacher is told the pending request again
+        node.watch_alive("policy", "alive_policy")  # a restarted policy service is sent the points again
         for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=2.0):
             why = plausible.shared_value(id_of(key), msg.value, lci.ranges)
             if why:
@@ -266,6 +302,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         next_tick = None
         wall = cfg.clock.mode == "wall"
         quiet_since = time.monotonic()
+        reread_at = 0.0
         try:
             while not stop.is_set():
                 try:
@@ -273,6 +310,15 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 except queue.Empty:
                     continue
                 finally:
+                    p = lci.private.get(next_tick) if next_tick is not None else None
+                    if (p is not None and p.shared_version > lci.shared_version and time.monotonic() > reread_at
+                            and time.monotonic() - quiet_since > 0.5):
+                        # a put of the robot's passive-shared values that this LCI will never hear (it was
+                        # put before a restarted LCI listened, or its first get had no route yet): read them
+                        reread_at = time.monotonic() + 0.5
+                        for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=1.0):
+                            lci.shared[id_of(key)] = msg.value
+                            lci.shared_version = max(lci.shared_version, msg.version)
                     if next_tick is not None and time.monotonic() - quiet_since > cfg.clock.peer_timeout_s:
                         log.warning("lci %s: tick %d still waiting for %s", rid, next_tick, lci.missing(next_tick))
                         quiet_since = time.monotonic()
@@ -285,7 +331,10 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                         continue
                 if item.tag == "clock":
                     if next_tick is not None and item.msg.tick < next_tick:
-                        continue  # a re-announced tick this LCI is done with
+                        # a re-announced tick this LCI is done with: a restarted clock may not have its event
+                        if lci.last_event is not None and lci.last_event.tick == item.msg.tick:
+                            node.publish(keys.event(rid), lci.last_event)
+                        continue
                     lci.clock[item.msg.tick] = item.msg
                     lci.latest_clock = max(item.msg.tick, lci.latest_clock if lci.latest_clock is not None else -1)
                     if next_tick is None:
@@ -303,9 +352,22 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
                 elif item.tag == "teacher":
                     lci.handle(item)
                 elif item.tag == "teacher_done":
-                    lci.teacher_done = max(lci.teacher_done, item.msg.tick)
+                    lci.on_teacher_done(item.msg.tick)
                 elif item.tag == "alive_teacher":
+                    if not item.msg:
+                        lci.gone_since["teacher"] = time.monotonic()
+                    if item.msg and lci.teacher_gone:
+                        lci.teacher_back = True
+                        if not lci.wait_teacher and lci.core.pending is not None:  # no "done" to wait for
+                            lci.publish_request(lci.core.pending, pending=True)
                     lci.teacher_gone = not item.msg
+                elif item.tag == "alive_policy":
+                    if not item.msg:
+                        lci.policy_gone = True
+                        lci.gone_since["policy"] = time.monotonic()
+                    elif lci.policy_gone:
+                        lci.policy_gone = False
+                        lci.policy_restarted()
                 if wall and next_tick is not None and not lci.ready(next_tick):
                     # wall clock: states of ticks its robot missed (its link was down) never come
                     later = [t for t in lci.private if t > next_tick and lci.ready(t)]
