@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         ended.set()
     wall = time.monotonic() - t0
-    ok = [a for a in acks(out) if a["ok"]]
+    ok = [a for a in acks(out) if a["ok"] and a["kind"] != "mode"]  # mode switches are not in the logs
     lost, agree = 0, True
     for rid in (s or {}).get("demonstrations_per_robot", {}):
         recs = {r.seq: r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records}

@@ -115,9 +115,9 @@ def test_run_overrides_and_capacity_bool_features():
     names = [f["name"] for f in o["features"]]
     assert "B1_full" in names and not any(n.endswith("_nr") for n in names)
     assert s.name == "common-capacity-bool-settle_most-stagger30-n05-seed2"
-    big = runner.RunSpec(robots=12, seed=1, config=papers).overrides()  # b_nr's range widened to N-1
+    big = runner.RunSpec(robots=12, seed=1, config=papers, features="nr").overrides()  # b_nr widened to N-1
     assert {f["max"] for f in big["features"] if f["name"].endswith("_nr")} == {11.0}
-    assert "features" not in runner.RunSpec(robots=7, seed=1, config=papers).overrides()  # the range fits 7
+    assert "features" not in runner.RunSpec(robots=7, seed=1, config=papers, features="nr").overrides()  # fits 7
     # the shipped config has 'beacon full'; nr puts the counts in its place, in the same order
     assert runner.config_features(str(runner.DEFAULT_CONFIG)) == "capacity-bool"
     assert runner.config_features(papers) == "nr"

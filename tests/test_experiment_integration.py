@@ -33,7 +33,7 @@ def test_scalability_experiment_writes_results_report_and_plots_and_resumes(tmp_
         for k in ("demonstrations_total", "training_time_s", "mean_wait_s", "longest_request_period_s", "learned"):
             assert r[k] == own[k]
         assert (d / "logs" / "robot1.mcap").stat().st_size > 0  # every run keeps its MCAP logs
-        agg = res["aggregates"]["common-nr-fifo"]["by_robots"][str(own["robots"])]
+        agg = res["aggregates"]["common-capacity-bool-fifo"]["by_robots"][str(own["robots"])]
         assert agg["demonstrations_total"]["mean"] == own["demonstrations_total"]
         assert agg["training_time_s"]["n"] == 1
     # a second invocation runs nothing: every run is finished
@@ -49,7 +49,9 @@ def test_a_staggered_robot_joins_later_and_the_fleet_still_learns(tmp_path):
     recs = read_records(Path(tmp_path))
     r2 = [r for r in recs if r["r"] == "robot2"]
     assert all(r["m"] == "off" for r in r2 if r["time"] < 15.0 - 1e-9)
-    assert all(r["m"] == "cba" for r in r2 if r["time"] >= 15.0 - 1e-9)
+    joined = [r for r in r2 if r["time"] >= 15.0 - 1e-9]
+    assert joined[0]["m"] == "cba"  # it joins in CBA; later the teacher may switch it to autonomous
+    assert all(r["m"] in ("cba", "autonomous") for r in joined)
     assert any(r["k"] == "request" for r in r2)
     assert s["learned"] and s["training_time_s"] > 15.0
     eps = json.loads((Path(tmp_path) / "episodes.json").read_text())["episodes"]

@@ -56,7 +56,7 @@ def check_agrees_with_logs(out: Path, s: dict) -> None:
     """summary.json's counts are what the robots' MCAP logs hold, and every command the teacher saw
     acknowledged is in its robot's log with the action the teacher gave."""
     assert json.loads((out / "summary.json").read_text()) == s
-    acks = [a for a in teacher_acks(out) if a["ok"]]
+    acks = [a for a in teacher_acks(out) if a["ok"] and a["kind"] != "mode"]  # mode switches: not logged
     for rid in s["demonstrations_per_robot"]:
         got = logged(out, rid)
         assert (got["demonstrations"], got["corrections"]) == (s["demonstrations_per_robot"][rid],
@@ -209,6 +209,6 @@ def test_a_resumed_session_keeps_the_earlier_ones_records_and_its_summary_counts
     # and every command acknowledged in either session is in them
     check_agrees_with_logs(tmp_path, s)
     assert s["demonstrations_total"] >= first["demonstrations_total"]
-    for a in (a for a in first_acks if a["ok"]):
+    for a in (a for a in first_acks if a["ok"] and a["kind"] != "mode"):
         rec = logged(tmp_path, a["robot"])["by_seq"][a["seq"]]
         assert (rec.kind, rec.action) == (a["kind"], a["action"])

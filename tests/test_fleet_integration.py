@@ -36,7 +36,7 @@ def test_three_robots_learn_and_every_demonstration_is_logged(tmp_path):
     assert s["learned"] is True and s["robots"] == 3 and s["policy"] == "individual"
     assert s["demonstrations_total"] == sum(s["demonstrations_per_robot"].values()) > 0
     assert json.loads((tmp_path / "summary.json").read_text()) == s
-    acks = [a for a in teacher_acks(tmp_path) if a["ok"]]
+    acks = [a for a in teacher_acks(tmp_path) if a["ok"] and a["kind"] != "mode"]  # mode switches: not logged
     for rid, n in s["demonstrations_per_robot"].items():
         log = read_log(tmp_path / "logs" / f"{rid}.mcap")
         assert not log.truncated
@@ -79,7 +79,8 @@ def test_a_killed_lci_loses_no_acknowledged_demonstration(tmp_path):
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline:
                 try:
-                    acks = [a for a in teacher_acks(tmp_path) if a["ok"] and a["robot"] == "robot2"]
+                    acks = [a for a in teacher_acks(tmp_path) if a["ok"] and a["robot"] == "robot2"
+                            and a["kind"] != "mode"]
                 except FileNotFoundError:
                     acks = []
                 if len(acks) >= 8:
@@ -99,7 +100,7 @@ def test_a_killed_lci_loses_no_acknowledged_demonstration(tmp_path):
         assert a["seq"] in recs and recs[a["seq"]].action == a["action"]
     # and everything acknowledged after the restart too
     for a in teacher_acks(tmp_path):
-        if a["ok"] and a["robot"] == "robot2":
+        if a["ok"] and a["robot"] == "robot2" and a["kind"] != "mode":
             assert recs[a["seq"]].action == a["action"]
     text = (tmp_path / "proc" / "lci-robot2.log").read_text()
     assert "rebuilt policy robot2" in text

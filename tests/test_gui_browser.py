@@ -140,7 +140,9 @@ def shot(page, name: str) -> Path:
 
 
 def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path, browser):
-    over = overrides_from(1, "individual", 1, "human", {"gui.port": 0, "clock.speed": 4.0})
+    # learned after one clean episode (DESIGN.md's rule; the shipped config asks for 3): this test is about
+    # the page, and a person's wall-clock session stays short
+    over = overrides_from(1, "individual", 1, "human", {"gui.port": 0, "clock.speed": 4.0, "clock.clean_episodes": 1})
     cfg = load_config(CONFIG, over)
     task = get_task(cfg.fleet.task)
     ctx = task.context(cfg)
