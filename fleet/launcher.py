@@ -24,7 +24,7 @@ from .bus.node import Node
 from .bus.trust import TOKEN_ENV, new_token
 from .bus.zconfig import ZenohSettings, free_port
 from .config import Config, ConfigError, check_classifier, load_config
-from .supervision import RestartBudget, tail
+from .supervision import RestartBudget, stop_announced, tail
 from .tasks import get_task
 
 log = logging.getLogger(__name__)
@@ -321,6 +321,7 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
             announce_gui(outp, next(p for p in procs if p.role == "gui"), signals)
         if on_started:
             on_started(procs, child)
+        ended = False  # the clock has announced its stop (then a process that exits 0 is done, not failed)
         told = 0  # stop requests sent to the clock (the first winds the session down, a second ends it at once)
         told_at = 0.0
         try:
@@ -340,11 +341,19 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                     log.error("the clock did not stop; stopping everything")
                     break
                 for p in procs:
-                    if p.popen.poll() is None or p.popen.returncode == 0:
+                    if p.popen.poll() is None:
                         continue
+                    if p.popen.returncode == 0:
+                        ended = ended or stop_announced(outp / "clock.jsonl")
+                        if told or ended or p.role == "clock":
+                            continue  # it saw the session's stop
                     if told:
                         continue  # stopping anyway
                     rc = p.popen.returncode
+                    if rc == 0:
+                        rc = "0 before the clock's stop"
+                        log.warning("%s %s exited with 0 before the clock's stop: treated as a failure", p.role,
+                                    p.ident)
                     if p.restartable and p.budget.allow(now):
                         p.restarts += 1
                         log.warning("%s %s exited (%s); restarting it (restart %d, %d in the last %.0f s)", p.role,

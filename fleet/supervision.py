@@ -8,6 +8,7 @@ budget within the window and ends the run, instead of being restarted forever.
 """
 from __future__ import annotations
 
+import json
 from collections import deque
 from pathlib import Path
 
@@ -54,4 +55,23 @@ def tail(path: Path, lines: int = 12, max_bytes: int = 64 * 1024) -> str:
         return f"(cannot read {path}: {exc})"
     text = data.decode("utf-8", "replace").splitlines()
     return "\n".join(text[-lines:]) if text else "(empty)"
+
+
+def stop_announced(clock_decisions: Path) -> bool:
+    """Whether the clock has decided to stop: the last decision in OUT/clock.jsonl (written before the
+    stop tick goes out) says so. A process that exits 0 before then did not stop because the session
+    ended (a forged stop, a SIGTERM of its own): it is restarted like one that died."""
+    try:
+        with open(clock_decisions, "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 4096))
+            lines = f.read().decode("utf-8", "replace").splitlines()
+    except OSError:
+        return False
+    for line in reversed(lines):
+        try:
+            return bool(json.loads(line).get("stop"))
+        except (ValueError, AttributeError):
+            continue  # a line cut at the start of the window, or half written
+    return False
 

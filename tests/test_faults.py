@@ -212,3 +212,29 @@ def test_a_resumed_session_keeps_the_earlier_ones_records_and_its_summary_counts
     for a in (a for a in first_acks if a["ok"] and a["kind"] != "mode"):
         rec = logged(tmp_path, a["robot"])["by_seq"][a["seq"]]
         assert (rec.kind, rec.action) == (a["kind"], a["action"])
+
+
+def test_a_process_that_exits_0_before_the_clocks_stop_is_restarted(tmp_path, caplog):
+    """Issue 17: a role that ends with status 0 while the session goes on (told to stop by something
+    other than the clock) is restarted like one that died, and the session still learns."""
+    told: list[int] = []
+
+    def terminate_an_lci(procs, _settings):
+        lci = next(p for p in procs if p.role == "lci" and p.ident == "robot2")
+
+        def go():
+            deadline = time.monotonic() + 120
+            while len(teacher_acks(tmp_path)) < 6 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            told.append(lci.popen.pid)
+            lci.popen.send_signal(signal.SIGTERM)  # a role told to stop exits with status 0
+
+        threading.Thread(target=go, daemon=True).start()
+
+    with caplog.at_level("WARNING", logger="fleet.launcher"):
+        s = run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 1), on_started=terminate_an_lci)
+    assert told and s["learned"] is True
+    assert "lci robot2 exited with 0 before the clock's stop" in caplog.text
+    assert "rebuilt policy" in (tmp_path / "proc" / "lci-robot2.log").read_text()
+    check_agrees_with_logs(tmp_path, s)
+    assert not left_behind(tmp_path)

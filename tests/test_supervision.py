@@ -84,3 +84,13 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
         at_49.episode, at_49.start_tick, at_49.requests, at_49.learned, at_49.start_counts)
     assert (again.pending_verdict is None) == (at_49.pending_verdict is None)
     assert clock_state.rebuild(Episodes(1.0, 8.0), [], [], 1.0) is None  # nothing decided: a fresh start
+
+
+def test_stop_announced_reads_the_clocks_last_decision(tmp_path):
+    from fleet.supervision import stop_announced
+    p = tmp_path / "clock.jsonl"
+    assert not stop_announced(p)  # no clock yet
+    p.write_text('{"t": 0, "done": false, "reset": true, "stop": false}\n')
+    assert not stop_announced(p)
+    p.write_text(p.read_text() + '{"t": 1, "done": true, "reset": false, "stop": true}\n{"t": 2, "do')
+    assert stop_announced(p)  # a half-written line after it is skipped
