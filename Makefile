@@ -29,7 +29,12 @@ $(CHROMIUM):
 	$(SUDO) apt-get update -qq
 	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq iproute2
 
-test: $(STAMP) $(CHROMIUM) /bin/ip
+# the TLS credentials (`flexmlfd credentials --tls`, tested in the netns tests) are made with openssl
+/usr/bin/openssl:
+	$(SUDO) apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq openssl
+
+test: $(STAMP) $(CHROMIUM) /bin/ip /usr/bin/openssl
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
