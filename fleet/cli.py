@@ -31,11 +31,20 @@ def _setup_logging(level: str) -> None:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("flexmlfd")
+    except PackageNotFoundError:
+        return "(not installed)"
+
+
 def _role_parser(sub, name: str, help_: str, needs_id: bool):
     p = sub.add_parser(name, help=help_)
-    p.add_argument("config")
+    p.add_argument("config", help="the task's TOML file, e.g. configs/beacon_homing.toml")
     if needs_id:
-        p.add_argument("--id", required=True)
+        p.add_argument("--id", required=True, help="which robot (robot1, ...) or which one of the role (sim, main)")
     p.add_argument("--out", default=".")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config value (dotted key, JSON or plain string value), e.g. robots.count=7")
@@ -45,13 +54,16 @@ def _role_parser(sub, name: str, help_: str, needs_id: bool):
 
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="flexmlfd", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--log-level", default=os.environ.get("FLEXMLFD_LOG", "info"))
+    ap.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    ap.add_argument("--log-level", default=os.environ.get("FLEXMLFD_LOG", "info"),
+                    help="debug, info, warning or error (default: $FLEXMLFD_LOG or info)")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="train a fleet: every component its own process")
-    r.add_argument("config")
-    r.add_argument("--robots", type=int)
-    r.add_argument("--policy", choices=["individual", "common"])
-    r.add_argument("--seed", type=int)
+    r.add_argument("config", help="the task's TOML file, e.g. configs/beacon_homing.toml")
+    r.add_argument("--robots", type=int, help="fleet size (robots.count; default: the config's)")
+    r.add_argument("--policy", choices=["individual", "common"],
+                   help="one policy per robot, or one for all (policy.mode; default: the config's)")
+    r.add_argument("--seed", type=int, help="world and teacher seed (fleet.seed; default: the config's)")
     r.add_argument("--teacher", choices=["simulated", "human"],
                    help="human: a person teaches from the web GUI; the clock runs in wall time")
     r.add_argument("--gui", action="store_true", help="serve the teacher's web page (always on with --teacher human)")

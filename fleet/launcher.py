@@ -219,6 +219,9 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     if wants_gui(cfg, gui):
         check_gui_port(cfg, config)
     outp = Path(out)
+    bad = next((q for q in (outp, *outp.parents) if q.exists() and not q.is_dir()), None)
+    if bad is not None:
+        raise ConfigError(f"--out {out}: {bad} is a file, not a folder; choose a folder for the run's outputs")
     logs = Path(cfg.log.dir) if Path(cfg.log.dir).is_absolute() else outp / cfg.log.dir
     old = sorted(logs.glob("*.mcap")) if logs.is_dir() else []
     if old and not resume:

@@ -200,3 +200,18 @@ def test_what_a_summary_calls_the_policy():
     assert load_config(CONFIG).policy_kind == "individual"
     assert load_config(CONFIG, {"policy.mode": "common"}).policy_kind == "common"
     assert parse_config(hetero_raw()).policy_kind == "groups"
+
+
+def test_version_and_an_out_that_is_a_file(tmp_path, capsys):
+    import importlib.metadata
+
+    from fleet.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and importlib.metadata.version("flexmlfd") in capsys.readouterr().out
+    f = tmp_path / "a-file"
+    f.write_text("")
+    assert main(["run", str(CONFIG), "--out", str(f / "sub")]) == 2  # nothing started
+    err = capsys.readouterr().err
+    assert f"{f} is a file, not a folder" in err
