@@ -429,6 +429,24 @@ def teacher_time(cfg: Config, out: Path) -> float | None:
     return sum(r.get("dur", default.get(r["kind"], 0.0)) for r in rows)
 
 
+def logged_counts(cfg: Config, out: Path, s: dict) -> None:
+    """Demonstrations and corrections per robot as its demonstration log holds them. The events'
+    cumulative counts miss what the teacher gave at the tick the clock stopped after (the LCIs put no
+    event after the stop tick), so the logs, where every acknowledged command is, have the last word."""
+    from lci.log import read_log
+    from lci.node import log_path
+
+    for rid in cfg.robot_ids:
+        p = log_path(cfg, out, rid)
+        if not p.exists():
+            continue
+        recs = [r for _, r, _ in read_log(p).records]
+        s["demonstrations_per_robot"][rid] = sum(r.kind == "demonstration" for r in recs)
+        s["corrections_per_robot"][rid] = sum(r.kind == "correction" for r in recs)
+    s["demonstrations_total"] = sum(s["demonstrations_per_robot"].values())
+    s["corrections_total"] = sum(s["corrections_per_robot"].values())
+
+
 def write_summary(cfg: Config, out: Path, wall: float, interrupted: str | None = None) -> dict:
     records = read_records(out)
     eps = json.loads((out / "episodes.json").read_text())
@@ -436,6 +454,7 @@ def write_summary(cfg: Config, out: Path, wall: float, interrupted: str | None =
                         policy=cfg.policy_kind, seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
                         teacher_busy_s=teacher_time(cfg, out))
     s["policy_of"] = {r: cfg.policy_id(r) for r in cfg.robot_ids}  # each robot's policy (group)
+    logged_counts(cfg, out, s)
     s["wall_time_s"] = round(wall, 3)
     s["clock_wall_time_s"] = round(eps["wall_time_s"], 3)
     s["ticks_per_s"] = round(eps["ticks"] / max(eps["wall_time_s"], 1e-9), 1)
