@@ -84,8 +84,11 @@ class LciCore:
 
     # ---------------------------------------------------------------- per tick
     def new_episode(self) -> Optional[Request]:
-        """Episode reset: a pending request is withdrawn, nothing queued survives."""
-        old, self.pending, self.queued = self.pending, None, None
+        """Episode reset: a pending request is withdrawn and a demonstrated action (about a state of the
+        last episode) is dropped; an action the teacher drives in manual mode still runs."""
+        old, self.pending = self.pending, None
+        if self.mode != "manual":
+            self.queued = None
         return old
 
     def step(self, tick: int, time: float, episode: int, state: StateSnapshot, answer: Optional[Answer]) -> Step:

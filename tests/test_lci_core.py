@@ -98,3 +98,15 @@ def test_a_correction_under_a_pending_request_is_noted():
     assert not c.changed_while_pending
     c.commit(c.plan_correction("Left", 0, "t"))
     assert c.changed_while_pending
+
+
+def test_an_action_driven_in_manual_mode_survives_an_episode_reset():
+    c = core("manual")
+    c.plan_demonstration("Stop", None, 0, "t")
+    c.new_episode()  # the person's click came just before the reset: the robot still does it
+    assert c.step(0, 0, 1, S, None).action == "Stop"
+    d = core()
+    d.step(0, 0, 0, S, UNSURE)
+    d.commit(d.plan_demonstration("Left", d.pending.id, 0, "t"))
+    d.new_episode()  # a demonstrated action is about the last episode's state: dropped
+    assert d.queued is None
