@@ -433,16 +433,15 @@ def logged_counts(cfg: Config, out: Path, s: dict) -> None:
     """Demonstrations and corrections per robot as its demonstration log holds them. The events'
     cumulative counts miss what the teacher gave at the tick the clock stopped after (the LCIs put no
     event after the stop tick), so the logs, where every acknowledged command is, have the last word."""
-    from lci.log import read_log
+    from lci.log import counts, read_log
     from lci.node import log_path
 
     for rid in cfg.robot_ids:
         p = log_path(cfg, out, rid)
         if not p.exists():
             continue
-        recs = [r for _, r, _ in read_log(p).records]
-        s["demonstrations_per_robot"][rid] = sum(r.kind == "demonstration" for r in recs)
-        s["corrections_per_robot"][rid] = sum(r.kind == "correction" for r in recs)
+        n = counts([r for _, r, _ in read_log(p).records])
+        s["demonstrations_per_robot"][rid], s["corrections_per_robot"][rid] = n["demonstration"], n["correction"]
     s["demonstrations_total"] = sum(s["demonstrations_per_robot"].values())
     s["corrections_total"] = sum(s["corrections_per_robot"].values())
 

@@ -12,7 +12,7 @@ from typing import Optional
 
 from fleet.bus.messages import MODES, StateSnapshot
 
-from .log import LogRecord, effective, last_undoable
+from .log import LogRecord, counts, effective, last_undoable
 
 
 class Refused(ValueError):
@@ -212,7 +212,6 @@ class LciCore:
     def restore(self, records: list[LogRecord]) -> list[LogRecord]:
         """Rebuild from a log; returns the points the policy must hold."""
         self.records = list(records)
-        self.demonstrations = sum(r.kind == "demonstration" for r in records)
-        self.corrections = sum(r.kind == "correction" for r in records)
-        self.undos = sum(r.kind == "undo" for r in records)
+        n = counts(records)
+        self.demonstrations, self.corrections, self.undos = n["demonstration"], n["correction"], n["undo"]
         return effective(self.records)

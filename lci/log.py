@@ -49,6 +49,14 @@ def effective(records: list[LogRecord]) -> list[LogRecord]:
     return [r for r in records if r.kind != "undo" and r.seq not in undone]
 
 
+def counts(records: list[LogRecord]) -> dict[str, int]:
+    """Records of each kind (demonstration, correction, undo) as the LCI counts them: undone ones too."""
+    out = {"demonstration": 0, "correction": 0, "undo": 0}
+    for r in records:
+        out[r.kind] = out.get(r.kind, 0) + 1
+    return out
+
+
 def last_undoable(records: list[LogRecord]) -> LogRecord | None:
     rest = effective(records)
     return rest[-1] if rest else None

@@ -109,7 +109,6 @@ METRICS: dict[str, Callable[[dict], float | None]] = {
     "return_on_human_effort": rohe,
     "wall_time_s": lambda s: s.get("wall_time_s"),
     "labels_total": lambda s: s["demonstrations_total"] + s["corrections_total"],
-    "mode_changes": lambda s: s.get("mode_changes_total"),
     "fresh_completed": lambda s: s["evaluation"]["success_rate"] if "evaluation" in s else None,
     "fresh_acceptable": lambda s: s["evaluation"]["agreement"] if "evaluation" in s else None,
 }
@@ -129,7 +128,6 @@ LABELS = {
     "return_on_human_effort": "completed episodes per teacher-minute",
     "wall_time_s": "wall time (s)",
     "labels_total": "demonstrations + corrections",
-    "mode_changes": "mode switches by the teacher",
     "fresh_completed": "fresh episodes completed (share)",
     "fresh_acceptable": "fresh steps acceptable to the rules (share)",
 }

@@ -79,8 +79,8 @@ def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, 
     runs_dir = out / "runs"
     for spec in specs:  # a run finished before its fresh-episode evaluation was (interrupted, or older code)
         d = runs_dir / spec.name
-        if runner.finished(d) and not (d / "evaluation.json").exists() and (d / "logs").is_dir():
-            runner.evaluation(d, spec)
+        if runner.finished(d) and (d / "logs").is_dir():
+            runner.evaluation(d, spec)  # kept in evaluation.json: computed once
     runs = runner.load(specs, runs_dir)
     missing = [s.name for s in specs if not runner.finished(runs_dir / s.name)]
     agg = A.aggregate(runs)

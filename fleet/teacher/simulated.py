@@ -82,7 +82,7 @@ class Watch:
     """What the teacher has seen of one robot in the current episode (for its mode switches)."""
 
     episode: int = -1
-    start: tuple[int, int] = (0, 0)  # (demonstrations, corrections) at the episode's first event
+    start: int = 0  # its corrections at the episode's first event
     asked: int = 0  # requests it made in this episode
     last_ok: bool = False  # its last step's action was acceptable to the rules
     corrected: int = 0  # corrections the teacher gave it in this episode
@@ -155,14 +155,13 @@ class TeacherCore:
             if ev is None or w is None:
                 continue
             w.mode = ev.mode
-            counts = (ev.demonstrations, ev.corrections)
             if ev.episode != w.episode:
                 if w.episode >= 0:  # the robot's last episode is over: was it quiet?
-                    quiet = (w.asked <= self.autonomy_requests and counts[1] == w.start[1] and w.last_ok)
+                    quiet = w.asked <= self.autonomy_requests and ev.corrections == w.start and w.last_ok
                     w.streak = w.streak + 1 if quiet else 0
                     if ev.mode == "cba" and w.streak >= self.autonomy_after and rid not in self.switch_to:
                         self.switch_to[rid] = "autonomous"
-                w.episode, w.start, w.asked, w.corrected = ev.episode, counts, 0, 0
+                w.episode, w.start, w.asked, w.corrected = ev.episode, ev.corrections, 0, 0
             if ev.kind == "request":
                 w.asked += 1
             if ev.state is not None and ev.action is not None:
