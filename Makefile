@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	rm -rf runs/default
-	$(BIN)/flexmlfd run configs/beacon_homing.toml --robots 3 --seed 1 --out runs/default
+	$(BIN)/flexmlfd run beacon_homing --robots 3 --seed 1 --out runs/default
 
 # the GUI tests drive Debian's chromium through Playwright (no browser download)
 $(CHROMIUM):

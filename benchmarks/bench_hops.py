@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
+from fleet.config import SHIPPED
 
 
 def pct(xs, p):
@@ -106,10 +107,10 @@ def bench_physics():
 
 
 def bench_run(robots: int):
-    from fleet.launcher import overrides_from, run
+    from fleet.launch.launcher import overrides_from, run
 
     with tempfile.TemporaryDirectory() as d:
-        s = run(str(ROOT / "configs" / "beacon_homing.toml"), d, overrides_from(robots, "individual", 1))
+        s = run(str(SHIPPED / "beacon_homing.toml"), d, overrides_from(robots, "individual", 1))
     print(f"{robots}-robot run: learned={s['learned']}, {s['ticks']} ticks, {s['ticks_per_s']} ticks/s, "
           f"wall {s['wall_time_s']} s, {s['demonstrations_total']} demonstrations")
 

@@ -37,8 +37,9 @@ from fleet.bus.keys import Keys  # noqa: E402
 from fleet.bus.messages import ClockTick  # noqa: E402
 from fleet.bus.node import Node  # noqa: E402
 from fleet.config import load_config  # noqa: E402
-from fleet.launcher import Interrupted, overrides_from, run  # noqa: E402
+from fleet.launch.launcher import Interrupted, overrides_from, run  # noqa: E402
 from lci.log import read_log  # noqa: E402
+from fleet.config import SHIPPED
 
 UP = re.compile(r" up(?: \(|:| in )")
 ROLES = ("robot", "lci", "policy", "teacher", "clock")
@@ -54,7 +55,7 @@ def acks(out: Path) -> list[dict]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", default=str(ROOT / "configs" / "beacon_homing.toml"))
+    ap.add_argument("--config", default=str(SHIPPED / "beacon_homing.toml"))
     ap.add_argument("--robots", type=int, default=3)
     ap.add_argument("--policy", default="individual", choices=["individual", "common"])
     ap.add_argument("--seed", type=int, default=2)

@@ -1,9 +1,9 @@
-"""One training session in one process (``fleet.inproc_training``): the same demonstrations, episodes
+"""One training session in one process (``fleet.inproc.training``): the same demonstrations, episodes
 and simulated time as ``flexmlfd run`` for the same config and seed, several times faster, for
 parameter studies. Prints one JSON line; with ``--why FROM_S``, also the requests made from FROM_S
 simulated seconds on, by (teacher's best action, policy's answer, answer acceptable, state novel).
 
-    .venv/bin/python benchmarks/inproc_train.py configs/beacon_homing.toml robots.count=7 policy.mode=individual \\
+    .venv/bin/python benchmarks/inproc_train.py fleet/configs/beacon_homing.toml robots.count=7 policy.mode=individual \\
         fleet.seed=2 [clock.max_training_s=6000] [policy.params.gamma=5 ...] [--why 2000]
 """
 import collections
@@ -12,9 +12,9 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from fleet.cli import parse_sets
+from fleet.config import parse_sets
 from fleet.config import load_config
-from fleet.inproc_training import train
+from fleet.inproc.training import train
 from fleet.tasks import get_task
 from fleet.teacher.simulated import flat
 

@@ -1,17 +1,17 @@
 """How long episodes take when every robot acts by the task's own rules (no learning, no teacher): the
-world's dynamics alone. Each robot keeps its own PyBullet world (``fleet.inproc.InProcessFleet``, the
+world's dynamics alone. Each robot keeps its own PyBullet world (``fleet.inproc.worlds.InProcessFleet``, the
 robot process's timing). A long tail here is time a learning fleet loses too, whatever it learns.
 
-    .venv/bin/python benchmarks/oracle_episodes.py configs/beacon_homing.toml 30 robots.count=7 [KEY=VALUE ...]
+    .venv/bin/python benchmarks/oracle_episodes.py fleet/configs/beacon_homing.toml 30 robots.count=7 [KEY=VALUE ...]
 """
 import collections
 import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from fleet.cli import parse_sets
+from fleet.config import parse_sets
 from fleet.config import load_config
-from fleet.inproc import InProcessFleet, run_rules
+from fleet.inproc.worlds import InProcessFleet, run_rules
 
 
 def main() -> None:

@@ -5,7 +5,7 @@ processes do), each robot's policy from the policy service's own ``fit`` (same n
 thresholds), the teacher's rules answering every request at once (no response time, so the counts are
 not the fleet's), corrections of wrong autonomous actions, until an episode with neither.
 
-    .venv/bin/python -W ignore benchmarks/playground_replay.py configs/playground.toml --episodes 20 \
+    .venv/bin/python -W ignore benchmarks/playground_replay.py fleet/configs/playground.toml --episodes 20 \
         --set task.align_rad=0.2 --set 'policy.params={"C": 1000.0, "gamma": 30}' [--verbose-from 8]
 """
 import sys, json, numpy as np, argparse

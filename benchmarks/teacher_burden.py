@@ -1,6 +1,6 @@
 """Where the teacher's effort goes, and what a variant changes: whole training sessions in one process
-(``fleet.inproc_training``: the same demonstrations and simulated time as ``flexmlfd run``), then the
-learned policies judged on fresh episodes with no teacher (``fleet.offline.evaluate``, as
+(``fleet.inproc.training``: the same demonstrations and simulated time as ``flexmlfd run``), then the
+learned policies judged on fresh episodes with no teacher (``fleet.inproc.offline.evaluate``, as
 ``flexmlfd evaluate``).
 
 For each variant, robot count and seed it prints one row: demonstrations, corrections and mode
@@ -25,13 +25,14 @@ import statistics
 import sys
 import time
 from pathlib import Path
+from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
-    from fleet.cli import parse_sets
+    from fleet.config import parse_sets
 
     name, _, rest = text.partition(":")
     return name, parse_sets([kv for kv in rest.split(",") if kv])
@@ -40,8 +41,8 @@ def parse_variant(text: str) -> tuple[str, dict]:
 def one(job: tuple) -> dict:
     from fleet import metrics
     from fleet.config import load_config
-    from fleet.inproc_training import train
-    from fleet.offline import Bundle, evaluate
+    from fleet.inproc.training import train
+    from fleet.inproc.offline import Bundle, evaluate
 
     from fleet.experiments.runner import features_for
 
@@ -110,7 +111,7 @@ HEAD = (f"{'variant':<14} {'N':>3} {'policy':<10} {'seed':>4} {'lrnd':<5} {'demo
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", default=str(ROOT / "configs" / "beacon_homing.toml"))
+    ap.add_argument("--config", default=str(SHIPPED / "beacon_homing.toml"))
     ap.add_argument("--robots", default="1,7")
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--policy", default="individual")

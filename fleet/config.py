@@ -16,8 +16,8 @@ from typing import Any, Literal, Optional
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from .bus.keys import check_chunk
-from .bus.messages import MODES
+from fleet.bus.keys import check_chunk
+from fleet.bus.messages import MODES
 
 
 class ConfigError(ValueError):
@@ -335,9 +335,29 @@ def check_classifier(cfg: Config, source: str = "<config>"):
         raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r}: {exc}") from None
 
 
-def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
-    """Read and validate ``path``; ``overrides`` maps dotted keys ("robots.count") to values."""
+SHIPPED = Path(__file__).parent / "configs"  # the shipped task configs (package data), found by name
+
+
+def shipped_configs() -> list[str]:
+    return sorted(p.stem for p in SHIPPED.glob("*.toml"))
+
+
+def config_path(path: str | Path) -> Path:
+    """A config file by path, or a shipped one by name (``beacon_homing`` or ``beacon_homing.toml``)."""
     p = Path(path)
+    if p.exists() or len(p.parts) != 1:
+        return p
+    shipped = SHIPPED / (p.name if p.suffix else p.name + ".toml")
+    if shipped.exists():
+        return shipped
+    raise ConfigError(f"config {str(p)!r}: no such file, and no shipped config of that name "
+                      f"(shipped: {', '.join(shipped_configs())})")
+
+
+def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:
+    """Read and validate ``path`` (a file, or a shipped config's name); ``overrides`` maps dotted keys
+    ("robots.count") to values."""
+    p = config_path(path)
     try:
         text = p.read_text()
         raw = json.loads(text) if p.suffix == ".json" else tomllib.loads(text)
@@ -365,3 +385,17 @@ def resolve_dotted(path: str):
         return getattr(mod, attr)
     except AttributeError:
         raise ConfigError(f"module {mod_name!r} has no {attr!r}") from None
+
+
+def parse_sets(items: list[str]) -> dict:
+    """--set KEY=VALUE pairs; the value is JSON if it parses (7, 0.5, true, "x"), else a plain string."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ConfigError(f"--set {item!r}: expected KEY=VALUE, e.g. robots.count=7")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out

@@ -20,14 +20,14 @@ from fleet.bus.messages import (PER_TICK, Ack, ActionCommand, ClockTick, Correct
                                 TeacherTick, TrainPoint, TrainReply, TrainRequest, Undo)
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
-from fleet import plausible
+from fleet.bus import plausible
 from fleet.config import Config
 
 from .cba import Answer, LciCore, Refused, needs_query
 from .log import DemoLog, LogRecord, effective
 
 log = logging.getLogger(__name__)
-CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.plausible.for_lci
+CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.bus.plausible.for_lci
 
 
 def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
@@ -87,7 +87,7 @@ class Lci:
         # teacher or the policy service to come back (restarted), then go on without
         self.gone_since = {"teacher": 0.0, "policy": 0.0}
         self.first_tick: int | None = None
-        self.latest_clock: int | None = None  # the latest clock tick taken (fleet.plausible judges by it)
+        self.latest_clock: int | None = None  # the latest clock tick taken (fleet.bus.plausible judges by it)
         self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
         self.last_event: LciEvent | None = None
 

@@ -15,9 +15,10 @@ from sim.ball_world import (COLOURS, DEFAULT_BINS as WORLD_BINS, BallParams, Bal
                             read_colour, schedule)
 from sim.platforms import HUMANOID, check_against_platform
 from sim.world import Peers
+from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIG = ROOT / "configs" / "ball_sorting.toml"
+CONFIG = SHIPPED / "ball_sorting.toml"
 CTX = Ctx(stations=(("qrio1", "red", "yellow"), ("qrio2", "yellow", "blue")), feeder="qrio1")
 Q1, Q2 = BallSorting().for_robot(CTX, "qrio1"), BallSorting().for_robot(CTX, "qrio2")
 
@@ -83,7 +84,7 @@ def test_episode_done_needs_every_world_empty():
 
 # ------------------------------------------------------------------ config
 def test_config_is_valid_and_the_world_and_rules_agree_on_the_bins():
-    from fleet.launcher import validate
+    from fleet.launch.launcher import validate
 
     cfg = load_config(CONFIG)
     validate(cfg, str(CONFIG))
@@ -272,8 +273,8 @@ WALL = {"wall_time_s", "clock_wall_time_s", "ticks_per_s"}
 
 @pytest.mark.integration
 def test_ball_sorting_learns(tmp_path):
-    from fleet.launcher import run
-    from fleet.logs import read_mcap, session_summary
+    from fleet.launch.launcher import run
+    from fleet.logs.reader import read_mcap, session_summary
     from lci.log import read_log
 
     session = tmp_path / "session.mcap"

@@ -8,9 +8,9 @@ import zenoh
 
 from fleet.bus.keys import Keys
 from fleet.bus.zconfig import free_port
-from fleet.compose import Fleet, credentials, overrides
+from fleet.deploy.compose import Fleet, credentials, overrides
 from fleet.config import load_config
-from fleet.router import load_router_config
+from fleet.deploy.router import load_router_config
 from tests.conftest import CONFIG
 
 pytestmark = pytest.mark.integration
@@ -141,7 +141,7 @@ def test_over_tls_members_talk_and_a_plain_tcp_client_gets_nothing(tmp_path):
     for the endpoint's host; the clients trust that CA alone."""
     import stat
 
-    from fleet.compose import write_credentials
+    from fleet.deploy.compose import write_credentials
 
     port = free_port()
     f = Fleet(config=str(CONFIG), robots=1, secrets_dir=str(tmp_path))

@@ -10,18 +10,19 @@ import jsonschema
 import pytest
 import yaml
 
-from fleet.acl import services
+from fleet.deploy.acl import services
 from fleet.bus.keys import Keys
-from fleet.compose import ComposeError, Fleet, compose_file, credentials, dump, overrides
+from fleet.deploy.compose import ComposeError, Fleet, compose_file, credentials, dump, overrides
 from fleet.config import load_config
-from fleet.router import RouterError, load_router_config, read_users
+from fleet.deploy.router import RouterError, load_router_config, read_users
 from tests.conftest import CONFIG, ROOT
+from fleet.config import SHIPPED
 
 SCHEMA = json.loads((ROOT / "tests" / "data" / "compose-spec.json").read_text())
 
 
 def generated(robots=3, **kw) -> tuple[str, Fleet, object]:
-    f = Fleet(config="configs/beacon_homing.toml", robots=robots, **kw)
+    f = Fleet(config="fleet/configs/beacon_homing.toml", robots=robots, **kw)
     cfg = load_config(CONFIG, overrides(f))
     return dump(compose_file(cfg, f), f), f, cfg
 
@@ -117,9 +118,9 @@ def test_bad_input_is_refused_naming_the_value():
         Fleet(config="c.toml", robots=0)
     with pytest.raises(ComposeError, match="'robot'"):
         Fleet(config="c.toml", robots=1, teacher="robot")
-    r = subprocess.run([sys.executable, "-m", "fleet.cli", "compose", "configs/nope.toml", "--robots", "2"],
+    r = subprocess.run([sys.executable, "-m", "fleet.cli", "compose", "fleet/configs/nope.toml", "--robots", "2"],
                        cwd=ROOT, capture_output=True, text=True)
-    assert r.returncode == 2 and "configs/nope.toml" in r.stderr
+    assert r.returncode == 2 and "fleet/configs/nope.toml" in r.stderr
 
 
 def test_a_bad_credentials_file_is_an_error_naming_the_file_and_line(tmp_path):
@@ -150,7 +151,7 @@ def test_services_list_names_every_role_once():
 @pytest.mark.parametrize("name", ["ball_sorting", "playground"])
 def test_a_fleet_listed_robot_by_robot_composes_and_may_hand_objects_only_from_its_own_world(name):
     f = Fleet(config=f"configs/{name}.toml")
-    cfg = load_config(ROOT / "configs" / f"{name}.toml", overrides(f))
+    cfg = load_config(SHIPPED / f"{name}.toml", overrides(f))
     doc = yaml.safe_load(dump(compose_file(cfg, f), f))
     assert schema_errors(doc) == []
     for rid in cfg.robot_ids:
@@ -160,13 +161,13 @@ def test_a_fleet_listed_robot_by_robot_composes_and_may_hand_objects_only_from_i
     a, b = cfg.robot_ids[:2]
     assert _allowed(acl, a, "put", k.handover(a, b)) and not _allowed(acl, b, "put", k.handover(a, b))
     with pytest.raises(Exception, match="robots.count"):
-        load_config(ROOT / "configs" / f"{name}.toml", overrides(Fleet(config="x", robots=3)))
+        load_config(SHIPPED / f"{name}.toml", overrides(Fleet(config="x", robots=3)))
 
 
 def test_the_secrets_folder_and_its_files_are_private(tmp_path):
     import stat
 
-    from fleet.compose import Fleet, credentials, overrides, write_credentials
+    from fleet.deploy.compose import Fleet, credentials, overrides, write_credentials
     from fleet.config import load_config
     from tests.conftest import CONFIG
 

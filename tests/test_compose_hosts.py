@@ -14,13 +14,14 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fleet.compose import Fleet, compose_file, credentials, dump, overrides, write_credentials
+from fleet.deploy.compose import Fleet, compose_file, credentials, dump, overrides, write_credentials
 from fleet.config import load_config
-from fleet.logs import read_mcap, session_summary
+from fleet.logs.reader import read_mcap, session_summary
 from lci.log import read_log
 from tests.compose_hosts import Hosts, healthcheck, run_services
 from tests.conftest import CONFIG, ROOT
 from tests.test_compose_file import schema_errors
+from fleet.config import SHIPPED
 
 pytestmark = pytest.mark.integration
 
@@ -115,10 +116,10 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
     """docker-compose.yml as committed (3 robots, simulated teacher): every service up through the router,
     the clock ticking, then `docker compose down` (SIGTERM to every service): all exit with status 0."""
     (tmp_path / "docker-compose.yml").write_text((ROOT / "docker-compose.yml").read_text())
-    (tmp_path / "configs").symlink_to(ROOT / "configs")
+    (tmp_path / "fleet").mkdir(); (tmp_path / "fleet" / "configs").symlink_to(SHIPPED)
     doc = yaml.safe_load((tmp_path / "docker-compose.yml").read_text())
     assert schema_errors(doc) == []
-    f = Fleet(config="configs/beacon_homing.toml", robots=3)
+    f = Fleet(config="fleet/configs/beacon_homing.toml", robots=3)
     write_credentials(credentials(load_config(CONFIG, overrides(f)), f), tmp_path / "secrets")
     h = hosts("c")
     run_services(h, doc, tmp_path, tmp_path)

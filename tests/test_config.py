@@ -4,7 +4,7 @@ import tomllib
 import pytest
 
 from fleet.config import ConfigError, load_config, parse_config
-from fleet.launcher import validate
+from fleet.launch.launcher import validate
 from tests.conftest import CONFIG
 
 
@@ -117,7 +117,7 @@ def test_a_human_teacher_needs_the_wall_clock():
 def test_a_gui_port_in_use_stops_the_run_before_anything_starts(tmp_path):
     import socket
 
-    from fleet.launcher import overrides_from, run
+    from fleet.launch.launcher import overrides_from, run
     busy = socket.socket()
     busy.bind(("127.0.0.1", 0))
     busy.listen(1)
@@ -137,7 +137,7 @@ def test_bad_gui_and_speed_values_name_the_key(key, value):
 
 
 def test_run_refuses_an_out_dir_that_holds_logs(tmp_path):
-    from fleet.launcher import run
+    from fleet.launch.launcher import run
     (tmp_path / "logs").mkdir()
     (tmp_path / "logs" / "robot1.mcap").write_bytes(b"x")
     with pytest.raises(ConfigError, match="--resume"):

@@ -1,6 +1,6 @@
 """What every domain must do, checked for each task in the registry (``fleet.tasks.TASKS``) with its
 shipped config ``configs/<task>.toml``: real PyBullet worlds, one per robot, stepped in this process
-with the robot process's timing (``fleet.inproc``); no Zenoh, no teacher, no learning."""
+with the robot process's timing (``fleet.inproc.worlds``); no Zenoh, no teacher, no learning."""
 import ast
 import math
 from pathlib import Path
@@ -8,12 +8,13 @@ from pathlib import Path
 import pytest
 
 from fleet.config import load_config
-from fleet import inproc
-from fleet.inproc import InProcessFleet
-from fleet.launcher import validate
+from fleet.inproc import worlds as inproc
+from fleet.inproc.worlds import InProcessFleet
+from fleet.launch.launcher import validate
 from fleet.tasks import TASKS
 from sim.platforms import PLATFORMS
 from sim.world import world_kind
+from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAINS = sorted(TASKS)
@@ -21,7 +22,7 @@ DOMAINS = sorted(TASKS)
 
 @pytest.fixture(params=DOMAINS)
 def cfg(request):
-    path = ROOT / "configs" / f"{request.param}.toml"
+    path = SHIPPED / f"{request.param}.toml"
     assert path.exists(), f"task {request.param!r} has no shipped config {path}"
     c = load_config(path)
     validate(c, path.name)
@@ -49,7 +50,7 @@ def check_in_range(cfg, rid, values):
 
 
 def run_rules(cfg, episode, max_ticks=None):
-    """The task's own rules drive every robot (fleet.inproc.run_rules) in a fresh fleet."""
+    """The task's own rules drive every robot (fleet.inproc.worlds.run_rules) in a fresh fleet."""
     with InProcessFleet(cfg) as fleet:
         return inproc.run_rules(fleet, episode, max_ticks)
 
@@ -57,7 +58,7 @@ def run_rules(cfg, episode, max_ticks=None):
 def test_every_task_has_a_world_and_a_config():
     for name in DOMAINS:
         assert world_kind(name).name == name
-        assert (ROOT / "configs" / f"{name}.toml").exists()
+        assert (SHIPPED / f"{name}.toml").exists()
 
 
 def test_worlds_sense_every_configured_feature_in_range_under_every_primitive(cfg):

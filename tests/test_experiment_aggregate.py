@@ -5,6 +5,7 @@ import pytest
 
 from fleet.experiments import aggregate as A
 from fleet.experiments import runner
+from fleet.config import SHIPPED
 
 
 def test_linear_fit_exact_line():
@@ -107,7 +108,7 @@ def test_resume_skips_finished_runs_and_restarts_unfinished_ones(tmp_path):
 
 
 def test_run_overrides_and_capacity_bool_features():
-    papers = str(runner.CONFIGS / "beacon_homing_papers.toml")  # b_nr counts
+    papers = str(SHIPPED / "beacon_homing_papers.toml")  # b_nr counts
     s = runner.RunSpec(robots=5, seed=2, policy="common", selection="settle_most", stagger=30.0,
                        features="capacity-bool", config=papers)
     o = s.overrides()

@@ -5,8 +5,8 @@ from pathlib import Path
 
 import pytest
 
-from fleet import cli
-from fleet.launcher import overrides_from, read_records, run
+from fleet.cli import main as cli
+from fleet.launch.launcher import overrides_from, read_records, run
 from tests.conftest import CONFIG
 
 pytestmark = pytest.mark.integration

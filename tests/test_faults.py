@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from fleet.launcher import Proc, overrides_from, run
-from fleet.logs import read_mcap
+from fleet.launch.launcher import Proc, overrides_from, run
+from fleet.logs.reader import read_mcap
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT
 
@@ -231,7 +231,7 @@ def test_a_process_that_exits_0_before_the_clocks_stop_is_restarted(tmp_path, ca
 
         threading.Thread(target=go, daemon=True).start()
 
-    with caplog.at_level("WARNING", logger="fleet.launcher"):
+    with caplog.at_level("WARNING", logger="fleet.launch.launcher"):
         s = run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 1), on_started=terminate_an_lci)
     assert told and s["learned"] is True
     assert "lci robot2 exited with 0 before the clock's stop" in caplog.text

@@ -14,8 +14,8 @@ from fleet.bus.messages import Ack, Handover
 from fleet.bus.node import Node
 from fleet.bus.trust import TOKEN_ENV
 from fleet.config import load_config
-from fleet.inproc_training import train
-from fleet.launcher import overrides_from, run
+from fleet.inproc.training import train
+from fleet.launch.launcher import overrides_from, run
 from lci.log import read_log
 from tests.conftest import CONFIG
 
@@ -61,7 +61,7 @@ def test_same_config_and_seed_give_the_same_summary(tmp_path):
         for k in ("wall_time_s", "clock_wall_time_s", "ticks_per_s"):
             s.pop(k)
     assert a == b
-    # the same pure logic wired together in one process (fleet/inproc_training.py, for studies) gives the
+    # the same pure logic wired together in one process (fleet/inproc/training.py, for studies) gives the
     # same session: same demonstrations and corrections per robot, episodes and simulated time
     r = train(load_config(CONFIG, overrides_from(2, "common", 4)))
     assert (r.learned, r.demonstrations, r.corrections, r.episodes, r.training_time_s, r.ticks) == (

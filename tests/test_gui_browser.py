@@ -17,10 +17,11 @@ from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.bus.keys import Keys
 from fleet.bus.node import Node
 from fleet.config import load_config
-from fleet.launcher import overrides_from, plan, run
+from fleet.launch.launcher import overrides_from, plan, run
 from fleet.tasks import get_task
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT
+from fleet.config import SHIPPED
 
 pytestmark = pytest.mark.integration
 
@@ -326,7 +327,7 @@ def test_panels_adapt_to_each_robots_own_features_and_actions(tmp_path, browser)
     """A heterogeneous fleet (the playground: humanoids and quadrupeds): each panel shows its robot's own
     features and buttons, the digit keys follow the selected robot's actions, and a demonstration of a
     quadruped-only action reaches the quadruped's log."""
-    path = ROOT / "configs" / "playground.toml"
+    path = SHIPPED / "playground.toml"
     cfg = load_config(path, {"teacher.kind": "human", "clock.mode": "wall", "gui.port": 0})
     resolved = tmp_path / "config.json"
     resolved.write_text(cfg.model_dump_json())

@@ -16,7 +16,7 @@ import threading
 import pytest
 
 from fleet.bus.trust import TOKEN_ENV
-from fleet.launcher import overrides_from, run
+from fleet.launch.launcher import overrides_from, run
 from tests.conftest import CONFIG, ROOT
 
 pytestmark = pytest.mark.integration

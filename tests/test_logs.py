@@ -7,9 +7,9 @@ import pytest
 
 from fleet.bus.keys import Keys, fleet_of
 from fleet.bus.messages import ClockTick, FeatureValues, SharedFeature, StateSnapshot, encode
-from fleet.logs import LogError, info, read_mcap, select, topic_matcher
-from fleet.recorder import SessionWriter, publish_time_ns, session_metadata
-from fleet.replay import remapped, schedule, target_fleet
+from fleet.logs.reader import LogError, info, read_mcap, select, topic_matcher
+from fleet.logs.recorder import SessionWriter, publish_time_ns, session_metadata
+from fleet.logs.replay import remapped, schedule, target_fleet
 from lci.log import DemoLog, LogRecord
 
 K = Keys("beacon")
@@ -71,7 +71,7 @@ def test_a_cut_session_log_yields_every_complete_chunk(tmp_path, cfg):
     assert c.truncated and c.chunks == 2 and [(m.topic, m.data) for m in c.messages] == sent[:60]
     i = info(c)
     assert i["truncated"] and i["messages"] == 60 and i["bytes_read"] < i["bytes_total"]
-    from fleet.logs import format_info
+    from fleet.logs.reader import format_info
     assert "TRUNCATED" in format_info(i) and "recovered 60 messages" in format_info(i)
 
 
@@ -119,7 +119,7 @@ def test_replay_plan_remaps_keeps_order_and_scales_time(tmp_path, cfg):
 
 
 def test_a_summary_needs_clock_and_events(tmp_path, cfg):
-    from fleet.logs import session_summary
+    from fleet.logs.reader import session_summary
 
     w, _ = write_session(tmp_path / "s.mcap", cfg)
     w.close()
@@ -166,7 +166,7 @@ def test_info_of_a_demonstration_log(tmp_path, cfg):
 
 
 def test_fit_individual_and_common_leave_undone_out(tmp_path, cfg):
-    from fleet.offline import fit_from_logs, load, save
+    from fleet.inproc.offline import fit_from_logs, load, save
 
     demo_logs(tmp_path, cfg)
     ind = fit_from_logs([str(tmp_path)], "individual")
@@ -186,7 +186,7 @@ def test_fit_individual_and_common_leave_undone_out(tmp_path, cfg):
 
 
 def test_fit_refuses_what_is_not_a_demonstration_log(tmp_path, cfg):
-    from fleet.offline import fit_from_logs, load
+    from fleet.inproc.offline import fit_from_logs, load
 
     w, _ = write_session(tmp_path / "s.mcap", cfg)
     w.close()
@@ -204,7 +204,7 @@ def test_fit_refuses_what_is_not_a_demonstration_log(tmp_path, cfg):
 
 def test_evaluate_reports_consistent_figures(tmp_path, cfg):
     from fleet.config import load_config
-    from fleet.offline import evaluate, fit_from_logs
+    from fleet.inproc.offline import evaluate, fit_from_logs
     from tests.conftest import CONFIG
 
     demo_logs(tmp_path, cfg)

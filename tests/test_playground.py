@@ -13,10 +13,11 @@ from sim.platforms import PLATFORMS
 from sim.playground_world import (PlaygroundKind, PlaygroundParams, PlaygroundWorld, bell_time, go_to,
                                   make_classes, num_students, quadruped_starts, wander_points)
 from sim.world import Peers
+from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parent.parent
-CONFIG = ROOT / "configs" / "playground.toml"
-INDIVIDUAL = ROOT / "configs" / "playground_individual.toml"
+CONFIG = SHIPPED / "playground.toml"
+INDIVIDUAL = SHIPPED / "playground_individual.toml"
 IDS = ["qrio1", "qrio2", "aibo1", "aibo2", "aibo3", "aibo4"]
 PLATS = ["humanoid", "humanoid", "quadruped", "quadruped", "quadruped", "quadruped"]
 
@@ -322,7 +323,7 @@ def test_a_scripted_episode_with_the_teachers_rules_ends_with_both_classes_led_o
 # ------------------------------------------------------------------ the fleet
 @pytest.mark.integration
 def test_playground_learns(tmp_path):
-    from fleet.launcher import run
+    from fleet.launch.launcher import run
     from lci.log import read_log
 
     s = run(str(CONFIG), str(tmp_path), {})

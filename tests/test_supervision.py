@@ -1,6 +1,6 @@
 """The launcher's supervision rules as plain logic: the restart budget, the log tail, what --resume keeps."""
-from fleet.launcher import SESSION_FILES, keep_earlier
-from fleet.supervision import RestartBudget, tail
+from fleet.launch.launcher import SESSION_FILES, keep_earlier
+from fleet.launch.supervision import RestartBudget, tail
 
 
 def test_the_budget_allows_intensity_restarts_in_any_window_of_period():
@@ -51,8 +51,8 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
     import random
     from types import SimpleNamespace
 
-    from fleet import clock_state
-    from fleet.clock import Episodes
+    from fleet.lockstep import clock_state
+    from fleet.lockstep.clock import Episodes
 
     rng = random.Random(3)
     live = Episodes(tick_s=1.0, max_episode_s=8.0)
@@ -87,7 +87,7 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
 
 
 def test_stop_announced_reads_the_clocks_last_decision(tmp_path):
-    from fleet.supervision import stop_announced
+    from fleet.launch.supervision import stop_announced
     p = tmp_path / "clock.jsonl"
     assert not stop_announced(p)  # no clock yet
     p.write_text('{"t": 0, "done": false, "reset": true, "stop": false}\n')

@@ -1,10 +1,10 @@
-"""What a process trusts in a message (fleet/bus/trust.py, fleet/plausible.py, the schemas): plain logic."""
+"""What a process trusts in a message (fleet/bus/trust.py, fleet/bus/plausible.py, the schemas): plain logic."""
 import json
 import math
 
 import pytest
 
-from fleet import plausible
+from fleet.bus import plausible
 from fleet.bus.messages import (SCHEMAS, ClockTick, FeatureValues, MessageError, Pose, PolicyQuery, TeacherTick,
                                 TrainPoint, TrainRequest, decode, encode)
 from fleet.bus.trust import Rejections, Signer, out_of_range, tick_ahead, vector_out_of_range

@@ -27,10 +27,10 @@ from typing import Any, Callable
 
 import zenoh
 
-from .keys import Keys
-from .messages import Ack, Msg, MessageError, decode, encode
-from .trust import Rejections, Signer, token_from_env
-from .zconfig import ZenohSettings, build_config, open_session
+from fleet.bus.keys import Keys
+from fleet.bus.messages import Ack, Msg, MessageError, decode, encode
+from fleet.bus.trust import Rejections, Signer, token_from_env
+from fleet.bus.zconfig import ZenohSettings, build_config, open_session
 
 log = logging.getLogger(__name__)
 

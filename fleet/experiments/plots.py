@@ -9,7 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from .aggregate import LABELS, METRICS, group, mean_series, paper_value, share_with_k  # noqa: E402
+from fleet.experiments.aggregate import LABELS, METRICS, group, mean_series, paper_value, share_with_k  # noqa: E402
 
 DPI = 110
 

@@ -3,7 +3,7 @@ figures, and sentences about the trends computed from the numbers (nothing here 
 the papers' values in ``aggregate.PAPER``)."""
 from __future__ import annotations
 
-from .aggregate import PAPER_NOTES, compare, paper_value
+from fleet.experiments.aggregate import PAPER_NOTES, compare, paper_value
 
 TABLE_METRICS = ["learned", "training_time_s", "demonstrations_total", "demonstrations_per_robot", "corrections_total",
                  "labels_total", "fresh_completed", "fresh_acceptable",

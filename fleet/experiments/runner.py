@@ -1,6 +1,6 @@
 """Plan, run and collect an experiment's runs.
 
-Every run is a real ``fleet.launcher.run`` (its own policy service, robots, LCIs, teacher and clock
+Every run is a real ``fleet.launch.launcher.run`` (its own policy service, robots, LCIs, teacher and clock
 processes over Zenoh) in its own folder ``OUT/runs/<name>/``, started as a child process
 (``python -m fleet.experiments.worker``) so runs go in parallel and one run's failure is only that
 run's. A run is finished when its summary.json exists; an interrupted experiment skips those, and
@@ -21,10 +21,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from fleet import metrics
+from fleet.config import SHIPPED
 
-ROOT = Path(__file__).resolve().parents[2]
-CONFIGS = ROOT / "configs"
-DEFAULT_CONFIG = CONFIGS / "beacon_homing.toml"
+DEFAULT_CONFIG = SHIPPED / "beacon_homing.toml"
 
 
 @dataclass(frozen=True)
@@ -241,7 +240,7 @@ def evaluation(run_dir: Path, spec: RunSpec, episodes: int = EVAL_EPISODES) -> d
     --from-logs``) in ``episodes`` fresh episodes, every robot autonomous, no teacher; kept in
     evaluation.json beside the summary."""
     from fleet.config import load_config
-    from fleet.offline import evaluate, fit_from_logs
+    from fleet.inproc.offline import evaluate, fit_from_logs
 
     p = run_dir / "evaluation.json"
     if p.exists():

@@ -11,9 +11,9 @@ from pathlib import Path
 
 from fleet.config import load_config
 
-from . import aggregate as A
-from . import report as R
-from . import runner
+from fleet.experiments import aggregate as A
+from fleet.experiments import report as R
+from fleet.experiments import runner
 
 
 def commit_of(root: Path) -> str:
@@ -126,7 +126,7 @@ def pick_autonomy_runs(runs: list[dict]) -> list[dict]:
 
 
 def make_figures(kind: str, out: Path, runs: list[dict], agg: dict, runs_dir: Path) -> dict[str, str]:
-    from . import plots as P
+    from fleet.experiments import plots as P
 
     figs: dict[str, str] = {}
 

@@ -1,6 +1,6 @@
 """One run of an experiment, as its own OS process: ``python -m fleet.experiments.worker SPEC.json DIR``.
 
-Calls ``fleet.launcher.run`` (which starts the fleet's processes) into DIR, then judges the learned policies
+Calls ``fleet.launch.launcher.run`` (which starts the fleet's processes) into DIR, then judges the learned policies
 on fresh episodes (``runner.evaluation``: DIR/evaluation.json); exits 0 once DIR/summary.json is written
 (learned or not), 3 if the run failed.
 """
@@ -12,7 +12,7 @@ from pathlib import Path
 
 from fleet.config import ConfigError
 from fleet.experiments.runner import RunSpec, evaluation, extras
-from fleet.launcher import run
+from fleet.launch.launcher import run
 
 
 def main(argv: list[str]) -> int:

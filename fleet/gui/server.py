@@ -46,7 +46,7 @@ from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 
-from .view import FleetView
+from fleet.gui.view import FleetView
 
 log = logging.getLogger(__name__)
 STATIC = Path(__file__).parent / "static"

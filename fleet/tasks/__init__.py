@@ -15,9 +15,9 @@ policy_service/). Each task is a plug-in: ``TASKS[name]`` is an object with
 """
 from __future__ import annotations
 
-from .ball_sorting import BallSorting
-from .beacon_homing import BeaconHoming
-from .playground import Playground
+from fleet.tasks.ball_sorting import BallSorting
+from fleet.tasks.beacon_homing import BeaconHoming
+from fleet.tasks.playground import Playground
 
 TASKS = {t.name: t for t in (BeaconHoming(), BallSorting(), Playground())}
 

@@ -26,7 +26,7 @@ from typing import Optional
 
 import numpy as np
 
-from fleet import plausible
+from fleet.bus import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (PER_TICK, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent,
                                 ModeChange, TeacherTick)
@@ -35,7 +35,7 @@ from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.tasks import get_task
 
-from .selection import scale, Pending, SelectionState, get_selection
+from fleet.teacher.selection import scale, Pending, SelectionState, get_selection
 
 log = logging.getLogger(__name__)
 

@@ -1,9 +1,9 @@
-"""The ``router``, ``credentials`` and ``compose`` commands (kept out of fleet/cli.py)."""
+"""The ``router``, ``credentials`` and ``compose`` commands: a fleet on several hosts behind a Zenoh router."""
 from __future__ import annotations
 
 import sys
 
-from .config import ConfigError, load_config
+from fleet.config import ConfigError, load_config
 
 
 def _fleet_args(p) -> None:
@@ -19,7 +19,7 @@ def _fleet_args(p) -> None:
     p.add_argument("--secrets", default="./secrets", help="the folder `credentials` wrote (as the compose file names it)")
 
 
-def add_parsers(sub) -> None:
+def register(sub) -> None:
     r = sub.add_parser("router", help="the fleet's Zenoh router (authentication and ACL from ZENOH_CONFIG)")
     r.add_argument("--users", help="usrpwd dictionary file (user:password per line)")
     r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
@@ -31,13 +31,25 @@ def add_parsers(sub) -> None:
                                                       "router certificate for the endpoint's host (needs openssl)")
     g = sub.add_parser("compose", help="print a docker compose file for a fleet behind a Zenoh router")
     _fleet_args(g)
+    for p in (r, c, g):
+        p.set_defaults(func=run)
+
+
+def _config_file(name: str) -> str:
+    """The compose file names a file: a shipped config given by name is named by its installed path."""
+    from pathlib import Path
+
+    from fleet.config import config_path
+
+    p = config_path(name)
+    return name if p == Path(name) else str(p)
 
 
 def fleet_of(args):
-    from .compose import Fleet, overrides
-    from .launcher import validate
+    from fleet.deploy.compose import Fleet, overrides
+    from fleet.launch.launcher import validate
 
-    f = Fleet(config=args.config, robots=args.robots, teacher=args.teacher, policy=args.policy, seed=args.seed,
+    f = Fleet(config=_config_file(args.config), robots=args.robots, teacher=args.teacher, policy=args.policy, seed=args.seed,
               secrets_dir=args.secrets.rstrip("/") or ".")
     cfg = load_config(args.config, overrides(f))
     validate(cfg, args.config)
@@ -45,13 +57,13 @@ def fleet_of(args):
 
 
 def run(args) -> int:
-    from .compose import ComposeError, ROUTER_ENDPOINT, compose_file, credentials, dump, write_credentials
-    from .router import RouterError
-    from .tls import TlsError
+    from fleet.deploy.compose import ComposeError, ROUTER_ENDPOINT, compose_file, credentials, dump, write_credentials
+    from fleet.deploy.router import RouterError
+    from fleet.deploy.tls import TlsError
 
     try:
         if args.cmd == "router":
-            from .router import main
+            from fleet.deploy.router import main
             return main(None, args.users, args.zenoh_listen)
         f, cfg = fleet_of(args)
         if args.cmd == "compose":

@@ -2,7 +2,7 @@
 ``LciCore`` per robot, the policies (``policy_service.policy``), the simulated teacher's
 ``TeacherCore`` and the clock's ``Episodes``: the same pure logic the processes run, wired together with
 plain calls instead of Zenoh messages, in the order a lockstep tick has (see ``lci/node.py``,
-``fleet/teacher/simulated.py``, ``fleet/clock.py``).
+``fleet/teacher/simulated.py``, ``fleet/lockstep/clock.py``).
 
 It is for studies that need many runs (a classifier's parameters, a task's thresholds): it gives the
 same demonstrations, episodes and simulated times as ``flexmlfd run`` for the same config and seed
@@ -16,9 +16,9 @@ import time as _time
 from dataclasses import dataclass, field
 
 from fleet.bus.messages import DemoRequest, LciEvent, StateSnapshot
-from fleet.clock import Episodes, episode_verdict
+from fleet.lockstep.clock import Episodes, episode_verdict
 from fleet.config import Config
-from fleet.inproc import InProcessFleet
+from fleet.inproc.worlds import InProcessFleet
 from fleet.metrics import compact, training_time
 from fleet.tasks import get_task
 from fleet.teacher.simulated import TeacherCore, flat

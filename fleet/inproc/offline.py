@@ -4,7 +4,7 @@
 pooled) with the policy service's own ``fit`` (same thresholds, same normalisation); undone
 demonstrations and corrections are left out (``lci.log.effective``).
 
-``evaluate`` runs the task's worlds in this one process (``fleet.inproc``: one PyBullet world per robot, each
+``evaluate`` runs the task's worlds in this one process (``fleet.inproc.worlds``: one PyBullet world per robot, each
 with its teammates at their poses of the tick before, as the robot processes do),
 every robot in autonomous mode (the policy's best action every tick, no requests, no teacher), and
 scores: episodes finished (the task's ``episode_done``, as the clock decides it), ticks to finish, and
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Config, parse_config
-from .logs import LogError
+from fleet.config import Config, parse_config
+from fleet.logs.reader import LogError
 
 
 @dataclass
@@ -60,7 +60,7 @@ def load_logs(paths: list[Path]):
     """[(path, config, ReadResult)] of LCI demonstration logs; a session log or another MCAP is refused."""
     from lci.log import read_log
 
-    from .logs import read_mcap
+    from fleet.logs.reader import read_mcap
 
     out = []
     for p in paths:
@@ -169,8 +169,8 @@ def model_for(bundle: Bundle, rid: str):
 
 def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
     """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
-    from .inproc import InProcessFleet
-    from .tasks import get_task
+    from fleet.inproc.worlds import InProcessFleet
+    from fleet.tasks import get_task
 
     if cfg.heterogeneous:
         raise LogError("evaluate: robots with different spaces (a heterogeneous fleet) are not supported yet")

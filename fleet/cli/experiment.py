@@ -88,19 +88,20 @@ def register(sub) -> None:
                             f"({', '.join(f'{k}={v}' for k, v in PERSON.items())}; change with --set)")
         p.add_argument("--set", type=_set, action="append", default=[], metavar="KEY=VALUE",
                        help="a config override for every run, e.g. clock.max_training_s=3600 (repeatable)")
-        p.add_argument("--config", default=None, help="the task config (default configs/beacon_homing.toml)")
+        p.add_argument("--config", default=None, help="the task config (default fleet/configs/beacon_homing.toml)")
         p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (default: cores)")
         p.add_argument("--out", required=True)
         p.add_argument("--report-only", action="store_true",
                        help="write results.json, report.md and the plots from the finished runs; run nothing")
+        p.set_defaults(func=main)
 
 
 def main(args) -> int:
-    from fleet.config import ConfigError, load_config
+    from fleet.config import ConfigError, config_path, load_config
     from fleet.experiments import runner, study
-    from fleet.launcher import validate
+    from fleet.launch.launcher import validate
 
-    config = str(Path(args.config).resolve()) if args.config else str(runner.DEFAULT_CONFIG)
+    config = str(config_path(args.config).resolve()) if args.config else str(runner.DEFAULT_CONFIG)
     sets = dict(PERSON) if args.teacher_model == "person" else {}
     sets.update(dict(args.set))
     policies = args.policy if args.experiment == "scalability" else ["individual", "common"]

@@ -32,14 +32,14 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from .bus.messages import SCHEMAS, MessageError, decode
-from .logs import SESSION_PROFILE, ZENOH_ENCODING
+from fleet.bus.messages import SCHEMAS, MessageError, decode
+from fleet.logs.reader import SESSION_PROFILE, ZENOH_ENCODING
 
 log = logging.getLogger(__name__)
 
 
 def versions() -> dict[str, str]:
-    from . import __version__
+    from fleet import __version__
 
     out = {"flexmlfd": __version__, "python": platform.python_version()}
     for dist, name in (("eclipse-zenoh", "zenoh"), ("mcap", "mcap"), ("pydantic", "pydantic")):
@@ -182,8 +182,8 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
     """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time)."""
     import zenoh
 
-    from .bus.keys import Keys
-    from .bus.node import Node
+    from fleet.bus.keys import Keys
+    from fleet.bus.node import Node
 
     keys = Keys(cfg.fleet.name)
     kes = check_key_exprs(list(key_exprs or [keys.all()]))

@@ -12,7 +12,7 @@ logged, and the run goes on as if it had never come.
 """
 from __future__ import annotations
 
-from .bus.trust import out_of_range, tick_ahead
+from fleet.bus.trust import out_of_range, tick_ahead
 
 
 def wrong_robot(named: str, key_robot: str) -> str | None:

@@ -22,17 +22,21 @@ import queue
 import time as _time
 from pathlib import Path
 
-from . import clock_state, metrics, plausible
-from .bus.keys import Keys
-from .bus.messages import PER_TICK, ClockTick, LciEvent, Pose, RobotStatus, TeacherTick
-from .bus.node import Node, id_of
-from .bus.zconfig import ZenohSettings
-from .config import Config
-from .tasks import get_task
-from .teacher.simulated import flat
+from fleet import metrics
+
+from fleet.lockstep import clock_state
+
+from fleet.bus import plausible
+from fleet.bus.keys import Keys
+from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, Pose, RobotStatus, TeacherTick
+from fleet.bus.node import Node, id_of
+from fleet.bus.zconfig import ZenohSettings
+from fleet.config import Config
+from fleet.tasks import get_task
+from fleet.teacher.simulated import flat
 
 log = logging.getLogger(__name__)
-CHECKED = frozenset({"event", "pose", "status", "teacher"})  # inputs judged by fleet.plausible.for_clock
+CHECKED = frozenset({"event", "pose", "status", "teacher"})  # inputs judged by fleet.bus.plausible.for_clock
 
 
 def episode_verdict(task, ctx, states: dict[str, dict], modes: dict[str, str], joined) -> bool:
@@ -100,7 +104,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
          rejoin: bool = False) -> int:
     """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0.
     ``rejoin``: a restart (the launcher's): go on from OUT/events.jsonl and OUT/clock.jsonl
-    (fleet/clock_state.py) instead of starting the session."""
+    (fleet/lockstep/clock_state.py) instead of starting the session."""
     keys = Keys(cfg.fleet.name)
     task = get_task(cfg.fleet.task)
     ctx = task.context(cfg)

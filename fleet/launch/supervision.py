@@ -1,5 +1,5 @@
 """Process supervision on plain data: how often a process may be restarted, and what to quote when it
-may not be any more. Used by ``fleet.launcher``; no processes here.
+may not be any more. Used by ``fleet.launch.launcher``; no processes here.
 
 A restart budget is Erlang/OTP's restart intensity: at most ``intensity`` restarts in any window of
 ``period_s`` seconds. A process that dies now and then (a reboot, an OOM kill, a chaos test) is

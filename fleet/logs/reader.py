@@ -19,7 +19,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
-from .bus.keys import FEATURE_KINDS, Keys, fleet_of
+from fleet.bus.keys import FEATURE_KINDS, Keys, fleet_of
 
 MAGIC = b"\x89MCAP0\r\n"
 ZENOH_ENCODING = "zenoh.encoding"  # channel metadata: the Zenoh encoding the message arrived with
@@ -311,7 +311,7 @@ def format_info(i: dict) -> str:
 
 # ------------------------------------------------------------------ a run's summary from its session log
 def session_config(c: McapContents):
-    from .config import parse_config
+    from fleet.config import parse_config
 
     raw = c.metadata.get("config", {}).get("json")
     if not raw:
@@ -323,12 +323,12 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     """summary.json of the recorded run, from the session log alone: the LCIs' per-tick events and the
     clock's ticks go through the same episode bookkeeping and metrics as in the clock and launcher
     (wall-clock figures aside)."""
-    from . import metrics
-    from .bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
-    from .clock import Episodes, episode_verdict
-    from .metrics import compact
-    from .tasks import get_task
-    from .teacher.simulated import flat
+    from fleet import metrics
+    from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
+    from fleet.lockstep.clock import Episodes, episode_verdict
+    from fleet.metrics import compact
+    from fleet.tasks import get_task
+    from fleet.teacher.simulated import flat
 
     cfg = cfg or session_config(c)
     task = get_task(cfg.fleet.task)

@@ -1,4 +1,4 @@
-"""The log commands of ``flexmlfd`` (kept apart from fleet/cli.py):
+"""The log commands of ``flexmlfd``:
 
     flexmlfd record CONFIG --out FILE [--keys KE ...]          # the session recorder, on its own
     flexmlfd log info FILE...                                  # rosbag-style summary (session or demo logs)
@@ -15,9 +15,8 @@ import logging
 import sys
 from pathlib import Path
 
-from .bus import zconfig
+from fleet.bus import zconfig
 
-COMMANDS = ("record", "log", "policy", "evaluate")
 log = logging.getLogger(__name__)
 
 
@@ -78,6 +77,8 @@ def register(sub) -> None:
     e.add_argument("--max-episode-s", type=float, help="episode time limit (simulated s; default: the config's)")
     e.add_argument("--json", action="store_true")
     e.add_argument("--out", help="also write the report as JSON here")
+    for p in (r, lg, po, e):
+        p.set_defaults(func=dispatch)
 
 
 def _selection(p) -> None:
@@ -89,8 +90,8 @@ def _selection(p) -> None:
 
 
 def dispatch(args) -> int:
-    from .config import ConfigError
-    from .logs import LogError
+    from fleet.config import ConfigError
+    from fleet.logs.reader import LogError
 
     try:
         return _dispatch(args)
@@ -110,11 +111,11 @@ def _warn_alone(settings, what: str) -> None:
 
 
 def _dispatch(args) -> int:
-    from .config import load_config
-    from .logs import LogError, as_json, format_info, info, read_mcap, select, session_summary
+    from fleet.config import load_config
+    from fleet.logs.reader import LogError, as_json, format_info, info, read_mcap, select, session_summary
 
     if args.cmd == "record":
-        from .recorder import check_key_exprs, main as record
+        from fleet.logs.recorder import check_key_exprs, main as record
 
         out = Path(args.out)
         if out.exists() and not args.force:
@@ -125,7 +126,7 @@ def _dispatch(args) -> int:
             raise LogError(str(exc)) from None
         settings = zconfig.from_args(args)
         _warn_alone(settings, "record")
-        from .cli import parse_sets
+        from fleet.config import parse_sets
 
         return record(load_config(args.config, parse_sets(args.set) or None), settings, str(out), args.keys, args.id,
                       args.until_stop, args.flush_s)
@@ -145,7 +146,7 @@ def _dispatch(args) -> int:
             print(json.dumps(session_summary(read_mcap(args.file)), indent=1))
             return 0
         if args.log_cmd == "replay":
-            from .replay import remapped, replay, target_fleet
+            from fleet.logs.replay import remapped, replay, target_fleet
 
             c = read_mcap(args.file)
             if c.truncated:
@@ -170,7 +171,7 @@ def _dispatch(args) -> int:
                     gui.wait(timeout=10)
             return 0
     if args.cmd == "policy" and args.policy_cmd == "fit":
-        from .offline import fit_from_logs, save
+        from fleet.inproc.offline import fit_from_logs, save
 
         params = _params(args.params)
         b = fit_from_logs(args.logs, args.policy, args.classifier, params, args.first)
@@ -181,8 +182,8 @@ def _dispatch(args) -> int:
         print(f"wrote {args.out} ({b.mode}, {b.classifier})", file=sys.stderr)
         return 0
     if args.cmd == "evaluate":
-        from .launcher import overrides_from, validate
-        from .offline import evaluate, fit_from_logs, format_report, load
+        from fleet.launch.launcher import overrides_from, validate
+        from fleet.inproc.offline import evaluate, fit_from_logs, format_report, load
 
         extra = {"clock.max_episode_s": args.max_episode_s} if args.max_episode_s else {}
         cfg = load_config(args.config, overrides_from(args.robots, args.policy, None, None, extra))
@@ -209,11 +210,11 @@ def _replay_gui(c, args, settings):
     import tempfile
     import time
 
-    from .bus.zconfig import free_port
-    from .gui.server import bind
-    from .launcher import die_with_parent
-    from .logs import LogError, session_config
-    from .replay import target_fleet
+    from fleet.bus.zconfig import free_port
+    from fleet.gui.server import bind
+    from fleet.launch.launcher import die_with_parent
+    from fleet.logs.reader import LogError, session_config
+    from fleet.logs.replay import target_fleet
 
     cfg = session_config(c)
     try:
@@ -240,7 +241,7 @@ def _replay_gui(c, args, settings):
 
 
 def _params(text: str | None):
-    from .logs import LogError
+    from fleet.logs.reader import LogError
 
     if text is None:
         return None

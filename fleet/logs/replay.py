@@ -10,8 +10,8 @@ from __future__ import annotations
 import logging
 import time
 
-from .bus.keys import ROOT, Keys, check_chunk, fleet_of
-from .logs import LogError, LogMessage
+from fleet.bus.keys import ROOT, Keys, check_chunk, fleet_of
+from fleet.logs.reader import LogError, LogMessage
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +61,7 @@ def replay(plan: list[tuple[str, LogMessage]], settings, rate: float = 1.0, loop
     """The shell: one Zenoh session, one publisher per (key, encoding). Returns messages sent."""
     import zenoh
 
-    from .bus.zconfig import build_config
+    from fleet.bus.zconfig import build_config
 
     due = schedule([m for _, m in plan], rate)
     sent = 0

@@ -1,11 +1,11 @@
 """A fleet as docker compose services behind one Zenoh router with authentication and access control.
 
-    flexmlfd credentials configs/beacon_homing.toml --robots 7 --out secrets   # users, ACL, per-service configs
-    flexmlfd compose configs/beacon_homing.toml --robots 7 > docker-compose.7.yml
+    flexmlfd credentials fleet/configs/beacon_homing.toml --robots 7 --out secrets   # users, ACL, per-service configs
+    flexmlfd compose fleet/configs/beacon_homing.toml --robots 7 > docker-compose.7.yml
 
 Pure functions on plain data: ``compose_file`` returns the compose document as a dict (no secrets in
 it: those are files the services mount), ``credentials`` returns {file name: text}. The service list
-is ``fleet.acl.services``, so the compose file, the credentials and the ACL name the same services.
+is ``fleet.deploy.acl.services``, so the compose file, the credentials and the ACL name the same services.
 
 Every service is a Zenoh client of the router by explicit endpoint (``tcp/router:7447``; multicast does
 not cross container networks), with its own ``ZENOH_CONFIG`` (a compose secret) holding its
@@ -19,8 +19,8 @@ import secrets as _secrets
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-from .acl import Service, acl, services
-from .tls import b64, certificates
+from fleet.deploy.acl import Service, acl, services
+from fleet.deploy.tls import b64, certificates
 
 ROUTER_PORT = 7447
 ROUTER_ENDPOINT = f"tcp/router:{ROUTER_PORT}"
@@ -197,7 +197,7 @@ def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT, ca:
 
 
 def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT, tls: dict[str, str] | None = None) -> dict:
-    """The router's config; with ``tls`` (``fleet.tls.certificates``) it listens on TLS only."""
+    """The router's config; with ``tls`` (``fleet.deploy.tls.certificates``) it listens on TLS only."""
     conf = {
         "mode": "router",
         "listen": {"endpoints": [f"{'tls' if tls else 'tcp'}/0.0.0.0:{port}"]},

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import zenoh
 
-from .bus.zconfig import ENV, open_session
+from fleet.bus.zconfig import ENV, open_session
 
 log = logging.getLogger(__name__)
 

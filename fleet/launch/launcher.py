@@ -3,7 +3,7 @@ them (any that dies is restarted, within a budget per time window, and takes bac
 docs/ARCHITECTURE.md, "Faults"), stop them cleanly (also on SIGINT / SIGTERM), and write
 OUT/summary.json from the run's records.
 
-    flexmlfd run configs/beacon_homing.toml --robots 7 --policy common --seed 1 --out runs/b
+    flexmlfd run fleet/configs/beacon_homing.toml --robots 7 --policy common --seed 1 --out runs/b
 """
 from __future__ import annotations
 
@@ -18,14 +18,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import metrics
-from .bus.keys import Keys
-from .bus.node import Node
-from .bus.trust import TOKEN_ENV, new_token
-from .bus.zconfig import ZenohSettings, free_port
-from .config import Config, ConfigError, check_classifier, load_config
-from .supervision import RestartBudget, stop_announced, tail
-from .tasks import get_task
+from fleet import metrics
+from fleet.bus.keys import Keys
+from fleet.bus.node import Node
+from fleet.bus.trust import TOKEN_ENV, new_token
+from fleet.bus.zconfig import ZenohSettings, free_port
+from fleet.config import Config, ConfigError, check_classifier, load_config
+from fleet.launch.supervision import RestartBudget, stop_announced, tail
+from fleet.tasks import get_task
 
 log = logging.getLogger(__name__)
 
@@ -114,7 +114,7 @@ def overrides_from(robots: int | None, policy: str | None, seed: int | None, tea
 
 def check_gui_port(cfg: Config, source: str) -> None:
     """The page's port must be free before anything starts."""
-    from .gui.server import bind
+    from fleet.gui.server import bind
 
     try:
         bind(cfg.gui.host, cfg.gui.port).close()
@@ -206,7 +206,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     """Run one training session to the end; returns the summary (also in OUT/summary.json).
     With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on (the earlier
     session's records are kept in OUT/earlier/<n>/); with ``gui`` (always with a human teacher) the
-    teacher's web page is served too. With ``record`` a session recorder (fleet/recorder.py) writes every
+    teacher's web page is served too. With ``record`` a session recorder (fleet/logs/recorder.py) writes every
     message to that MCAP file: it starts before the others and stops after them.
 
     A process that dies is restarted, at most ``supervision.max_restarts`` times in any

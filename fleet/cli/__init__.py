@@ -1,0 +1,53 @@
+"""The ``flexmlfd`` command: one module per command (or group of role commands), each registering
+its parser and the function that runs it.
+
+    flexmlfd run beacon_homing --robots 7 --policy individual --seed 1 --out runs/a   # fleet/cli/run.py
+    flexmlfd robot|lci|policy-service|teacher|clock|gui CONFIG ...  # one role process (fleet/cli/roles.py)
+    flexmlfd alive CONFIG ROLE/ID                                   # a healthcheck (fleet/cli/alive.py)
+    flexmlfd record|log|policy|evaluate ...                        # the logs (fleet/cli/logs.py)
+    flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # fleet/cli/experiment.py
+    flexmlfd router|credentials|compose ...                        # deployment (fleet/cli/deploy.py)
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+
+from fleet.cli import alive, common, deploy, experiment, logs, roles, run
+from fleet.config import ConfigError
+
+COMMANDS = (run, roles, alive, logs, experiment, deploy)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="flexmlfd", description="One person teaches a fleet of robots by demonstration.")
+    ap.add_argument("--version", action="version", version=f"%(prog)s {common.version()}")
+    ap.add_argument("--log-level", default=os.environ.get("FLEXMLFD_LOG", "info"), type=str.lower,
+                    choices=common.LEVELS, help="debug, info, warning or error (default: $FLEXMLFD_LOG or info)")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for module in COMMANDS:
+        module.register(sub)
+    return ap
+
+
+def _stop_early(signum, _frame):
+    raise SystemExit(0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    common.setup_logging(args.log_level)
+    if not getattr(args, "own_signals", False):
+        # a role told to stop while it still imports or waits for its router exits cleanly (status 0);
+        # once up, each role's own handler takes over (fleet.bus.node.Node.stop_on_signals)
+        signal.signal(signal.SIGTERM, _stop_early)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
+        return 2
+    except (RuntimeError, OSError) as exc:
+        print(f"flexmlfd: {exc}", file=sys.stderr)
+        return 3

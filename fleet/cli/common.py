@@ -1,0 +1,45 @@
+"""What the commands share: the config argument, ``--set``, the Zenoh options, logging, the version."""
+from __future__ import annotations
+
+import logging
+import sys
+
+from fleet.bus import zconfig
+
+LEVELS = ("debug", "info", "warning", "error")
+
+
+def setup_logging(level: str) -> None:
+    logging.basicConfig(level=getattr(logging, level.upper()),
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+
+
+def version() -> str:
+    from importlib.metadata import PackageNotFoundError, version as _version
+
+    try:
+        return _version("flexmlfd")
+    except PackageNotFoundError:
+        return "(not installed)"
+
+
+def add_config(p) -> None:
+    p.add_argument("config", help="the task config: a shipped one by name (beacon_homing, ball_sorting, playground, "
+                                  "...) or a TOML/JSON file")
+
+
+def add_set(p, example: str = "robots.count=7") -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"override a config value (dotted key, JSON or plain string value), e.g. {example}")
+
+
+def role_parser(sub, name: str, help_: str, needs_id: bool):
+    """The arguments every role process takes (as ``flexmlfd run`` and the compose file start it)."""
+    p = sub.add_parser(name, help=help_)
+    add_config(p)
+    if needs_id:
+        p.add_argument("--id", required=True, help="which robot (robot1, ...) or which one of the role (sim, main)")
+    p.add_argument("--out", default=".", help="the run's folder (logs, events, the page's address)")
+    add_set(p)
+    zconfig.add_arguments(p)
+    return p
