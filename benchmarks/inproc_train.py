@@ -16,7 +16,7 @@ from fleet.config import parse_sets
 from fleet.config import load_config
 from fleet.inproc.training import train
 from fleet.tasks import get_task
-from fleet.teacher.simulated import flat
+from fleet.bus.messages import flat
 
 
 def main() -> None:

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 import time
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.bus import plausible
 from fleet.config import Config
+from fleet.lockstep.loop import Waiter
 
 from .cba import Answer, LciCore, Refused, needs_query
 from .log import DemoLog, LogRecord, effective
@@ -87,6 +87,9 @@ class Lci:
         # teacher or the policy service to come back (restarted), then go on without
         self.gone_since = {"teacher": 0.0, "policy": 0.0}
         self.first_tick: int | None = None
+        self.next_tick: int | None = None  # the next tick to run (None: no clock tick heard yet)
+        self.quiet_since = time.monotonic()  # the last tick run
+        self.reread_at = 0.0
         self.latest_clock: int | None = None  # the latest clock tick taken (fleet.bus.plausible judges by it)
         self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
         self.last_event: LciEvent | None = None
@@ -199,6 +202,95 @@ class Lci:
         if kind in PER_TICK:
             self.last_event = ev  # put again if the clock announces this tick again (a restarted clock)
 
+    # ------------------------------------------------------------ the inbox
+    def take(self, item: Item) -> bool:
+        """One inbox item; then every tick that is ready. True: the stop tick came (the LCI is done)."""
+        node, keys, rid = self.node, self.keys, self.rid
+        next_tick, wall = self.next_tick, self.cfg.clock.mode == "wall"
+        if item.tag in CHECKED:  # implausible for this LCI's view of time, out of range: dropped, logged
+            why = (plausible.shared_value(id_of(item.key), item.msg.value, self.ranges) if item.tag == "shared"
+                   else plausible.for_lci(item.tag, item.msg, self.latest_clock, next_tick, not wall, self.ranges))
+            if why:
+                node.refuse(item.key, why)
+                return False
+        if item.tag == "clock":
+            if next_tick is not None and item.msg.tick < next_tick:
+                # a re-announced tick this LCI is done with: a restarted clock may not have its event
+                if self.last_event is not None and self.last_event.tick == item.msg.tick:
+                    node.publish(keys.event(rid), self.last_event)
+                return False
+            self.clock[item.msg.tick] = item.msg
+            self.latest_clock = max(item.msg.tick, self.latest_clock if self.latest_clock is not None else -1)
+            if next_tick is None:
+                self.next_tick = self.first_tick = item.msg.tick  # joined (or rejoined) a running fleet here
+                if item.msg.tick > 0:  # the robot may be waiting for an action of the tick before
+                    node.publish(keys.action(rid), ActionCommand(tick=item.msg.tick - 1, action=None))
+        elif item.tag in ("private", "calculated"):
+            getattr(self, item.tag)[item.msg.tick] = item.msg
+        elif item.tag == "shared":
+            self.shared[id_of(item.key)] = item.msg.value
+            self.shared_version = max(self.shared_version, item.msg.version)
+        elif item.tag == "teacher":
+            self.handle(item)
+        elif item.tag == "teacher_done":
+            self.on_teacher_done(item.msg.tick)
+        elif item.tag == "alive_teacher":
+            self.teacher_alive(bool(item.msg))
+        elif item.tag == "alive_policy":
+            self.policy_alive(bool(item.msg))
+        return self.advance()
+
+    def teacher_alive(self, up: bool) -> None:
+        if not up:
+            self.gone_since["teacher"] = time.monotonic()
+        if up and self.teacher_gone:
+            self.teacher_back = True
+            if not self.wait_teacher and self.core.pending is not None:  # no "done" to wait for
+                self.publish_request(self.core.pending, pending=True)
+        self.teacher_gone = not up
+
+    def policy_alive(self, up: bool) -> None:
+        if not up:
+            self.policy_gone = True
+            self.gone_since["policy"] = time.monotonic()
+        elif self.policy_gone:
+            self.policy_gone = False
+            self.policy_restarted()
+
+    def advance(self) -> bool:
+        """Run every tick that is ready; True once the stop tick came."""
+        if self.cfg.clock.mode == "wall" and self.next_tick is not None and not self.ready(self.next_tick):
+            # wall clock: states of ticks its robot missed (its link was down) never come
+            later = [t for t in self.private if t > self.next_tick and self.ready(t)]
+            if later:
+                log.info("lci %s: no state for ticks %d..%d, going on from %d", self.rid, self.next_tick,
+                         min(later) - 1, min(later))
+                self.next_tick = min(later)
+        while self.next_tick is not None and self.ready(self.next_tick):
+            if self.clock[self.next_tick].stop:
+                return True
+            self.do_tick(self.next_tick)
+            self.next_tick += 1
+            self.quiet_since = time.monotonic()
+        return False
+
+    def idle(self) -> None:
+        """Every half second: read the robot's passive-shared values again if a put this LCI will never
+        hear is announced (put before a restarted LCI listened, or its first get had no route yet); say
+        what a stalled tick waits for."""
+        t, now = self.next_tick, time.monotonic()
+        p = self.private.get(t) if t is not None else None
+        if p is not None and p.shared_version > self.shared_version and now > self.reread_at \
+                and now - self.quiet_since > 0.5:
+            self.reread_at = now + 0.5
+            for key, msg in self.node.get(self.keys.shared_any(self.rid), None, SharedFeature, timeout=1.0):
+                self.shared[id_of(key)] = msg.value
+                self.shared_version = max(self.shared_version, msg.version)
+        if t is not None and now - self.quiet_since > self.cfg.clock.peer_timeout_s:
+            log.warning("lci %s: tick %d still waiting for %s", self.rid, t, self.missing(t))
+            self.quiet_since = now
+
+
     # ------------------------------------------------------------ ticks
     def ready(self, t: int) -> bool:
         p = self.private.get(t)
@@ -299,89 +391,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             lci.train()
             log.info("lci %s: rebuilt policy %s from %d logged records", rid, lci.pid, len(lci.log.records))
         log.info("lci %s up (policy %s, mode %s)", rid, lci.pid, lci.core.mode)
-        next_tick = None
-        wall = cfg.clock.mode == "wall"
-        quiet_since = time.monotonic()
-        reread_at = 0.0
         try:
-            while not stop.is_set():
-                try:
-                    item = node.inbox.get(timeout=0.5)
-                except queue.Empty:
-                    continue
-                finally:
-                    p = lci.private.get(next_tick) if next_tick is not None else None
-                    if (p is not None and p.shared_version > lci.shared_version and time.monotonic() > reread_at
-                            and time.monotonic() - quiet_since > 0.5):
-                        # a put of the robot's passive-shared values that this LCI will never hear (it was
-                        # put before a restarted LCI listened, or its first get had no route yet): read them
-                        reread_at = time.monotonic() + 0.5
-                        for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=1.0):
-                            lci.shared[id_of(key)] = msg.value
-                            lci.shared_version = max(lci.shared_version, msg.version)
-                    if next_tick is not None and time.monotonic() - quiet_since > cfg.clock.peer_timeout_s:
-                        log.warning("lci %s: tick %d still waiting for %s", rid, next_tick, lci.missing(next_tick))
-                        quiet_since = time.monotonic()
-                if item.tag in CHECKED:  # implausible for this LCI's view of time, out of range: dropped, logged
-                    why = (plausible.shared_value(id_of(item.key), item.msg.value, lci.ranges) if item.tag == "shared"
-                           else plausible.for_lci(item.tag, item.msg, lci.latest_clock, next_tick,
-                                                  not wall, lci.ranges))
-                    if why:
-                        node.refuse(item.key, why)
-                        continue
-                if item.tag == "clock":
-                    if next_tick is not None and item.msg.tick < next_tick:
-                        # a re-announced tick this LCI is done with: a restarted clock may not have its event
-                        if lci.last_event is not None and lci.last_event.tick == item.msg.tick:
-                            node.publish(keys.event(rid), lci.last_event)
-                        continue
-                    lci.clock[item.msg.tick] = item.msg
-                    lci.latest_clock = max(item.msg.tick, lci.latest_clock if lci.latest_clock is not None else -1)
-                    if next_tick is None:
-                        next_tick = item.msg.tick  # joined (or rejoined) a running fleet here
-                        lci.first_tick = next_tick
-                        if next_tick > 0:  # the robot may be waiting for an action of the tick before
-                            node.publish(keys.action(rid), ActionCommand(tick=next_tick - 1, action=None))
-                elif item.tag == "private":
-                    lci.private[item.msg.tick] = item.msg
-                elif item.tag == "calculated":
-                    lci.calculated[item.msg.tick] = item.msg
-                elif item.tag == "shared":
-                    lci.shared[id_of(item.key)] = item.msg.value
-                    lci.shared_version = max(lci.shared_version, item.msg.version)
-                elif item.tag == "teacher":
-                    lci.handle(item)
-                elif item.tag == "teacher_done":
-                    lci.on_teacher_done(item.msg.tick)
-                elif item.tag == "alive_teacher":
-                    if not item.msg:
-                        lci.gone_since["teacher"] = time.monotonic()
-                    if item.msg and lci.teacher_gone:
-                        lci.teacher_back = True
-                        if not lci.wait_teacher and lci.core.pending is not None:  # no "done" to wait for
-                            lci.publish_request(lci.core.pending, pending=True)
-                    lci.teacher_gone = not item.msg
-                elif item.tag == "alive_policy":
-                    if not item.msg:
-                        lci.policy_gone = True
-                        lci.gone_since["policy"] = time.monotonic()
-                    elif lci.policy_gone:
-                        lci.policy_gone = False
-                        lci.policy_restarted()
-                if wall and next_tick is not None and not lci.ready(next_tick):
-                    # wall clock: states of ticks its robot missed (its link was down) never come
-                    later = [t for t in lci.private if t > next_tick and lci.ready(t)]
-                    if later:
-                        log.info("lci %s: no state for ticks %d..%d, going on from %d", rid, next_tick,
-                                 min(later) - 1, min(later))
-                        next_tick = min(later)
-                while next_tick is not None and lci.ready(next_tick):
-                    if lci.clock[next_tick].stop:
-                        stop.set()
-                        break
-                    lci.do_tick(next_tick)
-                    next_tick += 1
-                    quiet_since = time.monotonic()
+            Waiter(node, lci.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=lci.idle, idle_s=0.5).run()
         finally:
             lci.log.close()
     return 0

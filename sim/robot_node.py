@@ -12,7 +12,6 @@ t was published at t-1, so a lockstep run is deterministic for a seed.
 from __future__ import annotations
 
 import logging
-import queue
 import time
 
 import numpy as np
@@ -22,6 +21,7 @@ from fleet.bus.messages import ActionCommand, ClockTick, FeatureValues, Handover
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
+from fleet.lockstep.loop import Waiter
 
 from .platforms import PLATFORMS
 from .world import Peers, world_kind
@@ -47,6 +47,27 @@ class RobotState:
         # a peer counts as present, so a lockstep run never depends on when liveliness news arrives.
         self.gone_robots: set[str] = set()
         self.lci_gone = False
+
+    def heard_from(self, r: str, tick: int, handovers: bool) -> bool:
+        """Teammate ``r``'s puts of ``tick`` are in: the passive-shared version (and, with ``handovers``,
+        the objects handed over) that its pose of ``tick`` announces. A teammate gone, or with no pose of
+        ``tick`` relayed (gone or restarting: the clock relays an older one), is not waited for."""
+        pose = self.poses[r].get(tick)
+        if r in self.gone_robots or pose is None:
+            return True
+        return (self.shared_version[r] >= pose.shared_version
+                and (not handovers or self.handovers_seen[r] >= pose.handovers))
+
+    def ready_to_step(self, tick: int, first: int) -> bool:
+        """Lockstep physics of ``tick``: the LCI's action of tick-1 (not for the first tick after a
+        restart: the LCI put it before this robot listened) and every teammate's puts of tick-1."""
+        return ((self.lci_gone or tick == first or (tick - 1) in self.actions)
+                and all(self.heard_from(r, tick - 1, handovers=True) for r in self.poses))
+
+    def ready_to_sense(self, tick: int) -> bool:
+        """Sensing at a tick with no physics (reset, not yet joined) still reads teammates' passive-shared
+        values of tick-1: every put their poses of tick-1 announce."""
+        return all(self.heard_from(r, tick - 1, handovers=False) for r in self.poses)
 
     def shared_at(self, rid: str, tick: int) -> dict[str, float]:
         """Peer ``rid``'s passive-shared values as of ``tick`` (a feature never heard of is absent)."""
@@ -150,19 +171,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                     st.lci_gone = not item.msg
 
         def wait_for(ready, what: str) -> bool:
-            deadline = time.monotonic() + timeout
-            while not ready():
-                if stop.is_set():
-                    return False
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    log.warning("robot %s: gave up waiting for %s after %.0f s", rid, what, timeout)
-                    return False
-                try:
-                    take(node.inbox.get(timeout=min(left, 0.5)))
-                except queue.Empty:
-                    pass
-            return True
+            return Waiter(node, take, ready, what=f"robot {rid}: {what}", stop=stop, give_up_s=timeout).run()
 
         for item in late:
             take(item)
@@ -227,12 +236,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                     # teammate the clock relays at an older pose is gone or restarting: nothing to wait for).
                     # A restarted robot does not wait for the action of the tick before it came back: its
                     # LCI put that before this robot listened
-                    wait_for(lambda: (st.lci_gone or tick == first or (tick - 1) in st.actions)
-                             and all(r in st.gone_robots or (tick - 1) not in st.poses[r]
-                                     or (st.shared_version[r] >= st.poses[r][tick - 1].shared_version
-                                         and st.handovers_seen[r] >= st.poses[r][tick - 1].handovers)
-                                     for r in st.poses),
-                             f"action and teammates' poses of tick {tick - 1}")
+                    wait_for(lambda: st.ready_to_step(tick, first), f"action and teammates' poses of tick {tick - 1}")
                 for r in st.poses:
                     p = st.poses[r].get(tick - 1) or (max(st.poses[r].items())[1] if st.poses[r] else None)
                     if r in st.gone_robots:
@@ -259,10 +263,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                 # no physics this tick, but sensing still reads teammates' passive-shared values of t-1:
                 # wait for every put their poses of t-1 announce (they come with the clock's tick), or
                 # the calculated features of a reset tick would depend on what happened to arrive first
-                wait_for(lambda: all(r in st.gone_robots or (tick - 1) not in st.poses[r]
-                                     or st.shared_version[r] >= st.poses[r][tick - 1].shared_version
-                                     for r in st.poses),
-                         f"teammates' passive-shared values of tick {tick - 1}")
+                wait_for(lambda: st.ready_to_sense(tick), f"teammates' passive-shared values of tick {tick - 1}")
             peers = Peers(shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
                           poses={ids.index(r): (p.x, p.y, p.yaw) for r in st.poses if r not in st.gone_robots
                                  for p in [st.poses[r].get(tick - 1)] if p is not None},

@@ -52,7 +52,7 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
     from types import SimpleNamespace
 
     from fleet.lockstep import clock_state
-    from fleet.lockstep.clock import Episodes
+    from fleet.lockstep.episodes import Episodes
 
     rng = random.Random(3)
     live = Episodes(tick_s=1.0, max_episode_s=8.0)

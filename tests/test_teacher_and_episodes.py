@@ -1,5 +1,5 @@
 from fleet.bus.messages import DemoRequest, LciEvent, StateSnapshot
-from fleet.lockstep.clock import Episodes
+from fleet.lockstep.episodes import Episodes
 from fleet.tasks.beacon_homing import BeaconHoming, Ctx
 from fleet.teacher.simulated import TeacherCore
 
@@ -176,7 +176,7 @@ def test_the_default_teacher_never_switches_and_cba_after_sends_an_erring_robot_
 
 
 def test_robots_off_or_in_manual_do_not_hold_an_episode_up():
-    from fleet.lockstep.clock import episode_verdict
+    from fleet.lockstep.episodes import episode_verdict
     from fleet.tasks.beacon_homing import BeaconHoming
     ctx = Ctx(n_robots=3, capacity=1)
     stopped = {"r1": {"myBeaconID": 1.0, "B1_nr": 0.0, "action": "Stop"},

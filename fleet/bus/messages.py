@@ -157,6 +157,11 @@ class StateSnapshot(Msg):
     calculated: dict[str, float] = {}
 
 
+def flat(state: StateSnapshot) -> dict[str, float]:
+    """A state snapshot's features by name, whatever their kind (what a task's rules read)."""
+    return {**state.private, **state.shared, **state.calculated}
+
+
 class DemoRequest(Msg):
     """A pending demonstration request, or its withdrawal (pending=False)."""
 

@@ -170,7 +170,7 @@ def model_for(bundle: Bundle, rid: str):
 def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
     """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
     from fleet.inproc.worlds import InProcessFleet
-    from fleet.tasks import get_task
+    from fleet.lockstep.episodes import Judge, robot_state
 
     if cfg.heterogeneous:
         raise LogError("evaluate: robots with different spaces (a heterogeneous fleet) are not supported yet")
@@ -178,8 +178,8 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
         raise LogError(f"config features {cfg.feature_names} differ from the policies' {bundle.features}")
     if episodes < 1:
         raise LogError(f"--episodes {episodes}: must be at least 1")
-    task = get_task(cfg.fleet.task)
-    ctx = task.context(cfg)
+    judge = Judge(cfg)
+    task, ctx = judge.task, judge.ctx
     for_robot = getattr(task, "for_robot", None)
     ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}
     ids = cfg.robot_ids
@@ -210,8 +210,8 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
                     per_robot[rid][0] += 1
                     per_robot[rid][1] += a in ok
                     actions[i] = a
-                    by_robot[rid] = {**flats[i], "action": a, "world": view.facts[rid]}
-                if task.episode_done(by_robot, ctx):
+                    by_robot[rid] = robot_state(flats[i], a, view.facts[rid])
+                if judge.done(None, by_robot):
                     finished = t + 1
                     break
             per_ep.append({"episode": ep, "completed": finished is not None, "ticks": finished or max_ticks})

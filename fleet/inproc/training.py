@@ -16,12 +16,12 @@ import time as _time
 from dataclasses import dataclass, field
 
 from fleet.bus.messages import DemoRequest, LciEvent, StateSnapshot
-from fleet.lockstep.clock import Episodes, episode_verdict
+from fleet.lockstep.episodes import Judge, robot_state
 from fleet.config import Config
 from fleet.inproc.worlds import InProcessFleet
 from fleet.metrics import compact, training_time
-from fleet.tasks import get_task
-from fleet.teacher.simulated import TeacherCore, flat
+from fleet.bus.messages import flat
+from fleet.teacher.simulated import TeacherCore
 from lci.cba import Answer, LciCore, Refused, needs_query
 from policy_service.node import PolicyService
 from policy_service.policy import fit
@@ -64,8 +64,8 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
         raise ValueError("in-process training needs clock.mode = lockstep and a simulated teacher")
     if any(cfg.start_time(r) > 0 for r in cfg.robot_ids):
         raise ValueError("in-process training does not stagger robots")
-    task = get_task(cfg.fleet.task)
-    ctx = task.context(cfg)
+    judge = Judge(cfg)
+    eps = judge.episodes
     ids = cfg.robot_ids
     service = PolicyService(cfg)
     cfgs = {r: cfg.for_robot(r) for r in ids}
@@ -75,7 +75,6 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
     cores = {r: LciCore(r, pids[r], tuple(cfgs[r].actions), mode=cfg.lci.initial_mode) for r in ids}
     teacher = TeacherCore.from_config(cfg)
     tick_s = cfg.clock.tick_s
-    eps = Episodes(tick_s, cfg.clock.max_episode_s, clean_needed=cfg.clock.clean_episodes)
     max_ticks = int(round(cfg.clock.max_training_s / tick_s))
     fit_s = 0.0
     requests = 0
@@ -137,7 +136,7 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
                                        request_id=core.pending.id if core.pending else None, state=state,
                                        demonstrations=core.demonstrations, corrections=core.corrections,
                                        undos=core.undos, policy=pids[rid])
-                states[rid] = {**flat(state), "action": step.action, "world": view.facts.get(rid, {})}
+                states[rid] = robot_state(flat(state), step.action, view.facts.get(rid))
                 if keep:
                     records.append(compact(events[rid]))
             for cmd in ([] if last else teacher.on_tick(now, events)):
@@ -160,7 +159,7 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
                 add(cmd.robot, rec)
                 if answered is not None:
                     teacher.on_request(_request(cmd.robot, answered, False, "answered"))
-            done = episode_verdict(task, ctx, states, {r: e.mode for r, e in events.items()}, ids)
+            done = judge.done(now, states, {r: e.mode for r, e in events.items()})
             reset = eps.on_tick(tick, now, events, done)
             tick += 1
             if eps.learned:

@@ -100,11 +100,11 @@ def run_rules(fleet: InProcessFleet, episode: int, max_ticks: int | None = None)
     """One episode with the task's own rules driving every robot (the teacher's best action each tick).
     Returns the number of ticks the episode took (None: not done within ``max_ticks``, by default the
     config's episode cap) and every (robot, features, best action, acceptable actions, world facts) seen."""
-    from fleet.tasks import get_task
+    from fleet.lockstep.episodes import Judge, robot_state
 
     cfg = fleet.cfg
-    task = get_task(cfg.fleet.task)
-    ctx = task.context(cfg)
+    judge = Judge(cfg)
+    task, ctx = judge.task, judge.ctx
     for_robot = getattr(task, "for_robot", None)
     ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in fleet.ids}
     max_ticks = max_ticks or int(round(cfg.clock.max_episode_s / cfg.clock.tick_s))
@@ -118,7 +118,7 @@ def run_rules(fleet: InProcessFleet, episode: int, max_ticks: int | None = None)
             best, ok = task.oracle(f, ctxs[rid])
             seen.append((rid, f, best, ok, view.facts[rid]))
             actions[i] = best
-            by_robot[rid] = {**f, "action": best, "world": view.facts[rid]}
-        if task.episode_done(by_robot, ctx):
+            by_robot[rid] = robot_state(f, best, view.facts[rid])
+        if judge.done(None, by_robot):
             return t + 1, seen
     return None, seen

@@ -48,7 +48,7 @@ class Resumed:
 
 
 def rebuild(eps, events: list[dict], decisions: list[dict], tick_s: float) -> Resumed | None:
-    """Feed the decided ticks' events through ``eps`` (a fresh ``fleet.lockstep.clock.Episodes``) as the clock
+    """Feed the decided ticks' events through ``eps`` (a fresh ``fleet.lockstep.episodes.Episodes``) as the clock
     did; None if nothing was decided yet. Events of a tick the clock had not decided when it died are
     left out: they come again when that tick is announced again."""
     if not decisions:

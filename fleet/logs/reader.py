@@ -325,14 +325,11 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     (wall-clock figures aside)."""
     from fleet import metrics
     from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
-    from fleet.lockstep.clock import Episodes, episode_verdict
+    from fleet.lockstep.episodes import Judge
     from fleet.metrics import compact
-    from fleet.tasks import get_task
-    from fleet.teacher.simulated import flat
 
     cfg = cfg or session_config(c)
-    task = get_task(cfg.fleet.task)
-    ctx = task.context(cfg)
+    judge = Judge(cfg)
     ids = cfg.robot_ids
     keys = Keys(cfg.fleet.name)
     events: dict[int, dict[str, LciEvent]] = defaultdict(dict)
@@ -361,7 +358,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
                        f"them out?); a run's summary needs {keys.clock()} and {keys.event('*')}")
     if not ticks:
         ticks = last_tick + 1  # no stop tick (a truncated log): what was recorded
-    eps = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s, clean_needed=cfg.clock.clean_episodes)
+    eps = judge.episodes
     records = []
     learned = False
     for t in range(ticks):
@@ -369,11 +366,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         for r in ids:
             if r in got:
                 records.append(compact(got[r]))
-        states = {r: {**flat(e.state), "action": e.action, "world": facts.get(t, {}).get(r, {})}
-                  for r, e in got.items() if e.state is not None}
-        facts.pop(t, None)
-        done = episode_verdict(task, ctx, states, {r: e.mode for r, e in got.items()}, ids)
-        eps.on_tick(t, t * cfg.clock.tick_s, got, done)
+        judge.tick(t, t * cfg.clock.tick_s, got, facts.pop(t, {}))
         learned = learned or eps.learned
     s = metrics.summary(records, eps.list, learned, ticks, cfg.clock.tick_s, robots=ids, policy=cfg.policy_kind,
                         seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,

@@ -28,7 +28,7 @@ import numpy as np
 
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
-from fleet.bus.messages import (PER_TICK, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent,
+from fleet.bus.messages import (PER_TICK, flat, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent,
                                 ModeChange, TeacherTick)
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
@@ -38,10 +38,6 @@ from fleet.tasks import get_task
 from fleet.teacher.selection import scale, Pending, SelectionState, get_selection
 
 log = logging.getLogger(__name__)
-
-
-def flat(state) -> dict[str, float]:
-    return {**state.private, **state.shared, **state.calculated}
 
 
 @dataclass
