@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import logging
-import queue
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -33,6 +32,7 @@ from fleet.bus.messages import (PER_TICK, flat, Ack, ClockTick, Correction, Demo
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
+from fleet.lockstep.loop import Waiter
 from fleet.tasks import get_task
 
 from fleet.teacher.selection import scale, Pending, SelectionState, get_selection
@@ -312,108 +312,133 @@ def recover_account(core: TeacherCore, path: Path) -> None:
             continue
 
 
+class TeacherShell:
+    """The simulated teacher's process state around its ``TeacherCore``: the clock's ticks and the LCIs'
+    events by tick, which LCIs are gone, and what it last said it is done with."""
+
+    def __init__(self, cfg: Config, tid: str, node: Node, core: TeacherCore, acks):
+        self.cfg, self.tid, self.node, self.core, self.acks = cfg, tid, node, core, acks
+        self.keys = node.keys
+        self.lockstep = cfg.clock.mode == "lockstep"
+        self.robots = cfg.robot_ids  # once: the property builds the robot entries anew at each call
+        self.gone: set[str] = set()  # LCIs whose liveliness token went away: not waited for
+        # an LCI that comes back is waited for from the first tick it takes part in (its first event), not
+        # before: the clock may be ticks ahead of this teacher, so it may (re)join at a later tick
+        self.joined_at: dict[str, int] = {}
+        self.back: set[str] = set()  # gone LCIs whose liveliness token is there again
+        self.clocks: dict[int, ClockTick] = {}
+        self.events: dict[int, dict[str, LciEvent]] = {}
+        self.tick: int | None = None
+        self.latest_clock: int | None = None
+        self.rejoined = False  # came up while the fleet ran (a restart): LCIs are waited for once heard from
+        self.done: TeacherTick | None = None  # the last "done with t" published
+
+    def say_done(self) -> None:
+        """Say again what is done, for an LCI that (re)joined and missed it (it waits for the teacher's
+        done with t-1 before its tick t), as the clock re-announces ticks."""
+        if self.done is not None:
+            self.node.publish(self.keys.teacher_tick(self.tid), self.done)
+
+    def take(self, item) -> bool:
+        """One inbox item, then every tick that is ready; True once the stop tick came."""
+        msg, keys = item.msg, self.keys
+        if item.tag in ("clock", "request", "event"):  # implausible for the teacher's view of time: dropped
+            why = plausible.for_teacher(item.tag, msg, None if item.tag == "clock" else keys.robot_of(item.key),
+                                        self.tick, self.latest_clock, self.lockstep)
+            if why:
+                self.node.refuse(item.key, why)
+                return False
+        if item.tag == "clock":
+            self.on_clock(msg)
+        elif item.tag == "request":
+            self.core.on_request(msg)
+        elif item.tag == "event" and msg.kind in PER_TICK:
+            self.events.setdefault(msg.tick, {})[msg.robot] = msg
+            if self.rejoined and msg.robot not in self.joined_at:
+                self.joined_at[msg.robot] = msg.tick
+            if msg.robot in self.gone and msg.robot in self.back:
+                self.gone.discard(msg.robot)
+                self.back.discard(msg.robot)
+                self.joined_at[msg.robot] = msg.tick
+        elif item.tag == "alive":
+            r = id_of(item.key)
+            if not msg:
+                self.gone.add(r)
+                self.back.discard(r)
+            elif r in self.gone:  # back again: waited for once its first event comes (above)
+                self.back.add(r)
+        return self.advance()
+
+    def on_clock(self, msg: ClockTick) -> None:
+        self.clocks[msg.tick] = msg
+        self.latest_clock = max(msg.tick, -1 if self.latest_clock is None else self.latest_clock)
+        if self.tick is None:
+            self.tick = msg.tick
+            if self.tick > 0 and self.lockstep:
+                # a restart: the LCIs may wait for a done with tick-1 that the last incarnation never said;
+                # saying it also tells each LCI this teacher listens, so it sends its pending request again
+                # (the requests are the teacher's whole view of the fleet)
+                self.rejoined = True
+                self.done = TeacherTick(tick=self.tick - 1, teacher=self.tid, busy_s=round(self.core.busy_s, 6))
+                self.node.publish(self.keys.teacher_tick(self.tid), self.done)
+                log.info("simulated teacher %s rejoined at tick %d", self.tid, self.tick)
+
+    def ready(self, tick: int, got: dict[str, LciEvent]) -> bool:
+        """Lockstep: every LCI that takes part at ``tick`` (not gone; a rejoined teacher's LCIs from
+        their first event) has sent its event, and the events agree with the requests heard."""
+        return all(r in got for r in self.robots if r not in self.gone
+                   and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick) and self.core.consistent(got)
+
+    def advance(self) -> bool:
+        while self.tick is not None and self.tick in self.clocks:
+            tick, clk = self.tick, self.clocks[self.tick]
+            if clk.stop:
+                return True
+            got = self.events.get(tick, {})
+            if self.lockstep and not self.ready(tick, got):
+                break
+            for cmd in ([] if clk.last else self.core.on_tick(clk.time, got)):
+                self.command(cmd, tick, clk.time)
+            if self.lockstep:
+                self.done = TeacherTick(tick=tick, teacher=self.tid, busy_s=round(self.core.busy_s, 6))
+                self.node.publish(self.keys.teacher_tick(self.tid), self.done)
+            for d in (self.clocks, self.events):
+                for k in [k for k in d if k <= tick]:
+                    del d[k]
+            self.tick += 1
+        return False
+
+    def command(self, cmd: Command, tick: int, time: float) -> None:
+        """Give one command to its LCI, wait for the acknowledgement, and log both."""
+        keys, tid = self.keys, self.tid
+        if cmd.kind == "demonstration":
+            msg, key = Demonstration(action=cmd.action, request_id=cmd.request_id, teacher=tid), keys.demonstration(cmd.robot)
+        elif cmd.kind == "mode":
+            msg, key = ModeChange(mode=cmd.action, teacher=tid), keys.mode(cmd.robot)
+        else:
+            msg, key = Correction(action=cmd.action, tick=cmd.tick, teacher=tid), keys.correction(cmd.robot)
+        replies = self.node.get(key, msg, Ack, timeout=self.cfg.clock.peer_timeout_s)
+        ack = replies[0][1] if replies else Ack(ok=False, error="no reply")
+        if not ack.ok:
+            log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
+        self.acks.write(json.dumps({"tick": tick, "time": time, "kind": cmd.kind, "robot": cmd.robot,
+                                    "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error,
+                                    "dur": round(cmd.dur, 6)}) + "\n")
+
+
 def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> int:
     keys = Keys(cfg.fleet.name)
     core = TeacherCore.from_config(cfg)
-    lockstep = cfg.clock.mode == "lockstep"
     acks_path = Path(out_dir) / f"teacher-{tid}.jsonl"
     recover_account(core, acks_path)  # a restarted teacher: the time the earlier one spent counts too
-    acks = open(acks_path, "a", buffering=1)
-    with Node(keys, "teacher", tid, settings) as node:
+    with Node(keys, "teacher", tid, settings) as node, open(acks_path, "a", buffering=1) as acks:
         stop = node.stop_on_signals()
         node.subscribe(keys.clock(), ClockTick, "clock")
         node.subscribe(keys.request("*"), DemoRequest, "request")
         node.subscribe(keys.event("*"), LciEvent, "event")
         node.watch_alive("lci", "alive")
-        gone: set[str] = set()  # LCIs whose liveliness token went away: not waited for
-        # an LCI that comes back is waited for from the first tick it takes part in (its first event), not
-        # before: the clock may be ticks ahead of this teacher, so it may (re)join at a later tick
-        joined_at: dict[str, int] = {}
-        back: set[str] = set()  # gone LCIs whose liveliness token is there again
-        clocks: dict[int, ClockTick] = {}
-        events: dict[int, dict[str, LciEvent]] = {}
-        tick = latest_clock = None
-        rejoined = False  # came up while the fleet ran (a restart): LCIs are waited for once heard from
-        robots = cfg.robot_ids  # once: the property builds the robot entries anew at each call
+        shell = TeacherShell(cfg, tid, node, core, acks)
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
-        done: TeacherTick | None = None  # the last "done with t" published
-        while not stop.is_set():
-            try:
-                item = node.inbox.get(timeout=0.5)
-            except queue.Empty:
-                # nothing for 0.5 s: say again what is done, for an LCI that (re)joined and missed it (it
-                # waits for the teacher's done with t-1 before its tick t), as the clock re-announces ticks
-                if done is not None:
-                    node.publish(keys.teacher_tick(tid), done)
-                continue
-            if item.tag in ("clock", "request", "event"):  # implausible for the teacher's view of time: dropped
-                why = plausible.for_teacher(item.tag, item.msg, None if item.tag == "clock" else keys.robot_of(item.key),
-                                            tick, latest_clock, lockstep)
-                if why:
-                    node.refuse(item.key, why)
-                    continue
-            if item.tag == "clock":
-                clocks[item.msg.tick] = item.msg
-                latest_clock = max(item.msg.tick, -1 if latest_clock is None else latest_clock)
-                if tick is None:
-                    tick = item.msg.tick
-                    if tick > 0 and lockstep:
-                        # a restart: the LCIs may wait for a done with tick-1 that the last incarnation never
-                        # said; saying it also tells each LCI this teacher listens, so it sends its pending
-                        # request again (the requests are the teacher's whole view of the fleet)
-                        rejoined = True
-                        done = TeacherTick(tick=tick - 1, teacher=tid, busy_s=round(core.busy_s, 6))
-                        node.publish(keys.teacher_tick(tid), done)
-                        log.info("simulated teacher %s rejoined at tick %d", tid, tick)
-            elif item.tag == "request":
-                core.on_request(item.msg)
-            elif item.tag == "event":
-                if item.msg.kind in PER_TICK:
-                    events.setdefault(item.msg.tick, {})[item.msg.robot] = item.msg
-                    if rejoined and item.msg.robot not in joined_at:
-                        joined_at[item.msg.robot] = item.msg.tick
-                    if item.msg.robot in gone and item.msg.robot in back:
-                        gone.discard(item.msg.robot)
-                        back.discard(item.msg.robot)
-                        joined_at[item.msg.robot] = item.msg.tick
-            elif item.tag == "alive":
-                r = id_of(item.key)
-                if not item.msg:
-                    gone.add(r)
-                    back.discard(r)
-                elif r in gone:  # back again: waited for once its first event comes (above)
-                    back.add(r)
-            while tick is not None and tick in clocks:
-                clk = clocks[tick]
-                if clk.stop:
-                    stop.set()
-                    break
-                got = events.get(tick, {})
-                if lockstep and not (all(r in got for r in robots if r not in gone
-                                         and joined_at.get(r, tick + 1 if rejoined else -1) <= tick)
-                                     and core.consistent(got)):
-                    break
-                for cmd in ([] if clk.last else core.on_tick(clk.time, got)):
-                    if cmd.kind == "demonstration":
-                        msg, key = Demonstration(action=cmd.action, request_id=cmd.request_id, teacher=tid), keys.demonstration(cmd.robot)
-                    elif cmd.kind == "mode":
-                        msg, key = ModeChange(mode=cmd.action, teacher=tid), keys.mode(cmd.robot)
-                    else:
-                        msg, key = Correction(action=cmd.action, tick=cmd.tick, teacher=tid), keys.correction(cmd.robot)
-                    replies = node.get(key, msg, Ack, timeout=cfg.clock.peer_timeout_s)
-                    ack = replies[0][1] if replies else Ack(ok=False, error="no reply")
-                    if not ack.ok:
-                        log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
-                    acks.write(json.dumps({"tick": tick, "time": clk.time, "kind": cmd.kind, "robot": cmd.robot,
-                                           "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error,
-                                           "dur": round(cmd.dur, 6)}) + "\n")
-                if lockstep:
-                    done = TeacherTick(tick=tick, teacher=tid, busy_s=round(core.busy_s, 6))
-                    node.publish(keys.teacher_tick(tid), done)
-                for d in (clocks, events):
-                    for k in [k for k in d if k <= tick]:
-                        del d[k]
-                tick += 1
-        acks.close()
-        (Path(out_dir) / f"teacher-{tid}.json").write_text(json.dumps(core.report(), indent=1))
+        Waiter(node, shell.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=shell.say_done, idle_s=0.5).run()
+    (Path(out_dir) / f"teacher-{tid}.json").write_text(json.dumps(core.report(), indent=1))
     return 0
