@@ -38,7 +38,7 @@ import sys, time; sys.path.insert(0, {str(ROOT)!r})
 from fleet.bus.keys import Keys; from fleet.bus.node import Node; from fleet.bus.zconfig import ZenohSettings
 from fleet.bus.messages import Ack, Undo
 with Node(Keys("bench"), "lci", "echo", ZenohSettings(listen=["tcp/127.0.0.1:{port}"])) as node:
-    node.queryable(node.keys.undo("echo"), Undo, "q")
+    node.queryable(node.keys.undo("echo"), "q")
     t_end = time.time() + 60
     while time.time() < t_end:
         item = node.inbox.get()
@@ -49,11 +49,11 @@ with Node(Keys("bench"), "lci", "echo", ZenohSettings(listen=["tcp/127.0.0.1:{po
             node.wait_alive("lci", {"echo"}, timeout=20)
             key = node.keys.undo("echo")
             for _ in range(100):
-                node.get(key, Undo(), Ack)
+                node.get(key, Undo())
             ts = []
             for _ in range(n):
                 t0 = time.perf_counter()
-                node.get(key, Undo(), Ack)
+                node.get(key, Undo())
                 ts.append(time.perf_counter() - t0)
         print(f"zenoh get round trip (validated JSON both ways, inbox hand-off): p50 {pct(ts, 50) * 1e6:.0f} us, "
               f"p99 {pct(ts, 99) * 1e6:.0f} us")

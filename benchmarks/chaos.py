@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def listen() -> None:
             with Node(Keys(fleet), "gui", "chaos", settings) as node:
-                node.subscribe(node.keys.clock(), ClockTick, "clock",
+                node.subscribe(node.keys.clock(), "clock",
                                on_item=lambda item: ticks.__setitem__("last", max(ticks["last"], item.msg.tick)))
                 ended.wait()
 

@@ -96,7 +96,7 @@ class Lci:
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
-        replies = self.node.get(self.keys.policy_query(self.pid), PolicyQuery(states=[vector]), PolicyReply,
+        replies = self.node.get(self.keys.policy_query(self.pid), PolicyQuery(states=[vector]),
                                 timeout=self.cfg.clock.peer_timeout_s)
         if not replies:
             log.warning("lci %s: no answer from policy %s", self.rid, self.pid)
@@ -113,7 +113,7 @@ class Lci:
             return False  # sent when it is back (policy_restarted)
         req = TrainRequest(add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
                            remove=list(self.unremoved))
-        replies = self.node.get(self.keys.policy_train(self.pid), req, TrainReply,
+        replies = self.node.get(self.keys.policy_train(self.pid), req,
                                 timeout=timeout or self.cfg.clock.peer_timeout_s)
         if replies and replies[0][1].ok:
             self.untrained, self.unremoved = [], []
@@ -283,7 +283,7 @@ class Lci:
         if p is not None and p.shared_version > self.shared_version and now > self.reread_at \
                 and now - self.quiet_since > 0.5:
             self.reread_at = now + 0.5
-            for key, msg in self.node.get(self.keys.shared_any(self.rid), None, SharedFeature, timeout=1.0):
+            for key, msg in self.node.get(self.keys.shared_any(self.rid), None, timeout=1.0):
                 self.shared[id_of(key)] = msg.value
                 self.shared_version = max(self.shared_version, msg.version)
         if t is not None and now - self.quiet_since > self.cfg.clock.peer_timeout_s:
@@ -368,18 +368,17 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
     with Node(keys, "lci", rid, settings) as node:
         stop = node.stop_on_signals()
         lci = Lci(cfg, rid, node, out_dir)
-        node.subscribe(keys.clock(), ClockTick, "clock")
-        node.subscribe(keys.state(rid, "private"), FeatureValues, "private")
-        node.subscribe(keys.state(rid, "calculated"), FeatureValues, "calculated")
-        node.subscribe(keys.shared_any(rid), SharedFeature, "shared")
-        for kind, schema in (("demonstration", Demonstration), ("correction", Correction), ("undo", Undo),
-                             ("mode", ModeChange)):
-            node.queryable(getattr(keys, kind)(rid), schema, "teacher")
+        node.subscribe(keys.clock(), "clock")
+        node.subscribe(keys.state(rid, "private"), "private")
+        node.subscribe(keys.state(rid, "calculated"), "calculated")
+        node.subscribe(keys.shared_any(rid), "shared")
+        for topic in (keys.demonstration(rid), keys.correction(rid), keys.undo(rid), keys.mode(rid)):
+            node.queryable(topic, "teacher")
         if lci.wait_teacher:
-            node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher_done")
+            node.subscribe(keys.teacher_tick("*"), "teacher_done")
         node.watch_alive("teacher", "alive_teacher")  # a restarted teacher is told the pending request again
         node.watch_alive("policy", "alive_policy")  # a restarted policy service is sent the points again
-        for key, msg in node.get(keys.shared_any(rid), None, SharedFeature, timeout=2.0):
+        for key, msg in node.get(keys.shared_any(rid), None, timeout=2.0):
             why = plausible.shared_value(id_of(key), msg.value, lci.ranges)
             if why:
                 node.refuse(key, why)

@@ -100,8 +100,8 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
     svc = PolicyService(cfg)
     with Node(keys, "policy", "service", settings) as node:
         stop = node.stop_on_signals()
-        node.queryable(keys.policy_query("*"), PolicyQuery, "query")
-        node.queryable(keys.policy_train("*"), TrainRequest, "train")
+        node.queryable(keys.policy_query("*"), "query")
+        node.queryable(keys.policy_train("*"), "train")
         # the run is over when the clock is: its liveliness token gone, and the LCIs' too (they end on the
         # clock's stop tick; a clock that died and is being restarted leaves them waiting). The service needs
         # nothing else from the clock, so it does not take every tick's message just to look for a stop

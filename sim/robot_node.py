@@ -120,17 +120,17 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     version = 0
     with Node(keys, "robot", rid, settings) as node:
         stop = node.stop_on_signals()
-        node.subscribe(keys.clock(), ClockTick, "clock")
-        node.subscribe(keys.action(rid), ActionCommand, "action")
+        node.subscribe(keys.clock(), "clock")
+        node.subscribe(keys.action(rid), "action")
         # teammates' puts only: its own shared values and handovers would come straight back. Teammates'
         # poses come with the clock's ticks.
-        node.subscribe(keys.shared_any("*"), SharedFeature, "shared", remote_only=True)
-        node.subscribe(keys.handover("*", "*"), Handover, "handover", remote_only=True)
-        node.queryable(keys.shared_any(rid), None, "shared_get")
+        node.subscribe(keys.shared_any("*"), "shared", remote_only=True)
+        node.subscribe(keys.handover("*", "*"), "handover", remote_only=True)
+        node.queryable(keys.shared_any(rid), "shared_get", plain=True)
         node.watch_alive("robot", "alive_robot")
         node.watch_alive("lci", "alive_lci")
         late: list = []  # a late joiner reads teammates' current passive-shared values
-        for key, msg in node.get(keys.shared_any("*"), None, SharedFeature, timeout=0.5):
+        for key, msg in node.get(keys.shared_any("*"), None, timeout=0.5):
             late.append(Item("shared", key, msg))
 
         tick = None  # the first tick heard: 0, or the clock's current tick for a robot that was restarted
@@ -193,7 +193,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
                          and st.shared_version[r] < p.shared_version]
                 if not short or stop.is_set():
                     break
-                for key, msg in node.get(keys.shared_any("*"), None, SharedFeature, timeout=1.0):
+                for key, msg in node.get(keys.shared_any("*"), None, timeout=1.0):
                     take(Item("shared", key, msg))
                 if any(st.shared_version[r] < clk.poses[r].shared_version for r in short):
                     time.sleep(0.2)

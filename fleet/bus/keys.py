@@ -1,4 +1,7 @@
-"""Key expressions of DESIGN.md. Nobody formats a Zenoh key by hand anywhere else.
+"""Key expressions of DESIGN.md, each with the message it carries. Nobody formats a Zenoh key by hand
+anywhere else, and nobody names a key and its message type apart: every key is a ``Topic``, a string
+that knows its ``schema`` (what is put on it, or what a query to it sends) and, for a queryable, its
+``reply``; ``fleet.bus.node.Node`` takes topics.
 
 Every key lives under ``flexmlfd/<fleet>/``. Each kind of feature has its own key space, so a
 subscriber to one kind never sees another.
@@ -7,6 +10,8 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+
+from fleet.bus import messages as m
 
 ROOT = "flexmlfd"
 _CHUNK = re.compile(r"^[A-Za-z0-9_\-.]+$")
@@ -22,6 +27,18 @@ def check_chunk(value: str, what: str) -> str:
     if not isinstance(value, str) or not _CHUNK.match(value):
         raise KeyError_(f"{what} {value!r} cannot be used in a Zenoh key: use letters, digits, '_', '-', '.'")
     return value
+
+
+class Topic(str):
+    """A key expression (a plain ``str`` wherever one is expected) with the message it carries."""
+
+    schema: type[m.Msg] | None
+    reply: type[m.Msg] | None
+
+    def __new__(cls, key: str, schema: type[m.Msg] | None = None, reply: type[m.Msg] | None = None) -> "Topic":
+        t = super().__new__(cls, key)
+        t.schema, t.reply = schema, reply
+        return t
 
 
 @dataclass(frozen=True)
@@ -45,10 +62,11 @@ class Keys:
     def state(self, rid: str, kind: str) -> str:
         if kind not in ("private", "calculated"):
             raise ValueError(f"state kind {kind!r}: per-tick state messages are 'private' or 'calculated'")
-        return f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/{kind}"
+        return Topic(f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/{kind}", m.FeatureValues)
 
     def shared(self, rid: str, feature: str) -> str:
-        return f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/shared/{check_chunk(feature, 'feature')}"
+        return Topic(f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/shared/{check_chunk(feature, 'feature')}",
+                     m.SharedFeature)
 
     def private_any(self, rid: str = "*") -> str:
         """robot/<rid>/state/private with a wildcard allowed (the router's read fence names it)."""
@@ -63,54 +81,54 @@ class Keys:
                 f"{p}/clock/**", f"{p}/alive/**"]
 
     def shared_any(self, rid: str = "*") -> str:
-        return f"{self.prefix}/robot/{rid}/state/shared/*"
+        return Topic(f"{self.prefix}/robot/{rid}/state/shared/*", m.SharedFeature, m.SharedFeature)  # get: a plain read
 
     def pose(self, rid: str = "*") -> str:
-        return f"{self.prefix}/robot/{rid}/pose"
+        return Topic(f"{self.prefix}/robot/{rid}/pose", m.Pose)
 
     def handover(self, sender: str = "*", to: str = "*") -> str:
         """robot -> teammate: an object passed from one robot's world into another's."""
-        return f"{self.prefix}/robot/{sender}/handover/{to}"
+        return Topic(f"{self.prefix}/robot/{sender}/handover/{to}", m.Handover)
 
     def action(self, rid: str) -> str:
-        return f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/action"
+        return Topic(f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/action", m.ActionCommand)
 
     def status(self, rid: str = "*") -> str:
-        return f"{self.prefix}/robot/{rid}/status"
+        return Topic(f"{self.prefix}/robot/{rid}/status", m.RobotStatus)
 
     # LCI <-> teachers
     def request(self, rid: str = "*") -> str:
-        return f"{self.prefix}/lci/{rid}/request"
+        return Topic(f"{self.prefix}/lci/{rid}/request", m.DemoRequest)
 
     def demonstration(self, rid: str) -> str:
-        return f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/demonstration"
+        return Topic(f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/demonstration", m.Demonstration, m.Ack)
 
     def correction(self, rid: str) -> str:
-        return f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/correction"
+        return Topic(f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/correction", m.Correction, m.Ack)
 
     def undo(self, rid: str) -> str:
-        return f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/undo"
+        return Topic(f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/undo", m.Undo, m.Ack)
 
     def mode(self, rid: str) -> str:
-        return f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/mode"
+        return Topic(f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/mode", m.ModeChange, m.Ack)
 
     def event(self, rid: str = "*") -> str:
-        return f"{self.prefix}/lci/{rid}/event"
+        return Topic(f"{self.prefix}/lci/{rid}/event", m.LciEvent)
 
     # LCI <-> policy service
     def policy_query(self, pid: str = "*") -> str:
-        return f"{self.prefix}/policy/{pid}/query"
+        return Topic(f"{self.prefix}/policy/{pid}/query", m.PolicyQuery, m.PolicyReply)
 
     def policy_train(self, pid: str = "*") -> str:
-        return f"{self.prefix}/policy/{pid}/train"
+        return Topic(f"{self.prefix}/policy/{pid}/train", m.TrainRequest, m.TrainReply)
 
     # time
     def clock(self) -> str:
-        return f"{self.prefix}/clock"
+        return Topic(f"{self.prefix}/clock", m.ClockTick)
 
     def teacher_tick(self, tid: str = "*") -> str:
         """A simulated teacher's 'done with tick t' (lockstep barrier input of the clock)."""
-        return f"{self.prefix}/clock/teacher/{tid}"
+        return Topic(f"{self.prefix}/clock/teacher/{tid}", m.TeacherTick)
 
     # liveliness
     def alive(self, role: str = "*", ident: str = "*") -> str:

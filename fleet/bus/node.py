@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 import zenoh
 
-from fleet.bus.keys import Keys
+from fleet.bus.keys import Keys, Topic
 from fleet.bus.messages import Ack, Msg, MessageError, decode, encode
 from fleet.bus.trust import Rejections, Signer, token_from_env
 from fleet.bus.zconfig import ZenohSettings, build_config, open_session
@@ -120,7 +120,9 @@ class Node:
         return self._stop.is_set()
 
     # ------------------------------------------------------------ pub/sub
-    def publish(self, key: str, msg: Msg) -> None:
+    def publish(self, key: Topic, msg: Msg) -> None:
+        if getattr(key, "schema", None) is not None and not isinstance(msg, key.schema):
+            raise TypeError(f"{key} carries {key.schema.__name__}, not {type(msg).__name__}")
         pub = self._publishers.get(key)
         if pub is None:
             pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(msg.encoding()))
@@ -128,12 +130,13 @@ class Node:
         payload = encode(msg)
         pub.put(payload, attachment=self.signer.sign(key, payload))
 
-    def subscribe(self, key: str, expected, tag: str, on_item: Callable[[Item], None] | None = None,
+    def subscribe(self, key: Topic, tag: str, on_item: Callable[[Item], None] | None = None,
                   remote_only: bool = False) -> None:
-        """Validate every sample on ``key`` against ``expected``; enqueue valid ones (or call ``on_item``).
+        """Validate every sample on ``key`` against its schema; enqueue valid ones (or call ``on_item``).
         ``remote_only``: not this session's own puts (a robot subscribed to every robot's pose does not
         need its own back)."""
         sink = on_item or self.inbox.put
+        expected = key.schema
 
         def callback(sample: zenoh.Sample) -> None:
             k = str(sample.key_expr)
@@ -154,8 +157,11 @@ class Node:
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._decls.append(self.session.declare_subscriber(key, direct(callback), allowed_origin=origin))
 
-    def queryable(self, key: str, expected, tag: str) -> None:
-        """Enqueue valid queries; a malformed query gets an error reply at once (and is logged)."""
+    def queryable(self, key: Topic, tag: str, plain: bool = False) -> None:
+        """Enqueue valid queries (of the topic's schema; ``plain``: reads that carry nothing); a
+        malformed query gets an error reply at once (and is logged)."""
+        expected = None if plain else key.schema
+
         def callback(query: zenoh.Query) -> None:
             k = str(query.key_expr)
             if expected is None:  # a plain read (e.g. a late joiner's get of passive-shared values)
@@ -185,8 +191,10 @@ class Node:
         if final:
             item.query.drop()
 
-    def get(self, key: str, msg: Msg | None, expected, timeout: float = 5.0) -> list[tuple[str, Msg]]:
-        """Query ``key``; return (key, message) of the valid replies (malformed ones are logged, dropped)."""
+    def get(self, key: Topic, msg: Msg | None, timeout: float = 5.0) -> list[tuple[str, Msg]]:
+        """Query ``key``; return (key, message) of the valid replies, of the topic's reply schema
+        (malformed ones are logged, dropped)."""
+        expected = key.reply
         out: list[tuple[str, Msg]] = []
         # every reply, not one per key: a foreign queryable answering on the same key must not be the
         # one Zenoh keeps (its reply is dropped below, the genuine one is still there)

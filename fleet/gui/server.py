@@ -215,11 +215,11 @@ class Gui:
         self.stopped_at: float | None = None
         self.node = Node(self.keys, "gui", ident, settings)
         k = self.keys
-        self.node.subscribe(k.clock(), ClockTick, "clock")
-        self.node.subscribe(k.event("*"), LciEvent, "event")
-        self.node.subscribe(k.request("*"), DemoRequest, "request")
-        self.node.subscribe(k.pose("*"), Pose, "pose")
-        self.node.subscribe(k.status("*"), RobotStatus, "status")
+        self.node.subscribe(k.clock(), "clock")
+        self.node.subscribe(k.event("*"), "event")
+        self.node.subscribe(k.request("*"), "request")
+        self.node.subscribe(k.pose("*"), "pose")
+        self.node.subscribe(k.status("*"), "status")
         for role in ("robot", "lci", "policy"):
             self.node.watch_alive(role, f"alive:{role}")
         self._cache: tuple[int, str] = (-1, "")
@@ -276,7 +276,7 @@ class Gui:
                          "error": f"{rid}: its LCI is not connected; the {op} was not sent"}
         key = getattr(self.keys, op)(rid)
         t = self.cfg.gui.ack_timeout_s
-        replies = self.node.get(key, msg, Ack, timeout=t)
+        replies = self.node.get(key, msg, timeout=t)
         if not replies:
             return 504, {"ok": False, "robot": rid, "op": op,
                          "error": f"{rid}: no acknowledgement from its LCI within {t:g} s; the {op} is not recorded"}

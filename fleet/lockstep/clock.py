@@ -287,13 +287,13 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         # a wind-down that stalls for peer_timeout_s, stops at once
         stop = node.stop_on_signals()
         clock = Clock(cfg, node, out, evf, stf, judge, resumed)
-        node.subscribe(keys.event("*"), LciEvent, "event")
-        node.subscribe(keys.teacher_tick("*"), TeacherTick, "teacher")
+        node.subscribe(keys.event("*"), "event")
+        node.subscribe(keys.teacher_tick("*"), "teacher")
         if clock.inputs.facts_needed:  # a task whose goal only the world can see (all balls sorted)
-            node.subscribe(keys.status("*"), RobotStatus, "status")
+            node.subscribe(keys.status("*"), "status")
         # the robots' poses, relayed to every robot in the next tick's message: one message per robot
         # and tick instead of one from each of its teammates
-        node.subscribe(keys.pose("*"), Pose, "pose")
+        node.subscribe(keys.pose("*"), "pose")
         for role in ("lci", "robot", "teacher"):
             node.watch_alive(role, f"alive_{role}")
         early = wait_for_fleet(node, cfg, wait_for, stop)

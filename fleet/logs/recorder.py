@@ -177,6 +177,14 @@ def check_key_exprs(key_exprs: list[str]) -> list[str]:
     return key_exprs
 
 
+def _is_stop(clock_key, encoding: str, body: bytes) -> bool:
+    """Whether a clock message is the stop tick (decoded, as every subscriber reads it)."""
+    try:
+        return decode(body, encoding, clock_key.schema, clock_key).stop
+    except MessageError:
+        return False
+
+
 def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str = "session",
          until_stop: bool = False, flush_s: float = 0.5) -> int:
     """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time)."""
@@ -215,7 +223,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
                 received += 1
                 ok = writer.add(*item)
                 writer.maybe_flush()
-                if until_stop and ok and item[0] == clock_key and b'"stop":true' in item[2]:
+                if until_stop and ok and item[0] == clock_key and _is_stop(clock_key, item[1], item[2]):
                     break
         finally:
             for s in subs:

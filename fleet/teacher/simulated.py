@@ -417,7 +417,7 @@ class TeacherShell:
             msg, key = ModeChange(mode=cmd.action, teacher=tid), keys.mode(cmd.robot)
         else:
             msg, key = Correction(action=cmd.action, tick=cmd.tick, teacher=tid), keys.correction(cmd.robot)
-        replies = self.node.get(key, msg, Ack, timeout=self.cfg.clock.peer_timeout_s)
+        replies = self.node.get(key, msg, timeout=self.cfg.clock.peer_timeout_s)
         ack = replies[0][1] if replies else Ack(ok=False, error="no reply")
         if not ack.ok:
             log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
@@ -433,9 +433,9 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
     recover_account(core, acks_path)  # a restarted teacher: the time the earlier one spent counts too
     with Node(keys, "teacher", tid, settings) as node, open(acks_path, "a", buffering=1) as acks:
         stop = node.stop_on_signals()
-        node.subscribe(keys.clock(), ClockTick, "clock")
-        node.subscribe(keys.request("*"), DemoRequest, "request")
-        node.subscribe(keys.event("*"), LciEvent, "event")
+        node.subscribe(keys.clock(), "clock")
+        node.subscribe(keys.request("*"), "request")
+        node.subscribe(keys.event("*"), "event")
         node.watch_alive("lci", "alive")
         shell = TeacherShell(cfg, tid, node, core, acks)
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
