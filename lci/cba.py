@@ -10,7 +10,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Optional
 
-from fleet.bus.messages import MODES, StateSnapshot
+from fleet.bus.messages import MODES, DemoRequest, LciEvent, StateSnapshot
 
 from .log import LogRecord, counts, effective, last_undoable
 
@@ -81,6 +81,23 @@ class LciCore:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r}: choose from {MODES}")
+
+    # ---------------------------------------------------------------- what it says
+    def event(self, tick: int, time: float, episode: int, kind: str, action: Optional[str],
+              state: Optional[StateSnapshot] = None, answer: Optional[Answer] = None) -> LciEvent:
+        """The LCI's event of a tick (or of a mode change) as it publishes it on lci/<robot>/event."""
+        return LciEvent(robot=self.robot, tick=max(tick, 0), time=time, episode=episode, mode=self.mode, kind=kind,
+                        action=action, confidence=answer.confidence if answer else None,
+                        autonomous=kind == "autonomous", pending=self.pending is not None,
+                        request_id=self.pending.id if self.pending else None, state=state,
+                        demonstrations=self.demonstrations, corrections=self.corrections, undos=self.undos,
+                        policy=self.policy)
+
+    def request_message(self, req: "Request", pending: bool, reason: str = "") -> DemoRequest:
+        """A request (pending) or its withdrawal (not pending, with the reason) on lci/<robot>/request."""
+        return DemoRequest(robot=self.robot, request_id=req.id, tick=req.tick, time=req.time, pending=pending,
+                           state=req.state, recommendation=req.recommendation, confidence=req.confidence,
+                           reason=reason)
 
     # ---------------------------------------------------------------- per tick
     def new_episode(self) -> Optional[Request]:

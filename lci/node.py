@@ -186,18 +186,10 @@ class Lci:
 
     # ------------------------------------------------------------ publishing
     def publish_request(self, req, pending: bool, reason: str = "") -> None:
-        self.node.publish(self.keys.request(self.rid), DemoRequest(
-            robot=self.rid, request_id=req.id, tick=req.tick, time=req.time, pending=pending, state=req.state,
-            recommendation=req.recommendation, confidence=req.confidence, reason=reason))
+        self.node.publish(self.keys.request(self.rid), self.core.request_message(req, pending, reason))
 
     def publish_event(self, kind: str, action, state=None, answer: Answer | None = None) -> None:
-        c = self.core
-        ev = LciEvent(
-            robot=self.rid, tick=max(self.tick, 0), time=self.time, episode=self.episode, mode=c.mode, kind=kind,
-            action=action, confidence=answer.confidence if answer else None,
-            autonomous=kind == "autonomous", pending=c.pending is not None,
-            request_id=c.pending.id if c.pending else None, state=state,
-            demonstrations=c.demonstrations, corrections=c.corrections, undos=c.undos, policy=self.pid)
+        ev = self.core.event(self.tick, self.time, self.episode, kind, action, state, answer)
         self.node.publish(self.keys.event(self.rid), ev)
         if kind in PER_TICK:
             self.last_event = ev  # put again if the clock announces this tick again (a restarted clock)

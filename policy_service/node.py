@@ -95,6 +95,33 @@ class PolicyService:
         return model
 
 
+class FitQueue:
+    """Fit coalescing on plain data: one fit at a time per policy; train requests that arrive during a
+    fit wait, and all of them are answered by the one fit that starts when it ends (it includes their
+    points). ``T`` is whatever stands for a request (the process keeps Zenoh query items)."""
+
+    def __init__(self):
+        self.in_flight: dict[str, list] = {}  # requests whose points the running fit includes
+        self.queued: dict[str, list] = {}  # requests that arrived during that fit
+
+    def train(self, pid: str, request) -> bool:
+        """A train request whose points are in the dataset; True: start a fit for it now."""
+        if pid in self.in_flight:
+            self.queued.setdefault(pid, []).append(request)  # one more fit, for all of these, when this ends
+            return False
+        self.in_flight[pid] = [request]
+        return True
+
+    def fitted(self, pid: str) -> tuple[list, bool]:
+        """The running fit of ``pid`` ended: the requests it answers, and whether to start the next one
+        (for the requests that waited, which are then in flight)."""
+        done = self.in_flight.pop(pid, [])
+        waiting = self.queued.pop(pid, [])
+        if waiting:
+            self.in_flight[pid] = waiting
+        return done, bool(waiting)
+
+
 def main(cfg: Config, settings: ZenohSettings) -> int:
     keys = Keys(cfg.fleet.name)
     svc = PolicyService(cfg)
@@ -123,12 +150,10 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                     node.inbox.put(Item("fit_failed", pid, str(exc)))
 
         threading.Thread(target=worker, daemon=True, name="fit").start()
-        in_flight: dict[str, list[Item]] = {}  # train queries whose points the running fit includes
-        queued: dict[str, list[Item]] = {}  # train queries that arrived during that fit
+        fits = FitQueue()
 
-        def start_fit(pid: str, items: list[Item]) -> None:
+        def start_fit(pid: str) -> None:
             ds = svc.datasets[pid]
-            in_flight[pid] = items
             jobs.put((pid, dict(ds.points), ds.version))
 
         log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
@@ -156,21 +181,20 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
                     node.refuse(item.key, str(exc), "refused")
                     node.reply(item, TrainReply(ok=False, error=str(exc)))
                     continue
-                if pid in in_flight:
-                    queued.setdefault(pid, []).append(item)  # one more fit, for all of these, when this one ends
-                else:
-                    start_fit(pid, [item])
+                if fits.train(pid, item):
+                    start_fit(pid)
             elif item.tag in ("fitted", "fit_failed"):
                 pid, result = item.key, item.msg
-                for i in in_flight.pop(pid, []):
+                done, again = fits.fitted(pid)
+                for i in done:
                     if item.tag == "fitted":
                         node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))
                     else:
                         node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))
                 if item.tag == "fitted" and svc.models[pid].version < result.version:
                     svc.models[pid] = result
-                if queued.get(pid):
-                    start_fit(pid, queued.pop(pid))
+                if again:
+                    start_fit(pid)
             elif item.tag == "alive_clock":
                 clock_seen = True
                 clock_gone_at = None if item.msg else time.monotonic()

@@ -49,11 +49,6 @@ class Result:
         return sum(self.demonstrations.values())
 
 
-def _request(rid: str, req, pending: bool, reason: str = "") -> DemoRequest:
-    return DemoRequest(robot=rid, request_id=req.id, tick=req.tick, time=req.time, pending=pending, state=req.state,
-                       recommendation=req.recommendation, confidence=req.confidence, reason=reason)
-
-
 def train(cfg: Config, observe=None, keep: bool = False) -> Result:
     """Run training to the end (learned, or the simulated-time cap) and return what it took.
     ``observe(tick, robot, step, model)``, if given, sees every LCI step and the policy model it was
@@ -107,7 +102,7 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
                 if reset:
                     old = core.new_episode()
                     if old is not None:
-                        teacher.on_request(_request(rid, old, False, "episode"))
+                        teacher.on_request(cores[rid].request_message(old, False, "episode"))
                 values = view.features[rid]
                 by = {"private": {}, "shared": {}, "calculated": {}}
                 for name, v in values.items():
@@ -125,17 +120,11 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
                     observe(tick, rid, step, service.models[pids[rid]])
                 actions[i] = step.action
                 if step.withdrawn is not None:
-                    teacher.on_request(_request(rid, step.withdrawn, False, step.withdraw_reason))
+                    teacher.on_request(cores[rid].request_message(step.withdrawn, False, step.withdraw_reason))
                 if step.new_request is not None:
-                    teacher.on_request(_request(rid, step.new_request, True))
+                    teacher.on_request(cores[rid].request_message(step.new_request, True))
                     requests += 1
-                events[rid] = LciEvent(robot=rid, tick=tick, time=now, episode=episode, mode=core.mode,
-                                       kind=step.kind, action=step.action,
-                                       confidence=step.answer.confidence if step.answer else None,
-                                       autonomous=step.kind == "autonomous", pending=core.pending is not None,
-                                       request_id=core.pending.id if core.pending else None, state=state,
-                                       demonstrations=core.demonstrations, corrections=core.corrections,
-                                       undos=core.undos, policy=pids[rid])
+                events[rid] = core.event(tick, now, episode, step.kind, step.action, state, step.answer)
                 states[rid] = robot_state(flat(state), step.action, view.facts.get(rid))
                 if keep:
                     records.append(compact(events[rid]))
@@ -144,7 +133,7 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
                 if cmd.kind == "mode":
                     old = core.set_mode(cmd.action)
                     if old is not None:
-                        teacher.on_request(_request(cmd.robot, old, False, "mode"))
+                        teacher.on_request(cores[cmd.robot].request_message(old, False, "mode"))
                     continue
                 try:
                     if cmd.kind == "demonstration":
@@ -158,7 +147,7 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
                 answered = core.commit(rec)
                 add(cmd.robot, rec)
                 if answered is not None:
-                    teacher.on_request(_request(cmd.robot, answered, False, "answered"))
+                    teacher.on_request(cores[cmd.robot].request_message(answered, False, "answered"))
             done = judge.done(now, states, {r: e.mode for r, e in events.items()})
             reset = eps.on_tick(tick, now, events, done)
             tick += 1

@@ -1,0 +1,116 @@
+"""Each role's lockstep readiness, and the policy service's fit coalescing, on plain data (no Zenoh)."""
+import threading
+
+from fleet.bus.keys import Keys
+from fleet.bus.messages import LciEvent, Pose, SharedFeature, StateSnapshot
+from fleet.bus.node import Item
+from fleet.lockstep.clock import ClockInputs
+from fleet.lockstep.loop import Waiter
+from policy_service.node import FitQueue
+from sim.robot_node import RobotState
+
+K = Keys("t")
+IDS = ["r1", "r2"]
+
+
+def event(rid, tick, kind="autonomous"):
+    return LciEvent(robot=rid, tick=tick, time=float(tick), episode=0, mode="cba", kind=kind, action="Stop",
+                    state=StateSnapshot(vector=[0.0]))
+
+
+def pose(tick, shared_version=0, handovers=0):
+    return Pose(tick=tick, time=float(tick), episode=0, x=0.0, y=0.0, yaw=0.0, radius=0.1,
+                shared_version=shared_version, handovers=handovers)
+
+
+def test_the_clock_waits_for_every_live_lci_event_and_robot_pose_of_the_tick():
+    c = ClockInputs(IDS, K, facts_needed=False)
+    c.take(Item("event", K.event("r1"), event("r1", 4)), 4)
+    c.take(Item("pose", K.pose("r1"), pose(4)), 4)
+    c.take(Item("pose", K.pose("r2"), pose(4)), 4)
+    assert not c.ready(4) and c.missing(4) == ["lci/r2"]
+    c.take(Item("alive_lci", K.alive("lci", "r2"), False), 4)  # r2's LCI went away: not waited for
+    assert c.ready(4)
+    c.take(Item("alive_lci", K.alive("lci", "r2"), True), 4)
+    c.take(Item("event", K.event("r2"), event("r2", 4)), 4)
+    assert c.ready(4) and not c.ready(5)
+    assert c.missing(5) == ["lci/r1", "lci/r2", "robot/r1", "robot/r2"]
+
+
+def test_the_clock_keeps_a_late_event_as_a_record_and_relays_the_last_pose_of_a_silent_robot():
+    c = ClockInputs(IDS, K, facts_needed=False)
+    assert c.take(Item("event", K.event("r1"), event("r1", 2)), 3) is not None  # tick 2 is decided: a record
+    c.take(Item("pose", K.pose("r1"), pose(3)), 3)
+    c.take(Item("pose", K.pose("r2"), pose(1)), 1)
+    poses = c.poses_for(4, lockstep=True)
+    assert poses["r1"].tick == 3 and poses["r2"].tick == 1  # r2 said nothing at 3: its last pose
+
+
+def test_the_clock_needs_world_facts_only_for_tasks_that_read_them():
+    c = ClockInputs(IDS, K, facts_needed=True)
+    for r in IDS:
+        c.take(Item("event", K.event(r), event(r, 0)), 0)
+        c.take(Item("pose", K.pose(r), pose(0)), 0)
+    assert not c.ready(0) and c.missing(0) == ["robot/r1 status", "robot/r2 status"]
+
+
+def test_a_robot_steps_once_it_has_its_action_and_every_teammates_puts_of_the_tick_before():
+    st = RobotState("r1", IDS)
+    st.poses["r2"][4] = pose(4, shared_version=3, handovers=1)
+    assert not st.ready_to_step(5, first=0)  # no action of tick 4 yet
+    st.actions[4] = "Forward"
+    assert not st.ready_to_step(5, first=0)  # r2's pose of 4 announces shared version 3 and 1 handover
+    st.shared_version["r2"] = 3
+    assert st.ready_to_sense(5) and not st.ready_to_step(5, first=0)
+    st.handovers_seen["r2"] = 1
+    assert st.ready_to_step(5, first=0)
+
+
+def test_a_robot_does_not_wait_for_a_gone_teammate_nor_for_the_action_before_its_restart():
+    st = RobotState("r1", IDS)
+    st.poses["r2"][9] = pose(9, shared_version=5)
+    st.gone_robots.add("r2")
+    assert st.ready_to_step(10, first=10)  # restarted at 10: its LCI put the action of 9 before it listened
+    assert not st.ready_to_step(11, first=10)
+
+
+def test_fits_are_coalesced_one_at_a_time_per_policy():
+    q = FitQueue()
+    assert q.train("p", "a") is True  # no fit running: start one
+    assert q.train("p", "b") is False and q.train("p", "c") is False  # wait for the running fit
+    assert q.train("other", "x") is True  # another policy fits on its own
+    done, again = q.fitted("p")
+    assert done == ["a"] and again  # one more fit, for both waiting requests
+    assert q.train("p", "d") is False
+    done, again = q.fitted("p")
+    assert done == ["b", "c"] and again
+    assert q.fitted("p") == (["d"], False) and q.train("p", "e") is True
+
+
+class _Inbox:
+    def __init__(self, items):
+        self.items = list(items)
+
+    def get(self, timeout):
+        import queue
+
+        if not self.items:
+            raise queue.Empty
+        return self.items.pop(0)
+
+
+class _Node:
+    def __init__(self, items):
+        self.inbox = _Inbox(items)
+
+
+def test_the_wait_loop_feeds_items_until_ready_and_stops_on_take_stop_or_deadline():
+    seen = []
+    items = [Item("shared", K.shared("r1", "f"), SharedFeature(tick=0, value=1.0, version=1)), Item("x", "k")]
+    assert Waiter(_Node(items), lambda i: seen.append(i.tag), ready=lambda: len(seen) == 2, poll_s=0.01).run()
+    assert seen == ["shared", "x"]
+    assert not Waiter(_Node([Item("stop", "")]), lambda i: i.tag == "stop", ready=lambda: False, poll_s=0.01).run()
+    stop = threading.Event()
+    stop.set()
+    assert not Waiter(_Node([]), lambda i: None, ready=lambda: False, stop=stop, poll_s=0.01).run()
+    assert not Waiter(_Node([]), lambda i: None, ready=lambda: False, deadline=0.0, poll_s=0.01).run()
