@@ -6,7 +6,8 @@ from pathlib import Path
 import pytest
 
 from fleet.cli import main as cli
-from fleet.launch.launcher import overrides_from, read_records, run
+from fleet.launch.launcher import overrides_from, run
+from fleet.launch.summary import read_records
 from tests.conftest import CONFIG
 
 pytestmark = pytest.mark.integration

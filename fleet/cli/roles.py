@@ -3,7 +3,7 @@
     flexmlfd robot CONFIG --id robot1          # its PyBullet world, sensing and primitives (sim/robot_node.py)
     flexmlfd lci CONFIG --id robot1 --out runs/a   # its Learning Control Interface (lci/node.py)
     flexmlfd policy-service CONFIG             # the fleet's policies (policy_service/node.py)
-    flexmlfd teacher CONFIG --id sim --out runs/a  # the simulated teacher (fleet/teacher/simulated.py)
+    flexmlfd teacher CONFIG --id sim --out runs/a  # the simulated teacher (fleet/teacher/process.py)
     flexmlfd clock CONFIG --out runs/a         # the clock and episode manager (fleet/lockstep/clock.py)
     flexmlfd gui CONFIG --out runs/a --port 8080   # the teacher's web page (fleet/gui/server.py)
 """
@@ -56,7 +56,7 @@ def main(args) -> int:
         from policy_service.node import main as m
         return m(cfg, settings)
     if args.cmd == "teacher":
-        from fleet.teacher.simulated import main as m
+        from fleet.teacher.process import main as m
         return m(cfg, args.id, settings, args.out)
     if args.cmd == "clock":
         from fleet.lockstep.clock import main as m

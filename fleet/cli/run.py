@@ -34,7 +34,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from fleet.launch.launcher import Interrupted, overrides_from, run, table
+    from fleet.launch.launcher import Interrupted, overrides_from, run
 
     extra = parse_sets(args.set)
     if args.selection:
@@ -56,7 +56,7 @@ def main(args) -> int:
 
 
 def _print(summary: dict, args) -> None:
-    from fleet.launch.launcher import table
+    from fleet.launch.summary import table
 
     print(json.dumps(summary, indent=1) if args.json else table(summary))
     print(f"summary: {os.path.join(args.out, 'summary.json')}", file=sys.stderr)

@@ -1,0 +1,174 @@
+"""The simulated teacher's process: ``flexmlfd teacher CONFIG --id sim --out DIR``. A thin shell around
+``fleet.teacher.simulated.TeacherCore`` (Algorithm 1, pure): it hears the clock's ticks, the LCIs'
+requests and events, runs the core once every LCI's event of a tick is in (lockstep), gives each
+command to its LCI and waits for the acknowledgement, writes both to OUT/teacher-<id>.jsonl, and says
+when it is done with a tick (``clock/teacher/<id>``: each LCI waits for it before its next tick).
+"""
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+from fleet.bus import plausible
+from fleet.bus.keys import Keys
+from fleet.bus.messages import (PER_TICK, Ack, ClockTick, Correction, Demonstration, LciEvent, ModeChange,
+                                TeacherTick)
+from fleet.bus.node import Node, id_of
+from fleet.bus.zconfig import ZenohSettings
+from fleet.config import Config
+from fleet.lockstep.loop import Waiter
+from fleet.teacher.simulated import Command, TeacherCore
+
+log = logging.getLogger(__name__)
+
+
+def recover_account(core: TeacherCore, path: Path) -> None:
+    """What an earlier incarnation of this teacher did, from its command log: its teacher time and
+    counts go on from there (the summary's teacher time is the whole session's)."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):  # a line cut short by the kill: dropped, so appending stays JSON lines
+        data = data[:data.rfind(b"\n") + 1]
+        with open(path, "r+b") as f:
+            f.truncate(len(data))
+    for line in data.decode("utf-8", "replace").splitlines():
+        try:
+            row = json.loads(line)
+            core.busy_s += float(row.get("dur", 0.0))
+            core.counts[row["kind"]] = core.counts.get(row["kind"], 0) + 1
+        except (ValueError, KeyError, TypeError):
+            continue
+
+
+class TeacherShell:
+    """The simulated teacher's process state around its ``TeacherCore``: the clock's ticks and the LCIs'
+    events by tick, which LCIs are gone, and what it last said it is done with."""
+
+    def __init__(self, cfg: Config, tid: str, node: Node, core: TeacherCore, acks):
+        self.cfg, self.tid, self.node, self.core, self.acks = cfg, tid, node, core, acks
+        self.keys = node.keys
+        self.lockstep = cfg.clock.mode == "lockstep"
+        self.robots = cfg.robot_ids  # once: the property builds the robot entries anew at each call
+        self.gone: set[str] = set()  # LCIs whose liveliness token went away: not waited for
+        # an LCI that comes back is waited for from the first tick it takes part in (its first event), not
+        # before: the clock may be ticks ahead of this teacher, so it may (re)join at a later tick
+        self.joined_at: dict[str, int] = {}
+        self.back: set[str] = set()  # gone LCIs whose liveliness token is there again
+        self.clocks: dict[int, ClockTick] = {}
+        self.events: dict[int, dict[str, LciEvent]] = {}
+        self.tick: int | None = None
+        self.latest_clock: int | None = None
+        self.rejoined = False  # came up while the fleet ran (a restart): LCIs are waited for once heard from
+        self.done: TeacherTick | None = None  # the last "done with t" published
+
+    def say_done(self) -> None:
+        """Say again what is done, for an LCI that (re)joined and missed it (it waits for the teacher's
+        done with t-1 before its tick t), as the clock re-announces ticks."""
+        if self.done is not None:
+            self.node.publish(self.keys.teacher_tick(self.tid), self.done)
+
+    def take(self, item) -> bool:
+        """One inbox item, then every tick that is ready; True once the stop tick came."""
+        msg, keys = item.msg, self.keys
+        if item.tag in ("clock", "request", "event"):  # implausible for the teacher's view of time: dropped
+            why = plausible.for_teacher(item.tag, msg, None if item.tag == "clock" else keys.robot_of(item.key),
+                                        self.tick, self.latest_clock, self.lockstep)
+            if why:
+                self.node.refuse(item.key, why)
+                return False
+        if item.tag == "clock":
+            self.on_clock(msg)
+        elif item.tag == "request":
+            self.core.on_request(msg)
+        elif item.tag == "event" and msg.kind in PER_TICK:
+            self.events.setdefault(msg.tick, {})[msg.robot] = msg
+            if self.rejoined and msg.robot not in self.joined_at:
+                self.joined_at[msg.robot] = msg.tick
+            if msg.robot in self.gone and msg.robot in self.back:
+                self.gone.discard(msg.robot)
+                self.back.discard(msg.robot)
+                self.joined_at[msg.robot] = msg.tick
+        elif item.tag == "alive":
+            r = id_of(item.key)
+            if not msg:
+                self.gone.add(r)
+                self.back.discard(r)
+            elif r in self.gone:  # back again: waited for once its first event comes (above)
+                self.back.add(r)
+        return self.advance()
+
+    def on_clock(self, msg: ClockTick) -> None:
+        self.clocks[msg.tick] = msg
+        self.latest_clock = max(msg.tick, -1 if self.latest_clock is None else self.latest_clock)
+        if self.tick is None:
+            self.tick = msg.tick
+            if self.tick > 0 and self.lockstep:
+                # a restart: the LCIs may wait for a done with tick-1 that the last incarnation never said;
+                # saying it also tells each LCI this teacher listens, so it sends its pending request again
+                # (the requests are the teacher's whole view of the fleet)
+                self.rejoined = True
+                self.done = TeacherTick(tick=self.tick - 1, teacher=self.tid, busy_s=round(self.core.busy_s, 6))
+                self.node.publish(self.keys.teacher_tick(self.tid), self.done)
+                log.info("simulated teacher %s rejoined at tick %d", self.tid, self.tick)
+
+    def ready(self, tick: int, got: dict[str, LciEvent]) -> bool:
+        """Lockstep: every LCI that takes part at ``tick`` (not gone; a rejoined teacher's LCIs from
+        their first event) has sent its event, and the events agree with the requests heard."""
+        return all(r in got for r in self.robots if r not in self.gone
+                   and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick) and self.core.consistent(got)
+
+    def advance(self) -> bool:
+        while self.tick is not None and self.tick in self.clocks:
+            tick, clk = self.tick, self.clocks[self.tick]
+            if clk.stop:
+                return True
+            got = self.events.get(tick, {})
+            if self.lockstep and not self.ready(tick, got):
+                break
+            for cmd in ([] if clk.last else self.core.on_tick(clk.time, got)):
+                self.command(cmd, tick, clk.time)
+            if self.lockstep:
+                self.done = TeacherTick(tick=tick, teacher=self.tid, busy_s=round(self.core.busy_s, 6))
+                self.node.publish(self.keys.teacher_tick(self.tid), self.done)
+            for d in (self.clocks, self.events):
+                for k in [k for k in d if k <= tick]:
+                    del d[k]
+            self.tick += 1
+        return False
+
+    def command(self, cmd: Command, tick: int, time: float) -> None:
+        """Give one command to its LCI, wait for the acknowledgement, and log both."""
+        keys, tid = self.keys, self.tid
+        if cmd.kind == "demonstration":
+            msg, key = Demonstration(action=cmd.action, request_id=cmd.request_id, teacher=tid), keys.demonstration(cmd.robot)
+        elif cmd.kind == "mode":
+            msg, key = ModeChange(mode=cmd.action, teacher=tid), keys.mode(cmd.robot)
+        else:
+            msg, key = Correction(action=cmd.action, tick=cmd.tick, teacher=tid), keys.correction(cmd.robot)
+        replies = self.node.get(key, msg, timeout=self.cfg.clock.peer_timeout_s)
+        ack = replies[0][1] if replies else Ack(ok=False, error="no reply")
+        if not ack.ok:
+            log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
+        self.acks.write(json.dumps({"tick": tick, "time": time, "kind": cmd.kind, "robot": cmd.robot,
+                                    "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error,
+                                    "dur": round(cmd.dur, 6)}) + "\n")
+
+
+def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> int:
+    keys = Keys(cfg.fleet.name)
+    core = TeacherCore.from_config(cfg)
+    acks_path = Path(out_dir) / f"teacher-{tid}.jsonl"
+    recover_account(core, acks_path)  # a restarted teacher: the time the earlier one spent counts too
+    with Node(keys, "teacher", tid, settings) as node, open(acks_path, "a", buffering=1) as acks:
+        stop = node.stop_on_signals()
+        node.subscribe(keys.clock(), "clock")
+        node.subscribe(keys.request("*"), "request")
+        node.subscribe(keys.event("*"), "event")
+        node.watch_alive("lci", "alive")
+        shell = TeacherShell(cfg, tid, node, core, acks)
+        log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
+        Waiter(node, shell.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=shell.say_done, idle_s=0.5).run()
+    (Path(out_dir) / f"teacher-{tid}.json").write_text(json.dumps(core.report(), indent=1))
+    return 0
