@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from fleet.bus import zconfig
+from fleet.topology import SESSION_ID
 
 log = logging.getLogger(__name__)
 
@@ -25,7 +26,7 @@ def register(sub) -> None:
     r.add_argument("config")
     r.add_argument("--out", required=True, help="the MCAP file to write")
     r.add_argument("--keys", nargs="+", metavar="KEYEXPR", help="key expressions (default: the fleet's prefix/**)")
-    r.add_argument("--id", default="session", help="the recorder's liveliness id")
+    r.add_argument("--id", default=SESSION_ID, help="the recorder's liveliness id")
     r.add_argument("--until-stop", action="store_true", help="exit after the clock's stop tick")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     r.add_argument("--flush-s", type=float, default=0.5, help="close a chunk at least this often (s)")

@@ -14,6 +14,7 @@ import os
 from fleet.bus import zconfig
 from fleet.cli.common import role_parser
 from fleet.config import ConfigError, load_config, parse_sets
+from fleet.topology import MAIN_ID
 
 
 def register(sub) -> None:
@@ -29,7 +30,7 @@ def register(sub) -> None:
                     help="a restart: go on from OUT/events.jsonl and OUT/clock.jsonl instead of starting the session")
     ck.set_defaults(func=main)
     g = role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
-    g.add_argument("--id", default="main", help="the page's liveliness id (default main)")
+    g.add_argument("--id", default=MAIN_ID, help=f"the page's liveliness id (default {MAIN_ID})")
     g.add_argument("--host", help="the page's bind address (default gui.host)")
     g.add_argument("--port", type=int, help="the page's port (default gui.port; 0: any free port)")
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")

@@ -1,10 +1,10 @@
 """Who may write what on a fleet's bus behind a router: Zenoh's own ``access_control`` block, built
 from the key expressions of ``fleet.bus.keys`` (nobody writes a key by hand here either).
 
-Pure functions on plain data: ``services(cfg, teacher)`` names every process of a fleet with its
-role and id, ``acl(cfg, services)`` gives the router's ``access_control`` JSON. The router applies it
-to every message that crosses it (all services are Zenoh clients of the router, so every message
-does):
+Pure functions on plain data: ``services(cfg, teacher)`` names every process of a fleet (from
+``fleet.topology``), ``acl(cfg, services)`` gives the router's ``access_control`` JSON. The router
+applies it to every message that crosses it (all services are Zenoh clients of the router, so every
+message does):
 
 - everything is denied unless a rule allows it (``default_permission: deny``);
 - egress (router -> a service): every message under the fleet's prefix, to every authenticated
@@ -21,9 +21,8 @@ Subjects are Zenoh usernames (``transport/auth/usrpwd``), one per service.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from fleet.bus.keys import Keys
+from fleet.topology import MAIN_ID, Process, processes
 
 ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
@@ -31,36 +30,10 @@ READ_MESSAGES = ["declare_subscriber", "declare_liveliness_subscriber", "livelin
 DATA_MESSAGES = ["put", "delete", "reply"]  # what carries a value to the service that receives it
 
 
-@dataclass(frozen=True)
-class Service:
-    """One process of the fleet: compose service name, CLI role, id (None for one-of roles), and
-    the liveliness role it announces itself with."""
-
-    name: str
-    role: str  # CLI command: robot, lci, policy-service, teacher, gui, clock, record
-    ident: str | None
-    alive_role: str  # fleet.bus.keys.ROLES
-
-    @property
-    def user(self) -> str:
-        return self.name
-
-
-def services(cfg, teacher: str = "simulated", record: bool = False) -> list[Service]:
-    """Every process of a fleet behind a router, in start order (the router itself is not one)."""
-    out = [Service("policy", "policy-service", None, "policy")]
-    for rid in cfg.robot_ids:
-        out.append(Service(rid, "robot", rid, "robot"))
-    for rid in cfg.robot_ids:
-        out.append(Service(f"lci-{rid}", "lci", rid, "lci"))
-    if teacher == "simulated":
-        out.append(Service("teacher", "teacher", "sim", "teacher"))
-    else:
-        out.append(Service("gui", "gui", "main", "gui"))
-    if record:
-        out.append(Service("recorder", "record", "main", "recorder"))
-    out.append(Service("clock", "clock", None, "clock"))
-    return out
+def services(cfg, teacher: str = "simulated", record: bool = False) -> list[Process]:
+    """Every process of a fleet behind a router, in start order (the router itself is not one); the
+    session recorder, if any, as ``recorder/main``."""
+    return processes(cfg, record=record, recorder_id=MAIN_ID, teacher=teacher)
 
 
 def _rule(rid: str, flows: list[str], messages: list[str], key_exprs: list[str]) -> dict:
@@ -75,11 +48,10 @@ def teacher_keys(keys: Keys) -> list[str]:
 _ANY = "any-robot"
 
 
-def writes(keys: Keys, cfg, s: Service) -> list[tuple[list[str], list[str]]]:
+def writes(keys: Keys, cfg, s: Process) -> list[tuple[list[str], list[str]]]:
     """(messages, key expressions) a service may send into the router beyond reading."""
     p = keys.prefix
-    alive = ["liveliness_token"], [keys.alive(s.alive_role, s.ident or ("service" if s.role == "policy-service"
-                                                                          else "main"))]
+    alive = ["liveliness_token"], [keys.alive(s.role, s.ident)]
     teach = teacher_keys(keys)
     if s.role == "robot":
         rid = s.ident
@@ -93,7 +65,7 @@ def writes(keys: Keys, cfg, s: Service) -> list[tuple[list[str], list[str]]]:
                 (["declare_queryable", "reply"], [keys.demonstration(rid), keys.correction(rid), keys.undo(rid),
                                                   keys.mode(rid)]),
                 (["query"], [keys.policy_query(pid), keys.policy_train(pid), keys.shared_any(rid)])]
-    if s.role == "policy-service":
+    if s.role == "policy":
         return [alive, (["declare_queryable", "reply"], [keys.policy_query("*"), keys.policy_train("*")])]
     if s.role == "teacher":
         return [alive, (["query"], teach), (["put"], [keys.teacher_tick(s.ident)])]
@@ -101,22 +73,22 @@ def writes(keys: Keys, cfg, s: Service) -> list[tuple[list[str], list[str]]]:
         return [alive, (["query"], teach)]
     if s.role == "clock":
         return [alive, (["put"], [keys.clock()])]
-    if s.role == "record":
+    if s.role == "recorder":
         return [alive]
     raise ValueError(f"service {s.name!r}: unknown role {s.role!r}")
 
 
-def private_reads(keys: Keys, s: Service) -> list[str]:
+def private_reads(keys: Keys, s: Process) -> list[str]:
     """Whose private state a service may receive: its own robot's (the robot, its LCI), everyone's (the
     session recorder), nobody's (everyone else)."""
     if s.role in ("robot", "lci"):
         return [keys.private_any(s.ident)]
-    if s.role == "record":
+    if s.role == "recorder":
         return [keys.private_any("*")]
     return []
 
 
-def acl(cfg, svcs: list[Service]) -> dict:
+def acl(cfg, svcs: list[Process]) -> dict:
     """The router's ``access_control`` block for these services."""
     keys = Keys(cfg.fleet.name)
     rules = [_rule("read-egress", ["egress"], [m for m in ALL_MESSAGES if m not in DATA_MESSAGES], [keys.all()]),
@@ -134,7 +106,7 @@ def acl(cfg, svcs: list[Service]) -> dict:
             rid = f"{s.name}-w{i}"
             rules.append(_rule(rid, ["ingress"], messages, key_exprs))
             names.append(rid)
-        subjects.append({"id": s.name, "usernames": [s.user]})
+        subjects.append({"id": s.name, "usernames": [s.name]})
         policies.append({"id": s.name, "rules": ["read-egress", "read-egress-public", "read-ingress", *names],
                          "subjects": [s.name]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,

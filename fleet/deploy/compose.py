@@ -5,7 +5,7 @@
 
 Pure functions on plain data: ``compose_file`` returns the compose document as a dict (no secrets in
 it: those are files the services mount), ``credentials`` returns {file name: text}. The service list
-is ``fleet.deploy.acl.services``, so the compose file, the credentials and the ACL name the same services.
+is ``fleet.deploy.acl.services`` (``fleet.topology``), so the compose file, the credentials and the ACL name the same services.
 
 Every service is a Zenoh client of the router by explicit endpoint (``tcp/router:7447``; multicast does
 not cross container networks), with its own ``ZENOH_CONFIG`` (a compose secret) holding its
@@ -19,8 +19,9 @@ import secrets as _secrets
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
-from fleet.deploy.acl import Service, acl, services
+from fleet.deploy.acl import acl, services
 from fleet.deploy.tls import b64, certificates
+from fleet.topology import Process
 
 ROUTER_PORT = 7447
 ROUTER_ENDPOINT = f"tcp/router:{ROUTER_PORT}"
@@ -79,14 +80,12 @@ def task_target(f: Fleet) -> str:
     return TASK_TARGET + (PurePosixPath(f.config).suffix or ".toml")
 
 
-def command(f: Fleet, s: Service, recorder: str | None = None) -> list[str]:
+def command(f: Fleet, s: Process, recorder: str | None = None) -> list[str]:
     """The service's command (the image's entrypoint is ``flexmlfd``)."""
-    cmd = [s.role, task_target(f)]
-    if s.role in ("robot", "lci", "teacher"):
-        cmd += ["--id", s.ident]
+    cmd = [s.command, task_target(f), *s.id_args]
     if s.role in ("lci", "teacher", "clock", "gui"):
         cmd += ["--out", OUT]
-    if s.role == "record":  # the whole session, on the runs volume; it ends with the clock's stop tick
+    if s.role == "recorder":  # the whole session, on the runs volume; it ends with the clock's stop tick
         cmd += ["--out", f"{OUT}/session.mcap", "--id", s.ident, "--until-stop"]
     if s.role == "clock" and recorder is not None:  # tick 0 only once the recorder hears it
         cmd += ["--wait-for", f"recorder/{recorder}"]
@@ -98,14 +97,11 @@ def command(f: Fleet, s: Service, recorder: str | None = None) -> list[str]:
 GUI_PAGE = "gui-page.txt"  # the teacher's page's password (HTTP Basic), for a fleet with a GUI
 
 
-ALIVE_ID = {"policy-service": "service", "clock": "main"}  # the one-of roles' liveliness ids
-
-
-def healthcheck(f: Fleet, s: Service) -> dict:
+def healthcheck(f: Fleet, s: Process) -> dict:
     """Healthy = the service's own liveliness token is up (asked through the router with its own
     credentials, by a session that declares no token): the process is up and in the fleet, not only
     started."""
-    who = f"{s.alive_role}/{s.ident or ALIVE_ID.get(s.role, 'main')}"
+    who = f"{s.role}/{s.ident}"
     return {"test": ["CMD", "flexmlfd", "alive", task_target(f), who, "--zenoh-mode", "client",
                      *set_args(overrides(f))],
             "interval": "30s", "timeout": "15s", "retries": 3, "start_period": "60s"}
@@ -128,7 +124,7 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
         "ports": [f"{ROUTER_PORT}:{ROUTER_PORT}"],
         "restart": "unless-stopped",
     }
-    rec = next((s.ident for s in svcs if s.role == "record"), None)
+    rec = next((s.ident for s in svcs if s.role == "recorder"), None)
     for s in svcs:
         svc: dict = {
             "image": IMAGE, "build": ".",
@@ -143,7 +139,7 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
         }
         if "--out" in svc["command"]:
             svc["volumes"] = [f"runs:{RUNS}"]
-        if s.role in ("lci", "robot", "policy-service", "teacher", "gui"):
+        if s.role in ("lci", "robot", "policy", "teacher", "gui"):
             # restarted when it dies, as under `flexmlfd run`; each takes back what it owned from its logs
             # or its peers (docs/ARCHITECTURE.md, "Faults"). The clock and the recorder are not yet
             svc["restart"] = "on-failure"
@@ -196,7 +192,7 @@ def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT, ca:
     }
 
 
-def router_config(cfg, svcs: list[Service], port: int = ROUTER_PORT, tls: dict[str, str] | None = None) -> dict:
+def router_config(cfg, svcs: list[Process], port: int = ROUTER_PORT, tls: dict[str, str] | None = None) -> dict:
     """The router's config; with ``tls`` (``fleet.deploy.tls.certificates``) it listens on TLS only."""
     conf = {
         "mode": "router",
@@ -230,12 +226,12 @@ def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: 
         certs = certificates(list(dict.fromkeys(["router", host])))
     pw = dict(passwords or {})
     for s in svcs:
-        pw.setdefault(s.user, _secrets.token_urlsafe(18))
-    files = {"users.txt": "".join(f"{s.user}:{pw[s.user]}\n" for s in svcs),
+        pw.setdefault(s.name, _secrets.token_urlsafe(18))
+    files = {"users.txt": "".join(f"{s.name}:{pw[s.name]}\n" for s in svcs),
              **({GUI_PAGE: _secrets.token_urlsafe(12) + "\n"} if any(s.role == "gui" for s in svcs) else {}),
              "router.json5": json.dumps(router_config(cfg, svcs, tls=certs), indent=1) + "\n"}
     for s in svcs:
-        files[f"{s.name}.json5"] = json.dumps(client_config(s.user, pw[s.user], endpoint,
+        files[f"{s.name}.json5"] = json.dumps(client_config(s.name, pw[s.name], endpoint,
                                                             certs["ca"] if certs else None), indent=1) + "\n"
     return files
 

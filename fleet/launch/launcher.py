@@ -18,7 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from fleet import metrics
+from fleet import metrics, topology
 from fleet.bus.keys import Keys
 from fleet.bus.node import Node
 from fleet.bus.trust import TOKEN_ENV, new_token
@@ -133,23 +133,15 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: b
     procs_dir = out / "proc"
     procs_dir.mkdir(parents=True, exist_ok=True)
     # every role is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each recovers and from
-    # where); the session recorder too (in supervise), into a new file
-    procs = [Proc("policy", "service", py + ["policy-service", *common], procs_dir / "policy-service.log",
-                  restartable=True)]
-    for rid in cfg.robot_ids:
-        procs.append(Proc("robot", rid, py + ["robot", *common, "--id", rid], procs_dir / f"robot-{rid}.log",
-                          restartable=True))
-    for rid in cfg.robot_ids:
-        procs.append(Proc("lci", rid, py + ["lci", *common, "--id", rid], procs_dir / f"lci-{rid}.log",
-                          restartable=True))
-    if cfg.teacher.kind == "simulated":
-        procs.append(Proc("teacher", "sim", py + ["teacher", *common, "--id", "sim"], procs_dir / "teacher-sim.log",
-                          restartable=True))
-    if wants_gui(cfg, gui):
-        procs.append(Proc("gui", "main", py + ["gui", *common], procs_dir / "gui-main.log", restartable=True))
-    procs.append(Proc("clock", "main", py + ["clock", *common], procs_dir / "clock.log", restartable=True,
-                      rejoin_args=("--rejoin",)))
-    return procs
+    # where); the session recorder too (in supervise), into a new file; the clock goes on from its records
+    return [Proc(p.role, p.ident, py + [p.command, *common, *p.id_args], procs_dir / log_name(p), restartable=True,
+                 rejoin_args=("--rejoin",) if p.role == "clock" else ())
+            for p in topology.processes(cfg, gui=wants_gui(cfg, gui))]
+
+
+def log_name(p: topology.Process) -> str:
+    """A process's log file in OUT/proc/."""
+    return {"policy": "policy-service.log", "clock": "clock.log"}.get(p.role, f"{p.role}-{p.ident}.log")
 
 
 def stop_all(procs: list[Proc], grace: float = 10.0) -> None:
@@ -243,7 +235,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     procs = plan(cfg, resolved, outp, child, gui)
     recorder = None
     if record:
-        recorder = Proc("recorder", "session", [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out",
+        recorder = Proc("recorder", topology.SESSION_ID, [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out",
                                                 str(record), *child.to_args()], outp / "proc" / "recorder.log")
         recorder.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     for p in procs:
@@ -308,11 +300,11 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
     clock = next(p for p in procs if p.role == "clock")
     failed = None
     first_recording = Path(recorder.argv[recorder.argv.index("--out") + 1]) if recorder else None
-    with Node(keys, "launcher", "main", ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
+    with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
         if recorder:
             recorder.start(env)
-            up = node.wait_alive("recorder", {"session"}, timeout=cfg.clock.peer_timeout_s * 3)
-            if "session" not in up:
+            up = node.wait_alive("recorder", {recorder.ident}, timeout=cfg.clock.peer_timeout_s * 3)
+            if recorder.ident not in up:
                 stop_all([recorder])
                 return f"the session recorder did not come up; see {recorder.log_path}"
         if signals:  # told to stop before anything started
