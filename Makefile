@@ -35,6 +35,7 @@ $(CHROMIUM):
 	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq openssl
 
 test: $(STAMP) $(CHROMIUM) /bin/ip /usr/bin/openssl
+	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)

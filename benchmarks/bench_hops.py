@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-from fleet.config import SHIPPED
+
+from fleet.config import SHIPPED  # noqa: E402
 
 
 def pct(xs, p):

@@ -36,10 +36,9 @@ sys.path.insert(0, str(ROOT))
 from fleet.bus.keys import Keys  # noqa: E402
 from fleet.bus.messages import ClockTick  # noqa: E402
 from fleet.bus.node import Node  # noqa: E402
-from fleet.config import load_config  # noqa: E402
+from fleet.config import SHIPPED, load_config  # noqa: E402
 from fleet.launch.launcher import Interrupted, overrides_from, run  # noqa: E402
 from lci.log import read_log  # noqa: E402
-from fleet.config import SHIPPED
 
 UP = re.compile(r" up(?: \(|:| in )")
 ROLES = ("robot", "lci", "policy", "teacher", "clock")

@@ -12,8 +12,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from fleet.config import parse_sets
-from fleet.config import load_config
+from fleet.config import load_config, parse_sets
 from fleet.inproc.training import train
 from fleet.tasks import get_task
 from fleet.teacher.simulated import flat

@@ -136,9 +136,11 @@ def main() -> None:
         classes = np.asarray(m.estimator.classes_)
         pred, conf = classes[np.argmax(oof, axis=1)], oof.max(axis=1)
         print("live fit, out-of-fold confidence (p10/p50/p90) of right and wrong predictions:")
+        def q(v) -> str:
+            return "/".join(f"{x:.2f}" for x in np.percentile(v, [10, 50, 90])) if len(v) else "-"
+
         for a in params.actions:
             ok, bad = (pred == a) & (ys == a), (pred == a) & (ys != a)
-            q = lambda v: "/".join(f"{x:.2f}" for x in np.percentile(v, [10, 50, 90])) if len(v) else "-"
             print(f"  {a:8s} tau_conf {m.tau_conf[a]:.2f}  right {int(ok.sum()):4d} at {q(conf[ok])}  "
                   f"wrong {int(bad.sum()):3d} at {q(conf[bad])}  right but below tau_conf: "
                   f"{float(np.mean(conf[ok] < m.tau_conf[a])) if ok.any() else 0.0:.0%}")

@@ -8,13 +8,16 @@ not the fleet's), corrections of wrong autonomous actions, until an episode with
     .venv/bin/python -W ignore benchmarks/playground_replay.py fleet/configs/playground.toml --episodes 20 \
         --set task.align_rad=0.2 --set 'policy.params={"C": 1000.0, "gamma": 30}' [--verbose-from 8]
 """
-import sys, json, numpy as np, argparse
-from fleet.config import load_config
+import argparse
+import json
+
+import numpy as np
+
+from fleet.config import load_config, resolve_dotted
 from fleet.tasks import get_task
-from sim.world import world_kind, Peers
 from policy_service.node import params_of
 from policy_service.policy import fit
-from fleet.config import resolve_dotted
+from sim.world import Peers, world_kind
 
 ap = argparse.ArgumentParser()
 ap.add_argument("config"); ap.add_argument("--seed", type=int, default=1); ap.add_argument("--set", action="append", default=[])
@@ -45,7 +48,7 @@ for ep in range(a.episodes):
     feats = {i: w.sense(rngs[i], Peers(shared={}, poses={j: poses[j] for j in poses if j != i})) for i, w in enumerate(worlds)}
     ep_req = {r: 0 for r in ids}; ep_corr = 0
     done = False
-    for tick in range(1, 180):
+    for tick in range(1, 180):  # noqa: B007 (read after the loop)
         acts = {}
         dirty = set()
         for i, r in enumerate(ids):

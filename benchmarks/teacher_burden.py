@@ -25,6 +25,7 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
 from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,10 +42,9 @@ def parse_variant(text: str) -> tuple[str, dict]:
 def one(job: tuple) -> dict:
     from fleet import metrics
     from fleet.config import load_config
-    from fleet.inproc.training import train
-    from fleet.inproc.offline import Bundle, evaluate
-
     from fleet.experiments.runner import features_for
+    from fleet.inproc.offline import Bundle, evaluate
+    from fleet.inproc.training import train
 
     config, name, sets, robots, policy, seed, episodes = job
     sets = dict(sets)

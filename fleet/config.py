@@ -12,7 +12,7 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -43,8 +43,8 @@ class FleetSection(_Strict):
 class RobotEntry(_Strict):
     id: str
     platform: str
-    policy: Optional[str] = None  # policy group; default: own id (individual) or "common"
-    space: Optional[str] = None  # its features and actions: spaces.<name>; default: the space named
+    policy: str | None = None  # policy group; default: own id (individual) or "common"
+    space: str | None = None  # its features and actions: spaces.<name>; default: the space named
     # like its platform if there is one, else the top-level features and actions
 
     @field_validator("id")
@@ -62,7 +62,7 @@ class RobotsSection(_Strict):
     stagger_s: float = Field(default=0.0, ge=0)  # robot k (0-based) joins at k x stagger_s simulated seconds
 
     @model_validator(mode="after")
-    def _one(self) -> "RobotsSection":
+    def _one(self) -> RobotsSection:
         if not self.count and not self.entries:
             raise ValueError("give robots.count (with robots.platform) or a robots.entries of {id, platform}")
         if self.count and self.entries:
@@ -100,7 +100,7 @@ class Feature(_Strict):
     max: float
 
     @model_validator(mode="after")
-    def _range(self) -> "Feature":
+    def _range(self) -> Feature:
         check_chunk(self.name, "feature name")
         if not (math.isfinite(self.min) and math.isfinite(self.max)) or self.max <= self.min:
             raise ValueError(f"feature {self.name!r}: range [{self.min}, {self.max}] is empty")
@@ -197,7 +197,7 @@ class Config(_Strict):
     task: dict[str, Any] = {}  # task parameters, checked by the task
 
     @model_validator(mode="after")
-    def _unique(self) -> "Config":
+    def _unique(self) -> Config:
         for where, feats, acts in [("", self.features, self.actions)] + [
                 (f"spaces.{n}.", s.features, s.actions) for n, s in self.spaces.items()]:
             names = [f.name for f in feats]
@@ -270,7 +270,7 @@ class Config(_Strict):
                 return r.platform if r.platform in self.spaces else "default"
         raise ConfigError(f"robot id {rid!r} is not in this config's robots {self.robot_ids}")
 
-    def for_robot(self, rid: str) -> "Config":
+    def for_robot(self, rid: str) -> Config:
         """This config as robot ``rid`` sees it: its own space as the top-level features and actions."""
         name = self.space_of(rid)
         if name == "default":
@@ -278,7 +278,7 @@ class Config(_Strict):
         sp = self.spaces[name]
         return self.model_copy(update={"features": list(sp.features), "actions": list(sp.actions)})
 
-    def for_policy(self, pid: str) -> "Config":
+    def for_policy(self, pid: str) -> Config:
         """The config of any robot that learns into policy ``pid`` (they share one space)."""
         for rid in self.robot_ids:
             if self.policy_id(rid) == pid:

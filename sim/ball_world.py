@@ -44,7 +44,7 @@ class BallParams:
     pick_speed: float = 0.1  # m/s
 
     @classmethod
-    def from_dict(cls, d: dict) -> "BallParams":
+    def from_dict(cls, d: dict) -> BallParams:
         d = dict(d)
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:

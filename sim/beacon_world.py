@@ -9,8 +9,17 @@ from dataclasses import dataclass, field, replace
 import pybullet
 
 from . import bullet
-from .sensing import (SensorSpec, calculated, default_capacity, in_view, joined_beacon, my_beacon, observe, relative,
-                      start_poses)
+from .sensing import (
+    SensorSpec,
+    calculated,
+    default_capacity,
+    in_view,
+    joined_beacon,
+    my_beacon,
+    observe,
+    relative,
+    start_poses,
+)
 from .servo import push
 from .world import Peers
 
@@ -39,7 +48,7 @@ class WorldParams:
     sensor: SensorSpec = field(default_factory=SensorSpec)
 
     @classmethod
-    def from_dict(cls, d: dict) -> "WorldParams":
+    def from_dict(cls, d: dict) -> WorldParams:
         d = dict(d)
         unknown = set(d) - set(cls.__dataclass_fields__) - {f"sensor.{k}" for k in SensorSpec.__dataclass_fields__}
         sens = {k.split(".", 1)[1]: d.pop(k) for k in list(d) if k.startswith("sensor.")}
@@ -207,8 +216,8 @@ class BeaconWorld:
         cand = [in_view(d, a, self.p.sensor) for d, a in rel]
         los = self.line_of_sight(pose, list(self.p.beacons)) if any(cand) else [False] * len(rel)
         out: dict[str, float] = {}
-        for i, ((d, a), c, l) in enumerate(zip(rel, cand, los)):
-            od, oa = observe(d, a, c and l, self.p.sensor, rng)
+        for i, ((d, a), c, seen) in enumerate(zip(rel, cand, los)):
+            od, oa = observe(d, a, c and seen, self.p.sensor, rng)
             out[f"B{i + 1}_d"], out[f"B{i + 1}_a"] = od, oa
         return out, my_beacon(pose, list(self.p.beacons), self.p.at_beacon_m)
 
@@ -231,5 +240,5 @@ class BeaconKind:
     def arena(self, cfg) -> dict:
         p = WorldParams.from_dict(cfg.world)
         return {"half_size": p.half_size, "marks": [
-            {"x": x, "y": y, "label": f"B{i + 1}", "colour": "#%02x%02x%02x" % tuple(int(255 * c) for c in COLOURS[i % 3][:3])}
+            {"x": x, "y": y, "label": f"B{i + 1}", "colour": "#" + "".join(f"{int(255 * c):02x}" for c in COLOURS[i % 3][:3])}
             for i, (x, y) in enumerate(p.beacons)]}

@@ -66,7 +66,7 @@ class PlaygroundParams:
     sensor: SensorSpec = field(default_factory=lambda: SensorSpec(max_range_mm=2800.0))  # the quadruped's camera
 
     @classmethod
-    def from_dict(cls, d: dict) -> "PlaygroundParams":
+    def from_dict(cls, d: dict) -> PlaygroundParams:
         d = dict(d)
         sens_keys = {f"sensor.{k}" for k in SensorSpec.__dataclass_fields__}
         unknown = set(d) - set(cls.__dataclass_fields__) - sens_keys - {"sensor"}

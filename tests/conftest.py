@@ -3,6 +3,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -27,8 +27,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import zenoh  # noqa: E402
 
 from fleet.bus.keys import Keys  # noqa: E402
-from fleet.bus.messages import (ActionCommand, ClockTick, Demonstration, ModeChange, PolicyAnswer,  # noqa: E402
-                                PolicyReply, Thresholds, encode)
+from fleet.bus.messages import (  # noqa: E402
+    ActionCommand,
+    ClockTick,
+    Demonstration,
+    ModeChange,
+    PolicyAnswer,
+    PolicyReply,
+    Thresholds,
+    encode,
+)
 from fleet.bus.trust import Signer  # noqa: E402
 
 

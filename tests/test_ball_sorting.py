@@ -8,14 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.config import load_config
+from fleet.config import SHIPPED, load_config
 from fleet.tasks import get_task
 from fleet.tasks.ball_sorting import DEFAULT_BINS, BallSorting, Ctx, colour_of, episode_done, oracle
-from sim.ball_world import (COLOURS, DEFAULT_BINS as WORLD_BINS, BallParams, BallSortingKind, BallWorld, bins_of,
-                            read_colour, schedule)
+from sim.ball_world import COLOURS, BallParams, BallSortingKind, BallWorld, bins_of, read_colour, schedule
+from sim.ball_world import DEFAULT_BINS as WORLD_BINS
 from sim.platforms import HUMANOID, check_against_platform
 from sim.world import Peers
-from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = SHIPPED / "ball_sorting.toml"
@@ -93,9 +92,9 @@ def test_config_is_valid_and_the_world_and_rules_agree_on_the_bins():
     assert task.uses_world_facts
     ctx = task.context(cfg)
     assert ctx.feeder == "qrio1"
-    assert bins_of(cfg.task, cfg.robot_ids) == {r: (l, rr) for r, l, rr in ctx.stations}
+    assert bins_of(cfg.task, cfg.robot_ids) == {r: (lb, rb) for r, lb, rb in ctx.stations}
     assert WORLD_BINS == DEFAULT_BINS
-    assert bins_of({}, cfg.robot_ids) == {r: (l, rr) for r, l, rr in task.context(
+    assert bins_of({}, cfg.robot_ids) == {r: (lb, rb) for r, lb, rb in task.context(
         cfg.model_copy(update={"task": {}})).stations}
     assert cfg.clock.max_episode_s <= 120 and cfg.clock.tick_s <= 0.5
 

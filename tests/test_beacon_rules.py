@@ -43,7 +43,9 @@ def test_capacity_bool_feature_works_too():
 
 
 def test_episode_done_needs_everyone_stopped_at_a_beacon_within_capacity():
-    at = lambda b, a="Stop": {"myBeaconID": float(b), "action": a}
+    def at(b, a="Stop"):
+        return {"myBeaconID": float(b), "action": a}
+
     assert episode_done({"r1": at(1), "r2": at(2), "r3": at(3)}, CTX)
     assert not episode_done({"r1": at(1), "r2": at(1), "r3": at(3)}, CTX)
     assert not episode_done({"r1": at(1), "r2": at(2), "r3": at(-1)}, CTX)

@@ -8,8 +8,8 @@ import zenoh
 
 from fleet.bus.keys import Keys
 from fleet.bus.zconfig import free_port
-from fleet.deploy.compose import Fleet, credentials, overrides
 from fleet.config import load_config
+from fleet.deploy.compose import Fleet, credentials, overrides
 from fleet.deploy.router import load_router_config
 from tests.conftest import CONFIG
 

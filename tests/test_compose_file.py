@@ -10,13 +10,12 @@ import jsonschema
 import pytest
 import yaml
 
-from fleet.deploy.acl import services
 from fleet.bus.keys import Keys
+from fleet.config import SHIPPED, load_config
+from fleet.deploy.acl import services
 from fleet.deploy.compose import ComposeError, Fleet, compose_file, credentials, dump, overrides
-from fleet.config import load_config
 from fleet.deploy.router import RouterError, load_router_config, read_users
 from tests.conftest import CONFIG, ROOT
-from fleet.config import SHIPPED
 
 SCHEMA = json.loads((ROOT / "tests" / "data" / "compose-spec.json").read_text())
 
@@ -167,8 +166,8 @@ def test_a_fleet_listed_robot_by_robot_composes_and_may_hand_objects_only_from_i
 def test_the_secrets_folder_and_its_files_are_private(tmp_path):
     import stat
 
-    from fleet.deploy.compose import Fleet, credentials, overrides, write_credentials
     from fleet.config import load_config
+    from fleet.deploy.compose import Fleet, credentials, overrides, write_credentials
     from tests.conftest import CONFIG
 
     f = Fleet(config=str(CONFIG), robots=2)

@@ -2,8 +2,8 @@
 Linux network namespace with its own address on a bridge), through the real router (zenoh-python in
 router mode) with usrpwd authentication and access control. Needs root (`ip netns`)."""
 import json
-import re
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -14,14 +14,13 @@ from pathlib import Path
 import pytest
 import yaml
 
+from fleet.config import SHIPPED, load_config
 from fleet.deploy.compose import Fleet, compose_file, credentials, dump, overrides, write_credentials
-from fleet.config import load_config
 from fleet.logs.reader import read_mcap, session_summary
 from lci.log import read_log
 from tests.compose_hosts import Hosts, healthcheck, run_services
 from tests.conftest import CONFIG, ROOT
 from tests.test_compose_file import schema_errors
-from fleet.config import SHIPPED
 
 pytestmark = pytest.mark.integration
 
@@ -87,7 +86,7 @@ def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
     try:
         clock.wait(timeout=240)
     except subprocess.TimeoutExpired:
-        raise AssertionError("the fleet did not finish in 240 s; see " + str(tmp_path / "proc"))
+        raise AssertionError("the fleet did not finish in 240 s; see " + str(tmp_path / "proc")) from None
     out = tmp_path / "volumes" / "runs" / "compose"
     eps = json.loads((out / "episodes.json").read_text())
     assert clock.returncode == 0 and eps["learned"] is True
@@ -179,7 +178,9 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     password = (tmp_path / "secrets" / "gui-page.txt").read_text().strip()
     PAGE_AUTH.clear()
     PAGE_AUTH.update(page_auth(password))
-    both = lambda s: all(robot(s, r).get("robot_alive") and robot(s, r).get("lci_alive") for r in ("robot1", "robot2"))
+    def both(s):
+        return all(robot(s, r).get("robot_alive") and robot(s, r).get("lci_alive") for r in ("robot1", "robot2"))
+
     # connected, ticking, and robot1's LCI has reported a tick (its mode comes with its events; with a
     # human teacher and wall time the first event may come a tick after the first clock tick)
     s = wait_for("the GUI to see both robots connected", lambda: (lambda st: st if both(st) and st["clock"] and robot(

@@ -7,14 +7,13 @@ from pathlib import Path
 
 import pytest
 
-from fleet.config import load_config
+from fleet.config import SHIPPED, load_config
 from fleet.inproc import worlds as inproc
 from fleet.inproc.worlds import InProcessFleet
 from fleet.launch.launcher import validate
 from fleet.tasks import TASKS
 from sim.platforms import PLATFORMS
 from sim.world import world_kind
-from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]
 DOMAINS = sorted(TASKS)
@@ -78,8 +77,9 @@ def test_worlds_sense_every_configured_feature_in_range_under_every_primitive(cf
 
 
 def test_worlds_sense_only_what_the_platform_offers(cfg):
-    from sim.world import Peers
     import numpy as np
+
+    from sim.world import Peers
 
     kind = world_kind(cfg.fleet.task)
     for e in cfg.robot_entries():

@@ -3,9 +3,9 @@ import json
 
 import pytest
 
+from fleet.config import SHIPPED
 from fleet.experiments import aggregate as A
 from fleet.experiments import runner
-from fleet.config import SHIPPED
 
 
 def test_linear_fit_exact_line():

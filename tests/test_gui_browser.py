@@ -13,15 +13,14 @@ from pathlib import Path
 
 import pytest
 
-from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.bus.keys import Keys
 from fleet.bus.node import Node
-from fleet.config import load_config
+from fleet.bus.zconfig import ZenohSettings, free_port
+from fleet.config import SHIPPED, load_config
 from fleet.launch.launcher import overrides_from, plan, run
 from fleet.tasks import get_task
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT
-from fleet.config import SHIPPED
 
 pytestmark = pytest.mark.integration
 
@@ -209,7 +208,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             if p["bar"] == "executing" and p["kind"] == "autonomous" and complete(feats):
                 best, ok = task.oracle(feats, ctx)
                 if p["action"] not in ok:  # a wrong autonomous step: correct it
-                    checked(p, acked(page, acks, lambda: page.click(
+                    checked(p, acked(page, acks, lambda rid=rid, best=best: page.click(
                         f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]')))
                     return True
         return False

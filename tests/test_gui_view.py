@@ -2,8 +2,16 @@
 import pytest
 
 from fleet.bus.messages import ClockTick, DemoRequest, LciEvent, Pose, StateSnapshot
-from fleet.gui.server import (CommandError, arena_of, command_refusal, foreign_origin, is_loopback, page_password,
-                              parse_command, password_ok)
+from fleet.gui.server import (
+    CommandError,
+    arena_of,
+    command_refusal,
+    foreign_origin,
+    is_loopback,
+    page_password,
+    parse_command,
+    password_ok,
+)
 from fleet.gui.view import FleetView, bar, queue_order
 from fleet.teacher.selection import Pending
 
@@ -150,7 +158,9 @@ def test_panels_and_commands_follow_each_robots_own_space():
 
 
 def test_only_the_page_itself_may_send_commands():
-    h = lambda **kw: {k.replace("_", "-"): v for k, v in kw.items()}  # header names as a browser sends them
+    def h(**kw):  # header names as a browser sends them
+        return {k.replace("_", "-"): v for k, v in kw.items()}
+
     ok = h(content_type="application/json; charset=utf-8", host="127.0.0.1:8080", origin="http://127.0.0.1:8080")
     assert command_refusal({**ok, "X-Flexmlfd-Token": "t"}, "http", "t") is None
     assert command_refusal({**ok, "X-Flexmlfd-Token": "t", "origin": None}, "http", "t") is None  # not a browser
@@ -165,7 +175,9 @@ def test_only_the_page_itself_may_send_commands():
 def test_a_page_served_beyond_loopback_needs_its_password(tmp_path):
     import base64
 
-    basic = lambda user, pw: "Basic " + base64.b64encode(f"{user}:{pw}".encode()).decode()
+    def basic(user, pw):
+        return "Basic " + base64.b64encode(f"{user}:{pw}".encode()).decode()
+
     assert password_ok(basic("teacher", "s3cret"), "s3cret") and password_ok(basic("", "s3cret"), "s3cret")
     assert not password_ok(basic("teacher", "guess"), "s3cret") and not password_ok(None, "s3cret")
     assert not password_ok("Basic !!!", "s3cret") and not password_ok("Bearer s3cret", "s3cret")

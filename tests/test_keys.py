@@ -1,6 +1,6 @@
 import pytest
 
-from fleet.bus.keys import Keys, KeyError_
+from fleet.bus.keys import KeyError_, Keys
 
 
 def test_feature_kinds_have_their_own_key_spaces():

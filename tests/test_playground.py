@@ -6,14 +6,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.config import load_config
+from fleet.config import SHIPPED, load_config
 from fleet.tasks import get_task
 from fleet.tasks.playground import Ctx, default_classes, episode_done, humanoid_rule, oracle
 from sim.platforms import PLATFORMS
-from sim.playground_world import (PlaygroundKind, PlaygroundParams, PlaygroundWorld, bell_time, go_to,
-                                  make_classes, num_students, quadruped_starts, wander_points)
+from sim.playground_world import (
+    PlaygroundKind,
+    PlaygroundParams,
+    bell_time,
+    go_to,
+    make_classes,
+    num_students,
+    quadruped_starts,
+    wander_points,
+)
 from sim.world import Peers
-from fleet.config import SHIPPED
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = SHIPPED / "playground.toml"

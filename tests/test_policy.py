@@ -6,8 +6,13 @@ from sklearn.svm import SVC
 
 from policy_service.classifiers import CalibratedSVC, make_classifier
 from policy_service.policy import Dataset, Params, fit
-from policy_service.thresholds import (confident, distance_threshold, misclassified_confidence, nearest_distance,
-                                       nn_distances)
+from policy_service.thresholds import (
+    confident,
+    distance_threshold,
+    misclassified_confidence,
+    nearest_distance,
+    nn_distances,
+)
 
 
 def test_nn_distances_and_distance_threshold():

@@ -1,7 +1,16 @@
 import numpy as np
 
-from fleet.teacher.selection import (Pending, SelectionState, fifo, longest_wait, lowest_confidence, random_, round_robin,
-                                     settle_most, settles)
+from fleet.teacher.selection import (
+    Pending,
+    SelectionState,
+    fifo,
+    longest_wait,
+    lowest_confidence,
+    random_,
+    round_robin,
+    settle_most,
+    settles,
+)
 
 D = [Pending("r2", 5, 3.0, 0.4, 1), Pending("r1", 7, 4.0, 0.2, 0), Pending("r3", 2, 1.0, 0.9, 2)]
 

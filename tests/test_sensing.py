@@ -3,9 +3,19 @@ import math
 import numpy as np
 import pytest
 
-from sim.sensing import (FAR_MM, FAR_RAD, SensorSpec, beacon_counts, beacon_full, in_view, joined_beacon, my_beacon,
-                         observe,
-                         relative, start_poses)
+from sim.sensing import (
+    FAR_MM,
+    FAR_RAD,
+    SensorSpec,
+    beacon_counts,
+    beacon_full,
+    in_view,
+    joined_beacon,
+    my_beacon,
+    observe,
+    relative,
+    start_poses,
+)
 
 
 def test_relative_distance_and_bearing():

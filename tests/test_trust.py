@@ -5,8 +5,19 @@ import math
 import pytest
 
 from fleet.bus import plausible
-from fleet.bus.messages import (SCHEMAS, ClockTick, FeatureValues, MessageError, Pose, PolicyQuery, TeacherTick,
-                                TrainPoint, TrainRequest, decode, encode)
+from fleet.bus.messages import (
+    SCHEMAS,
+    ClockTick,
+    FeatureValues,
+    MessageError,
+    PolicyQuery,
+    Pose,
+    TeacherTick,
+    TrainPoint,
+    TrainRequest,
+    decode,
+    encode,
+)
 from fleet.bus.trust import Rejections, Signer, out_of_range, tick_ahead, vector_out_of_range
 from policy_service.node import PolicyService
 

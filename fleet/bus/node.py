@@ -22,13 +22,14 @@ import queue
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import zenoh
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import Ack, Msg, MessageError, decode, encode
+from fleet.bus.messages import Ack, MessageError, Msg, decode, encode
 from fleet.bus.trust import Rejections, Signer, token_from_env
 from fleet.bus.zconfig import ZenohSettings, build_config, open_session
 
@@ -61,7 +62,7 @@ class Node:
         self._token = self.session.liveliness().declare_token(keys.alive(role, ident))
 
     # ------------------------------------------------------------ lifecycle
-    def __enter__(self) -> "Node":
+    def __enter__(self) -> Node:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -245,7 +246,7 @@ class Node:
         return seen
 
 
-def direct(callback: Callable) -> "zenoh.handlers.Callback":
+def direct(callback: Callable) -> zenoh.handlers.Callback:
     """``callback`` run on the Zenoh thread that received the data (see the module's docstring)."""
     return zenoh.handlers.Callback(callback, indirect=False)
 

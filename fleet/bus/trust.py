@@ -28,7 +28,7 @@ import os
 import secrets
 import threading
 import time
-from typing import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 TOKEN_ENV = "FLEXMLFD_SESSION_TOKEN"
 
@@ -130,7 +130,7 @@ class Rejections:
             rec[3] = reason
             if rec[0] <= self.first:
                 rec[2] = now
-                more = " (further ones on this key: a count every %.0f s)" % self.every_s if rec[0] == self.first else ""
+                more = f" (further ones on this key: a count every {self.every_s:.0f} s)" if rec[0] == self.first else ""
                 return [f"{kind} {key}: {reason}{more}"]
             rec[1] += 1
             if now - rec[2] >= self.every_s:

@@ -15,7 +15,8 @@ def setup_logging(level: str) -> None:
 
 
 def version() -> str:
-    from importlib.metadata import PackageNotFoundError, version as _version
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as _version
 
     try:
         return _version("flexmlfd")

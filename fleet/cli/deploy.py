@@ -57,7 +57,7 @@ def fleet_of(args):
 
 
 def run(args) -> int:
-    from fleet.deploy.compose import ComposeError, ROUTER_ENDPOINT, compose_file, credentials, dump, write_credentials
+    from fleet.deploy.compose import ROUTER_ENDPOINT, ComposeError, compose_file, credentials, dump, write_credentials
     from fleet.deploy.router import RouterError
     from fleet.deploy.tls import TlsError
 

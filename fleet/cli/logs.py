@@ -116,7 +116,8 @@ def _dispatch(args) -> int:
     from fleet.logs.reader import LogError, as_json, format_info, info, read_mcap, select, session_summary
 
     if args.cmd == "record":
-        from fleet.logs.recorder import check_key_exprs, main as record
+        from fleet.logs.recorder import check_key_exprs
+        from fleet.logs.recorder import main as record
 
         out = Path(args.out)
         if out.exists() and not args.force:
@@ -183,8 +184,8 @@ def _dispatch(args) -> int:
         print(f"wrote {args.out} ({b.mode}, {b.classifier})", file=sys.stderr)
         return 0
     if args.cmd == "evaluate":
-        from fleet.launch.launcher import overrides_from, validate
         from fleet.inproc.offline import evaluate, fit_from_logs, format_report, load
+        from fleet.launch.launcher import overrides_from, validate
 
         extra = {"clock.max_episode_s": args.max_episode_s} if args.max_episode_s else {}
         cfg = load_config(args.config, overrides_from(args.robots, args.policy, None, None, extra))

@@ -34,7 +34,7 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    from fleet.launch.launcher import Interrupted, overrides_from, run, table
+    from fleet.launch.launcher import Interrupted, overrides_from, run
 
     extra = parse_sets(args.set)
     if args.selection:

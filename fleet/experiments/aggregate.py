@@ -7,7 +7,7 @@ from __future__ import annotations
 import bisect
 import math
 from collections import defaultdict
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 # --------------------------------------------------------------------------------------------------
 # the papers' numbers (human teacher, Sony AIBOs), where the text gives them; see shared/DESIGN.md.

@@ -68,7 +68,7 @@ class RunSpec:
         return json.dumps(asdict(self))
 
     @classmethod
-    def from_json(cls, text: str) -> "RunSpec":
+    def from_json(cls, text: str) -> RunSpec:
         d = json.loads(text)
         d["sets"] = tuple(tuple(x) for x in d.get("sets", ()))
         return cls(**d)

@@ -10,7 +10,6 @@ import time
 from pathlib import Path
 
 from fleet.config import load_config
-
 from fleet.experiments import aggregate as A
 from fleet.experiments import report as R
 from fleet.experiments import runner
@@ -111,7 +110,7 @@ def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, 
 
 
 def now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
 
 
 def pick_autonomy_runs(runs: list[dict]) -> list[dict]:

@@ -119,7 +119,7 @@ class BallSorting:
                     raise ValueError(f"task.stations.{rid}: bin colour {c!r}; choose from {sorted(PROTOTYPES)}")
             if left == right:
                 raise ValueError(f"task.stations.{rid}: left and right bins are both {left!r}")
-        sortable = {c for _, l, r in ctx.stations for c in (l, r)}
+        sortable = {c for _, lb, rb in ctx.stations for c in (lb, rb)}
         if sortable != set(PROTOTYPES):
             raise ValueError(f"task.stations: no station sorts {sorted(set(PROTOTYPES) - sortable)}")
         for rid in ids:

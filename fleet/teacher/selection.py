@@ -13,8 +13,8 @@ policy's model: it measures plain distances between the states the requests carr
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional
 
 
 @dataclass(frozen=True)
@@ -22,16 +22,16 @@ class Pending:
     robot: str
     request_id: int
     time: float  # when the request was made (simulated s)
-    confidence: Optional[float]
+    confidence: float | None
     order: int  # the robot's index in the fleet
-    vector: Optional[tuple[float, ...]] = None  # the request's state, scaled by the features' ranges
-    policy: Optional[str] = None  # the policy the robot learns (a demonstration only helps its own policy)
+    vector: tuple[float, ...] | None = None  # the request's state, scaled by the features' ranges
+    policy: str | None = None  # the policy the robot learns (a demonstration only helps its own policy)
 
 
 @dataclass
 class SelectionState:
     rng: object  # numpy Generator
-    last: Optional[str] = None
+    last: str | None = None
     robots: list[str] = field(default_factory=list)
     now: float = 0.0  # simulated time of the choice
     waited: dict[str, float] = field(default_factory=dict)  # per robot, waiting of its answered requests
@@ -63,7 +63,7 @@ def longest_wait(d: list[Pending], s: SelectionState) -> str:
     return min(d, key=lambda p: (-(s.waited.get(p.robot, 0.0) + s.now - p.time), p.time, p.order)).robot
 
 
-def scale(vector: list[float], ranges: list[tuple[float, float]]) -> Optional[tuple[float, ...]]:
+def scale(vector: list[float], ranges: list[tuple[float, float]]) -> tuple[float, ...] | None:
     """A state vector scaled by the features' ranges (None if they do not fit)."""
     if not ranges or len(ranges) != len(vector):
         return None
