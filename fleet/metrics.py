@@ -149,9 +149,17 @@ def mode_changes(records: list[dict]) -> dict[str, int]:
     return {k: out.get(k, 0) for k in sorted(set(last) | set(out))}
 
 
-def return_on_human_effort(successes: int, teacher_s: float) -> float:
-    """Fleet-DAgger's ROHE, here successful (completed) episodes per minute of teacher time."""
-    return successes / (teacher_s / 60.0) if teacher_s > 0 else float("inf") if successes else 0.0
+def return_on_human_effort(successes: int, teacher_s: float, untaught: float | None = None) -> float:
+    """Fleet-DAgger's ROHE, here successful (completed) episodes per minute of teacher time.
+
+    When the teacher spent no time: ``untaught`` if given, else infinite if an episode succeeded and 0
+    if none did (what a run's summary says; the experiments' aggregates pass 0.0, so a mean over seeds
+    stays finite)."""
+    if teacher_s > 0:
+        return successes / (teacher_s / 60.0)
+    if untaught is not None:
+        return untaught
+    return float("inf") if successes else 0.0
 
 
 def final_counts(records: list[dict]) -> tuple[dict[str, int], dict[str, int]]:

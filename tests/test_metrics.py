@@ -54,6 +54,17 @@ def test_waiting_series_and_ticks_before_a_robot_joined():
 def test_return_on_human_effort():
     assert metrics.return_on_human_effort(6, 120.0) == 3.0
     assert metrics.return_on_human_effort(0, 0.0) == 0.0
+    # no teacher time: a run's summary says infinite, the experiments' aggregates 0 (what each said before)
+    assert metrics.return_on_human_effort(2, 0.0) == float("inf")
+    assert metrics.return_on_human_effort(2, 0.0, untaught=0.0) == 0.0
+
+
+def test_the_aggregates_rohe_is_the_metrics_one():
+    from fleet.experiments.aggregate import rohe
+
+    s = {"episodes_completed": 9, "teacher_time_s": 120.0, "demonstrations_total": 0, "corrections_total": 0}
+    assert rohe(s) == metrics.return_on_human_effort(9, 120.0) == 4.5
+    assert rohe({**s, "teacher_time_s": 0.0}) == 0.0
 
 
 def test_requests_per_episode_and_mode_changes():

@@ -9,6 +9,8 @@ import math
 from collections import defaultdict
 from collections.abc import Callable, Iterable
 
+from fleet.metrics import return_on_human_effort
+
 # --------------------------------------------------------------------------------------------------
 # the papers' numbers (human teacher, Sony AIBOs), where the text gives them; see shared/DESIGN.md.
 # keyed by policy, then number of robots, then our metric name.
@@ -88,9 +90,9 @@ def teacher_time_s(s: dict, demo_s: float = 2.0, corr_s: float = 2.0) -> float:
 
 
 def rohe(s: dict) -> float:
-    """Return on human effort: completed episodes per teacher-minute."""
-    t = teacher_time_s(s)
-    return s.get("episodes_completed", 0) / (t / 60.0) if t > 0 else 0.0
+    """Return on human effort: completed episodes per teacher-minute (``fleet.metrics``), 0 for a run
+    its teacher spent no time on."""
+    return return_on_human_effort(s.get("episodes_completed", 0), teacher_time_s(s), untaught=0.0)
 
 
 METRICS: dict[str, Callable[[dict], float | None]] = {
