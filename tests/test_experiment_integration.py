@@ -54,5 +54,6 @@ def test_a_staggered_robot_joins_later_and_the_fleet_still_learns(tmp_path):
     assert all(r["m"] in ("cba", "autonomous") for r in joined)
     assert any(r["k"] == "request" for r in r2)
     assert s["learned"] and s["training_time_s"] > 15.0
-    eps = json.loads((Path(tmp_path) / "episodes.json").read_text())["episodes"]
-    assert not any(e.get("clean") for e in eps if e["start_tick"] * 0.5 < 15.0)
+    run_eps = json.loads((Path(tmp_path) / "episodes.json").read_text())
+    eps, tick_s = run_eps["episodes"], run_eps["tick_s"]  # the config's clock.tick_s (1 s in beacon_homing)
+    assert not any(e.get("clean") for e in eps if e["start_tick"] * tick_s < 15.0)
