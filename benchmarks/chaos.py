@@ -14,8 +14,8 @@ counts equal the logs', whether it learned, and whether any process was left beh
 The session has to last for the kills: with ``--kills 100 --every 2`` about 200 s of wall time, so the
 default is individual policies (the longer session) with 3 robots, and the restart budget is raised
 (``supervision.max_restarts``) since random picks can hit one process more than 5 times in a minute.
-Every role is a candidate (clock included); the session runs without a recorder (tests/test_faults.py
-kills one). Not part of the test suite (tests/test_faults.py has the short version).
+Every role is a candidate (clock included); the session runs without a recorder (tests/fleet/test_faults.py
+kills one). Not part of the test suite (tests/fleet/test_faults.py has the short version).
 """
 from __future__ import annotations
 

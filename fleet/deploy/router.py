@@ -2,7 +2,7 @@
 
 Authentication (``transport/auth/usrpwd``) and access control (``access_control``) live in Zenoh's
 Rust core and are configured by the JSON5 config, so this process enforces them exactly as the
-``zenohd`` binary would (tests/test_compose_acl.py checks it does). Its config comes from
+``zenohd`` binary would (tests/fleet/test_compose_acl.py checks it does). Its config comes from
 ``ZENOH_CONFIG`` (``flexmlfd credentials`` writes one with the fleet's ACL); ``--users`` names the
 usrpwd dictionary (``user:password`` per line). It runs until SIGTERM/SIGINT.
 """

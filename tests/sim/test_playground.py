@@ -22,7 +22,7 @@ from sim.playground_world import (
 )
 from sim.world import Peers
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 CONFIG = SHIPPED / "playground.toml"
 INDIVIDUAL = SHIPPED / "playground_individual.toml"
 IDS = ["qrio1", "qrio2", "aibo1", "aibo2", "aibo3", "aibo4"]

@@ -15,7 +15,7 @@ from fleet.tasks import TASKS
 from sim.platforms import PLATFORMS
 from sim.world import world_kind
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOMAINS = sorted(TASKS)
 
 

@@ -20,7 +20,7 @@ from fleet.logs.reader import read_mcap, session_summary
 from lci.log import read_log
 from tests.compose_hosts import Hosts, healthcheck, run_services
 from tests.conftest import CONFIG, ROOT
-from tests.test_compose_file import schema_errors
+from tests.fleet.test_compose_file import schema_errors
 
 pytestmark = pytest.mark.integration
 

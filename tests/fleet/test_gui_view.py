@@ -142,7 +142,7 @@ def test_commands_become_the_teachers_messages(cfg):
 def test_panels_and_commands_follow_each_robots_own_space():
     from fleet.config import parse_config
     from fleet.gui.server import spaces_of
-    from tests.test_config import hetero_raw
+    from tests.fleet.test_config import hetero_raw
 
     c = parse_config(hetero_raw())
     sp = spaces_of(c)

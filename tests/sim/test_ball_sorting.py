@@ -16,7 +16,7 @@ from sim.ball_world import DEFAULT_BINS as WORLD_BINS
 from sim.platforms import HUMANOID, check_against_platform
 from sim.world import Peers
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIG = SHIPPED / "ball_sorting.toml"
 CTX = Ctx(stations=(("qrio1", "red", "yellow"), ("qrio2", "yellow", "blue")), feeder="qrio1")
 Q1, Q2 = BallSorting().for_robot(CTX, "qrio1"), BallSorting().for_robot(CTX, "qrio2")

@@ -111,7 +111,7 @@ BAD = [b"\x00not json", b'{"schema": "other"}', b'{"tick": -5}']
 
 def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path, monkeypatch):
     # the rogue holds the session's token (a member gone wrong): a foreign peer's messages would not even
-    # be decoded (tests/test_hostile.py)
+    # be decoded (tests/fleet/test_hostile.py)
     monkeypatch.setenv(TOKEN_ENV, "malformed-test-token")
     sent = {}
 
