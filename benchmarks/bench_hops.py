@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
-from fleet.config import SHIPPED
+
+from fleet.config import SHIPPED  # noqa: E402
 
 
 def pct(xs, p):
@@ -28,7 +29,7 @@ def pct(xs, p):
 
 def bench_zenoh(n=2000):
     from fleet.bus.keys import Keys
-    from fleet.bus.messages import Ack, Undo
+    from fleet.bus.messages import Undo
     from fleet.bus.node import Node
     from fleet.bus.zconfig import ZenohSettings, free_port
 

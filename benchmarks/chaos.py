@@ -14,8 +14,8 @@ counts equal the logs', whether it learned, and whether any process was left beh
 The session has to last for the kills: with ``--kills 100 --every 2`` about 200 s of wall time, so the
 default is individual policies (the longer session) with 3 robots, and the restart budget is raised
 (``supervision.max_restarts``) since random picks can hit one process more than 5 times in a minute.
-Every role is a candidate (clock included); the session runs without a recorder (tests/test_faults.py
-kills one). Not part of the test suite (tests/test_faults.py has the short version).
+Every role is a candidate (clock included); the session runs without a recorder (tests/fleet/test_faults.py
+kills one). Not part of the test suite (tests/fleet/test_faults.py has the short version).
 """
 from __future__ import annotations
 
@@ -34,12 +34,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fleet.bus.keys import Keys  # noqa: E402
-from fleet.bus.messages import ClockTick  # noqa: E402
 from fleet.bus.node import Node  # noqa: E402
-from fleet.config import load_config  # noqa: E402
+from fleet.config import SHIPPED, load_config  # noqa: E402
 from fleet.launch.launcher import Interrupted, overrides_from, run  # noqa: E402
 from lci.log import read_log  # noqa: E402
-from fleet.config import SHIPPED
 
 UP = re.compile(r" up(?: \(|:| in )")
 ROLES = ("robot", "lci", "policy", "teacher", "clock")

@@ -93,7 +93,7 @@ class LciCore:
                         demonstrations=self.demonstrations, corrections=self.corrections, undos=self.undos,
                         policy=self.policy)
 
-    def request_message(self, req: "Request", pending: bool, reason: str = "") -> DemoRequest:
+    def request_message(self, req: Request, pending: bool, reason: str = "") -> DemoRequest:
         """A request (pending) or its withdrawal (not pending, with the reason) on lci/<robot>/request."""
         return DemoRequest(robot=self.robot, request_id=req.id, tick=req.tick, time=req.time, pending=pending,
                            state=req.state, recommendation=req.recommendation, confidence=req.confidence,

@@ -12,14 +12,27 @@ import logging
 import time
 from pathlib import Path
 
-from fleet import __version__
+from fleet import __version__, topology
+from fleet.bus import plausible
 from fleet.bus.keys import Keys
-from fleet.bus.messages import (PER_TICK, Ack, ActionCommand, ClockTick, Correction, Demonstration, DemoRequest, FeatureValues,
-                                LciEvent, ModeChange, PolicyQuery, PolicyReply, SharedFeature, StateSnapshot,
-                                TeacherTick, TrainPoint, TrainReply, TrainRequest, Undo)
+from fleet.bus.messages import (
+    PER_TICK,
+    Ack,
+    ActionCommand,
+    ClockTick,
+    Correction,
+    Demonstration,
+    FeatureValues,
+    LciEvent,
+    ModeChange,
+    PolicyQuery,
+    StateSnapshot,
+    TrainPoint,
+    TrainRequest,
+    Undo,
+)
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
-from fleet.bus import plausible
 from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
@@ -378,7 +391,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             lci.shared[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
             lci.shared_version = max(lci.shared_version, msg.version)
         if lci.untrained or lci.unremoved:
-            node.wait_alive("policy", {"service"}, timeout=cfg.clock.peer_timeout_s)
+            node.wait_alive("policy", {topology.POLICY_ID}, timeout=cfg.clock.peer_timeout_s)
             lci.train()
             log.info("lci %s: rebuilt policy %s from %d logged records", rid, lci.pid, len(lci.log.records))
         log.info("lci %s up (policy %s, mode %s)", rid, lci.pid, lci.core.mode)

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from fleet import topology
 from fleet.bus.keys import Keys
 from fleet.bus.messages import PolicyQuery, PolicyReply, PolicyAnswer, Thresholds, TrainReply, TrainRequest
 from fleet.bus.node import Item, Node
@@ -125,7 +126,7 @@ class FitQueue:
 def main(cfg: Config, settings: ZenohSettings) -> int:
     keys = Keys(cfg.fleet.name)
     svc = PolicyService(cfg)
-    with Node(keys, "policy", "service", settings) as node:
+    with Node(keys, "policy", topology.POLICY_ID, settings) as node:
         stop = node.stop_on_signals()
         node.queryable(keys.policy_query("*"), "query")
         node.queryable(keys.policy_train("*"), "train")

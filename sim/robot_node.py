@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import ActionCommand, ClockTick, FeatureValues, Handover, Pose, RobotStatus, SharedFeature
+from fleet.bus.messages import ClockTick, FeatureValues, Handover, Pose, RobotStatus, SharedFeature
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -207,7 +207,7 @@ class Robot:
         while not self.stop.is_set():
             tick = self.tick
             # wall clock: ticks this robot missed (its link was down) are gone; go on from the next it has
-            if not self.wait_for(lambda: tick in st.clock or (not self.lockstep and any(t > tick for t in st.clock)),
+            if not self.wait_for(lambda tick=tick: tick in st.clock or (not self.lockstep and any(t > tick for t in st.clock)),
                                  f"clock tick {tick}"):
                 if self.stop.is_set():
                     break

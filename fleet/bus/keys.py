@@ -35,7 +35,7 @@ class Topic(str):
     schema: type[m.Msg] | None
     reply: type[m.Msg] | None
 
-    def __new__(cls, key: str, schema: type[m.Msg] | None = None, reply: type[m.Msg] | None = None) -> "Topic":
+    def __new__(cls, key: str, schema: type[m.Msg] | None = None, reply: type[m.Msg] | None = None) -> Topic:
         t = super().__new__(cls, key)
         t.schema, t.reply = schema, reply
         return t
@@ -155,7 +155,7 @@ class Keys:
                 cache[key] = rid
         return rid
 
-    def rebase(self, key: str, to: "Keys") -> str:
+    def rebase(self, key: str, to: Keys) -> str:
         """The same key under another fleet's prefix (a replay that must not collide with a live fleet)."""
         return f"{to.prefix}/" + "/".join(self.parse(key))
 

@@ -7,7 +7,7 @@ raises ``MessageError`` naming the key, the schema and what was wrong.
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -67,7 +67,7 @@ class ClockTick(Msg):
     # every robot's latest pose as the clock heard it on robot/<rid>/pose (lockstep: the poses of
     # tick - 1, all of them): robots place their teammates' copies from these, so each robot gets
     # its teammates' poses in one message instead of one message from each teammate
-    poses: dict[str, "Pose"] = {}
+    poses: dict[str, Pose] = {}
 
 
 class TeacherTick(Msg):
@@ -135,13 +135,13 @@ class ActionCommand(Msg):
     """LCI -> robot: the primitive to run during the next tick (None: hold still, the robot is paused)."""
 
     tick: Tick
-    action: Optional[str] = None
+    action: str | None = None
 
 
 class RobotStatus(Msg):
     tick: Tick
     status: Literal["idle", "executing"]
-    action: Optional[str] = None
+    action: str | None = None
     # what the world itself says about the task's progress (balls still to sort, a class led out);
     # read by the episode manager, never by the LCI or the policy
     world: dict[str, float] = {}
@@ -171,8 +171,8 @@ class DemoRequest(Msg):
     time: Time
     pending: bool
     state: StateSnapshot
-    recommendation: Optional[str] = None
-    confidence: Optional[Unit] = None
+    recommendation: str | None = None
+    confidence: Unit | None = None
     reason: str = ""  # why withdrawn: answered | confident | mode | episode
 
 
@@ -180,7 +180,7 @@ class Demonstration(Msg):
     """teacher -> LCI: the action for the pending request (or, in manual mode, the action to run)."""
 
     action: str
-    request_id: Optional[Annotated[int, Field(ge=1, le=MAX_COUNT)]] = None  # None: whatever request is pending now
+    request_id: Annotated[int, Field(ge=1, le=MAX_COUNT)] | None = None  # None: whatever request is pending now
     teacher: str = "teacher"
 
 
@@ -188,7 +188,7 @@ class Correction(Msg):
     """teacher -> LCI: relabel the state of an autonomous step (tick None: the last one)."""
 
     action: str
-    tick: Optional[Tick] = None
+    tick: Tick | None = None
     teacher: str = "teacher"
 
 
@@ -206,9 +206,9 @@ class Ack(Msg):
 
     ok: bool
     error: str = ""
-    seq: Optional[Count] = None
+    seq: Count | None = None
     trained: bool = False
-    mode: Optional[Mode] = None
+    mode: Mode | None = None
 
 
 EventKind = Literal["autonomous", "request", "waiting", "demonstrated", "manual", "idle",
@@ -226,12 +226,12 @@ class LciEvent(Msg):
     episode: Count
     mode: Mode
     kind: EventKind
-    action: Optional[str] = None
-    confidence: Optional[Unit] = None
+    action: str | None = None
+    confidence: Unit | None = None
     autonomous: bool = False
     pending: bool = False
-    request_id: Optional[Count] = None
-    state: Optional[StateSnapshot] = None
+    request_id: Count | None = None
+    state: StateSnapshot | None = None
     demonstrations: Count = 0  # cumulative counts, so a lost event loses no total
     corrections: Count = 0
     undos: Count = 0
@@ -249,7 +249,7 @@ class Thresholds(Msg):
 
 
 class PolicyAnswer(Msg):
-    action: Optional[str]
+    action: str | None
     confidence: Unit
     nn_distance: float = Field(ge=0, le=1e9)
     autonomous: bool

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from fleet.bus import zconfig
+from fleet.topology import SESSION_ID
 
 log = logging.getLogger(__name__)
 
@@ -25,7 +26,7 @@ def register(sub) -> None:
     r.add_argument("config")
     r.add_argument("--out", required=True, help="the MCAP file to write")
     r.add_argument("--keys", nargs="+", metavar="KEYEXPR", help="key expressions (default: the fleet's prefix/**)")
-    r.add_argument("--id", default="session", help="the recorder's liveliness id")
+    r.add_argument("--id", default=SESSION_ID, help="the recorder's liveliness id")
     r.add_argument("--until-stop", action="store_true", help="exit after the clock's stop tick")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     r.add_argument("--flush-s", type=float, default=0.5, help="close a chunk at least this often (s)")
@@ -115,7 +116,8 @@ def _dispatch(args) -> int:
     from fleet.logs.reader import LogError, as_json, format_info, info, read_mcap, select, session_summary
 
     if args.cmd == "record":
-        from fleet.logs.recorder import check_key_exprs, main as record
+        from fleet.logs.recorder import check_key_exprs
+        from fleet.logs.recorder import main as record
 
         out = Path(args.out)
         if out.exists() and not args.force:
@@ -182,8 +184,8 @@ def _dispatch(args) -> int:
         print(f"wrote {args.out} ({b.mode}, {b.classifier})", file=sys.stderr)
         return 0
     if args.cmd == "evaluate":
-        from fleet.launch.launcher import overrides_from, validate
         from fleet.inproc.offline import evaluate, fit_from_logs, format_report, load
+        from fleet.launch.launcher import overrides_from, validate
 
         extra = {"clock.max_episode_s": args.max_episode_s} if args.max_episode_s else {}
         cfg = load_config(args.config, overrides_from(args.robots, args.policy, None, None, extra))

@@ -40,8 +40,8 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import (MODES, Ack, ClockTick, Correction, Demonstration, DemoRequest, LciEvent, ModeChange,
-                                Pose, RobotStatus, Undo)
+from fleet.bus.messages import (MODES, Correction, Demonstration, ModeChange,
+                                Undo)
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config

@@ -17,8 +17,6 @@ import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from fleet.config import Config, parse_config
 from fleet.logs.reader import LogError
 
@@ -58,9 +56,8 @@ def log_paths(items: list[str]) -> list[Path]:
 
 def load_logs(paths: list[Path]):
     """[(path, config, ReadResult)] of LCI demonstration logs; a session log or another MCAP is refused."""
-    from lci.log import read_log
-
     from fleet.logs.reader import read_mcap
+    from lci.log import read_log
 
     out = []
     for p in paths:
@@ -244,7 +241,7 @@ def _query(bundle: Bundle, pol: dict, ids: list[str], rows: list[list[float]]):
     groups: dict[str, list[int]] = {}
     for i, rid in enumerate(ids):
         groups.setdefault(pol[rid][0], []).append(i)
-    for pid, idx in groups.items():
+    for idx in groups.values():
         model = pol[ids[idx[0]]][1]
         res = model.query(bundle.params.normalise([rows[i] for i in idx]))
         for i, r in zip(idx, res):

@@ -16,9 +16,9 @@ import time as _time
 from dataclasses import dataclass, field
 
 from fleet.bus.messages import LciEvent, StateSnapshot
-from fleet.lockstep.episodes import Judge
 from fleet.config import Config
 from fleet.inproc.worlds import InProcessFleet
+from fleet.lockstep.episodes import Judge
 from fleet.metrics import compact, training_time
 from fleet.teacher.simulated import TeacherCore
 from lci.cba import Answer, LciCore, Refused, needs_query

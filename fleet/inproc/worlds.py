@@ -55,7 +55,7 @@ class InProcessFleet:
             w.close()
         self.worlds = []
 
-    def __enter__(self) -> "InProcessFleet":
+    def __enter__(self) -> InProcessFleet:
         return self
 
     def __exit__(self, *exc) -> None:

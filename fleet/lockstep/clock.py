@@ -19,10 +19,10 @@ import logging
 import time as _time
 from pathlib import Path
 
-from fleet import metrics
+from fleet import metrics, topology
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
-from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, Pose, RobotStatus, TeacherTick
+from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, Pose
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -135,6 +135,10 @@ class Clock:
         self.wind_until: float | None = None
         self.learned = judge.episodes.learned
         self.wall0 = _time.monotonic()
+        self.written: dict[int, set[str]] = {}  # tick -> robots whose event of it is in events.jsonl
+        for e in resumed.events if resumed is not None else []:
+            if e["t"] >= self.tick - 100:
+                self.written.setdefault(e["t"], set()).add(e["r"])
 
     def announcement(self, stop: bool = False) -> ClockTick:
         return ClockTick(tick=self.tick, time=self.tick * self.tick_s, episode=self.judge.episodes.episode,
@@ -164,9 +168,16 @@ class Clock:
                 self.node.refuse(item.key, why)
                 return False
         late = self.inputs.take(item, self.tick)
-        if late is not None:
-            self.evf.write(json.dumps(metrics.compact(late)) + "\n")
+        if late is not None and late.robot not in self.written.get(late.tick, ()):
+            # wall clock: an event after its tick was decided is still a record. One that is already
+            # recorded is a copy: an LCI puts its last event again when it hears its tick re-announced,
+            # which may reach it after the clock moved on (a loaded machine); it is not recorded twice
+            self.write_event(late)
         return False
+
+    def write_event(self, ev) -> None:
+        self.evf.write(json.dumps(metrics.compact(ev)) + "\n")
+        self.written.setdefault(ev.tick, set()).add(ev.robot)
 
     def wait(self) -> None:
         """Until the tick can be judged: lockstep, every input of it is in; wall, its time is up."""
@@ -193,7 +204,9 @@ class Clock:
         got, seen = self.inputs.pop(self.tick)
         for r in self.ids:
             if r in got:
-                self.evf.write(json.dumps(metrics.compact(got[r])) + "\n")
+                self.write_event(got[r])
+        for t in [t for t in self.written if t < self.tick - 100]:  # copies come within seconds
+            del self.written[t]
         done, self.reset = self.judge.tick(self.tick, self.tick * self.tick_s, got, seen)
         if self.judge.episodes.learned:
             self.learned = self.stopping = True
@@ -238,20 +251,16 @@ class Clock:
                  self.tick / max(wall, 1e-9), self.learned)
 
 
-def _waits_for(cfg: Config) -> list[tuple[str, set[str]]]:
-    waits = [("policy", {"service"}), ("robot", set(cfg.robot_ids)), ("lci", set(cfg.robot_ids))]
-    if cfg.teacher.kind == "simulated" and cfg.clock.mode == "lockstep":
-        waits.append(("teacher", {"sim"}))
-    return waits
-
-
 def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop) -> int | None:
     """Every process of the fleet's topology (and ``wait_for``'s extras) up before tick 0. None: up; else
     the exit status (0: told to stop meanwhile, 2: someone never came up)."""
     t0 = _time.monotonic()
-    groups = _waits_for(cfg) + [(role, {ident}) for role, _, ident in
-                                              (w.partition("/") for w in wait_for or [])]
-    for role, want in groups:
+    peers = topology.clock_waits_for(cfg) + [(role, ident) for role, _, ident in
+                                             (w.partition("/") for w in wait_for or [])]
+    groups: dict[str, set[str]] = {}  # one wait per role, in the topology's order
+    for role, ident in peers:
+        groups.setdefault(role, set()).add(ident)
+    for role, want in groups.items():
         got = node.wait_alive(role, set(want), timeout=cfg.clock.peer_timeout_s * 6)
         if stop.is_set():  # told to stop before tick 0: a session of no ticks
             return 0
@@ -280,7 +289,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         tmp.write_text("".join(json.dumps(e) + "\n" for e in resumed.events))
         tmp.replace(out / "events.jsonl")
     mode = "a" if resumed is not None else "w"
-    with Node(keys, "clock", "main", settings) as node, open(out / "events.jsonl", mode) as evf, \
+    with Node(keys, "clock", topology.MAIN_ID, settings) as node, open(out / "events.jsonl", mode) as evf, \
             open(out / clock_state.STATE_FILE, mode) as stf:
         # SIGTERM / SIGINT: the next tick is the last, then the session stops as at the training cap (the
         # teacher teaches nothing at the last tick, so the summary and the logs agree); a second one, or

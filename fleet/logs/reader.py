@@ -269,7 +269,7 @@ def info(c: McapContents) -> dict:
         "episodes": len(episodes),
         "per_robot": {r: counts[r] for r in sorted(counts)},
         "undos_total": undone if c.kind == "demonstrations" else sum(v["undos"] for v in counts.values()),
-        "metadata": {k: (v if k != "config" else {"json": "(%d chars)" % len(v.get("json", ""))})
+        "metadata": {k: (v if k != "config" else {"json": f"({len(v.get('json', ''))} chars)"})
                      for k, v in c.metadata.items()},
     }
 

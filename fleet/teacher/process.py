@@ -12,8 +12,7 @@ from pathlib import Path
 
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
-from fleet.bus.messages import (PER_TICK, Ack, ClockTick, Correction, Demonstration, LciEvent, ModeChange,
-                                TeacherTick)
+from fleet.bus.messages import PER_TICK, Ack, ClockTick, Correction, Demonstration, LciEvent, ModeChange, TeacherTick
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config

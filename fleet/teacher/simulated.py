@@ -19,15 +19,12 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 
-from fleet.bus.messages import PER_TICK, DemoRequest, LciEvent, flat
-from fleet.config import Config
+from fleet.bus.messages import DemoRequest, LciEvent, flat
 from fleet.tasks import get_task
-
-from fleet.teacher.selection import scale, Pending, SelectionState, get_selection
+from fleet.teacher.selection import Pending, SelectionState, get_selection, scale
 
 log = logging.getLogger(__name__)
 
@@ -38,8 +35,8 @@ class Job:
     robot: str
     due: float
     action: str
-    request_id: Optional[int] = None
-    tick: Optional[int] = None
+    request_id: int | None = None
+    tick: int | None = None
     dur: float = 0.0
 
 
@@ -48,8 +45,8 @@ class Command:
     kind: str
     robot: str
     action: str
-    request_id: Optional[int] = None
-    tick: Optional[int] = None
+    request_id: int | None = None
+    tick: int | None = None
     dur: float = 0.0  # teacher time this command took (simulated s)
 
 
@@ -61,7 +58,7 @@ class TeacherModel:
     miss_probability: float = 0.0
 
     @classmethod
-    def from_config(cls, t) -> "TeacherModel":
+    def from_config(cls, t) -> TeacherModel:
         return cls(t.response, t.response_sigma, t.switch_cost_s, t.miss_probability)
 
 
@@ -105,14 +102,14 @@ class TeacherCore:
         self.mrng = np.random.default_rng([seed, 13])  # the person model's own stream
         self.policy_of = policy_of or {}
         self.ranges = ranges
-        self.attending: Optional[str] = None  # the robot the teacher last turned to
+        self.attending: str | None = None  # the robot the teacher last turned to
         self.switches = 0
         self.missed = 0
         self.counts = {"demonstration": 0, "correction": 0}
         self.pending: dict[str, DemoRequest] = {}
         self.seen: dict[str, int] = {}  # highest request id heard of, per robot
         self.withdrawn: dict[str, int] = {}
-        self.busy: Optional[Job] = None
+        self.busy: Job | None = None
         self.busy_s = 0.0  # teacher time spent
         self.autonomy_after, self.cba_after, self.mode_s = autonomy_after, cba_after, mode_s
         self.autonomy_requests = autonomy_requests
@@ -121,7 +118,7 @@ class TeacherCore:
         self.counts["mode"] = 0
 
     @classmethod
-    def from_config(cls, cfg) -> "TeacherCore":
+    def from_config(cls, cfg) -> TeacherCore:
         """The simulated teacher of ``cfg`` (fleet.config.Config), as the teacher process and the
         in-process trainer build it."""
         task = get_task(cfg.fleet.task)
@@ -181,7 +178,7 @@ class TeacherCore:
             if p is not None and (not ev.pending or ev.request_id != p.request_id):
                 del self.pending[rid]
 
-    def scaled(self, vector: list[float], robot: str) -> Optional[tuple[float, ...]]:
+    def scaled(self, vector: list[float], robot: str) -> tuple[float, ...] | None:
         ranges = self.ranges.get(robot) if isinstance(self.ranges, dict) else self.ranges
         return scale(vector, ranges)
 
