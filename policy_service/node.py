@@ -22,6 +22,7 @@ from fleet.bus.node import Item, Node
 from fleet.bus.trust import vector_out_of_range
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
+from fleet.lockstep.loop import Waiter
 
 from .classifiers import make_classifier
 from .policy import Dataset, Model, Params, empty_model, fit
@@ -123,6 +124,85 @@ class FitQueue:
         return done, bool(waiting)
 
 
+class ServiceShell:
+    """The policy service's process state around ``PolicyService``: the fit worker, fit coalescing,
+    and when the run is over (the clock's liveliness token gone, and the LCIs' too: they end on the
+    clock's stop tick; a clock that died and is being restarted leaves them waiting). The service needs
+    nothing else from the clock, so it does not take every tick's message just to look for a stop."""
+
+    def __init__(self, cfg: Config, node: Node, svc: PolicyService):
+        self.cfg, self.node, self.svc, self.keys = cfg, node, svc, node.keys
+        self.fits = FitQueue()
+        self.jobs: queue.Queue = queue.Queue()
+        self.clock_seen, self.clock_gone_at, self.lcis = False, None, set()
+        threading.Thread(target=self.worker, daemon=True, name="fit").start()
+
+    def worker(self) -> None:
+        """Fits run here, off the main thread: a query is never held up by a fit."""
+        while True:
+            job = self.jobs.get()
+            if job is None:
+                return
+            pid, points, version = job
+            try:
+                self.node.inbox.put(Item("fitted", pid, self.svc.refit(pid, points, version)))
+            except Exception as exc:  # a classifier that cannot fit this data
+                log.exception("policy %s: fit failed", pid)
+                self.node.inbox.put(Item("fit_failed", pid, str(exc)))
+
+    def start_fit(self, pid: str) -> None:
+        ds = self.svc.datasets[pid]
+        self.jobs.put((pid, dict(ds.points), ds.version))
+
+    def over(self) -> bool:
+        return self.clock_seen and self.clock_gone_at is not None and (
+            not self.lcis or time.monotonic() - self.clock_gone_at > 3 * self.cfg.clock.peer_timeout_s)
+
+    def take(self, item: Item) -> bool:
+        """One inbox item; True once the run is over."""
+        node, svc = self.node, self.svc
+        if item.tag == "query":
+            pid = self.keys.robot_of(item.key)
+            try:
+                node.reply(item, svc.answer(pid, item.msg))
+            except ValueError as exc:
+                node.refuse(item.key, str(exc), "refused")
+                item.query.reply_err(str(exc))
+                item.query.drop()
+        elif item.tag == "train":
+            pid = self.keys.robot_of(item.key)
+            try:
+                svc.apply(pid, item.msg)
+            except ValueError as exc:
+                node.refuse(item.key, str(exc), "refused")
+                node.reply(item, TrainReply(ok=False, error=str(exc)))
+                return self.over()
+            if self.fits.train(pid, item):
+                self.start_fit(pid)
+        elif item.tag in ("fitted", "fit_failed"):
+            self.fitted(item)
+        elif item.tag == "alive_clock":
+            self.clock_seen = True
+            self.clock_gone_at = None if item.msg else time.monotonic()
+        elif item.tag == "alive_lci":
+            (self.lcis.add if item.msg else self.lcis.discard)(item.key)
+        return self.over()
+
+    def fitted(self, item: Item) -> None:
+        """A fit ended: answer the train requests it includes, take the model, start the next fit."""
+        pid, result = item.key, item.msg
+        done, again = self.fits.fitted(pid)
+        for i in done:
+            if item.tag == "fitted":
+                self.node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))
+            else:
+                self.node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))
+        if item.tag == "fitted" and self.svc.models[pid].version < result.version:
+            self.svc.models[pid] = result
+        if again:
+            self.start_fit(pid)
+
+
 def main(cfg: Config, settings: ZenohSettings) -> int:
     keys = Keys(cfg.fleet.name)
     svc = PolicyService(cfg)
@@ -130,78 +210,12 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
         stop = node.stop_on_signals()
         node.queryable(keys.policy_query("*"), "query")
         node.queryable(keys.policy_train("*"), "train")
-        # the run is over when the clock is: its liveliness token gone, and the LCIs' too (they end on the
-        # clock's stop tick; a clock that died and is being restarted leaves them waiting). The service needs
-        # nothing else from the clock, so it does not take every tick's message just to look for a stop
         node.watch_alive("clock", "alive_clock")
         node.watch_alive("lci", "alive_lci")
-        clock_seen, clock_gone_at, lcis = False, None, set()
-        jobs: queue.Queue = queue.Queue()
-
-        def worker() -> None:
-            while True:
-                job = jobs.get()
-                if job is None:
-                    return
-                pid, points, version = job
-                try:
-                    node.inbox.put(Item("fitted", pid, svc.refit(pid, points, version)))
-                except Exception as exc:  # a classifier that cannot fit this data
-                    log.exception("policy %s: fit failed", pid)
-                    node.inbox.put(Item("fit_failed", pid, str(exc)))
-
-        threading.Thread(target=worker, daemon=True, name="fit").start()
-        fits = FitQueue()
-
-        def start_fit(pid: str) -> None:
-            ds = svc.datasets[pid]
-            jobs.put((pid, dict(ds.points), ds.version))
-
+        shell = ServiceShell(cfg, node, svc)
         log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
-        while not stop.is_set():
-            if clock_seen and clock_gone_at is not None and (
-                    not lcis or time.monotonic() - clock_gone_at > 3 * cfg.clock.peer_timeout_s):
-                break
-            try:
-                item = node.inbox.get(timeout=0.5)
-            except queue.Empty:
-                continue
-            if item.tag == "query":
-                pid = keys.robot_of(item.key)
-                try:
-                    node.reply(item, svc.answer(pid, item.msg))
-                except ValueError as exc:
-                    node.refuse(item.key, str(exc), "refused")
-                    item.query.reply_err(str(exc))
-                    item.query.drop()
-            elif item.tag == "train":
-                pid = keys.robot_of(item.key)
-                try:
-                    svc.apply(pid, item.msg)
-                except ValueError as exc:
-                    node.refuse(item.key, str(exc), "refused")
-                    node.reply(item, TrainReply(ok=False, error=str(exc)))
-                    continue
-                if fits.train(pid, item):
-                    start_fit(pid)
-            elif item.tag in ("fitted", "fit_failed"):
-                pid, result = item.key, item.msg
-                done, again = fits.fitted(pid)
-                for i in done:
-                    if item.tag == "fitted":
-                        node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))
-                    else:
-                        node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))
-                if item.tag == "fitted" and svc.models[pid].version < result.version:
-                    svc.models[pid] = result
-                if again:
-                    start_fit(pid)
-            elif item.tag == "alive_clock":
-                clock_seen = True
-                clock_gone_at = None if item.msg else time.monotonic()
-            elif item.tag == "alive_lci":
-                (lcis.add if item.msg else lcis.discard)(item.key)
-        jobs.put(None)
+        Waiter(node, shell.take, ready=shell.over, stop=stop, poll_s=0.5).run()
+        shell.jobs.put(None)
         if svc.fit_seconds:
             fs = sorted(svc.fit_seconds)
             log.info("fits: %d, median %.1f ms, max %.1f ms, total %.1f s", len(fs), 1e3 * fs[len(fs) // 2],
