@@ -87,6 +87,19 @@ def test_missing_file_and_bad_toml(tmp_path):
         load_config(p)
 
 
+def test_shipped_configs_are_found_by_name_or_path_and_an_unknown_name_lists_them(tmp_path, monkeypatch):
+    from fleet.config import SHIPPED, shipped_configs
+
+    monkeypatch.chdir(tmp_path)  # not the repository: the name is looked up in the installed package
+    assert {"beacon_homing", "ball_sorting", "playground"} <= set(shipped_configs())
+    by_name = load_config("beacon_homing")
+    assert by_name == load_config("beacon_homing.toml") == load_config(SHIPPED / "beacon_homing.toml")
+    with pytest.raises(ConfigError, match=r"no shipped config of that name \(shipped: .*beacon_homing"):
+        load_config("beacon_homin")
+    (tmp_path / "beacon_homing.toml").write_text((SHIPPED / "ball_sorting.toml").read_text())
+    assert load_config("beacon_homing.toml").fleet.task == "ball_sorting"  # a file of that name comes first
+
+
 def test_cli_stops_on_bad_config_before_starting_anything(tmp_path, capsys):
     from fleet.cli import main
     p = tmp_path / "c.toml"
