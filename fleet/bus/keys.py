@@ -112,6 +112,14 @@ class Keys:
     def mode(self, rid: str) -> str:
         return Topic(f"{self.prefix}/lci/{check_chunk(rid, 'robot id')}/mode", m.ModeChange, m.Ack)
 
+    def commands(self, rid: str = "*") -> list[str]:
+        """The teacher's command keys of robot ``rid`` (a wildcard allowed: the router's ACL names them)."""
+        return [f"{self.prefix}/lci/{rid}/{kind}" for kind in ("demonstration", "correction", "undo", "mode")]
+
+    def robot_tree(self, rid: str) -> str:
+        """Everything a robot process may put: robot/<rid>/** (the router's ACL)."""
+        return f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/**"
+
     def event(self, rid: str = "*") -> str:
         return Topic(f"{self.prefix}/lci/{rid}/event", m.LciEvent)
 

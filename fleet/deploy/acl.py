@@ -42,20 +42,16 @@ def _rule(rid: str, flows: list[str], messages: list[str], key_exprs: list[str])
 
 def teacher_keys(keys: Keys) -> list[str]:
     """lci/*/demonstration|correction|undo|mode: what only a teacher may query."""
-    return [k(_ANY).replace(f"/{_ANY}/", "/*/") for k in (keys.demonstration, keys.correction, keys.undo, keys.mode)]
-
-
-_ANY = "any-robot"
+    return keys.commands("*")
 
 
 def writes(keys: Keys, cfg, s: Process) -> list[tuple[list[str], list[str]]]:
     """(messages, key expressions) a service may send into the router beyond reading."""
-    p = keys.prefix
     alive = ["liveliness_token"], [keys.alive(s.role, s.ident)]
     teach = teacher_keys(keys)
     if s.role == "robot":
         rid = s.ident
-        own = f"{p}/robot/{rid}/**"
+        own = keys.robot_tree(rid)
         return [alive, (["put", "delete", "declare_queryable", "reply"], [own]),
                 (["query"], [keys.shared_any("*")])]
     if s.role == "lci":
