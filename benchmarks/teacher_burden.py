@@ -14,7 +14,9 @@ was (fleetq: what the stopping rule waits for). Then the means per variant and r
         --variant base: --variant auto1:teacher.autonomy_after=1 [--episodes 20] [--jobs 2] [--json OUT] [--figure PNG]
 
 A variant is NAME:KEY=VALUE,KEY=VALUE (dotted config overrides, as ``--set``, and ``features=nr`` or
-``features=capacity-bool`` as ``experiment --features``); ``NAME:`` alone is the config as it is.
+``features=capacity-bool`` as ``experiment --features``; without it, the config's features, as
+``experiment``); ``NAME:`` alone is the config as it is. ``--why`` also names, per run, where the
+corrections, the demonstrations and the fresh episodes' unacceptable steps come from.
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
@@ -45,12 +48,19 @@ def one(job: tuple) -> dict:
 
     from fleet.experiments.runner import features_for
 
-    config, name, sets, robots, policy, seed, episodes = job
+    config, name, sets, robots, policy, seed, episodes, why = job
     sets = dict(sets)
-    feats = features_for(config, sets.pop("features", "nr"), robots)  # nr | capacity-bool, as `experiment`
+    kind = sets.pop("features", None)  # nr | capacity-bool, as `experiment --features`; None: the config's
+    feats = features_for(config, kind, robots) if kind else None
     cfg = load_config(config, {**sets, **({"features": feats} if feats else {}), "robots.count": robots,
                                "policy.mode": policy, "fleet.seed": seed})
     t0 = time.perf_counter()
+    labels: list = []
+    if why:  # record every demonstration and correction the teacher starts (benchmarks/burden_why.py)
+        import fleet.inproc_training as it
+        from burden_why import spy_teacher
+
+        it.TeacherCore = spy_teacher(labels)
     r = train(cfg, keep=True)
     per_ep = metrics.requests_per_episode(r.records)
     # demonstrations after each robot's first episode without a request (the tail)
@@ -85,6 +95,15 @@ def one(job: tuple) -> dict:
                         cfg.policy.classifier, counts={p: {"points": m.points} for p, m in r.models.items()})
         ev = evaluate(cfg, bundle, episodes, seed=1000 + seed)
         out.update(eval_completed=ev["success_rate"], eval_acceptable=ev["agreement"])
+        if why:
+            from burden_why import fresh_mistakes
+
+            out["fresh_why"] = fresh_mistakes(cfg, bundle, episodes, seed=1000 + seed)
+    if why:
+        from burden_why import summarise_labels
+        from fleet.tasks import get_task
+
+        out["labels_why"] = summarise_labels(labels, get_task(cfg.fleet.task).context(cfg))
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     return out
 
@@ -117,12 +136,14 @@ def main() -> None:
     ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=VALUE,... (repeat)")
     ap.add_argument("--episodes", type=int, default=20, help="fresh episodes to judge each learned policy (0: none)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--why", action="store_true", help="also name where the corrections, demonstrations and the "
+                    "fresh episodes' unacceptable steps come from (benchmarks/burden_why.py)")
     ap.add_argument("--json", help="also write every row to this JSON file")
     ap.add_argument("--figure", help="also draw each variant's requests per episode, every robot, of its largest "
                                      "fleet's first seed (PNG)")
     a = ap.parse_args()
     variants = [parse_variant(v) for v in (a.variant or ["config:"])]
-    jobs = [(a.config, name, sets, n, pol, s, a.episodes) for name, sets in variants
+    jobs = [(a.config, name, sets, n, pol, s, a.episodes, a.why) for name, sets in variants
             for pol in a.policy.split(",") for n in map(int, a.robots.split(",")) for s in map(int, a.seeds.split(","))]
     print(HEAD, flush=True)
     rows = []
@@ -130,6 +151,10 @@ def main() -> None:
         for r in pool.imap(one, jobs):
             rows.append(r)
             print(fmt(r), flush=True)
+            if a.why:
+                for key in ("labels_why", "fresh_why"):
+                    if key in r:
+                        print(f"    {key}: {json.dumps(r[key])}", flush=True)
     print("\nmeans over seeds:  demos (labels = demos + corrections)  per robot  fresh completed / acceptable")
     groups: dict[tuple, list[dict]] = {}
     for r in rows:

@@ -83,6 +83,8 @@ class PolicySection(_Strict):
     #   boundary, or per action the lowest confidence above which held-out answers are right often enough
     max_error: float = Field(default=0.1, gt=0, lt=1)  # thresholds = "precision": the error rate allowed above tau
     discrete_novelty: bool = False  # d_NN with a discrete feature's unit step as long as a real feature's range
+    symmetries: list[dict[str, Any]] = []  # exchangeable feature groups / mirrors (policy_service/symmetry.py)
+    onehot: list[str] = []  # discrete features the classifier sees as one indicator per value (an id)
 
     @field_validator("classifier")
     @classmethod

@@ -24,6 +24,7 @@ from fleet.config import Config
 
 from .classifiers import make_classifier
 from .policy import Dataset, Model, Params, empty_model, fit
+from .symmetry import resolve
 
 log = logging.getLogger(__name__)
 
@@ -42,7 +43,26 @@ def params_of(cfg: Config) -> Params:
         precision=cfg.policy.max_error if cfg.policy.thresholds == "precision" else None,
         novelty_weights=(tuple(f.max - f.min if f.type != "real" else 1.0 for f in cfg.features)
                          if cfg.policy.discrete_novelty else None),
+        symmetries=resolve(cfg.policy.symmetries, list(cfg.feature_names), list(cfg.actions)),
+        onehot=onehot_of(cfg),
     )
+
+
+def onehot_of(cfg: Config) -> tuple:
+    """``policy.onehot``: (index, values) of each named discrete feature, its values every whole number
+    of its declared range."""
+    names = list(cfg.feature_names)
+    out = []
+    for n in cfg.policy.onehot:
+        if n not in names:
+            raise ValueError(f"policy.onehot: {n!r} is not a feature ({names})")
+        f = cfg.features[names.index(n)]
+        if f.type == "real":
+            raise ValueError(f"policy.onehot: {n!r} is real; only a discrete or bool feature has values to name")
+        out.append((names.index(n), tuple(float(v) for v in range(int(np.ceil(f.min)), int(np.floor(f.max)) + 1))))
+    if out and cfg.policy.discrete_novelty:
+        raise ValueError("policy.onehot and policy.discrete_novelty: choose one")
+    return tuple(out)
 
 
 class PolicyService:

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .classifiers import fresh
+from .symmetry import augment
 from .thresholds import (confidence_thresholds, confident, distance_threshold, misclassified_confidence,
                          nearest_distance, precision_thresholds)
 
@@ -26,11 +27,27 @@ class Params:
     boundary: bool = False  # tau_conf per decision boundary (best, runner-up) instead of per action
     precision: float | None = None  # tau_conf(a): the lowest confidence above which held-out errors <= this
     novelty_weights: tuple[float, ...] | None = None  # per feature, a factor on its normalised value in d_NN
+    symmetries: tuple = ()  # policy_service.symmetry transformations: each label also teaches its images
+    # discrete features given as one indicator column per value (feature index, its values): an id whose
+    # values are names, not amounts, so every two ids are equally far apart (sqrt 2) in the classifier's
+    # input and d_NN, instead of 1/range per step of the id's number
+    onehot: tuple[tuple[int, tuple[float, ...]], ...] = ()
 
     def normalise(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
         lo = np.asarray(self.lows)
-        return (X - lo) / (np.asarray(self.highs) - lo)
+        Xn = (X - lo) / (np.asarray(self.highs) - lo)
+        if not self.onehot:
+            return Xn
+        hot = dict(self.onehot)
+        cols = [np.isclose(X[:, j:j + 1], np.asarray(hot[j])).astype(float) if j in hot else Xn[:, j:j + 1]
+                for j in range(X.shape[1])]
+        return np.hstack(cols)
+
+    @property
+    def width(self) -> int:
+        """Columns of a normalised state."""
+        return len(self.lows) + sum(len(v) - 1 for _, v in self.onehot)
 
 
 @dataclass(frozen=True)
@@ -42,10 +59,11 @@ class Model:
     tau_dist: float
     boundary: bool = False
     weights: np.ndarray | None = None  # Params.novelty_weights, applied to a query's d_NN
+    labelled: int | None = None  # the dataset's points when X also holds their images (Params.symmetries)
 
     @property
     def points(self) -> int:
-        return len(self.X)
+        return len(self.X) if self.labelled is None else self.labelled
 
     def query(self, Xn: np.ndarray):
         """[(action, confidence, nn_distance, autonomous)] for normalised states."""
@@ -71,7 +89,7 @@ class Model:
 
 def empty_model(params: Params) -> Model:
     w = None if params.novelty_weights is None else np.asarray(params.novelty_weights, dtype=float)
-    return Model(0, np.zeros((0, len(params.lows))), None, {a: 1.0 for a in params.actions}, 0.0, weights=w)
+    return Model(0, np.zeros((0, params.width)), None, {a: 1.0 for a in params.actions}, 0.0, weights=w)
 
 
 @dataclass
@@ -96,13 +114,18 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
     if not dataset_points:
         return replace(empty_model(params), version=version)
     keys = sorted(dataset_points)  # deterministic order
-    X = params.normalise([dataset_points[k][0] for k in keys])
-    y = np.array([dataset_points[k][1] for k in keys])
+    raw, y = augment([dataset_points[k][0] for k in keys], [dataset_points[k][1] for k in keys], params.symmetries)
+    X = params.normalise(raw)
+    y = np.array(list(y))
+    labelled = len(keys) if params.symmetries else None
     w = None if params.novelty_weights is None else np.asarray(params.novelty_weights, dtype=float)
     Xw = X if w is None else X * w
-    tau_dist = distance_threshold(Xw, params.dist_multiplier)
-    if len(np.unique(y)) < 2 or len(y) < params.min_points:
-        return Model(version, Xw, None, {a: 1.0 for a in params.actions}, tau_dist, weights=w)
+    # tau_dist from the labelled points alone: how densely the teacher labelled (an image near its
+    # original, e.g. the mirror of a centred beacon, would shrink the mean nearest-neighbour distance)
+    Xl = Xw if labelled is None else params.normalise([dataset_points[k][0] for k in keys]) * (1 if w is None else w)
+    tau_dist = distance_threshold(Xl, params.dist_multiplier)
+    if len(np.unique(y)) < 2 or len(keys) < params.min_points:
+        return Model(version, Xw, None, {a: 1.0 for a in params.actions}, tau_dist, weights=w, labelled=labelled)
     est = fresh(estimator).fit(X, y)
     oof = getattr(est, "oof_proba_", None)
     if oof is not None:  # the classifier's own cross-validation already held every point out once
@@ -118,7 +141,8 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
     else:
         tau_conf = confidence_thresholds(estimator, X, y, params.actions, params.cv_folds, params.conf_no_error,
                                          params.min_points, params.seed)
-    return Model(version, Xw, est, tau_conf, tau_dist, boundary=params.boundary and "*" in tau_conf, weights=w)
+    return Model(version, Xw, est, tau_conf, tau_dist, boundary=params.boundary and "*" in tau_conf, weights=w,
+                 labelled=labelled)
 
 
 def boundary_key(a: str, b: str) -> str:
