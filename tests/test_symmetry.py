@@ -23,7 +23,7 @@ def test_resolve_names_to_indices_and_refuses_what_is_wrong():
     with pytest.raises(ValueError, match="swap"):
         resolve([{"kind": "mirror", "negate": ["B1_a"], "swap": [["Left", "Jump"]]}], NAMES, ACTIONS)
     with pytest.raises(ValueError, match="kind"):
-        resolve([{"kind": "rotate"}], NAMES, ACTIONS)
+        resolve([{"kind": "rotate", "negate": ["B1_a"]}], NAMES, ACTIONS)
     with pytest.raises(ValueError, match="unknown keys"):
         resolve([{"kind": "mirror", "negate": ["B1_a"], "extra": 1}], NAMES, ACTIONS)
     assert resolve([], NAMES, ACTIONS) == ()
