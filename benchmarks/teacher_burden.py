@@ -102,6 +102,7 @@ def one(job: tuple) -> dict:
             out["fresh_why"] = fresh_mistakes(cfg, bundle, episodes, seed=1000 + seed)
     if why:
         from burden_why import summarise_labels
+
         from fleet.tasks import get_task
 
         out["labels_why"] = summarise_labels(labels, get_task(cfg.fleet.task).context(cfg))
