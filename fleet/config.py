@@ -328,11 +328,24 @@ def parse_config(raw: dict, source: str = "<config>") -> Config:
 
 
 def check_classifier(cfg: Config, source: str = "<config>"):
-    """Import the configured classifier (kept out of parse_config so robots need not import sklearn)."""
+    """Import the configured classifier and make one with policy.params, as the policy service will: it
+    must take those parameters and offer ``predict_proba`` (kept out of parse_config so robots need not
+    import sklearn). Returns the class."""
     try:
-        return resolve_dotted(cfg.policy.classifier)
+        cls = resolve_dotted(cfg.policy.classifier)
     except ConfigError as exc:
         raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r}: {exc}") from None
+    if not hasattr(cls, "predict_proba"):  # said first: other parameters would not make it usable
+        raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r}: it has no predict_proba: CBA "
+                          "needs a confidence; choose one that has (e.g. policy_service.classifiers.CalibratedSVC)")
+    from policy_service.classifiers import make_classifier
+
+    try:
+        make_classifier(cfg.policy.classifier, cfg.policy.params)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r} with policy.params = "
+                          f"{cfg.policy.params}: {exc}") from None
+    return cls
 
 
 SHIPPED = Path(__file__).parent / "configs"  # the shipped task configs (package data), found by name

@@ -29,6 +29,8 @@ def register(sub) -> None:
     r.add_argument("--json", action="store_true", help="print the summary as JSON instead of a table")
     r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
     r.add_argument("--record", metavar="FILE", help="also record the whole session to this MCAP file")
+    r.add_argument("-q", "--quiet", action="store_true", help="no status line (default: one on stderr, refreshed in "
+                   "place on a terminal, else a plain line every 10 s)")
     add_set(r, "policy.classifier=policy_service.classifiers.CoupledSVC")
     r.set_defaults(func=main, own_signals=True)
 
@@ -45,7 +47,7 @@ def main(args) -> int:
             extra[key] = val
     try:
         s = run(args.config, args.out, overrides_from(args.robots, args.policy, args.seed, args.teacher, extra),
-                resume=args.resume, gui=args.gui, record=args.record)
+                resume=args.resume, gui=args.gui, record=args.record, progress=not args.quiet)
     except Interrupted as stopped:  # SIGINT / SIGTERM: the session so far, and say so in the status
         if stopped.summary is not None:
             _print(stopped.summary, args)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import os
+import queue
 import signal
 import subprocess
 import sys
@@ -24,7 +25,7 @@ from fleet.bus.trust import TOKEN_ENV, new_token
 from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.config import Config, ConfigError, check_classifier, load_config
 from fleet.launch.summary import write_summary
-from fleet.launch.supervision import RestartBudget, stop_announced, tail
+from fleet.launch.supervision import RestartBudget, cause, stop_announced, tail
 from fleet.tasks import get_task
 
 log = logging.getLogger(__name__)
@@ -194,7 +195,7 @@ def _catch_signals(got: list[int]) -> dict:
 
 
 def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False,
-        gui: bool = False, record: str | None = None) -> dict:
+        gui: bool = False, record: str | None = None, progress: bool = False) -> dict:
     """Run one training session to the end; returns the summary (also in OUT/summary.json).
     With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on (the earlier
     session's records are kept in OUT/earlier/<n>/); with ``gui`` (always with a human teacher) the
@@ -204,8 +205,29 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     A process that dies is restarted, at most ``supervision.max_restarts`` times in any
     ``supervision.restart_period_s`` seconds; one that dies more often ends the run (RuntimeError naming
     it and quoting its log). SIGINT or SIGTERM end the session as the clock's stop does and raise
-    ``Interrupted`` carrying the summary so far."""
+    ``Interrupted`` carrying the summary so far. With ``progress`` a status line on stderr says what
+    the session has done so far (fleet/launch/status.py)."""
     t_wall = time.monotonic()
+    status = None
+    if progress:
+        from fleet.launch.status import StatusLine
+
+        status = StatusLine(Path(out))
+        status.say("starting: checking the config", force=True)
+    try:
+        return _run(config, out, overrides, on_started, resume, gui, record, status, t_wall)
+    except BaseException:
+        if status is not None:
+            status.close(keep=False)
+            status = None
+        raise
+    finally:
+        if status is not None:
+            status.close()
+
+
+def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool, gui: bool, record: str | None,
+         status, t_wall: float) -> dict:
     cfg = load_config(config, overrides)
     validate(cfg, config)
     if wants_gui(cfg, gui):
@@ -215,13 +237,17 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     if bad is not None:
         raise ConfigError(f"--out {out}: {bad} is a file, not a folder; choose a folder for the run's outputs")
     logs = Path(cfg.log.dir) if Path(cfg.log.dir).is_absolute() else outp / cfg.log.dir
-    old = sorted(logs.glob("*.mcap")) if logs.is_dir() else []
+    old, empty = demonstration_logs(logs)
     if old and not resume:
         raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
                           "pass --resume to go on training from them, or choose another --out")
     if record and Path(record).exists():
         raise ConfigError(f"--record {record}: exists; choose another file")
     outp.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        for p in empty:  # left by a start that failed before any demonstration
+            log.info("removing %s: a demonstration log without records (from a failed start)", p)
+            p.unlink()
     if resume:
         keep_earlier(outp)
     for stale in SESSION_FILES + ("gui-main.url",):
@@ -249,7 +275,8 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     signals: list[int] = []  # SIGINT / SIGTERM received, in order
     old_handlers = _catch_signals(signals)
     try:
-        failed = supervise(cfg, keys, procs, recorder, env, outp, rendezvous, child, signals, gui, on_started)
+        failed = supervise(cfg, keys, procs, recorder, env, outp, rendezvous, child, signals, gui, on_started,
+                           status)
     finally:
         for s, h in old_handlers.items():
             signal.signal(s, h)
@@ -262,7 +289,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
             summary = write_summary(cfg, outp, time.monotonic() - t_wall, interrupted=signal.Signals(signals[0]).name)
         raise Interrupted(signals[0], summary)
     if clock.popen.returncode != 0:
-        raise RuntimeError(f"run failed: the clock exited with {clock.popen.returncode}; see {clock.log_path}")
+        raise RuntimeError("run failed: " + failure(clock, clock.popen.returncode, "the session cannot go on"))
     return write_summary(cfg, outp, time.monotonic() - t_wall)
 
 
@@ -294,13 +321,39 @@ def keep_earlier(out: Path) -> Path | None:
 
 
 def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None, env: dict, outp: Path,
-              rendezvous: str, child: ZenohSettings, signals: list[int], gui: bool, on_started) -> str | None:
+              rendezvous: str, child: ZenohSettings, signals: list[int], gui: bool, on_started,
+              status=None) -> str | None:
     """Start the processes, restart those that die (within their budget), and stop them all when the
-    clock ends or a signal says so. Returns why the run failed, or None."""
+    clock ends or a signal says so; with ``status`` (fleet.launch.status.StatusLine) show progress.
+    Returns why the run failed, or None."""
     clock = next(p for p in procs if p.role == "clock")
     failed = None
     first_recording = Path(recorder.argv[recorder.argv.index("--out") + 1]) if recorder else None
     with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
+        everyone = procs + ([recorder] if recorder else [])
+        expected = {keys.alive(p.role, p.ident): f"{p.role} {p.ident}" for p in everyone}
+        up: set[str] = set()
+        if status is not None:  # passive: liveliness tokens only, nobody waits for the launcher
+            for role in dict.fromkeys(p.role for p in everyone):
+                node.watch_alive(role)
+            status.starting(0, len(expected), list(expected.values()))
+
+        def show() -> None:
+            if status is None:
+                return
+            while True:
+                try:
+                    item = node.inbox.get_nowait()
+                except queue.Empty:
+                    break
+                if item.tag == "alive" and item.key in expected:
+                    (up.add if item.msg else up.discard)(item.key)
+            status.read()
+            if status.progress.tick is None and len(up) < len(expected):
+                status.starting(len(up), len(expected), [w for k, w in expected.items() if k not in up])
+            else:
+                status.update()
+
         if recorder:
             recorder.start(env)
             up = node.wait_alive("recorder", {recorder.ident}, timeout=cfg.clock.peer_timeout_s * 3)
@@ -322,6 +375,7 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
         try:
             while not (clock.popen.poll() is not None and (clock.popen.returncode == 0 or told)):
                 time.sleep(0.2)
+                show()
                 now = time.monotonic()
                 if signals and told < min(len(signals), 2):
                     if not told:
@@ -358,8 +412,7 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                         why = (f"it died {p.budget.recent(now) + 1} times in {p.budget.period_s:.0f} s (at most "
                                f"{p.budget.intensity} restarts allowed in that time)" if p.restartable
                                else "it is not restarted")
-                        failed = (f"{p.role} {p.ident} exited with {rc}; {why}. The last lines of {p.log_path}:\n"
-                                  + tail(p.log_path))
+                        failed = failure(p, rc, why)
                         break
                 if recorder and not failed and not told and recorder.popen.poll() is not None:
                     rc = recorder.popen.returncode
@@ -372,11 +425,13 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                         log.warning("the session recorder exited (%s); restarting it, recording to %s", rc, part)
                         recorder.start(env)
                     else:
-                        failed = (f"the session recorder exited with {rc}; the last lines of "
-                                  f"{recorder.log_path}:\n" + tail(recorder.log_path))
+                        failed = failure(recorder, rc, "its restarts are used up" if rc != 0 else
+                                         "before the clock's stop")
                 if failed:
                     break
         finally:
+            if status is not None:
+                status.update()
             # the clock's stop tick ends everyone else; give them a moment, then SIGTERM
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline and any(p.popen.poll() is None for p in procs) and not failed:
@@ -386,6 +441,31 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                 time.sleep(0.3)
                 stop_all([recorder], grace=30.0)  # it may still be writing a backlog
     return failed
+
+
+def failure(p: Proc, rc, why: str) -> str:
+    """Why the run failed, as the launcher says it: the process's role, its exit status and the line of
+    its log that says why (``cause``) first, then the last lines of that log."""
+    because = cause(tail(p.log_path, 400))
+    return (f"{p.role} {p.ident} exited with {rc}" + (f": {because}" if because else "") +
+            f"\n{why}. The last lines of {p.log_path}:\n" + tail(p.log_path))
+
+
+def demonstration_logs(logs: Path) -> tuple[list[Path], list[Path]]:
+    """The MCAP files in a log folder as (logs with records, logs without any): an LCI that started and
+    died before its first demonstration leaves a log with a header and no record, which holds nothing
+    to protect."""
+    from lci.log import read_log
+
+    full, empty = [], []
+    for p in sorted(logs.glob("*.mcap")) if logs.is_dir() else []:
+        try:
+            got = read_log(p)
+        except OSError:
+            got = None
+        # no record, but a log's start read (a file that is not MCAP at all is not ours to remove)
+        (empty if got is not None and not got.records and got.bytes_read > 0 else full).append(p)
+    return full, empty
 
 
 def announce_gui(out: Path, proc: Proc, signals: list[int] | None = None, timeout: float = 30.0) -> None:

@@ -9,6 +9,7 @@ budget within the window and ends the run, instead of being restarted forever.
 from __future__ import annotations
 
 import json
+import re
 from collections import deque
 from pathlib import Path
 
@@ -55,6 +56,27 @@ def tail(path: Path, lines: int = 12, max_bytes: int = 64 * 1024) -> str:
         return f"(cannot read {path}: {exc})"
     text = data.decode("utf-8", "replace").splitlines()
     return "\n".join(text[-lines:]) if text else "(empty)"
+
+
+_RAISED = re.compile(r"^(?:[A-Za-z_][\w.]*\.)?[A-Z]\w*(?:Error|Exception|Exit|Interrupt|Warning)\b(?::.*)?$")
+_LOGGED = re.compile(r"\b(?:ERROR|CRITICAL)\b")
+
+
+def cause(text: str) -> str | None:
+    """The one line of a process's log that says why it ended: the exception that ended a traceback
+    (``ValueError: classifier ... has no predict_proba``), else the last line logged at ERROR or
+    CRITICAL or said by the command line's own error (``flexmlfd: ...``); None if there is none."""
+    lines = [ln.rstrip() for ln in text.splitlines()]
+    for i in range(len(lines) - 1, -1, -1):
+        if _RAISED.match(lines[i]) and any(ln.startswith("Traceback (most recent call last)") for ln in lines[:i]):
+            return lines[i]
+    for i in range(len(lines) - 1, -1, -1):
+        if lines[i].startswith("flexmlfd: "):
+            # "flexmlfd: bad config:" says what follows on the next line
+            return lines[i] + (" " + lines[i + 1].strip() if lines[i].endswith(":") and i + 1 < len(lines) else "")
+        if _LOGGED.search(lines[i]):
+            return lines[i].strip()
+    return None
 
 
 def stop_announced(clock_decisions: Path) -> bool:

@@ -228,3 +228,16 @@ def test_version_and_an_out_that_is_a_file(tmp_path, capsys):
     assert main(["run", str(CONFIG), "--out", str(f / "sub")]) == 2  # nothing started
     err = capsys.readouterr().err
     assert f"{f} is a file, not a folder" in err
+
+
+def test_a_classifier_without_predict_proba_or_with_wrong_params_is_refused_before_anything_starts():
+    r = raw()
+    r["policy"]["classifier"] = "sklearn.svm.LinearSVC"
+    r["policy"]["params"] = {}
+    with pytest.raises(ConfigError, match="policy.classifier = 'sklearn.svm.LinearSVC'.*no predict_proba"):
+        validate(parse_config(r, "x.toml"), "x.toml")
+    r = raw()
+    r["policy"]["classifier"] = "sklearn.neighbors.KNeighborsClassifier"
+    r["policy"]["params"] = {"no_such_param": 1}
+    with pytest.raises(ConfigError, match="policy.params = .*no_such_param.*does not take parameters"):
+        validate(parse_config(r, "x.toml"), "x.toml")

@@ -94,3 +94,61 @@ def test_stop_announced_reads_the_clocks_last_decision(tmp_path):
     assert not stop_announced(p)
     p.write_text(p.read_text() + '{"t": 1, "done": true, "reset": false, "stop": true}\n{"t": 2, "do')
     assert stop_announced(p)  # a half-written line after it is skipped
+
+
+def test_cause_is_the_exception_that_ended_the_traceback_or_the_last_error_logged():
+    from fleet.launch.supervision import cause
+
+    log = ("INFO policy: starting\nTraceback (most recent call last):\n  File \"x.py\", line 3, in <module>\n"
+           "    raise ValueError('no')\nValueError: classifier sklearn.svm.LinearSVC has no predict_proba: CBA "
+           "needs a confidence\n")
+    assert cause(log) == "ValueError: classifier sklearn.svm.LinearSVC has no predict_proba: CBA needs a confidence"
+    chained = log + "\nDuring handling of the above exception, another exception occurred:\n\nTraceback (most " \
+                    "recent call last):\n  File \"y.py\"\nzenoh.ZError: session closed\n"
+    assert cause(chained) == "zenoh.ZError: session closed"  # the last one raised
+    assert cause("12:00 WARNING lci: slow\n12:01 ERROR lci: cannot open robot1.mcap: disk full\nbye\n") == \
+        "12:01 ERROR lci: cannot open robot1.mcap: disk full"
+    assert cause("ValueError: printed, not raised\n") is None  # no traceback, no ERROR line
+    assert cause("") is None
+
+
+def test_a_failure_names_the_role_its_cause_and_quotes_its_log(tmp_path):
+    from fleet.launch.launcher import Proc, failure
+
+    p = Proc("policy", "policy", [], tmp_path / "policy-service.log")
+    p.log_path.write_text("Traceback (most recent call last):\n  File \"n.py\"\nValueError: bad thing\n")
+    msg = failure(p, 1, "it died 6 times in 60 s")
+    first, second = msg.splitlines()[:2]
+    assert first == "policy policy exited with 1: ValueError: bad thing"
+    assert second == f"it died 6 times in 60 s. The last lines of {p.log_path}:"
+    assert msg.endswith("ValueError: bad thing")
+
+
+def test_logs_without_records_are_not_demonstration_logs_to_protect(tmp_path):
+    from fleet.launch.launcher import demonstration_logs
+    from lci.log import DemoLog, LogRecord
+
+    assert demonstration_logs(tmp_path / "none") == ([], [])
+    empty = DemoLog(tmp_path / "robot1.mcap", {}, {})
+    empty.close()
+    assert demonstration_logs(tmp_path) == ([], [tmp_path / "robot1.mcap"])
+    full = DemoLog(tmp_path / "robot2.mcap", {"demonstration": "demonstration"}, {})
+    full.append(LogRecord(seq=1, kind="demonstration", robot="robot2", policy="robot2", tick=3, time=0.3, episode=0,
+                          action="Stop"), 1)
+    full.close()
+    assert demonstration_logs(tmp_path) == ([tmp_path / "robot2.mcap"], [tmp_path / "robot1.mcap"])
+    (tmp_path / "robot3.mcap").write_bytes(b"x")  # not a log at all: kept (and protected)
+    assert demonstration_logs(tmp_path)[0] == [tmp_path / "robot2.mcap", tmp_path / "robot3.mcap"]
+    (tmp_path / "robot3.mcap").unlink()
+    cut = (tmp_path / "robot1.mcap").read_bytes()
+    (tmp_path / "robot1.mcap").write_bytes(cut[: len(cut) // 2])  # a writer killed before its footer
+    assert demonstration_logs(tmp_path) == ([tmp_path / "robot2.mcap"], [tmp_path / "robot1.mcap"])
+
+
+def test_cause_is_the_command_lines_own_error_when_there_is_no_traceback():
+    from fleet.launch.supervision import cause
+
+    log = "INFO lci/robot2: closed\nflexmlfd: [Errno 20] Not a directory: '/x/logs'\n"
+    assert cause(log) == "flexmlfd: [Errno 20] Not a directory: '/x/logs'"
+    assert cause("flexmlfd: bad config:\nx.toml: robots.count = 0: too few\n") == \
+        "flexmlfd: bad config: x.toml: robots.count = 0: too few"
