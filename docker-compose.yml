@@ -3,6 +3,7 @@
 # First: `flexmlfd credentials fleet/configs/beacon_homing.toml --robots 3 --out ./secrets` writes the secrets
 # this file mounts (one Zenoh user per service, the router's ACL). Then: `docker compose up`.
 # Logs, summaries and the session recording (session.mcap) go to the "runs" volume (/runs/compose).
+# Needs Docker Compose v2 (`docker compose version`: v2.x; the Compose Specification); docker-compose 1.x rejects it.
 name: flexmlfd-beacon
 services:
   router:

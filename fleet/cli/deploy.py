@@ -29,8 +29,14 @@ def register(sub) -> None:
     c.add_argument("--endpoint", default=None, help="the router endpoint clients connect to (default tcp/router:7447)")
     c.add_argument("--tls", action="store_true", help="TLS between the router and every client: a fresh CA and a "
                                                       "router certificate for the endpoint's host (needs openssl)")
-    g = sub.add_parser("compose", help="print a docker compose file for a fleet behind a Zenoh router")
+    g = sub.add_parser("compose", help="print a docker compose file for a fleet behind a Zenoh router "
+                                       "(needs Docker Compose v2)")
     _fleet_args(g)
+    g.add_argument("--router", metavar="ENDPOINT", help="the fleet's router runs elsewhere, at this endpoint "
+                   "(tcp/HOST:7447): no router service; the services' credentials must name it "
+                   "(`credentials --endpoint`)")
+    g.add_argument("--only", metavar="SERVICES", help="comma-separated services this host runs, e.g. "
+                   "robot3,lci-robot3 (default: all; `router` is one of them)")
     for p in (r, c, g):
         p.set_defaults(func=run)
 
@@ -49,15 +55,25 @@ def fleet_of(args):
     from fleet.deploy.compose import Fleet, overrides
     from fleet.launch.launcher import validate
 
+    only = getattr(args, "only", None)
     f = Fleet(config=_config_file(args.config), robots=args.robots, teacher=args.teacher, policy=args.policy, seed=args.seed,
-              secrets_dir=args.secrets.rstrip("/") or ".")
+              secrets_dir=args.secrets.rstrip("/") or ".", router=getattr(args, "router", None),
+              only=None if only is None else tuple(n.strip() for n in only.split(",") if n.strip()))
     cfg = load_config(args.config, overrides(f))
     validate(cfg, args.config)
     return f, cfg
 
 
 def run(args) -> int:
-    from fleet.deploy.compose import ROUTER_ENDPOINT, ComposeError, compose_file, credentials, dump, write_credentials
+    from fleet.deploy.compose import (
+        ROUTER_ENDPOINT,
+        ComposeError,
+        compose_file,
+        credentials,
+        dump,
+        endpoint_problem,
+        write_credentials,
+    )
     from fleet.deploy.router import RouterError
     from fleet.deploy.tls import TlsError
 
@@ -67,7 +83,16 @@ def run(args) -> int:
             return main(None, args.users, args.zenoh_listen)
         f, cfg = fleet_of(args)
         if args.cmd == "compose":
-            sys.stdout.write(dump(compose_file(cfg, f, record=args.record), f))
+            doc = compose_file(cfg, f, record=args.record)
+            if f.router:
+                for name in doc["services"]:
+                    why = endpoint_problem(f.secrets_dir, name, f.router)
+                    if why:
+                        raise ComposeError(f"--router {f.router}: {why}")
+            sys.stdout.write(dump(doc, f))
+            why = installed_compose_problem()
+            if why:
+                print(f"flexmlfd compose: warning: {why}", file=sys.stderr)
             return 0
         files = credentials(cfg, f, endpoint=args.endpoint or ROUTER_ENDPOINT, record=args.record, tls=args.tls)
         for p in write_credentials(files, args.out):
@@ -78,3 +103,23 @@ def run(args) -> int:
         return 2
     except ConfigError:
         raise
+
+
+def installed_compose_problem() -> str | None:
+    """If this machine has Docker: why its Compose cannot run the generated file (Compose v1), or None.
+    No Docker here: nothing to say (the file may be for another host)."""
+    import shutil
+    import subprocess
+
+    from fleet.deploy.compose import compose_version_problem
+
+    for argv in (["docker", "compose", "version"], ["docker-compose", "--version"]):
+        if shutil.which(argv[0]) is None:
+            continue
+        try:
+            r = subprocess.run(argv, capture_output=True, text=True, timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            continue
+        if r.returncode == 0:
+            return compose_version_problem(r.stdout)
+    return None

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import secrets as _secrets
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -47,8 +48,14 @@ class Fleet:
     policy: str | None = None  # None: the config's policy.mode
     seed: int | None = None
     secrets_dir: str = "./secrets"
+    router: str | None = None  # a router that runs elsewhere (tcp/HOST:7447): no router service here
+    only: tuple[str, ...] | None = None  # this host's services (None: all of them)
 
     def __post_init__(self) -> None:
+        if self.router is not None and not ENDPOINT.match(self.router):
+            raise ComposeError(f"--router {self.router!r}: expected an endpoint such as tcp/HOST:7447")
+        if self.only is not None and not self.only:
+            raise ComposeError("--only: name at least one service")
         if self.robots is not None and self.robots < 1:
             raise ComposeError(f"--robots {self.robots}: a fleet needs at least one robot")
         if self.teacher not in ("simulated", "human"):
@@ -111,9 +118,27 @@ def secret_name(s: str) -> str:
     return f"zenoh-{s}"
 
 
-def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
-    """The compose document for ``cfg`` (already loaded with ``overrides(f)``)."""
+def selected(cfg, f: Fleet, record: bool = True) -> tuple[bool, list[Process]]:
+    """(whether this file runs the router, the fleet's services it runs): with ``f.router`` the router
+    runs elsewhere; with ``f.only`` just those services. An unknown name is an error naming it."""
     svcs = services(cfg, f.teacher, record)
+    if f.only is None:
+        return f.router is None, svcs
+    known = ["router", *[s.name for s in svcs]]
+    unknown = [n for n in f.only if n not in known]
+    if unknown:
+        raise ComposeError(f"--only {','.join(f.only)}: no service {', '.join(map(repr, unknown))} in this fleet "
+                           f"(its services: {', '.join(known)})")
+    if f.router is not None and "router" in f.only:
+        raise ComposeError(f"--only router with --router {f.router}: the router runs elsewhere; leave one out")
+    return "router" in f.only, [s for s in svcs if s.name in f.only]
+
+
+def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
+    """The compose document for ``cfg`` (already loaded with ``overrides(f)``); with ``f.router`` /
+    ``f.only`` the part of the fleet one host runs (``selected``)."""
+    svcs = services(cfg, f.teacher, record)
+    with_router, mine = selected(cfg, f, record)
     doc: dict = {"name": f"flexmlfd-{cfg.fleet.name}", "services": {}}
     doc["services"]["router"] = {
         "image": IMAGE, "build": ".",
@@ -124,8 +149,10 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
         "ports": [f"{ROUTER_PORT}:{ROUTER_PORT}"],
         "restart": "unless-stopped",
     }
+    if not with_router:
+        del doc["services"]["router"]
     rec = next((s.ident for s in svcs if s.role == "recorder"), None)
-    for s in svcs:
+    for s in mine:
         svc: dict = {
             "image": IMAGE, "build": ".",
             "command": command(f, s, rec),
@@ -133,7 +160,7 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
                             "OPENBLAS_NUM_THREADS": "1"},
             "secrets": [{"source": secret_name(s.name), "target": "zenoh.json5"}],
             "configs": [{"source": "task", "target": task_target(f)}],
-            "depends_on": ["router"],
+            **({"depends_on": ["router"]} if with_router else {}),
             "stop_grace_period": "15s",
             "healthcheck": healthcheck(f, s),
         }
@@ -147,22 +174,62 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
             svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
             svc["secrets"].append({"source": "gui-page", "target": GUI_PAGE})
         doc["services"][s.name] = svc
-    doc["configs"] = {"task": {"file": f.config}}
-    names = ["router", *[s.name for s in svcs]]
-    doc["secrets"] = {"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"},
+    if mine:
+        doc["configs"] = {"task": {"file": f.config}}
+    names = (["router"] if with_router else []) + [s.name for s in mine]
+    doc["secrets"] = {**({"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"}} if with_router else {}),
                       **{secret_name(n): {"file": f"{f.secrets_dir}/{n}.json5"} for n in names}}
-    if any(s.role == "gui" for s in svcs):
+    if any(s.role == "gui" for s in mine):
         doc["secrets"]["gui-page"] = {"file": f"{f.secrets_dir}/{GUI_PAGE}"}
-    doc["volumes"] = {"runs": {}}
+    if any("volumes" in svc for svc in doc["services"].values()):
+        doc["volumes"] = {"runs": {}}
     return doc
 
 
+ENDPOINT = re.compile(r"^(tcp|tls|udp|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):\d{1,5}$")
+
+
+def endpoint_problem(secrets_dir: str | Path, name: str, router: str) -> str | None:
+    """Why service ``name``'s ZENOH_CONFIG in ``secrets_dir`` would not reach ``router`` (it names
+    another endpoint: credentials written for another router), or None; None too if the file is not
+    there yet (``flexmlfd credentials`` may run after ``compose``)."""
+    p = Path(secrets_dir) / f"{name}.json5"
+    try:
+        got = json.loads(p.read_text()).get("connect", {}).get("endpoints", [])
+    except FileNotFoundError:
+        return None
+    except (OSError, ValueError, AttributeError) as exc:
+        return f"{p}: cannot read its endpoints ({exc})"
+    want = {router, tls_endpoint(router)[0]}
+    if not got or any(e not in want for e in got):
+        return (f"{p} connects to {', '.join(got) or 'nothing'}, not {router}: write the credentials with "
+                f"`flexmlfd credentials ... --endpoint {router}` (the same folder on every host)")
+    return None
+
+
+COMPOSE_NEEDS = "Docker Compose v2 (`docker compose version`: v2.x; the Compose Specification)"
+
+
+def compose_version_problem(version_output: str) -> str | None:
+    """Why a Compose, by what ``docker compose version`` (or ``docker-compose --version``) printed,
+    cannot run these files, or None. Compose v1 (``docker-compose`` 1.x, e.g. Debian's 1.29) rejects
+    the top-level ``name:`` and drops ``configs`` without it."""
+    m = re.search(r"(?:version\s+)?v?(\d+)\.(\d+)(?:\.(\d+))?", version_output)
+    if m is None:
+        return f"cannot tell the Compose version from {version_output.strip()!r}; this file needs {COMPOSE_NEEDS}"
+    if int(m.group(1)) < 2:
+        return (f"Compose {m.group(0).split()[-1]} is Compose v1, which rejects this file (its top-level "
+                f"`name:`); it needs {COMPOSE_NEEDS}")
+    return None
+
+
 HEADER = """\
-# Generated by `flexmlfd compose {config}{robots}{extra}`: do not edit, regenerate.
+# Generated by `flexmlfd compose {config}{robots}{extra}{where}`: do not edit, regenerate.
 # A flexmlfd fleet as containers behind one Zenoh router with authentication and access control.
-# First: `flexmlfd credentials {config}{robots}{extra} --out {secrets}` writes the secrets
+# First: `flexmlfd credentials {config}{robots}{extra}{endpoint} --out {secrets}` writes the secrets
 # this file mounts (one Zenoh user per service, the router's ACL). Then: `docker compose up`.
 # Logs, summaries and the session recording (session.mcap) go to the "runs" volume ({out}).
+# Needs {needs}; docker-compose 1.x rejects it.{part}
 """
 
 
@@ -172,7 +239,11 @@ def dump(doc: dict, f: Fleet) -> str:
     extra = (f" --teacher {f.teacher}" if f.teacher != "simulated" else "") + \
         (f" --policy {f.policy}" if f.policy else "") + (f" --seed {f.seed}" if f.seed is not None else "")
     robots = "" if f.robots is None else f" --robots {f.robots}"
-    head = HEADER.format(config=f.config, robots=robots, extra=extra, secrets=f.secrets_dir, out=OUT)
+    where = (f" --router {f.router}" if f.router else "") + (f" --only {','.join(f.only)}" if f.only else "")
+    part = "" if not where else "\n# One host's part of the fleet" + (
+        f": its services connect to the router at {f.router}, which runs elsewhere." if f.router else ".")
+    head = HEADER.format(config=f.config, robots=robots, extra=extra, where=where, secrets=f.secrets_dir, out=OUT,
+                         endpoint=f" --endpoint {f.router}" if f.router else "", needs=COMPOSE_NEEDS, part=part)
     return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120)
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
 import time
 from collections import deque
@@ -116,6 +117,11 @@ class Follow:
         return out, again
 
 
+def width() -> int:
+    """The terminal's width; 120 where it says 0 (a pseudo-terminal without a size, as under `script`)."""
+    return shutil.get_terminal_size((120, 24)).columns
+
+
 class StatusLine:
     """Shows the status on stderr. On a terminal: one line refreshed in place; else a plain line every
     ``every_s`` seconds (and the first at once)."""
@@ -136,7 +142,7 @@ class StatusLine:
             from tqdm import tqdm
             from tqdm.contrib.logging import logging_redirect_tqdm
 
-            self.bar = tqdm(total=None, bar_format="{desc}", file=self.stream, dynamic_ncols=True, leave=True)
+            self.bar = tqdm(total=None, bar_format="{desc}", file=self.stream, ncols=width(), leave=True)
             self._redirect = logging_redirect_tqdm()  # log lines go above the status line, not into it
             self._redirect.__enter__()
 
@@ -148,6 +154,7 @@ class StatusLine:
             return
         self.shown_at, self.last = now, text
         if self.bar is not None:
+            self.bar.ncols = width()  # the terminal's, as it is now
             self.bar.set_description_str(text, refresh=True)
         else:
             print(text, file=self.stream, flush=True)

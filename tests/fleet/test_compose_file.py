@@ -175,3 +175,57 @@ def test_the_secrets_folder_and_its_files_are_private(tmp_path):
     assert stat.S_IMODE((tmp_path / "secrets").stat().st_mode) == 0o700
     modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in paths}
     assert modes.pop("router.json5") == 0o644 and set(modes.values()) == {0o600}, modes
+
+
+def test_one_hosts_part_of_a_fleet_whose_router_runs_elsewhere():
+    f = Fleet(config="fleet/configs/beacon_homing.toml", robots=3, router="tcp/10.1.2.3:7447",
+              only=("robot3", "lci-robot3"))
+    cfg = load_config(CONFIG, overrides(f))
+    text = dump(compose_file(cfg, f), f)
+    doc = yaml.safe_load(text)
+    assert schema_errors(doc) == []
+    assert set(doc["services"]) == {"robot3", "lci-robot3"}  # no local router
+    assert all("depends_on" not in svc for svc in doc["services"].values())
+    assert set(doc["secrets"]) == {"zenoh-robot3", "zenoh-lci-robot3"}  # no users file: no router here
+    assert "--router tcp/10.1.2.3:7447 --only robot3,lci-robot3" in text.splitlines()[0]
+    assert "--endpoint tcp/10.1.2.3:7447" in text  # the credentials to write for it
+    # the host with the router: --only without --router keeps the router and depends on it
+    a = Fleet(config="fleet/configs/beacon_homing.toml", robots=3, only=("router", "policy", "clock"))
+    doc_a = compose_file(cfg, a)
+    assert set(doc_a["services"]) == {"router", "policy", "clock"} and doc_a["services"]["clock"]["depends_on"] == ["router"]
+    assert "zenoh-users" in doc_a["secrets"] and "volumes" in doc_a
+    assert schema_errors(doc_a) == []
+
+
+def test_router_and_only_are_checked_naming_the_value(tmp_path):
+    from fleet.deploy.compose import endpoint_problem
+
+    with pytest.raises(ComposeError, match="--router 'router:7447'"):
+        Fleet(config="x.toml", router="router:7447")
+    cfg = load_config(CONFIG, {"robots.count": 3})
+    with pytest.raises(ComposeError, match=r"no service 'robot9'.*its services: router, policy, robot1"):
+        compose_file(cfg, Fleet(config="x.toml", robots=3, only=("robot3", "robot9")))
+    with pytest.raises(ComposeError, match="the router runs elsewhere"):
+        compose_file(cfg, Fleet(config="x.toml", robots=3, router="tcp/h:7447", only=("router", "robot3")))
+    # the credentials must name the router: `credentials --endpoint` writes it into every ZENOH_CONFIG
+    f = Fleet(config="x.toml", robots=3)
+    from fleet.deploy.compose import write_credentials
+    write_credentials(credentials(cfg, f, endpoint="tcp/hosta:7447"), tmp_path)
+    assert json.loads((tmp_path / "robot3.json5").read_text())["connect"]["endpoints"] == ["tcp/hosta:7447"]
+    assert endpoint_problem(tmp_path, "robot3", "tcp/hosta:7447") is None
+    why = endpoint_problem(tmp_path, "robot3", "tcp/hostb:7447")
+    assert "connects to tcp/hosta:7447, not tcp/hostb:7447" in why and "--endpoint tcp/hostb:7447" in why
+    assert endpoint_problem(tmp_path, "robot9", "tcp/hostb:7447") is None  # not written yet: nothing to check
+    write_credentials(credentials(cfg, f, endpoint="tcp/hosta:7447", tls=True), tmp_path / "tls")
+    assert endpoint_problem(tmp_path / "tls", "robot3", "tcp/hosta:7447") is None  # the same router over TLS
+
+
+def test_the_compose_version_needed_is_stated_and_checked():
+    from fleet.deploy.compose import compose_version_problem
+
+    assert "Needs Docker Compose v2" in (ROOT / "docker-compose.yml").read_text()
+    assert compose_version_problem("Docker Compose version v2.24.6\n") is None
+    assert compose_version_problem("Docker Compose version 2.20.2+ds1-0ubuntu1~22.04.1\n") is None
+    why = compose_version_problem("docker-compose version 1.29.2, build unknown\n")
+    assert "1.29.2 is Compose v1" in why and "Docker Compose v2" in why
+    assert "cannot tell" in compose_version_problem("nonsense")
