@@ -142,7 +142,8 @@ class StatusLine:
             from tqdm import tqdm
             from tqdm.contrib.logging import logging_redirect_tqdm
 
-            self.bar = tqdm(total=None, bar_format="{desc}", file=self.stream, ncols=width(), leave=True)
+            self.bar = tqdm(total=None, bar_format="{desc}", file=self.stream, ncols=width(),
+                            nrows=shutil.get_terminal_size((120, 24)).lines, leave=True)  # tqdm shows nothing in 0 rows
             self._redirect = logging_redirect_tqdm()  # log lines go above the status line, not into it
             self._redirect.__enter__()
 
