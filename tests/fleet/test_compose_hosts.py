@@ -264,3 +264,49 @@ def test_a_role_waiting_for_its_router_stops_cleanly_on_sigterm(tmp_path):
     finally:
         if p.poll() is None:
             p.kill()
+
+
+def test_a_second_host_joins_with_only_its_services_against_the_first_hosts_router(tmp_path, hosts):
+    """The README's two-host walk-through: one credentials folder naming host A's router by address;
+    host A runs `compose --only router,policy,teacher,recorder,clock,robot1,lci-robot1`, host B runs
+    `compose --router tcp/A:7447 --only robot2,lci-robot2` (no router of its own, its own runs volume),
+    and the fleet learns."""
+    h = hosts("d")
+    a_ip = h.add("router")  # host A's address: the endpoint every service connects to
+    endpoint = f"tcp/{a_ip}:7447"
+    kw = dict(config=str(CONFIG), secrets_dir=str(tmp_path / "secrets"), robots=2, policy="common", seed=3)
+    cfg = load_config(CONFIG, overrides(Fleet(**kw)))
+    write_credentials(credentials(cfg, Fleet(**kw), endpoint=endpoint), tmp_path / "secrets")
+    b_names = ("robot2", "lci-robot2")
+    docs = {}
+    for host, f in (("a", Fleet(**kw, only=("router", "policy", "teacher", "recorder", "clock", "robot1", "lci-robot1"))),
+                    ("b", Fleet(**kw, router=endpoint, only=b_names))):
+        (tmp_path / host).mkdir()
+        (tmp_path / host / "docker-compose.yml").write_text(dump(compose_file(cfg, f), f))
+        docs[host] = yaml.safe_load((tmp_path / host / "docker-compose.yml").read_text())
+        assert schema_errors(docs[host]) == [], host
+    assert set(docs["b"]["services"]) == set(b_names) and "router" not in docs["b"]["services"]
+    # host B first: its services keep trying until host A's router is there
+    run_services(h, docs["b"], tmp_path / "b", tmp_path / "b")
+    run_services(h, docs["a"], tmp_path / "a", tmp_path / "a")
+    clock = h.procs["clock"]
+    try:
+        clock.wait(timeout=300)
+    except subprocess.TimeoutExpired:
+        raise AssertionError(f"the fleet did not finish in 300 s; see {tmp_path}/a/proc and {tmp_path}/b/proc") from None
+    out_a = tmp_path / "a" / "volumes" / "runs" / "compose"
+    out_b = tmp_path / "b" / "volumes" / "runs" / "compose"
+    assert clock.returncode == 0 and json.loads((out_a / "episodes.json").read_text())["learned"] is True
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(p.poll() is None for n, p in h.procs.items() if n != "router"):
+        time.sleep(0.2)
+    codes = h.stop()
+    assert codes == {n: 0 for n in codes}, codes
+    # robot2's demonstrations are on host B's volume, robot1's on host A's
+    assert not (out_a / "logs" / "robot2.mcap").exists() and not (out_b / "logs" / "robot1.mcap").exists()
+    for out, rid in ((out_a, "robot1"), (out_b, "robot2")):
+        recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
+        assert recs and all(r.teacher == "sim" for r in recs), rid
+    session = session_summary(read_mcap(out_a / "session.mcap"))  # host A's recorder heard host B's robot
+    assert session["demonstrations_per_robot"]["robot2"] == sum(
+        r.kind == "demonstration" for _, r, _ in read_log(out_b / "logs" / "robot2.mcap").records)
