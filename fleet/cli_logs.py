@@ -4,7 +4,7 @@
     flexmlfd log info FILE...                                  # rosbag-style summary (session or demo logs)
     flexmlfd log cat FILE [--topics GLOB|KEYEXPR ...] [--start S] [--end S]    # JSON lines
     flexmlfd log summary SESSION.mcap                          # the run's summary.json, from the log alone
-    flexmlfd log replay FILE [--rate R] [--loop] [--topics ...] [--start S] [--end S] [--remap FLEET]
+    flexmlfd log replay FILE [-r R] [-l] [--clock wall|sim] [--topics ...] [--start S] [--end S] [--remap FLEET] [--gui]
     flexmlfd policy fit LOGS... --policy individual|common [--classifier DOTTED] --out p.joblib
     flexmlfd evaluate CONFIG --robots N --from-logs DIR --policy common|individual --episodes 20 --seed S
 """
@@ -45,13 +45,13 @@ def register(sub) -> None:
     s.add_argument("file")
     p = ls.add_parser("replay", help="republish a log over Zenoh with its original timing scaled")
     p.add_argument("file")
-    p.add_argument("--rate", type=float, default=1.0, help="time scale; 0 = as fast as possible")
-    p.add_argument("--loop", action="store_true")
+    p.add_argument("-r", "--rate", type=float, default=1.0, help="time scale, as ros2 bag play's; 0 = as fast as possible")
+    p.add_argument("-l", "--loop", action="store_true", help="start again from the first message when done")
     p.add_argument("--remap", metavar="FLEET", help="publish under flexmlfd/FLEET/ instead of the recorded prefix")
     p.add_argument("--wait", type=float, default=2.0, help="wait up to this long for subscribers before starting (s)")
     p.add_argument("--gui", action="store_true", help="show the replay in the teacher's web page (watch only)")
     p.add_argument("--port", type=int, default=8080, help="with --gui: the page's port (0: any free port)")
-    _selection(p)
+    _selection(p, replay=True)
     zconfig.add_arguments(p)
 
     po = sub.add_parser("policy", help="policies from demonstration logs")
@@ -80,12 +80,17 @@ def register(sub) -> None:
     e.add_argument("--out", help="also write the report as JSON here")
 
 
-def _selection(p) -> None:
+def _selection(p, replay: bool = False) -> None:
     p.add_argument("--topics", nargs="+", metavar="GLOB|KEYEXPR")
     p.add_argument("--start", type=float, help="seconds from the first message")
     p.add_argument("--end", type=float, help="seconds from the first message")
-    p.add_argument("--clock", choices=["log", "publish"], default="log",
-                   help="--start/--end in receipt time (log) or simulated time (publish)")
+    if replay:  # the same two clocks; replay also paces by the one chosen
+        p.add_argument("--clock", choices=["wall", "sim", "log", "publish"], default="wall",
+                       help="pace the replay and read --start/--end by the recorder's receipt time (wall, = log) "
+                            "or by the messages' simulated time (sim, = publish)")
+        return
+    p.add_argument("--clock", choices=["log", "publish", "wall", "sim"], default="log",
+                   help="--start/--end in receipt time (log, = wall) or simulated time (publish, = sim)")
 
 
 def dispatch(args) -> int:
@@ -157,7 +162,8 @@ def _dispatch(args) -> int:
             if gui is None:
                 _warn_alone(settings, "replay")
             try:
-                n = replay(plan, settings, rate=args.rate, loop=args.loop, wait_s=args.wait)
+                n = replay(plan, settings, rate=args.rate, loop=args.loop, wait_s=args.wait,
+                           clock={"log": "wall", "publish": "sim"}.get(args.clock, args.clock))
                 print(f"replayed {n} messages", file=sys.stderr)
                 if gui is not None:
                     print("the page keeps the replay's last state; Ctrl-C to stop", file=sys.stderr, flush=True)

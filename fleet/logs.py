@@ -171,8 +171,9 @@ def select(contents: McapContents, topics: list[str] | None = None, start: float
            end: float | None = None, clock: str = "log") -> list[LogMessage]:
     """Messages in file order whose topic matches and whose time, in seconds from the first message
     (log time, or publish time = simulated time with ``clock="publish"``), is in [start, end]."""
+    clock = {"wall": "log", "sim": "publish"}.get(clock, clock)  # replay's names for the same two clocks
     if clock not in ("log", "publish"):
-        raise LogError(f"--clock {clock!r}: choose log or publish")
+        raise LogError(f"--clock {clock!r}: choose log (wall) or publish (sim)")
     msgs = contents.messages
     match = topic_matcher(topics, sorted({m.topic for m in msgs}), contents.path)
     if not msgs:

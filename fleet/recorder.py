@@ -8,6 +8,11 @@ log_time = receipt (wall clock, ns), publish_time = the message's simulated time
 ``tick`` x tick_s, else the receipt time), sequence = per-channel count from 1. Metadata: the whole
 config, versions (flexmlfd, zenoh, python, mcap, pydantic), seed, key expressions.
 
+One channel is derived, not received: ``/foxglove/arena`` (``fleet.foxglove.SCENE_TOPIC``), a
+``foxglove.SceneUpdate`` with Foxglove's published JSON schema, the whole arena (walls, marks, every
+robot's latest pose, red while its request is pending) once per tick of the robots' poses, so the
+recording shows the arena in Foxglove's 3D panel. It has no ``zenoh.encoding``: replay leaves it out.
+
 Every put is recorded; queries and their replies are not (a subscriber cannot see them, and a
 queryable on ``**`` would change who answers a get). What a demonstration query carries is on the
 bus anyway: the LCI's ``lci/<rid>/event`` of kind demonstration / correction / undo, put once the
@@ -32,7 +37,9 @@ from pathlib import Path
 
 from mcap.writer import CompressionType, Writer
 
-from .bus.messages import SCHEMAS, MessageError, decode
+from . import foxglove
+from .bus.keys import Keys, fleet_of
+from .bus.messages import SCHEMAS, DemoRequest, MessageError, Pose, decode
 from .logs import SESSION_PROFILE, ZENOH_ENCODING
 
 log = logging.getLogger(__name__)
@@ -65,7 +72,10 @@ class SessionWriter:
     """Plain state of the recorder (no Zenoh): channels, schemas, sequences, chunking."""
 
     def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]], tick_s: float,
-                 chunk_bytes: int = 256 * 1024, flush_s: float = 0.5, compression: str = "zstd"):
+                 chunk_bytes: int = 256 * 1024, flush_s: float = 0.5, compression: str = "zstd",
+                 arena: dict | None = None):
+        """``arena``: the world's {"half_size", "marks"} (``sim.world``): with it, the Foxglove scene
+        channel is written too."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.tick_s = tick_s
@@ -87,6 +97,12 @@ class SessionWriter:
         self._pending_bytes = 0
         self._pending = 0
         self._last_flush = time.monotonic()
+        self.arena = arena
+        self._poses: dict[str, dict] = {}  # robot -> its latest pose, for the scene
+        self._states: dict[str, str] = {}  # robot -> executing | waiting (a request pending)
+        self._scene: tuple[int, int, int] | None = None  # (tick, log_time, publish_time) not written yet
+        self._scene_channel: int | None = None
+        self.scenes = 0  # derived foxglove.SceneUpdate messages written (not counted in ``written``)
         self.flush()
 
     def _schema_id(self, name: str) -> int:
@@ -124,9 +140,42 @@ class SessionWriter:
         self.written += 1
         self._pending += 1
         self._pending_bytes += len(payload)
+        if self.arena is not None and isinstance(msg, (Pose, DemoRequest)):
+            self._fold_scene(key, msg, log_time)
         if self._pending_bytes >= self.chunk_bytes:
             self.flush()
         return True
+
+    def _fold_scene(self, key: str, msg, log_time: int) -> None:
+        """A pose of a new tick closes the scene of the tick before (written once per tick)."""
+        if isinstance(msg, DemoRequest):
+            self._states[msg.robot] = "waiting" if msg.pending else "executing"
+            return
+        try:
+            rid = Keys(fleet_of(key)).robot_of(key)
+        except (ValueError, IndexError):
+            return
+        if self._scene is not None and msg.tick != self._scene[0]:
+            self._write_scene()
+        self._poses[rid] = {"x": msg.x, "y": msg.y, "yaw": msg.yaw, "r": msg.radius, "tick": msg.tick}
+        self._scene = (msg.tick, log_time, int(round(msg.time * 1e9)))
+
+    def _write_scene(self) -> None:
+        if self._scene is None:
+            return
+        _tick, log_time, pub = self._scene
+        self._scene = None
+        if self._scene_channel is None:
+            sid = self._w.register_schema(foxglove.SCENE_SCHEMA, "jsonschema", foxglove.scene_schema())
+            self._scene_channel = self._w.register_channel(foxglove.SCENE_TOPIC, "json", sid)
+            self._seq[self._scene_channel] = 0
+        cid = self._scene_channel
+        self._seq[cid] += 1
+        data = foxglove.encode(foxglove.scene_update(self._poses, self.arena, log_time, self._states))
+        self._w.add_message(cid, log_time=log_time, data=data, publish_time=pub, sequence=self._seq[cid])
+        self.scenes += 1
+        self._pending += 1
+        self._pending_bytes += len(data)
 
     def maybe_flush(self) -> None:
         if self._pending and time.monotonic() - self._last_flush >= self.flush_s:
@@ -143,6 +192,7 @@ class SessionWriter:
     def close(self, stats: dict[str, str] | None = None) -> None:
         if self._f.closed:
             return
+        self._write_scene()
         self.flush()
         if stats:
             self._w.add_metadata("recorder", {k: str(v) for k, v in stats.items()})
@@ -163,6 +213,17 @@ def session_metadata(cfg, key_exprs: list[str]) -> dict[str, dict[str, str]]:
         "features": {"order": json.dumps(cfg.feature_names),
                      "kinds": json.dumps({f.name: f.kind for f in cfg.features})},
     }
+
+
+def arena_of(cfg) -> dict | None:
+    """The world's walls and marks for the Foxglove scene; None (no scene channel) if it has none."""
+    try:
+        from sim.world import world_kind
+
+        return world_kind(cfg.fleet.task).arena(cfg)
+    except Exception as exc:  # a recording without a map is still a recording
+        log.warning("recorder: no arena for the Foxglove scene (%s)", exc)
+        return None
 
 
 def check_key_exprs(key_exprs: list[str]) -> list[str]:
@@ -188,7 +249,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
     keys = Keys(cfg.fleet.name)
     kes = check_key_exprs(list(key_exprs or [keys.all()]))
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    writer = SessionWriter(out, session_metadata(cfg, kes), cfg.clock.tick_s, flush_s=flush_s)
+    writer = SessionWriter(out, session_metadata(cfg, kes), cfg.clock.tick_s, flush_s=flush_s, arena=arena_of(cfg))
     received = 0
     with Node(keys, "recorder", ident, settings) as node:
         stop = node.stop_on_signals()
@@ -231,7 +292,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
                 received += 1
                 writer.add(*item)
             writer.close({"received": received, "written": writer.written, "dropped_malformed": writer.dropped,
-                          "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
+                          "chunks": writer.chunks, "scenes": writer.scenes, "stopped_unix_ns": time.time_ns()})
             log.info("recorder %s: %d messages written, %d malformed dropped, %d chunks", ident, writer.written,
                      writer.dropped, writer.chunks)
     return 0

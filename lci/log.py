@@ -1,7 +1,11 @@
 """The demonstration log of one robot, in MCAP (JSON messages with jsonschema schemas).
 
 Every demonstration, correction and undo is one message, each closing its own chunk, flushed and
-fsynced before the teacher is acknowledged. A log whose writer was killed still yields every complete
+fsynced before the teacher is acknowledged. A message's log time is the wall clock when it was
+recorded (ns since 1970, so viewers show the session's date); its publish time, like the record's
+``time``, is the simulated time. Logs written before this kept simulated time in both; every reader
+here uses the record's ``time`` and reads both. Metadata records (``lci.node.log_metadata``): versions,
+robot, policy, seed, the config's text and hash, the features. A log whose writer was killed still yields every complete
 record; reopening such a log rewrites the recovered records into a fresh file (atomically) and goes on.
 """
 from __future__ import annotations

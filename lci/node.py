@@ -37,6 +37,33 @@ def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
     return d / f"{rid}.mcap"
 
 
+def log_metadata(cfg: Config, rid: str, pid: str) -> dict[str, dict[str, str]]:
+    """The demonstration log's metadata records: who wrote it with what (versions), for which robot,
+    policy, fleet, seed and config (its text and sha256), and the features in the policy's order."""
+    import hashlib
+    import platform
+    from importlib import metadata as md
+
+    text = cfg.model_dump_json()
+    vers = {"flexmlfd": __version__, "python": platform.python_version()}
+    for dist in ("eclipse-zenoh", "mcap", "pydantic", "scikit-learn", "numpy"):
+        try:
+            vers[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            vers[dist] = "?"
+    return {
+        "flexmlfd": {"version": __version__, "robot": rid, "policy": pid, "task": cfg.fleet.task,
+                     "fleet": cfg.fleet.name, "seed": str(cfg.fleet.seed), "log_time": "wall clock, ns since 1970",
+                     "publish_time": "simulated time, ns since the run's start"},
+        "versions": vers,
+        "config": {"json": text, "sha256": hashlib.sha256(text.encode()).hexdigest()},
+        "features": {"order": json.dumps(cfg.feature_names),
+                     "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
+                     "types": json.dumps({f.name: f.type for f in cfg.features}),
+                     "ranges": json.dumps({f.name: [f.min, f.max] for f in cfg.features})},
+    }
+
+
 class Lci:
     """The LCI's shell state: core + log + the latest inputs by tick."""
 
@@ -49,14 +76,7 @@ class Lci:
         self.join_mode = cfg.lci.initial_mode if self.start_s > 0 else None
         self.core = LciCore(rid, self.pid, tuple(cfg.actions), mode="off" if self.join_mode else cfg.lci.initial_mode)
         topics = {k: getattr(self.keys, k)(rid) for k in ("demonstration", "correction", "undo")}
-        meta = {
-            "flexmlfd": {"version": __version__, "robot": rid, "policy": self.pid, "task": cfg.fleet.task,
-                         "fleet": cfg.fleet.name, "seed": str(cfg.fleet.seed)},
-            "config": {"json": cfg.model_dump_json()},
-            "features": {"order": json.dumps(cfg.feature_names),
-                         "kinds": json.dumps({f.name: f.kind for f in cfg.features})},
-        }
-        self.log = DemoLog(log_path(cfg, out_dir, rid), topics, meta)
+        self.log = DemoLog(log_path(cfg, out_dir, rid), topics, log_metadata(cfg, rid, self.pid))
         if self.log.recovered.truncated:
             log.warning("lci %s: log %s was truncated (%s); recovered %d records", rid, self.log.path,
                         self.log.recovered.error, len(self.log.records))
@@ -136,7 +156,7 @@ class Lci:
 
     # ------------------------------------------------------------ teacher commands
     def durable(self, rec: LogRecord) -> bool:
-        self.log.append(rec, int(self.time * 1e9))
+        self.log.append(rec, time.time_ns())  # log time: wall clock (viewers' dates); simulated time: publish time
         answered = self.core.commit(rec)
         if rec.kind == "undo":
             self.unremoved.append(f"{self.rid}:{rec.undoes}")

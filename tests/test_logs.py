@@ -218,3 +218,68 @@ def test_evaluate_reports_consistent_figures(tmp_path, cfg):
     assert r == evaluate(small, b, episodes=2, seed=3)  # deterministic for a seed
     with pytest.raises(LogError, match="robot 'robot3' has no individual policy"):
         evaluate(load_config(CONFIG, {"robots.count": 3, "clock.max_episode_s": 5.0}), b, 1, 3)
+
+
+# ---------------------------------------------------------------- timing, metadata, replay pacing (issue 18)
+def test_a_demonstration_log_has_wall_log_time_simulated_publish_time_and_metadata(tmp_path, cfg):
+    import time
+
+    from fleet.logs import format_info
+    from fleet.offline import fit_from_logs
+    from lci.log import read_log
+    from lci.node import log_metadata
+
+    rid = "robot1"
+    topics = {k: getattr(K, k)(rid) for k in ("demonstration", "correction", "undo")}
+    log = DemoLog(tmp_path / "robot1.mcap", topics, log_metadata(cfg, rid, rid))
+    before = time.time_ns()
+    for s in range(1, 6):
+        log.append(LogRecord(seq=s, kind="demonstration", robot=rid, policy=rid, tick=s, time=s * 0.5, episode=0,
+                             action="Left" if s % 2 else "Right",
+                             state=StateSnapshot(vector=[float(s)] * len(cfg.features))), time.time_ns())
+    log.close()
+    c = read_mcap(tmp_path / "robot1.mcap")
+    assert all(m.log_time >= before for m in c.messages)  # a viewer shows today's date, not 1970
+    assert [m.publish_time for m in c.messages] == [int(s * 0.5 * 1e9) for s in range(1, 6)]
+    md = c.metadata
+    assert md["flexmlfd"]["robot"] == rid and md["flexmlfd"]["seed"] == str(cfg.fleet.seed)
+    assert len(md["config"]["sha256"]) == 64 and json.loads(md["config"]["json"])["fleet"]["name"] == "beacon"
+    assert json.loads(md["features"]["order"]) == cfg.feature_names and "mcap" in md["versions"]
+    assert set(json.loads(md["features"]["kinds"])) == set(cfg.feature_names)
+    i = info(c)
+    assert i["type"] == "demonstrations" and i["sim_duration_s"] == pytest.approx(2.0)
+    assert "2.00 s simulated" in format_info(i)
+    assert len(read_log(tmp_path / "robot1.mcap").records) == 5
+    assert len(select(c, None, start=1.0, end=2.0, clock="sim")) == 3  # simulated 1.5, 2.0, 2.5 s
+    assert fit_from_logs([str(tmp_path)], "individual").counts[rid]["points"] == 5
+
+
+def test_replay_paces_by_wall_or_simulated_time(tmp_path, cfg):
+    from fleet.logs import LogMessage
+    from fleet.replay import unheard
+
+    # receipt 0, 0.1, 0.2 s; simulated 0, 1, 2 s (a slow lockstep run replayed at its simulated pace)
+    msgs = [LogMessage("k", "s", "e", 10**18 + i * 10**8, i * 10**9, i + 1, b"{}") for i in range(3)]
+    assert schedule(msgs, 1.0) == pytest.approx([0.0, 0.1, 0.2])
+    assert schedule(msgs, 1.0, "sim") == pytest.approx([0.0, 1.0, 2.0])
+    assert schedule(msgs, 2.0, "sim") == pytest.approx([0.0, 0.5, 1.0])
+    back = [msgs[0], LogMessage("k", "s", "e", 10**18 + 2, 5 * 10**8, 2, b"{}"), msgs[1]]
+    assert schedule(back, 1.0, "sim") == pytest.approx([0.0, 0.5, 1.0])  # file order kept
+    with pytest.raises(LogError, match="--clock 'tai'"):
+        schedule(msgs, 1.0, "tai")
+    assert unheard({"a": True}) is None
+    assert "any of the 2 keys" in unheard({"a": False, "b": False})
+    assert "1 of 2 keys, e.g. b" in unheard({"a": True, "b": False})
+
+
+def test_replay_takes_ros2_bag_play_s_short_options():
+    import argparse
+
+    from fleet import cli_logs
+
+    p = argparse.ArgumentParser()
+    cli_logs.register(p.add_subparsers(dest="cmd"))
+    a = p.parse_args(["log", "replay", "x.mcap", "-r", "2", "-l", "--clock", "sim"])
+    assert (a.rate, a.loop, a.clock) == (2.0, True, "sim")
+    assert p.parse_args(["log", "replay", "x.mcap"]).clock == "wall"
+    assert p.parse_args(["log", "cat", "x.mcap", "--clock", "sim"]).clock == "sim"

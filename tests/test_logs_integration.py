@@ -84,7 +84,12 @@ def test_the_session_log_alone_gives_back_the_runs_summary(run5):
     assert sum(i["per_kind"].values()) == i["messages"]
     md = c.metadata
     assert md["session"]["seed"] == "1" and json.loads(md["config"]["json"])["robots"]["count"] == 5
-    assert int(md["recorder"]["written"]) == len(c.messages) and md["recorder"]["dropped_malformed"] == "0"
+    assert int(md["recorder"]["written"]) + int(md["recorder"]["scenes"]) == len(c.messages)
+    assert md["recorder"]["dropped_malformed"] == "0" and int(md["recorder"]["scenes"]) > 0
+    # the demonstration logs: wall-clock log time (a viewer's date is the run's), simulated publish time
+    started = int(md["session"]["started_unix_ns"])
+    for m in read_mcap(out / "logs" / "robot1.mcap").messages:
+        assert m.log_time > started and m.publish_time == int(json.loads(m.data)["time"] * 1e9)
 
 
 def test_log_info_reads_session_and_demonstration_logs(run5, capsys):
@@ -140,12 +145,12 @@ def test_replay_at_rate_0_delivers_every_message_in_order_byte_identical(run5):
         plan = remapped(msgs, "replayed")
         sent = replay(plan, ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"]), rate=0, wait_s=10)
         deadline = time.monotonic() + 30
-        while len(got) < len(msgs) and time.monotonic() < deadline:
+        while len(got) < len(plan) and time.monotonic() < deadline:
             time.sleep(0.05)
         sub.undeclare()
     finally:
         sub_session.close()
-    assert sent == len(msgs)
+    assert sent == len(plan) == sum(not m.schema.startswith("foxglove.") for m in msgs)  # the scene: not replayed
     expected = [(k, m.encoding, m.data) for k, m in plan]
     assert all(k.startswith("flexmlfd/replayed/") for k, _, _ in expected)
     assert len(got) == len(expected)
