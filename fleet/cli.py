@@ -97,6 +97,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--password-file", help="the page's password (HTTP Basic); needed when --host is not loopback "
                                            "(or FLEXMLFD_GUI_PASSWORD)")
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
+    g.add_argument("--replay", action="store_true",
+                   help="watch a replayed log (`log replay --gui`): robots show as replay, commands are refused")
     al = sub.add_parser("alive", help="exit 0 if a process's liveliness token is up, else 1 (a healthcheck)")
     al.add_argument("config")
     al.add_argument("who", metavar="ROLE/ID", help="e.g. robot/robot1, policy/service, clock/main")
@@ -223,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.cmd == "gui":
             from .gui.server import main as m
             return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay,
-                     password_file=args.password_file)
+                     password_file=args.password_file, replay=args.replay)
     except ConfigError as exc:
         print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
         return 2

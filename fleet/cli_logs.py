@@ -231,7 +231,7 @@ def _replay_gui(c, args, settings):
     zport = free_port()
     fleet = target_fleet(args.remap) or cfg.fleet.name
     proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", "gui", str(tmp / "config.json"), "--out", str(tmp),
-                             "--fleet", fleet, "--port", str(args.port), "--stay",
+                             "--fleet", fleet, "--port", str(args.port), "--stay", "--replay",
                              "--zenoh-listen", f"tcp/127.0.0.1:{zport}"], preexec_fn=die_with_parent)
     settings.connect.append(f"tcp/127.0.0.1:{zport}")
     deadline = time.monotonic() + 30

@@ -4,7 +4,7 @@ import pytest
 from fleet.bus.messages import ClockTick, DemoRequest, LciEvent, Pose, StateSnapshot
 from fleet.gui.server import (CommandError, arena_of, command_refusal, foreign_origin, is_loopback, page_password,
                               parse_command, password_ok)
-from fleet.gui.view import FleetView, bar, queue_order
+from fleet.gui.view import FleetView, bar, can_act, feature_meta, panel_order, queue_order
 from fleet.teacher.selection import Pending
 
 ACTIONS = ["Forward", "Left", "Right", "Search", "Stop"]
@@ -181,3 +181,55 @@ def test_a_page_served_beyond_loopback_needs_its_password(tmp_path):
     f.write_text("")
     with pytest.raises(OSError, match="empty"):
         page_password("0.0.0.0", str(f), env={})
+
+
+# ---------------------------------------------------------------- the page at seven robots (issue 18, item 5)
+def test_panels_put_waiting_robots_first_in_the_selection_function_s_order(cfg):
+    assert panel_order(["r1", "r2", "r3", "r4"], ["r3", "r1"]) == ["r3", "r1", "r2", "r4"]
+    assert panel_order(["r1", "r2"], []) == ["r1", "r2"]
+    ids = [f"r{i}" for i in range(1, 8)]
+    v = FleetView("beacon", [(r, "wheeled") for r in ids], ACTIONS, {"B1_d": "private"}, "fifo", 0.5, 30.0,
+                  arena_of(cfg), "human", "wall", refresh_s=0.0)
+    for r in ids:
+        v.on_alive("robot", r, True)
+        v.on_alive("lci", r, True)
+    v.on_request(req("r6", 1, 2))
+    v.on_request(req("r3", 1, 4))
+    v.on_request(req("r7", 1, 1))
+    s = v.snapshot()
+    assert [q["robot"] for q in s["queue"]] == ["r7", "r6", "r3"]  # fifo
+    assert s["order"] == ["r7", "r6", "r3", "r1", "r2", "r4", "r5"]
+
+
+def test_features_carry_units_and_the_not_seen_value(cfg):
+    assert feature_meta("private", "real", 0.0, 4000.0) == {"kind": "private", "type": "real", "unit": "mm", "unseen": 4000.0}
+    assert feature_meta("private", "real", -1.8, 1.8)["unseen"] == 1.8
+    assert feature_meta("shared", "discrete", -1.0, 3.0) == {"kind": "shared", "type": "discrete", "unit": "", "unseen": None}
+    from fleet.gui.server import spaces_of
+
+    meta = spaces_of(cfg)["robot1"]["meta"]
+    assert meta["B1_d"]["unit"] == "mm" and meta["B1_a"]["unit"] == "rad" and meta["B1_full"]["type"] == "bool"
+
+
+def test_controls_are_enabled_only_when_they_can_act():
+    off = can_act("cba", False, True, True, 3)
+    assert not any(off.values())  # no LCI: nothing can act
+    assert can_act("cba", True, True, False, 0) == {"demonstrate": True, "correct": False, "undo": False, "mode": True}
+    assert can_act("cba", True, False, True, 2) == {"demonstrate": False, "correct": True, "undo": True, "mode": True}
+    assert can_act("manual", True, False, True, 0)["demonstrate"] and not can_act("manual", True, False, True, 0)["correct"]
+    assert not can_act("autonomous", True, True, False, 0)["demonstrate"]
+    assert not can_act("off", True, False, True, 1)["correct"]
+    assert not any(can_act("cba", True, True, True, 3, replay=True).values())
+
+
+def test_a_replay_shows_robots_as_replay_with_the_recorded_requests(cfg):
+    v = FleetView("beacon", [("r1", "wheeled"), ("r2", "wheeled")], ACTIONS, {"B1_d": "private"}, "fifo", 0.5,
+                  30.0, arena_of(cfg), "human", "wall", refresh_s=0.0, replay=True)
+    v.on_request(req("r2", 1, 1, rec="Left", conf=0.3))  # nobody's liveliness: a replay has none
+    v.on_event(ev("r1", 1, "autonomous", action="Forward"))
+    s = v.snapshot()
+    by = {r["id"]: r for r in s["robots"]}
+    assert s["replay"] is True and by["r1"]["bar"] == "replay" and by["r2"]["bar"] == "waiting"
+    assert [q["robot"] for q in s["queue"]] == ["r2"] and s["order"] == ["r2", "r1"]
+    assert not any(by["r2"]["can"].values())
+    assert bar(False, False, False, replay=True) == "replay"

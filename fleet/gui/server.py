@@ -46,7 +46,7 @@ from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 
-from .view import FleetView
+from .view import FleetView, feature_meta
 
 log = logging.getLogger(__name__)
 STATIC = Path(__file__).parent / "static"
@@ -162,7 +162,8 @@ def spaces_of(cfg: Config) -> dict[str, dict]:
     for rid in cfg.robot_ids:
         mine = cfg.for_robot(rid)
         out[rid] = {"actions": list(mine.actions), "features": {f.name: f.kind for f in mine.features},
-                    "ranges": [(f.min, f.max) for f in mine.features]}
+                    "ranges": [(f.min, f.max) for f in mine.features],
+                    "meta": {f.name: feature_meta(f.kind, f.type, f.min, f.max) for f in mine.features}}
     return out
 
 
@@ -199,7 +200,7 @@ def parse_command(body: object, actions: list[str] | dict[str, list[str]], robot
 
 class Gui:
     def __init__(self, cfg: Config, settings: ZenohSettings, ident: str = "main", exit_on_stop: bool = True,
-                 password: str | None = None):
+                 password: str | None = None, replay: bool = False):
         self.cfg, self.keys = cfg, Keys(cfg.fleet.name)
         entries = cfg.robot_entries()
         self.view = FleetView(cfg.fleet.name, [(e.id, e.platform) for e in entries], cfg.actions,
@@ -207,7 +208,7 @@ class Gui:
                               cfg.clock.autonomy_window_s, arena_of(cfg), cfg.teacher.kind, cfg.clock.mode,
                               ranges=[(f.min, f.max) for f in cfg.features],
                               policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
-                              settle_radius=cfg.teacher.settle_radius, spaces=spaces_of(cfg))
+                              settle_radius=cfg.teacher.settle_radius, spaces=spaces_of(cfg), replay=replay)
         self.lock = threading.Lock()
         self.exit_on_stop = exit_on_stop
         self.page_token = secrets.token_urlsafe(18)  # written into the page; every command must carry it
@@ -268,6 +269,9 @@ class Gui:
             rid, op, msg = parse_command(body, {r: self.view.actions_of(r) for r in robots}, robots)
         except CommandError as exc:
             return 400, {"ok": False, "error": str(exc)}
+        if self.view.replay:
+            return 409, {"ok": False, "robot": rid, "op": op,
+                         "error": f"{rid}: this page shows a replay; the {op} was not sent (nobody records it)"}
         with self.lock:
             r = self.view.robots[rid]
             connected = r.lci_alive
@@ -364,13 +368,13 @@ def bind(host: str, port: int) -> socket.socket:
 
 
 def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", host: str | None = None, port: int | None = None,
-         ident: str = "main", exit_on_stop: bool = True, password_file: str | None = None) -> int:
+         ident: str = "main", exit_on_stop: bool = True, password_file: str | None = None, replay: bool = False) -> int:
     host = host or cfg.gui.host
     port = cfg.gui.port if port is None else port
     password = page_password(host, password_file)
     sock = bind(host, port)
     url = f"http://{host if ':' not in host else '[' + host + ']'}:{sock.getsockname()[1]}/"
-    gui = Gui(cfg, settings, ident, exit_on_stop, password)
+    gui = Gui(cfg, settings, ident, exit_on_stop, password, replay)
     server = uvicorn.Server(uvicorn.Config(gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio",
                                            timeout_graceful_shutdown=1))
 

@@ -18,11 +18,51 @@ from fleet.bus.messages import PER_TICK, ClockTick, DemoRequest, LciEvent, Pose,
 from fleet.teacher.selection import Pending, SelectionState, get_selection, scale
 
 
-def bar(robot_alive: bool, lci_alive: bool, pending: bool) -> str:
-    """The paper's colour bar: not connected / waiting for a demonstration / executing."""
+def bar(robot_alive: bool, lci_alive: bool, pending: bool, replay: bool = False) -> str:
+    """The paper's colour bar: not connected / waiting for a demonstration / executing; in a replay
+    (nobody alive, nothing to command) a robot is "replay", or "waiting" while its recorded request is."""
+    if replay:
+        return "waiting" if pending else "replay"
     if not (robot_alive and lci_alive):
         return "disconnected"
     return "waiting" if pending else "executing"
+
+
+def feature_meta(kind: str, type_: str, lo: float, hi: float) -> dict:
+    """How the page shows a feature: its unit and the value that means "not seen". The sensing model's
+    out-of-view defaults (``sim.sensing``, the papers'): a beacon or landmark not in view has distance
+    FAR_MM (4000 mm, beyond the sensor's range) and bearing FAR_RAD (1.8 rad, outside its field of view);
+    a feature declared over exactly [0, FAR_MM] or [-FAR_RAD, FAR_RAD] is such a distance or bearing."""
+    from sim.sensing import FAR_MM, FAR_RAD
+
+    out = {"kind": kind, "type": type_, "unit": "", "unseen": None}
+    if type_ == "real" and (lo, hi) == (0.0, FAR_MM):
+        out.update(unit="mm", unseen=FAR_MM)
+    elif type_ == "real" and (lo, hi) == (-FAR_RAD, FAR_RAD):
+        out.update(unit="rad", unseen=FAR_RAD)
+    return out
+
+
+def can_act(mode: Optional[str], lci_alive: bool, pending: bool, last_autonomous: bool, records: int,
+            replay: bool = False) -> dict[str, bool]:
+    """Which of a panel's controls can act now, by the LCI's own rules (lci/cba.py): a demonstration in
+    manual mode, or in cba / non_interactive with a request pending; a correction of an autonomous step
+    in cba, autonomous or non_interactive; an undo while a record is left to undo; a mode change while
+    the LCI is there. Nothing in a replay."""
+    live = lci_alive and not replay
+    return {
+        "demonstrate": live and (mode == "manual" or (mode in ("cba", "non_interactive") and pending)),
+        "correct": live and mode in ("cba", "autonomous", "non_interactive") and last_autonomous,
+        "undo": live and records > 0,
+        "mode": live,
+    }
+
+
+def panel_order(robots: list[str], waiting: list[str]) -> list[str]:
+    """The panels' order: the waiting robots first, in the order the selection function takes their
+    requests (``FleetView.queue``), then the others in the config's order."""
+    first = [r for r in waiting if r in robots]
+    return first + [r for r in robots if r not in first]
 
 
 def queue_order(pending: list[Pending], selection: str, last: Optional[str], robots: list[str],
@@ -50,6 +90,7 @@ class RobotView:
     actions: list[str] = field(default_factory=list)  # this robot's own actions (a heterogeneous fleet)
     features: dict[str, str] = field(default_factory=dict)  # its own features: name -> kind, in order
     ranges: list[tuple[float, float]] = field(default_factory=list)
+    meta: dict[str, dict] = field(default_factory=dict)  # name -> feature_meta (unit, "not seen" value)
     robot_alive: bool = False
     lci_alive: bool = False
     mode: Optional[str] = None
@@ -77,9 +118,11 @@ class FleetView:
                  selection: str, tick_s: float, window_s: float, arena: dict, teacher: str, clock_mode: str,
                  activity: int = 60, refresh_s: float = 0.5, wall=time.monotonic,
                  ranges: Optional[list[tuple[float, float]]] = None, policy_of: Optional[dict[str, str]] = None,
-                 settle_radius: float = 0.1, spaces: Optional[dict[str, dict]] = None):
-        """``spaces``: per robot {"actions", "features" (name -> kind), "ranges"} where robots differ;
-        a robot not in it has the fleet-wide ``actions``, ``features`` and ``ranges``."""
+                 settle_radius: float = 0.1, spaces: Optional[dict[str, dict]] = None, replay: bool = False):
+        """``spaces``: per robot {"actions", "features" (name -> kind), "ranges", "meta"} where robots
+        differ; a robot not in it has the fleet-wide ``actions``, ``features`` and ``ranges``. ``replay``:
+        the page watches a replayed log (nobody to command, nobody's liveliness)."""
+        self.replay = replay
         self.fleet, self.actions, self.features = fleet, list(actions), dict(features)
         self.selection, self.tick_s, self.window_s = selection, tick_s, window_s
         self.arena, self.teacher, self.clock_mode = arena, teacher, clock_mode
@@ -102,7 +145,8 @@ class FleetView:
     def _new(self, rid: str, platform: str = "") -> RobotView:
         sp = self.spaces.get(rid, {})
         return RobotView(rid, platform, actions=list(sp.get("actions", self.actions)),
-                         features=dict(sp.get("features", self.features)), ranges=list(sp.get("ranges", self.ranges)))
+                         features=dict(sp.get("features", self.features)), ranges=list(sp.get("ranges", self.ranges)),
+                         meta=dict(sp.get("meta", {})))
 
     def actions_of(self, rid: str) -> list[str]:
         return self.robots[rid].actions if rid in self.robots else list(self.actions)
@@ -177,7 +221,8 @@ class FleetView:
         return self.clock.time if self.clock else 0.0
 
     def queue(self) -> list[dict]:
-        pend = [(r.id, r.request) for r in self.robots.values() if r.request is not None and r.lci_alive]
+        pend = [(r.id, r.request) for r in self.robots.values()
+                if r.request is not None and (r.lci_alive or self.replay)]
         order = list(self.robots)
         d = [Pending(rid, q.request_id, q.time, q.confidence, order.index(rid), scale(q.state.vector, self.robots[rid].ranges if rid in self.robots else self.ranges),
                      self.policy_of.get(rid, rid)) for rid, q in pend]
@@ -213,12 +258,16 @@ class FleetView:
 
     def snapshot(self) -> dict[str, Any]:
         robots = []
+        queue = self.queue()
         for r in self.robots.values():
             req = r.request
             robots.append({
-                "id": r.id, "platform": r.platform, "actions": r.actions, "features": r.features,
+                "id": r.id, "platform": r.platform, "actions": r.actions, "features": r.features, "meta": r.meta,
                 "robot_alive": r.robot_alive, "lci_alive": r.lci_alive,
-                "bar": bar(r.robot_alive, r.lci_alive, req is not None), "mode": r.mode, "kind": r.kind,
+                "bar": bar(r.robot_alive, r.lci_alive, req is not None, self.replay),
+                "can": can_act(r.mode, r.lci_alive, req is not None, r.last_autonomous is not None,
+                               r.demonstrations + r.corrections - r.undos, self.replay),
+                "mode": r.mode, "kind": r.kind,
                 "action": r.action, "tick": r.tick, "episode": r.episode, "policy": r.policy,
                 "state": r.state, "confidence": r.confidence, "status": r.status,
                 "request": None if req is None else {
@@ -233,6 +282,7 @@ class FleetView:
             "fleet": self.fleet, "actions": self.actions, "features": self.features, "selection": self.selection,
             "teacher": self.teacher, "clock_mode": self.clock_mode, "arena": self.arena,
             "clock": None if c is None else {"tick": c.tick, "time": c.time, "episode": c.episode},
-            "finished": self.finished, "policy_alive": self.policy_alive, "robots": robots, "queue": self.queue(),
+            "finished": self.finished, "policy_alive": self.policy_alive, "robots": robots, "queue": queue,
+            "order": panel_order(list(self.robots), [q["robot"] for q in queue]), "replay": self.replay,
             "figures": self.figures(), "activity": list(self.activity), "version": self.version,
         }

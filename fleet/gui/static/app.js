@@ -69,52 +69,65 @@ function correct(robot, action) {
 }
 
 // ---------------------------------------------------------------- robot panels
+// a feature's value as a person reads it: its unit, "not seen" for the sensing model's out-of-view value
+function featText(v, m) {
+  if (v === null || v === undefined) return "—";
+  if (m && m.unseen !== null && m.unseen !== undefined && Math.abs(v - m.unseen) < 1e-9) return "not seen";
+  if (m && m.type === "bool") return v >= 0.5 ? "yes" : "no";
+  if (m && m.type === "discrete") return String(Math.round(v));
+  const d = (m && m.unit === "mm") || Math.abs(v) >= 100 ? 0 : 2;
+  return fmt(v, d) + (m && m.unit ? ` ${m.unit}` : "");
+}
+
 function makePanel(r) {
   const parts = {};
-  parts.bar = el("div", {class: "bar"}, parts.name = el("span", {text: r.id}), parts.barText = el("span"));
+  parts.bar = el("div", {class: "bar"}, parts.name = el("span", {class: "name", text: r.id}),
+                 parts.barText = el("span", {class: "bartext"}), parts.counts = el("span", {class: "counts"}));
   parts.mode = el("select", {title: "mode", onchange: (e) => send(r.id, {op: "mode", mode: e.target.value})});
   for (const m of ["off", "manual", "non_interactive", "cba", "autonomous"]) parts.mode.append(el("option", {value: m, text: m}));
-  parts.doing = el("div", {class: "doing"});
+  parts.doing = el("span", {class: "doing"});
   parts.rec = el("div", {class: "rec"});
-  parts.demo = el("div", {class: "row"}, el("span", {text: "demonstrate:"}));
-  parts.corr = el("div", {class: "row"}, parts.corrLbl = el("span", {text: "correct last step:"}));
+  parts.demo = el("div", {class: "row acts"}, el("span", {class: "lbl", text: "demo"}));
+  parts.corr = el("div", {class: "row acts"}, parts.corrLbl = el("span", {class: "lbl", text: "correct", title: "correct the last autonomous step"}));
   (r.actions || S.actions).forEach((a, i) => {
     parts.demo.append(el("button", {class: "demo", "data-action": a, "data-op": "demonstration",
-      title: `key ${i + 1}`, text: `${i + 1} ${a}`, onclick: () => demonstrate(r.id, a)}));
+      title: `demonstrate ${a} (key ${i + 1})`, text: `${i + 1} ${a}`, onclick: () => demonstrate(r.id, a)}));
     parts.corr.append(el("button", {class: "corr", "data-action": a, "data-op": "correction",
-      title: `Shift+${i + 1}`, text: a, onclick: () => correct(r.id, a)}));
+      title: `correct the last autonomous step to ${a} (Shift+${i + 1})`, text: a, onclick: () => correct(r.id, a)}));
   });
-  parts.undo = el("button", {class: "undo", text: "undo", title: "u", onclick: () => send(r.id, {op: "undo"})});
-  parts.counts = el("span", {class: "counts"});
+  parts.undo = el("button", {class: "undo", text: "undo", title: "undo the last demonstration or correction (u)",
+                             onclick: () => send(r.id, {op: "undo"})});
   parts.ack = el("div", {class: "ack"});
-  parts.state = el("table", {class: "state"});
+  parts.state = el("div", {class: "feats"});
   parts.cells = {};
+  const meta = r.meta || {};
   for (const [kind, label] of KINDS) {
     const names = Object.entries(r.features || S.features).filter(([, k]) => k === kind).map(([n]) => n);
     if (!names.length) continue;
-    parts.state.append(el("tr", {}, el("th", {colspan: 6, text: label})));
-    for (let i = 0; i < names.length; i += 3) {
-      const tr = el("tr");
-      for (const n of names.slice(i, i + 3)) {
-        const td = el("td", {"data-feature": n, "data-kind": kind});
-        parts.cells[n] = td;
-        tr.append(el("td", {text: n}), td);
-      }
-      parts.state.append(tr);
+    const grp = el("div", {class: "grp"}, el("span", {class: "k", text: label}));
+    parts.state.append(grp);
+    for (const n of names) {
+      const v = el("b");
+      const cell = el("span", {class: "f", "data-feature": n, "data-kind": kind,
+                               title: `${n} (${label}${meta[n] && meta[n].unit ? ", " + meta[n].unit : ""})`},
+                      el("i", {text: n}), v);
+      parts.cells[n] = {cell, v};
+      grp.append(cell);
     }
   }
   const root = el("div", {class: "panel", "data-robot": r.id, onclick: () => select(r.id)},
     parts.bar,
     el("div", {class: "body"},
-      el("div", {class: "row"}, el("span", {text: "mode"}), parts.mode, parts.undo, parts.counts),
-      parts.doing, parts.rec, parts.demo, parts.corr, parts.ack, parts.state));
+      el("div", {class: "row"}, parts.mode, parts.undo, parts.doing),
+      parts.rec, parts.demo, parts.corr, parts.ack, parts.state));
   $("robots").append(root);
   return {root, ...parts};
 }
 
 function updatePanel(r) {
   const p = panels[r.id] || (panels[r.id] = makePanel(r));
-  const labels = {disconnected: "not connected", waiting: "waiting for a demonstration", executing: "executing"};
+  const labels = {disconnected: "not connected", waiting: "waiting for a demonstration", executing: "executing",
+                  replay: "replay"};
   p.bar.className = `bar bar-${r.bar}`;
   p.root.dataset.bar = r.bar;
   p.root.dataset.mode = r.mode || "";
@@ -122,13 +135,17 @@ function updatePanel(r) {
   p.root.dataset.kind = r.kind || "";
   p.root.dataset.tick = r.tick === null ? "" : String(r.tick);
   p.root.dataset.action = r.action || "";
+  p.root.dataset.confidence = r.confidence === null || r.confidence === undefined ? "" : String(r.confidence);
   p.root.dataset.lastManual = r.last_manual ? `${r.last_manual.tick}:${r.last_manual.action}` : "";
-  p.barText.textContent = labels[r.bar] + (r.lci_alive ? "" : " (LCI)") + (r.robot_alive ? "" : " (robot)");
+  p.barText.textContent = S.replay ? (r.bar === "waiting" ? "replay · waiting for a demonstration" : "replay")
+    : labels[r.bar] + (r.lci_alive ? "" : " (LCI)") + (r.robot_alive ? "" : " (robot)");
   if (document.activeElement !== p.mode && r.mode) p.mode.value = r.mode;
   const req = r.request;
   if (r.bar === "disconnected") p.doing.textContent = "—";
-  else if (req) p.doing.textContent = `waiting: request #${req.id} for ${fmt(S.clock ? S.clock.time - req.since : 0, 1)} s`;
+  else if (req) p.doing.textContent = `request #${req.id} · ${fmt(S.clock ? S.clock.time - req.since : 0, 1)} s`;
   else p.doing.textContent = `${r.kind || "—"}: ${r.action || "(holding still)"}` +
+    // how sure the policy is of the action the robot executes (Confident Execution's confidence)
+    (r.confidence !== null && r.confidence !== undefined && r.action ? ` (conf. ${fmt(r.confidence)})` : "") +
     (r.mode === "manual" && r.last_manual ? ` · last driven: ${r.last_manual.action} (tick ${r.last_manual.tick})` : "") +
     // the clock's episode verdict and the learned test leave robots that are off or in manual out
     (r.mode === "off" || r.mode === "manual" ? " · not counted for the episode's end or for learned" : "");
@@ -136,16 +153,36 @@ function updatePanel(r) {
     : (req ? "policy has no suggestion yet" : "");
   p.demo.querySelectorAll("button").forEach((b) => b.classList.toggle("rec-btn", !!(req && b.dataset.action === req.recommendation)));
   const last = r.last_autonomous;
-  p.corrLbl.textContent = last ? `correct tick ${last.tick} (${last.action}):` : "correct last step:";
-  p.counts.textContent = `demos ${r.demonstrations} · corrections ${r.corrections} · undos ${r.undos}`;
+  p.corrLbl.textContent = last ? `correct t${last.tick} ${last.action}` : "correct";
+  p.counts.textContent = `d ${r.demonstrations} · c ${r.corrections} · u ${r.undos}`;
+  p.counts.title = `demonstrations ${r.demonstrations}, corrections ${r.corrections}, undos ${r.undos}`;
+  // controls enabled only when they can act (the GUI says when, by the LCI's rules)
+  const can = r.can || {};
+  p.demo.querySelectorAll("button").forEach((b) => { b.disabled = !can.demonstrate; });
+  p.corr.querySelectorAll("button").forEach((b) => { b.disabled = !can.correct; });
+  p.undo.disabled = !can.undo;
+  p.mode.disabled = !can.mode;
   const state = req ? req.state : r.state;  // while waiting: the state the request is about
+  const meta = r.meta || {};
   for (const [kind] of KINDS) {
     for (const [n, v] of Object.entries((state && state[kind]) || {})) {
-      const td = p.cells[n];
-      if (td) { td.textContent = fmt(v, Math.abs(v) >= 100 ? 0 : 2); td.dataset.value = String(v); }
+      const c = p.cells[n];
+      if (!c) continue;
+      const text = featText(v, meta[n]);
+      c.v.textContent = text;
+      c.cell.dataset.value = String(v);
+      c.cell.classList.toggle("unseen", text === "not seen");
     }
   }
   p.root.classList.toggle("sel", selected === r.id);
+}
+
+function orderPanels() {  // waiting robots first, in the order the selection function takes them
+  const box = $("robots");
+  (S.order || S.robots.map((r) => r.id)).forEach((id, i) => {
+    const p = panels[id];
+    if (p && box.children[i] !== p.root) box.insertBefore(p.root, box.children[i] || null);
+  });
 }
 
 // ---------------------------------------------------------------- queue, map, figures
@@ -181,7 +218,7 @@ function drawMap() {
     g.fillStyle = b.colour; g.beginPath(); g.arc(X(b.x), Y(b.y), 7, 0, 7); g.fill();
     g.fillStyle = "#000"; g.fillText(b.label, X(b.x) + 9, Y(b.y) + 4);
   }
-  const col = {disconnected: "#6b7280", executing: "#16a34a", waiting: "#dc2626"};
+  const col = {disconnected: "#6b7280", executing: "#16a34a", waiting: "#dc2626", replay: "#2563eb"};
   for (const r of S.robots) {
     if (!r.pose) continue;
     const x = X(r.pose.x), y = Y(r.pose.y), rad = Math.max(4, r.pose.r * k);
@@ -228,6 +265,7 @@ function hideAnswered() {
     if (r.request && answered[r.id] !== undefined && r.request.id <= answered[r.id]) {
       r.request = null;
       if (r.bar === "waiting") r.bar = "executing";
+      if (r.can) r.can.demonstrate = r.mode === "manual";
     }
   }
   S.queue = S.queue.filter((q) => !(answered[q.robot] !== undefined && q.request_id <= answered[q.robot]));
@@ -236,13 +274,16 @@ function hideAnswered() {
 function render() {
   $("fleet").textContent = `${S.fleet} · teacher: ${S.teacher} · f(D): ${S.selection}`;
   $("clock").textContent = S.clock ? `t ${S.clock.tick} · ${fmt(S.clock.time, 1)} s · episode ${S.clock.episode} (${S.clock_mode})` : "clock: waiting";
-  $("policy").textContent = `policy service: ${S.policy_alive ? "up" : "down"}`;
-  $("policy").className = `chip ${S.policy_alive ? "good" : "bad"}`;
+  $("policy").textContent = S.replay ? "policy service: not needed (replay)" : `policy service: ${S.policy_alive ? "up" : "down"}`;
+  $("policy").className = `chip ${S.replay ? "" : (S.policy_alive ? "good" : "bad")}`;
+  $("replay").classList.toggle("hidden", !S.replay);
+  document.body.classList.toggle("replay", !!S.replay);
   $("finished").classList.toggle("hidden", !S.finished);
   const sel = S.robots.find((x) => x.id === selected);
   $("help-actions").textContent = ((sel && sel.actions) || S.actions).map((a, i) => `${i + 1} ${a}`).join(", ") +
     (sel ? ` (${sel.id})` : "");
   for (const r of S.robots) updatePanel(r);
+  orderPanels();
   renderQueue();
   drawMap();
   drawFigures();
