@@ -33,7 +33,7 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--d
 READ_PANELS = """() => [...document.querySelectorAll('.panel')].map(p => ({
   robot: p.dataset.robot, bar: p.dataset.bar, mode: p.dataset.mode, pending: p.dataset.pending,
   kind: p.dataset.kind, tick: p.dataset.tick, action: p.dataset.action,
-  features: Object.fromEntries([...p.querySelectorAll('td[data-feature]')]
+  features: Object.fromEntries([...p.querySelectorAll('[data-feature]')]
       .filter(td => td.dataset.value !== undefined).map(td => [td.dataset.feature, Number(td.dataset.value)])),
 }))"""
 
@@ -69,10 +69,16 @@ def open_page(browser, url: str):
     return page, acks, errors
 
 
-def acked(page, acks: list, act) -> dict:
-    """Do ``act`` (a click or key press that sends one command) and return the command's reply."""
+def acked(page, acks: list, act) -> dict | None:
+    """Do ``act`` (a click or key press that sends one command) and return the command's reply; None if
+    the control was disabled by the time it was clicked (the page moved on: no command went out)."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
     n = len(acks)
-    act()
+    try:
+        act()
+    except PlaywrightTimeout:
+        return None
     deadline = time.monotonic() + 30
     while len(acks) <= n:
         assert time.monotonic() < deadline, "the page never got a reply to its command"
@@ -169,7 +175,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             best, _ok = task.oracle(p["features"], ctx)
             done["click"] += 1
             return checked(p, acked(page, acks, lambda: page.click(
-                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]')))
+                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]', timeout=3000)))
         # by keyboard: take the next request from the queue, read its state, pick the action
         page.locator("aside h2").first.click()  # focus the page, not a control
         page.keyboard.press("n")
@@ -184,6 +190,8 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
     def checked(seen: dict, a: dict) -> dict:
         """The page moved on between reading and clicking (a new request, a newer step): the label was for
         another state. Undo it, as a careful person would."""
+        if a is None:  # the control was disabled by then: nothing was sent
+            return None
         if a.get("ok") and a.get("seq") and (
                 (a["op"] == "demonstration" and str(a.get("request_id")) != seen["pending"])
                 or (a["op"] == "correction" and str(a.get("tick")) != seen["tick"])):
@@ -209,7 +217,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
                 best, ok = task.oracle(feats, ctx)
                 if p["action"] not in ok:  # a wrong autonomous step: correct it
                     checked(p, acked(page, acks, lambda: page.click(
-                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]')))
+                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]', timeout=3000)))
                     return True
         return False
 
@@ -293,8 +301,12 @@ def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, brows
             lci.popen.wait()
             page.wait_for_selector('.panel[data-robot="robot1"][data-bar="disconnected"]', timeout=30000)
             assert "not connected" in page.inner_text('.panel[data-robot="robot1"] .bar')
-            r1 = acked(page, acks, lambda: page.click(
-                '.panel[data-robot="robot1"] button[data-op="demonstration"][data-action="Search"]'))
+            # its controls are disabled; the keyboard still asks, and the GUI says why it cannot
+            page.wait_for_selector('.panel[data-robot="robot1"] button[data-op="demonstration"][data-action="Search"]:disabled')
+            assert page.is_disabled('.panel[data-robot="robot1"] select')
+            page.click('.panel[data-robot="robot1"] .bar')
+            page.locator("aside h2").first.click()  # focus the page, not a control
+            r1 = acked(page, acks, lambda: page.keyboard.press(f"Digit{cfg.actions.index('Search') + 1}"))
             assert r1["ok"] is False and r1["robot"] == "robot1"
             err = page.wait_for_selector("#errors .err")
             assert "robot1" in err.inner_text() and "not connected" in err.inner_text()
@@ -349,7 +361,7 @@ def test_panels_adapt_to_each_robots_own_features_and_actions(tmp_path, browser)
                                                  "bs => bs.map(b => b.dataset.action)")
 
             def features(rid):
-                return page.eval_on_selector_all(f'.panel[data-robot="{rid}"] td[data-feature]',
+                return page.eval_on_selector_all(f'.panel[data-robot="{rid}"] [data-feature]',
                                                  "ts => ts.map(t => t.dataset.feature)")
 
             for rid in (hum, quad):
@@ -381,3 +393,121 @@ def test_panels_adapt_to_each_robots_own_features_and_actions(tmp_path, browser)
         recs = [r for _, r, _ in log.records if r.kind == "demonstration"]
         assert [r.action for r in recs] == [action]
         assert list(json.loads(log.metadata["features"]["order"])) == cfg.for_robot(rid).feature_names
+
+
+# the README's screenshots: written to docs/ only when asked (FLEXMLFD_SCREENSHOTS=docs), else with the others
+DOCS = ROOT / "docs" if os.environ.get("FLEXMLFD_SCREENSHOTS") == "docs" else ARTIFACTS
+READ_LAYOUT = """() => ({
+  panels: [...document.querySelectorAll('#robots .panel')].map(p => {
+    const b = p.getBoundingClientRect();
+    return {robot: p.dataset.robot, bar: p.dataset.bar, bottom: b.bottom, right: b.right,
+            demo: [...p.querySelectorAll('button[data-op="demonstration"]')].every(x => !x.disabled),
+            corr: [...p.querySelectorAll('button[data-op="correction"]')].some(x => !x.disabled),
+            undo: !p.querySelector('button.undo').disabled, conf: p.dataset.confidence, kind: p.dataset.kind,
+            doing: p.querySelector('.doing').textContent};
+  }),
+  queue: [...document.querySelectorAll('#queue li[data-robot]')].map(li => li.dataset.robot),
+  cells: [...document.querySelectorAll('[data-feature][data-value]')].map(c => ({
+    name: c.dataset.feature, value: Number(c.dataset.value), text: c.querySelector('b').textContent})),
+})"""
+
+
+def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, browser):
+    """Seven robots on a 1366x768 screen: every panel visible without scrolling, waiting robots first in the
+    selection function's order, features with units and "not seen", controls enabled only when they can act,
+    the executing action's confidence; then the run's recording replayed to the page (``log replay --gui``)
+    shows the robots as "replay" with their recorded requests. Screenshots: docs/gui-7-robots.png and
+    docs/gui-replay.png (with FLEXMLFD_SCREENSHOTS=docs)."""
+    import re
+    import subprocess
+    import sys
+
+    over = overrides_from(7, "individual", 1, "human", {"gui.port": 0, "clock.speed": 2.0})
+    cfg = load_config(CONFIG, over)
+    task = get_task(cfg.fleet.task)
+    ctx = task.context(cfg)
+    result: dict = {}
+    procs: list = []
+    record = tmp_path / "session.mcap"
+
+    def go():
+        try:
+            result["summary"] = run(str(CONFIG), str(tmp_path), over, on_started=lambda ps, _s: procs.extend(ps),
+                                    record=str(record))
+        except Exception as exc:
+            result["error"] = exc
+
+    t = threading.Thread(target=go, daemon=True)
+    t.start()
+    try:
+        page, acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url", 120))
+        page.set_viewport_size({"width": 1366, "height": 768})
+        for rid in cfg.robot_ids:
+            page.wait_for_selector(f'.panel[data-robot="{rid}"][data-bar="waiting"]', timeout=120000)
+        lay = page.evaluate(READ_LAYOUT)
+        assert len(lay["panels"]) == 7
+        assert all(p["bottom"] <= 768 and p["right"] <= 1366 for p in lay["panels"]), lay["panels"]
+        waiting = [p["robot"] for p in lay["panels"] if p["bar"] == "waiting"]
+        assert [p["robot"] for p in lay["panels"]][:len(waiting)] == waiting  # waiting ones first ...
+        assert waiting == [q for q in lay["queue"] if q in waiting]  # ... in the queue's (f(D)'s) order
+        for p in lay["panels"]:
+            assert p["demo"] and not p["corr"] and not p["undo"], p  # a request, no autonomous step, no record
+        unseen = [c for c in lay["cells"] if c["name"].endswith("_d") and c["value"] == 4000.0]
+        seen = [c for c in lay["cells"] if c["name"].endswith("_d") and c["value"] < 4000.0]
+        assert all(c["text"] == "not seen" for c in unseen) and all(c["text"].endswith(" mm") for c in seen)
+        assert all(c["text"].endswith(" rad") or c["text"] == "not seen" for c in lay["cells"] if c["name"].endswith("_a"))
+        # teach a few requests by mouse, until some robot executes on its own and shows its confidence
+        deadline = time.monotonic() + 240
+        confident = None
+        while time.monotonic() < deadline and confident is None:
+            for p in page.evaluate(READ_PANELS):
+                if p["bar"] == "waiting" and p["mode"] == "cba" and len(p["features"]) == len(cfg.features):
+                    best, _ok = task.oracle(p["features"], ctx)
+                    acked(page, acks, lambda: page.click(
+                        f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]',
+                        timeout=2000))
+                    break
+            lay = page.evaluate(READ_LAYOUT)
+            confident = next((p for p in lay["panels"] if p["kind"] == "autonomous" and p["conf"]), None)
+            page.wait_for_timeout(50)
+        assert confident is not None, "no robot executed on its own"
+        assert re.search(r"\(conf\. \d\.\d\d\)", confident["doing"]), confident
+        DOCS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(DOCS / "gui-7-robots.png"))
+        assert not errors, errors
+        page.close()
+    finally:
+        clock = next((p for p in procs if p.role == "clock"), None)
+        if clock is not None and clock.popen.poll() is None:
+            clock.popen.send_signal(signal.SIGTERM)  # end the run as Ctrl-C would
+        t.join(timeout=120)
+    assert "error" not in result, result.get("error")
+    # the recording, replayed to the page: robots are "replay", waiting ones show their recorded request
+    rep = subprocess.Popen([sys.executable, "-m", "fleet.cli", "log", "replay", str(record), "--gui", "--port", "0",
+                            "-r", "1"], stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        url = None
+        for line in rep.stderr:
+            m = re.search(r"replay's page: (\S+)", line)
+            if m:
+                url = m.group(1)
+                break
+        assert url, "the replay's page never came up"
+        threading.Thread(target=rep.stderr.read, daemon=True).start()  # keep the pipe drained
+        page, _acks, errors = open_page(browser, url)
+        page.set_viewport_size({"width": 1366, "height": 768})
+        page.wait_for_selector('.panel[data-bar="waiting"]', timeout=60000)
+        page.wait_for_selector('.panel[data-bar="replay"]', timeout=60000)
+        lay = page.evaluate(READ_LAYOUT)
+        assert not any(p["bar"] == "disconnected" for p in lay["panels"]), lay["panels"]
+        assert all(not p["demo"] and not p["corr"] and not p["undo"] for p in lay["panels"])
+        assert lay["queue"], "the recorded requests are not in the queue"
+        assert "replay" in page.inner_text("header") and "down" not in page.inner_text("#policy")
+        page.screenshot(path=str(DOCS / "gui-replay.png"))
+        assert not errors, errors
+    finally:
+        rep.send_signal(signal.SIGINT)
+        try:
+            rep.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            rep.kill()

@@ -85,8 +85,8 @@ function makePanel(r) {
                  parts.barText = el("span", {class: "bartext"}), parts.counts = el("span", {class: "counts"}));
   parts.mode = el("select", {title: "mode", onchange: (e) => send(r.id, {op: "mode", mode: e.target.value})});
   for (const m of ["off", "manual", "non_interactive", "cba", "autonomous"]) parts.mode.append(el("option", {value: m, text: m}));
-  parts.doing = el("span", {class: "doing"});
-  parts.rec = el("div", {class: "rec"});
+  parts.doing = el("div", {class: "doing"});
+  parts.rec = el("span", {class: "rec"});
   parts.demo = el("div", {class: "row acts"}, el("span", {class: "lbl", text: "demo"}));
   parts.corr = el("div", {class: "row acts"}, parts.corrLbl = el("span", {class: "lbl", text: "correct", title: "correct the last autonomous step"}));
   (r.actions || S.actions).forEach((a, i) => {
@@ -118,7 +118,8 @@ function makePanel(r) {
   const root = el("div", {class: "panel", "data-robot": r.id, onclick: () => select(r.id)},
     parts.bar,
     el("div", {class: "body"},
-      el("div", {class: "row"}, parts.mode, parts.undo, parts.doing),
+      el("div", {class: "row"}, parts.mode, parts.undo, parts.rec),
+      parts.doing,
       parts.rec, parts.demo, parts.corr, parts.ack, parts.state));
   $("robots").append(root);
   return {root, ...parts};
@@ -126,8 +127,7 @@ function makePanel(r) {
 
 function updatePanel(r) {
   const p = panels[r.id] || (panels[r.id] = makePanel(r));
-  const labels = {disconnected: "not connected", waiting: "waiting for a demonstration", executing: "executing",
-                  replay: "replay"};
+  const labels = {disconnected: "not connected", waiting: "waiting", executing: "executing", replay: "replay"};
   p.bar.className = `bar bar-${r.bar}`;
   p.root.dataset.bar = r.bar;
   p.root.dataset.mode = r.mode || "";
@@ -137,7 +137,9 @@ function updatePanel(r) {
   p.root.dataset.action = r.action || "";
   p.root.dataset.confidence = r.confidence === null || r.confidence === undefined ? "" : String(r.confidence);
   p.root.dataset.lastManual = r.last_manual ? `${r.last_manual.tick}:${r.last_manual.action}` : "";
-  p.barText.textContent = S.replay ? (r.bar === "waiting" ? "replay · waiting for a demonstration" : "replay")
+  p.bar.title = {disconnected: "not connected", waiting: "waiting for a demonstration", executing: "executing",
+                 replay: "a recorded session, replayed"}[r.bar] || "";
+  p.barText.textContent = S.replay ? (r.bar === "waiting" ? "replay · waiting" : "replay")
     : labels[r.bar] + (r.lci_alive ? "" : " (LCI)") + (r.robot_alive ? "" : " (robot)");
   if (document.activeElement !== p.mode && r.mode) p.mode.value = r.mode;
   const req = r.request;
@@ -149,8 +151,8 @@ function updatePanel(r) {
     (r.mode === "manual" && r.last_manual ? ` · last driven: ${r.last_manual.action} (tick ${r.last_manual.tick})` : "") +
     // the clock's episode verdict and the learned test leave robots that are off or in manual out
     (r.mode === "off" || r.mode === "manual" ? " · not counted for the episode's end or for learned" : "");
-  p.rec.textContent = req && req.recommendation ? `policy suggests ${req.recommendation} (confidence ${fmt(req.confidence)})`
-    : (req ? "policy has no suggestion yet" : "");
+  p.rec.textContent = req && req.recommendation ? `suggests ${req.recommendation} (conf. ${fmt(req.confidence)})`
+    : (req ? "no suggestion yet" : "");
   p.demo.querySelectorAll("button").forEach((b) => b.classList.toggle("rec-btn", !!(req && b.dataset.action === req.recommendation)));
   const last = r.last_autonomous;
   p.corrLbl.textContent = last ? `correct t${last.tick} ${last.action}` : "correct";
