@@ -69,9 +69,10 @@ def open_page(browser, url: str):
     return page, acks, errors
 
 
-def acked(page, acks: list, act) -> dict | None:
-    """Do ``act`` (a click or key press that sends one command) and return the command's reply; None if
-    the control was disabled by the time it was clicked (the page moved on: no command went out)."""
+def acked(page, acks: list, act, op: str | None = None) -> dict | None:
+    """Do ``act`` (a click or key press that sends one command) and return the command's reply (the first
+    new one of that ``op``: a reply to an earlier command may still come in); None if the control was
+    disabled by the time it was clicked (the page moved on: no command went out)."""
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
     n = len(acks)
@@ -80,10 +81,12 @@ def acked(page, acks: list, act) -> dict | None:
     except PlaywrightTimeout:
         return None
     deadline = time.monotonic() + 30
-    while len(acks) <= n:
+    while True:
+        new = [a for a in acks[n:] if op is None or a.get("op") == op]
+        if new:
+            return new[0]
         assert time.monotonic() < deadline, "the page never got a reply to its command"
         page.wait_for_timeout(20)
-    return acks[-1]
 
 
 EVIL_PAGE = "<!doctype html><title>evil</title><p>a page of another site</p>"
@@ -175,7 +178,8 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             best, _ok = task.oracle(p["features"], ctx)
             done["click"] += 1
             return checked(p, acked(page, acks, lambda: page.click(
-                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]', timeout=3000)))
+                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]', timeout=3000),
+                "demonstration"))
         # by keyboard: take the next request from the queue, read its state, pick the action
         page.locator("aside h2").first.click()  # focus the page, not a control
         page.keyboard.press("n")
@@ -185,7 +189,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             return None
         best, _ok = task.oracle(q["features"], ctx)
         done["key"] += 1
-        return checked(q, acked(page, acks, lambda: page.keyboard.press(key_of[best])))
+        return checked(q, acked(page, acks, lambda: page.keyboard.press(key_of[best]), "demonstration"))
 
     def checked(seen: dict, a: dict) -> dict:
         """The page moved on between reading and clicking (a new request, a newer step): the label was for
@@ -195,7 +199,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         if a.get("ok") and a.get("seq") and (
                 (a["op"] == "demonstration" and str(a.get("request_id")) != seen["pending"])
                 or (a["op"] == "correction" and str(a.get("tick")) != seen["tick"])):
-            u = acked(page, acks, lambda: page.click(f'.panel[data-robot="{a["robot"]}"] button.undo'))
+            u = acked(page, acks, lambda: page.click(f'.panel[data-robot="{a["robot"]}"] button.undo'), "undo")
             assert u["ok"] and u["op"] == "undo", u
             return None
         return a
@@ -209,7 +213,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
                 if a and not done["undo"] and a.get("ok") and a.get("seq") and a["op"] == "demonstration":
                     # undo the demonstration just given, from the keyboard
                     page.click(f'.panel[data-robot="{a["robot"]}"] .bar')
-                    u = acked(page, acks, lambda: page.keyboard.press("u"))
+                    u = acked(page, acks, lambda: page.keyboard.press("u"), "undo")
                     assert u["ok"] and u["op"] == "undo" and u["robot"] == a["robot"], u
                     done["undo"] = True
                 return True
@@ -217,21 +221,22 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
                 best, ok = task.oracle(feats, ctx)
                 if p["action"] not in ok:  # a wrong autonomous step: correct it
                     checked(p, acked(page, acks, lambda: page.click(
-                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]', timeout=3000)))
+                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]', timeout=3000),
+                        "correction"))
                     return True
         return False
 
     def manual_mode() -> None:
         """From the page: manual mode, where a button drives the robot and nothing is learned; back to CBA."""
         rid = cfg.robot_ids[-1]
-        page.select_option(f'.panel[data-robot="{rid}"] select', "manual")
+        acked(page, acks, lambda: page.select_option(f'.panel[data-robot="{rid}"] select', "manual"), "mode")
         page.wait_for_selector(f'.panel[data-robot="{rid}"][data-mode="manual"]')
         m = acked(page, acks, lambda: page.click(
-            f'.panel[data-robot="{rid}"] button[data-op="demonstration"][data-action="Search"]'))
+            f'.panel[data-robot="{rid}"] button[data-op="demonstration"][data-action="Search"]'), "demonstration")
         assert m["ok"] and m["seq"] is None and m["mode"] == "manual", m
         # the robot runs the driven action on its next tick (the panel says so), then back to CBA
         page.wait_for_selector(f'.panel[data-robot="{rid}"][data-last-manual$=":Search"]')
-        page.select_option(f'.panel[data-robot="{rid}"] select', "cba")
+        acked(page, acks, lambda: page.select_option(f'.panel[data-robot="{rid}"] select', "cba"), "mode")
         page.wait_for_selector(f'.panel[data-robot="{rid}"][data-mode="cba"]')
         done["manual"] = True
 
@@ -306,7 +311,7 @@ def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, brows
             assert page.is_disabled('.panel[data-robot="robot1"] select')
             page.click('.panel[data-robot="robot1"] .bar')
             page.locator("aside h2").first.click()  # focus the page, not a control
-            r1 = acked(page, acks, lambda: page.keyboard.press(f"Digit{cfg.actions.index('Search') + 1}"))
+            r1 = acked(page, acks, lambda: page.keyboard.press(f"Digit{cfg.actions.index('Search') + 1}"), "demonstration")
             assert r1["ok"] is False and r1["robot"] == "robot1"
             err = page.wait_for_selector("#errors .err")
             assert "robot1" in err.inner_text() and "not connected" in err.inner_text()
@@ -472,6 +477,13 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
             page.wait_for_timeout(50)
         assert confident is not None, "no robot executed on its own"
         assert re.search(r"\(conf\. \d\.\d\d\)", confident["doing"]), confident
+        # the order held still under the pointer; off the panels it catches up: waiting ones first again
+        page.mouse.move(600, 5)
+        page.wait_for_timeout(400)
+        lay = page.evaluate(READ_LAYOUT)
+        waiting = [p["robot"] for p in lay["panels"] if p["bar"] == "waiting"]
+        assert [p["robot"] for p in lay["panels"]][:len(waiting)] == waiting, lay["panels"]
+        assert waiting == [q for q in lay["queue"] if q in waiting]
         DOCS.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(DOCS / "gui-7-robots.png"))
         assert not errors, errors

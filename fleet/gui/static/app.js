@@ -179,9 +179,19 @@ function updatePanel(r) {
   p.root.classList.toggle("sel", selected === r.id);
 }
 
+// the order holds still while the pointer is over the panels, so that a click never lands on a panel
+// that has just moved under it; it catches up when the pointer leaves
+let pointerOnPanels = false;
+$("robots").addEventListener("pointerenter", () => { pointerOnPanels = true; });
+$("robots").addEventListener("pointerleave", () => { pointerOnPanels = false; if (S) orderPanels(); });
+
 function orderPanels() {  // waiting robots first, in the order the selection function takes them
+  if (pointerOnPanels) return;
   const box = $("robots");
-  (S.order || S.robots.map((r) => r.id)).forEach((id, i) => {
+  // the GUI's order (view.panel_order), less a request this page has just had answered (hideAnswered)
+  const bar = Object.fromEntries(S.robots.map((r) => [r.id, r.bar]));
+  const first = (S.order || []).filter((id) => bar[id] === "waiting");
+  [...first, ...S.robots.map((r) => r.id).filter((id) => !first.includes(id))].forEach((id, i) => {
     const p = panels[id];
     if (p && box.children[i] !== p.root) box.insertBefore(p.root, box.children[i] || null);
   });
