@@ -195,6 +195,7 @@ class SessionWriter:
         self._write_scene()
         self.flush()
         if stats:
+            stats = {**stats, "scenes": self.scenes}  # the last scene is written just above
             self._w.add_metadata("recorder", {k: str(v) for k, v in stats.items()})
         self._w.finish()
         self._f.flush()
@@ -292,7 +293,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
                 received += 1
                 writer.add(*item)
             writer.close({"received": received, "written": writer.written, "dropped_malformed": writer.dropped,
-                          "chunks": writer.chunks, "scenes": writer.scenes, "stopped_unix_ns": time.time_ns()})
+                          "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
             log.info("recorder %s: %d messages written, %d malformed dropped, %d chunks", ident, writer.written,
                      writer.dropped, writer.chunks)
     return 0

@@ -53,8 +53,9 @@ def test_the_session_recording_has_the_scene_channel(tmp_path, cfg):
             req = DemoRequest(robot="robot1", request_id=1, tick=t, time=0.5, pending=True,
                               state=StateSnapshot(vector=[0.0]))
             w.add(K.request("robot1"), DemoRequest.encoding(), encode(req), t_wall + 1500)
-    w.close()
+    w.close({"written": w.written})
     c = read_mcap(p)
+    assert c.metadata["recorder"] == {"written": "10", "scenes": "3"}  # the last scene, written at close, too
     scenes = [m for m in c.messages if m.topic == foxglove.SCENE_TOPIC]
     assert len(scenes) == 3  # one per tick of the poses, the last one written at close
     ch = next(ch for ch in c.channels.values() if ch.topic == foxglove.SCENE_TOPIC)

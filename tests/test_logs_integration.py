@@ -123,7 +123,8 @@ def test_a_sigkilled_recorder_leaves_a_readable_log(run5, capsys):
     # every recovered message is one the clean recorder got too, and no complete chunk is missing:
     # per channel, sequences run 1, 2, 3, ... without a gap
     have = Counter((m.topic, m.data) for m in full.messages)
-    assert all(have[(m.topic, m.data)] for m in c.messages)
+    # (the Foxglove scene is each recorder's own, stamped with its receipt times)
+    assert all(have[(m.topic, m.data)] for m in c.messages if not m.schema.startswith("foxglove."))
     seqs = defaultdict(list)
     for m in c.messages:
         seqs[(m.topic, m.encoding)].append(m.sequence)
