@@ -283,7 +283,7 @@ def format_info(i: dict) -> str:
                                f"complete chunks, {i['bytes_read']} of {i['bytes_total']} bytes ({pct:.1f} %)"))
     else:
         rows.append(("status", f"complete ({i['chunks']} chunks, {i['bytes_total']} bytes)"))
-    if i["type"] == "demonstrations":  # an LCI's log is stamped with simulated time only
+    if i["type"] == "demonstrations":  # an LCI's records: their simulated time (log time is wall, or sim in old logs)
         dur = f"{i['sim_duration_s'] or 0.0:.2f} s simulated, first to last record"
         ep = ("episodes", f"{i['episodes']} with a record")
     else:
