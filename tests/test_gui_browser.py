@@ -515,6 +515,14 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
         assert all(not p["demo"] and not p["corr"] and not p["undo"] for p in lay["panels"])
         assert lay["queue"], "the recorded requests are not in the queue"
         assert "replay" in page.inner_text("header") and "down" not in page.inner_text("#policy")
+        # and a command that gets past the page (its token, JSON, its origin) is refused: nobody records it
+        status, why = page.evaluate("""async () => {
+          const token = document.querySelector('meta[name="flexmlfd-token"]').content;
+          const r = await fetch('/api/command', {method: 'POST', body: JSON.stringify({robot: 'robot1', op: 'undo'}),
+            headers: {'Content-Type': 'application/json', 'X-Flexmlfd-Token': token}});
+          return [r.status, (await r.json()).error];
+        }""")
+        assert status == 409 and "replay" in why, (status, why)
         page.screenshot(path=str(DOCS / "gui-replay.png"))
         assert not errors, errors
     finally:
