@@ -531,3 +531,41 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
             rep.wait(timeout=20)
         except subprocess.TimeoutExpired:
             rep.kill()
+
+
+FILL_STATES = """() => {  // every robot waiting, with a full state (no fleet runs: nothing overwrites it)
+  for (const r of S.robots) {
+    const st = {private: {}, shared: {}, calculated: {}};
+    Object.entries(r.features).forEach(([n, k], i) => {
+      const m = r.meta[n] || {};
+      st[k][n] = m.unit === "mm" ? (i % 3 ? 1234.0 : 4000.0) : m.unit === "rad" ? (i % 3 ? 0.25 : 1.8) : 1.0;
+    });
+    Object.assign(r, {bar: "waiting", mode: "cba", kind: "request", tick: 7, state: st, robot_alive: true, lci_alive: true,
+                      request: {id: 3, since: 0, recommendation: "Left", confidence: 0.42, state: st},
+                      last_autonomous: {tick: 5, action: "Left"}, can: {demonstrate: true, correct: true, undo: true, mode: true}});
+  }
+  render();
+  return [...document.querySelectorAll('#robots .panel')].map(p => p.getBoundingClientRect().bottom);
+}"""
+
+
+def test_ten_panels_fit_1440x900(tmp_path, browser):
+    """Ten robots' panels, each filled as a waiting robot's (the longest a panel gets), fit a 1440x900
+    screen: the page alone, no fleet behind it."""
+    import subprocess
+    import sys
+
+    gui = subprocess.Popen([sys.executable, "-m", "fleet.cli", "gui", str(CONFIG), "--out", str(tmp_path), "--port", "0",
+                            "--stay", "--set", "robots.count=10", "--zenoh-listen", "tcp/127.0.0.1:0"], cwd=ROOT)
+    try:
+        page, _acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+        page.set_viewport_size({"width": 1440, "height": 900})
+        page.wait_for_function("document.querySelectorAll('#robots .panel').length === 10")
+        bottoms = page.evaluate(FILL_STATES)
+        assert len(bottoms) == 10 and max(bottoms) <= 900, bottoms
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "gui-10-robots.png"))  # a made-up state: not for docs/
+        assert not errors, errors
+    finally:
+        gui.terminate()
+        gui.wait(timeout=20)
