@@ -37,6 +37,8 @@ def register(sub) -> None:
     g.add_argument("--password-file", help="the page's password (HTTP Basic); needed when --host is not loopback "
                                            "(or FLEXMLFD_GUI_PASSWORD)")
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
+    g.add_argument("--replay", action="store_true",
+                   help="watch a replayed log (`log replay --gui`): robots show as replay, commands are refused")
     g.set_defaults(func=main)
 
 
@@ -67,4 +69,4 @@ def main(args) -> int:
         return m(cfg, settings, args.out, args.wait_for, rejoin=args.rejoin)
     from fleet.gui.server import main as m
     return m(cfg, settings, args.out, args.host, args.port, args.id, exit_on_stop=not args.stay,
-             password_file=args.password_file)
+             password_file=args.password_file, replay=args.replay)

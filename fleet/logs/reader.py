@@ -171,8 +171,9 @@ def select(contents: McapContents, topics: list[str] | None = None, start: float
            end: float | None = None, clock: str = "log") -> list[LogMessage]:
     """Messages in file order whose topic matches and whose time, in seconds from the first message
     (log time, or publish time = simulated time with ``clock="publish"``), is in [start, end]."""
+    clock = {"wall": "log", "sim": "publish"}.get(clock, clock)  # replay's names for the same two clocks
     if clock not in ("log", "publish"):
-        raise LogError(f"--clock {clock!r}: choose log or publish")
+        raise LogError(f"--clock {clock!r}: choose log (wall) or publish (sim)")
     msgs = contents.messages
     match = topic_matcher(topics, sorted({m.topic for m in msgs}), contents.path)
     if not msgs:
@@ -282,7 +283,7 @@ def format_info(i: dict) -> str:
                                f"complete chunks, {i['bytes_read']} of {i['bytes_total']} bytes ({pct:.1f} %)"))
     else:
         rows.append(("status", f"complete ({i['chunks']} chunks, {i['bytes_total']} bytes)"))
-    if i["type"] == "demonstrations":  # an LCI's log is stamped with simulated time only
+    if i["type"] == "demonstrations":  # an LCI's records: their simulated time (log time is wall, or sim in old logs)
         dur = f"{i['sim_duration_s'] or 0.0:.2f} s simulated, first to last record"
         ep = ("episodes", f"{i['episodes']} with a record")
     else:
