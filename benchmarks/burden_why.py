@@ -68,9 +68,8 @@ def spy_teacher(log: list):
 def fresh_mistakes(cfg, bundle, episodes: int, seed: int) -> dict:
     """The fresh episodes of ``fleet.offline.evaluate``, again, with every unacceptable step named by
     ``category`` and each unfinished episode's last tick described (robots per beacon, their actions)."""
-    from fleet.offline import _query, model_for
-
-    from fleet.inproc import InProcessFleet
+    from fleet.inproc.offline import _query, model_for
+    from fleet.inproc.worlds import InProcessFleet
     from fleet.tasks import get_task
 
     task = get_task(cfg.fleet.task)

@@ -58,8 +58,9 @@ def one(job: tuple) -> dict:
     t0 = time.perf_counter()
     labels: list = []
     if why:  # record every demonstration and correction the teacher starts (benchmarks/burden_why.py)
-        import fleet.inproc_training as it
         from burden_why import spy_teacher
+
+        import fleet.inproc.training as it
 
         it.TeacherCore = spy_teacher(labels)
     r = train(cfg, keep=True)

@@ -4,15 +4,15 @@ import json
 from pathlib import Path
 
 import jsonschema
-from fleet.recorder import SessionWriter, arena_of, session_metadata
-from fleet.replay import remapped
 
-from fleet import foxglove
 from fleet.bus.keys import Keys
 from fleet.bus.messages import ClockTick, DemoRequest, Pose, StateSnapshot, encode
-from fleet.logs import read_mcap
+from fleet.logs import foxglove
+from fleet.logs.reader import read_mcap
+from fleet.logs.recorder import SessionWriter, arena_of, session_metadata
+from fleet.logs.replay import remapped
 
-PUBLISHED = Path(__file__).parent / "data" / "foxglove" / "SceneUpdate.json"
+PUBLISHED = Path(__file__).parents[1] / "data" / "foxglove" / "SceneUpdate.json"
 K = Keys("beacon")
 ARENA = {"half_size": 1.9, "marks": [{"x": 1.0, "y": -1.0, "colour": "#ff8800", "label": "B1"}]}
 

@@ -224,9 +224,8 @@ def test_evaluate_reports_consistent_figures(tmp_path, cfg):
 def test_a_demonstration_log_has_wall_log_time_simulated_publish_time_and_metadata(tmp_path, cfg):
     import time
 
-    from fleet.offline import fit_from_logs
-
-    from fleet.logs import format_info
+    from fleet.inproc.offline import fit_from_logs
+    from fleet.logs.reader import format_info
     from lci.log import read_log
     from lci.node import log_metadata
 
@@ -256,9 +255,8 @@ def test_a_demonstration_log_has_wall_log_time_simulated_publish_time_and_metada
 
 
 def test_replay_paces_by_wall_or_simulated_time(tmp_path, cfg):
-    from fleet.replay import unheard
-
-    from fleet.logs import LogMessage
+    from fleet.logs.reader import LogMessage
+    from fleet.logs.replay import unheard
 
     # receipt 0, 0.1, 0.2 s; simulated 0, 1, 2 s (a slow lockstep run replayed at its simulated pace)
     msgs = [LogMessage("k", "s", "e", 10**18 + i * 10**8, i * 10**9, i + 1, b"{}") for i in range(3)]
@@ -277,7 +275,7 @@ def test_replay_paces_by_wall_or_simulated_time(tmp_path, cfg):
 def test_replay_takes_ros2_bag_play_s_short_options():
     import argparse
 
-    from fleet import cli_logs
+    from fleet.cli import logs as cli_logs
 
     p = argparse.ArgumentParser()
     cli_logs.register(p.add_subparsers(dest="cmd"))
