@@ -130,10 +130,6 @@ def _take(out: McapContents, r) -> None:
         out.messages.append(LogMessage(ch.topic, name, enc, r.log_time, r.publish_time, r.sequence, r.data))
 
 
-def read_many(paths: list[str | Path]) -> list[McapContents]:
-    return [read_mcap(p) for p in paths]
-
-
 # ------------------------------------------------------------------ selection
 def topic_matcher(patterns: list[str] | None, topics: list[str], source: str):
     """A predicate on topics for ``--topics``: each pattern is a glob (fnmatch) or a Zenoh key
