@@ -4,7 +4,7 @@ its parser and the function that runs it.
     flexmlfd run beacon_homing --robots 7 --policy individual --seed 1 --out runs/a   # fleet/cli/run.py
     flexmlfd robot|lci|policy-service|teacher|clock|gui CONFIG ...  # one role process (fleet/cli/roles.py)
     flexmlfd alive CONFIG ROLE/ID                                   # a healthcheck (fleet/cli/alive.py)
-    flexmlfd record|log|policy|evaluate ...                        # the logs (fleet/cli/logs.py)
+    flexmlfd record|log|policy|evaluate ...      # the logs (fleet/cli/record.py, log.py, policy.py, evaluate.py)
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # fleet/cli/experiment.py
     flexmlfd router|credentials|compose ...                        # deployment (fleet/cli/deploy.py)
 """
@@ -15,10 +15,10 @@ import os
 import signal
 import sys
 
-from fleet.cli import alive, common, deploy, experiment, logs, roles, run
+from fleet.cli import alive, common, deploy, evaluate, experiment, log, policy, record, roles, run
 from fleet.config import ConfigError
 
-COMMANDS = (run, roles, alive, logs, experiment, deploy)
+COMMANDS = (run, roles, alive, record, log, policy, evaluate, experiment, deploy)
 
 
 def build_parser() -> argparse.ArgumentParser:

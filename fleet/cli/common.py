@@ -44,3 +44,33 @@ def role_parser(sub, name: str, help_: str, needs_id: bool):
     add_set(p)
     zconfig.add_arguments(p)
     return p
+
+
+def log_errors(run):
+    """A log command's errors as one line and exit status 2 (a bad file, a bad config); a closed pipe
+    (`log cat ... | head`) is no error; Ctrl-C exits 130."""
+    import functools
+
+    @functools.wraps(run)
+    def wrapped(args) -> int:
+        from fleet.config import ConfigError
+        from fleet.logs.reader import LogError
+
+        try:
+            return run(args)
+        except (LogError, ConfigError) as exc:
+            print(f"flexmlfd: {exc}", file=sys.stderr)
+            return 2
+        except BrokenPipeError:
+            return 0
+        except KeyboardInterrupt:
+            return 130
+    return wrapped
+
+
+def warn_alone(settings, what: str) -> None:
+    """A peer with nothing to connect to and no scouting reaches only the peers that connect to it."""
+    if settings.mode == "peer" and not settings.connect and not settings.multicast:
+        logging.getLogger("fleet.cli").warning(
+            "%s: no --zenoh-connect and multicast scouting off: only peers that connect to this process (it "
+            "listens on %s) will be reached", what, settings.listen)

@@ -275,10 +275,10 @@ def test_replay_paces_by_wall_or_simulated_time(tmp_path, cfg):
 def test_replay_takes_ros2_bag_play_s_short_options():
     import argparse
 
-    from fleet.cli import logs as cli_logs
+    from fleet.cli import log as cli_log
 
     p = argparse.ArgumentParser()
-    cli_logs.register(p.add_subparsers(dest="cmd"))
+    cli_log.register(p.add_subparsers(dest="cmd"))
     a = p.parse_args(["log", "replay", "x.mcap", "-r", "2", "-l", "--clock", "sim"])
     assert (a.rate, a.loop, a.clock) == (2.0, True, "sim")
     assert p.parse_args(["log", "replay", "x.mcap"]).clock == "wall"
