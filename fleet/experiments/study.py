@@ -85,7 +85,7 @@ def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, 
     agg = A.aggregate(runs)
     cfg = load_config(specs[0].config, specs[0].overrides()) if specs else None
     invocations = list(prev.get("invocations", [])) + ([{"at": now(), "wall_s": round(elapsed, 1)}] if elapsed else [])
-    meta = {"kind": kind, "command": command, "commit": commit_of(runner.ROOT), "written": now(),
+    meta = {"kind": kind, "command": command, "commit": commit_of(Path(__file__).resolve().parents[2]), "written": now(),
             "planned": len(specs), "finished": len(runs),
             "jobs": jobs if elapsed or "jobs" not in prev else prev["jobs"],  # --report-only runs nothing
             "cores": os.cpu_count(),
