@@ -15,7 +15,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import pybullet
+
+from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 from . import bullet
 from .world import Peers

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-import pybullet
+from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 from . import bullet
 from .sensing import (

@@ -7,8 +7,48 @@ so the calls and hence the physics are exactly the same, without that overhead.
 """
 from __future__ import annotations
 
-import pybullet
-from pybullet_utils.bullet_client import BulletClient
+import contextlib
+import os
+import sys
+
+
+@contextlib.contextmanager
+def quiet(fds: tuple[int, ...] = (1,)):
+    """PyBullet's C code prints a banner on import (to stderr) and "argv[0]=" on every connect (to
+    stdout) straight to the file descriptors; a command's output (`flexmlfd policy fit`, a benchmark's
+    table, `flexmlfd run`'s status) should not carry them. A Python exception raised meanwhile is
+    printed after the descriptors are back."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = {}
+    try:
+        for fd in fds:
+            try:
+                saved[fd] = os.dup(fd)
+            except OSError:  # no such stream at all
+                continue
+            with open(os.devnull, "wb") as null:
+                os.dup2(null.fileno(), fd)
+        yield
+    finally:
+        _libc_fflush()  # C stdio buffers what it printed (no terminal): out now, into /dev/null
+        for fd, old in saved.items():
+            os.dup2(old, fd)
+            os.close(old)
+
+
+def _libc_fflush() -> None:
+    import ctypes
+
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
+
+
+with quiet((1, 2)):
+    import pybullet
+    from pybullet_utils.bullet_client import BulletClient
 
 
 class Client(BulletClient):
@@ -21,4 +61,5 @@ class Client(BulletClient):
 
 def direct() -> Client:
     """A new physics server in this process (no GUI, no shared memory)."""
-    return Client(connection_mode=pybullet.DIRECT)
+    with quiet():
+        return Client(connection_mode=pybullet.DIRECT)

@@ -19,7 +19,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet
+
+from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 from . import bullet
 from .sensing import SensorSpec, in_view, observe, relative, wrap

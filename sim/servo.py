@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-import pybullet
+from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 
 def push(bc, body: int, pos, yaw: float, lin, ang, v: float, w: float, mass: float, inertia_z: float,

@@ -76,9 +76,12 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 def add_arguments(parser) -> None:
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--zenoh-mode", default="peer", choices=["peer", "client", "router"])
-    g.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
-    g.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
+    g.add_argument("--zenoh-mode", default="peer", choices=["peer", "client", "router"],
+                   help="peer (default: a mesh on loopback) or client (of a router, e.g. under compose)")
+    g.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="an endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    g.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="an endpoint to listen on (default tcp/127.0.0.1:0: a free loopback port; repeatable)")
     g.add_argument("--zenoh-multicast", action="store_true", help="enable multicast scouting (off by default)")
 
 

@@ -7,13 +7,13 @@ from fleet.config import ConfigError, load_config
 
 
 def _fleet_args(p) -> None:
-    p.add_argument("config")
+    p.add_argument("config", help="the task config: a shipped one by name or a file (the compose file names it)")
     p.add_argument("--robots", type=int, default=None,
                    help="robots.count (default: the config's robots; not for a fleet listed robot by robot)")
     p.add_argument("--teacher", choices=["simulated", "human"], default="simulated",
                    help="human: the GUI instead of the simulated teacher, on host port 8080, wall clock")
-    p.add_argument("--policy", choices=["individual", "common"])
-    p.add_argument("--seed", type=int)
+    p.add_argument("--policy", choices=["individual", "common"], help="policy.mode (default: the config's)")
+    p.add_argument("--seed", type=int, help="fleet.seed (default: the config's)")
     p.add_argument("--no-record", dest="record", action="store_false",
                    help="leave out the session recorder (default: it writes OUT/session.mcap on the runs volume)")
     p.add_argument("--secrets", default="./secrets", help="the folder `credentials` wrote (as the compose file names it)")
@@ -22,7 +22,8 @@ def _fleet_args(p) -> None:
 def register(sub) -> None:
     r = sub.add_parser("router", help="the fleet's Zenoh router (authentication and ACL from ZENOH_CONFIG)")
     r.add_argument("--users", help="usrpwd dictionary file (user:password per line)")
-    r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
+    r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="an endpoint the router listens on (default: its ZENOH_CONFIG's, tcp/[::]:7447)")
     c = sub.add_parser("credentials", help="a Zenoh user per service, the router's ACL, per-service ZENOH_CONFIG files")
     _fleet_args(c)
     c.add_argument("--out", required=True, help="folder for users.txt, router.json5, <service>.json5")

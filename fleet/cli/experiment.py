@@ -70,9 +70,10 @@ def register(sub) -> None:
     for name, help_ in (("scalability", "1, 3, 5, 7 robots (or any list) x seeds: Figs. 5-11 of the papers"),
                         ("common-vs-individual", "the same fleet with individual and with a common policy")):
         p = esub.add_parser(name, help=help_)
-        p.add_argument("--robots", type=_ints, default=[1, 3, 5, 7] if name == "scalability" else [7])
+        p.add_argument("--robots", type=_ints, default=[1, 3, 5, 7] if name == "scalability" else [7],
+                       help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7)")
         p.add_argument("--seeds", type=int, default=3, help="seeds per configuration (1..SEEDS)")
-        p.add_argument("--first-seed", type=int, default=1)
+        p.add_argument("--first-seed", type=int, default=1, help="the first seed (default 1)")
         if name == "scalability":
             p.add_argument("--policy", type=_names(["individual", "common"]), default=["individual"],
                            help="individual | common (or both: individual,common)")
@@ -90,7 +91,7 @@ def register(sub) -> None:
                        help="a config override for every run, e.g. clock.max_training_s=3600 (repeatable)")
         p.add_argument("--config", default=None, help="the task config (default fleet/configs/beacon_homing.toml)")
         p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (default: cores)")
-        p.add_argument("--out", required=True)
+        p.add_argument("--out", required=True, help="the experiment's folder (runs/, results.json, report.md)")
         p.add_argument("--report-only", action="store_true",
                        help="write results.json, report.md and the plots from the finished runs; run nothing")
         p.set_defaults(func=main)

@@ -43,7 +43,8 @@ def register(sub) -> None:
 
 
 def _selection(p, replay: bool = False) -> None:
-    p.add_argument("--topics", nargs="+", metavar="GLOB|KEYEXPR")
+    p.add_argument("--topics", nargs="+", metavar="GLOB|KEYEXPR",
+                   help="only these topics: globs (robot*/pose) or Zenoh key expressions (flexmlfd/*/lci/**)")
     p.add_argument("--start", type=float, help="seconds from the first message")
     p.add_argument("--end", type=float, help="seconds from the first message")
     if replay:  # the same two clocks; replay also paces by the one chosen

@@ -1,4 +1,4 @@
-"""``flexmlfd record CONFIG --out FILE [--keys KE ...]``: the session recorder, on its own
+"""``flexmlfd record CONFIG --out FILE [--topics KE ...]``: the session recorder, on its own
 (fleet/logs/recorder.py)."""
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ def register(sub) -> None:
     r = sub.add_parser("record", help="record every message of a fleet to one MCAP file")
     add_config(r)
     r.add_argument("--out", required=True, help="the MCAP file to write")
-    r.add_argument("--keys", nargs="+", metavar="KEYEXPR", help="key expressions (default: the fleet's prefix/**)")
+    r.add_argument("--topics", "--keys", dest="topics", nargs="+", metavar="KEYEXPR",
+                   help="the key expressions to record (default: the fleet's prefix/**); --keys is the old name")
     r.add_argument("--id", default=SESSION_ID, help="the recorder's liveliness id")
     r.add_argument("--until-stop", action="store_true", help="exit after the clock's stop tick")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
@@ -34,10 +35,10 @@ def main(args) -> int:
     if out.exists() and not args.force:
         raise LogError(f"--out {out}: exists; pass --force to overwrite it")
     try:
-        check_key_exprs(args.keys or [])
+        check_key_exprs(args.topics or [])
     except ValueError as exc:
         raise LogError(str(exc)) from None
     settings = zconfig.from_args(args)
     warn_alone(settings, "record")
-    return record(load_config(args.config, parse_sets(args.set) or None), settings, str(out), args.keys, args.id,
+    return record(load_config(args.config, parse_sets(args.set) or None), settings, str(out), args.topics, args.id,
                   args.until_stop, args.flush_s)

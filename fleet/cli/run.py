@@ -21,8 +21,9 @@ def register(sub) -> None:
     r.add_argument("--gui", action="store_true", help="serve the teacher's web page (always on with --teacher human)")
     r.add_argument("--host", help="the page's bind address (default gui.host, 127.0.0.1)")
     r.add_argument("--port", type=int, help="the page's port (default gui.port, 8080; 0: any free port)")
-    r.add_argument("--clock", choices=["lockstep", "wall"], help="clock.mode: lockstep (as fast as the fleet, "
-                   "deterministic) or wall (real time x --speed; a person can watch)")
+    r.add_argument("--clock", choices=["lockstep", "sim", "wall"],
+                   help="clock.mode: lockstep (= sim: simulated time, as fast as the fleet, deterministic) or wall "
+                        "(real time x --speed; a person can watch); sim and wall as in `log cat/replay --clock`")
     r.add_argument("--speed", type=float, help="wall clock: simulated seconds per wall second (clock.speed)")
     r.add_argument("--selection", help="f(D): fifo, random, round_robin, lowest_confidence, longest_wait, settle_most")
     r.add_argument("--out", default="runs/latest", help="the run's folder (default runs/latest)")
@@ -41,8 +42,9 @@ def main(args) -> int:
     extra = parse_sets(args.set)
     if args.selection:
         extra["teacher.selection"] = args.selection
+    clock = {"sim": "lockstep"}.get(args.clock, args.clock)
     for key, val in (("gui.host", args.host), ("gui.port", args.port), ("clock.speed", args.speed),
-                     ("clock.mode", args.clock)):
+                     ("clock.mode", clock)):
         if val is not None:
             extra[key] = val
     try:

@@ -351,7 +351,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
             if ev.kind in PER_TICK:
                 events[ev.tick][ev.robot] = ev  # the last one of a tick wins, as in the clock
     if last_tick < 0 or not events:
-        raise LogError(f"{c.path}: holds no clock ticks or no LCI events (recorded with --keys that leave "
+        raise LogError(f"{c.path}: holds no clock ticks or no LCI events (recorded with --topics that leave "
                        f"them out?); a run's summary needs {keys.clock()} and {keys.event('*')}")
     if not ticks:
         ticks = last_tick + 1  # no stop tick (a truncated log): what was recorded

@@ -1,4 +1,4 @@
-"""The session recorder: ``flexmlfd record CONFIG --out FILE [--keys KE ...]``, and the extra process
+"""The session recorder: ``flexmlfd record CONFIG --out FILE [--topics KE ...]``, and the extra process
 ``flexmlfd run --record FILE`` starts first and stops last.
 
 It subscribes to everything under the fleet's prefix (or the key expressions given) and writes one
@@ -235,7 +235,7 @@ def check_key_exprs(key_exprs: list[str]) -> list[str]:
             zenoh.KeyExpr(ke)
         except Exception as exc:
             why = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
-            raise ValueError(f"--keys {ke!r} is not a Zenoh key expression: {why}") from None
+            raise ValueError(f"--topics {ke!r} is not a Zenoh key expression: {why}") from None
     return key_exprs
 
 
