@@ -23,7 +23,7 @@ def register(sub) -> None:
     r = sub.add_parser("router", help="the fleet's Zenoh router (authentication and ACL from ZENOH_CONFIG)")
     r.add_argument("--users", help="usrpwd dictionary file (user:password per line)")
     r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
-                   help="an endpoint the router listens on (default: its ZENOH_CONFIG's, tcp/[::]:7447)")
+                   help="an endpoint the router listens on (repeatable; default: what ZENOH_CONFIG says, else Zenoh's)")
     c = sub.add_parser("credentials", help="a Zenoh user per service, the router's ACL, per-service ZENOH_CONFIG files")
     _fleet_args(c)
     c.add_argument("--out", required=True, help="folder for users.txt, router.json5, <service>.json5")
