@@ -127,8 +127,9 @@ def test_the_public_keys_cover_every_key_but_private_state():
                keys.policy_query("common"), keys.policy_train("r1"), keys.clock(), keys.teacher_tick("sim"),
                keys.alive("robot", "r1")]
     methods = {m for m in dir(Keys) if not m.startswith("_") and callable(getattr(Keys, m))}
+    # what is no key of its own: parsing, and the wildcard groups the ACL names (commands, robot_tree)
     assert methods - {"all", "parse", "robot_of", "rebase", "kind_of", "public", "state", "private_any",
-                      "shared_any"} == {"shared", "pose", "handover", "action", "status", "request", "demonstration",
+                      "shared_any", "commands", "robot_tree"} == {"shared", "pose", "handover", "action", "status", "request", "demonstration",
                                         "correction", "undo", "mode", "event", "policy_query", "policy_train", "clock",
                                         "teacher_tick", "alive"}, "a new key: add it to the samples and Keys.public"
     for key in samples:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from fleet.cli import main as cli
+from fleet import cli
 from fleet.launch.launcher import overrides_from, run
 from fleet.launch.summary import read_records
 from tests.conftest import CONFIG
