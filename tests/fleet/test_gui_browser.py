@@ -64,23 +64,33 @@ def open_page(browser, url: str):
     page.on("pageerror", lambda e: errors.append(str(e)))
     acks: list[dict] = []
     page.on("response", lambda r: acks.append(r.json()) if r.url.endswith("/api/command") else None)
+    page.on("request", lambda r: SENT.append(r.url) if r.url.endswith("/api/command") else None)
     page.goto(url)
     page.wait_for_selector(".panel[data-bar]")
     return page, acks, errors
 
 
+SENT: list[str] = []  # every command request any page of this test module sent
+
+
 def acked(page, acks: list, act, op: str | None = None) -> dict | None:
     """Do ``act`` (a click or key press that sends one command) and return the command's reply (the first
     new one of that ``op``: a reply to an earlier command may still come in); None if the control was
-    disabled by the time it was clicked (the page moved on: no command went out)."""
+    disabled by the time it was clicked, or the page sent nothing (it moved on: the robot it was meant for
+    had nothing to demonstrate by the time the key arrived)."""
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-    n = len(acks)
+    n, sent = len(acks), len(SENT)
     try:
         act()
     except PlaywrightTimeout:
         return None
-    deadline = time.monotonic() + 30
+    went_out = time.monotonic() + 5
+    while len(SENT) == sent:
+        if time.monotonic() > went_out:
+            return None  # no command left the page
+        page.wait_for_timeout(20)
+    deadline = time.monotonic() + 120  # a command went out: its reply must come (a loaded machine is slow)
     while True:
         new = [a for a in acks[n:] if op is None or a.get("op") == op]
         if new:
