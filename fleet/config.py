@@ -141,6 +141,9 @@ class ClockSection(_Strict):
     clean_episodes: int = Field(default=1, ge=1)  # learned: this many episodes in a row with no request, no correction
     autonomy_window_s: float = Field(default=30.0, gt=0)
     peer_timeout_s: float = Field(default=20.0, gt=0)
+    # before tick 0: how long the clock waits for the whole fleet (0: 6 x peer_timeout_s + 2 s per process);
+    # then the run ends naming who is missing and why (fleet/launch/formation.py)
+    form_timeout_s: float = Field(default=0.0, ge=0)
     speed: float = Field(default=1.0, gt=0, le=100)  # wall mode: simulated seconds per wall second
 
 

@@ -23,6 +23,7 @@ from fleet.bus.node import Node
 from fleet.bus.trust import TOKEN_ENV, new_token
 from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.config import Config, ConfigError, check_classifier, load_config
+from fleet.launch import formation
 from fleet.launch.summary import write_summary
 from fleet.launch.supervision import RestartBudget, stop_announced, tail
 from fleet.tasks import get_task
@@ -267,7 +268,7 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
 
 
 SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json",
-                 "clock.jsonl")
+                 "clock.jsonl", formation.FORMATION_FILE)
 
 
 def recording_part(first: Path, n: int) -> Path:
@@ -349,6 +350,8 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                         rc = "0 before the clock's stop"
                         log.warning("%s %s exited with 0 before the clock's stop: treated as a failure", p.role,
                                     p.ident)
+                    if p.role == "clock" and (failed := formation.explain_run(outp, procs)):
+                        break  # the fleet did not form: no restart would change that
                     if p.restartable and p.budget.allow(now):
                         p.restarts += 1
                         log.warning("%s %s exited (%s); restarting it (restart %d, %d in the last %.0f s)", p.role,

@@ -26,6 +26,7 @@ from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, Pose
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
+from fleet.launch import formation
 from fleet.lockstep import clock_state
 from fleet.lockstep.episodes import Judge
 from fleet.lockstep.loop import Waiter
@@ -251,22 +252,34 @@ class Clock:
                  self.tick / max(wall, 1e-9), self.learned)
 
 
-def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop) -> int | None:
-    """Every process of the fleet's topology (and ``wait_for``'s extras) up before tick 0. None: up; else
-    the exit status (0: told to stop meanwhile, 2: someone never came up)."""
+def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path | None = None) -> int | None:
+    """Every process of the fleet's topology (and ``wait_for``'s extras) up before tick 0, within
+    ``formation.form_timeout_s``. None: up; else the exit status (0: told to stop meanwhile,
+    ``formation.FORMATION_FAILED``: some never came up; they are logged, all in one line, and written
+    to OUT/formation.json for the launcher to explain)."""
     t0 = _time.monotonic()
     peers = topology.clock_waits_for(cfg) + [(role, ident) for role, _, ident in
                                              (w.partition("/") for w in wait_for or [])]
     groups: dict[str, set[str]] = {}  # one wait per role, in the topology's order
     for role, ident in peers:
         groups.setdefault(role, set()).add(ident)
+    deadline = t0 + formation.form_timeout_s(cfg, len(peers))
+    seen: dict[str, set[str]] = {}
     for role, want in groups.items():
-        got = node.wait_alive(role, set(want), timeout=cfg.clock.peer_timeout_s * 6)
+        seen[role] = node.wait_alive(role, set(want), timeout=max(0.5, deadline - _time.monotonic()))
         if stop.is_set():  # told to stop before tick 0: a session of no ticks
             return 0
-        if not set(want) <= got:
-            log.error("clock: %s %s never came up", role, sorted(set(want) - got))
-            return 2
+        if not set(want) <= seen[role]:
+            for later in groups:  # who else is missing, for one complete list
+                if later not in seen:
+                    seen[later] = node.alive_now(later)
+            gone = formation.missing(peers, seen)
+            waited = _time.monotonic() - t0
+            log.error("clock: the fleet did not form in %.0f s: %d of %d never came up: %s", waited, len(gone),
+                      len(peers), " ".join(gone))
+            if out is not None:
+                formation.write_failure(out, gone, waited, len(peers))
+            return formation.FORMATION_FAILED
     _time.sleep(0.3)  # let every peer's subscriptions settle before tick 0
     log.info("clock: fleet up in %.1f s; %s, tick %.3f s", _time.monotonic() - t0, cfg.clock.mode, cfg.clock.tick_s)
     return None
@@ -305,7 +318,7 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         node.subscribe(keys.pose("*"), "pose")
         for role in ("lci", "robot", "teacher"):
             node.watch_alive(role, f"alive_{role}")
-        early = wait_for_fleet(node, cfg, wait_for, stop)
+        early = wait_for_fleet(node, cfg, wait_for, stop, out)
         if early is not None:
             if early == 0:
                 clock.write_episodes()
