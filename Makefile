@@ -39,7 +39,7 @@ test: $(STAMP) $(CHROMIUM) /bin/ip /usr/bin/openssl
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/bench_hops.py
+	$(BIN)/python benchmarks/bench.py $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

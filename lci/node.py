@@ -102,6 +102,8 @@ class Lci:
         self.first_tick: int | None = None
         self.next_tick: int | None = None  # the next tick to run (None: no clock tick heard yet)
         self.quiet_since = time.monotonic()  # the last tick run
+        self.decisions: list[float] = []  # seconds from state to action, per tick (logged at the end)
+        self.queried = 0  # decisions that asked the policy service
         self.reread_at = 0.0
         self.latest_clock: int | None = None  # the latest clock tick taken (fleet.bus.plausible judges by it)
         self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
@@ -352,12 +354,15 @@ class Lci:
                 self.publish_request(old, pending=False, reason="episode")
         if self.untrained or self.unremoved:
             self.train(timeout=2.0)
+        t0 = time.perf_counter()  # a decision: state to action (through the policy service if asked)
         state = self.snapshot(t)
         ask = needs_query(self.core.mode, self.core.queued, self.core.pending is not None,
                           self.shared_policy or self.core.changed_while_pending)
         answer = self.query(state.vector) if ask else None
         step = self.core.step(t, clk.time, clk.episode, state, answer)
         self.node.publish(self.keys.action(self.rid), ActionCommand(tick=t, action=step.action))
+        self.decisions.append(time.perf_counter() - t0)
+        self.queried += ask
         if step.withdrawn is not None:
             self.publish_request(step.withdrawn, pending=False, reason=step.withdraw_reason)
         if step.new_request is not None:
@@ -399,4 +404,9 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             Waiter(node, lci.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=lci.idle, idle_s=0.5).run()
         finally:
             lci.log.close()
+            if lci.decisions:
+                ds = sorted(lci.decisions)
+                log.info("lci %s: decisions: %d (%d asked the policy), p50 %.2f ms, p99 %.2f ms, max %.2f ms", rid,
+                         len(ds), lci.queried, 1e3 * ds[len(ds) // 2], 1e3 * ds[min(len(ds) - 1, int(0.99 * len(ds)))],
+                         1e3 * ds[-1])
     return 0
