@@ -176,7 +176,9 @@ class SupervisionSection(_Strict):
 
 
 class ZenohSection(_Strict):
-    mode: Literal["peer", "client", "router"] = "peer"
+    # `flexmlfd run`'s children; "auto": peers for small fleets, clients of the launcher as router for
+    # large ones (fleet.bus.zconfig.fleet_mode)
+    mode: Literal["auto", "peer", "client", "router"] = "auto"
     connect: list[str] = []
     listen: list[str] = []
     multicast: bool = False

@@ -67,6 +67,26 @@ def build_config(s: ZenohSettings) -> zenoh.Config:
     return conf
 
 
+# `flexmlfd run` with zenoh.mode = "auto" (the default): below this many processes every child is a peer
+# (a full mesh on loopback: one hop per message); from it on, every child is a client of the launcher,
+# which is then their router (links grow with the processes, not with their square). Picked by
+# measurement: docs/results/bench.md, "Where 60 robots stall".
+CLIENTS_FROM = 40
+
+
+def fleet_mode(mode: str, processes: int) -> str:
+    """The Zenoh mode of `flexmlfd run`'s children for ``processes`` of them: ``mode`` itself unless
+    "auto", which is "peer" below ``CLIENTS_FROM`` processes and "client" from it on."""
+    if mode != "auto":
+        return mode
+    return "client" if processes >= CLIENTS_FROM else "peer"
+
+
+def rendezvous_mode(child_mode: str) -> str:
+    """The launcher's own session's mode: a router for client children, else a peer of the mesh."""
+    return "router" if child_mode == "client" else "peer"
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """An unused TCP port on ``host`` (for the run's rendezvous endpoint)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:

@@ -15,6 +15,7 @@ clock's few lines of glue call them.
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +45,7 @@ class ProcState:
     restarts: int
     log: str
     last_line: str
+    logged_up: bool = False  # its log says it is up (so it declared its token)
 
 
 def why(peer: str, state: ProcState | None, waited_s: float) -> str:
@@ -53,6 +55,9 @@ def why(peer: str, state: ProcState | None, waited_s: float) -> str:
     again = f" (restarted {state.restarts} time{'s' if state.restarts != 1 else ''})" if state.restarts else ""
     if state.exit_status is not None:
         return f"{peer} never came up: its process exited {state.exit_status}{again}, see {state.log}: {state.last_line}"
+    if state.logged_up:
+        return (f"{peer}: process alive (pid {state.pid}){again} and up by {state.log}, but its liveliness token "
+                f"did not reach the clock in {waited_s:.0f} s (Zenoh discovery); its last line: {state.last_line}")
     return (f"{peer}: process alive (pid {state.pid}){again} but no liveliness token after {waited_s:.0f} s; "
             f"the last line of {state.log}: {state.last_line}")
 
@@ -74,6 +79,17 @@ def last_line(path: Path, max_bytes: int = 16 * 1024) -> str:
     except OSError as exc:
         return f"(cannot read it: {exc})"
     return lines[-1] if lines else "(empty)"
+
+
+UP = re.compile(r" up(?: \(|:| in )")  # a role's "... up (...)" or "... up: ..." log line
+
+
+def logged_up(path: Path) -> bool:
+    try:
+        with open(path, "rb") as f:
+            return bool(UP.search(f.read(256 * 1024).decode("utf-8", "replace")))
+    except OSError:
+        return False
 
 
 def write_failure(out: Path, missing_peers: list[str], waited_s: float, total: int) -> None:
@@ -103,5 +119,5 @@ def explain_run(out: Path, procs) -> str | None:
         except ValueError:
             shown = str(p.log_path)
         states[f"{p.role}/{p.ident}"] = ProcState(p.popen.pid if p.popen else None, rc, p.restarts, shown,
-                                                  last_line(p.log_path))
+                                                  last_line(p.log_path), logged_up(p.log_path))
     return explain(rec["missing"], states, rec["waited_s"], rec.get("total", len(procs)))

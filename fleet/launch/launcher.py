@@ -21,7 +21,7 @@ from fleet import topology
 from fleet.bus.keys import Keys
 from fleet.bus.node import Node
 from fleet.bus.trust import TOKEN_ENV, new_token
-from fleet.bus.zconfig import ZenohSettings, free_port
+from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port, rendezvous_mode
 from fleet.config import Config, ConfigError, check_classifier, load_config
 from fleet.launch import formation
 from fleet.launch.summary import write_summary
@@ -231,7 +231,8 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
     resolved.write_text(cfg.model_dump_json(indent=1))
     port = free_port()
     rendezvous = f"tcp/127.0.0.1:{port}"
-    child = ZenohSettings(mode=cfg.zenoh.mode, connect=cfg.zenoh.connect or [rendezvous],
+    mode = fleet_mode(cfg.zenoh.mode, len(topology.processes(cfg, gui=wants_gui(cfg, gui))) + bool(record))
+    child = ZenohSettings(mode=mode, connect=cfg.zenoh.connect or [rendezvous],
                           listen=cfg.zenoh.listen or ["tcp/127.0.0.1:0"], multicast=cfg.zenoh.multicast)
     procs = plan(cfg, resolved, outp, child, gui)
     recorder = None
@@ -301,7 +302,8 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
     clock = next(p for p in procs if p.role == "clock")
     failed = None
     first_recording = Path(recorder.argv[recorder.argv.index("--out") + 1]) if recorder else None
-    with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
+    with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(mode=rendezvous_mode(child.mode), listen=[rendezvous],
+                                                                    connect=list(cfg.zenoh.connect))) as node:
         if recorder:
             recorder.start(env)
             up = node.wait_alive("recorder", {recorder.ident}, timeout=cfg.clock.peer_timeout_s * 3)

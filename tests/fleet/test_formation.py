@@ -32,6 +32,9 @@ def test_explain_says_for_each_missing_process_why():
     assert lines[2].startswith("  robot/robot24: process alive (pid 4242) but no liveliness token after 60 s")
     assert lines[2].endswith("robot robot24: starting")
     assert "recorder/x: no process of this run is it" in lines[3]
+    seen_up = ProcState(7, None, 0, "proc/lci-robot3.log", "lci robot3 up (policy robot3, mode cba)", logged_up=True)
+    assert "did not reach the clock in 60 s (Zenoh discovery)" in explain(["lci/robot3"], {"lci/robot3": seen_up},
+                                                                          60.0, 49)
 
 
 def test_the_formation_timeout_grows_with_the_fleet_unless_set():
