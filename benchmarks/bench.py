@@ -174,7 +174,7 @@ def main() -> None:
     for n in [int(x) for x in a.sizes.split(",") if int(x) != 7]:
         if a.quick and n > 50:
             continue
-        need = n * 0.12 + 1.0  # GiB: ~85 MB PSS per robot + LCI, measured
+        need = n * 0.09 + 1.0  # GiB: ~85 MB PSS per robot + its LCI (clients of a router), measured
         if mem_available_gb() < need + 4:
             r = {"robots": n, "processes": 2 * n + 3, "skipped": f"needs ~{need:.0f} GiB, "
                  f"{mem_available_gb():.1f} GiB available", "load": load()}
