@@ -38,6 +38,7 @@ test: $(STAMP) $(CHROMIUM) /bin/ip /usr/bin/openssl
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
+# make bench BENCH_ARGS=--quick: the short version
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench.py $(BENCH_ARGS)
 

@@ -275,7 +275,7 @@ def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path
                     seen[later] = node.alive_now(later)
             gone = formation.missing(peers, seen)
             waited = _time.monotonic() - t0
-            log.error("clock: the fleet did not form in %.0f s: %d of %d never came up: %s", waited, len(gone),
+            log.error("clock: the fleet did not form in %.0f s: %d of %d missing: %s", waited, len(gone),
                       len(peers), " ".join(gone))
             if out is not None:
                 formation.write_failure(out, gone, waited, len(peers))
