@@ -102,10 +102,10 @@ def row_scale(r: dict) -> str:
     if not r["ok"]:
         err = r["error"].replace("\n", " / ").replace("|", "\\|")[:600]
         return (f"| {r['robots']} | {r['processes']} | **did not run** after {r['total_s']} s: {err} | | "
-                f"{r.get('max_links', '')} | {r.get('max_total_rss_mb', '')} | | {r['load']} |")
+                f"{r.get('max_links', '')} | {r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | | {r['load']} |")
     return (f"| {r['robots']} | {r['processes']} | {r['ticks_per_s']} ticks/s ({r['ticks']} ticks in "
             f"{r['clock_wall_s']:.1f} s) | {r['fleet_up_s']} s | {r.get('max_links', '')} | "
-            f"{r.get('max_total_rss_mb', '')} | {r['total_s']} s | {r['load']} |")
+            f"{r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | {r['total_s']} s | {r['load']} |")
 
 
 def main() -> None:
@@ -123,6 +123,8 @@ def main() -> None:
     out(f"`uptime` at the start: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
     out()
 
+    l_fits = load()
+    fits = fit_vs_size((50, 100, 300, 1000) if a.quick else (50, 100, 300, 1000, 3000))
     # 1. distributed vs in-process, the same session
     span7 = 300.0 if a.quick else None  # the full version: to learned (or the training cap)
     out("## 1. The same 7-robot individual session (beacon homing, seed 1"
@@ -163,9 +165,9 @@ def main() -> None:
 
     # 2. ticks/s by fleet size, 3. memory
     span = 10.0 if a.quick else 30.0
-    out(f"## 2. Ticks/s by fleet size ({span:.0f} s simulated at 0.25 s ticks, individual, seed 1)")
+    out(f"## 2. Ticks/s by fleet size ({span:.0f} s simulated, individual, seed 1; zenoh.mode auto)")
     out()
-    out("| robots | processes | throughput | fleet up after | max TCP links | max RSS sum (MB) | whole run | "
+    out("| robots | processes | throughput | fleet up after | max TCP links | max RSS / PSS sum (MB) | whole run | "
         "load at its start |")
     out("|---|---|---|---|---|---|---|---|")
     rows = [dict(dist, robots=7, span_s=span7)] if dist["ok"] else []
@@ -196,12 +198,11 @@ def main() -> None:
     out()
     out("## 4. Fit time against dataset size (CalibratedSVC + thresholds, 10 features, 5 actions)")
     out()
-    l2 = load()
-    out(f"load {l2}")
+    out(f"measured first, before any fleet ran; load {l_fits}")
     out()
     out("| points | fit | query |")
     out("|---|---|---|")
-    for n, t_fit, t_q in fit_vs_size((50, 100, 300, 1000) if a.quick else (50, 100, 300, 1000, 3000)):
+    for n, t_fit, t_q in fits:
         out(f"| {n} | {t_fit * 1e3:.1f} ms | {t_q * 1e6:.0f} us |")
     out()
     out(f"bench done in {time.monotonic() - t_all:.0f} s; `uptime` at the end: "

@@ -130,12 +130,13 @@ def measure(robots: int, span_s: float, form_timeout_s: float = 0.0, policy: str
             up: dict[str, int] = {}
             for p in procs_box:
                 up[p.role] = up.get(p.role, 0) + is_up(p.log_path)
-            total_rss = 0
+            total_rss = total_pss = 0
             checked: set[str] = set()
             for p in procs_box:
                 if p.popen and p.popen.poll() is None:
                     rss, pss = rss_pss_kb(p.popen.pid)
                     total_rss += rss
+                    total_pss += pss
                     cur = peak.setdefault(p.role, [0, 0, 0])
                     cur[0], cur[1] = max(cur[0], rss), max(cur[1], pss)
                     if rss and p.role not in checked:  # one process per role and sample: what it has mapped
@@ -143,7 +144,7 @@ def measure(robots: int, span_s: float, form_timeout_s: float = 0.0, policy: str
                         have = libs.setdefault(p.role, [])
                         have += [x for x in maps_has(p.popen.pid, "sklearn", "matplotlib", "scipy", "pybullet")
                                  if x not in have]
-            s = {"t": round(time.monotonic() - t0, 1), "up": up, "alive": len(pids), "rss_mb": total_rss // 1024,
+            s = {"t": round(time.monotonic() - t0, 1), "up": up, "alive": len(pids), "rss_mb": total_rss // 1024, "pss_mb": total_pss // 1024,
                  "links": established_links(pids)}
             samples.append(s)
             if trace:
@@ -183,6 +184,7 @@ def measure(robots: int, span_s: float, form_timeout_s: float = 0.0, policy: str
     if samples:
         res["max_links"] = max(x["links"] for x in samples)
         res["max_total_rss_mb"] = max(x["rss_mb"] for x in samples)
+        res["max_total_pss_mb"] = max(x["pss_mb"] for x in samples)
         res["formation"] = [x for i, x in enumerate(samples) if i % max(1, len(samples) // 8) == 0][:10]
     return res
 
