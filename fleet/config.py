@@ -143,6 +143,9 @@ class ClockSection(_Strict):
     clean_episodes: int = Field(default=1, ge=1)  # learned: this many episodes in a row with no request, no correction
     autonomy_window_s: float = Field(default=30.0, gt=0)
     peer_timeout_s: float = Field(default=20.0, gt=0)
+    # before tick 0: how long the clock waits for the whole fleet (0: 6 x peer_timeout_s + 2 s per process);
+    # then the run ends naming who is missing and why (fleet/launch/formation.py)
+    form_timeout_s: float = Field(default=0.0, ge=0)
     speed: float = Field(default=1.0, gt=0, le=100)  # wall mode: simulated seconds per wall second
 
 
@@ -175,7 +178,9 @@ class SupervisionSection(_Strict):
 
 
 class ZenohSection(_Strict):
-    mode: Literal["peer", "client", "router"] = "peer"
+    # `flexmlfd run`'s children; "auto": peers for small fleets, clients of the launcher as router for
+    # large ones (fleet.bus.zconfig.fleet_mode)
+    mode: Literal["auto", "peer", "client", "router"] = "auto"
     connect: list[str] = []
     listen: list[str] = []
     multicast: bool = False

@@ -22,8 +22,9 @@ from fleet import topology
 from fleet.bus.keys import Keys
 from fleet.bus.node import Node
 from fleet.bus.trust import TOKEN_ENV, new_token
-from fleet.bus.zconfig import ZenohSettings, free_port
+from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port, rendezvous_mode
 from fleet.config import Config, ConfigError, check_classifier, load_config
+from fleet.launch import formation
 from fleet.launch.summary import write_summary
 from fleet.launch.supervision import RestartBudget, cause, stop_announced, tail
 from fleet.tasks import get_task
@@ -256,7 +257,8 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
     resolved.write_text(cfg.model_dump_json(indent=1))
     port = free_port()
     rendezvous = f"tcp/127.0.0.1:{port}"
-    child = ZenohSettings(mode=cfg.zenoh.mode, connect=cfg.zenoh.connect or [rendezvous],
+    mode = fleet_mode(cfg.zenoh.mode, len(topology.processes(cfg, gui=wants_gui(cfg, gui))) + bool(record))
+    child = ZenohSettings(mode=mode, connect=cfg.zenoh.connect or [rendezvous],
                           listen=cfg.zenoh.listen or ["tcp/127.0.0.1:0"], multicast=cfg.zenoh.multicast)
     procs = plan(cfg, resolved, outp, child, gui)
     recorder = None
@@ -294,7 +296,7 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
 
 
 SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json",
-                 "clock.jsonl")
+                 "clock.jsonl", formation.FORMATION_FILE)
 
 
 def recording_part(first: Path, n: int) -> Path:
@@ -329,7 +331,8 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
     clock = next(p for p in procs if p.role == "clock")
     failed = None
     first_recording = Path(recorder.argv[recorder.argv.index("--out") + 1]) if recorder else None
-    with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(listen=[rendezvous], connect=list(cfg.zenoh.connect))) as node:
+    with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(mode=rendezvous_mode(child.mode), listen=[rendezvous],
+                                                                    connect=list(cfg.zenoh.connect))) as node:
         everyone = procs + ([recorder] if recorder else [])
         expected = {keys.alive(p.role, p.ident): f"{p.role} {p.ident}" for p in everyone}
         up: set[str] = set()
@@ -403,6 +406,8 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
                         rc = "0 before the clock's stop"
                         log.warning("%s %s exited with 0 before the clock's stop: treated as a failure", p.role,
                                     p.ident)
+                    if p.role == "clock" and (failed := formation.explain_run(outp, procs)):
+                        break  # the fleet did not form: no restart would change that
                     if p.restartable and p.budget.allow(now):
                         p.restarts += 1
                         log.warning("%s %s exited (%s); restarting it (restart %d, %d in the last %.0f s)", p.role,
