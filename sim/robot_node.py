@@ -309,6 +309,7 @@ class Robot:
 def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     keys = Keys(cfg.fleet.name)
     world = world_kind(cfg.fleet.task).make(cfg, rid)
+    log.info("robot %s: world made; opening its Zenoh session", rid)
     with Node(keys, "robot", rid, settings) as node:
         stop = node.stop_on_signals()
         robot = Robot(cfg, rid, node, world, stop)

@@ -77,7 +77,7 @@ def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
     first = ["robot1", "lci-robot1", "robot2", "lci-robot2"]
     run_services(h, doc, tmp_path, tmp_path, first)
     logs = {n: tmp_path / "proc" / f"{n}.log" for n in first}
-    wait_for("the robots to open their sessions", lambda: all("argv[0]" in logs[r].read_text()
+    wait_for("the robots to open their sessions", lambda: all("opening its Zenoh session" in logs[r].read_text()
                                                               for r in ("robot1", "robot2")), 60, h.procs)
     time.sleep(2)
     assert not any(" up " in logs[n].read_text() for n in first)  # nobody is up without the router
@@ -256,7 +256,7 @@ def test_a_role_waiting_for_its_router_stops_cleanly_on_sigterm(tmp_path):
                               "--zenoh-mode", "client"], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
                              env=dict(os.environ, ZENOH_CONFIG=str(tmp_path / "robot1.json5"), PYTHONUNBUFFERED="1"))
     try:
-        wait_for("the robot to open its session", lambda: "argv[0]" in log.read_text(), 60)
+        wait_for("the robot to open its session", lambda: "opening its Zenoh session" in log.read_text(), 60)
         time.sleep(2)
         assert p.poll() is None and " up " not in log.read_text()  # still waiting for a router
         p.send_signal(signal.SIGTERM)
