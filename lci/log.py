@@ -7,6 +7,12 @@ recorded (ns since 1970, so viewers show the session's date); its publish time, 
 here uses the record's ``time`` and reads both. Metadata records (``lci.node.log_metadata``): versions,
 robot, policy, seed, the config's text and hash, the features. A log whose writer was killed still yields every complete
 record; reopening such a log rewrites the recovered records into a fresh file (atomically) and goes on.
+
+The LCI's mode is durable too: every mode change the LCI takes is a ``ModeRecord`` on its own channel
+(the LCI's mode key, schema ``flexmlfd.ModeRecord``), fsynced before the teacher is acknowledged, so a
+restarted LCI comes back in the mode it had (``recovered_mode``). ``ReadResult.records`` holds the
+demonstration records only, as before; the mode changes are in ``ReadResult.modes``. A log written
+before this has no mode channel: it reads as before, with no mode changes.
 """
 from __future__ import annotations
 
@@ -18,7 +24,7 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message, Metadata
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel, ConfigDict
@@ -47,6 +53,39 @@ class LogRecord(BaseModel):
         return f"{self.robot}:{self.seq}"
 
 
+class ModeRecord(BaseModel):
+    """A mode change the LCI took (the teacher's ``ModeChange``), as logged."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: str
+    robot: str
+    tick: int
+    time: float
+    episode: int
+    teacher: str = "teacher"
+
+
+MODE_SCHEMA = "flexmlfd.ModeRecord"
+
+
+def recovered_mode(modes: list[ModeRecord], initial: str, start_s: float) -> tuple[str, str | None]:
+    """The mode a (re)started LCI takes and the mode it switches to when its robot joins the fleet
+    (``join_mode``, None: no join to come), from the log's mode changes.
+
+    With no mode change logged: the config's initial mode, or "off" until a staggered robot
+    (``start_s`` > 0) joins, then the initial mode. With one: the last one logged; a change logged at
+    or after the robot's start time means it had joined, so no join is to come (it would undo the
+    teacher's change)."""
+    join = initial if start_s > 0 else None
+    if not modes:
+        return ("off" if join else initial), join
+    last = modes[-1]
+    if join is not None and last.time + 1e-9 >= start_s:
+        join = None
+    return last.mode, join
+
+
 def effective(records: list[LogRecord]) -> list[LogRecord]:
     """Demonstrations and corrections that no undo removed, in order."""
     undone = {r.undoes for r in records if r.kind == "undo"}
@@ -70,6 +109,7 @@ def last_undoable(records: list[LogRecord]) -> LogRecord | None:
 class ReadResult:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     records: list[tuple[str, LogRecord, int]] = field(default_factory=list)  # (topic, record, log_time ns)
+    modes: list[tuple[str, ModeRecord, int]] = field(default_factory=list)  # the mode changes, the same way
     truncated: bool = False
     bytes_read: int = 0
     bytes_total: int = 0
@@ -80,16 +120,22 @@ def read_log(path: str | Path) -> ReadResult:
     """Every complete record of a log, also of one whose writer died mid-file."""
     p = Path(path)
     out = ReadResult(bytes_total=p.stat().st_size)
-    channels: dict[int, str] = {}
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}  # id -> (topic, schema name)
     with open(p, "rb") as f:
         reader = StreamReader(f, skip_magic=False)
         try:
             for rec in reader.records:
-                if isinstance(rec, Channel):
-                    channels[rec.id] = rec.topic
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
                 elif isinstance(rec, Message):
-                    out.records.append((channels.get(rec.channel_id, "?"),
-                                        LogRecord.model_validate_json(rec.data), rec.log_time))
+                    topic, schema = channels.get(rec.channel_id, ("?", ""))
+                    if schema == MODE_SCHEMA:
+                        out.modes.append((topic, ModeRecord.model_validate_json(rec.data), rec.log_time))
+                    else:
+                        out.records.append((topic, LogRecord.model_validate_json(rec.data), rec.log_time))
                 elif isinstance(rec, Metadata):
                     out.metadata[rec.name] = dict(rec.metadata)
                 out.bytes_read = f.tell()
@@ -102,28 +148,37 @@ def read_log(path: str | Path) -> ReadResult:
 
 
 class DemoLog:
-    """Append-only demonstration log. ``append`` returns once the record is on disk."""
+    """Append-only demonstration log. ``append`` and ``append_mode`` return once the record is on disk.
+
+    ``topics``: kind (demonstration, correction, undo; and "mode" for the mode channel) -> topic."""
 
     def __init__(self, path: str | Path, topics: dict[str, str], metadata: dict[str, dict[str, str]]):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.records: list[LogRecord] = []
+        self.modes: list[ModeRecord] = []
         self.recovered = ReadResult()
         old: list[tuple[str, LogRecord, int]] = []
+        old_modes: list[tuple[str, ModeRecord, int]] = []
         if self.path.exists() and self.path.stat().st_size > 0:
             self.recovered = read_log(self.path)
-            old = self.recovered.records
+            old, old_modes = self.recovered.records, self.recovered.modes
         tmp = self.path.with_suffix(".mcap.tmp")
         self._f = open(tmp, "wb")
         self._w = Writer(self._f, chunk_size=1, compression=CompressionType.NONE)
         self._w.start(profile="", library="flexmlfd")
         schema = self._w.register_schema("flexmlfd.LogRecord", "jsonschema",
                                          json.dumps(LogRecord.model_json_schema()).encode())
-        self._channels = {kind: self._w.register_channel(topic, "json", schema) for kind, topic in topics.items()}
+        self._channels = {kind: self._w.register_channel(topic, "json", schema)
+                          for kind, topic in topics.items() if kind != "mode"}
+        self._mode_channel: int | None = None
+        self._mode_topic = topics.get("mode", "mode")
         for name, md in metadata.items():
             self._w.add_metadata(name, {k: str(v) for k, v in md.items()})
         for _topic, rec, log_time in old:
             self._write(rec, log_time)
+        for _topic, mrec, log_time in old_modes:
+            self._write_mode(mrec, log_time)
         self._sync()
         os.replace(tmp, self.path)  # atomic: the old file stays whole until the new one holds it all
         self._dir_sync()
@@ -133,6 +188,14 @@ class DemoLog:
                             data=rec.model_dump_json().encode(), publish_time=int(rec.time * 1e9),
                             sequence=rec.seq)
         self.records.append(rec)
+
+    def _write_mode(self, rec: ModeRecord, log_time: int) -> None:
+        if self._mode_channel is None:
+            sid = self._w.register_schema(MODE_SCHEMA, "jsonschema", json.dumps(ModeRecord.model_json_schema()).encode())
+            self._mode_channel = self._w.register_channel(self._mode_topic, "json", sid)
+        self._w.add_message(self._mode_channel, log_time=log_time, data=rec.model_dump_json().encode(),
+                            publish_time=int(rec.time * 1e9), sequence=len(self.modes) + 1)
+        self.modes.append(rec)
 
     def _sync(self) -> None:
         self._f.flush()
@@ -151,6 +214,10 @@ class DemoLog:
 
     def append(self, rec: LogRecord, log_time_ns: int) -> None:
         self._write(rec, log_time_ns)
+        self._sync()
+
+    def append_mode(self, rec: ModeRecord, log_time_ns: int) -> None:
+        self._write_mode(rec, log_time_ns)
         self._sync()
 
     def close(self) -> None:

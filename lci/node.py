@@ -37,7 +37,7 @@ from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
 from .cba import Answer, LciCore, Refused, needs_query
-from .log import DemoLog, LogRecord, effective
+from .log import DemoLog, LogRecord, ModeRecord, effective, recovered_mode
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.bus.plausible.for_lci
@@ -86,13 +86,17 @@ class Lci:
         self.pid = cfg.policy_id(rid)
         self.shared_policy = sum(cfg.policy_id(r) == self.pid for r in cfg.robot_ids) > 1
         self.start_s = cfg.start_time(rid)  # a staggered robot stays off until it joins the fleet
-        self.join_mode = cfg.lci.initial_mode if self.start_s > 0 else None
-        self.core = LciCore(rid, self.pid, tuple(cfg.actions), mode="off" if self.join_mode else cfg.lci.initial_mode)
-        topics = {k: getattr(self.keys, k)(rid) for k in ("demonstration", "correction", "undo")}
+        topics = {k: str(getattr(self.keys, k)(rid)) for k in ("demonstration", "correction", "undo", "mode")}
         self.log = DemoLog(log_path(cfg, out_dir, rid), topics, log_metadata(cfg, rid, self.pid))
         if self.log.recovered.truncated:
             log.warning("lci %s: log %s was truncated (%s); recovered %d records", rid, self.log.path,
                         self.log.recovered.error, len(self.log.records))
+        # the mode it had (a restart, a resumed session), else the config's: a staggered robot stays off
+        # until it joins the fleet
+        mode, self.join_mode = recovered_mode(self.log.modes, cfg.lci.initial_mode, self.start_s)
+        self.core = LciCore(rid, self.pid, tuple(cfg.actions), mode=mode)
+        if self.log.modes:
+            log.info("lci %s: mode %s, as logged at tick %d", rid, mode, self.log.modes[-1].tick)
         self.untrained: list[LogRecord] = self.core.restore(list(self.log.records))
         if self.log.records:  # a restart: request ids must not repeat those of the last incarnation
             self.core.next_request_id = max((r.request_id or 0) for r in self.log.records) + 1000
@@ -202,7 +206,9 @@ class Lci:
                 rec = self.core.plan_undo(max(self.tick, 0), self.time, self.episode, msg.teacher)
                 trained = self.durable(rec)
                 self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
-            elif isinstance(msg, ModeChange):
+            elif isinstance(msg, ModeChange):  # a valid mode (the message's type); logged before it is taken
+                self.log.append_mode(ModeRecord(mode=msg.mode, robot=self.rid, tick=max(self.tick, 0), time=self.time,
+                                                episode=self.episode, teacher=msg.teacher), time.time_ns())
                 old = self.core.set_mode(msg.mode)
                 if old is not None:
                     self.publish_request(old, pending=False, reason="mode")

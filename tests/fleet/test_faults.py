@@ -47,16 +47,18 @@ def left_behind(out: Path) -> list[str]:
 
 
 def logged(out: Path, rid: str) -> dict:
-    recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
+    got = read_log(out / "logs" / f"{rid}.mcap")
+    recs = [r for _, r, _ in got.records]
     return {"demonstrations": sum(r.kind == "demonstration" for r in recs),
-            "corrections": sum(r.kind == "correction" for r in recs), "by_seq": {r.seq: r for r in recs}}
+            "corrections": sum(r.kind == "correction" for r in recs), "by_seq": {r.seq: r for r in recs},
+            "modes": [m.mode for _, m, _ in got.modes]}
 
 
 def check_agrees_with_logs(out: Path, s: dict) -> None:
     """summary.json's counts are what the robots' MCAP logs hold, and every command the teacher saw
     acknowledged is in its robot's log with the action the teacher gave."""
     assert json.loads((out / "summary.json").read_text()) == s
-    acks = [a for a in teacher_acks(out) if a["ok"] and a["kind"] != "mode"]  # mode switches: not logged
+    acks = [a for a in teacher_acks(out) if a["ok"] and a["kind"] != "mode"]
     for rid in s["demonstrations_per_robot"]:
         got = logged(out, rid)
         assert (got["demonstrations"], got["corrections"]) == (s["demonstrations_per_robot"][rid],
@@ -65,6 +67,11 @@ def check_agrees_with_logs(out: Path, s: dict) -> None:
             if a["robot"] == rid:
                 rec = got["by_seq"][a["seq"]]
                 assert (rec.kind, rec.action) == (a["kind"], a["action"])
+        # every mode change acknowledged is in the log, in order (the log may hold one more whose
+        # acknowledgement a killed teacher never wrote down)
+        switched = iter(got["modes"])
+        assert all(a["action"] in switched for a in teacher_acks(out)
+                   if a["ok"] and a["kind"] == "mode" and a["robot"] == rid), (rid, got["modes"])
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
@@ -209,7 +216,7 @@ def test_a_resumed_session_keeps_the_earlier_ones_records_and_its_summary_counts
     # and every command acknowledged in either session is in them
     check_agrees_with_logs(tmp_path, s)
     assert s["demonstrations_total"] >= first["demonstrations_total"]
-    for a in (a for a in first_acks if a["ok"] and a["kind"] != "mode"):
+    for a in (a for a in first_acks if a["ok"] and a["kind"] != "mode"):  # (modes: check_agrees_with_logs)
         rec = logged(tmp_path, a["robot"])["by_seq"][a["seq"]]
         assert (rec.kind, rec.action) == (a["kind"], a["action"])
 
