@@ -3,19 +3,25 @@
     .venv/bin/python benchmarks/chaos.py --kills 100 --every 2 --out runs/chaos
 
 A 3-robot `flexmlfd run` (real processes, real Zenoh), and a thread that SIGKILLs one process of a
-random role (robot, LCI, policy service, simulated teacher, clock) every ``--every`` seconds of
+random role (robot, LCI, policy service, simulated teacher, clock, GUI, recorder) every ``--every`` seconds of
 wall time until ``--kills`` kills or the session ends. For each kill it measures how long until the
 fleet ticks again (a clock tick later than the last one before the kill, heard on Zenoh) and until the
 killed process is up again (a new "up" line in its log) and until the fleet ticks on after that (the
 clock two ticks further than when it was up: "back"). At the end: kills survived, acknowledged
-commands, acknowledged commands missing from the robots' MCAP logs (lost), whether the summary's
+commands, acknowledged commands missing from the robots' MCAP logs (lost; mode changes too), whether the summary's
 counts equal the logs', whether it learned, and whether any process was left behind.
 
-The session has to last for the kills: with ``--kills 100 --every 2`` about 200 s of wall time, so the
-default is individual policies (the longer session) with 3 robots, and the restart budget is raised
-(``supervision.max_restarts``) since random picks can hit one process more than 5 times in a minute.
-Every role is a candidate (clock included); the session runs without a recorder (tests/fleet/test_faults.py
-kills one). Not part of the test suite (tests/fleet/test_faults.py has the short version).
+The session has to last for the kills: each kill waits for the fleet to be back (2-5 s) plus
+``--every``, so 100 kills take 500 s or more of wall time, while the shipped config's session learns
+within about a minute (3 clean episodes in a row). So the benchmark asks for more to learn:
+``clock.clean_episodes`` (``--clean-episodes``, 200 by default: about 10 minutes of clean episodes), and
+the session goes on after the last kill until it has that many clean episodes in a row. Individual
+policies with 3 robots; the restart budget is raised (``supervision.max_restarts``) since random picks
+can hit one process more than 5 times in a minute. Every role is a candidate: robot, LCI, policy
+service, simulated teacher, clock, GUI (``gui.port = 0``) and the session recorder (``--record``: the
+recording goes on in ``session.<n>.mcap`` after each kill; every part is checked to be readable and
+every part but the ones cut by a kill to be closed). Not part of the test suite
+(tests/fleet/test_faults.py has the short version).
 """
 from __future__ import annotations
 
@@ -36,11 +42,14 @@ sys.path.insert(0, str(ROOT))
 from fleet.bus.keys import Keys  # noqa: E402
 from fleet.bus.node import Node  # noqa: E402
 from fleet.config import SHIPPED, load_config  # noqa: E402
-from fleet.launch.launcher import Interrupted, overrides_from, run  # noqa: E402
+from fleet.launch.launcher import Interrupted, Proc, overrides_from, run  # noqa: E402
+from fleet.logs.reader import read_mcap  # noqa: E402
 from lci.log import read_log  # noqa: E402
 
 UP = re.compile(r" up(?: \(|:| in )")
-ROLES = ("robot", "lci", "policy", "teacher", "clock")
+ROLES = ("robot", "lci", "policy", "teacher", "clock", "gui", "recorder")
+RECORDING = re.compile(r"recorder \w+: recording ")
+SERVING = re.compile(r"gui \w+ serving ")
 
 
 def acks(out: Path) -> list[dict]:
@@ -61,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=float, default=2.0, help="wall seconds between kills")
     ap.add_argument("--chaos-seed", type=int, default=1, help="seeds the choice of victims")
     ap.add_argument("--max-restarts", type=int, default=30, help="supervision.max_restarts per 60 s")
+    ap.add_argument("--clean-episodes", type=int, default=200,
+                    help="clock.clean_episodes: learned after this many clean episodes in a row (keeps the session long)")
     ap.add_argument("--out", default="runs/chaos")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -70,8 +81,11 @@ def main(argv: list[str] | None = None) -> int:
     ended = threading.Event()
     fleet = load_config(args.config).fleet.name
 
+    recorder: list = []
+
     def chaos(procs, settings):
         ticks = {"last": -1}
+        candidates = [p for p in procs + recorder if p.role in ROLES]
 
         def listen() -> None:
             with Node(Keys(fleet), "gui", "chaos", settings) as node:
@@ -85,17 +99,18 @@ def main(argv: list[str] | None = None) -> int:
                 time.sleep(0.05)
             while len(kills) < args.kills and not ended.is_set():
                 time.sleep(args.every)
-                p = rng.choice([p for p in procs if p.role in ROLES])
+                p = rng.choice(candidates)
                 if p.popen.poll() is not None:
                     continue  # still being restarted from the last kill
-                ups = len(UP.findall(p.log_path.read_text(errors="replace")))
+                up_line = {"recorder": RECORDING, "gui": SERVING}.get(p.role, UP)
+                ups = len(up_line.findall(p.log_path.read_text(errors="replace")))
                 tick, t0 = ticks["last"], time.monotonic()
                 os.kill(p.popen.pid, signal.SIGKILL)
                 k = {"process": f"{p.role} {p.ident}", "tick": tick, "ticking_s": None, "up_s": None}
                 kills.append(k)
                 up_tick = None  # the last tick heard when the process was up again
                 while not ended.is_set() and time.monotonic() - t0 < 60 and k["ticking_s"] is None:
-                    if k["up_s"] is None and len(UP.findall(p.log_path.read_text(errors="replace"))) > ups:
+                    if k["up_s"] is None and len(up_line.findall(p.log_path.read_text(errors="replace"))) > ups:
                         k["up_s"] = round(time.monotonic() - t0, 3)
                         up_tick = ticks["last"]
                     if up_tick is not None and ticks["last"] > up_tick + 1:
@@ -107,22 +122,36 @@ def main(argv: list[str] | None = None) -> int:
         threading.Thread(target=listen, daemon=True).start()
         threading.Thread(target=loop, daemon=True).start()
 
+    real_start = Proc.start
+
+    def start(self, env):  # the launcher starts the recorder outside procs: keep a hand on it
+        if self.role == "recorder" and not recorder:
+            recorder.append(self)
+        real_start(self, env)
+
     t0 = time.monotonic()
     interrupted = False
+    Proc.start = start
     try:
-        s = run(args.config, str(out), overrides_from(args.robots, args.policy, args.seed,
-                                                      extra={"supervision.max_restarts": args.max_restarts}),
-                on_started=chaos)
+        s = run(args.config, str(out), overrides_from(args.robots, args.policy, args.seed, extra={
+                    "supervision.max_restarts": args.max_restarts, "clock.clean_episodes": args.clean_episodes,
+                    "gui.port": 0}),
+                on_started=chaos, gui=True, record=str(out / "session.mcap"))
     except Interrupted as exc:
         s, interrupted = exc.summary, True
     finally:
         ended.set()
+        Proc.start = real_start
     wall = time.monotonic() - t0
-    ok = [a for a in acks(out) if a["ok"] and a["kind"] != "mode"]  # mode switches are not in the logs
-    lost, agree = 0, True
+    ok = [a for a in acks(out) if a["ok"] and a["kind"] != "mode"]
+    modes_ok = [a for a in acks(out) if a["ok"] and a["kind"] == "mode"]
+    lost, modes_lost, agree = 0, 0, True
     for rid in (s or {}).get("demonstrations_per_robot", {}):
-        recs = {r.seq: r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records}
+        got = read_log(out / "logs" / f"{rid}.mcap")
+        recs = {r.seq: r for _, r, _ in got.records}
         lost += sum(1 for a in ok if a["robot"] == rid and (a["seq"] not in recs or recs[a["seq"]].action != a["action"]))
+        switched = iter([m.mode for _, m, _ in got.modes])  # acknowledged mode changes: in the log, in order
+        modes_lost += sum(1 for a in modes_ok if a["robot"] == rid and a["action"] not in switched)
         agree &= (sum(r.kind == "demonstration" for r in recs.values()) == s["demonstrations_per_robot"][rid]
                   and sum(r.kind == "correction" for r in recs.values()) == s["corrections_per_robot"][rid])
     back = [k["ticking_s"] for k in kills if k["ticking_s"] is not None]
@@ -135,18 +164,27 @@ def main(argv: list[str] | None = None) -> int:
             continue
         if d.name.isdigit() and "fleet.cli" in cmd and str(out) in cmd:
             left.append(d.name)
+    parts = sorted(out.glob("session*.mcap"), key=lambda f: int(f.stem.split(".")[1]) if "." in f.stem else 0)
+    recorded = [read_mcap(f) for f in parts]
+    cut = sum(1 for k in kills if k["process"].startswith("recorder"))
     report = {
         "kills": len(kills), "survived": bool(s) and not interrupted, "learned": bool(s and s["learned"]),
-        "acknowledged": len(ok), "lost": lost, "summary_agrees_with_logs": agree,
+        "acknowledged": len(ok), "lost": lost, "mode_changes_acknowledged": len(modes_ok),
+        "mode_changes_lost": modes_lost, "summary_agrees_with_logs": agree,
         "back_and_ticking_s": {"max": max(back, default=None), "mean": round(sum(back) / len(back), 3) if back else None,
                             "over_5_s": sum(1 for b in back if b > 5)},
         "process_up_again_s": {"max": max(up, default=None), "mean": round(sum(up) / len(up), 3) if up else None},
         "left_behind": len(left), "wall_s": round(wall, 1),
+        "kills_by_role": {r: sum(1 for k in kills if k["process"].split()[0] == r) for r in ROLES},
+        "recording": {"parts": len(parts), "readable": sum(c.kind == "session" for c in recorded),
+                      "truncated": sum(bool(c.truncated) for c in recorded), "cut_by_a_kill": cut,
+                      "last_part_closed": bool(recorded) and not recorded[-1].truncated},
         "demonstrations": s and s["demonstrations_total"], "episodes": s and s["episodes"],
     }
     (out / "chaos.json").write_text(json.dumps({"report": report, "kills": kills}, indent=1))
     print(json.dumps(report, indent=1))
-    return 0 if report["survived"] and report["learned"] and not lost and agree else 1
+    return 0 if (report["survived"] and report["learned"] and not lost and not modes_lost and agree and not left
+                 and report["recording"]["last_part_closed"]) else 1
 
 
 if __name__ == "__main__":
