@@ -22,7 +22,8 @@ like everywhere else: a malformed one is counted, logged and not written.
 Chunks close every ``flush_s`` seconds or ``chunk_bytes`` of payload, whichever comes first, and each
 closed chunk is flushed to the OS at once, so a SIGKILLed recorder loses at most the last chunk.
 SIGTERM / SIGINT undeclare the subscriptions, write what is queued and close the file (summary,
-indexes, footer).
+indexes, footer), then close the Zenoh session; a Zenoh undeclare or close that does not return within
+``TEARDOWN_S`` is left behind (the file is closed first, and the process exits without it).
 """
 from __future__ import annotations
 
@@ -31,6 +32,8 @@ import logging
 import os
 import platform
 import queue
+import signal
+import threading
 import time
 from importlib import metadata as _md
 from pathlib import Path
@@ -247,21 +250,79 @@ def _is_stop(clock_key, encoding: str, body: bytes) -> bool:
         return False
 
 
+TEARDOWN_S = 5.0  # how long the recorder waits for a Zenoh undeclare or close before it goes on without it
+
+
+def bounded(what: str, fn, timeout: float) -> bool:
+    """Run ``fn`` on a daemon thread; whether it returned (or raised) within ``timeout`` seconds.
+
+    Zenoh's undeclare and close wait for callbacks and tasks the recorder does not control (zenoh 1.8+
+    blocks an undeclare until every running callback has returned); one that hangs must neither keep the
+    recording open nor the process alive past the launcher's grace period (issue 16: a restarted
+    recorder did not stop within 30 s of SIGTERM and its MCAP file was cut)."""
+    done = threading.Event()
+
+    def go() -> None:
+        try:
+            fn()
+        except Exception as exc:  # already gone with the session, ...
+            log.debug("recorder: %s: %s", what, exc)
+        finally:
+            done.set()
+
+    threading.Thread(target=go, name=what, daemon=True).start()
+    if done.wait(timeout):
+        return True
+    log.warning("recorder: %s did not return within %.0f s; going on without it", what, timeout)
+    return False
+
+
+def stop_recording(writer: SessionWriter, inbox: queue.SimpleQueue, received: int, undeclare, close,
+                   ident: str = "session", timeout: float = TEARDOWN_S) -> bool:
+    """The recorder's stop, in an order that keeps the file whole whatever Zenoh does: undeclare the
+    subscriptions (bounded), write what arrived before they went, close the MCAP file (summary, indexes,
+    footer, fsync), then close the Zenoh session (bounded). Whether Zenoh's teardown was clean: if not,
+    the process exits without waiting for it (``main``); the file is closed either way."""
+    clean = bounded("undeclaring the subscriptions", undeclare, timeout)
+    while True:  # what arrived before the subscriptions went
+        try:
+            item = inbox.get_nowait()
+        except queue.Empty:
+            break
+        received += 1
+        writer.add(*item)
+    writer.close({"received": received, "written": writer.written, "dropped_malformed": writer.dropped,
+                  "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
+    log.info("recorder %s: %d messages written, %d malformed dropped, %d chunks", ident, writer.written,
+             writer.dropped, writer.chunks)
+    return bounded("closing the Zenoh session", close, timeout) and clean
+
+
 def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str = "session",
          until_stop: bool = False, flush_s: float = 0.5) -> int:
-    """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time)."""
+    """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time), on Zenoh's
+    own thread (``direct``, as every node's subscriptions: no extra Python thread per subscription)."""
     import zenoh
 
     from fleet.bus.keys import Keys
-    from fleet.bus.node import Node
+    from fleet.bus.node import Node, direct
 
     keys = Keys(cfg.fleet.name)
     kes = check_key_exprs(list(key_exprs or [keys.all()]))
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     writer = SessionWriter(out, session_metadata(cfg, kes), cfg.clock.tick_s, flush_s=flush_s, arena=arena_of(cfg))
     received = 0
-    with Node(keys, "recorder", ident, settings) as node:
+    # a SIGTERM while the session opens (a restarted recorder the launcher stops at once) stops it as
+    # one later does, with its file closed
+    early = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: early.set())
+    node = Node(keys, "recorder", ident, settings)
+    subs: list = []
+    try:
         stop = node.stop_on_signals()
+        if early.is_set():
+            stop.set()
 
         def callback(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
@@ -272,36 +333,30 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
                     return
                 inbox.put((k, str(sample.encoding), body, time.time_ns()))
 
-        subs = [node.session.declare_subscriber(ke, callback) for ke in kes]
+        subs = [node.session.declare_subscriber(ke, direct(callback)) for ke in kes]
         log.info("recorder %s: recording %s to %s", ident, kes, out)
         clock_key = keys.clock()
-        try:
-            while not stop.is_set():
-                try:
-                    item = inbox.get(timeout=0.1)
-                except queue.Empty:
-                    writer.maybe_flush()
-                    continue
-                received += 1
-                ok = writer.add(*item)
+        while not stop.is_set():
+            try:
+                item = inbox.get(timeout=0.1)
+            except queue.Empty:
                 writer.maybe_flush()
-                if until_stop and ok and item[0] == clock_key and _is_stop(clock_key, item[1], item[2]):
-                    break
-        finally:
+                continue
+            received += 1
+            ok = writer.add(*item)
+            writer.maybe_flush()
+            if until_stop and ok and item[0] == clock_key and _is_stop(clock_key, item[1], item[2]):
+                break
+    finally:
+        def undeclare() -> None:
             for s in subs:
                 try:
                     s.undeclare()
                 except Exception:
                     pass
-            while True:  # what arrived before the subscriptions went
-                try:
-                    item = inbox.get_nowait()
-                except queue.Empty:
-                    break
-                received += 1
-                writer.add(*item)
-            writer.close({"received": received, "written": writer.written, "dropped_malformed": writer.dropped,
-                          "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
-            log.info("recorder %s: %d messages written, %d malformed dropped, %d chunks", ident, writer.written,
-                     writer.dropped, writer.chunks)
+
+        clean = stop_recording(writer, inbox, received, undeclare, node.close, ident)
+    if not clean:  # the file is closed; a Zenoh thread that hangs must not keep the process alive
+        logging.shutdown()
+        os._exit(0)
     return 0

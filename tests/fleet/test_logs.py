@@ -75,6 +75,32 @@ def test_a_cut_session_log_yields_every_complete_chunk(tmp_path, cfg):
     assert "TRUNCATED" in format_info(i) and "recovered 60 messages" in format_info(i)
 
 
+def test_a_recorder_whose_zenoh_teardown_hangs_still_closes_its_file(tmp_path, cfg):
+    """Issue 16: a restarted recorder did not stop within 30 s of SIGTERM and its file was cut. The stop
+    undeclares (bounded), writes what is queued, closes the file, then closes the session (bounded):
+    an undeclare and a close that never return leave a whole file, and the recorder says so."""
+    import queue
+    import threading
+
+    from fleet.logs.recorder import stop_recording
+
+    p = tmp_path / "s.mcap"
+    w, sent = write_session(p, cfg, n_ticks=10, flush_every=5)
+    inbox = queue.SimpleQueue()  # what arrived before the stop and is not written yet
+    late = ClockTick(tick=10, time=5.0, episode=0)
+    inbox.put((K.clock(), late.encoding(), encode(late), 2_000_000_000))
+    never = threading.Event()
+    clean = stop_recording(w, inbox, len(sent), undeclare=never.wait, close=never.wait, timeout=0.05)
+    assert clean is False  # main then exits without waiting for Zenoh
+    c = read_mcap(p)
+    assert not c.truncated and [(m.topic, m.data) for m in c.messages] == sent + [(K.clock(), encode(late))]
+    assert c.metadata["recorder"]["received"] == str(len(sent) + 1)
+    # a teardown that returns: clean
+    w2, _ = write_session(tmp_path / "t.mcap", cfg, n_ticks=2)
+    assert stop_recording(w2, queue.SimpleQueue(), 6, undeclare=lambda: None, close=lambda: None) is True
+    assert not read_mcap(tmp_path / "t.mcap").truncated
+
+
 def test_bad_files_are_named(tmp_path):
     txt = tmp_path / "x.mcap"
     txt.write_text("hello")
