@@ -251,6 +251,7 @@ def _is_stop(clock_key, encoding: str, body: bytes) -> bool:
 
 
 TEARDOWN_S = 5.0  # how long the recorder waits for a Zenoh undeclare or close before it goes on without it
+DRAIN_S = 15.0  # how long it writes its backlog at the stop (the launcher's grace for it is 30 s)
 
 
 def bounded(what: str, fn, timeout: float) -> bool:
@@ -278,21 +279,32 @@ def bounded(what: str, fn, timeout: float) -> bool:
 
 
 def stop_recording(writer: SessionWriter, inbox: queue.SimpleQueue, received: int, undeclare, close,
-                   ident: str = "session", timeout: float = TEARDOWN_S) -> bool:
+                   ident: str = "session", timeout: float = TEARDOWN_S, drain_s: float = DRAIN_S) -> bool:
     """The recorder's stop, in an order that keeps the file whole whatever Zenoh does: undeclare the
     subscriptions (bounded), write what arrived before they went, close the MCAP file (summary, indexes,
-    footer, fsync), then close the Zenoh session (bounded). Whether Zenoh's teardown was clean: if not,
+    footer, fsync), then close the Zenoh session (bounded). The backlog is written for at most
+    ``drain_s`` (the launcher waits 30 s, then kills); what is left is counted in the file's metadata
+    (``not_written_at_stop``), so the file is closed whole in time. Whether Zenoh's teardown was clean: if not,
     the process exits without waiting for it (``main``); the file is closed either way."""
+    log.info("recorder %s: stopping; %d messages queued", ident, inbox.qsize())
     clean = bounded("undeclaring the subscriptions", undeclare, timeout)
-    while True:  # what arrived before the subscriptions went
+    deadline = time.monotonic() + drain_s
+    left = 0
+    while True:  # what arrived before the subscriptions went (a recorder far behind: what fits in drain_s)
         try:
             item = inbox.get_nowait()
         except queue.Empty:
             break
         received += 1
-        writer.add(*item)
+        if time.monotonic() < deadline:
+            writer.add(*item)
+        else:
+            left += 1
+    if left:
+        log.warning("recorder %s: %d messages queued at the stop not written (more than %.0f s of backlog)",
+                    ident, left, drain_s)
     writer.close({"received": received, "written": writer.written, "dropped_malformed": writer.dropped,
-                  "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
+                  "not_written_at_stop": left, "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
     log.info("recorder %s: %d messages written, %d malformed dropped, %d chunks", ident, writer.written,
              writer.dropped, writer.chunks)
     return bounded("closing the Zenoh session", close, timeout) and clean

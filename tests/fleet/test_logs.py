@@ -95,10 +95,12 @@ def test_a_recorder_whose_zenoh_teardown_hangs_still_closes_its_file(tmp_path, c
     c = read_mcap(p)
     assert not c.truncated and [(m.topic, m.data) for m in c.messages] == sent + [(K.clock(), encode(late))]
     assert c.metadata["recorder"]["received"] == str(len(sent) + 1)
-    # a teardown that returns: clean
-    w2, _ = write_session(tmp_path / "t.mcap", cfg, n_ticks=2)
-    assert stop_recording(w2, queue.SimpleQueue(), 6, undeclare=lambda: None, close=lambda: None) is True
-    assert not read_mcap(tmp_path / "t.mcap").truncated
+    # a teardown that returns: clean; a backlog past the drain time is counted, not written
+    w2, sent2 = write_session(tmp_path / "t.mcap", cfg, n_ticks=2)
+    inbox.put((K.clock(), late.encoding(), encode(late), 2_000_000_000))
+    assert stop_recording(w2, inbox, 6, undeclare=lambda: None, close=lambda: None, drain_s=0) is True
+    c = read_mcap(tmp_path / "t.mcap")
+    assert not c.truncated and len(c.messages) == len(sent2) and c.metadata["recorder"]["not_written_at_stop"] == "1"
 
 
 def test_bad_files_are_named(tmp_path):
