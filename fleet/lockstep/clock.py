@@ -33,6 +33,9 @@ from fleet.tasks import get_task
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"event", "pose", "status", "teacher"})  # inputs judged by fleet.bus.plausible.for_clock
+REANNOUNCE_S = 1.0  # a stalled tick is announced again this often (a peer that (re)joined after it went out)
+REJOIN_REANNOUNCE_S = 0.2  # ... and this often while a peer whose token came back has not put its part of it
+REJOIN_S = 10.0  # how long after its token came back a peer counts as rejoining
 
 
 class ClockInputs:
@@ -49,11 +52,17 @@ class ClockInputs:
         self.gone: set[str] = set()  # LCIs whose liveliness token went
         self.robots_gone: set[str] = set()
         self.teacher_gone = False
+        self.back: dict[str, float] = {}  # "lci/<r>" | "robot/<r>" whose token came back -> when (monotonic s)
 
-    def take(self, item, tick: int) -> LciEvent | None:
-        """Record one checked input while the clock is at ``tick``; returns an LCI event that came after
-        its tick was decided (wall clock: still a record, no longer a verdict)."""
+    def take(self, item, tick: int, now: float = 0.0) -> LciEvent | None:
+        """Record one checked input while the clock is at ``tick`` (``now``: monotonic seconds, for the
+        tokens that come back); returns an LCI event that came after its tick was decided (wall clock:
+        still a record, no longer a verdict)."""
         msg = item.msg
+        if item.tag in ("alive_lci", "alive_robot"):
+            r, gone = id_of(item.key), (self.gone if item.tag == "alive_lci" else self.robots_gone)
+            if msg and r in gone:
+                self.back[f"{item.tag[6:]}/{r}"] = now
         if item.tag == "event" and msg.kind in PER_TICK:
             if msg.tick < tick:
                 return msg
@@ -84,6 +93,18 @@ class ClockInputs:
         got, live = self.events.get(tick, {}), set(self.ids) - self.gone
         return (live <= got.keys() and (not self.facts_needed or live <= self.facts.get(tick, {}).keys())
                 and set(self.ids) - self.robots_gone <= self.heard.get(tick, {}).keys())
+
+    def reannounce_s(self, tick: int, now: float) -> float:
+        """How often a tick still waited for is announced again: every ``REJOIN_REANNOUNCE_S`` while a
+        peer whose token came back (a restarted LCI or robot, which may have subscribed after the tick
+        went out) has not put its part of it, else every ``REANNOUNCE_S``."""
+        waiting = set(self.missing(tick))
+        for who, at in list(self.back.items()):
+            if now - at > REJOIN_S:
+                del self.back[who]
+            elif who in waiting:
+                return REJOIN_REANNOUNCE_S
+        return REANNOUNCE_S
 
     def missing(self, tick: int) -> list[str]:
         got, posed = self.events.get(tick, {}), self.heard.get(tick, {})
@@ -127,6 +148,7 @@ class Clock:
         self.tick_s = cfg.clock.tick_s
         self.max_ticks = int(round(cfg.clock.max_training_s / self.tick_s))
         self.inputs = ClockInputs(self.ids, self.keys, bool(getattr(get_task(cfg.fleet.task), "uses_world_facts", False)))
+        self.announced_at = 0.0  # when the tick was last announced (monotonic s)
         self.tick, self.reset, self.stopping = 0, True, False
         if resumed is not None:
             self.tick, self.reset, self.stopping = resumed.tick, resumed.reset, resumed.stop
@@ -150,7 +172,16 @@ class Clock:
         self.poses = self.inputs.poses_for(self.tick, self.lockstep)
         self.last = self.tick + 1 >= self.max_ticks or self.winding
         self.node.publish(self.keys.clock(), self.announcement(stop=self.stopping))
+        self.announced_at = _time.monotonic()
         return not self.stopping
+
+    def reannounce(self) -> None:
+        """Lockstep, while the tick waits: announce it again for a peer that (re)joined after it went out
+        (often while one whose token came back has not put its part, else every second)."""
+        now = _time.monotonic()
+        if now - self.announced_at >= self.inputs.reannounce_s(self.tick, now) - 1e-3:
+            self.node.publish(self.keys.clock(), self.announcement())
+            self.announced_at = now
 
     def take(self, item) -> bool:
         """One inbox item while waiting for the tick; True: stop waiting (stop at once)."""
@@ -167,7 +198,7 @@ class Clock:
             if why:
                 self.node.refuse(item.key, why)
                 return False
-        late = self.inputs.take(item, self.tick)
+        late = self.inputs.take(item, self.tick, _time.monotonic())
         if late is not None and late.robot not in self.written.get(late.tick, ()):
             # wall clock: an event after its tick was decided is still a record. One that is already
             # recorded is a copy: an LCI puts its last event again when it hears its tick re-announced,
@@ -192,12 +223,12 @@ class Clock:
                 return True
             return False
 
-        # a peer that (re)joined after this tick went out hears it again every second; robots resend
+        # a peer that (re)joined after this tick went out hears it again (every second; every 0.2 s while
+        # one whose token came back has not put its part: ``reannounce``); robots resend
         Waiter(self.node, self.take, ready=lambda: self.lockstep and self.inputs.ready(self.tick),
                missing=lambda: self.inputs.missing(self.tick) or ["the teacher"], what=f"clock: tick {self.tick}",
                warn_s=self.cfg.clock.peer_timeout_s, deadline=deadline, poll_s=0.2,
-               idle=(lambda: self.node.publish(self.keys.clock(), self.announcement())) if self.lockstep else None,
-               idle_s=1.0, abort=stalled).run()
+               idle=self.reannounce if self.lockstep else None, idle_s=REJOIN_REANNOUNCE_S, abort=stalled).run()
 
     def decide(self) -> None:
         """Judge the tick, write it, and move to the next."""

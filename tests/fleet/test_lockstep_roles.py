@@ -37,6 +37,23 @@ def test_the_clock_waits_for_every_live_lci_event_and_robot_pose_of_the_tick():
     assert c.missing(5) == ["lci/r1", "lci/r2", "robot/r1", "robot/r2"]
 
 
+def test_a_stalled_tick_is_announced_again_often_while_a_peer_that_came_back_has_not_put_its_part():
+    from fleet.lockstep.clock import REANNOUNCE_S, REJOIN_REANNOUNCE_S, REJOIN_S
+
+    c = ClockInputs(IDS, K, facts_needed=False)
+    for r in IDS:
+        c.take(Item("alive_lci", K.alive("lci", r), True), 4, now=0.0)  # up from the start: not "back"
+    c.take(Item("pose", K.pose("r1"), pose(4)), 4)
+    assert c.reannounce_s(4, now=1.0) == REANNOUNCE_S  # r2's pose, r1's and r2's events missing: the usual pace
+    c.take(Item("alive_lci", K.alive("lci", "r2"), False), 4, now=2.0)  # killed
+    c.take(Item("alive_lci", K.alive("lci", "r2"), True), 4, now=3.0)  # restarted: it may have missed tick 4
+    assert c.reannounce_s(4, now=3.5) == REJOIN_REANNOUNCE_S
+    c.take(Item("event", K.event("r2"), event("r2", 4)), 4)  # it heard the tick and put its event
+    assert c.reannounce_s(4, now=3.6) == REANNOUNCE_S
+    assert c.reannounce_s(5, now=3.7) == REJOIN_REANNOUNCE_S  # still rejoining for the next tick ...
+    assert c.reannounce_s(5, now=3.0 + REJOIN_S + 1) == REANNOUNCE_S and not c.back  # ... not for ever
+
+
 def test_the_clock_keeps_a_late_event_as_a_record_and_relays_the_last_pose_of_a_silent_robot():
     c = ClockInputs(IDS, K, facts_needed=False)
     assert c.take(Item("event", K.event("r1"), event("r1", 2)), 3) is not None  # tick 2 is decided: a record
