@@ -14,7 +14,9 @@ counts equal the logs', whether it learned, and whether any process was left beh
 The session has to last for the kills: each kill waits for the fleet to be back (2-5 s) plus
 ``--every``, so 100 kills take 500 s or more of wall time, while the shipped config's session learns
 within about a minute (3 clean episodes in a row). So during the kills the clock is not to end the
-session by learning (``clock.clean_episodes`` = ``--clean-episodes``, a million by default), and the
+session by learning (``clock.clean_episodes`` = ``--clean-episodes``, a million by default) nor by its
+simulated-time cap (``clock.max_training_s``: the shipped 4 h of simulated time go by in about 10
+minutes of wall time, at ~25 ticks/s), and the
 benchmark judges learning itself, by the clock's own rule: after the last kill it feeds what the clock
 wrote (``events.jsonl``, ``clock.jsonl``) through the clock's episode judge
 (``fleet.lockstep.episodes.Episodes``, as a restarted clock does) and, once ``--learned-after`` (3,
@@ -108,6 +110,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-restarts", type=int, default=30, help="supervision.max_restarts per 60 s")
     ap.add_argument("--clean-episodes", type=int, default=1_000_000,
                     help="clock.clean_episodes during the session (a million: the clock never ends it by learning)")
+    ap.add_argument("--max-training-s", type=float, default=1e6,
+                    help="clock.max_training_s (simulated): the shipped 4 h cap ran out after 84 kills (~25 ticks/s)")
     ap.add_argument("--learned-after", type=int, default=3,
                     help="learned: this many clean episodes in a row after the last kill (the shipped clean_episodes)")
     ap.add_argument("--out", default="runs/chaos")
@@ -186,6 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         s = run(args.config, str(out), overrides_from(args.robots, args.policy, args.seed, extra={
                     "supervision.max_restarts": args.max_restarts, "clock.clean_episodes": args.clean_episodes,
+                    "clock.max_training_s": args.max_training_s,
                     "gui.port": 0}),
                 on_started=chaos, gui=True, record=str(out / "session.mcap"))
     except Interrupted as exc:
