@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from .classifiers import fresh
-from .symmetry import augment
+from .symmetry import augment, canonical
 from .thresholds import (confidence_thresholds, confident, distance_threshold, misclassified_confidence,
                          nearest_distance, precision_thresholds)
 
@@ -34,7 +34,7 @@ class Params:
     onehot: tuple[tuple[int, tuple[float, ...]], ...] = ()
 
     def normalise(self, X) -> np.ndarray:
-        X = np.asarray(X, dtype=float)
+        X = canonical(X, self.symmetries)  # a copy; unchanged without a canonical permute
         lo = np.asarray(self.lows)
         Xn = (X - lo) / (np.asarray(self.highs) - lo)
         if not self.onehot:
@@ -117,6 +117,9 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
     raw, y = augment([dataset_points[k][0] for k in keys], [dataset_points[k][1] for k in keys], params.symmetries)
     X = params.normalise(raw)
     y = np.array(list(y))
+    if any(getattr(t, "canonical", False) for t in params.symmetries):  # images that became the same state
+        keep = dedup_images(X, y, len(keys))
+        X, y = X[keep], y[keep]
     labelled = len(keys) if params.symmetries else None
     w = None if params.novelty_weights is None else np.asarray(params.novelty_weights, dtype=float)
     Xw = X if w is None else X * w
@@ -143,6 +146,20 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
                                          params.min_points, params.seed)
     return Model(version, Xw, est, tau_conf, tau_dist, boundary=params.boundary and "*" in tau_conf, weights=w,
                  labelled=labelled)
+
+
+def dedup_images(X: np.ndarray, y: np.ndarray, originals: int) -> list[int]:
+    """Rows to keep: every original (the first ``originals``), and each image whose (state, label) no
+    earlier row has."""
+    originals = min(originals, len(X))  # augment keeps repeated labels once
+    seen = {(X[i].tobytes(), y[i]) for i in range(originals)}
+    keep = list(range(originals))
+    for i in range(originals, len(X)):
+        k = (X[i].tobytes(), y[i])
+        if k not in seen:
+            seen.add(k)
+            keep.append(i)
+    return keep
 
 
 def boundary_key(a: str, b: str) -> str:

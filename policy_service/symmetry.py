@@ -7,7 +7,12 @@ Two kinds, both plain data on feature and action names (the policy knows no task
 - ``permute``: ``groups`` of features that are exchangeable (the same quantities of interchangeable
   objects, e.g. the distance, angle and 'full' bit of each of three beacons), and optionally ``index``:
   a discrete feature whose value k (1-based) names group k (e.g. myBeaconID); a state with its groups
-  permuted, and the index renamed with them, asks for the same action.
+  permuted, and the index renamed with them, asks for the same action. With ``canonical = true``
+  (off by default) the policy also sees every state, labelled or asked, in one canonical order: the
+  group the index names moved to the first place (the index then reads 1), the others in their
+  order; a state the index names no group of is left as it is. "My beacon" is then always the
+  first group, so a concept about the named object ("my beacon is full") is one column for the
+  classifier instead of a conjunction of the index's value with the matching group's columns.
 - ``mirror``: the features in ``negate`` change sign (values equal to ``keep``, a sentinel such as the
   out-of-view angle, stay), and the actions in each ``swap`` pair exchange (e.g. Left and Right).
 
@@ -26,6 +31,7 @@ import numpy as np
 class Permute:
     groups: tuple[tuple[int, ...], ...]  # feature indices, one tuple per exchangeable object
     index: int | None = None  # the feature naming an object by its 1-based group number
+    canonical: bool = False  # states seen with the named group first (see the module's docstring)
 
 
 @dataclass(frozen=True)
@@ -68,7 +74,10 @@ def resolve(specs: list[dict], features: list[str], actions: list[str]) -> tuple
             if len({i for g in groups for i in g}) != sum(len(g) for g in groups):
                 raise ValueError("policy.symmetries: a feature is in two permute groups")
             index = s.pop("index", None)
-            out.append(Permute(groups, None if index is None else idx(index, "index")))
+            canon = bool(s.pop("canonical", False))
+            if canon and index is None:
+                raise ValueError("policy.symmetries: canonical needs an index (the group to put first)")
+            out.append(Permute(groups, None if index is None else idx(index, "index"), canon))
         elif kind == "mirror":
             negate = tuple(idx(n, "negated feature") for n in s.pop("negate", []))
             swap = tuple(tuple(p) for p in s.pop("swap", []))
@@ -96,6 +105,27 @@ def _permuted(X: np.ndarray, p: Permute, perm: tuple[int, ...]) -> np.ndarray:
         for i, j in enumerate(perm):
             Y[k == i + 1, p.index] = j + 1
     return Y
+
+
+def first_of(k: int, n: int) -> tuple[int, ...]:
+    """The permutation (group i -> place perm[i]) that moves group k (0-based) to the first place and
+    keeps the others in their order."""
+    return tuple(0 if i == k else (i + 1 if i < k else i) for i in range(n))
+
+
+def canonical(X, transforms: tuple) -> np.ndarray:
+    """States (raw feature values) in the canonical order of every ``Permute(canonical=True)``: the
+    group the index names first (the index then 1); rows whose index names no group are unchanged."""
+    X = np.array(X, dtype=float, copy=True)
+    for t in transforms:
+        if not (isinstance(t, Permute) and t.canonical) or len(X) == 0:
+            continue
+        k = np.rint(X[:, t.index]).astype(int)
+        for g in range(1, len(t.groups)):  # group 1 already leads
+            rows = k == g + 1
+            if rows.any():
+                X[rows] = _permuted(X[rows], t, first_of(g, len(t.groups)))
+    return X
 
 
 def _mirrored(X: np.ndarray, y: np.ndarray, m: Mirror) -> tuple[np.ndarray, np.ndarray]:

@@ -78,3 +78,38 @@ def test_fit_with_symmetries_learns_the_unseen_beacon_and_side():
     # tau_dist from the labels alone, as without symmetries
     plain = fit(pts, 1, Params(actions=tuple(ACTIONS), lows=lows, highs=highs), CoupledSVC())
     assert m.tau_dist == pytest.approx(plain.tau_dist)
+
+
+def test_canonical_puts_the_named_group_first_and_leaves_unnamed_states():
+    from policy_service.symmetry import canonical, first_of
+
+    assert first_of(0, 3) == (0, 1, 2) and first_of(1, 3) == (1, 0, 2) and first_of(2, 3) == (1, 2, 0)
+    specs = [dict(SPECS[0], canonical=True), SPECS[1]]
+    t = resolve(specs, NAMES, ACTIONS)
+    assert t[0].canonical and not resolve(SPECS, NAMES, ACTIONS)[0].canonical
+    with pytest.raises(ValueError, match="canonical needs an index"):
+        resolve([{"kind": "permute", "groups": [["B1_d"], ["B2_d"]], "canonical": True}], NAMES, ACTIONS)
+    at3 = [1.0, 0.1, 2.0, 0.2, 3.0, 0.3, 3.0, 0.0, 0.0, 1.0]  # at beacon 3, which is full
+    at2 = [2.0, 0.2, 1.0, 0.1, 3.0, 0.3, 2.0, 0.0, 1.0, 0.0]  # at beacon 2, full; the others exchanged
+    away = [1.0, 0.1, 2.0, 0.2, 3.0, 0.3, -1.0, 0.0, 1.0, 0.0]  # at no beacon
+    C = canonical([at3, at2, away], t)
+    assert C[0].tolist() == [3.0, 0.3, 1.0, 0.1, 2.0, 0.2, 1.0, 1.0, 0.0, 0.0]  # my beacon first, index 1
+    assert C[1].tolist() == [1.0, 0.1, 2.0, 0.2, 3.0, 0.3, 1.0, 1.0, 0.0, 0.0]
+    assert C[2].tolist() == away
+    assert canonical([at3], resolve(SPECS, NAMES, ACTIONS)).tolist() == [at3]  # off: unchanged
+
+
+def test_canonical_policy_answers_every_beacon_alike_and_keeps_one_point_per_state():
+    specs = [dict(SPECS[0], canonical=True), SPECS[1]]
+    P = Params(actions=tuple(ACTIONS), lows=(0, -1.8, 0, -1.8, 0, -1.8, -1, 0, 0, 0),
+               highs=(4000, 1.8, 4000, 1.8, 4000, 1.8, 3, 1, 1, 1), min_points=2,
+               symmetries=resolve(specs, NAMES, ACTIONS))
+    room = [300.0, 0.0, 4000.0, 1.8, 4000.0, 1.8, 1.0, 0.0, 0.0, 0.0]  # at beacon 1 with room: Stop
+    full = [300.0, 0.0, 4000.0, 1.8, 4000.0, 1.8, 1.0, 1.0, 0.0, 0.0]  # at beacon 1, full: Search
+    from policy_service.classifiers import CoupledSVC
+
+    m = fit({"a": (room, "Stop"), "b": (full, "Search")}, 1, P, CoupledSVC())
+    assert m.points == 2 and len({r.tobytes() for r in m.X}) == len(m.X)  # canonical images collapse, once each
+    at3_full = [4000.0, 1.8, 4000.0, 1.8, 300.0, 0.0, 3.0, 0.0, 0.0, 1.0]
+    q = m.query(P.normalise([at3_full]))[0]
+    assert q[2] == pytest.approx(0.0)  # the same state as the labelled one, seen from beacon 3
