@@ -32,6 +32,7 @@ class Permute:
     groups: tuple[tuple[int, ...], ...]  # feature indices, one tuple per exchangeable object
     index: int | None = None  # the feature naming an object by its 1-based group number
     canonical: bool = False  # states seen with the named group first (see the module's docstring)
+    order: int | None = None  # canonical: the other groups sorted by their member at this position
 
 
 @dataclass(frozen=True)
@@ -77,7 +78,10 @@ def resolve(specs: list[dict], features: list[str], actions: list[str]) -> tuple
             canon = bool(s.pop("canonical", False))
             if canon and index is None:
                 raise ValueError("policy.symmetries: canonical needs an index (the group to put first)")
-            out.append(Permute(groups, None if index is None else idx(index, "index"), canon))
+            order = s.pop("order", None)
+            if order is not None and not (canon and isinstance(order, int) and 0 <= order < len(groups[0])):
+                raise ValueError("policy.symmetries: order is the position of a group member, with canonical")
+            out.append(Permute(groups, None if index is None else idx(index, "index"), canon, order))
         elif kind == "mirror":
             negate = tuple(idx(n, "negated feature") for n in s.pop("negate", []))
             swap = tuple(tuple(p) for p in s.pop("swap", []))
@@ -125,6 +129,18 @@ def canonical(X, transforms: tuple) -> np.ndarray:
             rows = k == g + 1
             if rows.any():
                 X[rows] = _permuted(X[rows], t, first_of(g, len(t.groups)))
+        if t.order is not None:  # the groups no index names, in the order of their member ``order`` (stable)
+            named = np.rint(X[:, t.index]).astype(int) == 1
+            start = np.where(named, 1, 0)
+            for i in range(len(X)):
+                rest = list(range(start[i], len(t.groups)))
+                keys = [X[i, t.groups[g][t.order]] for g in rest]
+                srt = [rest[j] for j in np.argsort(keys, kind="stable")]
+                if srt != rest:
+                    perm = list(range(len(t.groups)))
+                    for place, g in zip(rest, srt):
+                        perm[g] = place
+                    X[i:i + 1] = _permuted(X[i:i + 1], t, tuple(perm))
     return X
 
 

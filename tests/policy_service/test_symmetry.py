@@ -113,3 +113,21 @@ def test_canonical_policy_answers_every_beacon_alike_and_keeps_one_point_per_sta
     at3_full = [4000.0, 1.8, 4000.0, 1.8, 300.0, 0.0, 3.0, 0.0, 0.0, 1.0]
     q = m.query(P.normalise([at3_full]))[0]
     assert q[2] == pytest.approx(0.0)  # the same state as the labelled one, seen from beacon 3
+
+
+def test_canonical_order_sorts_the_unnamed_groups_by_one_member():
+    from policy_service.symmetry import canonical
+
+    specs = [dict(SPECS[0], canonical=True, order=2)]  # order: each group's 'full' bit, free beacons first
+    t = resolve(specs, NAMES, ACTIONS)
+    with pytest.raises(ValueError, match="order"):
+        resolve([dict(SPECS[0], order=2)], NAMES, ACTIONS)  # only with canonical
+    with pytest.raises(ValueError, match="order"):
+        resolve([dict(SPECS[0], canonical=True, order=3)], NAMES, ACTIONS)  # a group has 3 members
+    a = [2790.0, 0.47, 4000.0, 1.8, 2563.0, -0.75, -1.0, 1.0, 1.0, 0.0]  # at no beacon, beacon 3 free
+    b = [2563.0, -0.75, 2790.0, 0.47, 4000.0, 1.8, -1.0, 0.0, 1.0, 1.0]  # the same, beacons renamed
+    C = canonical([a, b], t)
+    assert C[0].tolist() == [2563.0, -0.75, 2790.0, 0.47, 4000.0, 1.8, -1.0, 0.0, 1.0, 1.0]  # the free one first
+    assert C[1].tolist() == b
+    named = [1.0, 0.1, 2.0, 0.2, 3.0, 0.3, 3.0, 1.0, 0.0, 1.0]  # at beacon 3; beacon 2 free, beacon 1 full
+    assert canonical([named], t)[0].tolist() == [3.0, 0.3, 2.0, 0.2, 1.0, 0.1, 1.0, 1.0, 0.0, 1.0]
