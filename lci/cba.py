@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Optional
 
 from fleet.bus.messages import MODES, DemoRequest, LciEvent, StateSnapshot
 
@@ -23,7 +22,7 @@ class Refused(ValueError):
 class Answer:
     """The policy's answer for one state."""
 
-    action: Optional[str]
+    action: str | None
     confidence: float
     nn_distance: float
     autonomous: bool
@@ -36,8 +35,8 @@ class Request:
     tick: int
     time: float
     state: StateSnapshot
-    recommendation: Optional[str]
-    confidence: Optional[float]
+    recommendation: str | None
+    confidence: float | None
     version: int
 
 
@@ -45,15 +44,15 @@ class Request:
 class Step:
     """What the LCI does in one tick."""
 
-    action: Optional[str]  # the primitive the robot runs next (None: hold still)
+    action: str | None  # the primitive the robot runs next (None: hold still)
     kind: str  # autonomous | request | waiting | demonstrated | manual | idle
-    new_request: Optional[Request] = None
-    withdrawn: Optional[Request] = None
+    new_request: Request | None = None
+    withdrawn: Request | None = None
     withdraw_reason: str = ""
-    answer: Optional[Answer] = None
+    answer: Answer | None = None
 
 
-def needs_query(mode: str, queued: Optional[str], pending: bool = False, shared_policy: bool = True) -> bool:
+def needs_query(mode: str, queued: str | None, pending: bool = False, shared_policy: bool = True) -> bool:
     """Whether this tick's decision needs the policy's answer. While a request is pending, only a
     change of the policy can settle it: one that other robots also teach, or this robot's own
     correction or undo given meanwhile (``shared_policy`` covers both)."""
@@ -68,8 +67,8 @@ class LciCore:
     policy: str
     actions: tuple[str, ...]
     mode: str = "cba"
-    pending: Optional[Request] = None
-    queued: Optional[str] = None  # the demonstrated (or manual) action to run next tick
+    pending: Request | None = None
+    queued: str | None = None  # the demonstrated (or manual) action to run next tick
     records: list[LogRecord] = field(default_factory=list)
     history: deque = field(default_factory=lambda: deque(maxlen=400))  # (tick, time, episode, state, action)
     next_request_id: int = 1
@@ -83,8 +82,8 @@ class LciCore:
             raise ValueError(f"mode {self.mode!r}: choose from {MODES}")
 
     # ---------------------------------------------------------------- what it says
-    def event(self, tick: int, time: float, episode: int, kind: str, action: Optional[str],
-              state: Optional[StateSnapshot] = None, answer: Optional[Answer] = None) -> LciEvent:
+    def event(self, tick: int, time: float, episode: int, kind: str, action: str | None,
+              state: StateSnapshot | None = None, answer: Answer | None = None) -> LciEvent:
         """The LCI's event of a tick (or of a mode change) as it publishes it on lci/<robot>/event."""
         return LciEvent(robot=self.robot, tick=max(tick, 0), time=time, episode=episode, mode=self.mode, kind=kind,
                         action=action, confidence=answer.confidence if answer else None,
@@ -100,7 +99,7 @@ class LciCore:
                            reason=reason)
 
     # ---------------------------------------------------------------- per tick
-    def new_episode(self) -> Optional[Request]:
+    def new_episode(self) -> Request | None:
         """Episode reset: a pending request is withdrawn and a demonstrated action (about a state of the
         last episode) is dropped; an action the teacher drives in manual mode still runs."""
         old, self.pending = self.pending, None
@@ -108,7 +107,7 @@ class LciCore:
             self.queued = None
         return old
 
-    def step(self, tick: int, time: float, episode: int, state: StateSnapshot, answer: Optional[Answer]) -> Step:
+    def step(self, tick: int, time: float, episode: int, state: StateSnapshot, answer: Answer | None) -> Step:
         mode = self.mode
         if mode == "off":
             return Step(None, "idle")
@@ -139,7 +138,7 @@ class LciCore:
             return Step(answer.action, "autonomous", answer=answer)
         return self._request(tick, time, state, answer)
 
-    def _request(self, tick, time, state, answer: Optional[Answer]) -> Step:
+    def _request(self, tick, time, state, answer: Answer | None) -> Step:
         self.changed_while_pending = False
         req = Request(self.next_request_id, tick, time, state,
                       answer.action if answer else None, answer.confidence if answer else None,
@@ -160,8 +159,8 @@ class LciCore:
                          episode=episode, action=action, state=state, undoes=undoes, teacher=teacher,
                          request_id=request_id)
 
-    def plan_demonstration(self, action: str, request_id: Optional[int], episode: int,
-                           teacher: str) -> Optional[LogRecord]:
+    def plan_demonstration(self, action: str, request_id: int | None, episode: int,
+                           teacher: str) -> LogRecord | None:
         """Check a demonstration; return the record to log (None in manual mode: nothing is learned)."""
         self.check_action(action)
         if self.mode == "manual":
@@ -178,7 +177,7 @@ class LciCore:
         return self._record("demonstration", p.tick, p.time, episode, action, p.state, teacher=teacher,
                             request_id=p.id)
 
-    def plan_correction(self, action: str, tick: Optional[int], teacher: str) -> LogRecord:
+    def plan_correction(self, action: str, tick: int | None, teacher: str) -> LogRecord:
         self.check_action(action)
         if self.mode not in ("cba", "autonomous", "non_interactive"):
             raise Refused(f"robot {self.robot} is in mode {self.mode!r}, which takes no corrections")
@@ -199,7 +198,7 @@ class LciCore:
             raise Refused(f"robot {self.robot}: nothing to undo")
         return self._record("undo", tick, time, episode, undoes=last.seq, teacher=teacher)
 
-    def commit(self, rec: LogRecord) -> Optional[Request]:
+    def commit(self, rec: LogRecord) -> Request | None:
         """The record is durable: apply it. Returns the request it answered, if any."""
         self.records.append(rec)
         answered = None
@@ -216,7 +215,7 @@ class LciCore:
             self.changed_while_pending = True
         return answered
 
-    def set_mode(self, mode: str) -> Optional[Request]:
+    def set_mode(self, mode: str) -> Request | None:
         if mode not in MODES:
             raise Refused(f"mode {mode!r}: choose from {MODES}")
         self.mode = mode

@@ -21,7 +21,7 @@ import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Literal
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
@@ -42,11 +42,11 @@ class LogRecord(BaseModel):
     tick: int
     time: float
     episode: int
-    action: Optional[str] = None
-    state: Optional[StateSnapshot] = None
-    undoes: Optional[int] = None  # for an undo: the seq it removes
+    action: str | None = None
+    state: StateSnapshot | None = None
+    undoes: int | None = None  # for an undo: the seq it removes
     teacher: str = "teacher"
-    request_id: Optional[int] = None
+    request_id: int | None = None
 
     @property
     def point_id(self) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 
 from fleet import topology
 from fleet.bus.keys import Keys
-from fleet.bus.messages import PolicyQuery, PolicyReply, PolicyAnswer, Thresholds, TrainReply, TrainRequest
+from fleet.bus.messages import PolicyAnswer, PolicyQuery, PolicyReply, Thresholds, TrainReply, TrainRequest
 from fleet.bus.node import Item, Node
 from fleet.bus.trust import vector_out_of_range
 from fleet.bus.zconfig import ZenohSettings

@@ -10,8 +10,14 @@ import numpy as np
 
 from .classifiers import fresh
 from .symmetry import augment, canonical
-from .thresholds import (confidence_thresholds, confident, distance_threshold, misclassified_confidence,
-                         nearest_distance, precision_thresholds)
+from .thresholds import (
+    confidence_thresholds,
+    confident,
+    distance_threshold,
+    misclassified_confidence,
+    nearest_distance,
+    precision_thresholds,
+)
 
 
 @dataclass(frozen=True)

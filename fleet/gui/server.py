@@ -20,11 +20,11 @@ import base64
 import binascii
 import hmac
 import ipaddress
-import os
 import json
-import secrets
 import logging
+import os
 import queue
+import secrets
 import socket
 import threading
 import time
@@ -40,12 +40,10 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import (MODES, Correction, Demonstration, ModeChange,
-                                Undo)
+from fleet.bus.messages import MODES, Correction, Demonstration, ModeChange, Undo
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
-
 from fleet.gui.view import FleetView, feature_meta
 
 log = logging.getLogger(__name__)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +43,7 @@ def feature_meta(kind: str, type_: str, lo: float, hi: float) -> dict:
     return out
 
 
-def can_act(mode: Optional[str], lci_alive: bool, pending: bool, last_autonomous: bool, records: int,
+def can_act(mode: str | None, lci_alive: bool, pending: bool, last_autonomous: bool, records: int,
             replay: bool = False) -> dict[str, bool]:
     """Which of a panel's controls can act now, by the LCI's own rules (lci/cba.py): a demonstration in
     manual mode, or in cba / non_interactive with a request pending; a correction of an autonomous step
@@ -65,8 +65,8 @@ def panel_order(robots: list[str], waiting: list[str]) -> list[str]:
     return first + [r for r in robots if r not in first]
 
 
-def queue_order(pending: list[Pending], selection: str, last: Optional[str], robots: list[str],
-                seed: int = 0, now: float = 0.0, waited: Optional[dict[str, float]] = None,
+def queue_order(pending: list[Pending], selection: str, last: str | None, robots: list[str],
+                seed: int = 0, now: float = 0.0, waited: dict[str, float] | None = None,
                 radius: float = 0.1) -> list[str]:
     """The pending requests in the order the selection function f(D) would take them, one after the
     other (for ``random``, one fixed draw per call)."""
@@ -93,22 +93,22 @@ class RobotView:
     meta: dict[str, dict] = field(default_factory=dict)  # name -> feature_meta (unit, "not seen" value)
     robot_alive: bool = False
     lci_alive: bool = False
-    mode: Optional[str] = None
-    kind: Optional[str] = None  # the LCI's last per-tick event
-    action: Optional[str] = None  # what the robot executes now
-    tick: Optional[int] = None
+    mode: str | None = None
+    kind: str | None = None  # the LCI's last per-tick event
+    action: str | None = None  # what the robot executes now
+    tick: int | None = None
     episode: int = 0
     policy: str = ""
     state: dict[str, dict[str, float]] = field(default_factory=dict)  # by kind: private / shared / calculated
-    confidence: Optional[float] = None
-    request: Optional[DemoRequest] = None
-    last_autonomous: Optional[dict] = None  # {tick, action}: what a correction would relabel
-    last_manual: Optional[dict] = None  # {tick, action}: the last step the teacher drove in manual mode
+    confidence: float | None = None
+    request: DemoRequest | None = None
+    last_autonomous: dict | None = None  # {tick, action}: what a correction would relabel
+    last_manual: dict | None = None  # {tick, action}: the last step the teacher drove in manual mode
     demonstrations: int = 0
     corrections: int = 0
     undos: int = 0
-    pose: Optional[dict] = None
-    status: Optional[str] = None
+    pose: dict | None = None
+    status: str | None = None
 
 
 class FleetView:
@@ -117,8 +117,8 @@ class FleetView:
     def __init__(self, fleet: str, robots: list[tuple[str, str]], actions: list[str], features: dict[str, str],
                  selection: str, tick_s: float, window_s: float, arena: dict, teacher: str, clock_mode: str,
                  activity: int = 60, refresh_s: float = 0.5, wall=time.monotonic,
-                 ranges: Optional[list[tuple[float, float]]] = None, policy_of: Optional[dict[str, str]] = None,
-                 settle_radius: float = 0.1, spaces: Optional[dict[str, dict]] = None, replay: bool = False):
+                 ranges: list[tuple[float, float]] | None = None, policy_of: dict[str, str] | None = None,
+                 settle_radius: float = 0.1, spaces: dict[str, dict] | None = None, replay: bool = False):
         """``spaces``: per robot {"actions", "features" (name -> kind), "ranges", "meta"} where robots
         differ; a robot not in it has the fleet-wide ``actions``, ``features`` and ``ranges``. ``replay``:
         the page watches a replayed log (nobody to command, nobody's liveliness)."""
@@ -131,13 +131,13 @@ class FleetView:
         self.robots: dict[str, RobotView] = {rid: self._new(rid, platform) for rid, platform in robots}
         self.waited: dict[str, float] = {}  # per robot: waiting of its answered requests (longest_wait)
         self.policy_alive = False
-        self.clock: Optional[ClockTick] = None
+        self.clock: ClockTick | None = None
         self.records: list[dict] = []
         self.activity: deque = deque(maxlen=activity)
-        self.last_answered: Optional[str] = None
+        self.last_answered: str | None = None
         self.finished = False
         self.version = 0
-        self._figures: Optional[dict] = None
+        self._figures: dict | None = None
         self._figures_at = -1
         self._figures_wall = -1e9
         self.refresh_s, self.wall = refresh_s, wall  # record-based figures: recomputed at most every refresh_s
