@@ -68,46 +68,30 @@ def spy_teacher(log: list):
 def fresh_mistakes(cfg, bundle, episodes: int, seed: int) -> dict:
     """The fresh episodes of ``fleet.offline.evaluate``, again, with every unacceptable step named by
     ``category`` and each unfinished episode's last tick described (robots per beacon, their actions)."""
-    from fleet.inproc.offline import _query, model_for
-    from fleet.inproc.worlds import InProcessFleet
+    from fleet.inproc.offline import autonomous_episodes
     from fleet.tasks import get_task
 
-    task = get_task(cfg.fleet.task)
-    ctx = task.context(cfg)
-    ids = cfg.robot_ids
-    max_ticks = max(1, int(round(cfg.clock.max_episode_s / cfg.clock.tick_s)))
-    pol = {rid: model_for(bundle, rid) for rid in ids}
-    order = cfg.feature_names
-    actions: list = [None] * len(ids)
+    ctx = get_task(cfg.fleet.task).context(cfg)
     cats: Counter = Counter()
     stuck: Counter = Counter()
     examples: dict[str, list] = {}
     steps = 0
-    with InProcessFleet(cfg, seed) as fleet:
-        for ep in range(episodes):
-            done = False
-            for t in range(max_ticks):
-                view = fleet.tick(ep, t == 0, actions)
-                flats = [view.features[rid] for rid in ids]
-                answers = _query(bundle, pol, ids, [[f[k] for k in order] for f in flats])
-                by_robot = {}
-                for i, rid in enumerate(ids):
-                    a = answers[i][0]
-                    steps += 1
-                    c = category(flats[i], ctx, a)
-                    if c:
-                        cats[c] += 1
-                        if len(examples.setdefault(c, [])) < 2:
-                            examples[c].append({k: round(v, 2) for k, v in flats[i].items()} | {"action": a})
-                    actions[i] = a
-                    by_robot[rid] = {**flats[i], "action": a}
-                if task.episode_done(by_robot, ctx):
-                    done = True
-                    break
-            if not done:
-                per = Counter(int(round(f.get("myBeaconID", -1))) for f in by_robot.values())
-                acts = Counter(f["action"] for f in by_robot.values())
-                stuck[f"beacons {dict(sorted(per.items()))} actions {dict(sorted(acts.items()))}"] += 1
+
+    def step(rid: str, features: dict, answer) -> None:
+        nonlocal steps
+        steps += 1
+        c = category(features, ctx, answer[0])
+        if c:
+            cats[c] += 1
+            if len(examples.setdefault(c, [])) < 2:
+                examples[c].append({k: round(v, 2) for k, v in features.items()} | {"action": answer[0]})
+
+    per_ep, last = autonomous_episodes(cfg, bundle, episodes, seed, step)
+    for e, by_robot in zip(per_ep, last):
+        if not e["completed"]:
+            per = Counter(int(round(f.get("myBeaconID", -1))) for f in by_robot.values())
+            acts = Counter(f["action"] for f in by_robot.values())
+            stuck[f"beacons {dict(sorted(per.items()))} actions {dict(sorted(acts.items()))}"] += 1
     return {"steps": steps, "mistakes": dict(cats.most_common()), "unfinished": dict(stuck.most_common()),
             "examples": examples}
 

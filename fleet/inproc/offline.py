@@ -164,31 +164,19 @@ def model_for(bundle: Bundle, rid: str):
     return rid, bundle.models[rid]
 
 
-def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
-    """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
+def autonomous_episodes(cfg: Config, bundle: Bundle, episodes: int, seed: int, on_step=None):
+    """Fresh episodes, every robot acting on ``bundle``'s policy, no teacher, judged by the one episode
+    judge. ``on_step(rid, features, answer)`` sees every step (answer: action, confidence, nn distance,
+    confident?). Returns per episode {episode, completed, ticks} and the robots' states at its last tick."""
     from fleet.inproc.worlds import InProcessFleet
     from fleet.lockstep.episodes import Judge, robot_state
 
-    if cfg.heterogeneous:
-        raise LogError("evaluate: robots with different spaces (a heterogeneous fleet) are not supported yet")
-    if cfg.feature_names != bundle.features:
-        raise LogError(f"config features {cfg.feature_names} differ from the policies' {bundle.features}")
-    if episodes < 1:
-        raise LogError(f"--episodes {episodes}: must be at least 1")
-    judge = Judge(cfg)
-    task, ctx = judge.task, judge.ctx
-    for_robot = getattr(task, "for_robot", None)
-    ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}
-    ids = cfg.robot_ids
-    n = len(ids)
-    tick_s = cfg.clock.tick_s
-    max_ticks = max(1, int(round(cfg.clock.max_episode_s / tick_s)))
+    judge, ids = Judge(cfg), cfg.robot_ids
+    max_ticks = max(1, int(round(cfg.clock.max_episode_s / cfg.clock.tick_s)))
     pol = {rid: model_for(bundle, rid) for rid in ids}
     order = cfg.feature_names
-    actions: list[str | None] = [None] * n
-    per_ep = []
-    states = agree = agree_best = confident_n = 0
-    per_robot = {r: [0, 0] for r in ids}
+    actions: list[str | None] = [None] * len(ids)
+    per_ep, last = [], []
     with InProcessFleet(cfg, seed) as fleet:
         for ep in range(episodes):
             finished = None
@@ -198,20 +186,51 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
                 answers = _query(bundle, pol, ids, [[f[k] for k in order] for f in flats])
                 by_robot = {}
                 for i, rid in enumerate(ids):
-                    a, _c, _d, conf_ok = answers[i]
-                    best, ok = task.oracle(flats[i], ctxs[rid])
-                    states += 1
-                    agree += a in ok
-                    agree_best += a == best
-                    confident_n += bool(conf_ok)
-                    per_robot[rid][0] += 1
-                    per_robot[rid][1] += a in ok
-                    actions[i] = a
-                    by_robot[rid] = robot_state(flats[i], a, view.facts[rid])
+                    if on_step is not None:
+                        on_step(rid, flats[i], answers[i])
+                    actions[i] = answers[i][0]
+                    by_robot[rid] = robot_state(flats[i], actions[i], view.facts[rid])
                 if judge.done(None, by_robot):
                     finished = t + 1
                     break
             per_ep.append({"episode": ep, "completed": finished is not None, "ticks": finished or max_ticks})
+            last.append(by_robot)
+    return per_ep, last
+
+
+def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
+    """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
+    from fleet.tasks import get_task
+
+    if cfg.heterogeneous:
+        raise LogError("evaluate: robots with different spaces (a heterogeneous fleet) are not supported yet")
+    if cfg.feature_names != bundle.features:
+        raise LogError(f"config features {cfg.feature_names} differ from the policies' {bundle.features}")
+    if episodes < 1:
+        raise LogError(f"--episodes {episodes}: must be at least 1")
+    task = get_task(cfg.fleet.task)
+    ctx = task.context(cfg)
+    for_robot = getattr(task, "for_robot", None)
+    ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}
+    ids = cfg.robot_ids
+    n = len(ids)
+    tick_s = cfg.clock.tick_s
+    max_ticks = max(1, int(round(cfg.clock.max_episode_s / tick_s)))
+    counts = {"states": 0, "agree": 0, "agree_best": 0, "confident": 0}
+    per_robot = {r: [0, 0] for r in ids}
+
+    def step(rid: str, features: dict, answer) -> None:
+        a, _c, _d, conf_ok = answer
+        best, ok = task.oracle(features, ctxs[rid])
+        counts["states"] += 1
+        counts["agree"] += a in ok
+        counts["agree_best"] += a == best
+        counts["confident"] += bool(conf_ok)
+        per_robot[rid][0] += 1
+        per_robot[rid][1] += a in ok
+
+    per_ep, _last = autonomous_episodes(cfg, bundle, episodes, seed, step)
+    states, agree, agree_best, confident_n = (counts[k] for k in ("states", "agree", "agree_best", "confident"))
     done = [e["ticks"] for e in per_ep if e["completed"]]
     return {
         "robots": n,
