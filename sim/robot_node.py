@@ -104,6 +104,7 @@ class Robot:
         me = cfg.index_of(rid)
         entries = cfg.robot_entries()
         platform = PLATFORMS[entries[me].platform]
+        self.platform_name = platform.name
         self.rng = np.random.default_rng([cfg.fleet.seed, me, 7])
         mine = cfg.for_robot(rid)  # this robot's own state and action set
         self.priv = [f.name for f in mine.features_of("private")]
@@ -195,8 +196,7 @@ class Robot:
 
     def run(self) -> None:
         st = self.st
-        log.info("robot %s up (platform %s, %d substeps per tick)", self.rid,
-                 PLATFORMS[self.cfg.robot_entries()[self.cfg.index_of(self.rid)].platform].name, self.world.substeps)
+        log.info("robot %s up (platform %s, %d substeps per tick)", self.rid, self.platform_name, self.world.substeps)
         while self.tick is None and not self.stop.is_set():
             self.wait_for(lambda: bool(st.clock), "the clock's first tick")
             if st.clock:
