@@ -27,12 +27,14 @@ indexes, footer), then close the Zenoh session; a Zenoh undeclare or close that 
 """
 from __future__ import annotations
 
+import faulthandler
 import json
 import logging
 import os
 import platform
 import queue
 import signal
+import sys
 import threading
 import time
 from importlib import metadata as _md
@@ -310,6 +312,19 @@ def stop_recording(writer: SessionWriter, inbox: queue.SimpleQueue, received: in
     return bounded("closing the Zenoh session", close, timeout) and clean
 
 
+def watch_the_stop(stop: threading.Event, stopping: threading.Event, after_s: float = 10.0) -> None:
+    """A recorder told to stop that has not begun its stop ``after_s`` later is stuck somewhere (it was
+    seen once, and not explained: the launcher killed it after 30 s and the file had no footer): dump
+    every thread's stack to its log, from C, so the next occurrence says where."""
+    def watch() -> None:
+        stop.wait()
+        if not stopping.wait(after_s):
+            log.error("recorder: told to stop %.0f s ago and not stopping; every thread's stack:", after_s)
+            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+
+    threading.Thread(target=watch, daemon=True, name="stop-watch").start()
+
+
 def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str = "session",
          until_stop: bool = False, flush_s: float = 0.5) -> int:
     """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time), on Zenoh's
@@ -331,10 +346,12 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
         signal.signal(sig, lambda *_: early.set())
     node = Node(keys, "recorder", ident, settings)
     subs: list = []
+    stopping = threading.Event()
     try:
         stop = node.stop_on_signals()
         if early.is_set():
             stop.set()
+        watch_the_stop(stop, stopping)
 
         def callback(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
@@ -367,6 +384,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
                 except Exception:
                     pass
 
+        stopping.set()
         clean = stop_recording(writer, inbox, received, undeclare, node.close, ident)
     if not clean:  # the file is closed; a Zenoh thread that hangs must not keep the process alive
         logging.shutdown()
