@@ -25,6 +25,7 @@ from fleet.bus.trust import TOKEN_ENV, new_token
 from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port, rendezvous_mode
 from fleet.config import Config, ConfigError, check_classifier, load_config
 from fleet.launch import formation
+from fleet.launch.session_files import SESSION_FILES, keep_earlier, recording_part
 from fleet.launch.summary import write_summary
 from fleet.launch.supervision import RestartBudget, cause, stop_announced, tail
 from fleet.tasks import get_task
@@ -293,33 +294,6 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
     if clock.popen.returncode != 0:
         raise RuntimeError("run failed: " + failure(clock, clock.popen.returncode, "the session cannot go on"))
     return write_summary(cfg, outp, time.monotonic() - t_wall)
-
-
-SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json",
-                 "clock.jsonl", formation.FORMATION_FILE)
-
-
-def recording_part(first: Path, n: int) -> Path:
-    """Where a session recorder restarted for the n-th time records: session.mcap -> session.<n>.mcap."""
-    return first.with_name(f"{first.stem}.{n}{first.suffix}")
-
-
-def keep_earlier(out: Path) -> Path | None:
-    """Before a resumed session: move the earlier session's records (events, episodes, summary, the
-    teacher's commands) into OUT/earlier/<n>/ (n = 1, 2, ...), so the history stays complete; the
-    demonstration logs stay where they are and go on growing. Returns the folder, or None if there was
-    nothing to keep."""
-    there = [f for f in SESSION_FILES if (out / f).exists()]
-    if not there:
-        return None
-    n = 1
-    while (out / "earlier" / str(n)).exists():
-        n += 1
-    dest = out / "earlier" / str(n)
-    dest.mkdir(parents=True)
-    for f in there:
-        (out / f).rename(dest / f)
-    return dest
 
 
 def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None, env: dict, outp: Path,

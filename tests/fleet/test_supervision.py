@@ -1,5 +1,5 @@
 """The launcher's supervision rules as plain logic: the restart budget, the log tail, what --resume keeps."""
-from fleet.launch.launcher import SESSION_FILES, keep_earlier
+from fleet.launch.session_files import SESSION_FILES, keep_earlier
 from fleet.launch.supervision import RestartBudget, tail
 
 
