@@ -167,7 +167,7 @@ services:
   recorder:
     image: flexmlfd:latest
     build: .
-    command: [record, /etc/flexmlfd/task.toml, --out, /runs/compose/session.mcap, --id, main, --until-stop, --zenoh-mode,
+    command: [record, /etc/flexmlfd/task.toml, --out, /runs/compose/session.mcap, --id, main, --until-stop, --new-part, --zenoh-mode,
       client, --set, robots.count=3]
     environment: {ZENOH_CONFIG: /run/secrets/zenoh.json5, OMP_NUM_THREADS: '1', OPENBLAS_NUM_THREADS: '1'}
     secrets:
@@ -183,11 +183,12 @@ services:
       retries: 3
       start_period: 60s
     volumes: ['runs:/runs']
+    restart: on-failure
   clock:
     image: flexmlfd:latest
     build: .
-    command: [clock, /etc/flexmlfd/task.toml, --out, /runs/compose, --wait-for, recorder/main, --zenoh-mode, client, --set,
-      robots.count=3]
+    command: [clock, /etc/flexmlfd/task.toml, --out, /runs/compose, --wait-for, recorder/main, --rejoin, unfinished, --zenoh-mode,
+      client, --set, robots.count=3]
     environment: {ZENOH_CONFIG: /run/secrets/zenoh.json5, OMP_NUM_THREADS: '1', OPENBLAS_NUM_THREADS: '1'}
     secrets:
     - {source: zenoh-clock, target: zenoh.json5}
@@ -202,6 +203,7 @@ services:
       retries: 3
       start_period: 60s
     volumes: ['runs:/runs']
+    restart: on-failure
 configs:
   task: {file: fleet/configs/beacon_homing.toml}
 secrets:

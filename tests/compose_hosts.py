@@ -157,18 +157,31 @@ def run_services(hosts: Hosts, doc: dict, base: Path, work: Path, order: list[st
             hosts.add(n)
     hosts.write_hosts_files()
     (work / "proc").mkdir(parents=True, exist_ok=True)
-    info = {}
-    for n in names:
-        svc = doc["services"][n]
-        m = service_mounts(doc, n, base, work / "volumes")
-        env = {k: v for k, v in os.environ.items() if k in ("PATH", "HOME", "LANG", "PYTHONPATH")}
-        env.update({"PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
-        env.update({k: mapped(str(v), m) for k, v in (svc.get("environment") or {}).items()})
-        argv = [sys.executable, "-m", "fleet.cli", *[mapped(str(a), m) for a in svc["command"]]]
-        log = work / "proc" / f"{n}.log"
-        hosts.start(n, argv, env, log)
-        info[n] = {"mounts": m, "log": log}
-    return info
+    return {n: start_service(hosts, doc, n, base, work) for n in names}
+
+
+def start_service(hosts: Hosts, doc: dict, name: str, base: Path, work: Path) -> dict:
+    """Start service ``name``'s command on its host (its log appended to); its mounts and log path."""
+    svc = doc["services"][name]
+    m = service_mounts(doc, name, base, work / "volumes")
+    env = {k: v for k, v in os.environ.items() if k in ("PATH", "HOME", "LANG", "PYTHONPATH")}
+    env.update({"PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
+    env.update({k: mapped(str(v), m) for k, v in (svc.get("environment") or {}).items()})
+    argv = [sys.executable, "-m", "fleet.cli", *[mapped(str(a), m) for a in svc["command"]]]
+    log = work / "proc" / f"{name}.log"
+    hosts.start(name, argv, env, log)
+    return {"mounts": m, "log": log}
+
+
+def restart_by_policy(hosts: Hosts, doc: dict, name: str, base: Path, work: Path) -> bool:
+    """What Docker does when service ``name``'s container has exited: start it again, with the same
+    command, if its ``restart`` policy says so for that exit status. True if it was started again."""
+    code = hosts.procs[name].wait()
+    policy = doc["services"][name].get("restart", "no")
+    if policy in ("always", "unless-stopped") or (policy.startswith("on-failure") and code != 0):
+        start_service(hosts, doc, name, base, work)
+        return True
+    return False
 
 
 def healthcheck(hosts: Hosts, doc: dict, name: str, base: Path, work: Path, timeout: float = 60.0) -> int:

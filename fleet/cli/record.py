@@ -18,6 +18,9 @@ def register(sub) -> None:
     r.add_argument("--id", default=SESSION_ID, help="the recorder's liveliness id")
     r.add_argument("--until-stop", action="store_true", help="exit after the clock's stop tick")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    r.add_argument("--new-part", action="store_true",
+                   help="if --out exists, record into the first free OUT.<n>.mcap beside it (session.1.mcap, ...): "
+                        "a recorder started again on the same file (compose's restart policy) goes on there")
     r.add_argument("--flush-s", type=float, default=0.5, help="close a chunk at least this often (s)")
     add_set(r)
     zconfig.add_arguments(r)
@@ -27,13 +30,18 @@ def register(sub) -> None:
 @log_errors
 def main(args) -> int:
     from fleet.config import load_config, parse_sets
+    from fleet.launch.session_files import free_part
     from fleet.logs.reader import LogError
     from fleet.logs.recorder import check_key_exprs
     from fleet.logs.recorder import main as record
 
     out = Path(args.out)
+    if args.new_part and args.force:
+        raise LogError("--new-part and --force: choose one (go on in a new file, or overwrite --out)")
+    if args.new_part:
+        out = free_part(out)
     if out.exists() and not args.force:
-        raise LogError(f"--out {out}: exists; pass --force to overwrite it")
+        raise LogError(f"--out {out}: exists; pass --force to overwrite it, or --new-part to go on beside it")
     try:
         check_key_exprs(args.topics or [])
     except ValueError as exc:

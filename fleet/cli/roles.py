@@ -26,8 +26,11 @@ def register(sub) -> None:
     ck = role_parser(sub, "clock", "the clock and episode manager", False)
     ck.add_argument("--wait-for", action="append", default=[], metavar="ROLE/ID",
                     help="another peer to wait for before tick 0, e.g. recorder/main (repeatable)")
-    ck.add_argument("--rejoin", action="store_true",
-                    help="a restart: go on from OUT/events.jsonl and OUT/clock.jsonl instead of starting the session")
+    ck.add_argument("--rejoin", nargs="?", const="always", default="never", choices=("never", "always", "unfinished"),
+                    help="--rejoin (always): a restart, go on from OUT/events.jsonl and OUT/clock.jsonl instead of "
+                         "starting the session; --rejoin unfinished (compose's): go on only with a session this "
+                         "clock did not finish there, else keep a finished one's records in OUT/earlier/<n>/ and "
+                         "start a new one")
     ck.set_defaults(func=main)
     g = role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
     g.add_argument("--id", default=MAIN_ID, help=f"the page's liveliness id (default {MAIN_ID})")

@@ -92,10 +92,13 @@ def command(f: Fleet, s: Process, recorder: str | None = None) -> list[str]:
     cmd = [s.command, task_target(f), *s.id_args]
     if s.role in ("lci", "teacher", "clock", "gui"):
         cmd += ["--out", OUT]
-    if s.role == "recorder":  # the whole session, on the runs volume; it ends with the clock's stop tick
-        cmd += ["--out", f"{OUT}/session.mcap", "--id", s.ident, "--until-stop"]
+    if s.role == "recorder":  # the whole session, on the runs volume; it ends with the clock's stop tick;
+        # started again (restart policy, or another `up` on the volume) it goes on in session.<n>.mcap
+        cmd += ["--out", f"{OUT}/session.mcap", "--id", s.ident, "--until-stop", "--new-part"]
     if s.role == "clock" and recorder is not None:  # tick 0 only once the recorder hears it
         cmd += ["--wait-for", f"recorder/{recorder}"]
+    if s.role == "clock":  # started again: goes on with the session it had not finished, else a new one
+        cmd += ["--rejoin", "unfinished"]
     if s.role == "gui":  # served to other hosts: with the page's password (credentials' gui-page.txt)
         cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay", "--password-file", f"{SECRET_DIR}/{GUI_PAGE}"]
     return cmd + ["--zenoh-mode", "client", *set_args(overrides(f))]
@@ -166,10 +169,9 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
         }
         if "--out" in svc["command"]:
             svc["volumes"] = [f"runs:{RUNS}"]
-        if s.role in ("lci", "robot", "policy", "teacher", "gui"):
-            # restarted when it dies, as under `flexmlfd run`; each takes back what it owned from its logs
-            # or its peers (docs/ARCHITECTURE.md, "Faults"). The clock and the recorder are not yet
-            svc["restart"] = "on-failure"
+        # every service is restarted when it dies, as under `flexmlfd run`; each takes back what it owned
+        # from its logs or its peers (docs/ARCHITECTURE.md, "Faults"); one that ended cleanly is not
+        svc["restart"] = "on-failure"
         if s.role == "gui":
             svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
             svc["secrets"].append({"source": "gui-page", "target": GUI_PAGE})

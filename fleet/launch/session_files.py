@@ -16,12 +16,23 @@ def recording_part(first: Path, n: int) -> Path:
     return first.with_name(f"{first.stem}.{n}{first.suffix}")
 
 
-def keep_earlier(out: Path) -> Path | None:
+def free_part(first: Path) -> Path:
+    """``first`` if it does not exist yet, else the first ``recording_part`` that does not: where a
+    recorder started again on the same file (a container restarted under compose) goes on."""
+    n = 0
+    path = first
+    while path.exists():
+        n += 1
+        path = recording_part(first, n)
+    return path
+
+
+def keep_earlier(out: Path, files: tuple[str, ...] = SESSION_FILES) -> Path | None:
     """Before a resumed session: move the earlier session's records (events, episodes, summary, the
-    teacher's commands) into OUT/earlier/<n>/ (n = 1, 2, ...), so the history stays complete; the
-    demonstration logs stay where they are and go on growing. Returns the folder, or None if there was
-    nothing to keep."""
-    there = [f for f in SESSION_FILES if (out / f).exists()]
+    teacher's commands; or only ``files`` of them) into OUT/earlier/<n>/ (n = 1, 2, ...), so the
+    history stays complete; the demonstration logs stay where they are and go on growing. Returns the
+    folder, or None if there was nothing to keep."""
+    there = [f for f in files if (out / f).exists()]
     if not there:
         return None
     n = 1

@@ -27,6 +27,7 @@ from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.launch import formation
+from fleet.launch.session_files import keep_earlier
 from fleet.lockstep import clock_state
 from fleet.lockstep.episodes import Judge
 from fleet.lockstep.loop import Waiter
@@ -317,15 +318,20 @@ def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path
 
 
 def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None,
-         rejoin: bool = False) -> int:
+         rejoin: str = "never") -> int:
     """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0.
-    ``rejoin``: a restart (the launcher's): go on from OUT/events.jsonl and OUT/clock.jsonl
-    (fleet/lockstep/clock_state.py) instead of starting the session."""
+    ``rejoin`` (``clock_state.how_to_start``): "always", a restart (the launcher's): go on from
+    OUT/events.jsonl and OUT/clock.jsonl (fleet/lockstep/clock_state.py) instead of starting the
+    session; "unfinished" (compose's): go on only if this clock had not finished the session there."""
     keys = Keys(cfg.fleet.name)
     out = Path(out_dir)
     judge = Judge(cfg)
     resumed = None
-    if rejoin:
+    start = clock_state.how_to_start(out, rejoin)
+    if start == "after":  # a finished session in OUT: its records kept in OUT/earlier/<n>/
+        kept = keep_earlier(out, clock_state.CLOCK_FILES)
+        log.info("clock: %s holds a finished session; its records are kept in %s; a new session starts", out, kept)
+    if start == "rejoin":
         resumed = clock_state.rebuild(judge.episodes, clock_state.read_lines(out / "events.jsonl"),
                                       clock_state.read_lines(out / clock_state.STATE_FILE), cfg.clock.tick_s)
     if resumed is not None:  # only the decided ticks' events stay; the others come again
@@ -349,7 +355,8 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         node.subscribe(keys.pose("*"), "pose")
         for role in ("lci", "robot", "teacher"):
             node.watch_alive(role, f"alive_{role}")
-        early = wait_for_fleet(node, cfg, wait_for, stop, out)
+        # a clock that died after it announced the stop tick: the others may have ended on it already
+        early = None if resumed is not None and resumed.stop else wait_for_fleet(node, cfg, wait_for, stop, out)
         if early is not None:
             if early == 0:
                 clock.write_episodes()

@@ -13,7 +13,29 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from types import SimpleNamespace
 
+from fleet.launch.formation import FORMATION_FILE
+
 STATE_FILE = "clock.jsonl"
+FINISHED_FILE = "episodes.json"  # written once, when the clock ends its session
+CLOCK_FILES = ("events.jsonl", STATE_FILE, FINISHED_FILE, FORMATION_FILE)  # what the clock writes in OUT
+
+
+def how_to_start(out: Path, rejoin: str) -> str:
+    """How a clock started with ``--rejoin MODE`` takes up OUT: "rejoin" (go on from what it wrote),
+    "fresh" (a new session), or "after" (a new session; OUT holds a finished one, whose records are to
+    be kept first). ``rejoin``: "never" (a first start under ``flexmlfd run``), "always" (a restart
+    by the launcher) or "unfinished" (a container that may be a restart or a new ``docker compose
+    up`` on a volume that holds a session: go on with a session this clock did not finish, start
+    another after one it finished)."""
+    if rejoin not in ("never", "always", "unfinished"):
+        raise ValueError(f"--rejoin {rejoin!r}: expected never, always or unfinished")
+    if rejoin == "never":
+        return "fresh"
+    if rejoin == "always":
+        return "rejoin"
+    if (out / FINISHED_FILE).exists():
+        return "after"
+    return "rejoin" if (out / STATE_FILE).exists() else "fresh"
 
 
 def read_lines(path: Path) -> list[dict]:

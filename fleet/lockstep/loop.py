@@ -54,7 +54,9 @@ class Waiter:
             if self.abort is not None and self.abort():
                 return False
             if warn_at is not None and now > warn_at:
-                log.warning("%s still waiting for %s", self.what, ", ".join(self.missing()) if self.missing else "?")
+                late = self.missing() if self.missing else ["?"]
+                if late:  # a role that waits all along (the teacher) says so only when something is late
+                    log.warning("%s still waiting for %s", self.what, ", ".join(late))
                 warn_at = now + self.warn_s
             limit = [self.poll_s] + [t - now for t in (self.deadline, give_up_at) if t is not None]
             try:

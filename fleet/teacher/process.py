@@ -118,6 +118,24 @@ class TeacherShell:
         return all(r in got for r in self.robots if r not in self.gone
                    and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick) and self.core.consistent(got)
 
+    def missing(self) -> list[str]:
+        """What the tick this teacher is at still waits for (none while it is not stalled), for the log."""
+        if self.tick is None:
+            return ["the clock's first tick"]
+        if self.tick not in self.clocks:  # not announced yet: nothing is late, unless later ones were
+            later = self.latest_clock is not None and self.latest_clock > self.tick
+            return [f"the clock's tick {self.tick} (heard up to {self.latest_clock})"] if later else []
+        if not self.lockstep:
+            return []
+        tick, got = self.tick, self.events.get(self.tick, {})
+        out = [f"lci/{r}'s event of tick {tick}" for r in self.robots if r not in self.gone and r not in got
+               and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick]
+        for rid, ev in got.items():
+            if ev.pending and ev.request_id is not None and self.core.seen.get(rid, 0) < ev.request_id:
+                out.append(f"lci/{rid}'s request {ev.request_id} (its event of tick {tick} says it is pending; "
+                           f"heard up to {self.core.seen.get(rid, 0)})")
+        return out
+
     def advance(self) -> bool:
         while self.tick is not None and self.tick in self.clocks:
             tick, clk = self.tick, self.clocks[self.tick]
@@ -168,6 +186,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         node.watch_alive("lci", "alive")
         shell = TeacherShell(cfg, tid, node, core, acks)
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
-        Waiter(node, shell.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=shell.say_done, idle_s=0.5).run()
+        Waiter(node, shell.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=shell.say_done, idle_s=0.5,
+               missing=shell.missing, what=f"simulated teacher {tid}: its tick", warn_s=20.0).run()
     (Path(out_dir) / f"teacher-{tid}.json").write_text(json.dumps(core.report(), indent=1))
     return 0

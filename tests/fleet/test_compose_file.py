@@ -44,6 +44,24 @@ def test_compose_files_are_valid_against_the_compose_spec_schema():
     assert len(schema_errors(broken)) == 2  # the schema really checks
 
 
+def test_every_service_has_a_restart_policy_and_a_healthcheck_of_its_own_liveliness_token():
+    """Any container may die (issue 16): each is started again by Docker, and is healthy only once its
+    own token is in the fleet. The clock comes back into the session it had not finished, the recorder
+    into a new part of the recording."""
+    for teacher in ("simulated", "human"):
+        text, f, cfg = generated(teacher=teacher)
+        svcs = yaml.safe_load(text)["services"]
+        tokens = {s.name: f"{s.role}/{s.ident}" for s in services(cfg, teacher, True)}
+        assert set(svcs) == {"router", *tokens}
+        assert svcs["router"]["restart"] == "unless-stopped"
+        for name, who in tokens.items():
+            assert svcs[name]["restart"] == "on-failure", name  # a clean end (the clock's stop) is not restarted
+            assert svcs[name]["healthcheck"]["test"][:5] == ["CMD", "flexmlfd", "alive", "/etc/flexmlfd/task.toml", who]
+        clock, rec = svcs["clock"]["command"], svcs["recorder"]["command"]
+        assert clock[clock.index("--rejoin") + 1] == "unfinished"
+        assert "--new-part" in rec and "--until-stop" in rec
+
+
 def test_services_are_zenoh_clients_of_the_router_with_their_own_credentials():
     text, f, cfg = generated(2, teacher="human")
     doc = yaml.safe_load(text)

@@ -18,7 +18,7 @@ from fleet.config import SHIPPED, load_config
 from fleet.deploy.compose import Fleet, compose_file, credentials, dump, overrides, write_credentials
 from fleet.logs.reader import read_mcap, session_summary
 from lci.log import read_log
-from tests.compose_hosts import Hosts, healthcheck, run_services
+from tests.compose_hosts import Hosts, healthcheck, restart_by_policy, run_services
 from tests.conftest import CONFIG, ROOT
 from tests.fleet.test_compose_file import schema_errors
 
@@ -131,6 +131,46 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
     codes = h.stop()
     assert codes == {n: 0 for n in doc["services"]}, codes
     assert "fleet up" in (tmp_path / "proc" / "clock.log").read_text()
+
+
+def test_a_killed_clock_and_recorder_come_back_by_their_restart_policy_and_the_session_goes_on(tmp_path, hosts):
+    """docker-compose.yml as committed: SIGKILL the clock, then the recorder, and start each again as
+    its `restart: on-failure` makes Docker do, with the same command. The clock goes on with the
+    session it had not finished (each tick decided once), the recorder in session.1.mcap; then
+    `docker compose down` ends it all cleanly."""
+    (tmp_path / "docker-compose.yml").write_text((ROOT / "docker-compose.yml").read_text())
+    (tmp_path / "fleet").mkdir(); (tmp_path / "fleet" / "configs").symlink_to(SHIPPED)
+    doc = yaml.safe_load((tmp_path / "docker-compose.yml").read_text())
+    f = Fleet(config="fleet/configs/beacon_homing.toml", robots=3)
+    write_credentials(credentials(load_config(CONFIG, overrides(f)), f), tmp_path / "secrets")
+    h = hosts("r")
+    run_services(h, doc, tmp_path, tmp_path)
+    vol = tmp_path / "volumes" / "runs" / "compose"
+    events, decisions = vol / "events.jsonl", vol / "clock.jsonl"
+
+    def decided() -> int:
+        return len(decisions.read_text().splitlines()) if decisions.exists() else 0
+
+    wait_for("the fleet to run 20 ticks", lambda: decided() >= 20, 120, h.procs)
+    for name in ("clock", "recorder"):
+        os.kill(h.procs[name].pid, signal.SIGKILL)
+        assert restart_by_policy(h, doc, name, tmp_path, tmp_path), name
+        before = decided()
+        wait_for(f"ticks again after the {name}'s restart", lambda before=before: decided() >= before + 20, 120)
+    assert "rejoined; going on with tick" in (tmp_path / "proc" / "clock.log").read_text()
+    codes = h.stop()
+    assert codes == {n: 0 for n in doc["services"]}, codes
+    ticks = [json.loads(line)["t"] for line in decisions.read_text().splitlines()]
+    assert ticks == list(range(len(ticks))), "every tick decided once, in order, across the restart"
+    per_tick: dict[int, list[str]] = {}
+    for line in events.read_text().splitlines():
+        e = json.loads(line)
+        per_tick.setdefault(e["t"], []).append(e["r"])
+    assert all(len(rs) == len(set(rs)) for rs in per_tick.values()), "no robot's event of a tick twice"
+    assert (vol / "episodes.json").exists()
+    first, second = read_mcap(vol / "session.mcap"), read_mcap(vol / "session.1.mcap")
+    assert first.kind == second.kind == "session" and first.messages and second.messages
+    assert not second.truncated  # the restarted recorder was stopped cleanly: its file is whole
 
 
 PAGE_AUTH: dict[str, str] = {}  # the page's password as an HTTP Basic header (the GUI serves other hosts)

@@ -131,3 +131,32 @@ def test_the_wait_loop_feeds_items_until_ready_and_stops_on_take_stop_or_deadlin
     stop.set()
     assert not Waiter(_Node([]), lambda i: None, ready=lambda: False, stop=stop, poll_s=0.01).run()
     assert not Waiter(_Node([]), lambda i: None, ready=lambda: False, deadline=0.0, poll_s=0.01).run()
+
+
+def test_a_stalled_teacher_names_what_its_tick_waits_for():
+    """The teacher waits all along; it says what is late only when its tick is stalled: an LCI's event
+    of the tick, or a request an event says is pending that the teacher never heard."""
+    from fleet.bus.messages import ClockTick
+    from fleet.config import load_config
+    from fleet.teacher.process import TeacherShell
+    from fleet.teacher.simulated import TeacherCore
+    from tests.conftest import CONFIG
+
+    cfg = load_config(CONFIG, {"robots.count": 2})
+    keys = Keys(cfg.fleet.name)
+
+    class Node:
+        def __init__(self):
+            self.keys, self.put = keys, []
+
+        def publish(self, key, msg):
+            self.put.append((key, msg))
+
+    shell = TeacherShell(cfg, "sim", Node(), TeacherCore.from_config(cfg), acks=None)
+    assert shell.missing() == ["the clock's first tick"]
+    shell.take(Item("clock", keys.clock(), ClockTick(tick=0, time=0.0, episode=0)))
+    assert shell.missing() == ["lci/robot1's event of tick 0", "lci/robot2's event of tick 0"]
+    asked = event("robot1", 0, kind="request").model_copy(update={"pending": True, "request_id": 3})
+    shell.take(Item("event", keys.event("robot1"), asked))
+    assert shell.missing() == ["lci/robot2's event of tick 0",
+                               "lci/robot1's request 3 (its event of tick 0 says it is pending; heard up to 0)"]

@@ -1,6 +1,9 @@
 """The launcher's supervision rules as plain logic: the restart budget, the log tail, what --resume keeps."""
-from fleet.launch.session_files import SESSION_FILES, keep_earlier
+import pytest
+
+from fleet.launch.session_files import SESSION_FILES, free_part, keep_earlier
 from fleet.launch.supervision import RestartBudget, tail
+from fleet.lockstep.clock_state import CLOCK_FILES, how_to_start
 
 
 def test_the_budget_allows_intensity_restarts_in_any_window_of_period():
@@ -42,6 +45,35 @@ def test_resume_keeps_the_earlier_sessions_records_beside(tmp_path):
     assert second == tmp_path / "earlier" / "2"
     assert (first / "teacher-sim.jsonl").read_text() == "first teacher-sim.jsonl\n"
     assert (second / "events.jsonl").read_text() == "second\n"
+
+
+def test_a_clock_started_again_under_compose_goes_on_only_with_a_session_it_had_not_finished(tmp_path):
+    assert how_to_start(tmp_path, "unfinished") == "fresh"  # an empty volume
+    (tmp_path / "events.jsonl").write_text("")  # killed before its first decision: nothing to go on from
+    assert how_to_start(tmp_path, "unfinished") == "fresh"
+    (tmp_path / "clock.jsonl").write_text('{"t": 0, "done": false, "reset": false, "stop": false}\n')
+    assert how_to_start(tmp_path, "unfinished") == "rejoin"  # the restart policy brought it back mid-session
+    (tmp_path / "episodes.json").write_text("{}")
+    assert how_to_start(tmp_path, "unfinished") == "after"  # another `docker compose up` on a finished session
+    # the launcher says which: a first start never rejoins, a restart always does
+    assert how_to_start(tmp_path, "never") == "fresh" and how_to_start(tmp_path, "always") == "rejoin"
+    with pytest.raises(ValueError, match="'sometimes'"):
+        how_to_start(tmp_path, "sometimes")
+    # after a finished session the clock keeps only its own records: the teacher's file, which its
+    # container may have open for appending, stays where it is
+    (tmp_path / "teacher-sim.jsonl").write_text("teacher\n")
+    kept = keep_earlier(tmp_path, CLOCK_FILES)
+    assert sorted(p.name for p in kept.iterdir()) == ["clock.jsonl", "episodes.json", "events.jsonl"]
+    assert (tmp_path / "teacher-sim.jsonl").exists() and how_to_start(tmp_path, "unfinished") == "fresh"
+
+
+def test_a_recorder_started_again_on_its_file_goes_on_in_the_next_free_part(tmp_path):
+    first = tmp_path / "session.mcap"
+    assert free_part(first) == first
+    first.write_bytes(b"x")
+    assert free_part(first) == tmp_path / "session.1.mcap"
+    (tmp_path / "session.1.mcap").write_bytes(b"x")
+    assert free_part(first) == tmp_path / "session.2.mcap"
 
 
 def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
