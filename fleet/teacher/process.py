@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from pathlib import Path
 
 from fleet.bus import plausible
@@ -61,6 +62,7 @@ class TeacherShell:
         self.latest_clock: int | None = None
         self.rejoined = False  # came up while the fleet ran (a restart): LCIs are waited for once heard from
         self.done: TeacherTick | None = None  # the last "done with t" published
+        self.since = time.monotonic()  # when it came to the tick it is at
 
     def say_done(self) -> None:
         """Say again what is done, for an LCI that (re)joined and missed it (it waits for the teacher's
@@ -118,8 +120,11 @@ class TeacherShell:
         return all(r in got for r in self.robots if r not in self.gone
                    and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick) and self.core.consistent(got)
 
-    def missing(self) -> list[str]:
-        """What the tick this teacher is at still waits for (none while it is not stalled), for the log."""
+    def missing(self, stalled_s: float = 0.0) -> list[str]:
+        """What the tick this teacher is at still waits for, for the log: nothing unless it has been at
+        that tick for ``stalled_s`` (the teacher waits all along; only a stalled tick is news)."""
+        if time.monotonic() - self.since < stalled_s:
+            return []
         if self.tick is None:
             return ["the clock's first tick"]
         if self.tick not in self.clocks:  # not announced yet: nothing is late, unless later ones were
@@ -153,6 +158,7 @@ class TeacherShell:
                 for k in [k for k in d if k <= tick]:
                     del d[k]
             self.tick += 1
+            self.since = time.monotonic()
         return False
 
     def command(self, cmd: Command, tick: int, time: float) -> None:
@@ -187,6 +193,7 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         shell = TeacherShell(cfg, tid, node, core, acks)
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
         Waiter(node, shell.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=shell.say_done, idle_s=0.5,
-               missing=shell.missing, what=f"simulated teacher {tid}: its tick", warn_s=20.0).run()
+               missing=lambda: shell.missing(cfg.clock.peer_timeout_s), what=f"simulated teacher {tid}: its tick",
+               warn_s=cfg.clock.peer_timeout_s).run()
     (Path(out_dir) / f"teacher-{tid}.json").write_text(json.dumps(core.report(), indent=1))
     return 0

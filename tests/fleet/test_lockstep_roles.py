@@ -160,3 +160,4 @@ def test_a_stalled_teacher_names_what_its_tick_waits_for():
     shell.take(Item("event", keys.event("robot1"), asked))
     assert shell.missing() == ["lci/robot2's event of tick 0",
                                "lci/robot1's request 3 (its event of tick 0 says it is pending; heard up to 0)"]
+    assert shell.missing(stalled_s=60.0) == []  # at this tick for less than a minute: not news
