@@ -126,7 +126,13 @@ class Node:
             raise TypeError(f"{key} carries {key.schema.__name__}, not {type(msg).__name__}")
         pub = self._publishers.get(key)
         if pub is None:
-            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(msg.encoding()))
+            # BLOCK, not Zenoh's default DROP: a put whose transmission queue stays full for 1 ms
+            # (wait_before_drop) is dropped silently (benchmarks/zenoh_drops.py: 7,054 of 10,000 puts
+            # of a burst to one slow subscriber), and every lockstep message is waited for by some
+            # peer: a 100-robot run stalled for good at tick 1, its teacher never done with tick 0.
+            # Blocked, the sender waits for the slow link instead.
+            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(msg.encoding()),
+                                                 congestion_control=zenoh.CongestionControl.BLOCK)
             self._publishers[key] = pub
         payload = encode(msg)
         pub.put(payload, attachment=self.signer.sign(key, payload))
