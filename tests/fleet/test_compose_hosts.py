@@ -152,12 +152,14 @@ def test_a_killed_clock_and_recorder_come_back_by_their_restart_policy_and_the_s
         return len(decisions.read_text().splitlines()) if decisions.exists() else 0
 
     wait_for("the fleet to run 20 ticks", lambda: decided() >= 20, 120, h.procs)
-    for name in ("clock", "recorder"):
+    logs = tmp_path / "proc"
+    for name, up in (("clock", "rejoined; going on with tick"), ("recorder", "recording")):
         os.kill(h.procs[name].pid, signal.SIGKILL)
         assert restart_by_policy(h, doc, name, tmp_path, tmp_path), name
+        wait_for(f"the {name} up again", lambda name=name, up=up: (logs / f"{name}.log").read_text().count(up) >= (
+            1 if name == "clock" else 2), 120)
         before = decided()
         wait_for(f"ticks again after the {name}'s restart", lambda before=before: decided() >= before + 20, 120)
-    assert "rejoined; going on with tick" in (tmp_path / "proc" / "clock.log").read_text()
     codes = h.stop()
     assert codes == {n: 0 for n in doc["services"]}, codes
     ticks = [json.loads(line)["t"] for line in decisions.read_text().splitlines()]
