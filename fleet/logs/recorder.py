@@ -325,6 +325,24 @@ def watch_the_stop(stop: threading.Event, stopping: threading.Event, after_s: fl
     threading.Thread(target=watch, daemon=True, name="stop-watch").start()
 
 
+def record(writer: SessionWriter, inbox: queue.SimpleQueue, stop: threading.Event, stop_key: str | None) -> int:
+    """Write what the subscriptions queue until ``stop`` is set or, with ``stop_key`` (the clock's key),
+    the clock's stop tick has been written; returns how many messages were taken."""
+    received = 0
+    while not stop.is_set():
+        try:
+            item = inbox.get(timeout=0.1)
+        except queue.Empty:
+            writer.maybe_flush()
+            continue
+        received += 1
+        ok = writer.add(*item)
+        writer.maybe_flush()
+        if stop_key is not None and ok and item[0] == stop_key and _is_stop(stop_key, item[1], item[2]):
+            break
+    return received
+
+
 def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str = "session",
          until_stop: bool = False, flush_s: float = 0.5) -> int:
     """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time), on Zenoh's
@@ -364,18 +382,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
 
         subs = [node.session.declare_subscriber(ke, direct(callback)) for ke in kes]
         log.info("recorder %s: recording %s to %s", ident, kes, out)
-        clock_key = keys.clock()
-        while not stop.is_set():
-            try:
-                item = inbox.get(timeout=0.1)
-            except queue.Empty:
-                writer.maybe_flush()
-                continue
-            received += 1
-            ok = writer.add(*item)
-            writer.maybe_flush()
-            if until_stop and ok and item[0] == clock_key and _is_stop(clock_key, item[1], item[2]):
-                break
+        received = record(writer, inbox, stop, keys.clock() if until_stop else None)
     finally:
         def undeclare() -> None:
             for s in subs:
