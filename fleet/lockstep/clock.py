@@ -14,8 +14,10 @@ summary from it), every decision in OUT/clock.jsonl (a restarted clock goes on f
 """
 from __future__ import annotations
 
+import collections
 import json
 import logging
+import statistics
 import time as _time
 from pathlib import Path
 
@@ -37,6 +39,7 @@ log = logging.getLogger(__name__)
 CHECKED = frozenset({"event", "pose", "status", "teacher"})  # inputs judged by fleet.bus.plausible.for_clock
 REANNOUNCE_S = 1.0  # a stalled tick is announced again this often (a peer that (re)joined after it went out)
 REJOIN_REANNOUNCE_S = 0.2  # ... and this often while a peer whose token came back has not put its part of it
+STALL_FACTOR = 3.0  # ... and never sooner than this many times the time a tick takes now (the median of the last)
 REJOIN_S = 10.0  # how long after its token came back a peer counts as rejoining
 
 
@@ -96,17 +99,20 @@ class ClockInputs:
         return (live <= got.keys() and (not self.facts_needed or live <= self.facts.get(tick, {}).keys())
                 and set(self.ids) - self.robots_gone <= self.heard.get(tick, {}).keys())
 
-    def reannounce_s(self, tick: int, now: float) -> float:
+    def reannounce_s(self, tick: int, now: float, typical_s: float = 0.0) -> float:
         """How often a tick still waited for is announced again: every ``REJOIN_REANNOUNCE_S`` while a
         peer whose token came back (a restarted LCI or robot, which may have subscribed after the tick
-        went out) has not put its part of it, else every ``REANNOUNCE_S``."""
+        went out) has not put its part of it, else every ``REANNOUNCE_S`` or ``STALL_FACTOR`` times
+        ``typical_s`` (how long a tick takes now), whichever is longer. Every peer done with the tick
+        puts its part again when it hears it, so in a big fleet whose ticks take seconds a fixed
+        second would make each slow tick cost several: the slower the fleet, the more it re-sent."""
         waiting = set(self.missing(tick))
         for who, at in list(self.back.items()):
             if now - at > REJOIN_S:
                 del self.back[who]
             elif who in waiting:
                 return REJOIN_REANNOUNCE_S
-        return REANNOUNCE_S
+        return max(REANNOUNCE_S, STALL_FACTOR * typical_s)
 
     def missing(self, tick: int) -> list[str]:
         got, posed = self.events.get(tick, {}), self.heard.get(tick, {})
@@ -151,6 +157,8 @@ class Clock:
         self.max_ticks = int(round(cfg.clock.max_training_s / self.tick_s))
         self.inputs = ClockInputs(self.ids, self.keys, bool(getattr(get_task(cfg.fleet.task), "uses_world_facts", False)))
         self.announced_at = 0.0  # when the tick was last announced (monotonic s)
+        self.first_announced_at = 0.0  # ... and first
+        self.took: collections.deque[float] = collections.deque(maxlen=21)  # the last ticks' wall times (s)
         self.tick, self.reset, self.stopping = 0, True, False
         if resumed is not None:
             self.tick, self.reset, self.stopping = resumed.tick, resumed.reset, resumed.stop
@@ -174,14 +182,18 @@ class Clock:
         self.poses = self.inputs.poses_for(self.tick, self.lockstep)
         self.last = self.tick + 1 >= self.max_ticks or self.winding
         self.node.publish(self.keys.clock(), self.announcement(stop=self.stopping))
-        self.announced_at = _time.monotonic()
+        self.announced_at = self.first_announced_at = _time.monotonic()
         return not self.stopping
+
+    def typical_s(self) -> float:
+        """How long a tick takes now: the median wall time of the last ticks (0 before the first)."""
+        return statistics.median(self.took) if self.took else 0.0
 
     def reannounce(self) -> None:
         """Lockstep, while the tick waits: announce it again for a peer that (re)joined after it went out
         (often while one whose token came back has not put its part, else every second)."""
         now = _time.monotonic()
-        if now - self.announced_at >= self.inputs.reannounce_s(self.tick, now) - 1e-3:
+        if now - self.announced_at >= self.inputs.reannounce_s(self.tick, now, self.typical_s()) - 1e-3:
             self.node.publish(self.keys.clock(), self.announcement())
             self.announced_at = now
 
@@ -234,6 +246,7 @@ class Clock:
 
     def decide(self) -> None:
         """Judge the tick, write it, and move to the next."""
+        self.took.append(_time.monotonic() - self.first_announced_at)
         got, seen = self.inputs.pop(self.tick)
         for r in self.ids:
             if r in got:

@@ -38,7 +38,7 @@ def test_the_clock_waits_for_every_live_lci_event_and_robot_pose_of_the_tick():
 
 
 def test_a_stalled_tick_is_announced_again_often_while_a_peer_that_came_back_has_not_put_its_part():
-    from fleet.lockstep.clock import REANNOUNCE_S, REJOIN_REANNOUNCE_S, REJOIN_S
+    from fleet.lockstep.clock import REANNOUNCE_S, REJOIN_REANNOUNCE_S, REJOIN_S, STALL_FACTOR
 
     c = ClockInputs(IDS, K, facts_needed=False)
     for r in IDS:
@@ -52,6 +52,10 @@ def test_a_stalled_tick_is_announced_again_often_while_a_peer_that_came_back_has
     assert c.reannounce_s(4, now=3.6) == REANNOUNCE_S
     assert c.reannounce_s(5, now=3.7) == REJOIN_REANNOUNCE_S  # still rejoining for the next tick ...
     assert c.reannounce_s(5, now=3.0 + REJOIN_S + 1) == REANNOUNCE_S and not c.back  # ... not for ever
+    # a fleet whose ticks take seconds (100 robots on 2 cores) is not re-sent every second: only a tick
+    # that takes STALL_FACTOR times longer than they do now is announced again
+    assert c.reannounce_s(5, now=20.0, typical_s=2.5) == STALL_FACTOR * 2.5
+    assert c.reannounce_s(5, now=20.0, typical_s=0.05) == REANNOUNCE_S
 
 
 def test_the_clock_keeps_a_late_event_as_a_record_and_relays_the_last_pose_of_a_silent_robot():
