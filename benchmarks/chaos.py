@@ -49,7 +49,8 @@ sys.path.insert(0, str(ROOT))
 from fleet.bus.keys import Keys  # noqa: E402
 from fleet.bus.node import Node  # noqa: E402
 from fleet.config import SHIPPED, load_config  # noqa: E402
-from fleet.launch.launcher import Interrupted, Proc, overrides_from, run  # noqa: E402
+from fleet.launch.launcher import Interrupted, overrides_from, run  # noqa: E402
+from fleet.launch.processes import Proc  # noqa: E402
 from fleet.lockstep.clock_state import rebuild  # noqa: E402
 from fleet.lockstep.episodes import Episodes  # noqa: E402
 from fleet.logs.reader import read_mcap  # noqa: E402

@@ -110,7 +110,7 @@ def _replay_gui(c, args, settings):
 
     from fleet.bus.zconfig import free_port
     from fleet.gui.server import bind
-    from fleet.launch.launcher import die_with_parent
+    from fleet.launch.processes import die_with_parent
     from fleet.logs.reader import LogError, session_config
     from fleet.logs.replay import target_fleet
 

@@ -1,7 +1,8 @@
-"""``flexmlfd run``: validate the config, start every component as its own OS process, supervise
-them (any that dies is restarted, within a budget per time window, and takes back what it owned:
+"""``flexmlfd run``: validate the config, make OUT ready, start every component as its own OS process,
+supervise them (any that dies is restarted, within a budget per time window, and takes back what it owned:
 docs/ARCHITECTURE.md, "Faults"), stop them cleanly (also on SIGINT / SIGTERM), and write
-OUT/summary.json from the run's records.
+OUT/summary.json from the run's records. The processes are ``fleet.launch.processes``, the
+supervision loop ``fleet.launch.supervisor``.
 
     flexmlfd run fleet/configs/beacon_homing.toml --robots 7 --policy common --seed 1 --out runs/b
 """
@@ -9,25 +10,22 @@ from __future__ import annotations
 
 import logging
 import os
-import queue
 import signal
-import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 from fleet import topology
 from fleet.bus.keys import Keys
-from fleet.bus.node import Node
 from fleet.bus.trust import TOKEN_ENV, new_token
-from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port, rendezvous_mode
+from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port
 from fleet.config import Config, ConfigError, check_classifier, load_config
-from fleet.launch import formation
-from fleet.launch.session_files import SESSION_FILES, keep_earlier, recording_part
+from fleet.launch.processes import Proc, failure, plan, wants_gui
+from fleet.launch.session_files import SESSION_FILES, keep_earlier
 from fleet.launch.summary import write_summary
-from fleet.launch.supervision import RestartBudget, cause, stop_announced, tail
+from fleet.launch.supervision import RestartBudget
+from fleet.launch.supervisor import supervise
 from fleet.tasks import get_task
 
 log = logging.getLogger(__name__)
@@ -58,46 +56,6 @@ def validate(cfg: Config, source: str) -> None:
         raise ConfigError(f"{source}: world: {exc}") from None
 
 
-@dataclass
-class Proc:
-    role: str
-    ident: str
-    argv: list[str]
-    log_path: Path
-    popen: subprocess.Popen | None = None
-    restarts: int = 0
-    restartable: bool = False
-    budget: RestartBudget | None = None
-    rejoin_args: tuple[str, ...] = ()  # added when it is restarted
-
-    def start(self, env) -> None:
-        f = open(self.log_path, "ab")
-        argv = self.argv + list(self.rejoin_args) if self.restarts else self.argv
-        self.popen = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env,
-                                      start_new_session=True, preexec_fn=die_with_parent)
-        f.close()
-
-
-def _load_prctl():
-    if not sys.platform.startswith("linux"):
-        return None
-    import ctypes
-
-    try:
-        return ctypes.CDLL(None, use_errno=True).prctl
-    except (OSError, AttributeError):
-        return None
-
-
-_PRCTL = _load_prctl()  # looked up before any fork: the child runs no import between fork and exec
-
-
-def die_with_parent() -> None:
-    """In the child: SIGTERM it when the launcher's thread that started it dies, so a killed launcher
-    leaves no orphans (Linux's PR_SET_PDEATHSIG; elsewhere nothing)."""
-    if _PRCTL is not None:
-        _PRCTL(1, signal.SIGTERM)
-
 
 def overrides_from(robots: int | None, policy: str | None, seed: int | None, teacher: str | None = None,
                    extra: dict | None = None) -> dict:
@@ -124,48 +82,6 @@ def check_gui_port(cfg: Config, source: str) -> None:
     except OSError as exc:
         raise ConfigError(f"{source}: gui.host/gui.port = {cfg.gui.host}:{cfg.gui.port}: {exc}") from None
 
-
-def wants_gui(cfg: Config, gui: bool) -> bool:
-    return gui or cfg.teacher.kind == "human"
-
-
-def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: bool = False) -> list[Proc]:
-    py = [sys.executable, "-m", "fleet.cli"]
-    zargs = settings.to_args()
-    common = [str(cfg_path), "--out", str(out), *zargs]
-    procs_dir = out / "proc"
-    procs_dir.mkdir(parents=True, exist_ok=True)
-    # every role is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each recovers and from
-    # where); the session recorder too (in supervise), into a new file; the clock goes on from its records
-    return [Proc(p.role, p.ident, py + [p.command, *common, *p.id_args], procs_dir / log_name(p), restartable=True,
-                 rejoin_args=("--rejoin",) if p.role == "clock" else ())
-            for p in topology.processes(cfg, gui=wants_gui(cfg, gui))]
-
-
-def log_name(p: topology.Process) -> str:
-    """A process's log file in OUT/proc/."""
-    return {"policy": "policy-service.log", "clock": "clock.log"}.get(p.role, f"{p.role}-{p.ident}.log")
-
-
-def stop_all(procs: list[Proc], grace: float = 10.0) -> None:
-    deadline = time.monotonic() + grace
-    for p in procs:
-        if p.popen and p.popen.poll() is None:
-            try:
-                p.popen.send_signal(signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-    for p in procs:
-        if p.popen is None:
-            continue
-        try:
-            p.popen.wait(timeout=max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            log.warning("%s %s did not stop on SIGTERM; killing it", p.role, p.ident)
-            p.popen.kill()
-            p.popen.wait()
-        if p.popen.returncode != 0:
-            log.warning("%s %s ended with exit status %s; see %s", p.role, p.ident, p.popen.returncode, p.log_path)
 
 
 class Interrupted(KeyboardInterrupt):
@@ -234,26 +150,7 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
     validate(cfg, config)
     if wants_gui(cfg, gui):
         check_gui_port(cfg, config)
-    outp = Path(out)
-    bad = next((q for q in (outp, *outp.parents) if q.exists() and not q.is_dir()), None)
-    if bad is not None:
-        raise ConfigError(f"--out {out}: {bad} is a file, not a folder; choose a folder for the run's outputs")
-    logs = Path(cfg.log.dir) if Path(cfg.log.dir).is_absolute() else outp / cfg.log.dir
-    old, empty = demonstration_logs(logs)
-    if old and not resume:
-        raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
-                          "pass --resume to go on training from them, or choose another --out")
-    if record and Path(record).exists():
-        raise ConfigError(f"--record {record}: exists; choose another file")
-    outp.mkdir(parents=True, exist_ok=True)
-    if not resume:
-        for p in empty:  # left by a start that failed before any demonstration
-            log.info("removing %s: a demonstration log without records (from a failed start)", p)
-            p.unlink()
-    if resume:
-        keep_earlier(outp)
-    for stale in SESSION_FILES + ("gui-main.url",):
-        (outp / stale).unlink(missing_ok=True)
+    outp = prepare_out(cfg, out, resume, record)
     resolved = outp / "config.json"
     resolved.write_text(cfg.model_dump_json(indent=1))
     port = free_port()
@@ -269,11 +166,7 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
         recorder.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     for p in procs:
         p.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
-    env = dict(os.environ)
-    env.setdefault(TOKEN_ENV, new_token())  # every child signs what it sends with it (fleet/bus/trust.py)
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env.setdefault(var, "1")  # tiny matrices: BLAS threads only fight the other processes for 2 cores
+    env = child_env()
     keys = Keys(cfg.fleet.name)
     signals: list[int] = []  # SIGINT / SIGTERM received, in order
     old_handlers = _catch_signals(signals)
@@ -296,138 +189,42 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
     return write_summary(cfg, outp, time.monotonic() - t_wall)
 
 
-def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None, env: dict, outp: Path,
-              rendezvous: str, child: ZenohSettings, signals: list[int], gui: bool, on_started,
-              status=None) -> str | None:
-    """Start the processes, restart those that die (within their budget), and stop them all when the
-    clock ends or a signal says so; with ``status`` (fleet.launch.status.StatusLine) show progress.
-    Returns why the run failed, or None."""
-    clock = next(p for p in procs if p.role == "clock")
-    failed = None
-    first_recording = Path(recorder.argv[recorder.argv.index("--out") + 1]) if recorder else None
-    with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(mode=rendezvous_mode(child.mode), listen=[rendezvous],
-                                                                    connect=list(cfg.zenoh.connect))) as node:
-        everyone = procs + ([recorder] if recorder else [])
-        expected = {keys.alive(p.role, p.ident): f"{p.role} {p.ident}" for p in everyone}
-        up: set[str] = set()
-        if status is not None:  # passive: liveliness tokens only, nobody waits for the launcher
-            for role in dict.fromkeys(p.role for p in everyone):
-                node.watch_alive(role)
-            status.starting(0, len(expected), list(expected.values()))
-
-        def show() -> None:
-            if status is None:
-                return
-            while True:
-                try:
-                    item = node.inbox.get_nowait()
-                except queue.Empty:
-                    break
-                if item.tag == "alive" and item.key in expected:
-                    (up.add if item.msg else up.discard)(item.key)
-            status.read()
-            if status.progress.tick is None and len(up) < len(expected):
-                status.starting(len(up), len(expected), [w for k, w in expected.items() if k not in up])
-            else:
-                status.update()
-
-        if recorder:
-            recorder.start(env)
-            up = node.wait_alive("recorder", {recorder.ident}, timeout=cfg.clock.peer_timeout_s * 3)
-            if recorder.ident not in up:
-                stop_all([recorder])
-                return f"the session recorder did not come up; see {recorder.log_path}"
-        if signals:  # told to stop before anything started
-            stop_all([recorder] if recorder else [])
-            return None
-        for p in procs:
-            p.start(env)
-        if wants_gui(cfg, gui):
-            announce_gui(outp, next(p for p in procs if p.role == "gui"), signals)
-        if on_started:
-            on_started(procs, child)
-        ended = False  # the clock has announced its stop (then a process that exits 0 is done, not failed)
-        told = 0  # stop requests sent to the clock (the first winds the session down, a second ends it at once)
-        told_at = 0.0
-        try:
-            while not (clock.popen.poll() is not None and (clock.popen.returncode == 0 or told)):
-                time.sleep(0.2)
-                show()
-                now = time.monotonic()
-                if signals and told < min(len(signals), 2):
-                    if not told:
-                        log.warning("%s: ending the session as the clock's stop does; the summary covers the "
-                                    "run so far", signal.Signals(signals[0]).name)
-                    clock.popen.send_signal(signal.SIGTERM)
-                    told, told_at = told + 1, now
-                elif told == 1 and now - told_at > 2 * cfg.clock.peer_timeout_s:
-                    clock.popen.send_signal(signal.SIGTERM)  # the wind-down is stuck: stop at once
-                    told, told_at = 2, now
-                elif told == 2 and now - told_at > cfg.clock.peer_timeout_s:
-                    log.error("the clock did not stop; stopping everything")
-                    break
-                for p in procs:
-                    if p.popen.poll() is None:
-                        continue
-                    if p.popen.returncode == 0:
-                        ended = ended or stop_announced(outp / "clock.jsonl")
-                        if told or ended or p.role == "clock":
-                            continue  # it saw the session's stop
-                    if told:
-                        continue  # stopping anyway
-                    rc = p.popen.returncode
-                    if rc == 0:
-                        rc = "0 before the clock's stop"
-                        log.warning("%s %s exited with 0 before the clock's stop: treated as a failure", p.role,
-                                    p.ident)
-                    if p.role == "clock" and (failed := formation.explain_run(outp, procs)):
-                        break  # the fleet did not form: no restart would change that
-                    if p.restartable and p.budget.allow(now):
-                        p.restarts += 1
-                        log.warning("%s %s exited (%s); restarting it (restart %d, %d in the last %.0f s)", p.role,
-                                    p.ident, rc, p.restarts, p.budget.recent(now), p.budget.period_s)
-                        p.start(env)
-                    else:
-                        why = (f"it died {p.budget.recent(now) + 1} times in {p.budget.period_s:.0f} s (at most "
-                               f"{p.budget.intensity} restarts allowed in that time)" if p.restartable
-                               else "it is not restarted")
-                        failed = failure(p, rc, why)
-                        break
-                if recorder and not failed and not told and recorder.popen.poll() is not None:
-                    rc = recorder.popen.returncode
-                    if rc != 0 and recorder.budget.allow(now):
-                        # it goes on in a new file beside the first (whose complete chunks stay readable)
-                        recorder.restarts += 1
-                        at = recorder.argv.index("--out") + 1
-                        part = recording_part(first_recording, recorder.restarts)
-                        recorder.argv[at] = str(part)
-                        log.warning("the session recorder exited (%s); restarting it, recording to %s", rc, part)
-                        recorder.start(env)
-                    else:
-                        failed = failure(recorder, rc, "its restarts are used up" if rc != 0 else
-                                         "before the clock's stop")
-                if failed:
-                    break
-        finally:
-            if status is not None:
-                status.update()
-            # the clock's stop tick ends everyone else; give them a moment, then SIGTERM
-            deadline = time.monotonic() + 10
-            while time.monotonic() < deadline and any(p.popen.poll() is None for p in procs) and not failed:
-                time.sleep(0.1)
-            stop_all(procs)
-            if recorder:  # last: it has heard everything the others said
-                time.sleep(0.3)
-                stop_all([recorder], grace=30.0)  # it may still be writing a backlog
-    return failed
+def prepare_out(cfg: Config, out: str, resume: bool, record: str | None) -> Path:
+    """The run's folder OUT, checked and made ready: refused if it is a file or already holds
+    demonstration logs (without ``resume``), or if the recording exists; then made, cleared of logs
+    without records (from a failed start) and of the last session's files (with ``resume`` those are
+    kept in OUT/earlier/<n>/ first)."""
+    outp = Path(out)
+    bad = next((q for q in (outp, *outp.parents) if q.exists() and not q.is_dir()), None)
+    if bad is not None:
+        raise ConfigError(f"--out {out}: {bad} is a file, not a folder; choose a folder for the run's outputs")
+    logs = Path(cfg.log.dir) if Path(cfg.log.dir).is_absolute() else outp / cfg.log.dir
+    old, empty = demonstration_logs(logs)
+    if old and not resume:
+        raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
+                          "pass --resume to go on training from them, or choose another --out")
+    if record and Path(record).exists():
+        raise ConfigError(f"--record {record}: exists; choose another file")
+    outp.mkdir(parents=True, exist_ok=True)
+    if not resume:
+        for p in empty:  # left by a start that failed before any demonstration
+            log.info("removing %s: a demonstration log without records (from a failed start)", p)
+            p.unlink()
+    if resume:
+        keep_earlier(outp)
+    for stale in SESSION_FILES + ("gui-main.url",):
+        (outp / stale).unlink(missing_ok=True)
+    return outp
 
 
-def failure(p: Proc, rc, why: str) -> str:
-    """Why the run failed, as the launcher says it: the process's role, its exit status and the line of
-    its log that says why (``cause``) first, then the last lines of that log."""
-    because = cause(tail(p.log_path, 400))
-    return (f"{p.role} {p.ident} exited with {rc}" + (f": {because}" if because else "") +
-            f"\n{why}. The last lines of {p.log_path}:\n" + tail(p.log_path))
+def child_env() -> dict:
+    """The environment every child process starts with: this one's, plus the session's signing token."""
+    env = dict(os.environ)
+    env.setdefault(TOKEN_ENV, new_token())  # every child signs what it sends with it (fleet/bus/trust.py)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(var, "1")  # tiny matrices: BLAS threads only fight the other processes for 2 cores
+    return env
 
 
 def demonstration_logs(logs: Path) -> tuple[list[Path], list[Path]]:
@@ -446,14 +243,3 @@ def demonstration_logs(logs: Path) -> tuple[list[Path], list[Path]]:
         (empty if got is not None and not got.records and got.bytes_read > 0 else full).append(p)
     return full, empty
 
-
-def announce_gui(out: Path, proc: Proc, signals: list[int] | None = None, timeout: float = 30.0) -> None:
-    """Print the page's address as soon as the GUI process serves it."""
-    url_file = out / "gui-main.url"
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and proc.popen.poll() is None and not signals:
-        if url_file.exists() and url_file.read_text().strip():
-            print(f"teacher's page: {url_file.read_text().strip()}", file=sys.stderr, flush=True)
-            return
-        time.sleep(0.1)
-    log.warning("the GUI did not come up; see %s", proc.log_path)

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from fleet.launch.launcher import Proc, overrides_from, run
+from fleet.launch.launcher import overrides_from, run
+from fleet.launch.processes import Proc
 from fleet.logs.reader import read_mcap
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT

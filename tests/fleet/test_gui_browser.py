@@ -17,7 +17,8 @@ from fleet.bus.keys import Keys
 from fleet.bus.node import Node
 from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.config import SHIPPED, load_config
-from fleet.launch.launcher import overrides_from, plan, run
+from fleet.launch.launcher import overrides_from, run
+from fleet.launch.processes import plan
 from fleet.tasks import get_task
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT

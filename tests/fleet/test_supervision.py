@@ -113,7 +113,7 @@ def test_cause_is_the_exception_that_ended_the_traceback_or_the_last_error_logge
 
 
 def test_a_failure_names_the_role_its_cause_and_quotes_its_log(tmp_path):
-    from fleet.launch.launcher import Proc, failure
+    from fleet.launch.processes import Proc, failure
 
     p = Proc("policy", "policy", [], tmp_path / "policy-service.log")
     p.log_path.write_text("Traceback (most recent call last):\n  File \"n.py\"\nValueError: bad thing\n")

@@ -8,7 +8,7 @@ from fleet import topology
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import load_config
 from fleet.deploy.acl import services
-from fleet.launch.launcher import plan
+from fleet.launch.processes import plan
 from tests.conftest import CONFIG
 
 
