@@ -125,69 +125,96 @@ def pick_autonomy_runs(runs: list[dict]) -> list[dict]:
 
 
 def make_figures(kind: str, out: Path, runs: list[dict], agg: dict, runs_dir: Path) -> dict[str, str]:
+    """Every figure the finished runs support, drawn into ``out``: title -> file name, in the report's order."""
     from fleet.experiments import plots as P
 
-    figs: dict[str, str] = {}
+    figs = [*autonomy_figure(out, runs, runs_dir), *scaling_figures(out, runs, agg), *tail_figure(out, runs, runs_dir),
+            ("Distribution of the number of simultaneous requests (Fig. 8 of 001)",
+             P.simultaneous(runs, out / "simultaneous.png", "time with k requests pending")),
+            ("Percentage of time a robot spends waiting, over training (Fig. 11 / 10)",
+             P.waiting_over_time(runs, out / "waiting_over_time.png", "waiting for a demonstration")),
+            *variant_figures(kind, out, runs, agg)]
+    return {title: path.name for title, path in figs}
 
-    def add(title: str, path: Path) -> None:
-        figs[title] = path.name
+
+def autonomy_figure(out: Path, runs: list[dict], runs_dir: Path) -> list[tuple[str, Path]]:
+    """One robot's level of autonomy over training, and the mean over the runs picked for it."""
+    from fleet.experiments import plots as P
 
     sel = pick_autonomy_runs(runs)
-    if sel:
-        series = {}
-        for s in sel:
-            ex = runner.extras(runs_dir / s["run"])
-            r1 = sorted(ex["autonomy_per_robot"])[0]
-            series[f"{r1}, seed {s['seed']}"] = ex["autonomy_per_robot"][r1]
-        step = 30.0
-        mean = A.mean_series([s.get("autonomy", []) for s in sel], step)
-        add("Level of autonomy of one robot over training (Fig. 5 of 000 / Fig. 3 of 001)",
-            P.autonomy(series, mean, out / "autonomy.png",
-                       f"autonomy, {sel[0]['robots']} robots, {A.variant_key(sel[0]['variant'])}"))
-    ns = {s["robots"] for s in runs}
-    if len(ns) > 1:
-        add("Training time vs number of robots, linear fit (Fig. 6 / 6)",
-            P.vs_robots(runs, agg, "training_time_s", out / "training_time.png", "total training time", fit=True,
-                        scale=60.0, unit_label="training time (simulated min)"))
-        add("Demonstrations per robot vs number of robots (Fig. 7 / 4)",
-            P.vs_robots(runs, agg, "demonstrations_per_robot", out / "demos_per_robot.png",
-                        "demonstrations per robot"))
-        add("Total demonstrations vs number of robots (Fig. 8 / 5)",
-            P.vs_robots(runs, agg, "demonstrations_total", out / "demos_total.png", "total demonstrations"))
-        add("Attention demand: longest continuous request period (Fig. 9 / 7)",
-            P.vs_robots(runs, agg, "longest_request_period_s", out / "attention.png", "attention demand"))
-        add("Mean demonstration delay vs number of robots (Fig. 10 / 9)",
-            P.vs_robots(runs, agg, "mean_wait_s", out / "delay.png", "mean demonstration delay"))
-        add("Return on human effort vs number of robots",
-            P.vs_robots(runs, agg, "return_on_human_effort", out / "rohe.png", "return on human effort",
-                        paper=False))
+    if not sel:
+        return []
+    series = {}
+    for s in sel:
+        ex = runner.extras(runs_dir / s["run"])
+        r1 = sorted(ex["autonomy_per_robot"])[0]
+        series[f"{r1}, seed {s['seed']}"] = ex["autonomy_per_robot"][r1]
+    step = 30.0
+    mean = A.mean_series([s.get("autonomy", []) for s in sel], step)
+    return [("Level of autonomy of one robot over training (Fig. 5 of 000 / Fig. 3 of 001)",
+             P.autonomy(series, mean, out / "autonomy.png",
+                        f"autonomy, {sel[0]['robots']} robots, {A.variant_key(sel[0]['variant'])}"))]
+
+
+def scaling_figures(out: Path, runs: list[dict], agg: dict) -> list[tuple[str, Path]]:
+    """The papers' figures against the number of robots (when the runs have more than one fleet size)."""
+    from fleet.experiments import plots as P
+
+    if len({s["robots"] for s in runs}) <= 1:
+        return []
+    return [
+        ("Training time vs number of robots, linear fit (Fig. 6 / 6)",
+         P.vs_robots(runs, agg, "training_time_s", out / "training_time.png", "total training time", fit=True,
+                     scale=60.0, unit_label="training time (simulated min)")),
+        ("Demonstrations per robot vs number of robots (Fig. 7 / 4)",
+         P.vs_robots(runs, agg, "demonstrations_per_robot", out / "demos_per_robot.png",
+                     "demonstrations per robot")),
+        ("Total demonstrations vs number of robots (Fig. 8 / 5)",
+         P.vs_robots(runs, agg, "demonstrations_total", out / "demos_total.png", "total demonstrations")),
+        ("Attention demand: longest continuous request period (Fig. 9 / 7)",
+         P.vs_robots(runs, agg, "longest_request_period_s", out / "attention.png", "attention demand")),
+        ("Mean demonstration delay vs number of robots (Fig. 10 / 9)",
+         P.vs_robots(runs, agg, "mean_wait_s", out / "delay.png", "mean demonstration delay")),
+        ("Return on human effort vs number of robots",
+         P.vs_robots(runs, agg, "return_on_human_effort", out / "rohe.png", "return on human effort",
+                     paper=False)),
+    ]
+
+
+def tail_figure(out: Path, runs: list[dict], runs_dir: Path) -> list[tuple[str, Path]]:
+    """Requests per episode of each robot over training: the largest fleet of each variant, its first seed."""
+    from fleet.experiments import plots as P
+
     panels = {}
-    for key, by_n in A.group(runs).items():  # the largest fleet of each variant, its first seed
+    for key, by_n in A.group(runs).items():
         n = max(by_n)
         s = min(by_n[n], key=lambda s: s["seed"])
         per = runner.extras(runs_dir / s["run"]).get("requests_per_episode")
         if per:
             panels[f"{key}, {n} robots, seed {s['seed']}"] = per
-    if panels:
-        add("Requests per episode for each robot over training (the tail)",
-            P.tail(panels, out / "tail.png", "requests per episode, each robot"))
-    add("Distribution of the number of simultaneous requests (Fig. 8 of 001)",
-        P.simultaneous(runs, out / "simultaneous.png", "time with k requests pending"))
-    add("Percentage of time a robot spends waiting, over training (Fig. 11 / 10)",
-        P.waiting_over_time(runs, out / "waiting_over_time.png", "waiting for a demonstration"))
+    if not panels:
+        return []
+    return [("Requests per episode for each robot over training (the tail)",
+             P.tail(panels, out / "tail.png", "requests per episode, each robot"))]
+
+
+def variant_figures(kind: str, out: Path, runs: list[dict], agg: dict) -> list[tuple[str, Path]]:
+    """The variants side by side at the largest fleet size (when there is more than one variant)."""
+    from fleet.experiments import plots as P
+
     keys = list(agg)
-    if len(keys) > 1:
-        n = max(ns)
-        both = [k for k in keys if str(n) in agg[k]["by_robots"]]
-        pols = {agg[k]["variant"]["policy"] for k in both}
-        name = "common_vs_individual.png" if pols == {"common", "individual"} and kind == "common-vs-individual" \
-            else "variants.png"
-        title = ("Common vs individual policies (Fig. 11 of 001)" if name.startswith("common")
-                 else "Variants compared")
-        add(f"{title}, {n} robots",
-            P.bars(agg, both, n, ["training_time_s", "demonstrations_total", "longest_request_period_s",
-                                  "mean_wait_s"], out / name, title))
-        add(f"Return on human effort, {n} robots",
-            P.bars(agg, both, n, ["teacher_time_s", "return_on_human_effort"], out / "rohe_bars.png",
-                   "return on human effort"))
-    return figs
+    if len(keys) <= 1:
+        return []
+    n = max({s["robots"] for s in runs})
+    both = [k for k in keys if str(n) in agg[k]["by_robots"]]
+    pols = {agg[k]["variant"]["policy"] for k in both}
+    name = "common_vs_individual.png" if pols == {"common", "individual"} and kind == "common-vs-individual" \
+        else "variants.png"
+    title = ("Common vs individual policies (Fig. 11 of 001)" if name.startswith("common")
+             else "Variants compared")
+    return [(f"{title}, {n} robots",
+             P.bars(agg, both, n, ["training_time_s", "demonstrations_total", "longest_request_period_s",
+                                   "mean_wait_s"], out / name, title)),
+            (f"Return on human effort, {n} robots",
+             P.bars(agg, both, n, ["teacher_time_s", "return_on_human_effort"], out / "rohe_bars.png",
+                    "return on human effort"))]
