@@ -38,7 +38,7 @@ class Ctx:
 
 
 def default_classes(ids: list[str], platforms: list[str]) -> dict[str, list[str]]:
-    """The world's default (sim/playground_world.make_classes): humanoids in config order take the
+    """The world's default (sim/playground_parts.make_classes): humanoids in config order take the
     quadrupeds in order, as evenly as they go."""
     hums = [r for r, p in zip(ids, platforms) if p == "humanoid"]
     quads = [r for r, p in zip(ids, platforms) if p == "quadruped"]

@@ -10,8 +10,7 @@ from fleet.config import SHIPPED, load_config
 from fleet.tasks import get_task
 from fleet.tasks.playground import Ctx, default_classes, episode_done, humanoid_rule, oracle
 from sim.platforms import PLATFORMS
-from sim.playground_world import (
-    PlaygroundKind,
+from sim.playground_parts import (
     PlaygroundParams,
     bell_time,
     go_to,
@@ -20,6 +19,7 @@ from sim.playground_world import (
     quadruped_starts,
     wander_points,
 )
+from sim.playground_world import PlaygroundKind
 from sim.world import Peers
 
 ROOT = Path(__file__).resolve().parents[2]
