@@ -3,7 +3,7 @@
 Each tick: take the robot's private, passive-shared and calculated features of tick t, ask the policy
 (Confident Execution), tell the robot what to run, publish the request (or its withdrawal) and the
 tick's event. Teachers' demonstrations, corrections, undo and mode changes arrive on queryables and
-are answered only once the record is fsynced to the robot's MCAP log.
+are answered only once the record is fsynced to the robot's MCAP log (lci/commands.py).
 """
 from __future__ import annotations
 
@@ -17,27 +17,23 @@ from fleet.bus import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (
     PER_TICK,
-    Ack,
     ActionCommand,
     ClockTick,
-    Correction,
-    Demonstration,
     FeatureValues,
     LciEvent,
-    ModeChange,
     PolicyQuery,
     StateSnapshot,
     TrainPoint,
     TrainRequest,
-    Undo,
 )
 from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
-from .cba import Answer, LciCore, Refused, needs_query
-from .log import DemoLog, LogRecord, ModeRecord, effective, recovered_mode
+from .cba import Answer, LciCore, needs_query
+from .commands import TeacherCommands
+from .log import DemoLog, LogRecord, effective, recovered_mode
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.bus.plausible.for_lci
@@ -77,8 +73,9 @@ def log_metadata(cfg: Config, rid: str, pid: str) -> dict[str, dict[str, str]]:
     }
 
 
-class Lci:
-    """The LCI's shell state: core + log + the latest inputs by tick."""
+class Lci(TeacherCommands):
+    """The LCI's shell state: core + log + the latest inputs by tick (the teacher's commands are
+    answered by ``TeacherCommands.handle``, lci/commands.py)."""
 
     def __init__(self, cfg: Config, rid: str, node: Node, out_dir: str):
         cfg = cfg.for_robot(rid)  # this robot's own features and actions (a heterogeneous fleet)
@@ -175,55 +172,6 @@ class Lci:
             self.teacher_back = False
             if self.core.pending is not None:
                 self.publish_request(self.core.pending, pending=True)
-
-    # ------------------------------------------------------------ teacher commands
-    def durable(self, rec: LogRecord) -> bool:
-        self.log.append(rec, time.time_ns())  # log time: wall clock (viewers' dates); simulated time: publish time
-        answered = self.core.commit(rec)
-        if rec.kind == "undo":
-            self.unremoved.append(f"{self.rid}:{rec.undoes}")
-        else:
-            self.untrained.append(rec)
-        trained = self.train()
-        if answered is not None:
-            self.publish_request(answered, pending=False, reason="answered")
-        self.publish_event(rec.kind, rec.action, state=rec.state)
-        return trained
-
-    def handle(self, item: Item) -> None:
-        msg = item.msg
-        try:
-            if isinstance(msg, Demonstration):
-                rec = self.core.plan_demonstration(msg.action, msg.request_id, self.episode, msg.teacher)
-                if rec is None:  # manual mode: drive the robot, learn nothing
-                    self.node.reply(item, Ack(ok=True, mode=self.core.mode))
-                    return
-                trained = self.durable(rec)
-                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
-            elif isinstance(msg, Correction):
-                rec = self.core.plan_correction(msg.action, msg.tick, msg.teacher)
-                trained = self.durable(rec)
-                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
-            elif isinstance(msg, Undo):
-                rec = self.core.plan_undo(max(self.tick, 0), self.time, self.episode, msg.teacher)
-                trained = self.durable(rec)
-                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
-            elif isinstance(msg, ModeChange):  # a valid mode (the message's type); logged before it is taken
-                self.log.append_mode(ModeRecord(mode=msg.mode, robot=self.rid, tick=max(self.tick, 0), time=self.time,
-                                                episode=self.episode, teacher=msg.teacher), time.time_ns())
-                old = self.core.set_mode(msg.mode)
-                if old is not None:
-                    self.publish_request(old, pending=False, reason="mode")
-                self.publish_event("mode", None)
-                self.node.reply(item, Ack(ok=True, mode=self.core.mode))
-            else:
-                self.node.reply(item, Ack(ok=False, error=f"unexpected {type(msg).__name__}"))
-        except Refused as exc:
-            self.node.refuse(item.key, f"{type(msg).__name__} from {getattr(msg, 'teacher', '?')}: {exc}", "refused")
-            self.node.reply(item, Ack(ok=False, error=str(exc), mode=self.core.mode))
-        except OSError as exc:  # the log could not be written: nothing is acknowledged
-            log.error("lci %s: log write failed: %s", self.rid, exc)
-            self.node.reply(item, Ack(ok=False, error=f"log write failed: {exc}", mode=self.core.mode))
 
     # ------------------------------------------------------------ publishing
     def publish_request(self, req, pending: bool, reason: str = "") -> None:
@@ -322,7 +270,6 @@ class Lci:
         if t is not None and now - self.quiet_since > self.cfg.clock.peer_timeout_s:
             log.warning("lci %s: tick %d still waiting for %s", self.rid, t, self.missing(t))
             self.quiet_since = now
-
 
     # ------------------------------------------------------------ ticks
     def ready(self, t: int) -> bool:
