@@ -18,18 +18,16 @@ from __future__ import annotations
 
 import json
 import os
-import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel, ConfigDict
 
 from fleet.bus.messages import StateSnapshot
+from fleet.logs.recovery import read_complete
 
 
 class LogRecord(BaseModel):
@@ -117,33 +115,28 @@ class ReadResult:
 
 
 def read_log(path: str | Path) -> ReadResult:
-    """Every complete record of a log, also of one whose writer died mid-file."""
-    p = Path(path)
-    out = ReadResult(bytes_total=p.stat().st_size)
+    """Every complete record of a log, also of one whose writer died mid-file (``fleet.logs.recovery``:
+    a record that does not validate ends the reading as a cut does)."""
+    out = ReadResult()
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}  # id -> (topic, schema name)
-    with open(p, "rb") as f:
-        reader = StreamReader(f, skip_magic=False)
-        try:
-            for rec in reader.records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec.name
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
-                elif isinstance(rec, Message):
-                    topic, schema = channels.get(rec.channel_id, ("?", ""))
-                    if schema == MODE_SCHEMA:
-                        out.modes.append((topic, ModeRecord.model_validate_json(rec.data), rec.log_time))
-                    else:
-                        out.records.append((topic, LogRecord.model_validate_json(rec.data), rec.log_time))
-                elif isinstance(rec, Metadata):
-                    out.metadata[rec.name] = dict(rec.metadata)
-                out.bytes_read = f.tell()
-        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:
-            out.truncated = True
-            out.error = f"{type(exc).__name__}: {exc}"
-        else:
-            out.bytes_read = out.bytes_total
+
+    def take(rec) -> None:
+        if isinstance(rec, Schema):
+            schemas[rec.id] = rec.name
+        elif isinstance(rec, Channel):
+            channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+        elif isinstance(rec, Message):
+            topic, schema = channels.get(rec.channel_id, ("?", ""))
+            if schema == MODE_SCHEMA:
+                out.modes.append((topic, ModeRecord.model_validate_json(rec.data), rec.log_time))
+            else:
+                out.records.append((topic, LogRecord.model_validate_json(rec.data), rec.log_time))
+        elif isinstance(rec, Metadata):
+            out.metadata[rec.name] = dict(rec.metadata)
+
+    got = read_complete(path, take)
+    out.truncated, out.error, out.bytes_read, out.bytes_total = got.truncated, got.error, got.bytes_read, got.bytes_total
     return out
 
 

@@ -10,16 +10,15 @@ from __future__ import annotations
 
 import fnmatch
 import json
-import struct
 from collections import Counter, defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.records import Channel, Message, Metadata, Schema
 
 from fleet.bus.keys import FEATURE_KINDS, Keys, fleet_of
+from fleet.logs.recovery import read_complete
 
 MAGIC = b"\x89MCAP0\r\n"
 ZENOH_ENCODING = "zenoh.encoding"  # channel metadata: the Zenoh encoding the message arrived with
@@ -80,32 +79,13 @@ def _check_magic(p: Path) -> None:
 
 def read_mcap(path: str | Path) -> McapContents:
     """Every message of every complete record; a file cut short (writer killed) is read up to its last
-    complete chunk and marked truncated."""
+    complete chunk and marked truncated (``fleet.logs.recovery``)."""
     p = Path(path)
     _check_magic(p)
-    out = McapContents(str(p), bytes_total=p.stat().st_size)
-    footer = False
-    with open(p, "rb") as f:
-        reader = StreamReader(f, skip_magic=False, emit_chunks=True)
-        try:
-            for rec in reader.records:
-                if isinstance(rec, Chunk):
-                    inner = breakup_chunk(rec)
-                    out.chunks += 1
-                else:
-                    inner = [rec]
-                for r in inner:
-                    _take(out, r)
-                out.bytes_read = f.tell()
-                if isinstance(rec, Footer):
-                    footer = True
-        except (McapError, EOFError, ValueError, OSError, struct.error, KeyError) as exc:
-            out.truncated = True
-            out.error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-        if not footer and not out.truncated:
-            out.truncated, out.error = True, "no footer"
-        if footer:
-            out.bytes_read = out.bytes_total
+    out = McapContents(str(p))
+    got = read_complete(p, lambda r: _take(out, r))
+    out.chunks, out.truncated, out.error = got.chunks, got.truncated, got.error
+    out.bytes_read, out.bytes_total = got.bytes_read, got.bytes_total
     return out
 
 
