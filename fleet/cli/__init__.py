@@ -44,7 +44,10 @@ def main(argv: list[str] | None = None) -> int:
         # once up, each role's own handler takes over (fleet.bus.node.Node.stop_on_signals)
         signal.signal(signal.SIGTERM, _stop_early)
     try:
-        return args.func(args)
+        rc = args.func(args)
+        if getattr(args, "bounded_exit", False):
+            common.bounded_exit(rc or 0)
+        return rc
     except ConfigError as exc:
         print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
         return 2

@@ -1,8 +1,11 @@
 """What the commands share: the config argument, ``--set``, the Zenoh options, logging, the version."""
 from __future__ import annotations
 
+import faulthandler
 import logging
+import os
 import sys
+import threading
 
 from fleet.bus import zconfig
 
@@ -74,3 +77,23 @@ def warn_alone(settings, what: str) -> None:
         logging.getLogger("fleet.cli").warning(
             "%s: no --zenoh-connect and multicast scouting off: only peers that connect to this process (it "
             "listens on %s) will be reached", what, settings.listen)
+
+
+EXIT_S = 8.0  # within the launcher's and compose's 15 s grace
+
+
+def bounded_exit(rc: int, after_s: float = EXIT_S) -> None:
+    """A role whose main has returned (its Zenoh session closed) exits within ``after_s``, with its
+    status: if the interpreter's own exit has not ended the process by then, every thread's stack goes to
+    its log (stderr) and the process ends. A policy service and a recorder each once logged "closed"
+    and then did not exit within the 15 s grace under load, and were SIGKILLed; why is not known yet."""
+    def stuck() -> None:
+        logging.getLogger("fleet.cli").error("still running %.0f s after its main returned; every thread's "
+                                             "stack follows, then it exits with status %d", after_s, rc)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        os._exit(rc)
+
+    t = threading.Timer(after_s, stuck)
+    t.daemon = True
+    t.start()

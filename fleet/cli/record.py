@@ -24,7 +24,7 @@ def register(sub) -> None:
     r.add_argument("--flush-s", type=float, default=0.5, help="close a chunk at least this often (s)")
     add_set(r)
     zconfig.add_arguments(r)
-    r.set_defaults(func=main)
+    r.set_defaults(func=main, bounded_exit=True)
 
 
 @log_errors

@@ -22,7 +22,7 @@ def register(sub) -> None:
                                   ("lci", "one robot's Learning Control Interface", True),
                                   ("policy-service", "the fleet's policies", False),
                                   ("teacher", "the simulated teacher (Algorithm 1)", True)):
-        role_parser(sub, name, help_, needs_id).set_defaults(func=main)
+        role_parser(sub, name, help_, needs_id).set_defaults(func=main, bounded_exit=True)
     ck = role_parser(sub, "clock", "the clock and episode manager", False)
     ck.add_argument("--wait-for", action="append", default=[], metavar="ROLE/ID",
                     help="another peer to wait for before tick 0, e.g. recorder/main (repeatable)")
@@ -31,7 +31,7 @@ def register(sub) -> None:
                          "starting the session; --rejoin unfinished (compose's): go on only with a session this "
                          "clock did not finish there, else keep a finished one's records in OUT/earlier/<n>/ and "
                          "start a new one")
-    ck.set_defaults(func=main)
+    ck.set_defaults(func=main, bounded_exit=True)
     g = role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
     g.add_argument("--id", default=MAIN_ID, help=f"the page's liveliness id (default {MAIN_ID})")
     g.add_argument("--host", help="the page's bind address (default gui.host)")
@@ -42,7 +42,7 @@ def register(sub) -> None:
     g.add_argument("--fleet", help="watch this fleet name instead of the config's (e.g. a remapped replay)")
     g.add_argument("--replay", action="store_true",
                    help="watch a replayed log (`log replay --gui`): robots show as replay, commands are refused")
-    g.set_defaults(func=main)
+    g.set_defaults(func=main, bounded_exit=True)
 
 
 def main(args) -> int:

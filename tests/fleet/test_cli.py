@@ -35,3 +35,18 @@ def test_every_argument_of_every_command_has_help():
 
     walk(build_parser(), ["flexmlfd"])
     assert missing == []
+
+
+def test_a_role_that_does_not_exit_after_its_main_returned_says_where_it_hangs_and_exits(tmp_path):
+    """The exit watchdog of every role: a thread that keeps the interpreter from exiting (not a daemon)
+    makes the process log every thread's stack and end with the role's own status."""
+    import subprocess
+    import sys
+    code = ("import threading, time\n"
+            "from fleet.cli import common\n"
+            "threading.Thread(target=time.sleep, args=(60,), name='stuck-here').start()\n"
+            "common.bounded_exit(0, after_s=0.5)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)  # not 60 s
+    assert p.returncode == 0
+    assert "after its main returned; every thread's stack follows" in p.stderr
+    assert p.stderr.count("Thread 0x") >= 2, p.stderr  # the main thread and the one it waits for
