@@ -70,7 +70,7 @@ def one(job: tuple) -> dict:
     first_quiet = {}
     by_robot_demos = {}
     for rec in r.records:
-        by_robot_demos.setdefault(rec["r"], []).append((rec["e"], rec["d"]))
+        by_robot_demos.setdefault(rec.robot, []).append((rec.episode, rec.demonstrations))
     for rid, row in per_ep.items():
         q = next((e for e, n in enumerate(row) if n == 0), None)
         first_quiet[rid] = q

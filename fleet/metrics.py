@@ -1,55 +1,103 @@
 """The papers' metrics, as pure functions of a run's per-tick records (simulated seconds).
 
-A record is one LCI's event of one tick: {"t": tick, "time": s, "r": robot, "k": kind, "p": pending,
-"q": request id, "d": demonstrations so far, "c": corrections so far, "m": mode, "e": episode}.
+A record (``EventRecord``) is one LCI's event of one tick, as OUT/events.jsonl keeps it, one JSON object
+a line with these field names as keys.
 """
 from __future__ import annotations
 
+import json
 from collections import defaultdict
+from dataclasses import dataclass, fields
+
+# the keys of records written before they were words (read back by ``EventRecord.from_json``: an
+# experiment's finished runs from an older version, read again for its report)
+OLD_KEYS = {"t": "tick", "e": "episode", "r": "robot", "k": "kind", "a": "action", "p": "pending", "q": "request_id",
+            "d": "demonstrations", "c": "corrections", "m": "mode"}
 
 
-def compact(ev) -> dict:
+@dataclass(slots=True)
+class EventRecord:
+    """One LCI's event (fleet.bus.messages.LciEvent) of one tick, the part the metrics use."""
+
+    tick: int
+    time: float
+    episode: int
+    robot: str
+    kind: str  # autonomous | request | waiting | demonstrated | manual | idle (fleet.bus.messages.PER_TICK)
+    action: str | None
+    pending: bool  # a request of this robot is pending
+    request_id: int | None
+    demonstrations: int  # so far (cumulative)
+    corrections: int  # so far
+    mode: str = "cba"  # records written before modes existed have none: CBA
+
+    @classmethod
+    def of(cls, ev) -> EventRecord:
+        return cls(ev.tick, ev.time, ev.episode, ev.robot, ev.kind, ev.action, ev.pending, ev.request_id,
+                   ev.demonstrations, ev.corrections, ev.mode)
+
+    def as_json(self) -> dict:
+        """The record as a line of OUT/events.jsonl holds it."""
+        return {f: getattr(self, f) for f in FIELDS}
+
+    @classmethod
+    def from_json(cls, d: dict) -> EventRecord:
+        """A line of OUT/events.jsonl; also one written with the old one-letter keys (``OLD_KEYS``)."""
+        if "tick" not in d:
+            d = {OLD_KEYS.get(k, k): v for k, v in d.items()}
+        return cls(**{k: d[k] for k in FIELDS if k in d})
+
+
+FIELDS = tuple(f.name for f in fields(EventRecord))
+
+
+def compact(ev) -> EventRecord:
     """One LCI event (fleet.bus.messages.LciEvent) of one tick as a record."""
-    return {"t": ev.tick, "time": ev.time, "e": ev.episode, "r": ev.robot, "k": ev.kind, "a": ev.action,
-            "p": ev.pending, "q": ev.request_id, "d": ev.demonstrations, "c": ev.corrections, "m": ev.mode}
+    return EventRecord.of(ev)
 
 
-def by_tick(records: list[dict]) -> dict[int, list[dict]]:
-    out: dict[int, list[dict]] = defaultdict(list)
+def read_records(path) -> list[EventRecord]:
+    """The records of an events.jsonl file (also of one written with the old keys)."""
+    with open(path) as f:
+        return [EventRecord.from_json(json.loads(line)) for line in f if line.strip()]
+
+
+def by_tick(records: list[EventRecord]) -> dict[int, list[EventRecord]]:
+    out: dict[int, list[EventRecord]] = defaultdict(list)
     for r in records:
-        out[r["t"]].append(r)
+        out[r.tick].append(r)
     return dict(out)
 
 
-def longest_request_period(records: list[dict], tick_s: float) -> float:
+def longest_request_period(records: list[EventRecord], tick_s: float) -> float:
     """Attention demand: the longest continuous period with at least one request pending."""
     ticks = by_tick(records)
     best = run = 0
     prev = None
     for t in sorted(ticks):
-        busy = any(r["p"] for r in ticks[t])
+        busy = any(r.pending for r in ticks[t])
         run = run + 1 if busy and (prev is None or t == prev + 1) else (1 if busy else 0)
         best = max(best, run)
         prev = t
     return best * tick_s
 
 
-def simultaneous_requests(records: list[dict], tick_s: float) -> dict[int, float]:
+def simultaneous_requests(records: list[EventRecord], tick_s: float) -> dict[int, float]:
     """Time (s) spent with exactly k requests pending, per k."""
     out: dict[int, float] = defaultdict(float)
     for rows in by_tick(records).values():
-        out[sum(1 for r in rows if r["p"])] += tick_s
+        out[sum(1 for r in rows if r.pending)] += tick_s
     return dict(sorted(out.items()))
 
 
-def request_waits(records: list[dict], tick_s: float) -> list[dict]:
+def request_waits(records: list[EventRecord], tick_s: float) -> list[dict]:
     """Every request: robot, id, start time and how long it was pending (request to answer/withdrawal)."""
     open_: dict[tuple[str, int], dict] = {}
-    for r in sorted(records, key=lambda r: (r["t"], r["r"])):
-        if r["p"] and r["q"] is not None:
-            key = (r["r"], r["q"])
+    for r in sorted(records, key=lambda r: (r.tick, r.robot)):
+        if r.pending and r.request_id is not None:
+            key = (r.robot, r.request_id)
             if key not in open_:
-                open_[key] = {"robot": r["r"], "request_id": r["q"], "start": r["time"], "ticks": 0}
+                open_[key] = {"robot": r.robot, "request_id": r.request_id, "start": r.time, "ticks": 0}
             open_[key]["ticks"] += 1
     out = []
     for w in open_.values():
@@ -58,23 +106,23 @@ def request_waits(records: list[dict], tick_s: float) -> list[dict]:
     return sorted(out, key=lambda w: (w["start"], w["robot"]))
 
 
-def mean_wait(records: list[dict], tick_s: float) -> float:
+def mean_wait(records: list[EventRecord], tick_s: float) -> float:
     waits = request_waits(records, tick_s)
     return sum(w["wait_s"] for w in waits) / len(waits) if waits else 0.0
 
 
-def autonomy_series(records: list[dict], tick_s: float, window_s: float, every_s: float | None = None,
+def autonomy_series(records: list[EventRecord], tick_s: float, window_s: float, every_s: float | None = None,
                     robot: str | None = None) -> list[list[float]]:
     """[time, fraction of steps executed autonomously] over a sliding window (Fig. 5 / 3).
     Steps are robot-ticks in CBA or autonomous mode; ``robot`` restricts to one robot."""
-    ticks = by_tick([r for r in records if robot is None or r["r"] == robot])
+    ticks = by_tick([r for r in records if robot is None or r.robot == robot])
     if not ticks:
         return []
     every = max(1, int(round((every_s or window_s / 3) / tick_s)))
     win = max(1, int(round(window_s / tick_s)))
     order = sorted(ticks)
-    auto = [sum(1 for r in ticks[t] if r["k"] == "autonomous") for t in order]
-    steps = [sum(1 for r in ticks[t] if r["m"] in ("cba", "autonomous")) for t in order]
+    auto = [sum(1 for r in ticks[t] if r.kind == "autonomous") for t in order]
+    steps = [sum(1 for r in ticks[t] if r.mode in ("cba", "autonomous")) for t in order]
     out = []
     sa = ss = 0
     for i in range(len(order)):
@@ -91,61 +139,61 @@ def autonomy_series(records: list[dict], tick_s: float, window_s: float, every_s
 ACTIVE = ("cba", "non_interactive", "autonomous")  # modes in which a robot takes steps (not off, not manual)
 
 
-def waiting_fraction(records: list[dict]) -> dict[str, float]:
+def waiting_fraction(records: list[EventRecord]) -> dict[str, float]:
     """Per robot, the fraction of its steps spent waiting for a demonstration (steps: ticks in an
     active mode, so a staggered robot's ticks before it joined do not count)."""
     n: dict[str, int] = defaultdict(int)
     w: dict[str, int] = defaultdict(int)
     for r in records:
-        if r.get("m", "cba") not in ACTIVE:
+        if r.mode not in ACTIVE:
             continue
-        n[r["r"]] += 1
-        w[r["r"]] += 1 if r["p"] else 0
+        n[r.robot] += 1
+        w[r.robot] += 1 if r.pending else 0
     return {k: w[k] / n[k] for k in sorted(n)}
 
 
-def waiting_series(records: list[dict], tick_s: float, bin_s: float) -> list[list[float]]:
+def waiting_series(records: list[EventRecord], tick_s: float, bin_s: float) -> list[list[float]]:
     """[end of bin, fraction of robot-steps spent waiting for a demonstration] per bin of ``bin_s``
     over training (Fig. 11 / 10): the fleet's mean percentage of time waiting as training goes on."""
     per = max(1, int(round(bin_s / tick_s)))
     n: dict[int, int] = defaultdict(int)
     w: dict[int, int] = defaultdict(int)
     for r in records:
-        if r.get("m", "cba") not in ACTIVE:
+        if r.mode not in ACTIVE:
             continue
-        b = r["t"] // per
+        b = r.tick // per
         n[b] += 1
-        w[b] += 1 if r["p"] else 0
+        w[b] += 1 if r.pending else 0
     return [[round((b + 1) * per * tick_s, 6), round(w[b] / n[b], 6)] for b in sorted(n)]
 
 
-def requests_per_episode(records: list[dict]) -> dict[str, list[int]]:
+def requests_per_episode(records: list[EventRecord]) -> dict[str, list[int]]:
     """Per robot, the demonstration requests it made in each episode, episode 0 first: the tail of
     training (how long each robot keeps asking after it first had a quiet episode)."""
-    n = 1 + max((r["e"] for r in records), default=-1)
+    n = 1 + max((r.episode for r in records), default=-1)
     out: dict[str, list[int]] = {}
     for r in records:
-        row = out.setdefault(r["r"], [0] * n)
-        if r["k"] == "request":
-            row[r["e"]] += 1
+        row = out.setdefault(r.robot, [0] * n)
+        if r.kind == "request":
+            row[r.episode] += 1
     return dict(sorted(out.items()))
 
 
-def mode_changes(records: list[dict]) -> dict[str, int]:
+def mode_changes(records: list[EventRecord]) -> dict[str, int]:
     """Per robot, how often its mode changed after it first took part (a staggered robot's join from
     "off" is not a change): the teacher's switches to autonomous, back to CBA, off or manual."""
     last: dict[str, str] = {}
     out: dict[str, int] = defaultdict(int)
-    for r in sorted(records, key=lambda r: (r["t"], r["r"])):
-        m = r.get("m", "cba")
-        prev = last.get(r["r"])
+    for r in sorted(records, key=lambda r: (r.tick, r.robot)):
+        m = r.mode
+        prev = last.get(r.robot)
         if prev is None:
             if m in ACTIVE:
-                last[r["r"]] = m
+                last[r.robot] = m
             continue
         if m != prev:
-            out[r["r"]] += 1
-            last[r["r"]] = m
+            out[r.robot] += 1
+            last[r.robot] = m
     return {k: out.get(k, 0) for k in sorted(set(last) | set(out))}
 
 
@@ -162,13 +210,13 @@ def return_on_human_effort(successes: int, teacher_s: float, untaught: float | N
     return float("inf") if successes else 0.0
 
 
-def final_counts(records: list[dict]) -> tuple[dict[str, int], dict[str, int]]:
+def final_counts(records: list[EventRecord]) -> tuple[dict[str, int], dict[str, int]]:
     """Demonstrations and corrections per robot (the cumulative counts of each robot's last record)."""
-    last: dict[str, dict] = {}
+    last: dict[str, EventRecord] = {}
     for r in records:
-        if r["r"] not in last or r["t"] >= last[r["r"]]["t"]:
-            last[r["r"]] = r
-    return ({k: v["d"] for k, v in sorted(last.items())}, {k: v["c"] for k, v in sorted(last.items())})
+        if r.robot not in last or r.tick >= last[r.robot].tick:
+            last[r.robot] = r
+    return ({k: v.demonstrations for k, v in sorted(last.items())}, {k: v.corrections for k, v in sorted(last.items())})
 
 
 def training_time(episodes: list[dict], learned: bool, ticks: int, tick_s: float) -> float:
@@ -181,8 +229,8 @@ def training_time(episodes: list[dict], learned: bool, ticks: int, tick_s: float
     return ticks * tick_s
 
 
-def summary(records: list[dict], episodes: list[dict], learned: bool, ticks: int, tick_s: float, *, robots: list[str],
-            policy: str, seed: int, window_s: float, teacher_busy_s: float | None = None) -> dict:
+def summary(records: list[EventRecord], episodes: list[dict], learned: bool, ticks: int, tick_s: float, *,
+            robots: list[str], policy: str, seed: int, window_s: float, teacher_busy_s: float | None = None) -> dict:
     demos, corrs = final_counts(records)
     demos = {r: demos.get(r, 0) for r in robots}
     corrs = {r: corrs.get(r, 0) for r in robots}

@@ -208,11 +208,6 @@ def execute(todo: list[RunSpec], runs_dir: Path, jobs: int, progress=None, log=p
 
 
 # --------------------------------------------------------------------------------------------------
-def read_events(run_dir: Path) -> list[dict]:
-    with open(run_dir / "events.jsonl") as f:
-        return [json.loads(line) for line in f if line.strip()]
-
-
 def extras(run_dir: Path, window_s: float = 30.0) -> dict:
     """Per-robot autonomy over time (Fig. 5 shows one robot), computed from the run's events.jsonl
     once and kept in extras.json beside the summary."""
@@ -221,7 +216,7 @@ def extras(run_dir: Path, window_s: float = 30.0) -> dict:
         return json.loads(p.read_text())
     s = json.loads((run_dir / "summary.json").read_text())
     eps = json.loads((run_dir / "episodes.json").read_text())
-    recs = read_events(run_dir)
+    recs = metrics.read_records(run_dir / "events.jsonl")  # also of a run an older version made
     robots = sorted(s["demonstrations_per_robot"])
     tick_s = eps["tick_s"]
     e = {"autonomy_per_robot": {r: metrics.autonomy_series(recs, tick_s, window_s, every_s=window_s, robot=r)

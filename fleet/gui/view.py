@@ -132,7 +132,7 @@ class FleetView:
         self.waited: dict[str, float] = {}  # per robot: waiting of its answered requests (longest_wait)
         self.policy_alive = False
         self.clock: ClockTick | None = None
-        self.records: list[dict] = []
+        self.records: list[metrics.EventRecord] = []
         self.activity: deque = deque(maxlen=activity)
         self.last_answered: str | None = None
         self.finished = False

@@ -19,7 +19,7 @@ from fleet.bus.messages import LciEvent, StateSnapshot
 from fleet.config import Config
 from fleet.inproc.worlds import InProcessFleet
 from fleet.lockstep.episodes import Judge
-from fleet.metrics import compact, training_time
+from fleet.metrics import EventRecord, compact, training_time
 from fleet.teacher.simulated import TeacherCore
 from lci.cba import Answer, LciCore, Refused, needs_query
 from policy_service.node import PolicyService
@@ -69,7 +69,7 @@ class Session:
         self.teacher = TeacherCore.from_config(cfg)
         self.fit_s = 0.0
         self.requests = 0
-        self.records: list[dict] = []
+        self.records: list[EventRecord] = []
 
     def refit(self, pid: str) -> None:
         t0 = _time.perf_counter()

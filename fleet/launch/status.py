@@ -18,6 +18,8 @@ from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from fleet.metrics import EventRecord
+
 
 @dataclass
 class Progress:
@@ -25,16 +27,16 @@ class Progress:
 
     tick: int | None = None  # the last tick the clock decided (clock.jsonl)
     stop: bool = False  # the clock has decided to stop
-    robots: dict[str, dict] = field(default_factory=dict)  # robot -> its latest events.jsonl record
+    robots: dict[str, EventRecord] = field(default_factory=dict)  # robot -> its latest events.jsonl record
 
-    def take_event(self, rec: dict) -> None:
-        old = self.robots.get(rec.get("r"))
-        if old is None or rec.get("t", -1) >= old.get("t", -1):
-            self.robots[rec["r"]] = rec
+    def take_event(self, rec: EventRecord) -> None:
+        old = self.robots.get(rec.robot)
+        if old is None or rec.tick >= old.tick:
+            self.robots[rec.robot] = rec
 
     def take_decision(self, rec: dict) -> None:
-        if self.tick is None or rec["t"] >= self.tick:
-            self.tick = rec["t"]
+        if self.tick is None or rec["tick"] >= self.tick:
+            self.tick = rec["tick"]
         self.stop = self.stop or bool(rec.get("stop"))
 
 
@@ -42,13 +44,13 @@ def figures(p: Progress) -> dict:
     """The status's numbers. ``autonomy``: the share of the robots heard at the latest tick that acted
     autonomously at it (None before any event); ``pending``: robots with a request pending."""
     evs = list(p.robots.values())
-    last = max((e["t"] for e in evs), default=None)
-    now = [e for e in evs if e["t"] == last]
-    return {"tick": p.tick, "time": max((e["time"] for e in now if e.get("time") is not None), default=None),
-            "episode": max((e["e"] for e in now if e.get("e") is not None), default=None),
-            "demonstrations": sum(e.get("d") or 0 for e in evs), "corrections": sum(e.get("c") or 0 for e in evs),
-            "pending": sum(1 for e in evs if e.get("p")),
-            "autonomy": (sum(1 for e in now if e.get("k") == "autonomous") / len(now)) if now else None,
+    last = max((e.tick for e in evs), default=None)
+    now = [e for e in evs if e.tick == last]
+    return {"tick": p.tick, "time": max((e.time for e in now), default=None),
+            "episode": max((e.episode for e in now), default=None),
+            "demonstrations": sum(e.demonstrations for e in evs), "corrections": sum(e.corrections for e in evs),
+            "pending": sum(1 for e in evs if e.pending),
+            "autonomy": (sum(1 for e in now if e.kind == "autonomous") / len(now)) if now else None,
             "robots": len(evs)}
 
 
@@ -169,7 +171,7 @@ class StatusLine:
         if again:
             self.progress.robots.clear()
         for rec in evs:
-            self.progress.take_event(rec)
+            self.progress.take_event(EventRecord.from_json(rec))
         for rec in self.decisions.new()[0]:
             self.progress.take_decision(rec)
         now = time.monotonic()

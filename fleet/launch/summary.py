@@ -10,9 +10,8 @@ from fleet import metrics
 from fleet.config import Config
 
 
-def read_records(out: Path) -> list[dict]:
-    with open(out / "events.jsonl") as f:
-        return [json.loads(line) for line in f if line.strip()]
+def read_records(out: Path) -> list[metrics.EventRecord]:
+    return metrics.read_records(out / "events.jsonl")
 
 
 def teacher_time(cfg: Config, out: Path) -> float | None:

@@ -159,9 +159,9 @@ class Clock:
         self.learned = judge.episodes.learned
         self.wall0 = _time.monotonic()
         self.written: dict[int, set[str]] = {}  # tick -> robots whose event of it is in events.jsonl
-        for e in resumed.events if resumed is not None else []:
-            if e["t"] >= self.tick - 100:
-                self.written.setdefault(e["t"], set()).add(e["r"])
+        for r in resumed.records if resumed is not None else []:
+            if r.tick >= self.tick - 100:
+                self.written.setdefault(r.tick, set()).add(r.robot)
 
     def announcement(self, stop: bool = False) -> ClockTick:
         return ClockTick(tick=self.tick, time=self.tick * self.tick_s, episode=self.judge.episodes.episode,
@@ -208,7 +208,7 @@ class Clock:
         return False
 
     def write_event(self, ev) -> None:
-        self.evf.write(json.dumps(metrics.compact(ev)) + "\n")
+        self.evf.write(json.dumps(metrics.compact(ev).as_json()) + "\n")
         self.written.setdefault(ev.tick, set()).add(ev.robot)
 
     def wait(self) -> None:

@@ -1,7 +1,7 @@
 """What a restarted clock takes back from what it wrote (plain data, no Zenoh).
 
 The clock writes every LCI event of a tick to OUT/events.jsonl and then its decision about the tick to
-OUT/clock.jsonl ({"t": tick, "done": the task said the episode is done, "reset": the next tick starts an
+OUT/clock.jsonl ({"tick": tick, "done": the task said the episode is done, "reset": the next tick starts an
 episode, "stop": the next tick is the stop tick}), both flushed before it announces the next tick. A
 clock restarted by the launcher (``flexmlfd clock --rejoin``) feeds those back through ``Episodes`` and
 goes on with the tick after the last one it decided, announcing it as it was announced before.
@@ -11,7 +11,8 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import SimpleNamespace
+
+from fleet.metrics import EventRecord
 
 STATE_FILE = "clock.jsonl"
 
@@ -36,7 +37,7 @@ def read_lines(path: Path) -> list[dict]:
 
 
 def decision(tick: int, done: bool, reset: bool, stop: bool) -> str:
-    return json.dumps({"t": tick, "done": bool(done), "reset": bool(reset), "stop": bool(stop)}) + "\n"
+    return json.dumps({"tick": tick, "done": bool(done), "reset": bool(reset), "stop": bool(stop)}) + "\n"
 
 
 @dataclass
@@ -44,7 +45,12 @@ class Resumed:
     tick: int  # the next tick to announce
     reset: bool  # it starts an episode
     stop: bool  # it is the stop tick
-    events: list[dict] = field(default_factory=list)  # events.jsonl's records of the decided ticks
+    records: list[EventRecord] = field(default_factory=list)  # events.jsonl's records of the decided ticks
+
+    @property
+    def events(self) -> list[dict]:
+        """Those records as events.jsonl holds them (rewritten with only these)."""
+        return [r.as_json() for r in self.records]
 
 
 def rebuild(eps, events: list[dict], decisions: list[dict], tick_s: float) -> Resumed | None:
@@ -53,11 +59,11 @@ def rebuild(eps, events: list[dict], decisions: list[dict], tick_s: float) -> Re
     left out: they come again when that tick is announced again."""
     if not decisions:
         return None
-    last = decisions[-1]["t"]
-    by: dict[int, dict] = {}
-    for e in events:
-        if e["t"] <= last:
-            by.setdefault(e["t"], {})[e["r"]] = SimpleNamespace(demonstrations=e["d"], corrections=e["c"], kind=e["k"])
+    last = decisions[-1]["tick"]
+    kept = [r for r in map(EventRecord.from_json, events) if r.tick <= last]
+    by: dict[int, dict[str, EventRecord]] = {}
+    for r in kept:
+        by.setdefault(r.tick, {})[r.robot] = r
     for d in decisions:
-        eps.on_tick(d["t"], d["t"] * tick_s, by.get(d["t"], {}), d["done"])
-    return Resumed(last + 1, decisions[-1]["reset"], decisions[-1]["stop"], [e for e in events if e["t"] <= last])
+        eps.on_tick(d["tick"], d["tick"] * tick_s, by.get(d["tick"], {}), d["done"])
+    return Resumed(last + 1, decisions[-1]["reset"], decisions[-1]["stop"], kept)

@@ -48,12 +48,12 @@ def test_a_staggered_robot_joins_later_and_the_fleet_still_learns(tmp_path):
     s = run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 1, extra={"robots.stagger_s": 15.0,
                                                                              "clock.max_training_s": 900.0}))
     recs = read_records(Path(tmp_path))
-    r2 = [r for r in recs if r["r"] == "robot2"]
-    assert all(r["m"] == "off" for r in r2 if r["time"] < 15.0 - 1e-9)
-    joined = [r for r in r2 if r["time"] >= 15.0 - 1e-9]
-    assert joined[0]["m"] == "cba"  # it joins in CBA; later the teacher may switch it to autonomous
-    assert all(r["m"] in ("cba", "autonomous") for r in joined)
-    assert any(r["k"] == "request" for r in r2)
+    r2 = [r for r in recs if r.robot == "robot2"]
+    assert all(r.mode == "off" for r in r2 if r.time < 15.0 - 1e-9)
+    joined = [r for r in r2 if r.time >= 15.0 - 1e-9]
+    assert joined[0].mode == "cba"  # it joins in CBA; later the teacher may switch it to autonomous
+    assert all(r.mode in ("cba", "autonomous") for r in joined)
+    assert any(r.kind == "request" for r in r2)
     assert s["learned"] and s["training_time_s"] > 15.0
     run_eps = json.loads((Path(tmp_path) / "episodes.json").read_text())
     eps, tick_s = run_eps["episodes"], run_eps["tick_s"]  # the config's clock.tick_s (1 s in beacon_homing)

@@ -18,6 +18,7 @@ from fleet.bus.node import Node
 from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.config import SHIPPED, load_config
 from fleet.launch.launcher import overrides_from, plan, run
+from fleet.launch.summary import read_records
 from fleet.tasks import get_task
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT
@@ -284,8 +285,8 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         assert recs[undo["robot"]][recs[undo["robot"]][undo["seq"]].undoes].kind in ("demonstration", "correction")
     assert sum(a["op"] == "correction" for a in made) == s["corrections_total"]
     # the manual-mode click drove the robot for a tick (in the records too) and taught nothing
-    events = [json.loads(line) for line in open(tmp_path / "events.jsonl")]
-    assert any(e["r"] == cfg.robot_ids[-1] and e["k"] == "manual" and e["a"] == "Search" for e in events)
+    events = read_records(tmp_path)
+    assert any(e.robot == cfg.robot_ids[-1] and e.kind == "manual" and e.action == "Search" for e in events)
 
 
 def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, browser):

@@ -4,11 +4,12 @@ import io
 import json
 
 from fleet.launch.status import Follow, Progress, StatusLine, figures, line, rate, starting_line
+from fleet.metrics import EventRecord
 
 
 def ev(t, r, k="autonomous", d=0, c=0, p=False, e=0):
-    return {"t": t, "time": round(0.1 * t, 3), "e": e, "r": r, "k": k, "a": "Forward", "p": p, "q": None,
-            "d": d, "c": c, "m": "cba"}
+    return EventRecord(tick=t, time=round(0.1 * t, 3), episode=e, robot=r, kind=k, action="Forward", pending=p,
+                       request_id=None, demonstrations=d, corrections=c, mode="cba")
 
 
 def test_figures_are_the_latest_tick_and_every_robots_latest_counts():
@@ -19,14 +20,14 @@ def test_figures_are_the_latest_tick_and_every_robots_latest_counts():
         p.take_event(rec)
     p.take_event(ev(0, "robot1", "request", p=True))  # a late copy of an older tick changes nothing
     for t in (0, 1):
-        p.take_decision({"t": t, "done": False, "reset": False, "stop": False})
+        p.take_decision({"tick": t, "done": False, "reset": False, "stop": False})
     f = figures(p)
     assert f == {"tick": 1, "time": 0.1, "episode": 1, "demonstrations": 3, "corrections": 1, "pending": 0,
                  "autonomy": 0.5, "robots": 2}
     assert line(f, 12.34) == ("tick 1  t 0.1 s  episode 1  demos 3  corrections 1  pending 0/2  autonomy 50%  "
                               "12.3 ticks/s")
     assert not p.stop
-    p.take_decision({"t": 2, "done": True, "reset": True, "stop": True})
+    p.take_decision({"tick": 2, "done": True, "reset": True, "stop": True})
     assert p.stop and figures(p)["tick"] == 2
 
 
@@ -51,15 +52,15 @@ def test_follow_reads_complete_lines_as_a_file_grows_and_again_when_it_is_replac
     f = tmp_path / "events.jsonl"
     fol = Follow(f)
     assert fol.new() == ([], False)  # not there yet
-    f.write_text(json.dumps({"t": 0}) + "\n" + '{"t": 1')  # the second line half written
-    assert fol.new() == ([{"t": 0}], False)
+    f.write_text(json.dumps({"tick": 0}) + "\n" + '{"tick": 1')  # the second line half written
+    assert fol.new() == ([{"tick": 0}], False)
     with open(f, "a") as w:
         w.write("}\n")
-    assert fol.new() == ([{"t": 1}], False)
+    assert fol.new() == ([{"tick": 1}], False)
     tmp = tmp_path / "events.jsonl.tmp"  # as a restarted clock rewrites it
-    tmp.write_text(json.dumps({"t": 0}) + "\n")
+    tmp.write_text(json.dumps({"tick": 0}) + "\n")
     tmp.replace(f)
-    assert fol.new() == ([{"t": 0}], True)
+    assert fol.new() == ([{"tick": 0}], True)
 
 
 def test_not_on_a_terminal_a_plain_line_at_once_then_at_most_every_period(tmp_path):
@@ -67,8 +68,8 @@ def test_not_on_a_terminal_a_plain_line_at_once_then_at_most_every_period(tmp_pa
     s = StatusLine(tmp_path, stream=out, tty=False, every_s=3600)
     s.starting(0, 9, ["policy policy"])
     s.starting(3, 9, ["clock main"])  # within the period: not printed
-    (tmp_path / "clock.jsonl").write_text(json.dumps({"t": 0, "done": False, "reset": False, "stop": False}) + "\n")
-    (tmp_path / "events.jsonl").write_text(json.dumps(ev(0, "robot1")) + "\n")
+    (tmp_path / "clock.jsonl").write_text(json.dumps({"tick": 0, "done": False, "reset": False, "stop": False}) + "\n")
+    (tmp_path / "events.jsonl").write_text(json.dumps(ev(0, "robot1").as_json()) + "\n")
     s.update()
     s.close()  # the last state, once
     assert out.getvalue().splitlines() == ["starting: 0/9 processes up: waiting for policy policy",

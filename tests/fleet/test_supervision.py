@@ -49,10 +49,10 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
     import copy
     import json
     import random
-    from types import SimpleNamespace
 
     from fleet.lockstep import clock_state
     from fleet.lockstep.episodes import Episodes
+    from fleet.metrics import EventRecord
 
     rng = random.Random(3)
     live = Episodes(tick_s=1.0, max_episode_s=8.0)
@@ -64,20 +64,23 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
             kind = rng.choice(["autonomous", "autonomous", "request", "waiting"])
             counts[r][0] += kind == "request" and rng.random() < 0.5
             counts[r][1] += kind == "autonomous" and rng.random() < 0.1
-            got[r] = SimpleNamespace(demonstrations=counts[r][0], corrections=counts[r][1], kind=kind)
-            events.append({"t": t, "r": r, "k": kind, "d": counts[r][0], "c": counts[r][1]})
+            got[r] = EventRecord(tick=t, time=float(t), episode=live.episode, robot=r, kind=kind, action=None,
+                                 pending=kind != "autonomous", request_id=None, demonstrations=counts[r][0],
+                                 corrections=counts[r][1])
+            events.append(got[r])
         done = rng.random() < 0.15
         reset = live.on_tick(t, float(t), got, done)
         decisions.append(json.loads(clock_state.decision(t, done, reset, False)))
         if t == 49:
             at_49 = copy.deepcopy(live)  # the clock as it was when it died, after deciding tick 49
-    (tmp_path / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events) + '{"t": 60, "r"')
+    (tmp_path / "events.jsonl").write_text("".join(json.dumps(e.as_json()) + "\n" for e in events) + '{"tick": 60, "r')
     (tmp_path / "clock.jsonl").write_text("".join(json.dumps(d) + "\n" for d in decisions[:50]))
     again = Episodes(tick_s=1.0, max_episode_s=8.0)
     r = clock_state.rebuild(again, clock_state.read_lines(tmp_path / "events.jsonl"),
                             clock_state.read_lines(tmp_path / "clock.jsonl"), 1.0)
     assert r.tick == 50 and r.reset == decisions[49]["reset"] and r.stop is False
-    assert r.events == [e for e in events if e["t"] < 50]  # the undecided ticks' events come again
+    assert r.records == [e for e in events if e.tick < 50]  # the undecided ticks' events come again
+    assert r.events == [e.as_json() for e in r.records]
     assert (tmp_path / "events.jsonl").read_text().endswith("}\n")  # the cut-short line is gone
     assert again.list and again.list == at_49.list
     assert (again.episode, again.start_tick, again.requests, again.learned, again.start_counts) == (
@@ -90,9 +93,9 @@ def test_stop_announced_reads_the_clocks_last_decision(tmp_path):
     from fleet.launch.supervision import stop_announced
     p = tmp_path / "clock.jsonl"
     assert not stop_announced(p)  # no clock yet
-    p.write_text('{"t": 0, "done": false, "reset": true, "stop": false}\n')
+    p.write_text('{"tick": 0, "done": false, "reset": true, "stop": false}\n')
     assert not stop_announced(p)
-    p.write_text(p.read_text() + '{"t": 1, "done": true, "reset": false, "stop": true}\n{"t": 2, "do')
+    p.write_text(p.read_text() + '{"tick": 1, "done": true, "reset": false, "stop": true}\n{"tick": 2, "do')
     assert stop_announced(p)  # a half-written line after it is skipped
 
 
