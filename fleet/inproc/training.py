@@ -5,9 +5,10 @@ plain calls instead of Zenoh messages, in the order a lockstep tick has (see ``l
 ``fleet/teacher/simulated.py``, ``fleet/lockstep/clock.py``).
 
 It is for studies that need many runs (a classifier's parameters, a task's thresholds): it gives the
-same demonstrations, episodes and simulated times as ``flexmlfd run`` for the same config and seed
-(``tests/test_fleet_integration.py``, the same-seed test, checks that on a short run), at a fraction of the wall time, because no
-message is serialised, sent and validated. It is not the product's run: that one is the fleet of
+same session as ``flexmlfd run`` for the same config and seed, every LCI event of every tick, so the
+same demonstrations, episodes and simulated times (``tests/fleet/test_fleet_integration.py`` checks
+that on short runs: an unstaggered, a staggered and a heterogeneous fleet), at a fraction of the wall
+time, because no message is serialised, sent and validated. It is not the product's run: that one is the fleet of
 processes, and every figure quoted as a result comes from it.
 """
 from __future__ import annotations
@@ -22,6 +23,7 @@ from fleet.lockstep.episodes import Judge
 from fleet.metrics import EventRecord, compact, training_time
 from fleet.teacher.simulated import TeacherCore
 from lci.cba import Answer, LciCore, Refused, needs_query
+from lci.log import recovered_mode
 from policy_service.node import PolicyService
 from policy_service.policy import fit
 
@@ -55,8 +57,6 @@ class Session:
     def __init__(self, cfg: Config, observe=None, keep: bool = False):
         if cfg.clock.mode != "lockstep" or cfg.teacher.kind != "simulated":
             raise ValueError("in-process training needs clock.mode = lockstep and a simulated teacher")
-        if any(cfg.start_time(r) > 0 for r in cfg.robot_ids):
-            raise ValueError("in-process training does not stagger robots")
         self.cfg, self.observe, self.keep = cfg, observe, keep
         self.judge = Judge(cfg)
         self.ids = ids = cfg.robot_ids
@@ -65,7 +65,11 @@ class Session:
         self.kinds = {r: {f.name: f.kind for f in cfgs[r].features} for r in ids}
         self.pids = pids = {r: cfg.policy_id(r) for r in ids}
         self.shared_policy = {r: sum(p == pids[r] for p in pids.values()) > 1 for r in ids}
-        self.cores = {r: LciCore(r, pids[r], tuple(cfgs[r].actions), mode=cfg.lci.initial_mode) for r in ids}
+        self.starts = {r: cfg.start_time(r) for r in ids}
+        # a staggered robot's LCI is off until its robot joins the fleet, then in the config's mode (lci/node.py)
+        modes = {r: recovered_mode([], cfg.lci.initial_mode, self.starts[r]) for r in ids}
+        self.join_modes = {r: modes[r][1] for r in ids}
+        self.cores = {r: LciCore(r, pids[r], tuple(cfgs[r].actions), mode=modes[r][0]) for r in ids}
         self.teacher = TeacherCore.from_config(cfg)
         self.fit_s = 0.0
         self.requests = 0
@@ -87,6 +91,9 @@ class Session:
     def lci_tick(self, rid: str, tick: int, now: float, episode: int, reset: bool, values: dict) -> LciEvent:
         """What the LCI process does at a tick (lci/node.py ``Lci.do_tick``), with the policy asked directly."""
         core, teacher, pid = self.cores[rid], self.teacher, self.pids[rid]
+        if self.join_modes[rid] is not None and now + 1e-9 >= self.starts[rid]:
+            core.set_mode(self.join_modes[rid])
+            self.join_modes[rid] = None
         if reset:
             old = core.new_episode()
             if old is not None:
@@ -146,7 +153,7 @@ class Session:
             while tick < max_ticks:
                 now, episode = tick * tick_s, eps.episode
                 last = tick + 1 >= max_ticks  # as ClockTick.last: the teacher teaches nothing at the cap's last tick
-                view = fleet.tick(episode, reset, actions)
+                view = fleet.tick(episode, reset, actions, now)
                 events = {rid: self.lci_tick(rid, tick, now, episode, reset, view.features[rid]) for rid in self.ids}
                 actions = [events[rid].action for rid in self.ids]
                 for cmd in ([] if last else self.teacher.on_tick(now, events)):

@@ -1,7 +1,9 @@
 """A whole fleet's worlds stepped in this one process, with the robot process's timing: at tick t each
 world takes the objects handed to it at t-1, sees its teammates at their poses of t-1, runs the action
 chosen at t-1 and senses with its teammates' passive-shared values of t-1 (``sim/robot_node.py`` does
-the same over Zenoh). Each robot keeps its own PyBullet world.
+the same over Zenoh). Each robot keeps its own PyBullet world. Given the simulated time, a staggered
+robot (``robots.stagger_s``) waits as the robot process does until it joins: no physics, outside the
+arena for its teammates, its passive-shared features at their minimum, objects handed to it kept.
 
 Used where no teacher or Zenoh is wanted: ``flexmlfd evaluate`` (learned policies on fresh episodes)
 and the domain conformance test (the task's own rules, acting alone, must finish an episode).
@@ -37,6 +39,9 @@ class InProcessFleet:
         entries = cfg.robot_entries()
         self.platforms = {i: e.platform for i, e in enumerate(entries)}
         self.shared_names = [[f.name for f in PLATFORMS[e.platform].features if f.kind == "shared"] for e in entries]
+        self.absent = [{f.name: f.min for f in PLATFORMS[e.platform].features if f.kind == "shared"} for e in entries]
+        self.starts = [cfg.start_time(rid) for rid in self.ids]
+        self.joined = [s <= 0 for s in self.starts]
         self.order = {rid: cfg.for_robot(rid).feature_names for rid in self.ids}
         self.worlds = []
         try:
@@ -61,19 +66,27 @@ class InProcessFleet:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def tick(self, episode: int, reset: bool, actions: list[str | None]) -> TickView:
-        """One tick: ``reset`` starts ``episode``; else each world runs ``actions[i]`` (the last tick's)."""
+    def tick(self, episode: int, reset: bool, actions: list[str | None], now: float | None = None) -> TickView:
+        """One tick: ``reset`` starts ``episode``; else each world runs ``actions[i]`` (the last tick's).
+        ``now``: the tick's simulated time, for staggered robots (None: every robot is in)."""
         from sim.world import Peers
 
+        was = list(self.joined)
+        self.joined = [j or now is None or now + 1e-9 >= s for j, s in zip(self.joined, self.starts)]
         if reset:
             for w in self.worlds:
                 w.reset(episode)
             self.in_flight = []
         else:
-            arrivals, self.in_flight = self.in_flight, []
-            for sender, to, item in arrivals:  # in the order they were handed over, senders in robot order
+            arrivals = [a for a in self.in_flight if self.joined[a[1]]]
+            self.in_flight = [a for a in self.in_flight if not self.joined[a[1]]]  # to a robot not in yet: kept
+            for sender, to, item in sorted(arrivals, key=lambda a: a[0]):  # by sender, each in its order
                 self.worlds[to].receive(sender, item)
             for i, w in enumerate(self.worlds):
+                if not self.joined[i]:
+                    continue  # not in the fleet yet: no physics
+                if not was[i]:
+                    w.place_self(episode)  # joins now, at its start pose of this episode
                 w.set_teammates({j: p for j, p in self.poses.items() if j != i})
                 w.step(actions[i])
                 for j, item in w.take_handovers():
@@ -89,10 +102,12 @@ class InProcessFleet:
             missing = [k for k in self.order[rid] if k not in values]
             if missing:
                 raise ValueError(f"world {self.cfg.fleet.task!r} senses no {missing} for robot {rid}")
+            if not self.joined[i]:  # what the robot process puts for a robot not in yet
+                values = {**values, **{k: v for k, v in self.absent[i].items() if k in values}}
             out.features[rid] = {k: float(values[k]) for k in self.order[rid]}
             out.facts[rid] = dict(w.facts())
             self.shared[i] = {k: float(values[k]) for k in self.shared_names[i] if k in values}
-            self.poses[i] = w.pose()
+            self.poses[i] = w.pose() if self.joined[i] else w.hidden_pose()
         return out
 
 

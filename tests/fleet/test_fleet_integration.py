@@ -13,14 +13,17 @@ from fleet.bus.keys import Keys
 from fleet.bus.messages import Ack, Handover
 from fleet.bus.node import Node
 from fleet.bus.trust import TOKEN_ENV
-from fleet.config import load_config
-from fleet.inproc.training import train
+from fleet.config import SHIPPED, load_config
+from fleet.inproc.training import Session, train
 from fleet.launch.launcher import overrides_from, run
+from fleet.launch.summary import read_records
+from fleet.logs.reader import read_mcap, session_summary
 from lci.log import read_log
 from tests.conftest import CONFIG
 
 pytestmark = pytest.mark.integration
 
+WALL = ("wall_time_s", "clock_wall_time_s", "ticks_per_s")
 SUMMARY_KEYS = {"robots", "policy", "seed", "episodes", "demonstrations_total", "demonstrations_per_robot",
                 "corrections_total", "training_time_s", "longest_request_period_s", "mean_wait_s", "autonomy",
                 "learned", "wall_time_s"}
@@ -67,6 +70,53 @@ def test_same_config_and_seed_give_the_same_summary(tmp_path):
     assert (r.learned, r.demonstrations, r.corrections, r.episodes, r.training_time_s, r.ticks) == (
         a["learned"], a["demonstrations_per_robot"], a["corrections_per_robot"], a["episodes"], a["training_time_s"],
         a["ticks"])
+
+
+def run_three_ways(config, overrides: dict, out: Path) -> tuple[dict, Session]:
+    """One recorded fleet run whose session the in-process trainer (fleet/inproc/training.py) and the
+    session log (``flexmlfd log summary``) both give back: the in-process session has every LCI event of
+    every tick, every demonstration and correction (state, action, tick) and every episode the fleet
+    had; the log's summary is summary.json (wall-clock fields aside). Returns the run's summary and the
+    in-process session."""
+    s = run(str(config), str(out), overrides, record=str(out / "session.mcap"))
+    cfg = load_config(config, overrides)
+    inproc = Session(cfg, keep=True)
+    ticks = inproc.run()
+    assert inproc.records == read_records(out)
+    for rid in cfg.robot_ids:
+        assert inproc.cores[rid].records == [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records], rid
+    eps = json.loads((out / "episodes.json").read_text())
+    assert (inproc.judge.episodes.list, inproc.judge.episodes.learned, ticks) == (eps["episodes"], eps["learned"],
+                                                                                   eps["ticks"])
+    assert session_summary(read_mcap(out / "session.mcap")) == {k: v for k, v in s.items() if k not in WALL}
+    return s, inproc
+
+
+def test_a_staggered_fleet_is_the_same_session_in_process_and_in_its_session_log(tmp_path):
+    # robot k joins at 25 k simulated seconds (beacon homing: 1 s ticks), robots 2 and 3 in the middle of
+    # an episode of at most 40 s; the cap ends the run after 150 s
+    over = overrides_from(3, "individual", 1, extra={"robots.stagger_s": 25.0, "clock.max_training_s": 150.0,
+                                                     "clock.max_episode_s": 40.0})
+    s, inproc = run_three_ways(CONFIG, over, tmp_path)
+    late = [x for x in inproc.records if x.robot == "robot3"]
+    assert {x.mode for x in late if x.time < 50.0 - 1e-9} == {"off"} and late[50].mode == "cba"
+    assert s["episodes"] >= 4 and s["demonstrations_per_robot"]["robot3"] > 0
+
+
+def test_a_heterogeneous_fleet_is_the_same_session_in_process_and_in_its_session_log(tmp_path):
+    # the playground's two platforms, each with its own state and action set: a humanoid and its class of
+    # two quadrupeds, which learn one policy (a group); short episodes, so a few end in the 90 s cap. The
+    # quadrupeds join 10 and 20 s late (off until then); from the second episode on the whole fleet is in.
+    config = SHIPPED / "playground.toml"
+    entries = [{"id": "qrio1", "platform": "humanoid", "policy": "humanoids"},
+               {"id": "aibo1", "platform": "quadruped", "policy": "quadrupeds"},
+               {"id": "aibo2", "platform": "quadruped", "policy": "quadrupeds"}]
+    over = {"robots.entries": entries, "robots.stagger_s": 10.0, "clock.max_training_s": 90.0,
+            "clock.max_episode_s": 30.0}
+    s, inproc = run_three_ways(config, over, tmp_path)
+    assert s["policy_of"] == {"qrio1": "humanoids", "aibo1": "quadrupeds", "aibo2": "quadrupeds"}
+    assert s["episodes"] >= 3 and all(n > 0 for n in s["demonstrations_per_robot"].values())
+    assert set(inproc.service.models) == {"humanoids", "quadrupeds"}
 
 
 def test_a_killed_lci_loses_no_acknowledged_demonstration(tmp_path):

@@ -53,3 +53,23 @@ def test_my_beacon_id_near_a_beacon():
         assert mine == 3
     finally:
         w.close()
+
+
+def test_in_one_process_a_staggered_robot_waits_outside_the_arena_as_the_robot_process_has_it():
+    # fleet/inproc/worlds.py, as sim/robot_node.py: until it joins no physics, teammates see it outside the
+    # arena and its passive-shared myBeaconID is -1 (at no beacon); then it runs its actions
+    from fleet.config import SHIPPED, load_config
+    from fleet.inproc.worlds import InProcessFleet
+
+    cfg = load_config(SHIPPED / "beacon_homing.toml", {"robots.count": 2, "robots.stagger_s": 3.0})
+    with InProcessFleet(cfg) as fleet:
+        late = fleet.worlds[1]
+        view = fleet.tick(0, True, [None, None], 0.0)
+        placed, first = late.pose(), fleet.worlds[0].pose()
+        for t in (1.0, 2.0):
+            view = fleet.tick(0, False, ["Forward", "Forward"], t)
+            assert late.pose() == placed and fleet.poses[1] == late.hidden_pose()
+            assert view.features["robot2"]["myBeaconID"] == -1.0 and fleet.shared[1] == {"myBeaconID": -1.0}
+        assert fleet.worlds[0].pose() != first  # the first robot has moved all along
+        fleet.tick(0, False, ["Forward", "Forward"], 3.0)  # the second joins
+        assert late.pose() != placed and fleet.poses[1] == late.pose()
