@@ -33,6 +33,7 @@ class EventRecord:
 
     @classmethod
     def of(cls, ev) -> EventRecord:
+        """The record of an LCI event of one tick."""
         return cls(ev.tick, ev.time, ev.episode, ev.robot, ev.kind, ev.action, ev.pending, ev.request_id,
                    ev.demonstrations, ev.corrections, ev.mode)
 
@@ -49,11 +50,6 @@ class EventRecord:
 
 
 FIELDS = tuple(f.name for f in fields(EventRecord))
-
-
-def compact(ev) -> EventRecord:
-    """One LCI event (fleet.bus.messages.LciEvent) of one tick as a record."""
-    return EventRecord.of(ev)
 
 
 def read_records(path) -> list[EventRecord]:

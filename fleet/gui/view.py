@@ -177,7 +177,7 @@ class FleetView:
                 r.last_manual = {"tick": ev.tick, "action": ev.action}
             if not ev.pending:
                 r.request = None
-            self.records.append(metrics.compact(ev))
+            self.records.append(metrics.EventRecord.of(ev))
         else:
             if ev.kind == "demonstration":
                 self.last_answered = ev.robot

@@ -20,7 +20,7 @@ from fleet.bus.messages import LciEvent, StateSnapshot
 from fleet.config import Config
 from fleet.inproc.worlds import InProcessFleet
 from fleet.lockstep.episodes import Judge
-from fleet.metrics import EventRecord, compact, training_time
+from fleet.metrics import EventRecord, training_time
 from fleet.teacher.simulated import TeacherCore
 from lci.cba import Answer, LciCore, Refused, needs_query
 from lci.log import recovered_mode
@@ -41,7 +41,7 @@ class Result:
     wall_time_s: float = 0.0
     fit_s: float = 0.0
     switches: int = 0  # the teacher's mode changes
-    records: list = field(default_factory=list)  # every LCI event as fleet.metrics.compact records (keep=True)
+    records: list = field(default_factory=list)  # every LCI event as a fleet.metrics.EventRecord (keep=True)
     models: dict = field(default_factory=dict)  # pid -> the final policy_service.policy.Model
     params: dict = field(default_factory=dict)  # pid -> its Params
 
@@ -118,7 +118,7 @@ class Session:
             self.requests += 1
         event = core.event(tick, now, episode, step.kind, step.action, state, step.answer)
         if self.keep:
-            self.records.append(compact(event))
+            self.records.append(EventRecord.of(event))
         return event
 
     def teach(self, cmd, episode: int) -> None:
@@ -168,8 +168,8 @@ class Session:
 def train(cfg: Config, observe=None, keep: bool = False) -> Result:
     """Run training to the end (learned, or the simulated-time cap) and return what it took.
     ``observe(tick, robot, step, model)``, if given, sees every LCI step and the policy model it was
-    decided with (for analyses of why robots ask). ``keep``: also return every LCI event as a compact
-    record (``Result.records``, what OUT/events.jsonl holds for a fleet run)."""
+    decided with (for analyses of why robots ask). ``keep``: also return every LCI event as a
+    ``fleet.metrics.EventRecord`` (``Result.records``, what OUT/events.jsonl holds for a fleet run)."""
     wall0 = _time.perf_counter()
     s = Session(cfg, observe, keep)
     ticks = s.run()

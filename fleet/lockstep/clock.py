@@ -9,8 +9,8 @@ stop tick does the clock wait for it. Deterministic for a seed and as fast as th
 wall: tick every tick_s / speed of real time, waiting for nobody (a human teacher); an LCI event that
 comes after its tick is over is still recorded, but not in that tick's episode verdict.
 
-Every per-tick LCI event is kept as a compact record in OUT/events.jsonl (fleet.metrics computes the
-summary from it), every decision in OUT/clock.jsonl (a restarted clock goes on from both).
+Every per-tick LCI event is kept as a record (fleet.metrics.EventRecord) in OUT/events.jsonl (the
+summary is computed from it), every decision in OUT/clock.jsonl (a restarted clock goes on from both).
 """
 from __future__ import annotations
 
@@ -208,7 +208,7 @@ class Clock:
         return False
 
     def write_event(self, ev) -> None:
-        self.evf.write(json.dumps(metrics.compact(ev).as_json()) + "\n")
+        self.evf.write(json.dumps(metrics.EventRecord.of(ev).as_json()) + "\n")
         self.written.setdefault(ev.tick, set()).add(ev.robot)
 
     def wait(self) -> None:

@@ -323,7 +323,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     from fleet import metrics
     from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
     from fleet.lockstep.episodes import Judge
-    from fleet.metrics import compact
+    from fleet.metrics import EventRecord
 
     cfg = cfg or session_config(c)
     judge = Judge(cfg)
@@ -362,7 +362,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         got = events.get(t, {})
         for r in ids:
             if r in got:
-                records.append(compact(got[r]))
+                records.append(EventRecord.of(got[r]))
         judge.tick(t, t * cfg.clock.tick_s, got, facts.pop(t, {}))
         learned = learned or eps.learned
     s = metrics.summary(records, eps.list, learned, ticks, cfg.clock.tick_s, robots=ids, policy=cfg.policy_kind,

@@ -65,8 +65,10 @@ def test_same_config_and_seed_give_the_same_summary(tmp_path):
             s.pop(k)
     assert a == b
     # the same pure logic wired together in one process (fleet/inproc/training.py, for studies) gives the
-    # same session: same demonstrations and corrections per robot, episodes and simulated time
-    r = train(load_config(CONFIG, overrides_from(2, "common", 4)))
+    # same session: every LCI event of every tick, the same demonstrations and corrections per robot,
+    # episodes and simulated time (staggered and heterogeneous fleets: run_three_ways below)
+    r = train(load_config(CONFIG, overrides_from(2, "common", 4)), keep=True)
+    assert r.records == read_records(tmp_path / "a")
     assert (r.learned, r.demonstrations, r.corrections, r.episodes, r.training_time_s, r.ticks) == (
         a["learned"], a["demonstrations_per_robot"], a["corrections_per_robot"], a["episodes"], a["training_time_s"],
         a["ticks"])

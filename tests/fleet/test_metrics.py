@@ -85,7 +85,7 @@ def test_a_record_is_written_with_words_and_read_back_also_from_the_old_one_lett
 
     ev = LciEvent(robot="A", tick=3, time=1.5, episode=1, mode="cba", kind="request", action="Left", pending=True,
                   request_id=2, demonstrations=4, corrections=1)
-    rec = metrics.compact(ev)
+    rec = EventRecord.of(ev)
     assert rec.as_json() == {"tick": 3, "time": 1.5, "episode": 1, "robot": "A", "kind": "request", "action": "Left",
                              "pending": True, "request_id": 2, "demonstrations": 4, "corrections": 1, "mode": "cba"}
     assert EventRecord.from_json(json.loads(json.dumps(rec.as_json()))) == rec
