@@ -132,7 +132,7 @@ class FleetView:
         self.waited: dict[str, float] = {}  # per robot: waiting of its answered requests (longest_wait)
         self.policy_alive = False
         self.clock: ClockTick | None = None
-        self.records: list[dict] = []
+        self.records: list[metrics.EventRecord] = []
         self.activity: deque = deque(maxlen=activity)
         self.last_answered: str | None = None
         self.finished = False
@@ -177,7 +177,7 @@ class FleetView:
                 r.last_manual = {"tick": ev.tick, "action": ev.action}
             if not ev.pending:
                 r.request = None
-            self.records.append(metrics.compact(ev))
+            self.records.append(metrics.EventRecord.of(ev))
         else:
             if ev.kind == "demonstration":
                 self.last_answered = ev.robot

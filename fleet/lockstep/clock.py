@@ -9,8 +9,8 @@ stop tick does the clock wait for it. Deterministic for a seed and as fast as th
 wall: tick every tick_s / speed of real time, waiting for nobody (a human teacher); an LCI event that
 comes after its tick is over is still recorded, but not in that tick's episode verdict.
 
-Every per-tick LCI event is kept as a compact record in OUT/events.jsonl (fleet.metrics computes the
-summary from it), every decision in OUT/clock.jsonl (a restarted clock goes on from both).
+Every per-tick LCI event is kept as a record (fleet.metrics.EventRecord) in OUT/events.jsonl (the
+summary is computed from it), every decision in OUT/clock.jsonl (a restarted clock goes on from both).
 """
 from __future__ import annotations
 
@@ -168,9 +168,9 @@ class Clock:
         self.learned = judge.episodes.learned
         self.wall0 = _time.monotonic()
         self.written: dict[int, set[str]] = {}  # tick -> robots whose event of it is in events.jsonl
-        for e in resumed.events if resumed is not None else []:
-            if e["t"] >= self.tick - 100:
-                self.written.setdefault(e["t"], set()).add(e["r"])
+        for r in resumed.records if resumed is not None else []:
+            if r.tick >= self.tick - 100:
+                self.written.setdefault(r.tick, set()).add(r.robot)
 
     def announcement(self, stop: bool = False) -> ClockTick:
         return ClockTick(tick=self.tick, time=self.tick * self.tick_s, episode=self.judge.episodes.episode,
@@ -221,7 +221,7 @@ class Clock:
         return False
 
     def write_event(self, ev) -> None:
-        self.evf.write(json.dumps(metrics.compact(ev)) + "\n")
+        self.evf.write(json.dumps(metrics.EventRecord.of(ev).as_json()) + "\n")
         self.written.setdefault(ev.tick, set()).add(ev.robot)
 
     def wait(self) -> None:

@@ -162,12 +162,12 @@ def test_a_killed_clock_and_recorder_come_back_by_their_restart_policy_and_the_s
         wait_for(f"ticks again after the {name}'s restart", lambda before=before: decided() >= before + 20, 120)
     codes = h.stop()
     assert codes == {n: 0 for n in doc["services"]}, codes
-    ticks = [json.loads(line)["t"] for line in decisions.read_text().splitlines()]
+    ticks = [json.loads(line)["tick"] for line in decisions.read_text().splitlines()]
     assert ticks == list(range(len(ticks))), "every tick decided once, in order, across the restart"
     per_tick: dict[int, list[str]] = {}
     for line in events.read_text().splitlines():
         e = json.loads(line)
-        per_tick.setdefault(e["t"], []).append(e["r"])
+        per_tick.setdefault(e["tick"], []).append(e["robot"])
     assert all(len(rs) == len(set(rs)) for rs in per_tick.values()), "no robot's event of a tick twice"
     assert (vol / "episodes.json").exists()
     first, second = read_mcap(vol / "session.mcap"), read_mcap(vol / "session.1.mcap")
