@@ -12,7 +12,7 @@ import logging
 import time
 from pathlib import Path
 
-from fleet import __version__, topology
+from fleet import __version__, topology, trace
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (
@@ -179,12 +179,14 @@ class Lci:
     # ------------------------------------------------------------ teacher commands
     def durable(self, rec: LogRecord) -> bool:
         self.log.append(rec, time.time_ns())  # log time: wall clock (viewers' dates); simulated time: publish time
+        trace.mark("logged", self.tick)
         answered = self.core.commit(rec)
         if rec.kind == "undo":
             self.unremoved.append(f"{self.rid}:{rec.undoes}")
         else:
             self.untrained.append(rec)
         trained = self.train()
+        trace.mark("trained", self.tick)
         if answered is not None:
             self.publish_request(answered, pending=False, reason="answered")
         self.publish_event(rec.kind, rec.action, state=rec.state)
@@ -192,6 +194,7 @@ class Lci:
 
     def handle(self, item: Item) -> None:
         msg = item.msg
+        trace.mark("command", self.tick, type(msg).__name__)
         try:
             if isinstance(msg, Demonstration):
                 rec = self.core.plan_demonstration(msg.action, msg.request_id, self.episode, msg.teacher)
@@ -246,6 +249,8 @@ class Lci:
             if why:
                 node.refuse(item.key, why)
                 return False
+        if item.tag in ("clock", "private", "teacher_done"):
+            trace.mark(item.tag, item.msg.tick)
         if item.tag == "clock":
             if next_tick is not None and item.msg.tick < next_tick:
                 # a re-announced tick this LCI is done with: a restarted clock may not have its event
@@ -380,20 +385,27 @@ class Lci:
                 self.publish_request(old, pending=False, reason="episode")
         if self.untrained or self.unremoved:
             self.train(timeout=2.0)
+        trace.mark("tick", t)
         t0 = time.perf_counter()  # a decision: state to action (through the policy service if asked)
         state = self.snapshot(t)
         ask = needs_query(self.core.mode, self.core.queued, self.core.pending is not None,
                           self.shared_policy or self.core.changed_while_pending)
+        if ask:
+            trace.mark("q_start", t)
         answer = self.query(state.vector) if ask else None
+        if ask:
+            trace.mark("q_end", t)
         step = self.core.step(t, clk.time, clk.episode, state, answer)
         self.node.publish(self.keys.action(self.rid), ActionCommand(tick=t, action=step.action))
         self.decisions.append(time.perf_counter() - t0)
+        trace.mark("decided", t)
         self.queried += ask
         if step.withdrawn is not None:
             self.publish_request(step.withdrawn, pending=False, reason=step.withdraw_reason)
         if step.new_request is not None:
             self.publish_request(step.new_request, pending=True)
         self.publish_event(step.kind, step.action, state=state, answer=step.answer)
+        trace.mark("tick_end", t)
         for d in (self.private, self.calculated, self.clock):
             for k in [k for k in d if k < t - 2]:
                 del d[k]

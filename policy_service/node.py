@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from fleet import topology
+from fleet import topology, trace
 from fleet.bus.keys import Keys
 from fleet.bus.messages import PolicyAnswer, PolicyQuery, PolicyReply, Thresholds, TrainReply, TrainRequest
 from fleet.bus.node import Item, Node
@@ -165,7 +165,10 @@ class ServiceShell:
                 return
             pid, points, version = job
             try:
-                self.node.inbox.put(Item("fitted", pid, self.svc.refit(pid, points, version)))
+                trace.mark("fit_start", -1, pid)
+                model = self.svc.refit(pid, points, version)
+                trace.mark("fit_end", -1, pid)
+                self.node.inbox.put(Item("fitted", pid, model))
             except Exception as exc:  # a classifier that cannot fit this data
                 log.exception("policy %s: fit failed", pid)
                 self.node.inbox.put(Item("fit_failed", pid, str(exc)))
@@ -183,8 +186,10 @@ class ServiceShell:
         node, svc = self.node, self.svc
         if item.tag == "query":
             pid = self.keys.robot_of(item.key)
+            trace.mark("take_query", -1, pid)
             try:
                 node.reply(item, svc.answer(pid, item.msg))
+                trace.mark("replied_query", -1, pid)
             except ValueError as exc:
                 node.refuse(item.key, str(exc), "refused")
                 item.query.reply_err(str(exc))
@@ -215,6 +220,7 @@ class ServiceShell:
         for i in done:
             if item.tag == "fitted":
                 self.node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))
+                trace.mark("replied_train", -1, pid)
             else:
                 self.node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))
         if item.tag == "fitted" and self.svc.models[pid].version < result.version:

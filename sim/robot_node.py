@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from fleet import trace
 from fleet.bus.keys import Keys
 from fleet.bus.messages import ClockTick, FeatureValues, Handover, Pose, RobotStatus, SharedFeature
 from fleet.bus.node import Item, Node, id_of
@@ -132,10 +133,12 @@ class Robot:
                     self.node.publish(key, msg)
                 return
             st.clock[item.msg.tick] = item.msg
+            trace.mark("clock", item.msg.tick)
             for r, p in item.msg.poses.items():
                 if r != rid and r in st.poses:
                     st.poses[r][p.tick] = p
         elif item.tag == "action":
+            trace.mark("action", item.msg.tick)
             st.actions[item.msg.tick] = item.msg.action
         elif item.tag == "shared":
             r = keys.robot_of(item.key)
@@ -255,7 +258,9 @@ class Robot:
                             log.warning("robot %s: dropped malformed handover from %s: %s", self.rid, r, exc)
                 st.handovers[r] = [h for h in st.handovers[r] if h.tick > tick - 1 and self.lockstep]
             action = st.actions.get(tick - 1) if self.lockstep else (max(st.actions.items())[1] if st.actions else None)
+            trace.mark("physics", tick)
             world.step(None if st.lci_gone else action)
+            trace.mark("physics_end", tick)
             for j, item in world.take_handovers():
                 self.handed += 1
                 self.node.publish(self.keys.handover(self.rid, ids[j]),
@@ -302,6 +307,7 @@ class Robot:
                                                   world=world.facts())))
         for key, msg in out:
             self.node.publish(key, msg)
+        trace.mark("published", tick)
         self.sent.clear()
         self.sent[tick] = out
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import zenoh
 
+from fleet import trace
 from fleet.bus.keys import Keys, Topic
 from fleet.bus.messages import Ack, MessageError, Msg, decode, encode
 from fleet.bus.trust import Rejections, Signer, token_from_env
@@ -60,6 +61,7 @@ class Node:
         self.session = open_session(build_config(settings or ZenohSettings()))
         self._publishers: dict[str, Any] = {}
         self._token = self.session.liveliness().declare_token(keys.alive(role, ident))
+        trace.start(role, ident)
 
     # ------------------------------------------------------------ lifecycle
     def __enter__(self) -> Node:
@@ -89,6 +91,7 @@ class Node:
             pass
         self.session.close()
         self.session = None
+        trace.flush()
         log.info("%s/%s: closed; %s", self.role, self.ident, self.rejections.summary())
 
     # ------------------------------------------------------------ what is not taken
@@ -182,6 +185,7 @@ class Node:
                 query.reply(k, body, encoding=zenoh.Encoding(Ack.encoding()), attachment=self.signer.sign(k, body))
                 query.drop()
                 return
+            trace.mark("in:" + tag, -1, k)  # on Zenoh's thread, as the query arrives (FLEXMLFD_TRACE only)
             self.inbox.put(Item(tag, k, msg, query))
 
         self._decls.append(self.session.declare_queryable(key, direct(callback)))

@@ -19,7 +19,7 @@ import logging
 import time as _time
 from pathlib import Path
 
-from fleet import metrics, topology
+from fleet import metrics, topology, trace
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, Pose
@@ -172,6 +172,7 @@ class Clock:
         self.stopping = self.stopping or self.hard
         self.poses = self.inputs.poses_for(self.tick, self.lockstep)
         self.last = self.tick + 1 >= self.max_ticks or self.winding
+        trace.mark("announce", self.tick)
         self.node.publish(self.keys.clock(), self.announcement(stop=self.stopping))
         self.announced_at = _time.monotonic()
         return not self.stopping
@@ -233,6 +234,7 @@ class Clock:
 
     def decide(self) -> None:
         """Judge the tick, write it, and move to the next."""
+        trace.mark("ready", self.tick)
         got, seen = self.inputs.pop(self.tick)
         for r in self.ids:
             if r in got:

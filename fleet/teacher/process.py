@@ -10,6 +10,7 @@ import json
 import logging
 from pathlib import Path
 
+from fleet import trace
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import PER_TICK, Ack, ClockTick, Correction, Demonstration, LciEvent, ModeChange, TeacherTick
@@ -126,11 +127,13 @@ class TeacherShell:
             got = self.events.get(tick, {})
             if self.lockstep and not self.ready(tick, got):
                 break
+            trace.mark("events_in", tick)
             for cmd in ([] if clk.last else self.core.on_tick(clk.time, got)):
                 self.command(cmd, tick, clk.time)
             if self.lockstep:
                 self.done = TeacherTick(tick=tick, teacher=self.tid, busy_s=round(self.core.busy_s, 6))
                 self.node.publish(self.keys.teacher_tick(self.tid), self.done)
+                trace.mark("done", tick)
             for d in (self.clocks, self.events):
                 for k in [k for k in d if k <= tick]:
                     del d[k]
@@ -146,7 +149,9 @@ class TeacherShell:
             msg, key = ModeChange(mode=cmd.action, teacher=tid), keys.mode(cmd.robot)
         else:
             msg, key = Correction(action=cmd.action, tick=cmd.tick, teacher=tid), keys.correction(cmd.robot)
+        trace.mark("cmd_start", tick, f"{cmd.kind} {cmd.robot}")
         replies = self.node.get(key, msg, timeout=self.cfg.clock.peer_timeout_s)
+        trace.mark("cmd_end", tick, f"{cmd.kind} {cmd.robot}")
         ack = replies[0][1] if replies else Ack(ok=False, error="no reply")
         if not ack.ok:
             log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
