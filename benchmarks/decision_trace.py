@@ -233,7 +233,20 @@ def report(a: dict, head: str) -> None:
     p(f"- physics, every robot: p50 {ms(pct(ph, 50))} ms, p99 {ms(pct(ph, 99))} ms, {sum(ph):.1f} s in all (7 processes)")
 
 
+def cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process so far."""
+    try:
+        f = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return -1.0
+
+
 def run(robots: int, seed: int, span: float | None, sets: dict, d: Path) -> dict:
+    """One traced run; the summary, with the CPU seconds each role's processes used (sampled every
+    0.5 s from /proc, the last sample before each ended) and the launcher's own."""
+    import threading
+
     from fleet.config import SHIPPED
     from fleet.launch.launcher import overrides_from
     from fleet.launch.launcher import run as launch
@@ -242,9 +255,34 @@ def run(robots: int, seed: int, span: float | None, sets: dict, d: Path) -> dict
     extra = dict(sets)
     if span:
         extra["clock.max_training_s"] = span
-    t0 = time.monotonic()
-    s = launch(str(SHIPPED / "beacon_homing.toml"), str(d / "out"), overrides_from(robots, "individual", seed, extra=extra))
+    procs: list = []
+    last: dict[int, tuple[str, float]] = {}
+    done = threading.Event()
+
+    def sampler():
+        while not done.is_set():
+            for p in list(procs):
+                if p.popen is not None:
+                    c = cpu_s(p.popen.pid)
+                    if c >= 0:
+                        last[p.popen.pid] = (p.role, c)
+            done.wait(0.5)
+
+    th = threading.Thread(target=sampler, daemon=True)
+    th.start()
+    t0, c0 = time.monotonic(), time.process_time()
+    try:
+        s = launch(str(SHIPPED / "beacon_homing.toml"), str(d / "out"),
+                   overrides_from(robots, "individual", seed, extra=extra), on_started=lambda ps, _s: procs.extend(ps))
+    finally:
+        done.set()
+        th.join(timeout=5)
     s["bench_wall_s"] = round(time.monotonic() - t0, 1)
+    cpu = collections.Counter()
+    for role, c in last.values():
+        cpu[role] += c
+    cpu["launcher"] = time.process_time() - c0
+    s["cpu_s"] = dict(cpu)
     return s
 
 
@@ -274,6 +312,10 @@ def main() -> None:
                 f"load (1, 5, 15 min) at the start {l0}, at the end {l1}; learned {s['learned']}, {s['ticks']} ticks, "
                 f"{s['demonstrations_total']} demonstrations {json.dumps(s['demonstrations_per_robot'])}, wall "
                 f"{s['wall_time_s']} s (clock {s['clock_wall_time_s']} s, {s['ticks_per_s']} ticks/s)")
+        cpu = s["cpu_s"]
+        head += ("\n\nCPU seconds by role (all its processes): " + ", ".join(f"{k} {v:.1f}" for k, v in
+                                                                   sorted(cpu.items(), key=lambda kv: -kv[1]))
+                 + f"; {sum(cpu.values()):.1f} s in all over {s['wall_time_s']} s wall on {os.cpu_count()} cores")
         report(analyse(d / "trace"), head)
 
 
