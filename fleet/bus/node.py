@@ -161,15 +161,19 @@ class Node:
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._decls.append(self.session.declare_subscriber(key, direct(callback), allowed_origin=origin))
 
-    def queryable(self, key: Topic, tag: str, plain: bool = False) -> None:
-        """Enqueue valid queries (of the topic's schema; ``plain``: reads that carry nothing); a
-        malformed query gets an error reply at once (and is logged)."""
+    def queryable(self, key: Topic, tag: str, plain: bool = False,
+                  on_item: Callable[[Item], object] | None = None) -> None:
+        """Enqueue valid queries (of the topic's schema; ``plain``: reads that carry nothing), or hand
+        them to ``on_item`` on Zenoh's thread (a handler that is quick, thread-safe and never blocks:
+        the policy service answers its queries there); a malformed query gets an error reply at once
+        (and is logged)."""
         expected = None if plain else key.schema
+        sink = on_item or self.inbox.put
 
         def callback(query: zenoh.Query) -> None:
             k = str(query.key_expr)
             if expected is None:  # a plain read (e.g. a late joiner's get of passive-shared values)
-                self.inbox.put(Item(tag, k, None, query))
+                sink(Item(tag, k, None, query))
                 return
             payload = query.payload.to_bytes() if query.payload is not None else b""
             why = self.foreign(k, payload, query.attachment)
@@ -186,7 +190,7 @@ class Node:
                 query.drop()
                 return
             trace.mark("in:" + tag, -1, k)  # on Zenoh's thread, as the query arrives (FLEXMLFD_TRACE only)
-            self.inbox.put(Item(tag, k, msg, query))
+            sink(Item(tag, k, msg, query))
 
         self._decls.append(self.session.declare_queryable(key, direct(callback)))
 
