@@ -242,6 +242,26 @@ def cpu_s(pid: int) -> float:
         return -1.0
 
 
+def thread_cpu_s(pid: int) -> dict[str, float]:
+    """CPU seconds of each thread of a process so far, by thread name (Zenoh's runtime threads, the
+    Python main thread as the process's own name)."""
+    out: dict[str, float] = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            head, tail = open(f"/proc/{pid}/task/{tid}/stat").read().rsplit(")", 1)
+            name = head.split("(", 1)[1]
+            f = tail.split()
+            name = "main" if tid == str(pid) else name.rstrip("0123456789-") or name
+            out[name] = out.get(name, 0.0) + (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+        except (OSError, IndexError, ValueError):
+            continue
+    return out
+
+
 def run(robots: int, seed: int, span: float | None, sets: dict, d: Path) -> dict:
     """One traced run; the summary, with the CPU seconds each role's processes used (sampled every
     0.5 s from /proc, the last sample before each ended) and the launcher's own."""
@@ -257,6 +277,7 @@ def run(robots: int, seed: int, span: float | None, sets: dict, d: Path) -> dict
         extra["clock.max_training_s"] = span
     procs: list = []
     last: dict[int, tuple[str, float]] = {}
+    threads: dict[int, tuple[str, dict]] = {}
     done = threading.Event()
 
     def sampler():
@@ -266,6 +287,7 @@ def run(robots: int, seed: int, span: float | None, sets: dict, d: Path) -> dict
                     c = cpu_s(p.popen.pid)
                     if c >= 0:
                         last[p.popen.pid] = (p.role, c)
+                        threads[p.popen.pid] = (p.role, thread_cpu_s(p.popen.pid))
             done.wait(0.5)
 
     th = threading.Thread(target=sampler, daemon=True)
@@ -283,6 +305,10 @@ def run(robots: int, seed: int, span: float | None, sets: dict, d: Path) -> dict
         cpu[role] += c
     cpu["launcher"] = time.process_time() - c0
     s["cpu_s"] = dict(cpu)
+    by_thread: dict[str, collections.Counter] = {}
+    for role, ts in threads.values():
+        by_thread.setdefault(role, collections.Counter()).update(ts)
+    s["thread_cpu_s"] = {r: dict(c.most_common(6)) for r, c in by_thread.items()}
     return s
 
 
@@ -315,7 +341,9 @@ def main() -> None:
         cpu = s["cpu_s"]
         head += ("\n\nCPU seconds by role (all its processes): " + ", ".join(f"{k} {v:.1f}" for k, v in
                                                                    sorted(cpu.items(), key=lambda kv: -kv[1]))
-                 + f"; {sum(cpu.values()):.1f} s in all over {s['wall_time_s']} s wall on {os.cpu_count()} cores")
+                 + f"; {sum(cpu.values()):.1f} s in all over {s['wall_time_s']} s wall on {os.cpu_count()} cores"
+                 + "\n\nCPU seconds by thread (the busiest, per role): " + "; ".join(
+                     f"{r}: " + ", ".join(f"{n} {v:.1f}" for n, v in ts.items()) for r, ts in s["thread_cpu_s"].items()))
         report(analyse(d / "trace"), head)
 
 

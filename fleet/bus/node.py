@@ -1,7 +1,9 @@
 """The shell every process is built on: one Zenoh session, a liveliness token, and one inbox.
 
 Zenoh callbacks only validate and enqueue; the process's own thread takes items from the inbox and
-does the work, so no handler blocks a Zenoh thread and no state needs a lock. A malformed message is
+does the work, so no handler blocks a Zenoh thread and no state needs a lock (a queryable may instead
+hand its queries to a quick, thread-safe handler on Zenoh's thread, ``on_item``: the policy service
+answers its queries there). A malformed message is
 logged with its key and reason and dropped; it never reaches the process's logic.
 
 Callbacks run directly on Zenoh's network thread (``Callback(..., indirect=False)``), not on one extra
