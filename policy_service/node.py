@@ -26,6 +26,7 @@ from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
+from .classifiers import make_classifier
 from .policy import Dataset, Model, Params, empty_model, fit
 from .symmetry import resolve
 
@@ -75,22 +76,10 @@ class PolicyService:
         self.pids = set(cfg.policy_ids)
         # each policy has its own state and action set (a heterogeneous fleet: one per space)
         self.params_by = {p: params_of(cfg.for_policy(p)) for p in self.pids}
-        self.classifier = (cfg.policy.classifier, cfg.policy.params)
-        self._estimator = None
+        self.estimator = make_classifier(cfg.policy.classifier, cfg.policy.params)
         self.datasets = {p: Dataset() for p in self.pids}
         self.models: dict[str, Model] = {p: empty_model(self.params_by[p]) for p in self.pids}
         self.fit_seconds: list[float] = []
-
-    @property
-    def estimator(self):
-        """The configured classifier (unfitted), made, and scikit-learn imported, on first use: the
-        service's process says it is up without waiting for that import (the slowest of the fleet's
-        start; it runs on the fit worker meanwhile)."""
-        if self._estimator is None:
-            from .classifiers import make_classifier
-
-            self._estimator = make_classifier(*self.classifier)
-        return self._estimator
 
     def check_pid(self, pid: str) -> None:
         if pid not in self.pids:
@@ -170,25 +159,12 @@ class ServiceShell:
         # the datasets and the fit queue: changed by train queries (Zenoh's threads) and by the fit
         # worker; a query only reads the current model of its policy (one dict look-up, no lock)
         self.lock = threading.Lock()
-        self.broken: str | None = None  # the classifier could not be made: the service stops
         self.clock_seen, self.clock_gone_at, self.lcis = False, None, set()
-
-    def start(self) -> None:
-        """The fit worker (once the queryables are declared: its first work, the scikit-learn import,
-        holds the GIL for a while)."""
         threading.Thread(target=self.worker, daemon=True, name="fit").start()
 
     def worker(self) -> None:
         """Fits run here, off the threads that answer queries: a query is never held up by a fit. The
-        worker takes its own result (``fitted``): the model in place, then the train queries answered.
-        It first makes the classifier (imports scikit-learn), while the fleet forms."""
-        try:
-            _ = self.svc.estimator
-        except Exception as exc:  # the process stops, as it did when this was made at its start
-            log.exception("policy: the classifier %s could not be made", self.svc.classifier[0])
-            self.broken = f"the classifier {self.svc.classifier[0]} could not be made: {exc}"
-            self.node.inbox.put(Item("broken", "", self.broken))
-            return
+        worker takes its own result (``fitted``): the model in place, then the train queries answered."""
         while True:
             job = self.jobs.get()
             if job is None:
@@ -249,8 +225,6 @@ class ServiceShell:
             self.clock_gone_at = None if item.msg else time.monotonic()
         elif item.tag == "alive_lci":
             (self.lcis.add if item.msg else self.lcis.discard)(item.key)
-        elif item.tag == "broken":
-            return True
         return self.over()
 
     def fitted(self, item: Item) -> None:
@@ -281,13 +255,9 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
         node.queryable(keys.policy_train("*"), "train", on_item=shell.take)
         node.watch_alive("clock", "alive_clock")
         node.watch_alive("lci", "alive_lci")
-        shell.start()
         log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
         Waiter(node, shell.take, ready=shell.over, stop=stop, poll_s=0.5).run()
         shell.jobs.put(None)
-        if shell.broken:
-            log.error("policy service: %s", shell.broken)
-            return 1
         if svc.fit_seconds:
             fs = sorted(svc.fit_seconds)
             log.info("fits: %d, median %.1f ms, max %.1f ms, total %.1f s", len(fs), 1e3 * fs[len(fs) // 2],

@@ -8,6 +8,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .classifiers import fresh
 from .symmetry import augment, canonical
 from .thresholds import (
     confidence_thresholds,
@@ -134,8 +135,6 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
     tau_dist = distance_threshold(Xl, params.dist_multiplier)
     if len(np.unique(y)) < 2 or len(keys) < params.min_points:
         return Model(version, Xw, None, {a: 1.0 for a in params.actions}, tau_dist, weights=w, labelled=labelled)
-    from .classifiers import fresh  # scikit-learn: imported by the first fit, not with this module
-
     est = fresh(estimator).fit(X, y)
     oof = getattr(est, "oof_proba_", None)
     if oof is not None:  # the classifier's own cross-validation already held every point out once

@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from sklearn.base import clone
+from sklearn.model_selection import KFold
 
 
 def nn_distances(X: np.ndarray) -> np.ndarray:
@@ -76,9 +78,6 @@ def cross_validated(estimator, X: np.ndarray, y: np.ndarray, folds: int, seed: i
     ts, ps, cs = [], [], []
     if k < 2:
         return np.array([]), np.array([]), np.array([])
-    from sklearn.base import clone  # here, not at import: the policy service is up before scikit-learn is
-    from sklearn.model_selection import KFold
-
     for train, test in KFold(n_splits=k, shuffle=True, random_state=seed).split(X):
         ytr = y[train]
         if len(np.unique(ytr)) < 2:
