@@ -1,12 +1,10 @@
 """Policy service process: ``flexmlfd policy-service CONFIG``.
 
 Queryables ``policy/<pid>/query`` (state -> action, confidence, nn distance, thresholds, autonomous?)
-and ``policy/<pid>/train`` (add / remove labelled points). Queries are answered from the current
-model straight on the Zenoh thread that received them (no hand-off to another thread: one wake-up
-less on every decision); train queries are taken there too (the dataset changed, a fit queued, under
-a lock); fits run on a worker thread, which puts the new model in place and only then answers the
-train queries it includes, so a query is never held up by a fit and, in lockstep, the next tick sees
-the demonstration that was just given. The main thread only watches who is alive.
+and ``policy/<pid>/train`` (add / remove labelled points). Queries are answered on the main thread
+from the current model; fits run on a worker thread and the train query is answered once the new
+model is in place, so a query is never held up by a fit and, in lockstep, the next tick sees the
+demonstration that was just given.
 """
 from __future__ import annotations
 
@@ -156,15 +154,11 @@ class ServiceShell:
         self.cfg, self.node, self.svc, self.keys = cfg, node, svc, node.keys
         self.fits = FitQueue()
         self.jobs: queue.Queue = queue.Queue()
-        # the datasets and the fit queue: changed by train queries (Zenoh's threads) and by the fit
-        # worker; a query only reads the current model of its policy (one dict look-up, no lock)
-        self.lock = threading.Lock()
         self.clock_seen, self.clock_gone_at, self.lcis = False, None, set()
         threading.Thread(target=self.worker, daemon=True, name="fit").start()
 
     def worker(self) -> None:
-        """Fits run here, off the threads that answer queries: a query is never held up by a fit. The
-        worker takes its own result (``fitted``): the model in place, then the train queries answered."""
+        """Fits run here, off the main thread: a query is never held up by a fit."""
         while True:
             job = self.jobs.get()
             if job is None:
@@ -174,11 +168,10 @@ class ServiceShell:
                 trace.mark("fit_start", -1, pid)
                 model = self.svc.refit(pid, points, version)
                 trace.mark("fit_end", -1, pid)
-                item = Item("fitted", pid, model)
+                self.node.inbox.put(Item("fitted", pid, model))
             except Exception as exc:  # a classifier that cannot fit this data
                 log.exception("policy %s: fit failed", pid)
-                item = Item("fit_failed", pid, str(exc))
-            self.take(item)
+                self.node.inbox.put(Item("fit_failed", pid, str(exc)))
 
     def start_fit(self, pid: str) -> None:
         ds = self.svc.datasets[pid]
@@ -189,14 +182,7 @@ class ServiceShell:
             not self.lcis or time.monotonic() - self.clock_gone_at > 3 * self.cfg.clock.peer_timeout_s)
 
     def take(self, item: Item) -> bool:
-        """One item (a query or train query on Zenoh's thread, a fit's result on the worker, liveliness
-        on the main thread; any thread may call it); True once the run is over."""
-        if item.tag in ("train", "fitted", "fit_failed"):
-            with self.lock:
-                return self._take(item)
-        return self._take(item)
-
-    def _take(self, item: Item) -> bool:
+        """One inbox item; True once the run is over."""
         node, svc = self.node, self.svc
         if item.tag == "query":
             pid = self.keys.robot_of(item.key)
@@ -228,8 +214,8 @@ class ServiceShell:
         return self.over()
 
     def fitted(self, item: Item) -> None:
-        """A fit ended: take the model, then answer the train requests it includes (a query sent after
-        its train reply is answered by the new model, whichever thread answers it), start the next fit."""
+        """A fit ended: take the model, then answer the train requests it includes (the model is in
+        place before anyone hears the fit is done), start the next fit."""
         pid, result = item.key, item.msg
         if item.tag == "fitted" and self.svc.models[pid].version < result.version:
             self.svc.models[pid] = result
@@ -249,12 +235,11 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
     svc = PolicyService(cfg)
     with Node(keys, "policy", topology.POLICY_ID, settings) as node:
         stop = node.stop_on_signals()
-        shell = ServiceShell(cfg, node, svc)
-        # answered on the Zenoh thread that received them (see the module's docstring)
-        node.queryable(keys.policy_query("*"), "query", on_item=shell.take)
-        node.queryable(keys.policy_train("*"), "train", on_item=shell.take)
+        node.queryable(keys.policy_query("*"), "query")
+        node.queryable(keys.policy_train("*"), "train")
         node.watch_alive("clock", "alive_clock")
         node.watch_alive("lci", "alive_lci")
+        shell = ServiceShell(cfg, node, svc)
         log.info("policy service up: policies %s, classifier %s", sorted(svc.pids), cfg.policy.classifier)
         Waiter(node, shell.take, ready=shell.over, stop=stop, poll_s=0.5).run()
         shell.jobs.put(None)

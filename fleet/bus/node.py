@@ -1,9 +1,7 @@
 """The shell every process is built on: one Zenoh session, a liveliness token, and one inbox.
 
 Zenoh callbacks only validate and enqueue; the process's own thread takes items from the inbox and
-does the work, so no handler blocks a Zenoh thread and no state needs a lock (a queryable may instead
-hand its queries to a quick, thread-safe handler on Zenoh's thread, ``on_item``: the policy service
-answers its queries there). A malformed message is
+does the work, so no handler blocks a Zenoh thread and no state needs a lock. A malformed message is
 logged with its key and reason and dropped; it never reaches the process's logic.
 
 Callbacks run directly on Zenoh's network thread (``Callback(..., indirect=False)``), not on one extra
@@ -163,19 +161,15 @@ class Node:
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._decls.append(self.session.declare_subscriber(key, direct(callback), allowed_origin=origin))
 
-    def queryable(self, key: Topic, tag: str, plain: bool = False,
-                  on_item: Callable[[Item], object] | None = None) -> None:
-        """Enqueue valid queries (of the topic's schema; ``plain``: reads that carry nothing), or hand
-        them to ``on_item`` on Zenoh's thread (a handler that is quick, thread-safe and never blocks:
-        the policy service answers its queries there); a malformed query gets an error reply at once
-        (and is logged)."""
+    def queryable(self, key: Topic, tag: str, plain: bool = False) -> None:
+        """Enqueue valid queries (of the topic's schema; ``plain``: reads that carry nothing); a
+        malformed query gets an error reply at once (and is logged)."""
         expected = None if plain else key.schema
-        sink = on_item or self.inbox.put
 
         def callback(query: zenoh.Query) -> None:
             k = str(query.key_expr)
             if expected is None:  # a plain read (e.g. a late joiner's get of passive-shared values)
-                sink(Item(tag, k, None, query))
+                self.inbox.put(Item(tag, k, None, query))
                 return
             payload = query.payload.to_bytes() if query.payload is not None else b""
             why = self.foreign(k, payload, query.attachment)
@@ -192,7 +186,7 @@ class Node:
                 query.drop()
                 return
             trace.mark("in:" + tag, -1, k)  # on Zenoh's thread, as the query arrives (FLEXMLFD_TRACE only)
-            sink(Item(tag, k, msg, query))
+            self.inbox.put(Item(tag, k, msg, query))
 
         self._decls.append(self.session.declare_queryable(key, direct(callback)))
 
