@@ -43,22 +43,6 @@ def register(sub) -> None:
 
 
 def main(args) -> int:
-    prof = os.environ.get("FLEXMLFD_PROFILE")  # benchmarks only: the main thread's profile, DIR/<role>-<id>.prof
-    if not prof:
-        return run_role(args)
-    import cProfile
-
-    pr = cProfile.Profile()
-    pr.enable()
-    try:
-        return run_role(args)
-    finally:
-        pr.disable()
-        os.makedirs(prof, exist_ok=True)
-        pr.dump_stats(os.path.join(prof, f"{args.cmd}-{getattr(args, 'id', None) or 'main'}.prof"))
-
-
-def run_role(args) -> int:
     over = parse_sets(args.set)
     if getattr(args, "fleet", None):
         over["fleet.name"] = args.fleet
