@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 import time
 
+from fleet import trace
 from fleet.bus.messages import Ack, Correction, Demonstration, ModeChange, Undo
 from fleet.bus.node import Item
 
@@ -27,12 +28,14 @@ class TeacherCommands:
         """Log ``rec`` (fsynced), commit it to the core, send it to the policy; False if the policy did not
         take it yet (it is sent again with the next tick)."""
         self.log.append(rec, time.time_ns())  # log time: wall clock (viewers' dates); simulated time: publish time
+        trace.mark("logged", self.tick)
         answered = self.core.commit(rec)
         if rec.kind == "undo":
             self.unremoved.append(f"{self.rid}:{rec.undoes}")
         else:
             self.untrained.append(rec)
         trained = self.train()
+        trace.mark("trained", self.tick)
         if answered is not None:
             self.publish_request(answered, pending=False, reason="answered")
         self.publish_event(rec.kind, rec.action, state=rec.state)
@@ -41,6 +44,7 @@ class TeacherCommands:
     def handle(self, item: Item) -> None:
         """Answer one of the teacher's queries (``item``), once what it changes is on disk."""
         msg = item.msg
+        trace.mark("command", self.tick, type(msg).__name__)
         try:
             if isinstance(msg, Demonstration):
                 rec = self.core.plan_demonstration(msg.action, msg.request_id, self.episode, msg.teacher)
