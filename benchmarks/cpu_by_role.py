@@ -31,7 +31,7 @@ def cpu_s(pid: int) -> float | None:
 
 
 def main() -> None:
-    from fleet.config import SHIPPED
+    from fleet.config import SHIPPED, parse_sets
     from fleet.launch.launcher import overrides_from, run
 
     ap = argparse.ArgumentParser()
@@ -40,10 +40,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     a = ap.parse_args()
-    extra = {"clock.max_training_s": a.span, "clock.form_timeout_s": 240.0}
-    for kv in a.set:
-        k, _, v = kv.partition("=")
-        extra[k] = float(v) if v.replace(".", "", 1).isdigit() else v
+    extra = {"clock.max_training_s": a.span, "clock.form_timeout_s": 240.0, **parse_sets(a.set)}
     procs: list = []
     last: dict[int, tuple[str, float]] = {}
     base: dict[int, float] = {}  # CPU at the end of tick 0

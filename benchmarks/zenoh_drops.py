@@ -14,24 +14,23 @@ Prints how many arrived. Asserts nothing.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import zenoh
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from fleet.bus.zconfig import ZenohSettings, build_config  # noqa: E402
 
 KEY = "drops/bench"
 
 
 def config(mode: str, connect: list[str], listen: list[str]) -> zenoh.Config:
-    c = zenoh.Config()
-    c.insert_json5("mode", json.dumps(mode))
-    c.insert_json5("connect/endpoints", json.dumps(connect))
-    c.insert_json5("listen/endpoints", json.dumps(listen))
-    c.insert_json5("scouting/multicast/enabled", "false")
-    return c
+    """As every process of the fleet builds its config (fleet.bus.zconfig), with no $ZENOH_CONFIG."""
+    return build_config(ZenohSettings(mode=mode, connect=connect, listen=listen or ["tcp/127.0.0.1:0"]))
 
 
 def subscriber(endpoint: str, work_ms: float, expect: int, out: str) -> None:

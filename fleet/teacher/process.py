@@ -118,8 +118,12 @@ class TeacherShell:
     def ready(self, tick: int, got: dict[str, LciEvent]) -> bool:
         """Lockstep: every LCI that takes part at ``tick`` (not gone; a rejoined teacher's LCIs from
         their first event) has sent its event, and the events agree with the requests heard."""
-        return all(r in got for r in self.robots if r not in self.gone
-                   and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick) and self.core.consistent(got)
+        return all(r in got for r in self.taking_part(tick)) and self.core.consistent(got)
+
+    def taking_part(self, tick: int) -> list[str]:
+        """The LCIs waited for at ``tick``: not gone, and (a rejoined teacher's) heard from by then."""
+        return [r for r in self.robots if r not in self.gone
+                and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick]
 
     def missing(self, stalled_s: float = 0.0) -> list[str]:
         """What the tick this teacher is at still waits for, for the log: nothing unless it has been at
@@ -134,8 +138,7 @@ class TeacherShell:
         if not self.lockstep:
             return []
         tick, got = self.tick, self.events.get(self.tick, {})
-        out = [f"lci/{r}'s event of tick {tick}" for r in self.robots if r not in self.gone and r not in got
-               and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick]
+        out = [f"lci/{r}'s event of tick {tick}" for r in self.taking_part(tick) if r not in got]
         for rid, ev in got.items():
             if ev.pending and ev.request_id is not None and self.core.seen.get(rid, 0) < ev.request_id:
                 out.append(f"lci/{rid}'s request {ev.request_id} (its event of tick {tick} says it is pending; "
