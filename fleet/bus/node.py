@@ -17,6 +17,7 @@ without a valid one is dropped before it is even decoded. Every drop and every r
 """
 from __future__ import annotations
 
+import faulthandler
 import logging
 import queue
 import signal
@@ -35,6 +36,8 @@ from fleet.bus.trust import Rejections, Signer, token_from_env
 from fleet.bus.zconfig import ZenohSettings, build_config, open_session
 
 log = logging.getLogger(__name__)
+# a role still alive this long after SIGTERM logs every thread's stack (the launcher kills it at 10 s)
+STOP_DUMP_S = 8.0
 
 
 @dataclass
@@ -109,10 +112,14 @@ class Node:
             return None
         return self.signer.check(key, payload, attachment.to_bytes() if attachment is not None else None)
 
-    def stop_on_signals(self) -> threading.Event:
-        """SIGTERM/SIGINT set the returned event (and wake the inbox) so the process can exit cleanly."""
+    def stop_on_signals(self, dump_after_s: float = STOP_DUMP_S) -> threading.Event:
+        """SIGTERM/SIGINT set the returned event (and wake the inbox) so the process can exit cleanly.
+        A process still alive ``dump_after_s`` after the signal writes every thread's stack to its log
+        (stderr), from faulthandler's own C thread: it needs no GIL, so it works even when a thread that
+        holds it hangs; the supervisor's SIGKILL comes after that, with the log saying where it hung."""
         def handler(signum, _frame):
             log.info("%s/%s: signal %d, stopping", self.role, self.ident, signum)
+            faulthandler.dump_traceback_later(dump_after_s, exit=False)
             self._stop.set()
             self.inbox.put(Item("stop", ""))
         signal.signal(signal.SIGTERM, handler)

@@ -45,12 +45,12 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(signal.SIGTERM, _stop_early)
     try:
         rc = args.func(args)
-        if getattr(args, "bounded_exit", False):
-            common.bounded_exit(rc or 0)
-        return rc
     except ConfigError as exc:
         print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
-        return 2
+        rc = 2
     except (RuntimeError, OSError) as exc:
         print(f"flexmlfd: {exc}", file=sys.stderr)
-        return 3
+        rc = 3
+    if getattr(args, "bounded_exit", False) and argv is None:  # a role process, not a call from Python
+        common.bounded_exit(rc or 0)  # does not return
+    return rc

@@ -6,6 +6,7 @@ import logging
 import os
 import sys
 import threading
+import time
 
 from fleet.bus import zconfig
 
@@ -83,17 +84,32 @@ EXIT_S = 8.0  # within the launcher's and compose's 15 s grace
 
 
 def bounded_exit(rc: int, after_s: float = EXIT_S) -> None:
-    """A role whose main has returned (its Zenoh session closed) exits within ``after_s``, with its
-    status: if the interpreter's own exit has not ended the process by then, every thread's stack goes to
-    its log (stderr) and the process ends. A policy service and a recorder each once logged "closed"
-    and then did not exit within the 15 s grace under load, and were SIGKILLed; why is not known yet."""
-    def stuck() -> None:
-        logging.getLogger("fleet.cli").error("still running %.0f s after its main returned; every thread's "
+    """A role process ends here once its main has returned (its files and its Zenoh session closed): it
+    waits at most ``after_s`` for its own threads that are not daemons, then leaves with ``os._exit(rc)``
+    and so never enters the interpreter's finalization.
+
+    Why: a recorder and a policy service each logged "closed" and then outlived the launcher's grace and
+    were SIGKILLed (the recorder's file had no footer: stop 21's CI failure). A daemon-thread timer
+    could not help there, because finalization stops daemon threads first; what is left in it is
+    Zenoh's runtime, whose threads run Python callbacks and whose objects' drops wait for them, on an
+    interpreter that no longer lets a thread take the GIL (the hang pyo3 + tokio libraries document).
+    Nothing is lost by skipping it: the logs are flushed here and every file a role writes is closed by
+    its main. A thread still running after ``after_s`` gets every thread's stack logged first; a C
+    watchdog (faulthandler, no GIL needed) dumps the stacks and ends the process if even that stalls."""
+    main = threading.main_thread()
+    faulthandler.dump_traceback_later(after_s + 2.0, exit=True)
+    deadline = time.monotonic() + after_s
+    for t in threading.enumerate():
+        if t is not main and not t.daemon:
+            t.join(max(0.0, deadline - time.monotonic()))
+    if any(t is not main and not t.daemon and t.is_alive() for t in threading.enumerate()):
+        logging.getLogger("fleet.cli").error("still running %.1f s after its main returned; every thread's "
                                              "stack follows, then it exits with status %d", after_s, rc)
         faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-        sys.stderr.flush()
-        os._exit(rc)
-
-    t = threading.Timer(after_s, stuck)
-    t.daemon = True
-    t.start()
+    logging.shutdown()
+    for f in (sys.stdout, sys.stderr):
+        try:
+            f.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(rc)

@@ -27,14 +27,12 @@ indexes, footer), then close the Zenoh session; a Zenoh undeclare or close that 
 """
 from __future__ import annotations
 
-import faulthandler
 import json
 import logging
 import os
 import platform
 import queue
 import signal
-import sys
 import threading
 import time
 from importlib import metadata as _md
@@ -254,6 +252,7 @@ def _is_stop(clock_key, encoding: str, body: bytes) -> bool:
 
 TEARDOWN_S = 5.0  # how long the recorder waits for a Zenoh undeclare or close before it goes on without it
 DRAIN_S = 15.0  # how long it writes its backlog at the stop (the launcher's grace for it is 30 s)
+STOP_DUMP_S = 27.0  # still alive this long after SIGTERM: every thread's stack to the log (a kill comes at 30 s)
 
 
 def bounded(what: str, fn, timeout: float) -> bool:
@@ -312,19 +311,6 @@ def stop_recording(writer: SessionWriter, inbox: queue.SimpleQueue, received: in
     return bounded("closing the Zenoh session", close, timeout) and clean
 
 
-def watch_the_stop(stop: threading.Event, stopping: threading.Event, after_s: float = 10.0) -> None:
-    """A recorder told to stop that has not begun its stop ``after_s`` later is stuck somewhere (it was
-    seen once, and not explained: the launcher killed it after 30 s and the file had no footer): dump
-    every thread's stack to its log, from C, so the next occurrence says where."""
-    def watch() -> None:
-        stop.wait()
-        if not stopping.wait(after_s):
-            log.error("recorder: told to stop %.0f s ago and not stopping; every thread's stack:", after_s)
-            faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
-
-    threading.Thread(target=watch, daemon=True, name="stop-watch").start()
-
-
 def record(writer: SessionWriter, inbox: queue.SimpleQueue, stop: threading.Event, stop_key: str | None) -> int:
     """Write what the subscriptions queue until ``stop`` is set or, with ``stop_key`` (the clock's key),
     the clock's stop tick has been written; returns how many messages were taken."""
@@ -364,12 +350,10 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
         signal.signal(sig, lambda *_: early.set())
     node = Node(keys, "recorder", ident, settings)
     subs: list = []
-    stopping = threading.Event()
     try:
-        stop = node.stop_on_signals()
+        stop = node.stop_on_signals(dump_after_s=STOP_DUMP_S)
         if early.is_set():
             stop.set()
-        watch_the_stop(stop, stopping)
 
         def callback(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.PUT:
@@ -391,9 +375,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
                 except Exception:
                     pass
 
-        stopping.set()
-        clean = stop_recording(writer, inbox, received, undeclare, node.close, ident)
-    if not clean:  # the file is closed; a Zenoh thread that hangs must not keep the process alive
-        logging.shutdown()
-        os._exit(0)
+        # the file is closed either way; a Zenoh thread that hangs does not keep the process alive, as
+        # the process leaves without the interpreter's finalization (fleet.cli.common.bounded_exit)
+        stop_recording(writer, inbox, received, undeclare, node.close, ident)
     return 0

@@ -49,4 +49,19 @@ def test_a_role_that_does_not_exit_after_its_main_returned_says_where_it_hangs_a
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)  # not 60 s
     assert p.returncode == 0
     assert "after its main returned; every thread's stack follows" in p.stderr
-    assert p.stderr.count("Thread 0x") >= 2, p.stderr  # the main thread and the one it waits for
+    assert p.stderr.count("hread 0x") >= 2, p.stderr  # the main thread ("Current thread") and the one it waits for
+
+
+def test_a_role_whose_interpreter_would_hang_in_its_finalization_exits_with_its_status():
+    """A role never enters the interpreter's finalization (where Zenoh's runtime and Python's teardown
+    can deadlock): what runs there (here an atexit handler that would take 60 s) does not run."""
+    import subprocess
+    import sys
+    code = ("import atexit, time\n"
+            "from fleet.cli import common\n"
+            "atexit.register(time.sleep, 60)\n"
+            "print('main done', flush=True)\n"
+            "common.bounded_exit(4, after_s=0.5)\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)  # not 60 s
+    assert p.returncode == 4 and p.stdout == "main done\n"
+    assert "every thread's stack" not in p.stderr  # nothing was stuck: no stacks
