@@ -160,7 +160,9 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
           + (f"{meta['tick_s']:g} s ticks, " if meta.get("tick_s") else "")
           + (f"classifier `{meta['classifier']}`, " if meta.get("classifier") else "")
           + (f"the teacher switches a robot to autonomous after {meta['autonomy_after']} episode(s) in which it "
-             "asked little and needed no correction, and corrects it when it is wrong; "
+             "asked little and needed no correction, and corrects it when it is wrong"
+             + (f" (after {meta['cba_after']} correction(s) in one episode it goes back to CBA)"
+                if meta.get("cba_after") else "") + "; "
              if meta.get("autonomy_after") else "")
           + f"training stops after {_episodes(meta.get('clean_episodes', 1))} with no request and no correction "
           "or at the cap "

@@ -96,6 +96,7 @@ def write_outputs(kind: str, out: Path, specs: list[runner.RunSpec], jobs: int, 
             "classifier": cfg.policy.classifier if cfg else None,
             "clean_episodes": cfg.clock.clean_episodes if cfg else 1,
             "autonomy_after": cfg.teacher.autonomy_after if cfg else 0,
+            "cba_after": cfg.teacher.cba_after if cfg else 0,
             "config": specs[0].config if specs else None,
             "sets": dict(specs[0].sets) if specs else {}}
     figures = make_figures(kind, out, runs, agg, runs_dir) if runs else {}
