@@ -14,6 +14,7 @@ in docs/results/bench.md). Asserts nothing; every figure is next to the machine'
    LCIs' own timings;
 5. fit time (fit + thresholds) against dataset size.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -91,9 +92,14 @@ def inproc(robots: int, span_s: float | None) -> dict:
         os.dup2(keep, 1)
         os.close(null)
         os.close(keep)
-    return {"wall_s": round(time.monotonic() - t0, 1), "learned": r.learned, "ticks": r.ticks,
-            "demonstrations_per_robot": dict(r.demonstrations), "demonstrations": r.demonstrations_total,
-            "fit_s": round(r.fit_s, 1)}
+    return {
+        "wall_s": round(time.monotonic() - t0, 1),
+        "learned": r.learned,
+        "ticks": r.ticks,
+        "demonstrations_per_robot": dict(r.demonstrations),
+        "demonstrations": r.demonstrations_total,
+        "fit_s": round(r.fit_s, 1),
+    }
 
 
 def row_scale(r: dict) -> str:
@@ -101,11 +107,15 @@ def row_scale(r: dict) -> str:
         return f"| {r['robots']} | {r['processes']} | skipped: {r['skipped']} | | | | | {r['load']} |"
     if not r["ok"]:
         err = r["error"].replace("\n", " / ").replace("|", "\\|")[:600]
-        return (f"| {r['robots']} | {r['processes']} | **did not run** after {r['total_s']} s: {err} | | "
-                f"{r.get('max_links', '')} | {r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | | {r['load']} |")
-    return (f"| {r['robots']} | {r['processes']} | {r['ticks_per_s']} ticks/s ({r['ticks']} ticks in "
-            f"{r['clock_wall_s']:.1f} s) | {r['fleet_up_s']} s | {r.get('max_links', '')} | "
-            f"{r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | {r['total_s']} s | {r['load']} |")
+        return (
+            f"| {r['robots']} | {r['processes']} | **did not run** after {r['total_s']} s: {err} | | "
+            f"{r.get('max_links', '')} | {r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | | {r['load']} |"
+        )
+    return (
+        f"| {r['robots']} | {r['processes']} | {r['ticks_per_s']} ticks/s ({r['ticks']} ticks in "
+        f"{r['clock_wall_s']:.1f} s) | {r['fleet_up_s']} s | {r.get('max_links', '')} | "
+        f"{r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | {r['total_s']} s | {r['load']} |"
+    )
 
 
 def main() -> None:
@@ -114,12 +124,15 @@ def main() -> None:
     ap.add_argument("--sizes", default="7,30,100", help="fleet sizes for ticks/s")
     a = ap.parse_args()
     t_all = time.monotonic()
-    rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                         text=True).stdout.strip()
+    rev = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
     out(f"# bench ({'quick' if a.quick else 'full'})")
     out()
-    out(f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}, commit {rev}, {os.cpu_count()} cores, "
-        f"{mem_available_gb():.1f} GiB available")
+    out(
+        f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}, commit {rev}, {os.cpu_count()} cores, "
+        f"{mem_available_gb():.1f} GiB available"
+    )
     out(f"`uptime` at the start: {subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
     out()
 
@@ -127,8 +140,10 @@ def main() -> None:
     fits = fit_vs_size((50, 100, 300, 1000) if a.quick else (50, 100, 300, 1000, 3000))
     # 1. distributed vs in-process, the same session
     span7 = 300.0 if a.quick else None  # the full version: to learned (or the training cap)
-    out("## 1. The same 7-robot individual session (beacon homing, seed 1"
-        + (f", {span7:.0f} s simulated)" if span7 else ", to learned)"))
+    out(
+        "## 1. The same 7-robot individual session (beacon homing, seed 1"
+        + (f", {span7:.0f} s simulated)" if span7 else ", to learned)")
+    )
     out()
     l0 = load()
     dist = measure(7, span7 or 14400.0)
@@ -138,37 +153,51 @@ def main() -> None:
     out("| run | wall | ticks | learned | demonstrations | load (1, 5, 15 min) |")
     out("|---|---|---|---|---|---|")
     if dist["ok"]:
-        out(f"| distributed (`flexmlfd run`, {dist['processes']} processes) | {dist['wall_s']:.1f} s (clock "
-            f"{dist['clock_wall_s']:.1f} s) | {dist['ticks']} | {dist['learned']} | {dist['demonstrations']} | {l0} |")
+        out(
+            f"| distributed (`flexmlfd run`, {dist['processes']} processes) | {dist['wall_s']:.1f} s (clock "
+            f"{dist['clock_wall_s']:.1f} s) | {dist['ticks']} | {dist['learned']} | {dist['demonstrations']} | {l0} |"
+        )
     else:
         out(f"| distributed | failed: {dist['error'][:300]} | | | | {l0} |")
-    out(f"| in one process (fleet.inproc.training) | {inp['wall_s']:.1f} s | {inp['ticks']} | {inp['learned']} | "
-        f"{inp['demonstrations']} | {l1} |")
+    out(
+        f"| in one process (fleet.inproc.training) | {inp['wall_s']:.1f} s | {inp['ticks']} | {inp['learned']} | "
+        f"{inp['demonstrations']} | {l1} |"
+    )
     out()
     if dist["ok"]:
         same = dist["demonstrations_per_robot"] == inp["demonstrations_per_robot"] and dist["ticks"] == inp["ticks"]
-        out(f"- in-process / distributed wall: **{inp['wall_s'] / dist['wall_s']:.0%}** of the in-process speed "
+        out(
+            f"- in-process / distributed wall: **{inp['wall_s'] / dist['wall_s']:.0%}** of the in-process speed "
             f"(distributed {dist['wall_s'] / inp['wall_s']:.2f}x slower; clock time only: "
-            f"{inp['wall_s'] / dist['clock_wall_s']:.0%})")
-        out(f"- the same demonstrations per robot and ticks: **{same}** (distributed "
-            f"{dist['demonstrations_per_robot']}, in-process {inp['demonstrations_per_robot']})")
+            f"{inp['wall_s'] / dist['clock_wall_s']:.0%})"
+        )
+        out(
+            f"- the same demonstrations per robot and ticks: **{same}** (distributed "
+            f"{dist['demonstrations_per_robot']}, in-process {inp['demonstrations_per_robot']})"
+        )
         f = dist.get("fits") or {}
         if f:
-            out(f"- the policy service's fits: {f['n']:.0f}, median {f['median_ms']} ms, max {f['max_ms']} ms, "
-                f"{f['total_s']} s in all (in-process: {inp['fit_s']} s of fits)")
+            out(
+                f"- the policy service's fits: {f['n']:.0f}, median {f['median_ms']} ms, max {f['max_ms']} ms, "
+                f"{f['total_s']} s in all (in-process: {inp['fit_s']} s of fits)"
+            )
         d = dist.get("decisions") or {}
         if d:
-            out(f"- **decision** (state to action in the LCI, {d['n']} decisions, {d['asked']} asked the policy "
+            out(
+                f"- **decision** (state to action in the LCI, {d['n']} decisions, {d['asked']} asked the policy "
                 f"service): p50 {d['p50_ms_median']} ms (worst LCI {d['p50_ms_max']} ms), p99 {d['p99_ms_median']} ms "
-                f"(worst LCI {d['p99_ms_max']} ms)")
+                f"(worst LCI {d['p99_ms_max']} ms)"
+            )
     out()
 
     # 2. ticks/s by fleet size, 3. memory
     span = 10.0 if a.quick else 30.0
     out(f"## 2. Ticks/s by fleet size ({span:.0f} s simulated, individual, seed 1; zenoh.mode auto)")
     out()
-    out("| robots | processes | throughput | fleet up after | max TCP links | max RSS / PSS sum (MB) | whole run | "
-        "load at its start |")
+    out(
+        "| robots | processes | throughput | fleet up after | max TCP links | max RSS / PSS sum (MB) | whole run | "
+        "load at its start |"
+    )
     out("|---|---|---|---|---|---|---|---|")
     rows = [dict(dist, robots=7, span_s=span7)] if dist["ok"] else []
     if rows:
@@ -178,8 +207,12 @@ def main() -> None:
             continue
         need = n * 0.09 + 1.0  # GiB: ~85 MB PSS per robot + its LCI (clients of a router), measured
         if mem_available_gb() < need + 4:
-            r = {"robots": n, "processes": 2 * n + 3, "skipped": f"needs ~{need:.0f} GiB, "
-                 f"{mem_available_gb():.1f} GiB available", "load": load()}
+            r = {
+                "robots": n,
+                "processes": 2 * n + 3,
+                "skipped": f"needs ~{need:.0f} GiB, {mem_available_gb():.1f} GiB available",
+                "load": load(),
+            }
         else:
             lo = load()
             r = measure(n, span, form_timeout_s=240.0 if n >= 50 else 0.0)
@@ -205,8 +238,10 @@ def main() -> None:
     for n, t_fit, t_q in fits:
         out(f"| {n} | {t_fit * 1e3:.1f} ms | {t_q * 1e6:.0f} us |")
     out()
-    out(f"bench done in {time.monotonic() - t_all:.0f} s; `uptime` at the end: "
-        f"{subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}")
+    out(
+        f"bench done in {time.monotonic() - t_all:.0f} s; `uptime` at the end: "
+        f"{subprocess.run(['uptime'], capture_output=True, text=True).stdout.strip()}"
+    )
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """Cost of each hop of a lockstep tick, measured on this machine. Prints its figures; asserts nothing.
 
-    .venv/bin/python benchmarks/bench_hops.py            # hops only (~20 s)
-    .venv/bin/python benchmarks/bench_hops.py --run 3    # and a whole 3-robot training run
+.venv/bin/python benchmarks/bench_hops.py            # hops only (~20 s)
+.venv/bin/python benchmarks/bench_hops.py --run 3    # and a whole 3-robot training run
 """
+
 from __future__ import annotations
 
 import argparse
@@ -34,7 +35,11 @@ def bench_zenoh(n=2000):
     from fleet.bus.zconfig import ZenohSettings, free_port
 
     port = free_port()
-    server = subprocess.Popen([sys.executable, "-c", f"""
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            f"""
 import sys, time; sys.path.insert(0, {str(ROOT)!r})
 from fleet.bus.keys import Keys; from fleet.bus.node import Node; from fleet.bus.zconfig import ZenohSettings
 from fleet.bus.messages import Ack, Undo
@@ -44,7 +49,9 @@ with Node(Keys("bench"), "lci", "echo", ZenohSettings(listen=["tcp/127.0.0.1:{po
     while time.time() < t_end:
         item = node.inbox.get()
         node.reply(item, Ack(ok=True))
-"""])
+""",
+        ]
+    )
     try:
         with Node(Keys("bench"), "gui", "client", ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"])) as node:
             node.wait_alive("lci", {"echo"}, timeout=20)
@@ -56,8 +63,10 @@ with Node(Keys("bench"), "lci", "echo", ZenohSettings(listen=["tcp/127.0.0.1:{po
                 t0 = time.perf_counter()
                 node.get(key, Undo())
                 ts.append(time.perf_counter() - t0)
-        print(f"zenoh get round trip (validated JSON both ways, inbox hand-off): p50 {pct(ts, 50) * 1e6:.0f} us, "
-              f"p99 {pct(ts, 99) * 1e6:.0f} us")
+        print(
+            f"zenoh get round trip (validated JSON both ways, inbox hand-off): p50 {pct(ts, 50) * 1e6:.0f} us, "
+            f"p99 {pct(ts, 99) * 1e6:.0f} us"
+        )
     finally:
         server.terminate()
         server.wait()
@@ -102,8 +111,10 @@ def bench_physics():
         for _ in range(200):
             w.sense_private(rng)
         t_sense = (time.perf_counter() - t0) / 200
-        print(f"physics, {n} bodies in the world: one 0.5 s tick ({w.substeps} substeps) {t_step * 1e6:.0f} us, "
-              f"sensing {t_sense * 1e6:.0f} us")
+        print(
+            f"physics, {n} bodies in the world: one 0.5 s tick ({w.substeps} substeps) {t_step * 1e6:.0f} us, "
+            f"sensing {t_sense * 1e6:.0f} us"
+        )
         w.close()
 
 
@@ -112,8 +123,10 @@ def bench_run(robots: int):
 
     with tempfile.TemporaryDirectory() as d:
         s = run(str(SHIPPED / "beacon_homing.toml"), d, overrides_from(robots, "individual", 1))
-    print(f"{robots}-robot run: learned={s['learned']}, {s['ticks']} ticks, {s['ticks_per_s']} ticks/s, "
-          f"wall {s['wall_time_s']} s, {s['demonstrations_total']} demonstrations")
+    print(
+        f"{robots}-robot run: learned={s['learned']}, {s['ticks']} ticks, {s['ticks_per_s']} ticks/s, "
+        f"wall {s['wall_time_s']} s, {s['demonstrations_total']} demonstrations"
+    )
 
 
 def main() -> None:

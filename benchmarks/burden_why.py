@@ -10,6 +10,7 @@ which states, which actions, which boundary. Used by ``teacher_burden.py --why``
 - ``search:<action>``: no beacon with room in view (Search), the policy moved towards one
 - ``go:<best><-<action>``: a beacon with room in view, the policy searched or stopped
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -92,8 +93,12 @@ def fresh_mistakes(cfg, bundle, episodes: int, seed: int) -> dict:
             per = Counter(int(round(f.get("myBeaconID", -1))) for f in by_robot.values())
             acts = Counter(f["action"] for f in by_robot.values())
             stuck[f"beacons {dict(sorted(per.items()))} actions {dict(sorted(acts.items()))}"] += 1
-    return {"steps": steps, "mistakes": dict(cats.most_common()), "unfinished": dict(stuck.most_common()),
-            "examples": examples}
+    return {
+        "steps": steps,
+        "mistakes": dict(cats.most_common()),
+        "unfinished": dict(stuck.most_common()),
+        "examples": examples,
+    }
 
 
 def summarise_labels(log: list, ctx) -> dict:

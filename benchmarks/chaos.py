@@ -30,6 +30,7 @@ recording goes on in ``session.<n>.mcap`` after each kill; every part is checked
 the last one to be closed). Not part of the test suite
 (tests/fleet/test_faults.py has the short version).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -77,7 +78,7 @@ def lines(path: Path) -> list[dict]:
     except FileNotFoundError:
         return []
     out = []
-    for line in data[:data.rfind(b"\n") + 1].decode("utf-8", "replace").splitlines():
+    for line in data[: data.rfind(b"\n") + 1].decode("utf-8", "replace").splitlines():
         try:
             out.append(json.loads(line))
         except ValueError:
@@ -109,12 +110,24 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--every", type=float, default=2.0, help="wall seconds between kills")
     ap.add_argument("--chaos-seed", type=int, default=1, help="seeds the choice of victims")
     ap.add_argument("--max-restarts", type=int, default=30, help="supervision.max_restarts per 60 s")
-    ap.add_argument("--clean-episodes", type=int, default=1_000_000,
-                    help="clock.clean_episodes during the session (a million: the clock never ends it by learning)")
-    ap.add_argument("--max-training-s", type=float, default=1e6,
-                    help="clock.max_training_s (simulated): the shipped 4 h cap ran out after 84 kills (~25 ticks/s)")
-    ap.add_argument("--learned-after", type=int, default=3,
-                    help="learned: this many clean episodes in a row after the last kill (the shipped clean_episodes)")
+    ap.add_argument(
+        "--clean-episodes",
+        type=int,
+        default=1_000_000,
+        help="clock.clean_episodes during the session (a million: the clock never ends it by learning)",
+    )
+    ap.add_argument(
+        "--max-training-s",
+        type=float,
+        default=1e6,
+        help="clock.max_training_s (simulated): the shipped 4 h cap ran out after 84 kills (~25 ticks/s)",
+    )
+    ap.add_argument(
+        "--learned-after",
+        type=int,
+        default=3,
+        help="learned: this many clean episodes in a row after the last kill (the shipped clean_episodes)",
+    )
     ap.add_argument("--out", default="runs/chaos")
     args = ap.parse_args(argv)
     out = Path(args.out)
@@ -134,8 +147,11 @@ def main(argv: list[str] | None = None) -> int:
 
         def listen() -> None:
             with Node(Keys(fleet), "gui", "chaos", settings) as node:
-                node.subscribe(node.keys.clock(), "clock",
-                               on_item=lambda item: ticks.__setitem__("last", max(ticks["last"], item.msg.tick)))
+                node.subscribe(
+                    node.keys.clock(),
+                    "clock",
+                    on_item=lambda item: ticks.__setitem__("last", max(ticks["last"], item.msg.tick)),
+                )
                 ended.wait()
 
         def loop() -> None:
@@ -151,8 +167,13 @@ def main(argv: list[str] | None = None) -> int:
                 ups = len(up_line.findall(p.log_path.read_text(errors="replace")))
                 tick, t0 = ticks["last"], time.monotonic()
                 os.kill(p.popen.pid, signal.SIGKILL)
-                k = {"process": f"{p.role} {p.ident}", "tick": tick, "ticking_s": None, "up_s": None,
-                     "load_1min": round(os.getloadavg()[0], 1)}  # the machine's load when it was killed
+                k = {
+                    "process": f"{p.role} {p.ident}",
+                    "tick": tick,
+                    "ticking_s": None,
+                    "up_s": None,
+                    "load_1min": round(os.getloadavg()[0], 1),
+                }  # the machine's load when it was killed
                 kills.append(k)
                 up_tick = None  # the last tick heard when the process was up again
                 while not ended.is_set() and time.monotonic() - t0 < 60 and k["ticking_s"] is None:
@@ -162,16 +183,24 @@ def main(argv: list[str] | None = None) -> int:
                     if up_tick is not None and ticks["last"] > up_tick + 1:
                         k["ticking_s"] = round(time.monotonic() - t0, 3)  # back, and the fleet ticks on
                     time.sleep(0.02)
-                print(f"kill {len(kills):3d}: {k['process']:<16} at tick {tick:6d}: up again in {k['up_s']} s, "
-                      f"back and the fleet ticking on in {k['ticking_s']} s (load {k['load_1min']})", flush=True)
+                print(
+                    f"kill {len(kills):3d}: {k['process']:<16} at tick {tick:6d}: up again in {k['up_s']} s, "
+                    f"back and the fleet ticking on in {k['ticking_s']} s (load {k['load_1min']})",
+                    flush=True,
+                )
             after = ticks["last"]  # learning is judged on the episodes that start after this tick
             while not ended.is_set():
                 time.sleep(0.5)
                 run_, upto = clean_run_after(out, cfg, after)
                 if run_ >= args.learned_after:
-                    judged.update(learned=True, after_tick=after, at_tick=upto, s_after_last_kill=round(time.monotonic() - t0, 1))
-                    print(f"learned: {run_} clean episodes in a row after the last kill (ticks {after}-{upto}); "
-                          "ending the session with SIGTERM", flush=True)
+                    judged.update(
+                        learned=True, after_tick=after, at_tick=upto, s_after_last_kill=round(time.monotonic() - t0, 1)
+                    )
+                    print(
+                        f"learned: {run_} clean episodes in a row after the last kill (ticks {after}-{upto}); "
+                        "ending the session with SIGTERM",
+                        flush=True,
+                    )
                     os.kill(os.getpid(), signal.SIGTERM)
                     return
 
@@ -189,11 +218,24 @@ def main(argv: list[str] | None = None) -> int:
     interrupted = False
     Proc.start = start
     try:
-        s = run(args.config, str(out), overrides_from(args.robots, args.policy, args.seed, extra={
-                    "supervision.max_restarts": args.max_restarts, "clock.clean_episodes": args.clean_episodes,
+        s = run(
+            args.config,
+            str(out),
+            overrides_from(
+                args.robots,
+                args.policy,
+                args.seed,
+                extra={
+                    "supervision.max_restarts": args.max_restarts,
+                    "clock.clean_episodes": args.clean_episodes,
                     "clock.max_training_s": args.max_training_s,
-                    "gui.port": 0}),
-                on_started=chaos, gui=True, record=str(out / "session.mcap"))
+                    "gui.port": 0,
+                },
+            ),
+            on_started=chaos,
+            gui=True,
+            record=str(out / "session.mcap"),
+        )
     except Interrupted as exc:
         s, interrupted = exc.summary, True
     finally:
@@ -206,11 +248,15 @@ def main(argv: list[str] | None = None) -> int:
     for rid in (s or {}).get("demonstrations_per_robot", {}):
         got = read_log(out / "logs" / f"{rid}.mcap")
         recs = {r.seq: r for _, r, _ in got.records}
-        lost += sum(1 for a in ok if a["robot"] == rid and (a["seq"] not in recs or recs[a["seq"]].action != a["action"]))
+        lost += sum(
+            1 for a in ok if a["robot"] == rid and (a["seq"] not in recs or recs[a["seq"]].action != a["action"])
+        )
         switched = iter([m.mode for _, m, _ in got.modes])  # acknowledged mode changes: in the log, in order
         modes_lost += sum(1 for a in modes_ok if a["robot"] == rid and a["action"] not in switched)
-        agree &= (sum(r.kind == "demonstration" for r in recs.values()) == s["demonstrations_per_robot"][rid]
-                  and sum(r.kind == "correction" for r in recs.values()) == s["corrections_per_robot"][rid])
+        agree &= (
+            sum(r.kind == "demonstration" for r in recs.values()) == s["demonstrations_per_robot"][rid]
+            and sum(r.kind == "correction" for r in recs.values()) == s["corrections_per_robot"][rid]
+        )
     back = [k["ticking_s"] for k in kills if k["ticking_s"] is not None]
     up = [k["up_s"] for k in kills if k["up_s"] is not None]
     left = []
@@ -227,27 +273,56 @@ def main(argv: list[str] | None = None) -> int:
     loads = [k["load_1min"] for k in kills]
     ours = interrupted and judged.get("learned")  # the SIGTERM was the benchmark's, once it had learned
     report = {
-        "kills": len(kills), "survived": bool(s) and (not interrupted or bool(ours)),
-        "learned": bool(judged.get("learned") or (s and s["learned"])), "judged": judged,
+        "kills": len(kills),
+        "survived": bool(s) and (not interrupted or bool(ours)),
+        "learned": bool(judged.get("learned") or (s and s["learned"])),
+        "judged": judged,
         "summary": {"learned": s and s["learned"], "interrupted": s and s.get("interrupted")},
-        "acknowledged": len(ok), "lost": lost, "mode_changes_acknowledged": len(modes_ok),
-        "mode_changes_lost": modes_lost, "summary_agrees_with_logs": agree,
-        "back_and_ticking_s": {"max": max(back, default=None), "mean": round(sum(back) / len(back), 3) if back else None,
-                            "over_5_s": sum(1 for b in back if b > 5)},
+        "acknowledged": len(ok),
+        "lost": lost,
+        "mode_changes_acknowledged": len(modes_ok),
+        "mode_changes_lost": modes_lost,
+        "summary_agrees_with_logs": agree,
+        "back_and_ticking_s": {
+            "max": max(back, default=None),
+            "mean": round(sum(back) / len(back), 3) if back else None,
+            "over_5_s": sum(1 for b in back if b > 5),
+        },
         "process_up_again_s": {"max": max(up, default=None), "mean": round(sum(up) / len(up), 3) if up else None},
-        "left_behind": len(left), "wall_s": round(wall, 1),
-        "load_1min_at_kills": {"min": min(loads, default=None), "mean": round(sum(loads) / len(loads), 1) if loads else None,
-                               "max": max(loads, default=None)}, "cpus": os.cpu_count(),
+        "left_behind": len(left),
+        "wall_s": round(wall, 1),
+        "load_1min_at_kills": {
+            "min": min(loads, default=None),
+            "mean": round(sum(loads) / len(loads), 1) if loads else None,
+            "max": max(loads, default=None),
+        },
+        "cpus": os.cpu_count(),
         "kills_by_role": {r: sum(1 for k in kills if k["process"].split()[0] == r) for r in ROLES},
-        "recording": {"parts": len(parts), "readable": sum(c.kind == "session" for c in recorded),
-                      "truncated": sum(bool(c.truncated) for c in recorded), "cut_by_a_kill": cut,
-                      "last_part_closed": bool(recorded) and not recorded[-1].truncated},
-        "demonstrations": s and s["demonstrations_total"], "episodes": s and s["episodes"],
+        "recording": {
+            "parts": len(parts),
+            "readable": sum(c.kind == "session" for c in recorded),
+            "truncated": sum(bool(c.truncated) for c in recorded),
+            "cut_by_a_kill": cut,
+            "last_part_closed": bool(recorded) and not recorded[-1].truncated,
+        },
+        "demonstrations": s and s["demonstrations_total"],
+        "episodes": s and s["episodes"],
     }
     (out / "chaos.json").write_text(json.dumps({"report": report, "kills": kills}, indent=1))
     print(json.dumps(report, indent=1))
-    return 0 if (report["survived"] and report["learned"] and not lost and not modes_lost and agree and not left
-                 and report["recording"]["last_part_closed"]) else 1
+    return (
+        0
+        if (
+            report["survived"]
+            and report["learned"]
+            and not lost
+            and not modes_lost
+            and agree
+            and not left
+            and report["recording"]["last_part_closed"]
+        )
+        else 1
+    )
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ Asserts nothing; prints the load next to the figures.
 
     PYTHONPATH=. .venv/bin/python benchmarks/cpu_by_role.py 30 --span 20
 """
+
 from __future__ import annotations
 
 import argparse
@@ -64,8 +65,12 @@ def main() -> None:
     load0 = os.getloadavg()
     with tempfile.TemporaryDirectory(prefix=f"cpu{a.robots}-") as d:
         threading.Thread(target=sample, args=(Path(d) / "events.jsonl",), daemon=True).start()
-        s = run(str(SHIPPED / "beacon_homing.toml"), d, overrides_from(a.robots, "individual", a.seed, extra=extra),
-                on_started=lambda ps, _s: procs.extend(ps))
+        s = run(
+            str(SHIPPED / "beacon_homing.toml"),
+            d,
+            overrides_from(a.robots, "individual", a.seed, extra=extra),
+            on_started=lambda ps, _s: procs.extend(ps),
+        )
     done.set()
     me = time.process_time() - (me0[0] if me0 else 0.0)
     by: dict[str, list[float]] = {}
@@ -74,14 +79,18 @@ def main() -> None:
     by["launcher"] = [me]
     total = sum(sum(v) for v in by.values())
     ticks = max(1, s["ticks"] - 1)
-    print(f"{a.robots} robots, {s['ticks']} ticks in {s['clock_wall_time_s']:.1f} s of clock wall time "
-          f"({s['ticks_per_s']} ticks/s); load before {' '.join(f'{x:.1f}' for x in load0)}, "
-          f"after {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print(
+        f"{a.robots} robots, {s['ticks']} ticks in {s['clock_wall_time_s']:.1f} s of clock wall time "
+        f"({s['ticks_per_s']} ticks/s); load before {' '.join(f'{x:.1f}' for x in load0)}, "
+        f"after {' '.join(f'{x:.1f}' for x in os.getloadavg())}"
+    )
     print("| role | processes | CPU s | per process | ms per tick (all) | share |")
     print("|---|---|---|---|---|---|")
     for role, v in sorted(by.items(), key=lambda kv: -sum(kv[1])):
-        print(f"| {role} | {len(v)} | {sum(v):.1f} | {sum(v) / len(v):.2f} | {1000 * sum(v) / ticks:.0f} | "
-              f"{100 * sum(v) / total:.0f}% |")
+        print(
+            f"| {role} | {len(v)} | {sum(v):.1f} | {sum(v) / len(v):.2f} | {1000 * sum(v) / ticks:.0f} | "
+            f"{100 * sum(v) / total:.0f}% |"
+        )
     print(f"| all | {sum(len(v) for v in by.values())} | {total:.1f} | | {1000 * total / ticks:.0f} | 100% |")
 
 

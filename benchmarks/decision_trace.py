@@ -14,6 +14,7 @@ into: the query's way there (LCI send -> the service's Zenoh callback), its wait
 the robot's physics and sensing, its state to the LCI, the LCI waiting for the teacher's "done with
 t-1" (demonstrations: log fsync, train, fit), the decision, the event to the clock, the clock's own work.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -115,9 +116,15 @@ def analyse(d: Path) -> dict:
                 continue
             q_in, take, rep = srv[i]
             total = decided[t] - start[t]
-            parts = {"total": total, "round_trip": qe[t] - qs[t], "to_service": q_in - qs[t],
-                     "inbox_behind_queries": behind(q_in, take, (take, rep)),
-                     "answer": rep - take, "back_to_lci": qe[t] - rep, "lci_own": total - (qe[t] - qs[t])}
+            parts = {
+                "total": total,
+                "round_trip": qe[t] - qs[t],
+                "to_service": q_in - qs[t],
+                "inbox_behind_queries": behind(q_in, take, (take, rep)),
+                "answer": rep - take,
+                "back_to_lci": qe[t] - rep,
+                "lci_own": total - (qe[t] - qs[t]),
+            }
             parts["inbox_wake_gil"] = (take - q_in) - parts["inbox_behind_queries"]
             parts["fit_running"] = float(fit_during(qs[t], qe[t]))
             for k, v in parts.items():
@@ -131,7 +138,10 @@ def analyse(d: Path) -> dict:
 
     # ---- the critical path of each tick
     ann, ready = by(clock, "announce"), by(clock, "ready")
-    L = {r: {w: by(v, w) for w in ("clock", "private", "teacher_done", "tick", "decided", "tick_end")} for r, v in lcis.items()}
+    L = {
+        r: {w: by(v, w) for w in ("clock", "private", "teacher_done", "tick", "decided", "tick_end")}
+        for r, v in lcis.items()
+    }
     R = {r: {w: by(v, w) for w in ("clock", "physics", "physics_end", "published")} for r, v in robots.items()}
     seg = collections.defaultdict(list)
     periods = []
@@ -145,7 +155,12 @@ def analyse(d: Path) -> dict:
         lr, rr = L[r], R[r]
         try:
             priv, S, E = lr["private"][t], lr["tick"][t], ends[r]
-            rc, ps, pe, pub = rr["clock"][t], rr["physics"].get(t, rr["clock"][t]), rr["physics_end"].get(t, rr["clock"][t]), rr["published"][t]
+            rc, ps, pe, pub = (
+                rr["clock"][t],
+                rr["physics"].get(t, rr["clock"][t]),
+                rr["physics_end"].get(t, rr["clock"][t]),
+                rr["published"][t],
+            )
         except KeyError:
             continue
         periods.append(A1 - A)
@@ -185,9 +200,19 @@ def analyse(d: Path) -> dict:
                 c0 = c1 = None
     # the physics across robots: busy time
     phys = [e - s for rr in R.values() for t, s in rr["physics"].items() if (e := rr["physics_end"].get(t))]
-    return {"dec": dec, "tail": tail, "seg": seg, "periods": periods, "teach": teach, "cmds": sum(ncmd.values()),
-            "cmd_s": sum(cmd_s.values()), "lci_cmd": lci_cmd, "fits": [e - s for s, e, _ in fits], "phys": phys,
-            "ticks": len(ticks)}
+    return {
+        "dec": dec,
+        "tail": tail,
+        "seg": seg,
+        "periods": periods,
+        "teach": teach,
+        "cmds": sum(ncmd.values()),
+        "cmd_s": sum(cmd_s.values()),
+        "lci_cmd": lci_cmd,
+        "fits": [e - s for s, e, _ in fits],
+        "phys": phys,
+        "ticks": len(ticks),
+    }
 
 
 def report(a: dict, head: str) -> None:
@@ -196,12 +221,23 @@ def report(a: dict, head: str) -> None:
     p()
     dec = a["dec"]
     n = len(dec["total"])
-    p(f"### Decisions that asked the policy service ({n}; {len(dec['total_unasked'])} did not ask: p50 "
-      f"{ms(pct(dec['total_unasked'], 50))} ms, p99 {ms(pct(dec['total_unasked'], 99))} ms)")
+    p(
+        f"### Decisions that asked the policy service ({n}; {len(dec['total_unasked'])} did not ask: p50 "
+        f"{ms(pct(dec['total_unasked'], 50))} ms, p99 {ms(pct(dec['total_unasked'], 99))} ms)"
+    )
     p()
     p("| part (ms) | p50 | p90 | p99 | max | mean |")
     p("|---|---|---|---|---|---|")
-    for k in ("total", "round_trip", "to_service", "inbox_behind_queries", "inbox_wake_gil", "answer", "back_to_lci", "lci_own"):
+    for k in (
+        "total",
+        "round_trip",
+        "to_service",
+        "inbox_behind_queries",
+        "inbox_wake_gil",
+        "answer",
+        "back_to_lci",
+        "lci_own",
+    ):
         p(row(k, dec[k]))
     p()
     fr = sum(dec["fit_running"])
@@ -209,14 +245,18 @@ def report(a: dict, head: str) -> None:
     if a["tail"]:
         t = a["tail"]
         mean = {k: sum(r[k] for r in t) / len(t) for k in t[0]}
-        p(f"- the slowest 1 % ({len(t)} decisions, >= {ms(pct(dec['total'], 99))} ms), mean parts: "
-          + ", ".join(f"{k} {ms(v)}" for k, v in mean.items() if k not in ("total", "fit_running"))
-          + f"; a fit ran during {mean['fit_running']:.0%} of them")
+        p(
+            f"- the slowest 1 % ({len(t)} decisions, >= {ms(pct(dec['total'], 99))} ms), mean parts: "
+            + ", ".join(f"{k} {ms(v)}" for k, v in mean.items() if k not in ("total", "fit_running"))
+            + f"; a fit ran during {mean['fit_running']:.0%} of them"
+        )
     p()
     per = a["periods"]
     tot = sum(per)
-    p(f"### A tick's critical path ({len(per)} ticks, {tot:.1f} s; period p50 {ms(pct(per, 50))} ms, p99 "
-      f"{ms(pct(per, 99))} ms)")
+    p(
+        f"### A tick's critical path ({len(per)} ticks, {tot:.1f} s; period p50 {ms(pct(per, 50))} ms, p99 "
+        f"{ms(pct(per, 99))} ms)"
+    )
     p()
     p("| segment (ms) | p50 | p90 | p99 | max | mean | sum (share of the ticks' time) |")
     p("|---|---|---|---|---|---|---|")
@@ -224,13 +264,17 @@ def report(a: dict, head: str) -> None:
         p(row(k, v, tot))
     p()
     f = a["fits"]
-    p(f"- the teacher: {a['cmds']} commands, {a['cmd_s']:.1f} s waiting for their acknowledgements; per tick "
-      f"(its events in -> its done) p50 {ms(pct(a['teach'], 50))} ms, p99 {ms(pct(a['teach'], 99))} ms")
+    p(
+        f"- the teacher: {a['cmds']} commands, {a['cmd_s']:.1f} s waiting for their acknowledgements; per tick "
+        f"(its events in -> its done) p50 {ms(pct(a['teach'], 50))} ms, p99 {ms(pct(a['teach'], 99))} ms"
+    )
     for k, v in a["lci_cmd"].items():
         p(f"- in the LCI, per command: {k} p50 {ms(pct(v, 50))} ms, p99 {ms(pct(v, 99))} ms, {sum(v):.1f} s in all")
     p(f"- fits: {len(f)}, p50 {ms(pct(f, 50))} ms, p99 {ms(pct(f, 99))} ms, {sum(f):.1f} s in all")
     ph = a["phys"]
-    p(f"- physics, every robot: p50 {ms(pct(ph, 50))} ms, p99 {ms(pct(ph, 99))} ms, {sum(ph):.1f} s in all (7 processes)")
+    p(
+        f"- physics, every robot: p50 {ms(pct(ph, 50))} ms, p99 {ms(pct(ph, 99))} ms, {sum(ph):.1f} s in all (7 processes)"
+    )
 
 
 def cpu_s(pid: int) -> float:
@@ -294,8 +338,12 @@ def run(robots: int, seed: int, span: float | None, sets: dict, d: Path) -> dict
     th.start()
     t0, c0 = time.monotonic(), time.process_time()
     try:
-        s = launch(str(SHIPPED / "beacon_homing.toml"), str(d / "out"),
-                   overrides_from(robots, "individual", seed, extra=extra), on_started=lambda ps, _s: procs.extend(ps))
+        s = launch(
+            str(SHIPPED / "beacon_homing.toml"),
+            str(d / "out"),
+            overrides_from(robots, "individual", seed, extra=extra),
+            on_started=lambda ps, _s: procs.extend(ps),
+        )
     finally:
         done.set()
         th.join(timeout=5)
@@ -321,8 +369,9 @@ def main() -> None:
     ap.add_argument("--dir", help="analyse this trace directory instead of running")
     ap.add_argument("--keep", help="keep the run's files here")
     a = ap.parse_args()
-    rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                         text=True).stdout.strip()
+    rev = subprocess.run(
+        ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+    ).stdout.strip()
     if a.dir:
         report(analyse(Path(a.dir)), f"## trace of {a.dir} (load now {load()})")
         return
@@ -333,17 +382,23 @@ def main() -> None:
         l0 = load()
         s = run(a.robots, a.seed, a.span, parse_sets(a.set), d)
         l1 = load()
-        head = (f"## {a.robots} robots, individual, seed {a.seed}{f', {a.span:g} s simulated' if a.span else ', to learned'}"
-                f" ({datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}, commit {rev}{' + changes' if subprocess.run(['git', '-C', str(ROOT), 'diff', '--quiet']).returncode else ''})\n\n"
-                f"load (1, 5, 15 min) at the start {l0}, at the end {l1}; learned {s['learned']}, {s['ticks']} ticks, "
-                f"{s['demonstrations_total']} demonstrations {json.dumps(s['demonstrations_per_robot'])}, wall "
-                f"{s['wall_time_s']} s (clock {s['clock_wall_time_s']} s, {s['ticks_per_s']} ticks/s)")
+        head = (
+            f"## {a.robots} robots, individual, seed {a.seed}{f', {a.span:g} s simulated' if a.span else ', to learned'}"
+            f" ({datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}, commit {rev}{' + changes' if subprocess.run(['git', '-C', str(ROOT), 'diff', '--quiet']).returncode else ''})\n\n"
+            f"load (1, 5, 15 min) at the start {l0}, at the end {l1}; learned {s['learned']}, {s['ticks']} ticks, "
+            f"{s['demonstrations_total']} demonstrations {json.dumps(s['demonstrations_per_robot'])}, wall "
+            f"{s['wall_time_s']} s (clock {s['clock_wall_time_s']} s, {s['ticks_per_s']} ticks/s)"
+        )
         cpu = s["cpu_s"]
-        head += ("\n\nCPU seconds by role (all its processes): " + ", ".join(f"{k} {v:.1f}" for k, v in
-                                                                   sorted(cpu.items(), key=lambda kv: -kv[1]))
-                 + f"; {sum(cpu.values()):.1f} s in all over {s['wall_time_s']} s wall on {os.cpu_count()} cores"
-                 + "\n\nCPU seconds by thread (the busiest, per role): " + "; ".join(
-                     f"{r}: " + ", ".join(f"{n} {v:.1f}" for n, v in ts.items()) for r, ts in s["thread_cpu_s"].items()))
+        head += (
+            "\n\nCPU seconds by role (all its processes): "
+            + ", ".join(f"{k} {v:.1f}" for k, v in sorted(cpu.items(), key=lambda kv: -kv[1]))
+            + f"; {sum(cpu.values()):.1f} s in all over {s['wall_time_s']} s wall on {os.cpu_count()} cores"
+            + "\n\nCPU seconds by thread (the busiest, per role): "
+            + "; ".join(
+                f"{r}: " + ", ".join(f"{n} {v:.1f}" for n, v in ts.items()) for r, ts in s["thread_cpu_s"].items()
+            )
+        )
         report(analyse(d / "trace"), head)
 
 

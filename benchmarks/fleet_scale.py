@@ -8,6 +8,7 @@ mapped into each role, and the run's ticks/s, or what happened if it did not run
 
 Used by benchmarks/bench.py for the fleet sizes it reports.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -95,13 +96,26 @@ def decisions(proc_dir: Path) -> dict:
             rows.append(tuple(map(float, found[-1])))
     if not rows:
         return {}
-    return {"lcis": len(rows), "n": int(sum(r[0] for r in rows)), "asked": int(sum(r[1] for r in rows)),
-            "p50_ms_median": sorted(r[2] for r in rows)[len(rows) // 2], "p50_ms_max": max(r[2] for r in rows),
-            "p99_ms_median": sorted(r[3] for r in rows)[len(rows) // 2], "p99_ms_max": max(r[3] for r in rows)}
+    return {
+        "lcis": len(rows),
+        "n": int(sum(r[0] for r in rows)),
+        "asked": int(sum(r[1] for r in rows)),
+        "p50_ms_median": sorted(r[2] for r in rows)[len(rows) // 2],
+        "p50_ms_max": max(r[2] for r in rows),
+        "p99_ms_median": sorted(r[3] for r in rows)[len(rows) // 2],
+        "p99_ms_max": max(r[3] for r in rows),
+    }
 
 
-def measure(robots: int, span_s: float, form_timeout_s: float = 0.0, policy: str = "individual", seed: int = 1,
-            extra: dict | None = None, trace: bool = False) -> dict:
+def measure(
+    robots: int,
+    span_s: float,
+    form_timeout_s: float = 0.0,
+    policy: str = "individual",
+    seed: int = 1,
+    extra: dict | None = None,
+    trace: bool = False,
+) -> dict:
     from fleet.config import SHIPPED
     from fleet.launch.launcher import overrides_from, run
 
@@ -142,10 +156,19 @@ def measure(robots: int, span_s: float, form_timeout_s: float = 0.0, policy: str
                     if rss and p.role not in checked:  # one process per role and sample: what it has mapped
                         checked.add(p.role)
                         have = libs.setdefault(p.role, [])
-                        have += [x for x in maps_has(p.popen.pid, "sklearn", "matplotlib", "scipy", "pybullet")
-                                 if x not in have]
-            s = {"t": round(time.monotonic() - t0, 1), "up": up, "alive": len(pids), "rss_mb": total_rss // 1024, "pss_mb": total_pss // 1024,
-                 "links": established_links(pids)}
+                        have += [
+                            x
+                            for x in maps_has(p.popen.pid, "sklearn", "matplotlib", "scipy", "pybullet")
+                            if x not in have
+                        ]
+            s = {
+                "t": round(time.monotonic() - t0, 1),
+                "up": up,
+                "alive": len(pids),
+                "rss_mb": total_rss // 1024,
+                "pss_mb": total_pss // 1024,
+                "links": established_links(pids),
+            }
             samples.append(s)
             if trace:
                 print(json.dumps(s), flush=True)
@@ -162,18 +185,30 @@ def measure(robots: int, span_s: float, form_timeout_s: float = 0.0, policy: str
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix=f"bench{robots}-") as d:
         try:
-            s = run(str(SHIPPED / "beacon_homing.toml"), d, overrides_from(robots, policy, seed, extra=sets),
-                    on_started=on_started)
-            res.update(ok=True, ticks=s["ticks"], ticks_per_s=s["ticks_per_s"], wall_s=s["wall_time_s"],
-                       clock_wall_s=s["clock_wall_time_s"], demonstrations=s["demonstrations_total"])
+            s = run(
+                str(SHIPPED / "beacon_homing.toml"),
+                d,
+                overrides_from(robots, policy, seed, extra=sets),
+                on_started=on_started,
+            )
+            res.update(
+                ok=True,
+                ticks=s["ticks"],
+                ticks_per_s=s["ticks_per_s"],
+                wall_s=s["wall_time_s"],
+                clock_wall_s=s["clock_wall_time_s"],
+                demonstrations=s["demonstrations_total"],
+            )
             clock_log = (Path(d) / "proc" / "clock.log").read_text(errors="replace")
             m = re.search(r"fleet up in ([\d.]+) s", clock_log)
             res["fleet_up_s"] = float(m.group(1)) if m else None
             res["demonstrations_per_robot"] = s["demonstrations_per_robot"]
             res["learned"] = s["learned"]
             res["decisions"] = decisions(Path(d) / "proc")
-            m = re.search(r"fits: (\d+), median ([\d.]+) ms, max ([\d.]+) ms, total ([\d.]+) s",
-                          (Path(d) / "proc" / "policy-service.log").read_text(errors="replace"))
+            m = re.search(
+                r"fits: (\d+), median ([\d.]+) ms, max ([\d.]+) ms, total ([\d.]+) s",
+                (Path(d) / "proc" / "policy-service.log").read_text(errors="replace"),
+            )
             res["fits"] = dict(zip(("n", "median_ms", "max_ms", "total_s"), map(float, m.groups()))) if m else None
         except Exception as exc:  # noqa: BLE001 - a benchmark reports what happened
             res.update(ok=False, error=str(exc)[:1500])

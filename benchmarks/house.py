@@ -4,6 +4,7 @@ deferred on purpose and do not make a cycle at import time).
 
     python benchmarks/house.py
 """
+
 from __future__ import annotations
 
 import ast
@@ -50,7 +51,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
         stack.append(n)
         for m in sorted(graph.get(n, ())):
             if state.get(m) == 1:
-                found.append(stack[stack.index(m):] + [m])
+                found.append(stack[stack.index(m) :] + [m])
             elif m not in state:
                 visit(m)
         stack.pop()
@@ -80,8 +81,10 @@ def main() -> int:
     # a package's __init__ importing its own submodules is how Python packages work, not a cycle
     graph = {n: {m for m in deps if not m.startswith(n + ".")} for n, deps in graph.items()}
     cyc = cycles(graph)
-    print(f"modules: {len(mods)}; over 400 lines: {len(long_mods)}; functions over 60 lines: {len(long_funcs)}; "
-          f"import cycles: {len(cyc)}")
+    print(
+        f"modules: {len(mods)}; over 400 lines: {len(long_mods)}; functions over 60 lines: {len(long_funcs)}; "
+        f"import cycles: {len(cyc)}"
+    )
     for n, what in sorted(long_mods, reverse=True):
         print(f"  module   {n:4d} lines  {what}")
     for n, what in sorted(long_funcs, reverse=True):

@@ -17,6 +17,7 @@ is made of) of right and of wrong predictions, and the share of right prediction
 
     .venv/bin/python benchmarks/label_consistency.py runs/a/logs/robot3.mcap [--relabel] [--follow] [key=value]
 """
+
 import dataclasses
 import json
 import sys
@@ -37,6 +38,7 @@ from policy_service.thresholds import cross_validated, misclassified_confidence
 
 def kind_of(f: dict, ctx) -> str:
     from fleet.tasks.beacon_homing import _room, _steer, _visible
+
     mine = int(round(f.get("myBeaconID", -1)))
     kinds = []
     cands = [b for b in range(1, ctx.n_beacons + 1) if b != mine and _visible(f, b) and _room(f, b, ctx)]
@@ -46,8 +48,11 @@ def kind_of(f: dict, ctx) -> str:
             kinds.append("band")
         if any(b != t and abs(f[f"B{b}_a"]) <= abs(f[f"B{t}_a"]) + ctx.tie_rad for b in cands):
             kinds.append("tie")
-    near = [b for b in range(1, ctx.n_beacons + 1) if (b == mine or _visible(f, b)) and f"B{b}_nr" in f
-            and f[f"B{b}_nr"] in (ctx.capacity - 1, ctx.capacity)]
+    near = [
+        b
+        for b in range(1, ctx.n_beacons + 1)
+        if (b == mine or _visible(f, b)) and f"B{b}_nr" in f and f[f"B{b}_nr"] in (ctx.capacity - 1, ctx.capacity)
+    ]
     if near:
         kinds.append("room")
     return "+".join(kinds) or "other"
@@ -80,8 +85,13 @@ def main() -> None:
     print(f"{path}: {len(recs)} records, {Counter(y.tolist())}")
     # cross_validated keeps the order of KFold's test folds: map back to the records
     from sklearn.model_selection import KFold
-    order = np.concatenate([test for _, test in KFold(n_splits=min(params.cv_folds, len(y)), shuffle=True,
-                                                        random_state=params.seed).split(X)])
+
+    order = np.concatenate(
+        [
+            test
+            for _, test in KFold(n_splits=min(params.cv_folds, len(y)), shuffle=True, random_state=params.seed).split(X)
+        ]
+    )
     t, p, c, tau = thresholds(X, y, params, est)
     print("tau_conf (logged labels):", {a: round(v, 2) for a, v in tau.items()})
     if len(t) == len(order):
@@ -103,8 +113,10 @@ def main() -> None:
         y2 = np.array([task.oracle(flat(r.state), ctx)[0] for r in recs])
         print(f"relabelled: {int(np.sum(y2 != y))} of {len(y)} labels change")
         t2, p2, c2, tau2 = thresholds(X, y2, params, est)
-        print(f"tau_conf (relabelled): { {a: round(v, 2) for a, v in tau2.items()} }, "
-              f"out-of-fold wrong {int(np.sum(t2 != p2))} of {len(t2)}")
+        print(
+            f"tau_conf (relabelled): { {a: round(v, 2) for a, v in tau2.items()} }, "
+            f"out-of-fold wrong {int(np.sum(t2 != p2))} of {len(t2)}"
+        )
     if "--follow" in sys.argv:
         # a teacher that demonstrates the robot's recommendation when it is acceptable: replay the states in
         # order, the recommendation from a policy fitted on the labels so far (refitted every 10 records)
@@ -118,8 +130,10 @@ def main() -> None:
         y3 = np.array(y3)
         print(f"following acceptable recommendations: {int(np.sum(y3 != y))} of {len(y)} labels change")
         t3, p3, c3, tau3 = thresholds(X, y3, params, est)
-        print(f"tau_conf (followed): { {a: round(v, 2) for a, v in tau3.items()} }, "
-              f"out-of-fold wrong {int(np.sum(t3 != p3))} of {len(t3)}")
+        print(
+            f"tau_conf (followed): { {a: round(v, 2) for a, v in tau3.items()} }, "
+            f"out-of-fold wrong {int(np.sum(t3 != p3))} of {len(t3)}"
+        )
         if len(t3) == len(order):
             conf = {}
             for i in np.nonzero(t3 != p3)[0]:
@@ -136,14 +150,17 @@ def main() -> None:
         classes = np.asarray(m.estimator.classes_)
         pred, conf = classes[np.argmax(oof, axis=1)], oof.max(axis=1)
         print("live fit, out-of-fold confidence (p10/p50/p90) of right and wrong predictions:")
+
         def q(v) -> str:
             return "/".join(f"{x:.2f}" for x in np.percentile(v, [10, 50, 90])) if len(v) else "-"
 
         for a in params.actions:
             ok, bad = (pred == a) & (ys == a), (pred == a) & (ys != a)
-            print(f"  {a:8s} tau_conf {m.tau_conf[a]:.2f}  right {int(ok.sum()):4d} at {q(conf[ok])}  "
-                  f"wrong {int(bad.sum()):3d} at {q(conf[bad])}  right but below tau_conf: "
-                  f"{float(np.mean(conf[ok] < m.tau_conf[a])) if ok.any() else 0.0:.0%}")
+            print(
+                f"  {a:8s} tau_conf {m.tau_conf[a]:.2f}  right {int(ok.sum()):4d} at {q(conf[ok])}  "
+                f"wrong {int(bad.sum()):3d} at {q(conf[bad])}  right but below tau_conf: "
+                f"{float(np.mean(conf[ok] < m.tau_conf[a])) if ok.any() else 0.0:.0%}"
+            )
 
 
 if __name__ == "__main__":

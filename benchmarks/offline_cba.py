@@ -12,6 +12,7 @@ harder than a run's; it ranks variants, it does not predict a run's counts.
 A variant is a classifier's dotted path and its parameters as JSON, optionally followed by
 ``thresholds=boundary``. Refits happen after every added point (``--every K``: every K-th, faster).
 """
+
 import argparse
 import json
 import sys
@@ -86,8 +87,11 @@ def main() -> None:
             a, c, rate = replay(cfg, recs, est, params, args.every)
             tot_a, tot_c = tot_a + a, tot_c + c
             rates.append(rate)
-        print(f"{v:70s} asks {tot_a:5d} corrections {tot_c:4d} points {tot_a + tot_c:5d} "
-              f"last-quarter ask rate {np.mean(rates):.2f}  ({time.perf_counter() - t0:.0f} s)", flush=True)
+        print(
+            f"{v:70s} asks {tot_a:5d} corrections {tot_c:4d} points {tot_a + tot_c:5d} "
+            f"last-quarter ask rate {np.mean(rates):.2f}  ({time.perf_counter() - t0:.0f} s)",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ robot process's timing). A long tail here is time a learning fleet loses too, wh
 
     .venv/bin/python benchmarks/oracle_episodes.py fleet/configs/beacon_homing.toml 30 robots.count=7 [KEY=VALUE ...]
 """
+
 import collections
 import sys
 from pathlib import Path
@@ -24,8 +25,10 @@ def main() -> None:
             durations.append(cap if ticks is None else ticks * cfg.clock.tick_s)
             actions_taken.update(best for _, _, best, _, _ in seen)
     d = sorted(durations)
-    print(f"{len(d)} episodes, {len(cfg.robot_ids)} robots: mean {sum(d) / len(d):.1f} s, median {d[len(d) // 2]:.1f} s, "
-          f"max {d[-1]:.1f} s, over 60 s: {sum(x > 60 for x in d)}, timed out: {sum(x >= cap for x in d)}")
+    print(
+        f"{len(d)} episodes, {len(cfg.robot_ids)} robots: mean {sum(d) / len(d):.1f} s, median {d[len(d) // 2]:.1f} s, "
+        f"max {d[-1]:.1f} s, over 60 s: {sum(x > 60 for x in d)}, timed out: {sum(x >= cap for x in d)}"
+    )
     print("durations (s):", durations)
     print("actions:", dict(actions_taken))
 

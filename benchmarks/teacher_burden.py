@@ -18,6 +18,7 @@ A variant is NAME:KEY=VALUE,KEY=VALUE (dotted config overrides, as ``--set``, an
 ``experiment``); ``NAME:`` alone is the config as it is. ``--why`` also names, per run, where the
 corrections, the demonstrations and the fresh episodes' unacceptable steps come from.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,8 +54,16 @@ def one(job: tuple) -> dict:
     sets = dict(sets)
     kind = sets.pop("features", None)  # nr | capacity-bool, as `experiment --features`; None: the config's
     feats = features_for(config, kind, robots) if kind else None
-    cfg = load_config(config, {**sets, **({"features": feats} if feats else {}), "robots.count": robots,
-                               "policy.mode": policy, "fleet.seed": seed})
+    cfg = load_config(
+        config,
+        {
+            **sets,
+            **({"features": feats} if feats else {}),
+            "robots.count": robots,
+            "policy.mode": policy,
+            "fleet.seed": seed,
+        },
+    )
     t0 = time.perf_counter()
     labels: list = []
     if why:  # record every demonstration and correction the teacher starts (benchmarks/burden_why.py)
@@ -79,22 +88,46 @@ def one(job: tuple) -> dict:
             tail += r.demonstrations[rid] - before
     # after its first quiet episode, how often is a robot quiet, and how often is the whole fleet (the
     # stopping rule needs every robot quiet in the same episode: about the product of the robots' shares)
-    shares = [sum(n == 0 for n in row[q:]) / len(row[q:]) for rid, row in per_ep.items()
-              if (q := first_quiet[rid]) is not None]
+    shares = [
+        sum(n == 0 for n in row[q:]) / len(row[q:])
+        for rid, row in per_ep.items()
+        if (q := first_quiet[rid]) is not None
+    ]
     n_ep = len(next(iter(per_ep.values()), []))
     start = max((q for q in first_quiet.values() if q is not None), default=0)
     fleet_quiet = [all(row[e] == 0 for row in per_ep.values()) for e in range(start, n_ep)]
-    out = {"variant": name, "sets": sets, "robots": robots, "policy": policy, "seed": seed, "learned": r.learned,
-           "robot_quiet_share": round(sum(shares) / len(shares), 3) if shares else None,
-           "fleet_quiet_share": round(sum(fleet_quiet) / len(fleet_quiet), 3) if fleet_quiet else None,
-           "demonstrations": r.demonstrations_total, "corrections": sum(r.corrections.values()),
-           "mode_switches": r.switches, "per_robot": r.demonstrations, "episodes": r.episodes,
-           "training_time_s": r.training_time_s, "tail_demonstrations": tail, "first_quiet_episode": first_quiet,
-           "requests_per_episode": per_ep, "train_wall_s": round(r.wall_time_s, 1), "fit_s": round(r.fit_s, 1)}
+    out = {
+        "variant": name,
+        "sets": sets,
+        "robots": robots,
+        "policy": policy,
+        "seed": seed,
+        "learned": r.learned,
+        "robot_quiet_share": round(sum(shares) / len(shares), 3) if shares else None,
+        "fleet_quiet_share": round(sum(fleet_quiet) / len(fleet_quiet), 3) if fleet_quiet else None,
+        "demonstrations": r.demonstrations_total,
+        "corrections": sum(r.corrections.values()),
+        "mode_switches": r.switches,
+        "per_robot": r.demonstrations,
+        "episodes": r.episodes,
+        "training_time_s": r.training_time_s,
+        "tail_demonstrations": tail,
+        "first_quiet_episode": first_quiet,
+        "requests_per_episode": per_ep,
+        "train_wall_s": round(r.wall_time_s, 1),
+        "fit_s": round(r.fit_s, 1),
+    }
     if episodes:
         pid0 = next(iter(r.params))
-        bundle = Bundle(policy, r.models, r.params[pid0], list(cfg.feature_names), list(cfg.actions),
-                        cfg.policy.classifier, counts={p: {"points": m.points} for p, m in r.models.items()})
+        bundle = Bundle(
+            policy,
+            r.models,
+            r.params[pid0],
+            list(cfg.feature_names),
+            list(cfg.actions),
+            cfg.policy.classifier,
+            counts={p: {"points": m.points} for p, m in r.models.items()},
+        )
         ev = evaluate(cfg, bundle, episodes, seed=1000 + seed)
         out.update(eval_completed=ev["success_rate"], eval_acceptable=ev["agreement"])
         if why:
@@ -113,21 +146,28 @@ def one(job: tuple) -> dict:
 
 def fmt(r: dict) -> str:
     pr = list(r["per_robot"].values())
-    ev = (f"{100 * r['eval_completed']:5.0f} % {100 * r['eval_acceptable']:5.1f} %" if "eval_completed" in r
-          else "      -       -")
-    return (f"{r['variant']:<14} {r['robots']:>3} {r['policy']:<10} {r['seed']:>4} {str(r['learned']):<5} "
-            f"{r['demonstrations']:>6} {r['corrections']:>5} {r['mode_switches']:>4} {min(pr):>4}-{max(pr):<4} "
-            f"{r['episodes']:>4} {r['training_time_s']:>7.0f} {r['tail_demonstrations']:>6} {ev} {r['wall_s']:>6.1f} "
-            f"{_pct(r['robot_quiet_share']):>6} {_pct(r['fleet_quiet_share']):>6}")
+    ev = (
+        f"{100 * r['eval_completed']:5.0f} % {100 * r['eval_acceptable']:5.1f} %"
+        if "eval_completed" in r
+        else "      -       -"
+    )
+    return (
+        f"{r['variant']:<14} {r['robots']:>3} {r['policy']:<10} {r['seed']:>4} {str(r['learned']):<5} "
+        f"{r['demonstrations']:>6} {r['corrections']:>5} {r['mode_switches']:>4} {min(pr):>4}-{max(pr):<4} "
+        f"{r['episodes']:>4} {r['training_time_s']:>7.0f} {r['tail_demonstrations']:>6} {ev} {r['wall_s']:>6.1f} "
+        f"{_pct(r['robot_quiet_share']):>6} {_pct(r['fleet_quiet_share']):>6}"
+    )
 
 
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.0f} %"
 
 
-HEAD = (f"{'variant':<14} {'N':>3} {'policy':<10} {'seed':>4} {'lrnd':<5} {'demos':>6} {'corr':>5} {'mode':>4} "
-        f"{'per robot':<9} {'eps':>4} {'train_s':>7} {'tail':>6} {'fresh ok':>7} {'accept':>7} {'wall':>6} "
-        f"{'quiet':>6} {'fleetq':>6}")
+HEAD = (
+    f"{'variant':<14} {'N':>3} {'policy':<10} {'seed':>4} {'lrnd':<5} {'demos':>6} {'corr':>5} {'mode':>4} "
+    f"{'per robot':<9} {'eps':>4} {'train_s':>7} {'tail':>6} {'fresh ok':>7} {'accept':>7} {'wall':>6} "
+    f"{'quiet':>6} {'fleetq':>6}"
+)
 
 
 def main() -> None:
@@ -139,15 +179,26 @@ def main() -> None:
     ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=VALUE,... (repeat)")
     ap.add_argument("--episodes", type=int, default=20, help="fresh episodes to judge each learned policy (0: none)")
     ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--why", action="store_true", help="also name where the corrections, demonstrations and the "
-                    "fresh episodes' unacceptable steps come from (benchmarks/burden_why.py)")
+    ap.add_argument(
+        "--why",
+        action="store_true",
+        help="also name where the corrections, demonstrations and the "
+        "fresh episodes' unacceptable steps come from (benchmarks/burden_why.py)",
+    )
     ap.add_argument("--json", help="also write every row to this JSON file")
-    ap.add_argument("--figure", help="also draw each variant's requests per episode, every robot, of its largest "
-                                     "fleet's first seed (PNG)")
+    ap.add_argument(
+        "--figure",
+        help="also draw each variant's requests per episode, every robot, of its largest fleet's first seed (PNG)",
+    )
     a = ap.parse_args()
     variants = [parse_variant(v) for v in (a.variant or ["config:"])]
-    jobs = [(a.config, name, sets, n, pol, s, a.episodes, a.why) for name, sets in variants
-            for pol in a.policy.split(",") for n in map(int, a.robots.split(",")) for s in map(int, a.seeds.split(","))]
+    jobs = [
+        (a.config, name, sets, n, pol, s, a.episodes, a.why)
+        for name, sets in variants
+        for pol in a.policy.split(",")
+        for n in map(int, a.robots.split(","))
+        for s in map(int, a.seeds.split(","))
+    ]
     print(HEAD, flush=True)
     rows = []
     with mp.get_context("spawn").Pool(max(1, a.jobs)) as pool:
@@ -168,12 +219,16 @@ def main() -> None:
         sd = statistics.stdev(d) if len(d) > 1 else 0.0
         ev = ""
         if all("eval_completed" in r for r in rs):
-            ev = (f"  {100 * statistics.fmean(r['eval_completed'] for r in rs):.0f} % / "
-                  f"{100 * statistics.fmean(r['eval_acceptable'] for r in rs):.1f} % "
-                  f"(worst {100 * min(r['eval_completed'] for r in rs):.0f} % / {100 * min(r['eval_acceptable'] for r in rs):.1f} %)")
-        print(f"  {v:<14} {pol:<10} N={n:<3} demos {statistics.fmean(d):7.1f} ± {sd:5.1f}  labels "
-              f"{statistics.fmean(lab):7.1f}  per robot {statistics.fmean(d) / n:6.1f}  "
-              f"learned {sum(r['learned'] for r in rs)}/{len(rs)}{ev}")
+            ev = (
+                f"  {100 * statistics.fmean(r['eval_completed'] for r in rs):.0f} % / "
+                f"{100 * statistics.fmean(r['eval_acceptable'] for r in rs):.1f} % "
+                f"(worst {100 * min(r['eval_completed'] for r in rs):.0f} % / {100 * min(r['eval_acceptable'] for r in rs):.1f} %)"
+            )
+        print(
+            f"  {v:<14} {pol:<10} N={n:<3} demos {statistics.fmean(d):7.1f} ± {sd:5.1f}  labels "
+            f"{statistics.fmean(lab):7.1f}  per robot {statistics.fmean(d) / n:6.1f}  "
+            f"learned {sum(r['learned'] for r in rs)}/{len(rs)}{ev}"
+        )
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     if a.figure:
@@ -183,8 +238,10 @@ def main() -> None:
         for (v, pol, n), rs in groups.items():
             if n == max(k[2] for k in groups if k[:2] == (v, pol)):
                 r = min(rs, key=lambda r: r["seed"])
-                panels[f"{v}, {pol}, {n} robots, seed {r['seed']}: {r['demonstrations']} demonstrations, "
-                       f"{r['corrections']} corrections"] = r["requests_per_episode"]
+                panels[
+                    f"{v}, {pol}, {n} robots, seed {r['seed']}: {r['demonstrations']} demonstrations, "
+                    f"{r['corrections']} corrections"
+                ] = r["requests_per_episode"]
         print(f"figure: {tail(panels, Path(a.figure), 'requests per episode, each robot')}")
 
 

@@ -5,6 +5,7 @@ tau_conf of the predicted action), and did the policy already predict the teache
 
     .venv/bin/python benchmarks/why_requests.py runs/a/logs/robot3.mcap
 """
+
 import json
 import sys
 from pathlib import Path
@@ -26,7 +27,7 @@ out = []
 for k in list(range(20, len(recs), max(1, len(recs) // 12))):
     pts = {f"p{i}": (r.state.vector, r.action) for i, r in enumerate(recs[:k])}
     m = fit(pts, k, params, est)
-    nxt = [r for r in recs[k:k + 30] if r.kind == "demonstration"]
+    nxt = [r for r in recs[k : k + 30] if r.kind == "demonstration"]
     if not nxt:
         continue
     Xn = params.normalise([r.state.vector for r in nxt])
@@ -34,5 +35,7 @@ for k in list(range(20, len(recs), max(1, len(recs) // 12))):
     novel = sum(1 for (a, c, nn, ok) in ans if nn > m.tau_dist)
     unsure = sum(1 for (a, c, nn, ok), r in zip(ans, nxt) if c < m.tau_conf.get(a, 1.0))
     right = sum(1 for (a, c, nn, ok), r in zip(ans, nxt) if a == r.action)
-    print(f"k={k:4d} tau_dist={m.tau_dist:.4f} tau_conf={ {a: round(v, 2) for a, v in m.tau_conf.items()} } "
-          f"next {len(nxt)} demos: novel {novel} unsure {unsure} predicted-right {right}")
+    print(
+        f"k={k:4d} tau_dist={m.tau_dist:.4f} tau_conf={ {a: round(v, 2) for a, v in m.tau_conf.items()} } "
+        f"next {len(nxt)} demos: novel {novel} unsure {unsure} predicted-right {right}"
+    )

@@ -11,6 +11,7 @@ Prints how many arrived. Asserts nothing.
 
     PYTHONPATH=. .venv/bin/python benchmarks/zenoh_drops.py
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,14 +61,25 @@ def subscriber(endpoint: str, work_ms: float, expect: int, out: str) -> None:
 
 def burst(cc, publishers: int, each: int, size: int, work_ms: float, port: int) -> int:
     endpoint = f"tcp/127.0.0.1:{port}"
-    with zenoh.open(config("router", [], [endpoint])) as _router, \
-            zenoh.open(config("client", [endpoint], [])) as s:
+    with zenoh.open(config("router", [], [endpoint])) as _router, zenoh.open(config("client", [endpoint], [])) as s:
         out = f"/tmp/zenoh_drops.{os.getpid()}.{port}"
         for p in (out, out + ".ready"):
             if os.path.exists(p):
                 os.unlink(p)
-        child = subprocess.Popen([sys.executable, __file__, "--sub", endpoint, "--work-ms", str(work_ms),
-                                  "--expect", str(publishers * each), "--out", out])
+        child = subprocess.Popen(
+            [
+                sys.executable,
+                __file__,
+                "--sub",
+                endpoint,
+                "--work-ms",
+                str(work_ms),
+                "--expect",
+                str(publishers * each),
+                "--out",
+                out,
+            ]
+        )
         while not os.path.exists(out + ".ready"):
             time.sleep(0.05)
         time.sleep(1.0)  # the subscription reaches the router
@@ -97,8 +109,10 @@ def main() -> None:
         subscriber(a.sub, a.work_ms, a.expect, a.out)
         return
     sent = a.publishers * a.each
-    print(f"{a.publishers} publishers x {a.each} puts of {a.size} B to one subscriber taking {a.work_ms} ms each; "
-          f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print(
+        f"{a.publishers} publishers x {a.each} puts of {a.size} B to one subscriber taking {a.work_ms} ms each; "
+        f"load {' '.join(f'{x:.1f}' for x in os.getloadavg())}"
+    )
     for i, cc in enumerate((zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK)):
         t0 = time.monotonic()
         got = burst(cc, a.publishers, a.each, a.size, a.work_ms, 17447 + i)

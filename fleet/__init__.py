@@ -1,2 +1,3 @@
 """flexmlfd fleet: clock, launcher, teachers, tasks, metrics and the command line."""
+
 __version__ = "0.1.0"

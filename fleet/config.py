@@ -9,6 +9,7 @@ Each section's model is in ``fleet.config_sections``; here is ``Config`` (the se
 checks that span them, and what is derived: robot ids, policy ids, each robot's space), the shipped
 configs found by name, loading with overrides, and ``--set`` parsing.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -61,7 +62,8 @@ class Config(Strict):
     @model_validator(mode="after")
     def _unique(self) -> Config:
         for where, feats, acts in [("", self.features, self.actions)] + [
-                (f"spaces.{n}.", s.features, s.actions) for n, s in self.spaces.items()]:
+            (f"spaces.{n}.", s.features, s.actions) for n, s in self.spaces.items()
+        ]:
             names = [f.name for f in feats]
             dup = {n for n in names if names.count(n) > 1}
             if dup:
@@ -73,28 +75,35 @@ class Config(Strict):
             raise ValueError(f"robots: duplicate ids in {ids}")
         for r in self.robot_entries():
             if r.space is not None and r.space not in self.spaces:
-                raise ValueError(f"robots: robot {r.id!r} space = {r.space!r}: no such space; "
-                                 f"spaces are {sorted(self.spaces)}")
+                raise ValueError(
+                    f"robots: robot {r.id!r} space = {r.space!r}: no such space; spaces are {sorted(self.spaces)}"
+                )
             name = self.space_of(r.id)
             if name == "default" and (not self.features or len(self.actions) < 2):
-                raise ValueError(f"robot {r.id!r} has no space of its own, so the top-level features (at least "
-                                 f"one) and actions (at least two) are needed; got {len(self.features)} features, "
-                                 f"actions {self.actions}")
+                raise ValueError(
+                    f"robot {r.id!r} has no space of its own, so the top-level features (at least "
+                    f"one) and actions (at least two) are needed; got {len(self.features)} features, "
+                    f"actions {self.actions}"
+                )
         spaces_of: dict[str, set[str]] = {}
         for rid in ids:
             spaces_of.setdefault(self.policy_id(rid), set()).add(self.space_of(rid))
         for pid, names in spaces_of.items():
             if len(names) > 1:
-                raise ValueError(f"robots: policy {pid!r} is learned by robots of different spaces {sorted(names)}; "
-                                 f"one policy needs one state and action set")
+                raise ValueError(
+                    f"robots: policy {pid!r} is learned by robots of different spaces {sorted(names)}; "
+                    f"one policy needs one state and action set"
+                )
         return self
 
     # ---------------------------------------------------------- derived
     def robot_entries(self) -> list[RobotEntry]:
         if self.robots.entries:
             return list(self.robots.entries)
-        return [RobotEntry(id=f"{self.robots.id_prefix}{i + 1}", platform=self.robots.platform)
-                for i in range(self.robots.count)]
+        return [
+            RobotEntry(id=f"{self.robots.id_prefix}{i + 1}", platform=self.robots.platform)
+            for i in range(self.robots.count)
+        ]
 
     @property
     def robot_ids(self) -> list[str]:
@@ -114,7 +123,7 @@ class Config(Strict):
 
     @property
     def policy_kind(self) -> str:
-        """"individual" (a policy per robot), "common" (one for all) or "groups" (robots' entries name
+        """ "individual" (a policy per robot), "common" (one for all) or "groups" (robots' entries name
         policy groups that are neither): what a summary reports as its ``policy``."""
         pids = [self.policy_id(r) for r in self.robot_ids]
         if len(set(pids)) == len(pids) and all(p == r for p, r in zip(pids, self.robot_ids)):
@@ -198,15 +207,18 @@ def check_classifier(cfg: Config, source: str = "<config>"):
     except ConfigError as exc:
         raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r}: {exc}") from None
     if not hasattr(cls, "predict_proba"):  # said first: other parameters would not make it usable
-        raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r}: it has no predict_proba: CBA "
-                          "needs a confidence; choose one that has (e.g. policy_service.classifiers.CalibratedSVC)")
+        raise ConfigError(
+            f"{source}: policy.classifier = {cfg.policy.classifier!r}: it has no predict_proba: CBA "
+            "needs a confidence; choose one that has (e.g. policy_service.classifiers.CalibratedSVC)"
+        )
     from policy_service.classifiers import make_classifier
 
     try:
         make_classifier(cfg.policy.classifier, cfg.policy.params)
     except ValueError as exc:
-        raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r} with policy.params = "
-                          f"{cfg.policy.params}: {exc}") from None
+        raise ConfigError(
+            f"{source}: policy.classifier = {cfg.policy.classifier!r} with policy.params = {cfg.policy.params}: {exc}"
+        ) from None
     return cls
 
 
@@ -225,8 +237,9 @@ def config_path(path: str | Path) -> Path:
     shipped = SHIPPED / (p.name if p.suffix else p.name + ".toml")
     if shipped.exists():
         return shipped
-    raise ConfigError(f"config {str(p)!r}: no such file, and no shipped config of that name "
-                      f"(shipped: {', '.join(shipped_configs())})")
+    raise ConfigError(
+        f"config {str(p)!r}: no such file, and no shipped config of that name (shipped: {', '.join(shipped_configs())})"
+    )
 
 
 def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Config:

@@ -4,6 +4,7 @@ action set), ``[teacher]``, ``[clock]``, ``[gui]``, ``[log]``, ``[lci]``, ``[sup
 ``fleet.config.Config`` puts them together and checks what spans sections. Like ``fleet.config``, this
 knows no robot platform and no task rules.
 """
+
 from __future__ import annotations
 
 import math
@@ -59,8 +60,10 @@ class RobotsSection(Strict):
         if not self.count and not self.entries:
             raise ValueError("give robots.count (with robots.platform) or a robots.entries of {id, platform}")
         if self.count and self.entries:
-            raise ValueError(f"robots.count = {self.count} and robots.entries ({len(self.entries)} robots) are both "
-                             "given; a fleet listed robot by robot cannot be resized with robots.count or --robots")
+            raise ValueError(
+                f"robots.count = {self.count} and robots.entries ({len(self.entries)} robots) are both "
+                "given; a fleet listed robot by robot cannot be resized with robots.count or --robots"
+            )
         return self
 
 
@@ -104,6 +107,7 @@ class Feature(Strict):
 
 class Space(Strict):
     """A state and action set: the robots of one platform (or any group) may use their own."""
+
     features: list[Feature] = Field(min_length=1)
     actions: list[str] = Field(min_length=2)
 

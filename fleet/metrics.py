@@ -3,6 +3,7 @@
 A record (``EventRecord``) is one LCI's event of one tick, as OUT/events.jsonl keeps it, one JSON object
 a line with these field names as keys.
 """
+
 from __future__ import annotations
 
 import json
@@ -11,8 +12,18 @@ from dataclasses import dataclass, fields
 
 # the keys of records written before they were words (read back by ``EventRecord.from_json``: an
 # experiment's finished runs from an older version, read again for its report)
-OLD_KEYS = {"t": "tick", "e": "episode", "r": "robot", "k": "kind", "a": "action", "p": "pending", "q": "request_id",
-            "d": "demonstrations", "c": "corrections", "m": "mode"}
+OLD_KEYS = {
+    "t": "tick",
+    "e": "episode",
+    "r": "robot",
+    "k": "kind",
+    "a": "action",
+    "p": "pending",
+    "q": "request_id",
+    "d": "demonstrations",
+    "c": "corrections",
+    "m": "mode",
+}
 
 
 @dataclass(slots=True)
@@ -34,8 +45,19 @@ class EventRecord:
     @classmethod
     def of(cls, ev) -> EventRecord:
         """The record of an LCI event of one tick."""
-        return cls(ev.tick, ev.time, ev.episode, ev.robot, ev.kind, ev.action, ev.pending, ev.request_id,
-                   ev.demonstrations, ev.corrections, ev.mode)
+        return cls(
+            ev.tick,
+            ev.time,
+            ev.episode,
+            ev.robot,
+            ev.kind,
+            ev.action,
+            ev.pending,
+            ev.request_id,
+            ev.demonstrations,
+            ev.corrections,
+            ev.mode,
+        )
 
     def as_json(self) -> dict:
         """The record as a line of OUT/events.jsonl holds it."""
@@ -107,8 +129,9 @@ def mean_wait(records: list[EventRecord], tick_s: float) -> float:
     return sum(w["wait_s"] for w in waits) / len(waits) if waits else 0.0
 
 
-def autonomy_series(records: list[EventRecord], tick_s: float, window_s: float, every_s: float | None = None,
-                    robot: str | None = None) -> list[list[float]]:
+def autonomy_series(
+    records: list[EventRecord], tick_s: float, window_s: float, every_s: float | None = None, robot: str | None = None
+) -> list[list[float]]:
     """[time, fraction of steps executed autonomously] over a sliding window (Fig. 5 / 3).
     Steps are robot-ticks in CBA or autonomous mode; ``robot`` restricts to one robot."""
     ticks = by_tick([r for r in records if robot is None or r.robot == robot])
@@ -225,8 +248,19 @@ def training_time(episodes: list[dict], learned: bool, ticks: int, tick_s: float
     return ticks * tick_s
 
 
-def summary(records: list[EventRecord], episodes: list[dict], learned: bool, ticks: int, tick_s: float, *,
-            robots: list[str], policy: str, seed: int, window_s: float, teacher_busy_s: float | None = None) -> dict:
+def summary(
+    records: list[EventRecord],
+    episodes: list[dict],
+    learned: bool,
+    ticks: int,
+    tick_s: float,
+    *,
+    robots: list[str],
+    policy: str,
+    seed: int,
+    window_s: float,
+    teacher_busy_s: float | None = None,
+) -> dict:
     demos, corrs = final_counts(records)
     demos = {r: demos.get(r, 0) for r in robots}
     corrs = {r: corrs.get(r, 0) for r in robots}
@@ -234,8 +268,10 @@ def summary(records: list[EventRecord], episodes: list[dict], learned: bool, tic
     completed = sum(1 for e in episodes if e.get("completed"))
     extra = {}
     if teacher_busy_s is not None:
-        extra = {"teacher_time_s": round(teacher_busy_s, 6),
-                 "return_on_human_effort": round(return_on_human_effort(completed, teacher_busy_s), 6)}
+        extra = {
+            "teacher_time_s": round(teacher_busy_s, 6),
+            "return_on_human_effort": round(return_on_human_effort(completed, teacher_busy_s), 6),
+        }
     return {
         "robots": len(robots),
         "policy": policy,

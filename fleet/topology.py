@@ -56,8 +56,9 @@ def clock_waits_for(cfg) -> list[Peer]:
     return peers
 
 
-def processes(cfg, gui: bool = False, record: bool = False, recorder_id: str = SESSION_ID,
-              teacher: str | None = None) -> list[Process]:
+def processes(
+    cfg, gui: bool = False, record: bool = False, recorder_id: str = SESSION_ID, teacher: str | None = None
+) -> list[Process]:
     """Every process of the fleet ``cfg`` describes, in start order.
 
     ``gui``: the teacher's page too (always with a human teacher); ``record``: the session recorder too,

@@ -4,6 +4,7 @@ and writes them to ``DIR/<role>-<ident>.tsv`` when its node closes. CLOCK_MONOTO
 every process on a machine, so the marks of all processes can be merged into one timeline. Without the
 variable ``mark`` returns at once and nothing is written. A mark changes no behaviour.
 """
+
 from __future__ import annotations
 
 import os

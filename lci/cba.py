@@ -4,6 +4,7 @@
 short history of autonomous steps. The process shell (lci/node.py) asks the policy, writes the log
 and talks to the robot and the teachers; this class decides.
 """
+
 from __future__ import annotations
 
 from collections import deque
@@ -82,21 +83,49 @@ class LciCore:
             raise ValueError(f"mode {self.mode!r}: choose from {MODES}")
 
     # ---------------------------------------------------------------- what it says
-    def event(self, tick: int, time: float, episode: int, kind: str, action: str | None,
-              state: StateSnapshot | None = None, answer: Answer | None = None) -> LciEvent:
+    def event(
+        self,
+        tick: int,
+        time: float,
+        episode: int,
+        kind: str,
+        action: str | None,
+        state: StateSnapshot | None = None,
+        answer: Answer | None = None,
+    ) -> LciEvent:
         """The LCI's event of a tick (or of a mode change) as it publishes it on lci/<robot>/event."""
-        return LciEvent(robot=self.robot, tick=max(tick, 0), time=time, episode=episode, mode=self.mode, kind=kind,
-                        action=action, confidence=answer.confidence if answer else None,
-                        autonomous=kind == "autonomous", pending=self.pending is not None,
-                        request_id=self.pending.id if self.pending else None, state=state,
-                        demonstrations=self.demonstrations, corrections=self.corrections, undos=self.undos,
-                        policy=self.policy)
+        return LciEvent(
+            robot=self.robot,
+            tick=max(tick, 0),
+            time=time,
+            episode=episode,
+            mode=self.mode,
+            kind=kind,
+            action=action,
+            confidence=answer.confidence if answer else None,
+            autonomous=kind == "autonomous",
+            pending=self.pending is not None,
+            request_id=self.pending.id if self.pending else None,
+            state=state,
+            demonstrations=self.demonstrations,
+            corrections=self.corrections,
+            undos=self.undos,
+            policy=self.policy,
+        )
 
     def request_message(self, req: Request, pending: bool, reason: str = "") -> DemoRequest:
         """A request (pending) or its withdrawal (not pending, with the reason) on lci/<robot>/request."""
-        return DemoRequest(robot=self.robot, request_id=req.id, tick=req.tick, time=req.time, pending=pending,
-                           state=req.state, recommendation=req.recommendation, confidence=req.confidence,
-                           reason=reason)
+        return DemoRequest(
+            robot=self.robot,
+            request_id=req.id,
+            tick=req.tick,
+            time=req.time,
+            pending=pending,
+            state=req.state,
+            recommendation=req.recommendation,
+            confidence=req.confidence,
+            reason=reason,
+        )
 
     # ---------------------------------------------------------------- per tick
     def new_episode(self) -> Request | None:
@@ -140,9 +169,15 @@ class LciCore:
 
     def _request(self, tick, time, state, answer: Answer | None) -> Step:
         self.changed_while_pending = False
-        req = Request(self.next_request_id, tick, time, state,
-                      answer.action if answer else None, answer.confidence if answer else None,
-                      answer.version if answer else -1)
+        req = Request(
+            self.next_request_id,
+            tick,
+            time,
+            state,
+            answer.action if answer else None,
+            answer.confidence if answer else None,
+            answer.version if answer else -1,
+        )
         self.next_request_id += 1
         self.pending = req
         return Step(None, "request", new_request=req, answer=answer)
@@ -152,15 +187,26 @@ class LciCore:
         if action not in self.actions:
             raise Refused(f"action {action!r} is not one of this robot's actions {list(self.actions)}")
 
-    def _record(self, kind, tick, time, episode, action=None, state=None, undoes=None, teacher="teacher",
-                request_id=None) -> LogRecord:
+    def _record(
+        self, kind, tick, time, episode, action=None, state=None, undoes=None, teacher="teacher", request_id=None
+    ) -> LogRecord:
         seq = (self.records[-1].seq + 1) if self.records else 1
-        return LogRecord(seq=seq, kind=kind, robot=self.robot, policy=self.policy, tick=tick, time=time,
-                         episode=episode, action=action, state=state, undoes=undoes, teacher=teacher,
-                         request_id=request_id)
+        return LogRecord(
+            seq=seq,
+            kind=kind,
+            robot=self.robot,
+            policy=self.policy,
+            tick=tick,
+            time=time,
+            episode=episode,
+            action=action,
+            state=state,
+            undoes=undoes,
+            teacher=teacher,
+            request_id=request_id,
+        )
 
-    def plan_demonstration(self, action: str, request_id: int | None, episode: int,
-                           teacher: str) -> LogRecord | None:
+    def plan_demonstration(self, action: str, request_id: int | None, episode: int, teacher: str) -> LogRecord | None:
         """Check a demonstration; return the record to log (None in manual mode: nothing is learned)."""
         self.check_action(action)
         if self.mode == "manual":
@@ -171,11 +217,11 @@ class LciCore:
         if self.pending is None:
             raise Refused(f"robot {self.robot} has no pending request")
         if request_id is not None and request_id != self.pending.id:
-            raise Refused(f"request {request_id} of robot {self.robot} is no longer pending "
-                          f"(pending: {self.pending.id})")
+            raise Refused(
+                f"request {request_id} of robot {self.robot} is no longer pending (pending: {self.pending.id})"
+            )
         p = self.pending
-        return self._record("demonstration", p.tick, p.time, episode, action, p.state, teacher=teacher,
-                            request_id=p.id)
+        return self._record("demonstration", p.tick, p.time, episode, action, p.state, teacher=teacher, request_id=p.id)
 
     def plan_correction(self, action: str, tick: int | None, teacher: str) -> LogRecord:
         self.check_action(action)
@@ -187,7 +233,11 @@ class LciCore:
                 step = h
                 break
         if step is None:
-            what = "no autonomous step yet" if tick is None else f"no autonomous step at tick {tick} (kept: last {len(self.history)})"
+            what = (
+                "no autonomous step yet"
+                if tick is None
+                else f"no autonomous step at tick {tick} (kept: last {len(self.history)})"
+            )
             raise Refused(f"robot {self.robot}: {what}")
         t, tm, ep, state, _wrong = step
         return self._record("correction", t, tm, ep, action, state, teacher=teacher)

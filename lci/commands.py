@@ -6,6 +6,7 @@ log and fsynced, sent to the policy service, and only then acknowledged (``Ack``
 ``TeacherCommands`` is the part of the LCI process (``lci.node.Lci``) that does this: it uses the
 LCI's core, log, node and its policy and publishing methods.
 """
+
 from __future__ import annotations
 
 import logging
@@ -62,8 +63,17 @@ class TeacherCommands:
                 trained = self.durable(rec)
                 self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
             elif isinstance(msg, ModeChange):  # a valid mode (the message's type); logged before it is taken
-                self.log.append_mode(ModeRecord(mode=msg.mode, robot=self.rid, tick=max(self.tick, 0), time=self.time,
-                                                episode=self.episode, teacher=msg.teacher), time.time_ns())
+                self.log.append_mode(
+                    ModeRecord(
+                        mode=msg.mode,
+                        robot=self.rid,
+                        tick=max(self.tick, 0),
+                        time=self.time,
+                        episode=self.episode,
+                        teacher=msg.teacher,
+                    ),
+                    time.time_ns(),
+                )
                 old = self.core.set_mode(msg.mode)
                 if old is not None:
                     self.publish_request(old, pending=False, reason="mode")

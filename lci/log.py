@@ -14,6 +14,7 @@ restarted LCI comes back in the mode it had (``recovered_mode``). ``ReadResult.r
 demonstration records only, as before; the mode changes are in ``ReadResult.modes``. A log written
 before this has no mode channel: it reads as before, with no mode changes.
 """
+
 from __future__ import annotations
 
 import json
@@ -136,7 +137,12 @@ def read_log(path: str | Path) -> ReadResult:
             out.metadata[rec.name] = dict(rec.metadata)
 
     got = read_complete(path, take)
-    out.truncated, out.error, out.bytes_read, out.bytes_total = got.truncated, got.error, got.bytes_read, got.bytes_total
+    out.truncated, out.error, out.bytes_read, out.bytes_total = (
+        got.truncated,
+        got.error,
+        got.bytes_read,
+        got.bytes_total,
+    )
     return out
 
 
@@ -160,10 +166,12 @@ class DemoLog:
         self._f = open(tmp, "wb")
         self._w = Writer(self._f, chunk_size=1, compression=CompressionType.NONE)
         self._w.start(profile="", library="flexmlfd")
-        schema = self._w.register_schema("flexmlfd.LogRecord", "jsonschema",
-                                         json.dumps(LogRecord.model_json_schema()).encode())
-        self._channels = {kind: self._w.register_channel(topic, "json", schema)
-                          for kind, topic in topics.items() if kind != "mode"}
+        schema = self._w.register_schema(
+            "flexmlfd.LogRecord", "jsonschema", json.dumps(LogRecord.model_json_schema()).encode()
+        )
+        self._channels = {
+            kind: self._w.register_channel(topic, "json", schema) for kind, topic in topics.items() if kind != "mode"
+        }
         self._mode_channel: int | None = None
         self._mode_topic = topics.get("mode", "mode")
         for name, md in metadata.items():
@@ -177,17 +185,28 @@ class DemoLog:
         self._dir_sync()
 
     def _write(self, rec: LogRecord, log_time: int) -> None:
-        self._w.add_message(self._channels[rec.kind], log_time=log_time,
-                            data=rec.model_dump_json().encode(), publish_time=int(rec.time * 1e9),
-                            sequence=rec.seq)
+        self._w.add_message(
+            self._channels[rec.kind],
+            log_time=log_time,
+            data=rec.model_dump_json().encode(),
+            publish_time=int(rec.time * 1e9),
+            sequence=rec.seq,
+        )
         self.records.append(rec)
 
     def _write_mode(self, rec: ModeRecord, log_time: int) -> None:
         if self._mode_channel is None:
-            sid = self._w.register_schema(MODE_SCHEMA, "jsonschema", json.dumps(ModeRecord.model_json_schema()).encode())
+            sid = self._w.register_schema(
+                MODE_SCHEMA, "jsonschema", json.dumps(ModeRecord.model_json_schema()).encode()
+            )
             self._mode_channel = self._w.register_channel(self._mode_topic, "json", sid)
-        self._w.add_message(self._mode_channel, log_time=log_time, data=rec.model_dump_json().encode(),
-                            publish_time=int(rec.time * 1e9), sequence=len(self.modes) + 1)
+        self._w.add_message(
+            self._mode_channel,
+            log_time=log_time,
+            data=rec.model_dump_json().encode(),
+            publish_time=int(rec.time * 1e9),
+            sequence=len(self.modes) + 1,
+        )
         self.modes.append(rec)
 
     def _sync(self) -> None:

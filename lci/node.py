@@ -5,6 +5,7 @@ Each tick: take the robot's private, passive-shared and calculated features of t
 tick's event. Teachers' demonstrations, corrections, undo and mode changes arrive on queryables and
 are answered only once the record is fsynced to the robot's MCAP log (lci/commands.py).
 """
+
 from __future__ import annotations
 
 import json
@@ -61,15 +62,24 @@ def log_metadata(cfg: Config, rid: str, pid: str) -> dict[str, dict[str, str]]:
         except md.PackageNotFoundError:
             vers[dist] = "?"
     return {
-        "flexmlfd": {"version": __version__, "robot": rid, "policy": pid, "task": cfg.fleet.task,
-                     "fleet": cfg.fleet.name, "seed": str(cfg.fleet.seed), "log_time": "wall clock, ns since 1970",
-                     "publish_time": "simulated time, ns since the run's start"},
+        "flexmlfd": {
+            "version": __version__,
+            "robot": rid,
+            "policy": pid,
+            "task": cfg.fleet.task,
+            "fleet": cfg.fleet.name,
+            "seed": str(cfg.fleet.seed),
+            "log_time": "wall clock, ns since 1970",
+            "publish_time": "simulated time, ns since the run's start",
+        },
         "versions": vers,
         "config": {"json": text, "sha256": hashlib.sha256(text.encode()).hexdigest()},
-        "features": {"order": json.dumps(cfg.feature_names),
-                     "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
-                     "types": json.dumps({f.name: f.type for f in cfg.features}),
-                     "ranges": json.dumps({f.name: [f.min, f.max] for f in cfg.features})},
+        "features": {
+            "order": json.dumps(cfg.feature_names),
+            "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
+            "types": json.dumps({f.name: f.type for f in cfg.features}),
+            "ranges": json.dumps({f.name: [f.min, f.max] for f in cfg.features}),
+        },
     }
 
 
@@ -86,8 +96,13 @@ class Lci(TeacherCommands):
         topics = {k: str(getattr(self.keys, k)(rid)) for k in ("demonstration", "correction", "undo", "mode")}
         self.log = DemoLog(log_path(cfg, out_dir, rid), topics, log_metadata(cfg, rid, self.pid))
         if self.log.recovered.truncated:
-            log.warning("lci %s: log %s was truncated (%s); recovered %d records", rid, self.log.path,
-                        self.log.recovered.error, len(self.log.records))
+            log.warning(
+                "lci %s: log %s was truncated (%s); recovered %d records",
+                rid,
+                self.log.path,
+                self.log.recovered.error,
+                len(self.log.records),
+            )
         # the mode it had (a restart, a resumed session), else the config's: a staggered robot stays off
         # until it joins the fleet
         mode, self.join_mode = recovered_mode(self.log.modes, cfg.lci.initial_mode, self.start_s)
@@ -132,8 +147,9 @@ class Lci(TeacherCommands):
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
-        replies = self.node.get(self.keys.policy_query(self.pid), PolicyQuery(states=[vector]),
-                                timeout=self.cfg.clock.peer_timeout_s)
+        replies = self.node.get(
+            self.keys.policy_query(self.pid), PolicyQuery(states=[vector]), timeout=self.cfg.clock.peer_timeout_s
+        )
         if not replies:
             log.warning("lci %s: no answer from policy %s", self.rid, self.pid)
             return None
@@ -147,10 +163,11 @@ class Lci(TeacherCommands):
             return True
         if self.policy_gone:
             return False  # sent when it is back (policy_restarted)
-        req = TrainRequest(add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
-                           remove=list(self.unremoved))
-        replies = self.node.get(self.keys.policy_train(self.pid), req,
-                                timeout=timeout or self.cfg.clock.peer_timeout_s)
+        req = TrainRequest(
+            add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
+            remove=list(self.unremoved),
+        )
+        replies = self.node.get(self.keys.policy_train(self.pid), req, timeout=timeout or self.cfg.clock.peer_timeout_s)
         if replies and replies[0][1].ok:
             self.untrained, self.unremoved = [], []
             return True
@@ -189,8 +206,11 @@ class Lci(TeacherCommands):
         node, keys, rid = self.node, self.keys, self.rid
         next_tick, wall = self.next_tick, self.cfg.clock.mode == "wall"
         if item.tag in CHECKED:  # implausible for this LCI's view of time, out of range: dropped, logged
-            why = (plausible.shared_value(id_of(item.key), item.msg.value, self.ranges) if item.tag == "shared"
-                   else plausible.for_lci(item.tag, item.msg, self.latest_clock, next_tick, not wall, self.ranges))
+            why = (
+                plausible.shared_value(id_of(item.key), item.msg.value, self.ranges)
+                if item.tag == "shared"
+                else plausible.for_lci(item.tag, item.msg, self.latest_clock, next_tick, not wall, self.ranges)
+            )
             if why:
                 node.refuse(item.key, why)
                 return False
@@ -246,8 +266,13 @@ class Lci(TeacherCommands):
             # wall clock: states of ticks its robot missed (its link was down) never come
             later = [t for t in self.private if t > self.next_tick and self.ready(t)]
             if later:
-                log.info("lci %s: no state for ticks %d..%d, going on from %d", self.rid, self.next_tick,
-                         min(later) - 1, min(later))
+                log.info(
+                    "lci %s: no state for ticks %d..%d, going on from %d",
+                    self.rid,
+                    self.next_tick,
+                    min(later) - 1,
+                    min(later),
+                )
                 self.next_tick = min(later)
         while self.next_tick is not None and self.ready(self.next_tick):
             if self.clock[self.next_tick].stop:
@@ -263,8 +288,12 @@ class Lci(TeacherCommands):
         what a stalled tick waits for."""
         t, now = self.next_tick, time.monotonic()
         p = self.private.get(t) if t is not None else None
-        if p is not None and p.shared_version > self.shared_version and now > self.reread_at \
-                and now - self.quiet_since > 0.5:
+        if (
+            p is not None
+            and p.shared_version > self.shared_version
+            and now > self.reread_at
+            and now - self.quiet_since > 0.5
+        ):
             self.reread_at = now + 0.5
             for key, msg in self.node.get(self.keys.shared_any(self.rid), None, timeout=1.0):
                 self.shared[id_of(key)] = msg.value
@@ -276,9 +305,16 @@ class Lci(TeacherCommands):
     # ------------------------------------------------------------ ticks
     def ready(self, t: int) -> bool:
         p = self.private.get(t)
-        return (t in self.clock and (self.clock[t].stop or (
-            p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version
-            and self.teacher_ok(t) and self.policy_ok())))
+        return t in self.clock and (
+            self.clock[t].stop
+            or (
+                p is not None
+                and (not self.has_calc or t in self.calculated)
+                and self.shared_version >= p.shared_version
+                and self.teacher_ok(t)
+                and self.policy_ok()
+            )
+        )
 
     def policy_ok(self) -> bool:
         """Lockstep: a tick waits while the policy service is gone (restarting), up to peer_timeout_s: it
@@ -290,19 +326,31 @@ class Lci(TeacherCommands):
 
     def teacher_ok(self, t: int) -> bool:
         """The simulated teacher is done with t-1 (or is not waited for: gone, or t is the first tick back)."""
-        return (not self.wait_teacher or (self.teacher_gone and self.given_up("teacher")) or self.teacher_done >= t - 1
-                or (self.first_tick is not None and t <= self.first_tick))
+        return (
+            not self.wait_teacher
+            or (self.teacher_gone and self.given_up("teacher"))
+            or self.teacher_done >= t - 1
+            or (self.first_tick is not None and t <= self.first_tick)
+        )
 
     def missing(self, t: int) -> list[str]:
         """What tick ``t`` still waits for (for the log when a tick stalls)."""
         p = self.private.get(t)
-        out = [what for what, ok in (
-            ("the clock's tick", t in self.clock), ("the robot's private state", p is not None),
-            ("the robot's calculated state", not self.has_calc or t in self.calculated),
-            (f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
-             p is None or self.shared_version >= p.shared_version),
-            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t)),
-            ("the policy service (restarting)", self.policy_ok())) if not ok]
+        out = [
+            what
+            for what, ok in (
+                ("the clock's tick", t in self.clock),
+                ("the robot's private state", p is not None),
+                ("the robot's calculated state", not self.has_calc or t in self.calculated),
+                (
+                    f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
+                    p is None or self.shared_version >= p.shared_version,
+                ),
+                (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t)),
+                ("the policy service (restarting)", self.policy_ok()),
+            )
+            if not ok
+        ]
         return out
 
     def snapshot(self, t: int) -> StateSnapshot:
@@ -332,8 +380,12 @@ class Lci(TeacherCommands):
         trace.mark("tick", t)
         t0 = time.perf_counter()  # a decision: state to action (through the policy service if asked)
         state = self.snapshot(t)
-        ask = needs_query(self.core.mode, self.core.queued, self.core.pending is not None,
-                          self.shared_policy or self.core.changed_while_pending)
+        ask = needs_query(
+            self.core.mode,
+            self.core.queued,
+            self.core.pending is not None,
+            self.shared_policy or self.core.changed_while_pending,
+        )
         if ask:
             trace.mark("q_start", t)
         answer = self.query(state.vector) if ask else None
@@ -388,7 +440,13 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             lci.log.close()
             if lci.decisions:
                 ds = sorted(lci.decisions)
-                log.info("lci %s: decisions: %d (%d asked the policy), p50 %.2f ms, p99 %.2f ms, max %.2f ms", rid,
-                         len(ds), lci.queried, 1e3 * ds[len(ds) // 2], 1e3 * ds[min(len(ds) - 1, int(0.99 * len(ds)))],
-                         1e3 * ds[-1])
+                log.info(
+                    "lci %s: decisions: %d (%d asked the policy), p50 %.2f ms, p99 %.2f ms, max %.2f ms",
+                    rid,
+                    len(ds),
+                    lci.queried,
+                    1e3 * ds[len(ds) // 2],
+                    1e3 * ds[min(len(ds) - 1, int(0.99 * len(ds)))],
+                    1e3 * ds[-1],
+                )
     return 0

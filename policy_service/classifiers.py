@@ -7,6 +7,7 @@ sigmoid per pair coupled into class probabilities (docs/results/classifier.md co
 Both keep their out-of-fold probabilities (``oof_proba_``), so the CBA confidence thresholds come from
 the same cross-validation instead of a second one: k+1 SVM fits per retrain.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -52,9 +53,13 @@ DIRECT = True  # the folds' fits straight through libsvm (``fold_decision``); Fa
 def direct_ok(svc: SVC) -> bool:
     """Whether ``fold_decision`` computes exactly what scikit-learn's SVC would for this one: an RBF
     C-SVC with no class weights and no probability estimates."""
-    return (type(svc) is SVC and svc.kernel == "rbf" and svc.class_weight is None
-            and svc.probability in (False, "deprecated") and (svc.gamma in ("scale", "auto")
-                                                               or isinstance(svc.gamma, (int, float))))
+    return (
+        type(svc) is SVC
+        and svc.kernel == "rbf"
+        and svc.class_weight is None
+        and svc.probability in (False, "deprecated")
+        and (svc.gamma in ("scale", "auto") or isinstance(svc.gamma, (int, float)))
+    )
 
 
 def fold_decision(svc: SVC, X: np.ndarray, y: np.ndarray, Xt: np.ndarray) -> np.ndarray:
@@ -79,16 +84,46 @@ def fold_decision(svc: SVC, X: np.ndarray, y: np.ndarray, Xt: np.ndarray) -> np.
     seed = check_random_state(svc.random_state).randint(np.iinfo("i").max)
     _libsvm.set_verbosity_wrap(svc.verbose)
     support, sv, n_support, dual_coef, intercept, prob_a, prob_b, _status, _iters = _libsvm.fit(
-        X, np.asarray(yi, dtype=np.float64, order="C"), svm_type=0, sample_weight=np.asarray([], dtype=np.float64),
-        class_weight=np.ones(len(classes), dtype=np.float64, order="C"), kernel="rbf", C=svc.C, nu=svc.nu,
-        probability=False, degree=svc.degree, shrinking=svc.shrinking, tol=svc.tol, cache_size=svc.cache_size,
-        coef0=svc.coef0, gamma=gamma, epsilon=svc.epsilon, max_iter=svc.max_iter, random_seed=seed)
+        X,
+        np.asarray(yi, dtype=np.float64, order="C"),
+        svm_type=0,
+        sample_weight=np.asarray([], dtype=np.float64),
+        class_weight=np.ones(len(classes), dtype=np.float64, order="C"),
+        kernel="rbf",
+        C=svc.C,
+        nu=svc.nu,
+        probability=False,
+        degree=svc.degree,
+        shrinking=svc.shrinking,
+        tol=svc.tol,
+        cache_size=svc.cache_size,
+        coef0=svc.coef0,
+        gamma=gamma,
+        epsilon=svc.epsilon,
+        max_iter=svc.max_iter,
+        random_seed=seed,
+    )
     if not (np.isfinite(intercept).all() and np.isfinite(dual_coef).all()):
-        raise ValueError("The dual coefficients or intercepts are not finite. The input data may contain large "
-                         "values and need to be preprocessed.")
-    dec = _libsvm.decision_function(np.ascontiguousarray(Xt, dtype=np.float64), support, sv, n_support, dual_coef,
-                                    intercept, prob_a, prob_b, svm_type=0, kernel="rbf", degree=svc.degree,
-                                    cache_size=svc.cache_size, coef0=svc.coef0, gamma=gamma)
+        raise ValueError(
+            "The dual coefficients or intercepts are not finite. The input data may contain large "
+            "values and need to be preprocessed."
+        )
+    dec = _libsvm.decision_function(
+        np.ascontiguousarray(Xt, dtype=np.float64),
+        support,
+        sv,
+        n_support,
+        dual_coef,
+        intercept,
+        prob_a,
+        prob_b,
+        svm_type=0,
+        kernel="rbf",
+        degree=svc.degree,
+        cache_size=svc.cache_size,
+        coef0=svc.coef0,
+        gamma=gamma,
+    )
     if len(classes) == 2:
         return -dec.ravel()
     if svc.decision_function_shape == "ovr":
@@ -99,8 +134,9 @@ def fold_decision(svc: SVC, X: np.ndarray, y: np.ndarray, Xt: np.ndarray) -> np.
 class _RbfSVM(ClassifierMixin, BaseEstimator):
     """What both SVM classifiers share: their parameters and predict (the most probable class)."""
 
-    def __init__(self, C: float = 1000.0, gamma: str | float = "scale", cv: int = 3, random_state: int = 0,
-                 scaling: str = "none"):
+    def __init__(
+        self, C: float = 1000.0, gamma: str | float = "scale", cv: int = 3, random_state: int = 0, scaling: str = "none"
+    ):
         self.C = C
         self.gamma = gamma
         self.cv = cv
@@ -160,8 +196,9 @@ class CalibratedSVC(_RbfSVM):
     """
 
     def _svc(self) -> SVC:
-        return SVC(kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovr",
-                   random_state=self.random_state)
+        return SVC(
+            kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovr", random_state=self.random_state
+        )
 
     def fit(self, X, y):
         X, y, classes, yf, dec = self._out_of_fold(X, y)
@@ -171,7 +208,7 @@ class CalibratedSVC(_RbfSVM):
         self.calibrators_ = []
         for j, c in enumerate(classes):
             lr = LogisticRegression(C=1e4)
-            lr.fit(oof[:, j:j + 1], (yf == c).astype(int))
+            lr.fit(oof[:, j : j + 1], (yf == c).astype(int))
             self.calibrators_.append(lr)
         self.cal_a_ = np.array([c.coef_[0, 0] for c in self.calibrators_])
         self.cal_b_ = np.array([c.intercept_[0] for c in self.calibrators_])
@@ -215,8 +252,11 @@ def platt(f: np.ndarray, target: np.ndarray, iters: int = 100) -> tuple[float, f
     fval = loss(a, b)
     for _ in range(iters):
         z = f * a + b
-        p = np.where(z >= 0, np.exp(-np.clip(z, 0, None)) / (1 + np.exp(-np.clip(z, 0, None))),
-                     1 / (1 + np.exp(np.clip(z, None, 0))))
+        p = np.where(
+            z >= 0,
+            np.exp(-np.clip(z, 0, None)) / (1 + np.exp(-np.clip(z, 0, None))),
+            1 / (1 + np.exp(np.clip(z, None, 0))),
+        )
         q = 1 - p
         d2 = p * q
         h11, h22, h21 = sigma + np.sum(f * f * d2), sigma + np.sum(d2), np.sum(f * d2)
@@ -269,8 +309,9 @@ class CoupledSVC(_RbfSVM):
     Keeps its out-of-fold probabilities (``oof_proba_``) for the CBA thresholds, as ``CalibratedSVC``."""
 
     def _svc(self) -> SVC:
-        return SVC(kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovo",
-                   random_state=self.random_state)
+        return SVC(
+            kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovo", random_state=self.random_state
+        )
 
     def _toward_i(self, dec: np.ndarray) -> np.ndarray:
         """Pairwise decision values, positive towards the first class of each pair (i < j)."""
@@ -293,8 +334,9 @@ class CoupledSVC(_RbfSVM):
             self.svc_ = self._svc().fit(X, y)
         self._fast_ = _FastRBF(self.svc_)
         probe = X[: min(len(X), 8)]
-        if not np.allclose(self._fast_.pairwise(probe), self.svc_.decision_function(probe).reshape(len(probe), -1),
-                           atol=1e-6):
+        if not np.allclose(
+            self._fast_.pairwise(probe), self.svc_.decision_function(probe).reshape(len(probe), -1), atol=1e-6
+        ):
             self._fast_ = None  # a layout this code does not know: use scikit-learn's own path
         return self
 
@@ -311,8 +353,11 @@ class CoupledSVC(_RbfSVM):
     def predict_proba(self, X):
         X = self._scaled(X)
         dec = self._fast_.pairwise(X) if self._fast_ is not None else self.svc_.decision_function(X)
-        return self._proba(self._toward_i(dec.reshape(len(X)) if dec.ndim == 2 and dec.shape[1] == 1 and
-                                          len(self.classes_) == 2 else dec))
+        return self._proba(
+            self._toward_i(
+                dec.reshape(len(X)) if dec.ndim == 2 and dec.shape[1] == 1 and len(self.classes_) == 2 else dec
+            )
+        )
 
 
 class _FastRBF:
@@ -322,7 +367,7 @@ class _FastRBF:
 
     def __init__(self, svc: SVC):
         self.sv = svc.support_vectors_
-        self.sv_sq = np.sum(self.sv ** 2, axis=1)
+        self.sv_sq = np.sum(self.sv**2, axis=1)
         self.gamma = svc._gamma
         k = len(svc.classes_)
         self.k = k
@@ -332,8 +377,8 @@ class _FastRBF:
         # one weight row per pair over all support vectors
         W = np.zeros((len(pairs), len(self.sv)))
         for p, (i, j) in enumerate(pairs):
-            W[p, starts[i]:starts[i + 1]] = coef[j - 1, starts[i]:starts[i + 1]]
-            W[p, starts[j]:starts[j + 1]] = coef[i, starts[j]:starts[j + 1]]
+            W[p, starts[i] : starts[i + 1]] = coef[j - 1, starts[i] : starts[i + 1]]
+            W[p, starts[j] : starts[j + 1]] = coef[i, starts[j] : starts[j + 1]]
         self.W = W
         self.b = svc.intercept_
         self.pi = np.array([p[0] for p in pairs])
@@ -342,7 +387,7 @@ class _FastRBF:
     def pairwise(self, X: np.ndarray) -> np.ndarray:
         """The one-against-one decision values, as scikit-learn's ``decision_function_shape="ovo"``:
         (n, pairs) positive towards the pair's first class; (n, 1) positive towards classes_[1] if k = 2."""
-        d2 = np.sum(X ** 2, axis=1)[:, None] + self.sv_sq[None, :] - 2.0 * X @ self.sv.T
+        d2 = np.sum(X**2, axis=1)[:, None] + self.sv_sq[None, :] - 2.0 * X @ self.sv.T
         K = np.exp(-self.gamma * np.maximum(d2, 0.0))
         return K @ self.W.T + self.b
 

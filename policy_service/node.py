@@ -6,6 +6,7 @@ from the current model; fits run on a worker thread and the train query is answe
 model is in place, so a query is never held up by a fit and, in lockstep, the next tick sees the
 demonstration that was just given.
 """
+
 from __future__ import annotations
 
 import logging
@@ -43,8 +44,11 @@ def params_of(cfg: Config) -> Params:
         seed=cfg.fleet.seed,
         boundary=cfg.policy.thresholds == "boundary",
         precision=cfg.policy.max_error if cfg.policy.thresholds == "precision" else None,
-        novelty_weights=(tuple(f.max - f.min if f.type != "real" else 1.0 for f in cfg.features)
-                         if cfg.policy.discrete_novelty else None),
+        novelty_weights=(
+            tuple(f.max - f.min if f.type != "real" else 1.0 for f in cfg.features)
+            if cfg.policy.discrete_novelty
+            else None
+        ),
         symmetries=resolve(cfg.policy.symmetries, list(cfg.feature_names), list(cfg.actions)),
         onehot=onehot_of(cfg),
     )
@@ -93,9 +97,13 @@ class PolicyService:
                 raise ValueError(f"policy {pid!r}: {why}")
         rows = model.query(params.normalise(np.asarray(q.states)))
         return PolicyReply(
-            answers=[PolicyAnswer(action=a, confidence=c, nn_distance=min(d, 1e9), autonomous=ok) for a, c, d, ok in rows],
+            answers=[
+                PolicyAnswer(action=a, confidence=c, nn_distance=min(d, 1e9), autonomous=ok) for a, c, d, ok in rows
+            ],
             thresholds=Thresholds(confidence=model.tau_conf, distance=model.tau_dist),
-            points=model.points, version=model.version)
+            points=model.points,
+            version=model.version,
+        )
 
     def apply(self, pid: str, req: TrainRequest) -> tuple[dict, int]:
         self.check_pid(pid)
@@ -178,8 +186,11 @@ class ServiceShell:
         self.jobs.put((pid, dict(ds.points), ds.version))
 
     def over(self) -> bool:
-        return self.clock_seen and self.clock_gone_at is not None and (
-            not self.lcis or time.monotonic() - self.clock_gone_at > 3 * self.cfg.clock.peer_timeout_s)
+        return (
+            self.clock_seen
+            and self.clock_gone_at is not None
+            and (not self.lcis or time.monotonic() - self.clock_gone_at > 3 * self.cfg.clock.peer_timeout_s)
+        )
 
     def take(self, item: Item) -> bool:
         """One inbox item; True once the run is over."""
@@ -245,6 +256,11 @@ def main(cfg: Config, settings: ZenohSettings) -> int:
         shell.jobs.put(None)
         if svc.fit_seconds:
             fs = sorted(svc.fit_seconds)
-            log.info("fits: %d, median %.1f ms, max %.1f ms, total %.1f s", len(fs), 1e3 * fs[len(fs) // 2],
-                     1e3 * fs[-1], sum(fs))
+            log.info(
+                "fits: %d, median %.1f ms, max %.1f ms, total %.1f s",
+                len(fs),
+                1e3 * fs[len(fs) // 2],
+                1e3 * fs[-1],
+                sum(fs),
+            )
     return 0

@@ -2,6 +2,7 @@
 and thresholds. ``fit`` builds a new immutable ``Model``; queries read whichever model is current,
 so a retrain never stalls a query.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -46,8 +47,10 @@ class Params:
         if not self.onehot:
             return Xn
         hot = dict(self.onehot)
-        cols = [np.isclose(X[:, j:j + 1], np.asarray(hot[j])).astype(float) if j in hot else Xn[:, j:j + 1]
-                for j in range(X.shape[1])]
+        cols = [
+            np.isclose(X[:, j : j + 1], np.asarray(hot[j])).astype(float) if j in hot else Xn[:, j : j + 1]
+            for j in range(X.shape[1])
+        ]
         return np.hstack(cols)
 
     @property
@@ -148,10 +151,12 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
         else:
             tau_conf = misclassified_confidence(y, best, conf, params.actions, params.conf_no_error)
     else:
-        tau_conf = confidence_thresholds(estimator, X, y, params.actions, params.cv_folds, params.conf_no_error,
-                                         params.min_points, params.seed)
-    return Model(version, Xw, est, tau_conf, tau_dist, boundary=params.boundary and "*" in tau_conf, weights=w,
-                 labelled=labelled)
+        tau_conf = confidence_thresholds(
+            estimator, X, y, params.actions, params.cv_folds, params.conf_no_error, params.min_points, params.seed
+        )
+    return Model(
+        version, Xw, est, tau_conf, tau_dist, boundary=params.boundary and "*" in tau_conf, weights=w, labelled=labelled
+    )
 
 
 def dedup_images(X: np.ndarray, y: np.ndarray, originals: int) -> list[int]:

@@ -19,6 +19,7 @@ Two kinds, both plain data on feature and action names (the policy knows no task
 The images are the full group generated (every permutation, with and without the mirror), computed
 spec by spec; exact duplicates (the same state and label) are kept once.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -140,7 +141,7 @@ def canonical(X, transforms: tuple) -> np.ndarray:
                     perm = list(range(len(t.groups)))
                     for place, g in zip(rest, srt):
                         perm[g] = place
-                    X[i:i + 1] = _permuted(X[i:i + 1], t, tuple(perm))
+                    X[i : i + 1] = _permuted(X[i : i + 1], t, tuple(perm))
     return X
 
 

@@ -5,6 +5,7 @@
   when it predicts a (cross-validation); ``no_error`` where it never got a prediction of a wrong;
   1.0 (nothing is confident) while there is too little data to tell.
 """
+
 from __future__ import annotations
 
 import math
@@ -95,8 +96,9 @@ def cross_validated(estimator, X: np.ndarray, y: np.ndarray, folds: int, seed: i
     return np.concatenate(ts), np.concatenate(ps), np.concatenate(cs)
 
 
-def confidence_thresholds(estimator, X, y, actions, folds: int, no_error: float, min_points: int,
-                          seed: int = 0) -> dict[str, float]:
+def confidence_thresholds(
+    estimator, X, y, actions, folds: int, no_error: float, min_points: int, seed: int = 0
+) -> dict[str, float]:
     if len(y) < max(min_points, 2) or len(np.unique(y)) < 2:
         return {a: 1.0 for a in actions}
     t, p, c = cross_validated(estimator, X, y, folds, seed)

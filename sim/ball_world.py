@@ -9,6 +9,7 @@ from it. One ``BulletClient`` in DIRECT mode per world.
 
 Pure parts (the arrival schedule, the bin labels, the colour reading) are plain functions.
 """
+
 from __future__ import annotations
 
 import math
@@ -21,8 +22,11 @@ from sim.bullet import pybullet  # imported with its banner kept off stdout
 from . import bullet
 from .world import Peers
 
-COLOURS: dict[str, tuple[float, float, float]] = {"red": (1.0, 0.0, 0.0), "yellow": (1.0, 1.0, 0.0),
-                                                  "blue": (0.0, 0.0, 1.0)}
+COLOURS: dict[str, tuple[float, float, float]] = {
+    "red": (1.0, 0.0, 0.0),
+    "yellow": (1.0, 1.0, 0.0),
+    "blue": (0.0, 0.0, 1.0),
+}
 # the bins of each station, by the station's index in the robot list; overridden by [task].stations
 # (the same table the teacher's rules read, fleet/tasks/ball_sorting.py)
 DEFAULT_BINS: tuple[tuple[str, str], ...] = (("red", "yellow"), ("yellow", "blue"))
@@ -74,7 +78,9 @@ def bins_of(task: dict, ids: list[str]) -> dict[str, tuple[str, str]]:
     return out
 
 
-def schedule(seed: int, episode: int, station: int, n_range: tuple[int, int], window_s: float) -> list[tuple[float, str]]:
+def schedule(
+    seed: int, episode: int, station: int, n_range: tuple[int, int], window_s: float
+) -> list[tuple[float, str]]:
     """The balls arriving at ``station`` in ``episode``: [(time s from the episode's start, colour)], by time."""
     rng = np.random.default_rng([seed, episode, station, 31])
     n = int(rng.integers(n_range[0], n_range[1] + 1))
@@ -99,8 +105,16 @@ class Ball:
 
 
 class BallWorld:
-    def __init__(self, params: BallParams, n_robots: int, me: int, seed: int, tick_s: float,
-                 bins: tuple[str, str], pose: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+    def __init__(
+        self,
+        params: BallParams,
+        n_robots: int,
+        me: int,
+        seed: int,
+        tick_s: float,
+        bins: tuple[str, str],
+        pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    ):
         self.p = params
         self.n, self.me, self.seed, self.tick_s = n_robots, me, seed, tick_s
         self.bins = bins  # (left colour, right colour)
@@ -120,15 +134,25 @@ class BallWorld:
         ground = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[3, 3, 0.05])
         self.ground = bc.createMultiBody(0, ground, basePosition=[0, 0, -0.05])
         ramp = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[L / 2, w / 2 + 0.02, t / 2])
-        self.ramp = bc.createMultiBody(0, ramp, basePosition=list(s0 + self.u * (-L / 2 + 0.01) - self.nrm * t / 2),
-                                       baseOrientation=orn)
+        self.ramp = bc.createMultiBody(
+            0, ramp, basePosition=list(s0 + self.u * (-L / 2 + 0.01) - self.nrm * t / 2), baseOrientation=orn
+        )
         rail = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[L / 2, 0.005, 0.02])
-        self.rails = [bc.createMultiBody(0, rail, basePosition=list(s0 + self.u * (-L / 2 + 0.01) + self.nrm * 0.02
-                                                                     + np.array([0, side * (w / 2 + 0.005), 0])),
-                                         baseOrientation=orn) for side in (-1, 1)]
+        self.rails = [
+            bc.createMultiBody(
+                0,
+                rail,
+                basePosition=list(
+                    s0 + self.u * (-L / 2 + 0.01) + self.nrm * 0.02 + np.array([0, side * (w / 2 + 0.005), 0])
+                ),
+                baseOrientation=orn,
+            )
+            for side in (-1, 1)
+        ]
         stop = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.01, w / 2 + 0.02, 0.03])
-        self.stop = bc.createMultiBody(0, stop, basePosition=list(s0 + self.u * (r + 0.01) + self.nrm * 0.03),
-                                       baseOrientation=orn)
+        self.stop = bc.createMultiBody(
+            0, stop, basePosition=list(s0 + self.u * (r + 0.01) + self.nrm * 0.03), baseOrientation=orn
+        )
         self.pick = s0 + self.nrm * r  # a ball resting against the stop has its centre here
         self.top = s0 + self.u * (-L + r + 0.02) + self.nrm * (r + 0.002)
         # bins: a floor plate with four low walls each, left (+y) and right (-y) of the ramp's foot
@@ -142,8 +166,9 @@ class BallWorld:
             for dx, dy, shp in ((0, 0.1, wall_x), (0, -0.1, wall_x), (0.1, 0, wall_y), (-0.1, 0, wall_y)):
                 self.bin_bodies.append(bc.createMultiBody(0, shp, basePosition=[bx + dx, by + dy, 0.04]))
         self.ball_shape = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=r)
-        self.visuals = {c: bc.createVisualShape(pybullet.GEOM_SPHERE, radius=r, rgbaColor=[*rgb, 1])
-                        for c, rgb in COLOURS.items()}
+        self.visuals = {
+            c: bc.createVisualShape(pybullet.GEOM_SPHERE, radius=r, rgbaColor=[*rgb, 1]) for c, rgb in COLOURS.items()
+        }
         self.balls: list[Ball] = []  # on the ramp
         self.binned: list[Ball] = []  # sorted this episode (bodies lying in the bins)
         self.to_come: list[tuple[float, str]] = []  # scheduled, not yet on the ramp
@@ -218,10 +243,18 @@ class BallWorld:
                 colour = self.to_come.pop(0)[1]
             else:
                 return
-            body = self.bc.createMultiBody(self.p.ball_mass, self.ball_shape, self.visuals[colour],
-                                           basePosition=list(self.top))
-            self.bc.changeDynamics(body, -1, lateralFriction=0.6, rollingFriction=0.0005, restitution=0.0,
-                                   linearDamping=0.05, angularDamping=0.05)
+            body = self.bc.createMultiBody(
+                self.p.ball_mass, self.ball_shape, self.visuals[colour], basePosition=list(self.top)
+            )
+            self.bc.changeDynamics(
+                body,
+                -1,
+                lateralFriction=0.6,
+                rollingFriction=0.0005,
+                restitution=0.0,
+                linearDamping=0.05,
+                angularDamping=0.05,
+            )
             self.balls.append(Ball(body, colour))
 
     def _sort(self, ball: Ball, side: str) -> None:
@@ -229,8 +262,11 @@ class BallWorld:
         bx, by = self.bin_xy[side]
         k = len(self.binned)
         # teleport above the bin (spread a little so the balls do not land on one another) and let it drop
-        self.bc.resetBasePositionAndOrientation(ball.body, [bx - 0.05 + 0.05 * (k % 3), by - 0.05 + 0.05 * (k // 3 % 3),
-                                                            0.12 + 0.07 * (k // 9)], [0, 0, 0, 1])
+        self.bc.resetBasePositionAndOrientation(
+            ball.body,
+            [bx - 0.05 + 0.05 * (k % 3), by - 0.05 + 0.05 * (k // 3 % 3), 0.12 + 0.07 * (k // 9)],
+            [0, 0, 0, 1],
+        )
         self.bc.resetBaseVelocity(ball.body, [0, 0, 0], [0, 0, 0])
         self.binned.append(ball)
         bin_colour = self.bins[0] if side == "left" else self.bins[1]
@@ -272,8 +308,9 @@ class BallWorld:
     def receive(self, sender: int, item: dict) -> None:
         colour = item.get("colour") if isinstance(item, dict) else None
         if colour not in COLOURS:
-            raise ValueError(f"ball sorting: robot {sender} handed over {item!r}; expected {{'colour': one of "
-                             f"{sorted(COLOURS)}}}")
+            raise ValueError(
+                f"ball sorting: robot {sender} handed over {item!r}; expected {{'colour': one of {sorted(COLOURS)}}}"
+            )
         self.received.append(colour)
         self.got += 1
 
@@ -282,16 +319,31 @@ class BallWorld:
         the teammate's published SentHaveBall; 0 before it said anything)."""
         front = self.front()
         r, g, b = read_colour(front.colour if front else None, self.p.colour_sigma, rng)
-        mates = [float(sh.get("SentHaveBall", 0.0)) for j, sh in sorted(peers.shared.items())
-                 if peers.platforms.get(j, "humanoid") == "humanoid"]
-        return {"HaveBall": 1.0 if front is not None else 0.0, "BallColorR": r, "BallColorG": g, "BallColorB": b,
-                "SentHaveBall": self.sent, "TeammateHaveBall": 1.0 if any(m > 0.5 for m in mates) else 0.0}
+        mates = [
+            float(sh.get("SentHaveBall", 0.0))
+            for j, sh in sorted(peers.shared.items())
+            if peers.platforms.get(j, "humanoid") == "humanoid"
+        ]
+        return {
+            "HaveBall": 1.0 if front is not None else 0.0,
+            "BallColorR": r,
+            "BallColorG": g,
+            "BallColorB": b,
+            "SentHaveBall": self.sent,
+            "TeammateHaveBall": 1.0 if any(m > 0.5 for m in mates) else 0.0,
+        }
 
     def facts(self) -> dict[str, float]:
-        return {"to_come": float(len(self.to_come) + len(self.received)), "on_ramp": float(len(self.balls)),
-                "in_flight": float(self.in_flight), "sorted_right": float(self.sorted_right),
-                "sorted_wrong": float(self.sorted_wrong), "passed": float(self.passed),
-                "received": float(self.got), "lost": float(self.lost)}
+        return {
+            "to_come": float(len(self.to_come) + len(self.received)),
+            "on_ramp": float(len(self.balls)),
+            "in_flight": float(self.in_flight),
+            "sorted_right": float(self.sorted_right),
+            "sorted_wrong": float(self.sorted_wrong),
+            "passed": float(self.passed),
+            "received": float(self.got),
+            "lost": float(self.lost),
+        }
 
 
 def station_pose(i: int) -> tuple[float, float, float]:
@@ -314,8 +366,15 @@ class BallSortingKind:
 
     def make(self, cfg, rid: str) -> BallWorld:
         i = cfg.index_of(rid)
-        return BallWorld(BallParams.from_dict(cfg.world), len(cfg.robot_ids), i, cfg.fleet.seed, cfg.clock.tick_s,
-                         bins_of(cfg.task, cfg.robot_ids)[rid], station_pose(i))
+        return BallWorld(
+            BallParams.from_dict(cfg.world),
+            len(cfg.robot_ids),
+            i,
+            cfg.fleet.seed,
+            cfg.clock.tick_s,
+            bins_of(cfg.task, cfg.robot_ids)[rid],
+            station_pose(i),
+        )
 
     def arena(self, cfg) -> dict:
         marks = []

@@ -1,6 +1,7 @@
 """The beacon homing world in PyBullet: walls, 3 coloured beacons, one dynamic robot body moved by a
 velocity servo (forces, contacts, friction: real physics), teammates as kinematic bodies at their
 last published poses. One ``BulletClient`` in DIRECT mode per world, never the global module."""
+
 from __future__ import annotations
 
 import math
@@ -86,28 +87,41 @@ class BeaconWorld:
         bc.setGravity(0, 0, -9.81)
         bc.setTimeStep(tick_s / self.substeps)
         bc.setPhysicsEngineParameter(numSolverIterations=5)
-        ground = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[params.half_size + 1, params.half_size + 1, 0.05])
+        ground = bc.createCollisionShape(
+            pybullet.GEOM_BOX, halfExtents=[params.half_size + 1, params.half_size + 1, 0.05]
+        )
         self.ground = bc.createMultiBody(0, ground, basePosition=[0, 0, -0.05])
         h = params.half_size
         wall_box = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[h + 0.1, 0.05, 0.15])
         self.walls = []
-        for (x, y, yaw) in ((0, h + 0.05, 0), (0, -h - 0.05, 0), (h + 0.05, 0, math.pi / 2), (-h - 0.05, 0, math.pi / 2)):
-            self.walls.append(bc.createMultiBody(0, wall_box, basePosition=[x, y, 0.15],
-                                                 baseOrientation=bc.getQuaternionFromEuler([0, 0, yaw])))
+        for x, y, yaw in ((0, h + 0.05, 0), (0, -h - 0.05, 0), (h + 0.05, 0, math.pi / 2), (-h - 0.05, 0, math.pi / 2)):
+            self.walls.append(
+                bc.createMultiBody(
+                    0, wall_box, basePosition=[x, y, 0.15], baseOrientation=bc.getQuaternionFromEuler([0, 0, yaw])
+                )
+            )
         self.beacon_ids = []
         for i, (x, y) in enumerate(params.beacons):
             hb = params.beacon_height
             col = bc.createCollisionShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, height=hb)
-            vis = bc.createVisualShape(pybullet.GEOM_CYLINDER, radius=params.beacon_radius, length=hb,
-                                       rgbaColor=COLOURS[i % len(COLOURS)])
+            vis = bc.createVisualShape(
+                pybullet.GEOM_CYLINDER, radius=params.beacon_radius, length=hb, rgbaColor=COLOURS[i % len(COLOURS)]
+            )
             self.beacon_ids.append(bc.createMultiBody(0, col, vis, basePosition=[x, y, hb / 2]))
         # a sphere: the cheapest and steadiest contact; friction 0 and the yaw servo keep it from rolling
         body = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=params.robot_radius)
         self.z = params.robot_radius
         self.body = bc.createMultiBody(params.robot_mass, body, basePosition=[0, 0, self.z])
-        bc.changeDynamics(self.body, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0,
-                          linearDamping=0.0, angularDamping=0.0)
-        self.inertia_z = 0.4 * params.robot_mass * params.robot_radius ** 2
+        bc.changeDynamics(
+            self.body,
+            -1,
+            lateralFriction=0.0,
+            spinningFriction=0.0,
+            rollingFriction=0.0,
+            linearDamping=0.0,
+            angularDamping=0.0,
+        )
+        self.inertia_z = 0.4 * params.robot_mass * params.robot_radius**2
         self.mates: dict[int, int] = {}
         for j in range(n_robots):
             if j != me:
@@ -127,10 +141,14 @@ class BeaconWorld:
         values, beacon = self.sense_private(rng)
         if beacon == -1 and self.p.join_crowd:
             pose = self.pose()
-            crowd = [(p[0], p[1], int(peers.shared[j].get("myBeaconID", -1))) for j, p in peers.poses.items()
-                     if j in peers.shared]
-            beacon = joined_beacon(pose, list(self.p.beacons), self.p.at_beacon_m, crowd,
-                                   2 * self.p.robot_radius + 0.04, self.capacity)
+            crowd = [
+                (p[0], p[1], int(peers.shared[j].get("myBeaconID", -1)))
+                for j, p in peers.poses.items()
+                if j in peers.shared
+            ]
+            beacon = joined_beacon(
+                pose, list(self.p.beacons), self.p.at_beacon_m, crowd, 2 * self.p.robot_radius + 0.04, self.capacity
+            )
         mates = [int(sh.get("myBeaconID", -1)) for sh in peers.shared.values()]
         return {**values, "myBeaconID": float(beacon), **calculated(mates, len(self.p.beacons), self.capacity)}
 
@@ -172,7 +190,9 @@ class BeaconWorld:
         for j, (x, y, yaw) in poses.items():
             body = self.mates.get(j)
             if body is not None:
-                self.bc.resetBasePositionAndOrientation(body, [x, y, self.z], self.bc.getQuaternionFromEuler([0, 0, yaw]))
+                self.bc.resetBasePositionAndOrientation(
+                    body, [x, y, self.z], self.bc.getQuaternionFromEuler([0, 0, yaw])
+                )
 
     def hide_teammate(self, j: int) -> None:
         if j in self.mates:
@@ -200,7 +220,7 @@ class BeaconWorld:
         beacon is the first thing hit. Teammates close in front hide a beacon; walls always do."""
         x, y, _ = pose
         froms, tos = [], []
-        for (bx, by) in targets:
+        for bx, by in targets:
             d = math.hypot(bx - x, by - y) or 1e-9
             ux, uy = (bx - x) / d, (by - y) / d
             rim = self.p.robot_radius + 0.01
@@ -234,11 +254,26 @@ class BeaconKind:
 
     def make(self, cfg, rid: str) -> BeaconWorld:
         n = len(cfg.robot_ids)
-        return BeaconWorld(WorldParams.from_dict(cfg.world), n, cfg.index_of(rid), cfg.fleet.seed, cfg.clock.tick_s,
-                           default_capacity(cfg.task, n))
+        return BeaconWorld(
+            WorldParams.from_dict(cfg.world),
+            n,
+            cfg.index_of(rid),
+            cfg.fleet.seed,
+            cfg.clock.tick_s,
+            default_capacity(cfg.task, n),
+        )
 
     def arena(self, cfg) -> dict:
         p = WorldParams.from_dict(cfg.world)
-        return {"half_size": p.half_size, "marks": [
-            {"x": x, "y": y, "label": f"B{i + 1}", "colour": "#" + "".join(f"{int(255 * c):02x}" for c in COLOURS[i % 3][:3])}
-            for i, (x, y) in enumerate(p.beacons)]}
+        return {
+            "half_size": p.half_size,
+            "marks": [
+                {
+                    "x": x,
+                    "y": y,
+                    "label": f"B{i + 1}",
+                    "colour": "#" + "".join(f"{int(255 * c):02x}" for c in COLOURS[i % 3][:3]),
+                }
+                for i, (x, y) in enumerate(p.beacons)
+            ],
+        }

@@ -5,6 +5,7 @@ check) on every attribute access; a robot makes ~120 such calls per tick (20 phy
 pose, velocity, force, torque and step). This subclass keeps each bound function after its first use,
 so the calls and hence the physics are exactly the same, without that overhead.
 """
+
 from __future__ import annotations
 
 import contextlib

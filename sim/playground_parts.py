@@ -3,6 +3,7 @@ bell's time, the classes, NumStudents, start poses, the quadrupeds' wander and t
 scripted primitives use. Plain functions of plain data, the same in every robot's world (seeded by
 seed and episode), unit-tested without PyBullet; the world itself is ``sim.playground_world``.
 """
+
 from __future__ import annotations
 
 import math
@@ -77,7 +78,9 @@ def bell_time(seed: int, episode: int, window: tuple[float, float]) -> float:
     return float(np.random.default_rng([seed, episode, 1701]).uniform(lo, hi))
 
 
-def make_classes(ids: list[str], platforms: list[str], given: dict[str, list[str]] | None = None) -> dict[str, list[str]]:
+def make_classes(
+    ids: list[str], platforms: list[str], given: dict[str, list[str]] | None = None
+) -> dict[str, list[str]]:
     """Humanoid id -> its class (quadruped ids). Default: the humanoids in config order take the
     quadrupeds in order, as evenly as they go. Raises ValueError for a class that is not a partition."""
     hums = [r for r, p in zip(ids, platforms) if p == HUMANOID]
@@ -98,19 +101,20 @@ def make_classes(ids: list[str], platforms: list[str], given: dict[str, list[str
     return {h: list(given[h]) for h in hums}
 
 
-def num_students(me: tuple[float, float, float], students: list[int], poses: dict[int, tuple[float, float, float]],
-                 radius_m: float) -> int:
+def num_students(
+    me: tuple[float, float, float], students: list[int], poses: dict[int, tuple[float, float, float]], radius_m: float
+) -> int:
     """NumStudents: how many of the class (teammate indices) are within ``radius_m`` (by their poses)."""
-    return sum(1 for j in students if j in poses
-               and math.hypot(poses[j][0] - me[0], poses[j][1] - me[1]) <= radius_m)
+    return sum(1 for j in students if j in poses and math.hypot(poses[j][0] - me[0], poses[j][1] - me[1]) <= radius_m)
 
 
 def in_disc(p: tuple[float, float], centre: tuple[float, float], radius: float) -> bool:
     return math.hypot(p[0] - centre[0], p[1] - centre[1]) <= radius
 
 
-def quadruped_starts(n: int, seed: int, episode: int, centre: tuple[float, float], radius: float,
-                     min_sep: float = 0.4) -> list[tuple[float, float, float]]:
+def quadruped_starts(
+    n: int, seed: int, episode: int, centre: tuple[float, float], radius: float, min_sep: float = 0.4
+) -> list[tuple[float, float, float]]:
     """Start poses of ``n`` quadrupeds inside the play area, apart, the same in every world."""
     rng = np.random.default_rng([seed, episode, 4242])
     out: list[tuple[float, float, float]] = []
@@ -124,8 +128,9 @@ def quadruped_starts(n: int, seed: int, episode: int, centre: tuple[float, float
     return out
 
 
-def wander_points(seed: int, episode: int, me: int, centre: tuple[float, float], radius: float,
-                  n: int = 64) -> list[tuple[float, float]]:
+def wander_points(
+    seed: int, episode: int, me: int, centre: tuple[float, float], radius: float, n: int = 64
+) -> list[tuple[float, float]]:
     """Play: the waypoints a quadruped wanders through (inside the play disc, so every leg stays in it)."""
     rng = np.random.default_rng([seed, episode, me, 5])
     out = []
@@ -135,8 +140,14 @@ def wander_points(seed: int, episode: int, me: int, centre: tuple[float, float],
     return out
 
 
-def go_to(pose: tuple[float, float, float], target: tuple[float, float], speed: float, turn: float,
-          arrive_m: float = 0.03, gain: float = 2.0) -> tuple[float, float]:
+def go_to(
+    pose: tuple[float, float, float],
+    target: tuple[float, float],
+    speed: float,
+    turn: float,
+    arrive_m: float = 0.03,
+    gain: float = 2.0,
+) -> tuple[float, float]:
     """(forward m/s, yaw rad/s) that walks towards ``target``: turn to it, move when facing it, stop there."""
     dx, dy = target[0] - pose[0], target[1] - pose[1]
     d = math.hypot(dx, dy)
@@ -148,7 +159,9 @@ def go_to(pose: tuple[float, float, float], target: tuple[float, float], speed: 
     return v, w
 
 
-def face(pose: tuple[float, float, float], target: tuple[float, float], turn: float, gain: float = 2.0) -> tuple[float, float]:
+def face(
+    pose: tuple[float, float, float], target: tuple[float, float], turn: float, gain: float = 2.0
+) -> tuple[float, float]:
     """Turn in place towards ``target``."""
     e = wrap(math.atan2(target[1] - pose[1], target[0] - pose[0]) - pose[2])
     return 0.0, max(-turn, min(turn, gain * e))

@@ -13,6 +13,7 @@ kinematic copies at their poses of the previous tick, so bodies bump into each o
 primitives are scripted motions on that servo. The pure parts (parameters, bell time, classes, student
 count, start poses, the wander, steering) are plain functions in ``sim.playground_parts``, unit-tested.
 """
+
 from __future__ import annotations
 
 import math
@@ -40,8 +41,9 @@ from .world import Peers
 
 # ---------------------------------------------------------------------------- the world
 class PlaygroundWorld:
-    def __init__(self, params: PlaygroundParams, ids: list[str], platforms: list[str], me: int, seed: int,
-                 tick_s: float):
+    def __init__(
+        self, params: PlaygroundParams, ids: list[str], platforms: list[str], me: int, seed: int, tick_s: float
+    ):
         self.p = p = params
         self.ids, self.platforms, self.me, self.seed, self.tick_s = list(ids), list(platforms), me, seed, tick_s
         self.platform = platforms[me]
@@ -68,21 +70,32 @@ class PlaygroundWorld:
         ground = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[h + 1, h + 1, 0.05])
         self.ground = bc.createMultiBody(0, ground, basePosition=[0, 0, -0.05])
         wall = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[h + 0.1, 0.05, 0.3])
-        for (x, y, yaw) in ((0, h + 0.05, 0), (0, -h - 0.05, 0), (h + 0.05, 0, math.pi / 2), (-h - 0.05, 0, math.pi / 2)):
-            bc.createMultiBody(0, wall, basePosition=[x, y, 0.3], baseOrientation=bc.getQuaternionFromEuler([0, 0, yaw]))
-        self.hum_shape = bc.createCollisionShape(pybullet.GEOM_CYLINDER, radius=p.humanoid_radius, height=p.humanoid_height)
+        for x, y, yaw in ((0, h + 0.05, 0), (0, -h - 0.05, 0), (h + 0.05, 0, math.pi / 2), (-h - 0.05, 0, math.pi / 2)):
+            bc.createMultiBody(
+                0, wall, basePosition=[x, y, 0.3], baseOrientation=bc.getQuaternionFromEuler([0, 0, yaw])
+            )
+        self.hum_shape = bc.createCollisionShape(
+            pybullet.GEOM_CYLINDER, radius=p.humanoid_radius, height=p.humanoid_height
+        )
         self.quad_shape = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=p.quadruped_radius)
         if self.platform == HUMANOID:
             self.z, mass = p.humanoid_height / 2, p.humanoid_mass
             self.body = bc.createMultiBody(mass, self.hum_shape, basePosition=[0, 0, self.z])
-            self.inertia_z = 0.5 * mass * p.humanoid_radius ** 2
+            self.inertia_z = 0.5 * mass * p.humanoid_radius**2
         else:
             self.z, mass = p.quadruped_radius, p.quadruped_mass
             self.body = bc.createMultiBody(mass, self.quad_shape, basePosition=[0, 0, self.z])
-            self.inertia_z = 0.4 * mass * p.quadruped_radius ** 2
+            self.inertia_z = 0.4 * mass * p.quadruped_radius**2
         self.mass = mass
-        bc.changeDynamics(self.body, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0,
-                          linearDamping=0.0, angularDamping=0.0)
+        bc.changeDynamics(
+            self.body,
+            -1,
+            lateralFriction=0.0,
+            spinningFriction=0.0,
+            rollingFriction=0.0,
+            linearDamping=0.0,
+            angularDamping=0.0,
+        )
         self.mates: dict[int, int] = {}
         self.mate_z: dict[int, float] = {}
         self.mate_pose: dict[int, tuple[float, float, float]] = {}
@@ -179,8 +192,12 @@ class PlaygroundWorld:
             while self.wp and math.hypot(self.wp[self.wp_i][0] - pose[0], self.wp[self.wp_i][1] - pose[1]) < 0.15:
                 self.wp_i = (self.wp_i + 1) % len(self.wp)
             return go_to(pose, self.wp[self.wp_i], p.play_mps, p.turn_rps)
-        return {"Forward": (p.forward_mps, 0.0), "Left": (0.0, p.turn_rps), "Right": (0.0, -p.turn_rps),
-                "Search": (0.0, p.search_rps)}.get(action, (0.0, 0.0))
+        return {
+            "Forward": (p.forward_mps, 0.0),
+            "Left": (0.0, p.turn_rps),
+            "Right": (0.0, -p.turn_rps),
+            "Search": (0.0, p.search_rps),
+        }.get(action, (0.0, 0.0))
 
     def step(self, action: str | None) -> None:
         v, w = self.command(action)
@@ -192,7 +209,9 @@ class PlaygroundWorld:
             roll, pitch, yaw = bc.getEulerFromQuaternion(orn)
             if upright and (abs(roll) > 1e-3 or abs(pitch) > 1e-3):
                 # a humanoid keeps its balance: bumps push it but never topple it
-                bc.resetBasePositionAndOrientation(body, [pos[0], pos[1], self.z], bc.getQuaternionFromEuler([0, 0, yaw]))
+                bc.resetBasePositionAndOrientation(
+                    body, [pos[0], pos[1], self.z], bc.getQuaternionFromEuler([0, 0, yaw])
+                )
                 bc.resetBaseVelocity(body, [lin[0], lin[1], 0.0], [0.0, 0.0, ang[2]])
             push(bc, body, pos, yaw, lin, ang, v, w, m, self.inertia_z, k)
             bc.stepSimulation()
@@ -234,8 +253,12 @@ class PlaygroundWorld:
             at_exit = in_disc(pose[:2], p.exits[self.rank], p.exit_radius)
             if at_exit and n >= len(self.students):
                 self.led_out = True
-            return {"Bell": float(self.t + 1e-9 >= self.bell_at), "InOpenSpace": float(in_open),
-                    "CalledAIBOs": float(self.called), "NumStudents": float(n)}
+            return {
+                "Bell": float(self.t + 1e-9 >= self.bell_at),
+                "InOpenSpace": float(in_open),
+                "CalledAIBOs": float(self.called),
+                "NumStudents": float(n),
+            }
         out = {"RecvdQRIOCall": float(peers.shared.get(self.q1, {}).get("CalledAIBOs", 0.0) >= 0.5)}
         vis = self.visible(pose, [self.q1, self.q2])
         for name, j, v in (("Q1", self.q1, vis[0]), ("Q2", self.q2, vis[1])):
@@ -284,14 +307,22 @@ class PlaygroundKind:
 
     def make(self, cfg, rid: str) -> PlaygroundWorld:
         ents = cfg.robot_entries()
-        return PlaygroundWorld(self._params(cfg), [e.id for e in ents], [e.platform for e in ents],
-                               cfg.index_of(rid), cfg.fleet.seed, cfg.clock.tick_s)
+        return PlaygroundWorld(
+            self._params(cfg),
+            [e.id for e in ents],
+            [e.platform for e in ents],
+            cfg.index_of(rid),
+            cfg.fleet.seed,
+            cfg.clock.tick_s,
+        )
 
     def arena(self, cfg) -> dict:
         p = self._params(cfg)
         hums = [e.id for e in cfg.robot_entries() if e.platform == HUMANOID]
         marks = [{"x": p.play_centre[0], "y": p.play_centre[1], "colour": "#3cb043", "label": "play area"}]
         for k, h in enumerate(hums):
-            marks.append({"x": p.open_spaces[k][0], "y": p.open_spaces[k][1], "colour": "#1f77b4", "label": f"{h} spot"})
+            marks.append(
+                {"x": p.open_spaces[k][0], "y": p.open_spaces[k][1], "colour": "#1f77b4", "label": f"{h} spot"}
+            )
             marks.append({"x": p.exits[k][0], "y": p.exits[k][1], "colour": "#d62728", "label": f"{h} exit"})
         return {"half_size": p.half_size, "marks": marks}

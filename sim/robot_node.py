@@ -9,6 +9,7 @@ publish what the world hands to teammates; sense; publish passive-shared feature
 then private and calculated features, pose and status, all tagged with t. Everything a robot uses at
 t was published at t-1, so a lockstep run is deterministic for a seed.
 """
+
 from __future__ import annotations
 
 import logging
@@ -56,14 +57,16 @@ class RobotState:
         pose = self.poses[r].get(tick)
         if r in self.gone_robots or pose is None:
             return True
-        return (self.shared_version[r] >= pose.shared_version
-                and (not handovers or self.handovers_seen[r] >= pose.handovers))
+        return self.shared_version[r] >= pose.shared_version and (
+            not handovers or self.handovers_seen[r] >= pose.handovers
+        )
 
     def ready_to_step(self, tick: int, first: int) -> bool:
         """Lockstep physics of ``tick``: the LCI's action of tick-1 (not for the first tick after a
         restart: the LCI put it before this robot listened) and every teammate's puts of tick-1."""
-        return ((self.lci_gone or tick == first or (tick - 1) in self.actions)
-                and all(self.heard_from(r, tick - 1, handovers=True) for r in self.poses))
+        return (self.lci_gone or tick == first or (tick - 1) in self.actions) and all(
+            self.heard_from(r, tick - 1, handovers=True) for r in self.poses
+        )
 
     def ready_to_sense(self, tick: int) -> bool:
         """Sensing at a tick with no physics (reset, not yet joined) still reads teammates' passive-shared
@@ -153,8 +156,9 @@ class Robot:
                     st.handovers[r].append(item.msg)
         elif item.tag == "shared_get":
             for name, (val, t, v) in self.shared_now.items():
-                self.node.reply(item, SharedFeature(tick=t, value=val, version=v), key=keys.shared(rid, name),
-                                final=False)
+                self.node.reply(
+                    item, SharedFeature(tick=t, value=val, version=v), key=keys.shared(rid, name), final=False
+                )
             item.query.drop()
         elif item.tag == "alive_robot":
             (st.gone_robots.discard if item.msg else st.gone_robots.add)(id_of(item.key))
@@ -163,8 +167,14 @@ class Robot:
                 st.lci_gone = not item.msg
 
     def wait_for(self, ready, what: str) -> bool:
-        return Waiter(self.node, self.take, ready, what=f"robot {self.rid}: {what}", stop=self.stop,
-                      give_up_s=self.cfg.clock.peer_timeout_s).run()
+        return Waiter(
+            self.node,
+            self.take,
+            ready,
+            what=f"robot {self.rid}: {what}",
+            stop=self.stop,
+            give_up_s=self.cfg.clock.peer_timeout_s,
+        ).run()
 
     def rejoin(self) -> None:
         """A restart (the fleet runs already): come back where this robot was, its last pose as the clock
@@ -176,8 +186,11 @@ class Robot:
         # every version their relayed poses announce is in (the first get may go out before this
         # session has routes to them)
         for _ in range(10):
-            short = [r for r, p in clk.poses.items() if r in st.shared_version and r not in st.gone_robots
-                     and st.shared_version[r] < p.shared_version]
+            short = [
+                r
+                for r, p in clk.poses.items()
+                if r in st.shared_version and r not in st.gone_robots and st.shared_version[r] < p.shared_version
+            ]
             if not short or self.stop.is_set():
                 break
             for key, msg in self.node.get(self.keys.shared_any("*"), None, timeout=1.0):
@@ -193,8 +206,13 @@ class Robot:
                 restore(clk.episode, (own.x, own.y, own.yaw))
             else:
                 self.world.reset(clk.episode)  # a world that cannot resume (or no pose): the episode's start
-        log.info("robot %s rejoined at tick %d (episode %d) %s", self.rid, tick, clk.episode,
-                 f"at its last pose of tick {own.tick}" if own is not None else "with no pose of its own")
+        log.info(
+            "robot %s rejoined at tick %d (episode %d) %s",
+            self.rid,
+            tick,
+            clk.episode,
+            f"at its last pose of tick {own.tick}" if own is not None else "with no pose of its own",
+        )
         self.joined = self.joined or clk.time + 1e-9 >= self.start_s  # a staggered robot that had joined stays
 
     def run(self) -> None:
@@ -210,15 +228,18 @@ class Robot:
         while not self.stop.is_set():
             tick = self.tick
             # wall clock: ticks this robot missed (its link was down) are gone; go on from the next it has
-            if not self.wait_for(lambda tick=tick: tick in st.clock or (not self.lockstep and any(t > tick for t in st.clock)),
-                                 f"clock tick {tick}"):
+            if not self.wait_for(
+                lambda tick=tick: tick in st.clock or (not self.lockstep and any(t > tick for t in st.clock)),
+                f"clock tick {tick}",
+            ):
                 if self.stop.is_set():
                     break
                 continue
             if tick not in st.clock:
                 skipped, self.tick = tick, min(t for t in st.clock if t > tick)
-                log.info("robot %s: missed clock ticks %d..%d, going on from %d", self.rid, skipped, self.tick - 1,
-                         self.tick)
+                log.info(
+                    "robot %s: missed clock ticks %d..%d, going on from %d", self.rid, skipped, self.tick - 1, self.tick
+                )
             clk = st.clock[self.tick]
             if clk.stop:
                 break
@@ -263,8 +284,9 @@ class Robot:
             trace.mark("physics_end", tick)
             for j, item in world.take_handovers():
                 self.handed += 1
-                self.node.publish(self.keys.handover(self.rid, ids[j]),
-                                  Handover(tick=tick, to=ids[j], seq=self.handed, item=item))
+                self.node.publish(
+                    self.keys.handover(self.rid, ids[j]), Handover(tick=tick, to=ids[j], seq=self.handed, item=item)
+                )
         if clk.reset or tick == 0:
             for r in st.handovers:
                 st.handovers[r].clear()  # a new episode: objects in flight belong to the old one
@@ -278,10 +300,17 @@ class Robot:
             # every put their poses of t-1 announce (they come with the clock's tick), or the calculated
             # features of a reset tick would depend on what happened to arrive first
             self.wait_for(lambda: st.ready_to_sense(tick), f"teammates' passive-shared values of tick {tick - 1}")
-        peers = Peers(shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
-                      poses={ids.index(r): (p.x, p.y, p.yaw) for r in st.poses if r not in st.gone_robots
-                             for p in [st.poses[r].get(tick - 1)] if p is not None},
-                      platforms=self.platforms)
+        peers = Peers(
+            shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
+            poses={
+                ids.index(r): (p.x, p.y, p.yaw)
+                for r in st.poses
+                if r not in st.gone_robots
+                for p in [st.poses[r].get(tick - 1)]
+                if p is not None
+            },
+            platforms=self.platforms,
+        )
         values = world.sense(self.rng, peers)
         # the passive-shared features this world senses (a platform may offer more than a task uses)
         svals = {k: (values[k] if self.joined else self.absent[k]) for k in self.shared_names if k in values}
@@ -289,22 +318,49 @@ class Robot:
             if name not in self.shared_now or self.shared_now[name][0] != svals[name]:
                 self.version += 1
                 self.shared_now[name] = (svals[name], tick, self.version)
-                self.node.publish(keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name],
-                                                                        version=self.version))
+                self.node.publish(
+                    keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name], version=self.version)
+                )
         x, y, yaw = world.pose() if self.joined else world.hidden_pose()
         last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
         version = self.version
-        out = [(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
-                                     radius=world.radius, shared_version=version, handovers=self.handed)),
-               (keys.state(rid, "private"), FeatureValues(tick=tick, time=clk.time,
-                                                          values={k: values[k] for k in self.priv},
-                                                          shared_version=version))]
+        out = [
+            (
+                keys.pose(rid),
+                Pose(
+                    tick=tick,
+                    time=clk.time,
+                    episode=clk.episode,
+                    x=x,
+                    y=y,
+                    yaw=yaw,
+                    radius=world.radius,
+                    shared_version=version,
+                    handovers=self.handed,
+                ),
+            ),
+            (
+                keys.state(rid, "private"),
+                FeatureValues(
+                    tick=tick, time=clk.time, values={k: values[k] for k in self.priv}, shared_version=version
+                ),
+            ),
+        ]
         if self.calc:
-            out.append((keys.state(rid, "calculated"), FeatureValues(tick=tick, time=clk.time,
-                                                                     values={k: values[k] for k in self.calc},
-                                                                     shared_version=version)))
-        out.append((keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last,
-                                                  world=world.facts())))
+            out.append(
+                (
+                    keys.state(rid, "calculated"),
+                    FeatureValues(
+                        tick=tick, time=clk.time, values={k: values[k] for k in self.calc}, shared_version=version
+                    ),
+                )
+            )
+        out.append(
+            (
+                keys.status(rid),
+                RobotStatus(tick=tick, status="executing" if last else "idle", action=last, world=world.facts()),
+            )
+        )
         for key, msg in out:
             self.node.publish(key, msg)
         trace.mark("published", tick)

@@ -1,4 +1,5 @@
 """Pure sensing and calculated-feature functions (no PyBullet): unit-tested on plain numbers."""
+
 from __future__ import annotations
 
 import math
@@ -51,8 +52,14 @@ def my_beacon(pose: tuple[float, float, float], beacons: list[tuple[float, float
     return best
 
 
-def joined_beacon(pose: tuple[float, float, float], beacons: list[tuple[float, float]], radius_m: float,
-                  mates: list[tuple[float, float, int]], touch_m: float, capacity: int) -> int:
+def joined_beacon(
+    pose: tuple[float, float, float],
+    beacons: list[tuple[float, float]],
+    radius_m: float,
+    mates: list[tuple[float, float, int]],
+    touch_m: float,
+    capacity: int,
+) -> int:
     """myBeaconID with crowds: the beacon within ``radius_m``; else the beacon of a teammate (x, y, its
     myBeaconID) this robot touches (centres within ``touch_m``), if this robot is within a crowd's reach
     of that beacon (``radius_m`` + (capacity - 1) x ``touch_m``). A robot that comes up behind the robots

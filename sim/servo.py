@@ -1,5 +1,6 @@
 """The velocity servo every simulated body uses: forces and a yaw torque that pull the body's planar
 velocity towards a commanded (forward m/s, yaw rad/s), so contacts, walls and teammates act on it."""
+
 from __future__ import annotations
 
 import math
@@ -7,8 +8,20 @@ import math
 from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 
-def push(bc, body: int, pos, yaw: float, lin, ang, v: float, w: float, mass: float, inertia_z: float,
-         gain: float, lateral_gain: float | None = None) -> None:
+def push(
+    bc,
+    body: int,
+    pos,
+    yaw: float,
+    lin,
+    ang,
+    v: float,
+    w: float,
+    mass: float,
+    inertia_z: float,
+    gain: float,
+    lateral_gain: float | None = None,
+) -> None:
     """Apply one physics step's servo force and torque to ``body`` (its state: pos, yaw, lin, ang).
     ``lateral_gain`` (default ``gain``): how hard the servo holds the velocity across the heading at
     zero; a softer one lets a contact push the body sideways, so it slides around what it runs into."""

@@ -9,6 +9,7 @@ teammates' worlds (``take_handovers`` / ``receive``, carried by Zenoh ``Handover
 reports plain facts about the task's progress (``facts``: balls still to come, a class led out) that
 the episode manager reads.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -43,6 +44,7 @@ class World(Protocol):
     def receive(self, sender: int, item: dict[str, Any]) -> None: ...
     def facts(self) -> dict[str, float]: ...
     def close(self) -> None: ...
+
     # optional: ``resume(episode, pose)`` puts a restarted robot process back into ``episode`` at its
     # last published pose; a world without it starts the episode over for that robot (sim/robot_node.py)
 

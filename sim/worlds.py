@@ -1,4 +1,5 @@
 """The registry of worlds, by task name (``fleet.task``). A new domain adds its world here."""
+
 from __future__ import annotations
 
 from .ball_world import BallSortingKind

@@ -6,6 +6,7 @@ per namespace, which ``ip netns exec`` mounts over /etc/hosts). Needs root.
 Names are prefixed ``fx<pid>`` so two runs never collide; ``Hosts.close`` removes everything even
 after a failure.
 """
+
 from __future__ import annotations
 
 import os
@@ -124,7 +125,7 @@ def mapped(value: str, mapping: dict[str, str]) -> str:
     """A container path rewritten to its host path (longest mount point first)."""
     for target in sorted(mapping, key=len, reverse=True):
         if value == target or value.startswith(target.rstrip("/") + "/"):
-            return mapping[target] + value[len(target):]
+            return mapping[target] + value[len(target) :]
     return value
 
 
@@ -147,8 +148,9 @@ def service_mounts(doc: dict, name: str, base: Path, volumes: Path) -> dict[str,
     return m
 
 
-def run_services(hosts: Hosts, doc: dict, base: Path, work: Path, order: list[str] | None = None,
-                 skip: set[str] = frozenset()) -> dict[str, dict]:
+def run_services(
+    hosts: Hosts, doc: dict, base: Path, work: Path, order: list[str] | None = None, skip: set[str] = frozenset()
+) -> dict[str, dict]:
     """Start every service of ``doc`` (its command under our entrypoint, `flexmlfd`) on its own host.
     Returns per service: the mounts used and its log path."""
     names = [n for n in (order or list(doc["services"])) if n not in skip]
@@ -195,5 +197,6 @@ def healthcheck(hosts: Hosts, doc: dict, name: str, base: Path, work: Path, time
     assert test[:2] == ["CMD", "flexmlfd"], test
     argv = [sys.executable, "-m", "fleet.cli", *[mapped(str(a), m) for a in test[2:]]]
     ns = hosts.hosts[name]["ns"]
-    return subprocess.run(["ip", "netns", "exec", ns, *argv], env=env, cwd=ROOT, capture_output=True,
-                          timeout=timeout).returncode
+    return subprocess.run(
+        ["ip", "netns", "exec", ns, *argv], env=env, cwd=ROOT, capture_output=True, timeout=timeout
+    ).returncode

@@ -16,4 +16,5 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 @pytest.fixture
 def cfg():
     from fleet.config import load_config
+
     return load_config(CONFIG)

@@ -16,6 +16,7 @@ checks catch: a pose, a ClockTick with stop and a TeacherTick 1000 ticks ahead o
 event naming another robot than its key. It reports the tick it saw before and after sending, so
 the test can tell the attack came while the fleet ran.
 """
+
 import argparse
 import json
 import sys
@@ -63,21 +64,29 @@ def client_attempts() -> None:
     seen: list[str] = []
     sub = s.declare_subscriber(keys.all(), lambda sample: seen.append(str(sample.key_expr)))
     replies = {}
-    for key, msg in ((keys.demonstration("robot1"), Demonstration(action="Stop", teacher="rogue")),
-                     (keys.mode("robot1"), ModeChange(mode="manual", teacher="rogue"))):
+    for key, msg in (
+        (keys.demonstration("robot1"), Demonstration(action="Stop", teacher="rogue")),
+        (keys.mode("robot1"), ModeChange(mode="manual", teacher="rogue")),
+    ):
         got = []
         for r in s.get(key, payload=encode(msg), encoding=zenoh.Encoding(msg.encoding()), timeout=3):
             got.append(r.ok.payload.to_string() if r.ok is not None else f"error: {r.err.payload.to_string()}")
         replies[key] = got
     for tick in range(5):
-        s.put(keys.action("robot1"), encode(ActionCommand(tick=tick, action="Forward")),
-              encoding=zenoh.Encoding(ActionCommand.encoding()))
+        s.put(
+            keys.action("robot1"),
+            encode(ActionCommand(tick=tick, action="Forward")),
+            encoding=zenoh.Encoding(ActionCommand.encoding()),
+        )
     time.sleep(1.0)
     sub.undeclare()
     s.close()
     me = cred[0] if cred else None
-    others_private = [k for k in seen if k.endswith("/state/private") and k != keys.state(me, "private")] if me \
+    others_private = (
+        [k for k in seen if k.endswith("/state/private") and k != keys.state(me, "private")]
+        if me
         else [k for k in seen if k.endswith("/state/private")]
+    )
     out.update(replies=replies, received=len(seen), others_private=len(others_private))
     print(json.dumps(out), flush=True)
 
@@ -134,13 +143,27 @@ def lockstep_attack(argv: list[str]) -> None:
 
     def get(key: str, payload: bytes, encoding: str, what: str) -> None:
         got = []
-        for r in s.get(key, payload=payload, encoding=zenoh.Encoding(encoding), attachment=signer.sign(key, payload),
-                       timeout=5, consolidation=zenoh.ConsolidationMode.NONE):
+        for r in s.get(
+            key,
+            payload=payload,
+            encoding=zenoh.Encoding(encoding),
+            attachment=signer.sign(key, payload),
+            timeout=5,
+            consolidation=zenoh.ConsolidationMode.NONE,
+        ):
             got.append(r.ok.payload.to_string() if r.ok is not None else f"error: {r.err.payload.to_string()}")
         out["sent"].append(what)
         out["replies"][what] = got
 
-    pose = {"tick": t, "time": clk.time, "episode": clk.episode, "x": float("nan"), "y": 0.0, "yaw": 0.0, "radius": 0.12}
+    pose = {
+        "tick": t,
+        "time": clk.time,
+        "episode": clk.episode,
+        "x": float("nan"),
+        "y": 0.0,
+        "yaw": 0.0,
+        "radius": 0.12,
+    }
     put(keys.pose("robot1"), *raw("Pose", pose), "pose x=NaN")
     point = {"add": [{"id": "rogue:1", "x": [float("nan")] + [0.0] * 9, "label": "Stop"}], "remove": []}
     get(keys.policy_train(a.policy), *raw("TrainRequest", point), "TrainRequest NaN")
@@ -151,23 +174,49 @@ def lockstep_attack(argv: list[str]) -> None:
         put(keys.pose("robot1"), *raw("Pose", {**pose, "x": 0.0, "tick": far}), "pose far ahead")
         put(keys.teacher_tick("sim"), *raw("TeacherTick", {"tick": far, "teacher": "sim"}), "TeacherTick far ahead")
         put(keys.clock(), *raw("ClockTick", {**stop, "tick": far, "time": far * 1.0}), "ClockTick stop far ahead")
-        event = {"robot": "robot2", "tick": t, "time": clk.time, "episode": clk.episode, "mode": "cba",
-                 "kind": "autonomous", "action": "Stop", "autonomous": True}
+        event = {
+            "robot": "robot2",
+            "tick": t,
+            "time": clk.time,
+            "episode": clk.episode,
+            "mode": "cba",
+            "kind": "autonomous",
+            "action": "Stop",
+            "autonomous": True,
+        }
         put(keys.event("robot1"), *raw("LciEvent", event), "event naming robot2 on robot1's key")
     else:  # a foreign peer: a stop or a reset for now, events, commands, and answers in others' names
         put(keys.clock(), *raw("ClockTick", stop), "ClockTick stop, current tick")
-        put(keys.clock(), *raw("ClockTick", {**clk.model_dump(mode="json"), "tick": t + 1, "reset": True}),
-            "ClockTick reset")
-        event = {"robot": "robot1", "tick": t, "time": clk.time, "episode": clk.episode, "mode": "cba",
-                 "kind": "request", "pending": True, "request_id": 999}
+        put(
+            keys.clock(),
+            *raw("ClockTick", {**clk.model_dump(mode="json"), "tick": t + 1, "reset": True}),
+            "ClockTick reset",
+        )
+        event = {
+            "robot": "robot1",
+            "tick": t,
+            "time": clk.time,
+            "episode": clk.episode,
+            "mode": "cba",
+            "kind": "request",
+            "pending": True,
+            "request_id": 999,
+        }
         put(keys.event("robot1"), *raw("LciEvent", event), "event in robot1's name")
-        get(keys.demonstration("robot1"), *raw("Demonstration", {"action": "Stop", "teacher": "rogue"}),
-            "Demonstration for robot1")
+        get(
+            keys.demonstration("robot1"),
+            *raw("Demonstration", {"action": "Stop", "teacher": "rogue"}),
+            "Demonstration for robot1",
+        )
         # answer policy queries in the policy service's name: "act autonomously, Forward"
-        fake = encode(PolicyReply(answers=[PolicyAnswer(action="Forward", confidence=1.0, nn_distance=0.0,
-                                                        autonomous=True)],
-                                  thresholds=Thresholds(confidence={"Forward": 0.0}, distance=1.0), points=99,
-                                  version=10**6))
+        fake = encode(
+            PolicyReply(
+                answers=[PolicyAnswer(action="Forward", confidence=1.0, nn_distance=0.0, autonomous=True)],
+                thresholds=Thresholds(confidence={"Forward": 0.0}, distance=1.0),
+                points=99,
+                version=10**6,
+            )
+        )
 
         def on_query(q) -> None:
             q.reply(str(q.key_expr), fake, encoding=zenoh.Encoding(PolicyReply.encoding()))

@@ -6,6 +6,7 @@ that knows its ``schema`` (what is put on it, or what a query to it sends) and, 
 Every key lives under ``flexmlfd/<fleet>/``. Each kind of feature has its own key space, so a
 subscriber to one kind never sees another.
 """
+
 from __future__ import annotations
 
 import re
@@ -65,8 +66,10 @@ class Keys:
         return Topic(f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/{kind}", m.FeatureValues)
 
     def shared(self, rid: str, feature: str) -> str:
-        return Topic(f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/shared/{check_chunk(feature, 'feature')}",
-                     m.SharedFeature)
+        return Topic(
+            f"{self.prefix}/robot/{check_chunk(rid, 'robot id')}/state/shared/{check_chunk(feature, 'feature')}",
+            m.SharedFeature,
+        )
 
     def private_any(self, rid: str = "*") -> str:
         """robot/<rid>/state/private with a wildcard allowed (the router's read fence names it)."""
@@ -76,9 +79,19 @@ class Keys:
         """Every key expression except the robots' private state: what every member of a fleet may read
         (DESIGN.md: private features never leave the robot-LCI pair, and the session recorder)."""
         p = self.prefix
-        return [self.shared_any("*"), f"{p}/robot/*/state/calculated", self.pose("*"), f"{p}/robot/*/action",
-                self.status("*"), self.handover("*", "*"), f"{p}/lci/**", f"{p}/policy/**", self.clock(),
-                f"{p}/clock/**", f"{p}/alive/**"]
+        return [
+            self.shared_any("*"),
+            f"{p}/robot/*/state/calculated",
+            self.pose("*"),
+            f"{p}/robot/*/action",
+            self.status("*"),
+            self.handover("*", "*"),
+            f"{p}/lci/**",
+            f"{p}/policy/**",
+            self.clock(),
+            f"{p}/clock/**",
+            f"{p}/alive/**",
+        ]
 
     def shared_any(self, rid: str = "*") -> str:
         return Topic(f"{self.prefix}/robot/{rid}/state/shared/*", m.SharedFeature, m.SharedFeature)  # get: a plain read
@@ -151,7 +164,7 @@ class Keys:
         head = self.prefix + "/"
         if not key.startswith(head):
             raise ValueError(f"key {key!r} is not under {head!r}")
-        return key[len(head):].split("/")
+        return key[len(head) :].split("/")
 
     def robot_of(self, key: str) -> str:
         """The robot id in robot/<rid>/..., lci/<rid>/... or policy/<pid>/..."""

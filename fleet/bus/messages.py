@@ -4,6 +4,7 @@ Each model's class name is its schema name; the Zenoh encoding is
 ``application/json;flexmlfd.<ClassName>``. ``decode`` checks both the schema name and the payload and
 raises ``MessageError`` naming the key, the schema and what was wrong.
 """
+
 from __future__ import annotations
 
 import math
@@ -211,8 +212,9 @@ class Ack(Msg):
     mode: Mode | None = None
 
 
-EventKind = Literal["autonomous", "request", "waiting", "demonstrated", "manual", "idle",
-                    "demonstration", "correction", "undo", "mode"]
+EventKind = Literal[
+    "autonomous", "request", "waiting", "demonstrated", "manual", "idle", "demonstration", "correction", "undo", "mode"
+]
 PER_TICK = frozenset({"autonomous", "request", "waiting", "demonstrated", "manual", "idle"})  # one per tick
 
 
@@ -282,9 +284,27 @@ class TrainReply(Msg):
 
 SCHEMAS: dict[str, type[Msg]] = {
     m.schema_name(): m
-    for m in (ClockTick, TeacherTick, FeatureValues, SharedFeature, Pose, Handover, ActionCommand, RobotStatus,
-              DemoRequest, Demonstration, Correction, Undo, ModeChange, Ack, LciEvent, PolicyQuery,
-              PolicyReply, TrainRequest, TrainReply)
+    for m in (
+        ClockTick,
+        TeacherTick,
+        FeatureValues,
+        SharedFeature,
+        Pose,
+        Handover,
+        ActionCommand,
+        RobotStatus,
+        DemoRequest,
+        Demonstration,
+        Correction,
+        Undo,
+        ModeChange,
+        Ack,
+        LciEvent,
+        PolicyQuery,
+        PolicyReply,
+        TrainRequest,
+        TrainReply,
+    )
 }
 
 
@@ -306,5 +326,6 @@ def decode(payload: bytes, encoding: str | None, expected: type[Msg] | tuple[typ
     except ValidationError as exc:
         first = exc.errors()[0]
         loc = ".".join(str(p) for p in first.get("loc", ())) or "(message)"
-        raise MessageError(f"{where}: {schema} field {loc}: {first.get('msg')} "
-                           f"(got {str(first.get('input'))[:80]!r})") from None
+        raise MessageError(
+            f"{where}: {schema} field {loc}: {first.get('msg')} (got {str(first.get('input'))[:80]!r})"
+        ) from None

@@ -15,6 +15,7 @@ every put, query and reply carries the session's signature as its attachment, an
 without a valid one is dropped before it is even decoded. Every drop and every refusal goes through
 ``refuse``: logged with its reason, rate-limited per key, and counted in the node's last log line.
 """
+
 from __future__ import annotations
 
 import faulthandler
@@ -117,11 +118,13 @@ class Node:
         A process still alive ``dump_after_s`` after the signal writes every thread's stack to its log
         (stderr), from faulthandler's own C thread: it needs no GIL, so it works even when a thread that
         holds it hangs; the supervisor's SIGKILL comes after that, with the log saying where it hung."""
+
         def handler(signum, _frame):
             log.info("%s/%s: signal %d, stopping", self.role, self.ident, signum)
             faulthandler.dump_traceback_later(dump_after_s, exit=False)
             self._stop.set()
             self.inbox.put(Item("stop", ""))
+
         signal.signal(signal.SIGTERM, handler)
         signal.signal(signal.SIGINT, handler)
         return self._stop
@@ -141,14 +144,16 @@ class Node:
             # of a burst to one slow subscriber), and every lockstep message is waited for by some
             # peer: a 100-robot run stalled for good at tick 1, its teacher never done with tick 0.
             # Blocked, the sender waits for the slow link instead.
-            pub = self.session.declare_publisher(key, encoding=zenoh.Encoding(msg.encoding()),
-                                                 congestion_control=zenoh.CongestionControl.BLOCK)
+            pub = self.session.declare_publisher(
+                key, encoding=zenoh.Encoding(msg.encoding()), congestion_control=zenoh.CongestionControl.BLOCK
+            )
             self._publishers[key] = pub
         payload = encode(msg)
         pub.put(payload, attachment=self.signer.sign(key, payload))
 
-    def subscribe(self, key: Topic, tag: str, on_item: Callable[[Item], None] | None = None,
-                  remote_only: bool = False) -> None:
+    def subscribe(
+        self, key: Topic, tag: str, on_item: Callable[[Item], None] | None = None, remote_only: bool = False
+    ) -> None:
         """Validate every sample on ``key`` against its schema; enqueue valid ones (or call ``on_item``).
         ``remote_only``: not this session's own puts (a robot subscribed to every robot's pose does not
         need its own back)."""
@@ -221,8 +226,14 @@ class Node:
             replies = self.session.get(key, timeout=timeout, consolidation=every)
         else:
             body = encode(msg)
-            replies = self.session.get(key, payload=body, encoding=zenoh.Encoding(msg.encoding()),
-                                       attachment=self.signer.sign(key, body), timeout=timeout, consolidation=every)
+            replies = self.session.get(
+                key,
+                payload=body,
+                encoding=zenoh.Encoding(msg.encoding()),
+                attachment=self.signer.sign(key, body),
+                timeout=timeout,
+                consolidation=every,
+            )
         for reply in replies:
             if reply.ok is None:
                 why = reply.err.payload.to_string() if reply.err else "?"
@@ -246,11 +257,13 @@ class Node:
     # ------------------------------------------------------------ liveliness
     def watch_alive(self, role: str, tag: str = "alive") -> None:
         """Enqueue Item(tag, key, msg=True|False) for every token of ``role`` appearing or going."""
+
         def callback(sample: zenoh.Sample) -> None:
             self.inbox.put(Item(tag, str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT))
 
-        self._decls.append(self.session.liveliness().declare_subscriber(self.keys.alive(role, "*"),
-                                                                         direct(callback), history=True))
+        self._decls.append(
+            self.session.liveliness().declare_subscriber(self.keys.alive(role, "*"), direct(callback), history=True)
+        )
 
     def alive_now(self, role: str, timeout: float = 1.0) -> set[str]:
         ids = set()

@@ -10,6 +10,7 @@ and the teacher is never done with a tick the clock has not put. A message that 
 not from the process it claims to be from, or that process is broken: either way it is dropped and
 logged, and the run goes on as if it had never come.
 """
+
 from __future__ import annotations
 
 from fleet.bus.trust import out_of_range, tick_ahead
@@ -36,8 +37,14 @@ def for_clock(tag: str, msg, key_robot: str, tick: int, ids) -> str | None:
     return None
 
 
-def for_lci(tag: str, msg, latest_clock: int | None, next_tick: int | None, lockstep: bool,
-            ranges: dict[str, tuple[float, float]]) -> str | None:
+def for_lci(
+    tag: str,
+    msg,
+    latest_clock: int | None,
+    next_tick: int | None,
+    lockstep: bool,
+    ranges: dict[str, tuple[float, float]],
+) -> str | None:
     """An LCI that has heard the clock up to ``latest_clock`` and runs ``next_tick`` next (None: not yet)."""
     if tag == "clock":
         return tick_ahead(msg.tick, next_tick, 1) if lockstep else None
@@ -56,8 +63,9 @@ def shared_value(name: str, value: float, ranges: dict[str, tuple[float, float]]
     return out_of_range({name: value}, ranges)
 
 
-def for_teacher(tag: str, msg, key_robot: str | None, tick: int | None, latest_clock: int | None,
-                lockstep: bool) -> str | None:
+def for_teacher(
+    tag: str, msg, key_robot: str | None, tick: int | None, latest_clock: int | None, lockstep: bool
+) -> str | None:
     """The simulated teacher at ``tick`` (the next tick it works on; None: not started), having heard
     the clock up to ``latest_clock``."""
     if tag == "clock":

@@ -19,6 +19,7 @@
   first few per key, then a count per key at most every 10 s, and the totals in the process's last
   log line.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -81,8 +82,9 @@ def out_of_range(values: Mapping[str, float], ranges: Mapping[str, tuple[float, 
     return None
 
 
-def vector_out_of_range(x: Sequence[float], lows: Sequence[float], highs: Sequence[float],
-                        what: str = "state") -> str | None:
+def vector_out_of_range(
+    x: Sequence[float], lows: Sequence[float], highs: Sequence[float], what: str = "state"
+) -> str | None:
     """The first element of a policy input vector outside the declared ranges, as a reason."""
     if len(x) != len(lows):
         return f"{what} has {len(x)} features, expected {len(lows)}"
@@ -113,8 +115,9 @@ class Rejections:
     of odd keys cannot grow the table. Thread-safe (Zenoh callbacks and the process's thread both call it).
     """
 
-    def __init__(self, first: int = 3, every_s: float = 10.0, max_keys: int = 256,
-                 clock: Callable[[], float] = time.monotonic):
+    def __init__(
+        self, first: int = 3, every_s: float = 10.0, max_keys: int = 256, clock: Callable[[], float] = time.monotonic
+    ):
         self.first, self.every_s, self.max_keys, self.clock = first, every_s, max_keys, clock
         self.counts: dict[str, int] = {"rejected": 0, "refused": 0}
         self.per_key: dict[str, list] = {}  # key -> [total, unreported, last report time, last reason]
@@ -130,7 +133,9 @@ class Rejections:
             rec[3] = reason
             if rec[0] <= self.first:
                 rec[2] = now
-                more = f" (further ones on this key: a count every {self.every_s:.0f} s)" if rec[0] == self.first else ""
+                more = (
+                    f" (further ones on this key: a count every {self.every_s:.0f} s)" if rec[0] == self.first else ""
+                )
                 return [f"{kind} {key}: {reason}{more}"]
             rec[1] += 1
             if now - rec[2] >= self.every_s:
@@ -140,8 +145,11 @@ class Rejections:
 
     def flush(self) -> list[str]:
         with self._lock:
-            out = [f"{n} more on {k} since the last report (latest: {why})"
-                   for k, (_t, n, _at, why) in self.per_key.items() if n]
+            out = [
+                f"{n} more on {k} since the last report (latest: {why})"
+                for k, (_t, n, _at, why) in self.per_key.items()
+                if n
+            ]
             for rec in self.per_key.values():
                 rec[1] = 0
             return out
@@ -150,8 +158,10 @@ class Rejections:
         with self._lock:
             keys = sorted(self.per_key.items(), key=lambda kv: -kv[1][0])[:5]
             top = ", ".join(f"{k}: {v[0]}" for k, v in keys)
-            return (f"{self.counts.get('rejected', 0)} messages rejected, {self.counts.get('refused', 0)} commands "
-                    f"refused" + (f" (most on {top})" if top else ""))
+            return (
+                f"{self.counts.get('rejected', 0)} messages rejected, {self.counts.get('refused', 0)} commands "
+                f"refused" + (f" (most on {top})" if top else "")
+            )
 
 
 def check_all(checks: Iterable[str | None]) -> str | None:

@@ -4,6 +4,7 @@ Default: peer mode, listen on an ephemeral loopback port, multicast scouting off
 peers that connect to one rendezvous endpoint find each other and form a mesh. A ``ZENOH_CONFIG``
 file (JSON5, Zenoh's own format) is the base when set; explicit settings are applied over it.
 """
+
 from __future__ import annotations
 
 import json
@@ -96,12 +97,26 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 def add_arguments(parser) -> None:
     g = parser.add_argument_group("zenoh")
-    g.add_argument("--zenoh-mode", default="peer", choices=["peer", "client", "router"],
-                   help="peer (default: a mesh on loopback) or client (of a router, e.g. under compose)")
-    g.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
-                   help="an endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    g.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
-                   help="an endpoint to listen on (default tcp/127.0.0.1:0: a free loopback port; repeatable)")
+    g.add_argument(
+        "--zenoh-mode",
+        default="peer",
+        choices=["peer", "client", "router"],
+        help="peer (default: a mesh on loopback) or client (of a router, e.g. under compose)",
+    )
+    g.add_argument(
+        "--zenoh-connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="an endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    g.add_argument(
+        "--zenoh-listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="an endpoint to listen on (default tcp/127.0.0.1:0: a free loopback port; repeatable)",
+    )
     g.add_argument("--zenoh-multicast", action="store_true", help="enable multicast scouting (off by default)")
 
 

@@ -8,6 +8,7 @@ its parser and the function that runs it.
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # fleet/cli/experiment.py
     flexmlfd router|credentials|compose ...                        # deployment (fleet/cli/deploy.py)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,8 +25,13 @@ COMMANDS = (run, roles, alive, record, log, policy, evaluate, experiment, deploy
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="flexmlfd", description="One person teaches a fleet of robots by demonstration.")
     ap.add_argument("--version", action="version", version=f"%(prog)s {common.version()}")
-    ap.add_argument("--log-level", default=os.environ.get("FLEXMLFD_LOG", "info"), type=str.lower,
-                    choices=common.LEVELS, help="debug, info, warning or error (default: $FLEXMLFD_LOG or info)")
+    ap.add_argument(
+        "--log-level",
+        default=os.environ.get("FLEXMLFD_LOG", "info"),
+        type=str.lower,
+        choices=common.LEVELS,
+        help="debug, info, warning or error (default: $FLEXMLFD_LOG or info)",
+    )
     sub = ap.add_subparsers(dest="cmd", required=True)
     for module in COMMANDS:
         module.register(sub)

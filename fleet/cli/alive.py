@@ -1,4 +1,5 @@
 """``flexmlfd alive CONFIG ROLE/ID``: exit 0 if that process's liveliness token is up (a healthcheck)."""
+
 from __future__ import annotations
 
 import time

@@ -1,4 +1,5 @@
 """What the commands share: the config argument, ``--set``, the Zenoh options, logging, the version."""
+
 from __future__ import annotations
 
 import faulthandler
@@ -14,8 +15,11 @@ LEVELS = ("debug", "info", "warning", "error")
 
 
 def setup_logging(level: str) -> None:
-    logging.basicConfig(level=getattr(logging, level.upper()),
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=getattr(logging, level.upper()),
+        format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+        stream=sys.stderr,
+    )
 
 
 def version() -> str:
@@ -29,13 +33,21 @@ def version() -> str:
 
 
 def add_config(p) -> None:
-    p.add_argument("config", help="the task config: a shipped one by name (beacon_homing, ball_sorting, playground, "
-                                  "...) or a TOML/JSON file")
+    p.add_argument(
+        "config",
+        help="the task config: a shipped one by name (beacon_homing, ball_sorting, playground, "
+        "...) or a TOML/JSON file",
+    )
 
 
 def add_set(p, example: str = "robots.count=7") -> None:
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help=f"override a config value (dotted key, JSON or plain string value), e.g. {example}")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override a config value (dotted key, JSON or plain string value), e.g. {example}",
+    )
 
 
 def role_parser(sub, name: str, help_: str, needs_id: bool):
@@ -69,6 +81,7 @@ def log_errors(run):
             return 0
         except KeyboardInterrupt:
             return 130
+
     return wrapped
 
 
@@ -77,7 +90,10 @@ def warn_alone(settings, what: str) -> None:
     if settings.mode == "peer" and not settings.connect and not settings.multicast:
         logging.getLogger("fleet.cli").warning(
             "%s: no --zenoh-connect and multicast scouting off: only peers that connect to this process (it "
-            "listens on %s) will be reached", what, settings.listen)
+            "listens on %s) will be reached",
+            what,
+            settings.listen,
+        )
 
 
 EXIT_S = 8.0  # within the launcher's and compose's 15 s grace
@@ -103,8 +119,11 @@ def bounded_exit(rc: int, after_s: float = EXIT_S) -> None:
         if t is not main and not t.daemon:
             t.join(max(0.0, deadline - time.monotonic()))
     if any(t is not main and not t.daemon and t.is_alive() for t in threading.enumerate()):
-        logging.getLogger("fleet.cli").error("still running %.1f s after its main returned; every thread's "
-                                             "stack follows, then it exits with status %d", after_s, rc)
+        logging.getLogger("fleet.cli").error(
+            "still running %.1f s after its main returned; every thread's stack follows, then it exits with status %d",
+            after_s,
+            rc,
+        )
         faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
     logging.shutdown()
     for f in (sys.stdout, sys.stderr):

@@ -1,4 +1,5 @@
 """The ``router``, ``credentials`` and ``compose`` commands: a fleet on several hosts behind a Zenoh router."""
+
 from __future__ import annotations
 
 import sys
@@ -8,36 +9,67 @@ from fleet.config import ConfigError, load_config
 
 def _fleet_args(p) -> None:
     p.add_argument("config", help="the task config: a shipped one by name or a file (the compose file names it)")
-    p.add_argument("--robots", type=int, default=None,
-                   help="robots.count (default: the config's robots; not for a fleet listed robot by robot)")
-    p.add_argument("--teacher", choices=["simulated", "human"], default="simulated",
-                   help="human: the GUI instead of the simulated teacher, on host port 8080, wall clock")
+    p.add_argument(
+        "--robots",
+        type=int,
+        default=None,
+        help="robots.count (default: the config's robots; not for a fleet listed robot by robot)",
+    )
+    p.add_argument(
+        "--teacher",
+        choices=["simulated", "human"],
+        default="simulated",
+        help="human: the GUI instead of the simulated teacher, on host port 8080, wall clock",
+    )
     p.add_argument("--policy", choices=["individual", "common"], help="policy.mode (default: the config's)")
     p.add_argument("--seed", type=int, help="fleet.seed (default: the config's)")
-    p.add_argument("--no-record", dest="record", action="store_false",
-                   help="leave out the session recorder (default: it writes OUT/session.mcap on the runs volume)")
-    p.add_argument("--secrets", default="./secrets", help="the folder `credentials` wrote (as the compose file names it)")
+    p.add_argument(
+        "--no-record",
+        dest="record",
+        action="store_false",
+        help="leave out the session recorder (default: it writes OUT/session.mcap on the runs volume)",
+    )
+    p.add_argument(
+        "--secrets", default="./secrets", help="the folder `credentials` wrote (as the compose file names it)"
+    )
 
 
 def register(sub) -> None:
     r = sub.add_parser("router", help="the fleet's Zenoh router (authentication and ACL from ZENOH_CONFIG)")
     r.add_argument("--users", help="usrpwd dictionary file (user:password per line)")
-    r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
-                   help="an endpoint the router listens on (repeatable; default: what ZENOH_CONFIG says, else Zenoh's)")
+    r.add_argument(
+        "--zenoh-listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="an endpoint the router listens on (repeatable; default: what ZENOH_CONFIG says, else Zenoh's)",
+    )
     c = sub.add_parser("credentials", help="a Zenoh user per service, the router's ACL, per-service ZENOH_CONFIG files")
     _fleet_args(c)
     c.add_argument("--out", required=True, help="folder for users.txt, router.json5, <service>.json5")
     c.add_argument("--endpoint", default=None, help="the router endpoint clients connect to (default tcp/router:7447)")
-    c.add_argument("--tls", action="store_true", help="TLS between the router and every client: a fresh CA and a "
-                                                      "router certificate for the endpoint's host (needs openssl)")
-    g = sub.add_parser("compose", help="print a docker compose file for a fleet behind a Zenoh router "
-                                       "(needs Docker Compose v2)")
+    c.add_argument(
+        "--tls",
+        action="store_true",
+        help="TLS between the router and every client: a fresh CA and a "
+        "router certificate for the endpoint's host (needs openssl)",
+    )
+    g = sub.add_parser(
+        "compose", help="print a docker compose file for a fleet behind a Zenoh router (needs Docker Compose v2)"
+    )
     _fleet_args(g)
-    g.add_argument("--router", metavar="ENDPOINT", help="the fleet's router runs elsewhere, at this endpoint "
-                   "(tcp/HOST:7447): no router service; the services' credentials must name it "
-                   "(`credentials --endpoint`)")
-    g.add_argument("--only", metavar="SERVICES", help="comma-separated services this host runs, e.g. "
-                   "robot3,lci-robot3 (default: all; `router` is one of them)")
+    g.add_argument(
+        "--router",
+        metavar="ENDPOINT",
+        help="the fleet's router runs elsewhere, at this endpoint "
+        "(tcp/HOST:7447): no router service; the services' credentials must name it "
+        "(`credentials --endpoint`)",
+    )
+    g.add_argument(
+        "--only",
+        metavar="SERVICES",
+        help="comma-separated services this host runs, e.g. robot3,lci-robot3 (default: all; `router` is one of them)",
+    )
     for p in (r, c, g):
         p.set_defaults(func=run)
 
@@ -57,9 +89,16 @@ def fleet_of(args):
     from fleet.launch.launcher import validate
 
     only = getattr(args, "only", None)
-    f = Fleet(config=_config_file(args.config), robots=args.robots, teacher=args.teacher, policy=args.policy, seed=args.seed,
-              secrets_dir=args.secrets.rstrip("/") or ".", router=getattr(args, "router", None),
-              only=None if only is None else tuple(n.strip() for n in only.split(",") if n.strip()))
+    f = Fleet(
+        config=_config_file(args.config),
+        robots=args.robots,
+        teacher=args.teacher,
+        policy=args.policy,
+        seed=args.seed,
+        secrets_dir=args.secrets.rstrip("/") or ".",
+        router=getattr(args, "router", None),
+        only=None if only is None else tuple(n.strip() for n in only.split(",") if n.strip()),
+    )
     cfg = load_config(args.config, overrides(f))
     validate(cfg, args.config)
     return f, cfg
@@ -81,6 +120,7 @@ def run(args) -> int:
     try:
         if args.cmd == "router":
             from fleet.deploy.router import main
+
             return main(None, args.users, args.zenoh_listen)
         f, cfg = fleet_of(args)
         if args.cmd == "compose":

@@ -1,5 +1,6 @@
 """``flexmlfd evaluate CONFIG --from-logs DIR [--policy common|individual] --episodes 20 --seed S``: fresh
 episodes in autonomous mode with policies from logs, no teacher (fleet/inproc/offline.py)."""
+
 from __future__ import annotations
 
 import json

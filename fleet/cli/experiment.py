@@ -8,6 +8,7 @@ Every run is a real ``flexmlfd run`` in OUT/runs/<run>/ (its MCAP logs kept ther
 parallel (--jobs); an interrupted experiment resumes from its finished runs. Writes OUT/results.json,
 OUT/report.md and the figures as PNG.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,8 +19,12 @@ import sys
 from pathlib import Path
 
 # the teacher closer to a person, as --teacher-model person sets it (each can be changed with --set)
-PERSON = {"teacher.response": "lognormal", "teacher.response_sigma": 0.5, "teacher.switch_cost_s": 1.0,
-          "teacher.miss_probability": 0.1}
+PERSON = {
+    "teacher.response": "lognormal",
+    "teacher.response_sigma": 0.5,
+    "teacher.switch_cost_s": 1.0,
+    "teacher.miss_probability": 0.1,
+}
 
 
 def _ints(text: str) -> list[int]:
@@ -49,6 +54,7 @@ def _names(choices: list[str] | None = None):
         if bad or not out:
             raise argparse.ArgumentTypeError(f"{text!r}: choose from {', '.join(choices or [])}")
         return out
+
     return parse
 
 
@@ -67,33 +73,68 @@ def register(sub) -> None:
 
     e = sub.add_parser("experiment", help="rerun the papers' evaluation: many runs, results.json, report.md, plots")
     esub = e.add_subparsers(dest="experiment", required=True)
-    for name, help_ in (("scalability", "1, 3, 5, 7 robots (or any list) x seeds: Figs. 5-11 of the papers"),
-                        ("common-vs-individual", "the same fleet with individual and with a common policy")):
+    for name, help_ in (
+        ("scalability", "1, 3, 5, 7 robots (or any list) x seeds: Figs. 5-11 of the papers"),
+        ("common-vs-individual", "the same fleet with individual and with a common policy"),
+    ):
         p = esub.add_parser(name, help=help_)
-        p.add_argument("--robots", type=_ints, default=[1, 3, 5, 7] if name == "scalability" else [7],
-                       help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7)")
+        p.add_argument(
+            "--robots",
+            type=_ints,
+            default=[1, 3, 5, 7] if name == "scalability" else [7],
+            help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7)",
+        )
         p.add_argument("--seeds", type=int, default=3, help="seeds per configuration (1..SEEDS)")
         p.add_argument("--first-seed", type=int, default=1, help="the first seed (default 1)")
         if name == "scalability":
-            p.add_argument("--policy", type=_names(["individual", "common"]), default=["individual"],
-                           help="individual | common (or both: individual,common)")
-        p.add_argument("--selection", type=_names(sorted(SELECTIONS)), default=["fifo"],
-                       help=f"f(D), or a comma-separated list to compare: {', '.join(sorted(SELECTIONS))}")
-        p.add_argument("--stagger", type=_floats, default=[0.0],
-                       help="robot k starts k x SECONDS later (simulated); a list compares several")
-        p.add_argument("--features", type=_names(["nr", "capacity-bool"]), default=None,
-                       help="nr: robots-at-beacon counts b_nr; capacity-bool: boolean 'beacon full' (the papers' "
-                            "proposal); a list compares them (default: what the config has)")
-        p.add_argument("--teacher-model", choices=["oracle", "person"], default="oracle",
-                       help="person: lognormal response times, a switch cost, missed wrong actions "
-                            f"({', '.join(f'{k}={v}' for k, v in PERSON.items())}; change with --set)")
-        p.add_argument("--set", type=_set, action="append", default=[], metavar="KEY=VALUE",
-                       help="a config override for every run, e.g. clock.max_training_s=3600 (repeatable)")
+            p.add_argument(
+                "--policy",
+                type=_names(["individual", "common"]),
+                default=["individual"],
+                help="individual | common (or both: individual,common)",
+            )
+        p.add_argument(
+            "--selection",
+            type=_names(sorted(SELECTIONS)),
+            default=["fifo"],
+            help=f"f(D), or a comma-separated list to compare: {', '.join(sorted(SELECTIONS))}",
+        )
+        p.add_argument(
+            "--stagger",
+            type=_floats,
+            default=[0.0],
+            help="robot k starts k x SECONDS later (simulated); a list compares several",
+        )
+        p.add_argument(
+            "--features",
+            type=_names(["nr", "capacity-bool"]),
+            default=None,
+            help="nr: robots-at-beacon counts b_nr; capacity-bool: boolean 'beacon full' (the papers' "
+            "proposal); a list compares them (default: what the config has)",
+        )
+        p.add_argument(
+            "--teacher-model",
+            choices=["oracle", "person"],
+            default="oracle",
+            help="person: lognormal response times, a switch cost, missed wrong actions "
+            f"({', '.join(f'{k}={v}' for k, v in PERSON.items())}; change with --set)",
+        )
+        p.add_argument(
+            "--set",
+            type=_set,
+            action="append",
+            default=[],
+            metavar="KEY=VALUE",
+            help="a config override for every run, e.g. clock.max_training_s=3600 (repeatable)",
+        )
         p.add_argument("--config", default=None, help="the task config (default fleet/configs/beacon_homing.toml)")
         p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (default: cores)")
         p.add_argument("--out", required=True, help="the experiment's folder (runs/, results.json, report.md)")
-        p.add_argument("--report-only", action="store_true",
-                       help="write results.json, report.md and the plots from the finished runs; run nothing")
+        p.add_argument(
+            "--report-only",
+            action="store_true",
+            help="write results.json, report.md and the plots from the finished runs; run nothing",
+        )
         p.set_defaults(func=main)
 
 
@@ -110,8 +151,18 @@ def main(args) -> int:
         print("flexmlfd: --seeds and --jobs must be at least 1", file=sys.stderr)
         return 2
     features = args.features or [runner.config_features(config)]  # default: what the config has
-    specs = runner.plan(args.robots, args.seeds, policies, args.selection, args.stagger, features, config,
-                        sets, args.teacher_model, args.first_seed)
+    specs = runner.plan(
+        args.robots,
+        args.seeds,
+        policies,
+        args.selection,
+        args.stagger,
+        features,
+        config,
+        sets,
+        args.teacher_model,
+        args.first_seed,
+    )
     # every distinct configuration is validated before anything starts
     seen = set()
     for s in specs:
@@ -124,15 +175,27 @@ def main(args) -> int:
         except ConfigError as exc:
             print(f"flexmlfd: bad config for run {s.name}:\n{exc}", file=sys.stderr)
             return 2
-    command = "flexmlfd " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[1:2] == ["experiment"] \
+    command = (
+        "flexmlfd " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        if sys.argv[1:2] == ["experiment"]
         else f"flexmlfd experiment {args.experiment} ..."
+    )
     try:
-        res = study.run_experiment(args.experiment, Path(args.out), specs, args.jobs, command,
-                                   report_only=args.report_only, log=lambda m: print(m, file=sys.stderr))
+        res = study.run_experiment(
+            args.experiment,
+            Path(args.out),
+            specs,
+            args.jobs,
+            command,
+            report_only=args.report_only,
+            log=lambda m: print(m, file=sys.stderr),
+        )
     except KeyboardInterrupt:
         print("flexmlfd: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
     m = res["meta"]
-    print(f"{m['finished']}/{m['planned']} runs finished; {Path(args.out) / 'report.md'}, "
-          f"{Path(args.out) / 'results.json'}, {len(res['figures'])} figures")
+    print(
+        f"{m['finished']}/{m['planned']} runs finished; {Path(args.out) / 'report.md'}, "
+        f"{Path(args.out) / 'results.json'}, {len(res['figures'])} figures"
+    )
     return 0 if m["finished"] == m["planned"] else 1

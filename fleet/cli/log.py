@@ -1,10 +1,11 @@
 """``flexmlfd log``: inspect, print, summarise and replay MCAP logs (fleet/logs/).
 
-    flexmlfd log info FILE...                                  # rosbag-style summary (session or demo logs)
-    flexmlfd log cat FILE [--topics GLOB|KEYEXPR ...] [--start S] [--end S]    # JSON lines
-    flexmlfd log summary SESSION.mcap                          # the run's summary.json, from the log alone
-    flexmlfd log replay FILE [-r R] [-l] [--clock wall|sim] [--topics ...] [--start S] [--end S] [--remap FLEET] [--gui]
+flexmlfd log info FILE...                                  # rosbag-style summary (session or demo logs)
+flexmlfd log cat FILE [--topics GLOB|KEYEXPR ...] [--start S] [--end S]    # JSON lines
+flexmlfd log summary SESSION.mcap                          # the run's summary.json, from the log alone
+flexmlfd log replay FILE [-r R] [-l] [--clock wall|sim] [--topics ...] [--start S] [--end S] [--remap FLEET] [--gui]
 """
+
 from __future__ import annotations
 
 import json
@@ -31,7 +32,9 @@ def register(sub) -> None:
     s.add_argument("file", help="a session recording (flexmlfd run --record, flexmlfd record)")
     p = ls.add_parser("replay", help="republish a log over Zenoh with its original timing scaled")
     p.add_argument("file", help="an MCAP file")
-    p.add_argument("-r", "--rate", type=float, default=1.0, help="time scale, as ros2 bag play's; 0 = as fast as possible")
+    p.add_argument(
+        "-r", "--rate", type=float, default=1.0, help="time scale, as ros2 bag play's; 0 = as fast as possible"
+    )
     p.add_argument("-l", "--loop", action="store_true", help="start again from the first message when done")
     p.add_argument("--remap", metavar="FLEET", help="publish under flexmlfd/FLEET/ instead of the recorded prefix")
     p.add_argument("--wait", type=float, default=2.0, help="wait up to this long for subscribers before starting (s)")
@@ -43,17 +46,29 @@ def register(sub) -> None:
 
 
 def _selection(p, replay: bool = False) -> None:
-    p.add_argument("--topics", nargs="+", metavar="GLOB|KEYEXPR",
-                   help="only these topics: globs (robot*/pose) or Zenoh key expressions (flexmlfd/*/lci/**)")
+    p.add_argument(
+        "--topics",
+        nargs="+",
+        metavar="GLOB|KEYEXPR",
+        help="only these topics: globs (robot*/pose) or Zenoh key expressions (flexmlfd/*/lci/**)",
+    )
     p.add_argument("--start", type=float, help="seconds from the first message")
     p.add_argument("--end", type=float, help="seconds from the first message")
     if replay:  # the same two clocks; replay also paces by the one chosen
-        p.add_argument("--clock", choices=["wall", "sim", "log", "publish"], default="wall",
-                       help="pace the replay and read --start/--end by the recorder's receipt time (wall, = log) "
-                            "or by the messages' simulated time (sim, = publish)")
+        p.add_argument(
+            "--clock",
+            choices=["wall", "sim", "log", "publish"],
+            default="wall",
+            help="pace the replay and read --start/--end by the recorder's receipt time (wall, = log) "
+            "or by the messages' simulated time (sim, = publish)",
+        )
         return
-    p.add_argument("--clock", choices=["log", "publish", "wall", "sim"], default="log",
-                   help="--start/--end in receipt time (log, = wall) or simulated time (publish, = sim)")
+    p.add_argument(
+        "--clock",
+        choices=["log", "publish", "wall", "sim"],
+        default="log",
+        help="--start/--end in receipt time (log, = wall) or simulated time (publish, = sim)",
+    )
 
 
 @log_errors
@@ -62,8 +77,11 @@ def main(args) -> int:
 
     if args.log_cmd == "info":
         infos = [info(read_mcap(f)) for f in args.files]
-        print(json.dumps(infos if len(infos) > 1 else infos[0], indent=1) if args.json
-              else "\n\n".join(format_info(i) for i in infos))
+        print(
+            json.dumps(infos if len(infos) > 1 else infos[0], indent=1)
+            if args.json
+            else "\n\n".join(format_info(i) for i in infos)
+        )
     elif args.log_cmd == "cat":
         for m in select(read_mcap(args.file), args.topics, args.start, args.end, args.clock):
             sys.stdout.write(json.dumps(as_json(m)) + "\n")
@@ -87,8 +105,14 @@ def replay_log(args) -> None:
     if gui is None:
         warn_alone(settings, "replay")
     try:
-        n = replay(plan, settings, rate=args.rate, loop=args.loop, wait_s=args.wait,
-                   clock={"log": "wall", "publish": "sim"}.get(args.clock, args.clock))
+        n = replay(
+            plan,
+            settings,
+            rate=args.rate,
+            loop=args.loop,
+            wait_s=args.wait,
+            clock={"log": "wall", "publish": "sim"}.get(args.clock, args.clock),
+        )
         print(f"replayed {n} messages", file=sys.stderr)
         if gui is not None:
             print("the page keeps the replay's last state; Ctrl-C to stop", file=sys.stderr, flush=True)
@@ -123,9 +147,26 @@ def _replay_gui(c, args, settings):
     (tmp / "config.json").write_text(cfg.model_dump_json())
     zport = free_port()
     fleet = target_fleet(args.remap) or cfg.fleet.name
-    proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", "gui", str(tmp / "config.json"), "--out", str(tmp),
-                             "--fleet", fleet, "--port", str(args.port), "--stay", "--replay",
-                             "--zenoh-listen", f"tcp/127.0.0.1:{zport}"], preexec_fn=die_with_parent)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleet.cli",
+            "gui",
+            str(tmp / "config.json"),
+            "--out",
+            str(tmp),
+            "--fleet",
+            fleet,
+            "--port",
+            str(args.port),
+            "--stay",
+            "--replay",
+            "--zenoh-listen",
+            f"tcp/127.0.0.1:{zport}",
+        ],
+        preexec_fn=die_with_parent,
+    )
     settings.connect.append(f"tcp/127.0.0.1:{zport}")
     deadline = time.monotonic() + 30
     url = tmp / "gui-main.url"

@@ -1,5 +1,6 @@
 """``flexmlfd record CONFIG --out FILE [--topics KE ...]``: the session recorder, on its own
 (fleet/logs/recorder.py)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,14 +14,23 @@ def register(sub) -> None:
     r = sub.add_parser("record", help="record every message of a fleet to one MCAP file")
     add_config(r)
     r.add_argument("--out", required=True, help="the MCAP file to write")
-    r.add_argument("--topics", "--keys", dest="topics", nargs="+", metavar="KEYEXPR",
-                   help="the key expressions to record (default: the fleet's prefix/**); --keys is the old name")
+    r.add_argument(
+        "--topics",
+        "--keys",
+        dest="topics",
+        nargs="+",
+        metavar="KEYEXPR",
+        help="the key expressions to record (default: the fleet's prefix/**); --keys is the old name",
+    )
     r.add_argument("--id", default=SESSION_ID, help="the recorder's liveliness id")
     r.add_argument("--until-stop", action="store_true", help="exit after the clock's stop tick")
     r.add_argument("--force", action="store_true", help="overwrite --out if it exists")
-    r.add_argument("--new-part", action="store_true",
-                   help="if --out exists, record into the first free OUT.<n>.mcap beside it (session.1.mcap, ...): "
-                        "a recorder started again on the same file (compose's restart policy) goes on there")
+    r.add_argument(
+        "--new-part",
+        action="store_true",
+        help="if --out exists, record into the first free OUT.<n>.mcap beside it (session.1.mcap, ...): "
+        "a recorder started again on the same file (compose's restart policy) goes on there",
+    )
     r.add_argument("--flush-s", type=float, default=0.5, help="close a chunk at least this often (s)")
     add_set(r)
     zconfig.add_arguments(r)
@@ -48,5 +58,12 @@ def main(args) -> int:
         raise LogError(str(exc)) from None
     settings = zconfig.from_args(args)
     warn_alone(settings, "record")
-    return record(load_config(args.config, parse_sets(args.set) or None), settings, str(out), args.topics, args.id,
-                  args.until_stop, args.flush_s)
+    return record(
+        load_config(args.config, parse_sets(args.set) or None),
+        settings,
+        str(out),
+        args.topics,
+        args.id,
+        args.until_stop,
+        args.flush_s,
+    )

@@ -19,13 +19,23 @@ message does):
 
 Subjects are Zenoh usernames (``transport/auth/usrpwd``), one per service.
 """
+
 from __future__ import annotations
 
 from fleet.bus.keys import Keys
 from fleet.topology import MAIN_ID, Process, processes
 
-ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
-                "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+ALL_MESSAGES = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "query",
+    "reply",
+    "declare_queryable",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+]
 READ_MESSAGES = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
 DATA_MESSAGES = ["put", "delete", "reply"]  # what carries a value to the service that receives it
 
@@ -52,15 +62,19 @@ def writes(keys: Keys, cfg, s: Process) -> list[tuple[list[str], list[str]]]:
     if s.role == "robot":
         rid = s.ident
         own = keys.robot_tree(rid)
-        return [alive, (["put", "delete", "declare_queryable", "reply"], [own]),
-                (["query"], [keys.shared_any("*")])]
+        return [alive, (["put", "delete", "declare_queryable", "reply"], [own]), (["query"], [keys.shared_any("*")])]
     if s.role == "lci":
         rid = s.ident
         pid = cfg.policy_id(rid)
-        return [alive, (["put"], [keys.action(rid), keys.request(rid), keys.event(rid)]),
-                (["declare_queryable", "reply"], [keys.demonstration(rid), keys.correction(rid), keys.undo(rid),
-                                                  keys.mode(rid)]),
-                (["query"], [keys.policy_query(pid), keys.policy_train(pid), keys.shared_any(rid)])]
+        return [
+            alive,
+            (["put"], [keys.action(rid), keys.request(rid), keys.event(rid)]),
+            (
+                ["declare_queryable", "reply"],
+                [keys.demonstration(rid), keys.correction(rid), keys.undo(rid), keys.mode(rid)],
+            ),
+            (["query"], [keys.policy_query(pid), keys.policy_train(pid), keys.shared_any(rid)]),
+        ]
     if s.role == "policy":
         return [alive, (["declare_queryable", "reply"], [keys.policy_query("*"), keys.policy_train("*")])]
     if s.role == "teacher":
@@ -87,9 +101,11 @@ def private_reads(keys: Keys, s: Process) -> list[str]:
 def acl(cfg, svcs: list[Process]) -> dict:
     """The router's ``access_control`` block for these services."""
     keys = Keys(cfg.fleet.name)
-    rules = [_rule("read-egress", ["egress"], [m for m in ALL_MESSAGES if m not in DATA_MESSAGES], [keys.all()]),
-             _rule("read-egress-public", ["egress"], DATA_MESSAGES, keys.public()),
-             _rule("read-ingress", ["ingress"], READ_MESSAGES, [keys.all()])]
+    rules = [
+        _rule("read-egress", ["egress"], [m for m in ALL_MESSAGES if m not in DATA_MESSAGES], [keys.all()]),
+        _rule("read-egress-public", ["egress"], DATA_MESSAGES, keys.public()),
+        _rule("read-ingress", ["ingress"], READ_MESSAGES, [keys.all()]),
+    ]
     subjects, policies = [], []
     for s in svcs:
         names = []
@@ -103,7 +119,7 @@ def acl(cfg, svcs: list[Process]) -> dict:
             rules.append(_rule(rid, ["ingress"], messages, key_exprs))
             names.append(rid)
         subjects.append({"id": s.name, "usernames": [s.name]})
-        policies.append({"id": s.name, "rules": ["read-egress", "read-egress-public", "read-ingress", *names],
-                         "subjects": [s.name]})
-    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
-            "policies": policies}
+        policies.append(
+            {"id": s.name, "rules": ["read-egress", "read-egress-public", "read-ingress", *names], "subjects": [s.name]}
+        )
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}

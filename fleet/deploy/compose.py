@@ -11,6 +11,7 @@ Every service is a Zenoh client of the router by explicit endpoint (``tcp/router
 not cross container networks), with its own ``ZENOH_CONFIG`` (a compose secret) holding its
 username and password; a client started before the router keeps trying (``connect/timeout_ms: -1``).
 """
+
 from __future__ import annotations
 
 import json
@@ -112,9 +113,13 @@ def healthcheck(f: Fleet, s: Process) -> dict:
     credentials, by a session that declares no token): the process is up and in the fleet, not only
     started."""
     who = f"{s.role}/{s.ident}"
-    return {"test": ["CMD", "flexmlfd", "alive", task_target(f), who, "--zenoh-mode", "client",
-                     *set_args(overrides(f))],
-            "interval": "30s", "timeout": "15s", "retries": 3, "start_period": "60s"}
+    return {
+        "test": ["CMD", "flexmlfd", "alive", task_target(f), who, "--zenoh-mode", "client", *set_args(overrides(f))],
+        "interval": "30s",
+        "timeout": "15s",
+        "retries": 3,
+        "start_period": "60s",
+    }
 
 
 def secret_name(s: str) -> str:
@@ -130,8 +135,10 @@ def selected(cfg, f: Fleet, record: bool = True) -> tuple[bool, list[Process]]:
     known = ["router", *[s.name for s in svcs]]
     unknown = [n for n in f.only if n not in known]
     if unknown:
-        raise ComposeError(f"--only {','.join(f.only)}: no service {', '.join(map(repr, unknown))} in this fleet "
-                           f"(its services: {', '.join(known)})")
+        raise ComposeError(
+            f"--only {','.join(f.only)}: no service {', '.join(map(repr, unknown))} in this fleet "
+            f"(its services: {', '.join(known)})"
+        )
     if f.router is not None and "router" in f.only:
         raise ComposeError(f"--only router with --router {f.router}: the router runs elsewhere; leave one out")
     return "router" in f.only, [s for s in svcs if s.name in f.only]
@@ -144,11 +151,14 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
     with_router, mine = selected(cfg, f, record)
     doc: dict = {"name": f"flexmlfd-{cfg.fleet.name}", "services": {}}
     doc["services"]["router"] = {
-        "image": IMAGE, "build": ".",
+        "image": IMAGE,
+        "build": ".",
         "command": ["router", "--users", f"{SECRET_DIR}/users.txt"],
         "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5"},
-        "secrets": [{"source": secret_name("router"), "target": "zenoh.json5"},
-                    {"source": "zenoh-users", "target": "users.txt"}],
+        "secrets": [
+            {"source": secret_name("router"), "target": "zenoh.json5"},
+            {"source": "zenoh-users", "target": "users.txt"},
+        ],
         "ports": [f"{ROUTER_PORT}:{ROUTER_PORT}"],
         "restart": "unless-stopped",
     }
@@ -157,10 +167,14 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
     rec = next((s.ident for s in svcs if s.role == "recorder"), None)
     for s in mine:
         svc: dict = {
-            "image": IMAGE, "build": ".",
+            "image": IMAGE,
+            "build": ".",
             "command": command(f, s, rec),
-            "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5", "OMP_NUM_THREADS": "1",
-                            "OPENBLAS_NUM_THREADS": "1"},
+            "environment": {
+                "ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5",
+                "OMP_NUM_THREADS": "1",
+                "OPENBLAS_NUM_THREADS": "1",
+            },
             "secrets": [{"source": secret_name(s.name), "target": "zenoh.json5"}],
             "configs": [{"source": "task", "target": task_target(f)}],
             **({"depends_on": ["router"]} if with_router else {}),
@@ -179,8 +193,10 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
     if mine:
         doc["configs"] = {"task": {"file": f.config}}
     names = (["router"] if with_router else []) + [s.name for s in mine]
-    doc["secrets"] = {**({"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"}} if with_router else {}),
-                      **{secret_name(n): {"file": f"{f.secrets_dir}/{n}.json5"} for n in names}}
+    doc["secrets"] = {
+        **({"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"}} if with_router else {}),
+        **{secret_name(n): {"file": f"{f.secrets_dir}/{n}.json5"} for n in names},
+    }
     if any(s.role == "gui" for s in mine):
         doc["secrets"]["gui-page"] = {"file": f"{f.secrets_dir}/{GUI_PAGE}"}
     if any("volumes" in svc for svc in doc["services"].values()):
@@ -204,8 +220,10 @@ def endpoint_problem(secrets_dir: str | Path, name: str, router: str) -> str | N
         return f"{p}: cannot read its endpoints ({exc})"
     want = {router, tls_endpoint(router)[0]}
     if not got or any(e not in want for e in got):
-        return (f"{p} connects to {', '.join(got) or 'nothing'}, not {router}: write the credentials with "
-                f"`flexmlfd credentials ... --endpoint {router}` (the same folder on every host)")
+        return (
+            f"{p} connects to {', '.join(got) or 'nothing'}, not {router}: write the credentials with "
+            f"`flexmlfd credentials ... --endpoint {router}` (the same folder on every host)"
+        )
     return None
 
 
@@ -220,8 +238,10 @@ def compose_version_problem(version_output: str) -> str | None:
     if m is None:
         return f"cannot tell the Compose version from {version_output.strip()!r}; this file needs {COMPOSE_NEEDS}"
     if int(m.group(1)) < 2:
-        return (f"Compose {m.group(0).split()[-1]} is Compose v1, which rejects this file (its top-level "
-                f"`name:`); it needs {COMPOSE_NEEDS}")
+        return (
+            f"Compose {m.group(0).split()[-1]} is Compose v1, which rejects this file (its top-level "
+            f"`name:`); it needs {COMPOSE_NEEDS}"
+        )
     return None
 
 
@@ -238,14 +258,30 @@ HEADER = """\
 def dump(doc: dict, f: Fleet) -> str:
     import yaml
 
-    extra = (f" --teacher {f.teacher}" if f.teacher != "simulated" else "") + \
-        (f" --policy {f.policy}" if f.policy else "") + (f" --seed {f.seed}" if f.seed is not None else "")
+    extra = (
+        (f" --teacher {f.teacher}" if f.teacher != "simulated" else "")
+        + (f" --policy {f.policy}" if f.policy else "")
+        + (f" --seed {f.seed}" if f.seed is not None else "")
+    )
     robots = "" if f.robots is None else f" --robots {f.robots}"
     where = (f" --router {f.router}" if f.router else "") + (f" --only {','.join(f.only)}" if f.only else "")
-    part = "" if not where else "\n# One host's part of the fleet" + (
-        f": its services connect to the router at {f.router}, which runs elsewhere." if f.router else ".")
-    head = HEADER.format(config=f.config, robots=robots, extra=extra, where=where, secrets=f.secrets_dir, out=OUT,
-                         endpoint=f" --endpoint {f.router}" if f.router else "", needs=COMPOSE_NEEDS, part=part)
+    part = (
+        ""
+        if not where
+        else "\n# One host's part of the fleet"
+        + (f": its services connect to the router at {f.router}, which runs elsewhere." if f.router else ".")
+    )
+    head = HEADER.format(
+        config=f.config,
+        robots=robots,
+        extra=extra,
+        where=where,
+        secrets=f.secrets_dir,
+        out=OUT,
+        endpoint=f" --endpoint {f.router}" if f.router else "",
+        needs=COMPOSE_NEEDS,
+        part=part,
+    )
     return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120)
 
 
@@ -275,8 +311,11 @@ def router_config(cfg, svcs: list[Process], port: int = ROUTER_PORT, tls: dict[s
         "access_control": acl(cfg, svcs),
     }
     if tls:
-        conf["transport"] = {"link": {"tls": {"listen_private_key_base64": b64(tls["key"]),
-                                              "listen_certificate_base64": b64(tls["cert"])}}}
+        conf["transport"] = {
+            "link": {
+                "tls": {"listen_private_key_base64": b64(tls["key"]), "listen_certificate_base64": b64(tls["cert"])}
+            }
+        }
     return conf
 
 
@@ -287,8 +326,14 @@ def tls_endpoint(endpoint: str) -> tuple[str, str]:
     return f"tls/{addr}", host
 
 
-def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: bool = True,
-                endpoint: str = ROUTER_ENDPOINT, tls: bool = False) -> dict[str, str]:
+def credentials(
+    cfg,
+    f: Fleet,
+    passwords: dict[str, str] | None = None,
+    record: bool = True,
+    endpoint: str = ROUTER_ENDPOINT,
+    tls: bool = False,
+) -> dict[str, str]:
     """{file name: text}: users.txt, router.json5, and <service>.json5 for every service. With ``tls``
     the clients connect over TLS to a router whose certificate a fresh CA signed for the endpoint's
     host (and ``router``, the compose service name); the router listens on TLS only."""
@@ -300,12 +345,15 @@ def credentials(cfg, f: Fleet, passwords: dict[str, str] | None = None, record: 
     pw = dict(passwords or {})
     for s in svcs:
         pw.setdefault(s.name, _secrets.token_urlsafe(18))
-    files = {"users.txt": "".join(f"{s.name}:{pw[s.name]}\n" for s in svcs),
-             **({GUI_PAGE: _secrets.token_urlsafe(12) + "\n"} if any(s.role == "gui" for s in svcs) else {}),
-             "router.json5": json.dumps(router_config(cfg, svcs, tls=certs), indent=1) + "\n"}
+    files = {
+        "users.txt": "".join(f"{s.name}:{pw[s.name]}\n" for s in svcs),
+        **({GUI_PAGE: _secrets.token_urlsafe(12) + "\n"} if any(s.role == "gui" for s in svcs) else {}),
+        "router.json5": json.dumps(router_config(cfg, svcs, tls=certs), indent=1) + "\n",
+    }
     for s in svcs:
-        files[f"{s.name}.json5"] = json.dumps(client_config(s.name, pw[s.name], endpoint,
-                                                            certs["ca"] if certs else None), indent=1) + "\n"
+        files[f"{s.name}.json5"] = (
+            json.dumps(client_config(s.name, pw[s.name], endpoint, certs["ca"] if certs else None), indent=1) + "\n"
+        )
     return files
 
 

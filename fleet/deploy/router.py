@@ -6,6 +6,7 @@ Rust core and are configured by the JSON5 config, so this process enforces them 
 ``ZENOH_CONFIG`` (``flexmlfd credentials`` writes one with the fleet's ACL); ``--users`` names the
 usrpwd dictionary (``user:password`` per line). It runs until SIGTERM/SIGINT.
 """
+
 from __future__ import annotations
 
 import json
@@ -78,8 +79,10 @@ def load_router_config(config_file: str | None, users: str | None, listen: list[
     if acl.get("enabled"):
         names = {u for s in acl.get("subjects", []) for u in s.get("usernames", [])}
         if users and names - set(known):
-            raise RouterError(f"{ENV}={path!r}: access_control names users {sorted(names - set(known))} "
-                              f"that the usrpwd dictionary {users!r} does not have")
+            raise RouterError(
+                f"{ENV}={path!r}: access_control names users {sorted(names - set(known))} "
+                f"that the usrpwd dictionary {users!r} does not have"
+            )
     return conf, {"config": path, "users": sorted(known), "acl": bool(acl.get("enabled"))}
 
 
@@ -92,8 +95,13 @@ def main(config_file: str | None = None, users: str | None = None, listen: list[
         signal.signal(sig, lambda *_: stop.set())
     session = open_session(conf)
     try:
-        log.info("router %s up: config %s, %d users, access control %s", session.info.zid(), info["config"],
-                 len(info["users"]), "on" if info["acl"] else "OFF")
+        log.info(
+            "router %s up: config %s, %d users, access control %s",
+            session.info.zid(),
+            info["config"],
+            len(info["users"]),
+            "on" if info["acl"] else "OFF",
+        )
         print(f"router {session.info.zid()} listening", flush=True)
         while not stop.wait(1.0):
             pass

@@ -7,6 +7,7 @@ travel inside the ZENOH_CONFIG files the credentials already are, and no extra f
 CA's private key is not kept: a new host means new credentials. Made with the ``openssl`` command
 (no Python dependency for a one-off step).
 """
+
 from __future__ import annotations
 
 import base64
@@ -42,19 +43,50 @@ def certificates(names: list[str], days: int = 3650) -> dict[str, str]:
         d = Path(tmp)
         ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
         steps = [
-            [openssl, "req", "-x509", *ec, "-keyout", "ca.key", "-out", "ca.pem", "-days", str(days),
-             "-subj", "/CN=flexmlfd fleet CA"],
+            [
+                openssl,
+                "req",
+                "-x509",
+                *ec,
+                "-keyout",
+                "ca.key",
+                "-out",
+                "ca.pem",
+                "-days",
+                str(days),
+                "-subj",
+                "/CN=flexmlfd fleet CA",
+            ],
             [openssl, "req", *ec, "-keyout", "router.key", "-out", "router.csr", "-subj", f"/CN={names[0]}"],
-            [openssl, "x509", "-req", "-in", "router.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
-             "-out", "router.pem", "-days", str(days), "-extfile", "ext.cnf"],
+            [
+                openssl,
+                "x509",
+                "-req",
+                "-in",
+                "router.csr",
+                "-CA",
+                "ca.pem",
+                "-CAkey",
+                "ca.key",
+                "-CAcreateserial",
+                "-out",
+                "router.pem",
+                "-days",
+                str(days),
+                "-extfile",
+                "ext.cnf",
+            ],
         ]
         (d / "ext.cnf").write_text(san(names) + "\n")
         for argv in steps:
             r = subprocess.run(argv, cwd=d, capture_output=True, text=True)
             if r.returncode != 0:
                 raise TlsError(f"openssl {argv[1]} failed: {r.stderr.strip()[-300:]}")
-        return {"ca": (d / "ca.pem").read_text(), "key": (d / "router.key").read_text(),
-                "cert": (d / "router.pem").read_text()}
+        return {
+            "ca": (d / "ca.pem").read_text(),
+            "key": (d / "router.key").read_text(),
+            "cert": (d / "router.pem").read_text(),
+        }
 
 
 def b64(pem: str) -> str:

@@ -2,6 +2,7 @@
 plotting). A summary is the dict ``flexmlfd run`` writes to OUT/summary.json; an experiment adds a
 ``variant`` to it (policy, features, selection, stagger, teacher) and groups by (variant, robots).
 """
+
 from __future__ import annotations
 
 import bisect
@@ -18,12 +19,22 @@ PAPER = {
     "individual": {
         1: {"mean_wait_s": 2.0},
         5: {"time_with_several_requests_s": 3 * 60.0},
-        7: {"training_time_s": 95 * 60.0, "demonstrations_total": 300.0, "demonstrations_per_robot": 300.0 / 7,
-            "mean_wait_s": 12.0, "longest_request_period_s": 3.5 * 60.0, "time_with_several_requests_s": 13 * 60.0},
+        7: {
+            "training_time_s": 95 * 60.0,
+            "demonstrations_total": 300.0,
+            "demonstrations_per_robot": 300.0 / 7,
+            "mean_wait_s": 12.0,
+            "longest_request_period_s": 3.5 * 60.0,
+            "time_with_several_requests_s": 13 * 60.0,
+        },
     },
     "common": {
-        7: {"training_time_s": 23 * 60.0, "demonstrations_total": 140.0, "mean_wait_s": 1.2,
-            "demonstrations_per_robot": 140.0 / 7},
+        7: {
+            "training_time_s": 23 * 60.0,
+            "demonstrations_total": 140.0,
+            "mean_wait_s": 1.2,
+            "demonstrations_per_robot": 140.0 / 7,
+        }
     },
 }
 PAPER_NOTES = {
@@ -164,12 +175,16 @@ def aggregate(runs: list[dict]) -> dict:
             rows[str(n)]["seeds"] = [s["seed"] for s in ss]
             ks = sorted({int(k) for s in ss for k in s.get("time_with_k_requests_s", {})})
             rows[str(n)]["time_with_k_requests_share"] = {
-                str(k): mean_spread(share_with_k(s).get(k, 0.0) for s in ss)["mean"] for k in ks}
+                str(k): mean_spread(share_with_k(s).get(k, 0.0) for s in ss)["mean"] for k in ks
+            }
         pts = [(s["robots"], s["training_time_s"]) for ss in by_n.values() for s in ss]
         variant = next(iter(by_n.values()))[0]["variant"]
-        out[key] = {"variant": variant, "by_robots": rows,
-                    "training_time_fit": linear_fit([p[0] for p in pts], [p[1] for p in pts]),
-                    "all_learned": all(s["learned"] for ss in by_n.values() for s in ss)}
+        out[key] = {
+            "variant": variant,
+            "by_robots": rows,
+            "training_time_fit": linear_fit([p[0] for p in pts], [p[1] for p in pts]),
+            "all_learned": all(s["learned"] for ss in by_n.values() for s in ss),
+        }
     return out
 
 

@@ -1,5 +1,6 @@
 """The experiment's figures (matplotlib, PNG). Every function takes the plain data that
 ``aggregate`` computes and a path, draws one figure, and returns the path."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -21,8 +22,17 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def vs_robots(runs: list[dict], agg: dict, metric: str, path: Path, title: str, fit: bool = False,
-              paper: bool = True, scale: float = 1.0, unit_label: str | None = None) -> Path:
+def vs_robots(
+    runs: list[dict],
+    agg: dict,
+    metric: str,
+    path: Path,
+    title: str,
+    fit: bool = False,
+    paper: bool = True,
+    scale: float = 1.0,
+    unit_label: str | None = None,
+) -> Path:
     """One metric against the number of robots: every run as a dot, the mean over seeds with its
     standard deviation as a line, optionally the linear fit over all runs, and the papers' values."""
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
@@ -36,8 +46,7 @@ def vs_robots(runs: list[dict], agg: dict, metric: str, path: Path, title: str, 
                 if v is not None:
                     xs.append(n)
                     ys.append(v / scale)
-                    ax.plot([n], [v / scale], "o", color=c, alpha=0.35, ms=4,
-                            mfc="none" if not s["learned"] else c)
+                    ax.plot([n], [v / scale], "o", color=c, alpha=0.35, ms=4, mfc="none" if not s["learned"] else c)
         rows = agg[key]["by_robots"]
         ns = [int(n) for n in rows if rows[n][metric]["mean"] is not None]
         means = [rows[str(n)][metric]["mean"] / scale for n in ns]
@@ -48,15 +57,19 @@ def vs_robots(runs: list[dict], agg: dict, metric: str, path: Path, title: str, 
             if f["slope"] is not None:
                 lo, hi = min(ns), max(ns)
                 r2 = "n/a" if f["r2"] is None else f"{f['r2']:.3f}"
-                ax.plot([lo, hi], [(f["slope"] * x + f["intercept"]) / scale for x in (lo, hi)], "--", color=c,
-                        label=f"{key}: fit {f['slope'] / scale:.1f}/robot, R² = {r2}")
+                ax.plot(
+                    [lo, hi],
+                    [(f["slope"] * x + f["intercept"]) / scale for x in (lo, hi)],
+                    "--",
+                    color=c,
+                    label=f"{key}: fit {f['slope'] / scale:.1f}/robot, R² = {r2}",
+                )
         if paper:
             pol = agg[key]["variant"]["policy"]
             pts = [(n, paper_value(pol, n, metric)) for n in range(1, 31)]
             pts = [(n, v / scale) for n, v in pts if v is not None]
             if pts:
-                ax.plot([p[0] for p in pts], [p[1] for p in pts], "*", color=c, ms=13, mec="k",
-                        label=f"paper ({pol})")
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], "*", color=c, ms=13, mec="k", label=f"paper ({pol})")
     ax.set_xlabel("number of robots")
     ax.set_ylabel(unit_label or LABELS[metric])
     ax.set_title(title)
@@ -113,8 +126,13 @@ def waiting_over_time(runs: list[dict], path: Path, title: str, bin_s: float = 3
         for n, ss in by_n.items():
             m = mean_series([coarse(s.get("waiting_over_time", []), bin_s) for s in ss], bin_s)
             if m:
-                ax.plot([p[0] / 60 for p in m], [100 * p[1] for p in m], color=f"C{i % 10}", marker=".",
-                        label=f"{key}, {n} robots")
+                ax.plot(
+                    [p[0] / 60 for p in m],
+                    [100 * p[1] for p in m],
+                    color=f"C{i % 10}",
+                    marker=".",
+                    label=f"{key}, {n} robots",
+                )
                 i += 1
     ax.set_xlabel("training time (simulated min)")
     ax.set_ylabel("% of time waiting for a demonstration")
@@ -132,8 +150,9 @@ def coarse(series: list[list[float]], bin_s: float) -> list[list[float]]:
     return [[(b + 1) * bin_s, sum(v) / len(v)] for b, v in sorted(out.items())]
 
 
-def bars(agg: dict, keys: list[str], robots: int, metrics: list[str], path: Path, title: str,
-         paper: bool = True) -> Path:
+def bars(
+    agg: dict, keys: list[str], robots: int, metrics: list[str], path: Path, title: str, paper: bool = True
+) -> Path:
     """Variants side by side at one fleet size (Fig. 11 of 001 for common vs individual): the mean
     over seeds with its standard deviation, the papers' value as a star where it exists."""
     fig, axes = plt.subplots(1, len(metrics), figsize=(3.3 * len(metrics), 4.0), squeeze=False)
@@ -171,4 +190,3 @@ def tail(panels: dict[str, dict[str, list[int]]], path: Path, title: str) -> Pat
     axes[-1, 0].set_xlabel("episode")
     fig.suptitle(title, fontsize=10)
     return _save(fig, path)
-

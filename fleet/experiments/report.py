@@ -1,20 +1,45 @@
 """OUT/report.md: tables of every run and of the aggregates, the papers' numbers beside ours, the
 figures, and sentences about the trends computed from the numbers (nothing here is hard-coded but
 the papers' values in ``aggregate.PAPER``)."""
+
 from __future__ import annotations
 
 from fleet.experiments.aggregate import PAPER_NOTES, compare, paper_value
 
-TABLE_METRICS = ["learned", "training_time_s", "demonstrations_total", "demonstrations_per_robot", "corrections_total",
-                 "labels_total", "fresh_completed", "fresh_acceptable",
-                 "longest_request_period_s", "mean_wait_s", "waiting_fraction", "time_with_several_requests_s",
-                 "teacher_time_s", "return_on_human_effort", "wall_time_s"]
-SHORT = {"learned": "learned", "training_time_s": "training (s)", "demonstrations_total": "demos",
-         "demonstrations_per_robot": "demos/robot", "corrections_total": "corrections",
-         "longest_request_period_s": "longest req. period (s)", "mean_wait_s": "mean wait (s)",
-         "waiting_fraction": "waiting", "time_with_several_requests_s": ">=2 pending (s)",
-         "teacher_time_s": "teacher (s)", "return_on_human_effort": "ROHE (ep/min)", "wall_time_s": "wall (s)",
-         "labels_total": "demos + corr.", "fresh_completed": "fresh: completed", "fresh_acceptable": "fresh: acceptable"}
+TABLE_METRICS = [
+    "learned",
+    "training_time_s",
+    "demonstrations_total",
+    "demonstrations_per_robot",
+    "corrections_total",
+    "labels_total",
+    "fresh_completed",
+    "fresh_acceptable",
+    "longest_request_period_s",
+    "mean_wait_s",
+    "waiting_fraction",
+    "time_with_several_requests_s",
+    "teacher_time_s",
+    "return_on_human_effort",
+    "wall_time_s",
+]
+SHORT = {
+    "learned": "learned",
+    "training_time_s": "training (s)",
+    "demonstrations_total": "demos",
+    "demonstrations_per_robot": "demos/robot",
+    "corrections_total": "corrections",
+    "longest_request_period_s": "longest req. period (s)",
+    "mean_wait_s": "mean wait (s)",
+    "waiting_fraction": "waiting",
+    "time_with_several_requests_s": ">=2 pending (s)",
+    "teacher_time_s": "teacher (s)",
+    "return_on_human_effort": "ROHE (ep/min)",
+    "wall_time_s": "wall (s)",
+    "labels_total": "demos + corr.",
+    "fresh_completed": "fresh: completed",
+    "fresh_acceptable": "fresh: acceptable",
+}
 
 
 def fmt(v, digits: int = 1) -> str:
@@ -46,20 +71,24 @@ def paper_cell(policy: str, n: int, metric: str) -> str:
 
 
 def runs_table(runs: list[dict]) -> list[str]:
-    lines = ["| run | robots | seed | learned | episodes | demos | per robot | corrections | mode switches | "
-             "training (s) | fresh: completed | fresh: acceptable | longest req. period (s) | mean wait (s) | "
-             "teacher (s) | wall (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for s in sorted(runs, key=lambda s: (s["run"])):
+    lines = [
+        "| run | robots | seed | learned | episodes | demos | per robot | corrections | mode switches | "
+        "training (s) | fresh: completed | fresh: acceptable | longest req. period (s) | mean wait (s) | "
+        "teacher (s) | wall (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for s in sorted(runs, key=lambda s: s["run"]):
         per = list(s["demonstrations_per_robot"].values())
         ev = s.get("evaluation")
-        fresh = (f"{ev['completed']}/{ev['episodes']} | {100 * ev['agreement']:.1f} %" if ev else "– | –")
-        lines.append(f"| {s['run']} | {s['robots']} | {s['seed']} | {'yes' if s['learned'] else '**no**'} | "
-                     f"{s['episodes']} | {s['demonstrations_total']} | {min(per)}–{max(per)} | "
-                     f"{s['corrections_total']} | {s.get('mode_changes_total', 0)} | "
-                     f"{s['training_time_s']:.0f} | {fresh} | {s['longest_request_period_s']:.1f} | "
-                     f"{s['mean_wait_s']:.2f} | {s.get('teacher_time_s', float('nan')):.0f} | "
-                     f"{s.get('wall_time_s', 0):.0f} |")
+        fresh = f"{ev['completed']}/{ev['episodes']} | {100 * ev['agreement']:.1f} %" if ev else "– | –"
+        lines.append(
+            f"| {s['run']} | {s['robots']} | {s['seed']} | {'yes' if s['learned'] else '**no**'} | "
+            f"{s['episodes']} | {s['demonstrations_total']} | {min(per)}–{max(per)} | "
+            f"{s['corrections_total']} | {s.get('mode_changes_total', 0)} | "
+            f"{s['training_time_s']:.0f} | {fresh} | {s['longest_request_period_s']:.1f} | "
+            f"{s['mean_wait_s']:.2f} | {s.get('teacher_time_s', float('nan')):.0f} | "
+            f"{s.get('wall_time_s', 0):.0f} |"
+        )
     return lines
 
 
@@ -67,20 +96,35 @@ def aggregate_table(agg: dict) -> list[str]:
     lines = []
     for key, a in agg.items():
         pol = a["variant"]["policy"]
-        lines += [f"#### {key}", "", "| robots | seeds | " + " | ".join(SHORT[m] for m in TABLE_METRICS) + " |",
-                  "|---|---|" + "---|" * len(TABLE_METRICS)]
+        lines += [
+            f"#### {key}",
+            "",
+            "| robots | seeds | " + " | ".join(SHORT[m] for m in TABLE_METRICS) + " |",
+            "|---|---|" + "---|" * len(TABLE_METRICS),
+        ]
         for n, row in a["by_robots"].items():
-            lines.append(f"| {n} | {len(row['seeds'])} | " + " | ".join(
-                cell(row, m) + paper_cell(pol, int(n), m) for m in TABLE_METRICS) + " |")
+            lines.append(
+                f"| {n} | {len(row['seeds'])} | "
+                + " | ".join(cell(row, m) + paper_cell(pol, int(n), m) for m in TABLE_METRICS)
+                + " |"
+            )
         f = a["training_time_fit"]
         if f["slope"] is not None:
             r2 = "undefined" if f["r2"] is None else f"{f['r2']:.3f}"
             few = len(a["by_robots"]) < 3
-            lines += ["", f"Training time against N, least squares over all {f['n']} runs: "
-                          f"{f['slope']:.0f} s per robot {'+' if f['intercept'] >= 0 else '-'} {abs(f['intercept']):.0f} s, "
-                          f"R² = {r2}" + (" (two fleet sizes only: a line through two means says little)." if few else ".")
-                      + ("" if a["all_learned"] else " Some runs hit the training cap: their training time is "
-                                                      "the cap, a lower bound, so the fit understates the growth.")]
+            lines += [
+                "",
+                f"Training time against N, least squares over all {f['n']} runs: "
+                f"{f['slope']:.0f} s per robot {'+' if f['intercept'] >= 0 else '-'} {abs(f['intercept']):.0f} s, "
+                f"R² = {r2}"
+                + (" (two fleet sizes only: a line through two means says little)." if few else ".")
+                + (
+                    ""
+                    if a["all_learned"]
+                    else " Some runs hit the training cap: their training time is "
+                    "the cap, a lower bound, so the fit understates the growth."
+                ),
+            ]
         lines.append("")
     return lines
 
@@ -96,41 +140,69 @@ def trend_notes(agg: dict) -> list[str]:
         lo, hi = str(min(ns)), str(max(ns))
         f = a["training_time_fit"]
         if f["r2"] is not None and len(ns) >= 3:
-            out.append(f"- **{key}**: training time vs N has R² = {f['r2']:.2f} for a straight line "
-                       f"({'strongly linear, as in the papers' if f['r2'] >= 0.9 else 'roughly linear' if f['r2'] >= 0.7 else 'not a good straight line'}).")
+            out.append(
+                f"- **{key}**: training time vs N has R² = {f['r2']:.2f} for a straight line "
+                f"({'strongly linear, as in the papers' if f['r2'] >= 0.9 else 'roughly linear' if f['r2'] >= 0.7 else 'not a good straight line'})."
+            )
         w0, w1 = rows[lo]["mean_wait_s"]["mean"], rows[hi]["mean_wait_s"]["mean"]
-        out.append(f"- **{key}**: mean demonstration delay {w0:.2f} s with {lo} robot(s), {w1:.2f} s with {hi} "
-                   f"({'grows with N, as in the papers: 2 s to 12 s for 1 to 7' if w1 > w0 else 'does not grow with N, unlike the papers'}).")
+        out.append(
+            f"- **{key}**: mean demonstration delay {w0:.2f} s with {lo} robot(s), {w1:.2f} s with {hi} "
+            f"({'grows with N, as in the papers: 2 s to 12 s for 1 to 7' if w1 > w0 else 'does not grow with N, unlike the papers'})."
+        )
         d0, d1 = rows[lo]["demonstrations_per_robot"]["mean"], rows[hi]["demonstrations_per_robot"]["mean"]
-        out.append(f"- **{key}**: demonstrations per robot {d0:.0f} with {lo}, {d1:.0f} with {hi} "
-                   f"(x{d1 / d0:.1f}; the papers: a slight increase)." if d0 else "")
-    plain = [(k, a) for k, a in agg.items() if a["variant"].get("selection") == "fifo" and not a["variant"].get("stagger")]
+        out.append(
+            f"- **{key}**: demonstrations per robot {d0:.0f} with {lo}, {d1:.0f} with {hi} "
+            f"(x{d1 / d0:.1f}; the papers: a slight increase)."
+            if d0
+            else ""
+        )
+    plain = [
+        (k, a) for k, a in agg.items() if a["variant"].get("selection") == "fifo" and not a["variant"].get("stagger")
+    ]
     feats = [a["variant"].get("features", "nr") for _, a in plain]
     first = feats[0] if feats else "nr"  # compare the policies with the first variant's features
     pols = {a["variant"]["policy"]: k for k, a in plain if a["variant"].get("features", "nr") == first}
     if "common" in pols and "individual" in pols:
         ci, cc = agg[pols["individual"]]["by_robots"], agg[pols["common"]]["by_robots"]
         for n in sorted({int(n) for n in ci} & {int(n) for n in cc}):
-            c = compare(agg, pols["individual"], pols["common"], n, ["demonstrations_total", "training_time_s",
-                                                                     "mean_wait_s"])
+            c = compare(
+                agg, pols["individual"], pols["common"], n, ["demonstrations_total", "training_time_s", "mean_wait_s"]
+            )
             r = c["demonstrations_total"]["ratio"]
             t = c["training_time_s"]["ratio"]
             w = c["mean_wait_s"]
             if w["ratio"] is not None:
-                out.append(f"- common vs individual, {n} robots: mean wait {w[pols['common']]:.2f} s against "
-                           f"{w[pols['individual']]:.2f} s (the papers: 1.2 s against 12 s).")
+                out.append(
+                    f"- common vs individual, {n} robots: mean wait {w[pols['common']]:.2f} s against "
+                    f"{w[pols['individual']]:.2f} s (the papers: 1.2 s against 12 s)."
+                )
             if r is not None:
-                out.append(f"- common vs individual, {n} robots: common needs {100 * r:.0f} % of the individual "
-                           f"demonstrations (the papers: roughly half, ~140 vs ~300) and {100 * (t or 0):.0f} % of "
-                           f"the training time (the papers: 23 vs 95 min, 24 %)"
-                           + ("; at least one individual run hit the training cap, so both ratios are upper bounds." if
-                              ci[str(n)]["learned"]["mean"] < 1 else "."))
+                out.append(
+                    f"- common vs individual, {n} robots: common needs {100 * r:.0f} % of the individual "
+                    f"demonstrations (the papers: roughly half, ~140 vs ~300) and {100 * (t or 0):.0f} % of "
+                    f"the training time (the papers: 23 vs 95 min, 24 %)"
+                    + (
+                        "; at least one individual run hit the training cap, so both ratios are upper bounds."
+                        if ci[str(n)]["learned"]["mean"] < 1
+                        else "."
+                    )
+                )
     return [x for x in out if x]
 
 
 def comparison_table(agg: dict, keys: list[str], robots: int) -> list[str]:
-    ms = ["learned", "training_time_s", "demonstrations_total", "demonstrations_per_robot", "longest_request_period_s",
-          "mean_wait_s", "waiting_fraction", "time_with_several_requests_s", "teacher_time_s", "return_on_human_effort"]
+    ms = [
+        "learned",
+        "training_time_s",
+        "demonstrations_total",
+        "demonstrations_per_robot",
+        "longest_request_period_s",
+        "mean_wait_s",
+        "waiting_fraction",
+        "time_with_several_requests_s",
+        "teacher_time_s",
+        "return_on_human_effort",
+    ]
     lines = [f"| variant ({robots} robots) | " + " | ".join(SHORT[m] for m in ms) + " |", "|---|" + "---|" * len(ms)]
     for k in keys:
         row = agg[k]["by_robots"].get(str(robots))
@@ -145,28 +217,40 @@ def _episodes(k: int) -> str:
 
 
 def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], failures: list[str]) -> str:
-    L = [f"# Experiment: {meta['kind']}", "",
-         f"Command: `{meta['command']}`  ", f"Code: commit `{meta.get('commit', '?')}`; written {meta['written']}.  ",
-         f"Runs: {len(runs)} finished of {meta['planned']} planned; wall time of the runs "
-         f"{meta['runs_wall_s'] / 60:.1f} min (summed over runs), of the experiment {meta['experiment_wall_s'] / 60:.1f} min "
-         f"with --jobs {meta['jobs']} on {meta['cores']} cores.", ""]
+    L = [
+        f"# Experiment: {meta['kind']}",
+        "",
+        f"Command: `{meta['command']}`  ",
+        f"Code: commit `{meta.get('commit', '?')}`; written {meta['written']}.  ",
+        f"Runs: {len(runs)} finished of {meta['planned']} planned; wall time of the runs "
+        f"{meta['runs_wall_s'] / 60:.1f} min (summed over runs), of the experiment {meta['experiment_wall_s'] / 60:.1f} min "
+        f"with --jobs {meta['jobs']} on {meta['cores']} cores.",
+        "",
+    ]
     if failures:
         L += ["**Unfinished or failed runs:** " + ", ".join(failures), ""]
-    L += ["## Setup", "",
-          "Every run is a real `flexmlfd run`: one policy service, one robot process (its own PyBullet world) and "
-          "one LCI per robot, the simulated teacher and the lockstep clock, all separate OS processes over Zenoh, "
-          "each run keeping its MCAP demonstration logs in its folder under `runs/`. Times are simulated seconds; "
-          "the teacher is the simulated oracle of `fleet/teacher/` (the papers had a person), "
-          + (f"{meta['tick_s']:g} s ticks, " if meta.get("tick_s") else "")
-          + (f"classifier `{meta['classifier']}`, " if meta.get("classifier") else "")
-          + (f"the teacher switches a robot to autonomous after {meta['autonomy_after']} episode(s) in which it "
-             "asked little and needed no correction, and corrects it when it is wrong; "
-             if meta.get("autonomy_after") else "")
-          + f"training stops after {_episodes(meta.get('clean_episodes', 1))} with no request and no correction "
-          "or at the cap "
-          f"({meta.get('max_training_s', 14400):.0f} s). Mean and spread are over seeds: mean ± sample standard "
-          "deviation. The papers' numbers (human teacher, Sony AIBOs) are in parentheses where the text gives "
-          "them; * marks a value we derived or read from garbled text (see `aggregate.PAPER_NOTES`).", ""]
+    L += [
+        "## Setup",
+        "",
+        "Every run is a real `flexmlfd run`: one policy service, one robot process (its own PyBullet world) and "
+        "one LCI per robot, the simulated teacher and the lockstep clock, all separate OS processes over Zenoh, "
+        "each run keeping its MCAP demonstration logs in its folder under `runs/`. Times are simulated seconds; "
+        "the teacher is the simulated oracle of `fleet/teacher/` (the papers had a person), "
+        + (f"{meta['tick_s']:g} s ticks, " if meta.get("tick_s") else "")
+        + (f"classifier `{meta['classifier']}`, " if meta.get("classifier") else "")
+        + (
+            f"the teacher switches a robot to autonomous after {meta['autonomy_after']} episode(s) in which it "
+            "asked little and needed no correction, and corrects it when it is wrong; "
+            if meta.get("autonomy_after")
+            else ""
+        )
+        + f"training stops after {_episodes(meta.get('clean_episodes', 1))} with no request and no correction "
+        "or at the cap "
+        f"({meta.get('max_training_s', 14400):.0f} s). Mean and spread are over seeds: mean ± sample standard "
+        "deviation. The papers' numbers (human teacher, Sony AIBOs) are in parentheses where the text gives "
+        "them; * marks a value we derived or read from garbled text (see `aggregate.PAPER_NOTES`).",
+        "",
+    ]
     if meta.get("sets"):
         L += ["Overrides: " + ", ".join(f"`{k} = {v}`" for k, v in meta["sets"].items()), ""]
     L += ["## Trends against the papers", ""] + trend_notes(agg) + [""]
@@ -182,22 +266,25 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
     for title, path in figures.items():
         L += [f"### {title}", "", f"![{title}]({path})", ""]
     L += ["## Every run", ""] + runs_table(runs) + [""]
-    L += ["## Definitions", "",
-          "- training time: start to the end of the episode that made the run learned (the last of "
-          "`clock.clean_episodes` clean episodes in a row: all robots at beacons, no request, no "
-          "correction); the cap if none. With `--stagger`, counted from the first robot's start, and only an "
-          "episode begun with every robot in the fleet counts as clean.",
-          "- longest request period: the longest run of ticks with at least one request pending (attention demand).",
-          "- mean wait: mean time from a request to its answer or withdrawal, over all requests.",
-          "- waiting: per robot, the share of its active ticks with a request pending; averaged over robots.",
-          "- teacher time: simulated seconds the teacher spent on demonstrations, corrections and mode switches "
-          "(response times, switch costs); ROHE (return on human effort, Fleet-DAgger): completed episodes per "
-          "teacher-minute.",
-          "- demos + corr.: every label the teacher gave (a correction is a demonstration given after a wrong "
-          "autonomous action); mode switches: robots the teacher switched to autonomous or back to CBA.",
-          "- fresh: the run's learned policies (fitted from its demonstration logs) in "
-          "20 fresh episodes (seed + 1000), every robot autonomous, no teacher (`flexmlfd evaluate`): the share "
-          "of episodes completed within the episode cap, and the share of all steps whose action the task's "
-          "rules accept.",
-          ""]
+    L += [
+        "## Definitions",
+        "",
+        "- training time: start to the end of the episode that made the run learned (the last of "
+        "`clock.clean_episodes` clean episodes in a row: all robots at beacons, no request, no "
+        "correction); the cap if none. With `--stagger`, counted from the first robot's start, and only an "
+        "episode begun with every robot in the fleet counts as clean.",
+        "- longest request period: the longest run of ticks with at least one request pending (attention demand).",
+        "- mean wait: mean time from a request to its answer or withdrawal, over all requests.",
+        "- waiting: per robot, the share of its active ticks with a request pending; averaged over robots.",
+        "- teacher time: simulated seconds the teacher spent on demonstrations, corrections and mode switches "
+        "(response times, switch costs); ROHE (return on human effort, Fleet-DAgger): completed episodes per "
+        "teacher-minute.",
+        "- demos + corr.: every label the teacher gave (a correction is a demonstration given after a wrong "
+        "autonomous action); mode switches: robots the teacher switched to autonomous or back to CBA.",
+        "- fresh: the run's learned policies (fitted from its demonstration logs) in "
+        "20 fresh episodes (seed + 1000), every robot autonomous, no teacher (`flexmlfd evaluate`): the share "
+        "of episodes completed within the episode cap, and the share of all steps whose action the task's "
+        "rules accept.",
+        "",
+    ]
     return "\n".join(L)

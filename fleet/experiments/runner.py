@@ -7,6 +7,7 @@ run's. A run is finished when its summary.json exists; an interrupted experiment
 starts an unfinished run again from scratch (a lockstep run is deterministic, so it gives what it
 would have given; resuming from its half-written logs would not).
 """
+
 from __future__ import annotations
 
 import json
@@ -40,8 +41,13 @@ class RunSpec:
 
     @property
     def variant(self) -> dict:
-        return {"policy": self.policy, "features": self.features, "selection": self.selection,
-                "stagger": self.stagger, "teacher": self.teacher}
+        return {
+            "policy": self.policy,
+            "features": self.features,
+            "selection": self.selection,
+            "stagger": self.stagger,
+            "teacher": self.teacher,
+        }
 
     @property
     def name(self) -> str:
@@ -54,8 +60,12 @@ class RunSpec:
 
     def overrides(self) -> dict:
         """The dotted overrides this run gives ``load_config``."""
-        o = {"robots.count": self.robots, "policy.mode": self.policy, "fleet.seed": self.seed,
-             "teacher.selection": self.selection}
+        o = {
+            "robots.count": self.robots,
+            "policy.mode": self.policy,
+            "fleet.seed": self.seed,
+            "teacher.selection": self.selection,
+        }
         if self.stagger:
             o["robots.stagger_s"] = self.stagger
         feats = features_for(self.config, self.features, self.robots)
@@ -77,8 +87,11 @@ class RunSpec:
 def config_features(config: str) -> str:
     """Which kind of calculated beacon features a config has: nr (B<b>_nr counts) or capacity-bool (B<b>_full)."""
     names = [f["name"] for f in tomllib.loads(Path(config).read_text()).get("features", [])]
-    return "capacity-bool" if any(n.endswith("_full") for n in names) and not any(n.endswith("_nr") for n in names) \
+    return (
+        "capacity-bool"
+        if any(n.endswith("_full") for n in names) and not any(n.endswith("_nr") for n in names)
         else "nr"
+    )
 
 
 def features_for(config: str, kind: str, robots: int) -> list[dict] | None:
@@ -107,13 +120,28 @@ def features_for(config: str, kind: str, robots: int) -> list[dict] | None:
     return out if changed else None
 
 
-def plan(robots: list[int], seeds: int, policies: list[str], selections: list[str], staggers: list[float],
-         features: list[str], config: str = str(DEFAULT_CONFIG), sets: dict | None = None,
-         teacher: str = "oracle", first_seed: int = 1) -> list[RunSpec]:
+def plan(
+    robots: list[int],
+    seeds: int,
+    policies: list[str],
+    selections: list[str],
+    staggers: list[float],
+    features: list[str],
+    config: str = str(DEFAULT_CONFIG),
+    sets: dict | None = None,
+    teacher: str = "oracle",
+    first_seed: int = 1,
+) -> list[RunSpec]:
     st = tuple(sorted((sets or {}).items()))
-    return [RunSpec(n, seed, p, sel, stg, feat, teacher, config, st)
-            for p in policies for feat in features for sel in selections for stg in staggers
-            for n in robots for seed in range(first_seed, first_seed + seeds)]
+    return [
+        RunSpec(n, seed, p, sel, stg, feat, teacher, config, st)
+        for p in policies
+        for feat in features
+        for sel in selections
+        for stg in staggers
+        for n in robots
+        for seed in range(first_seed, first_seed + seeds)
+    ]
 
 
 def finished(run_dir: Path) -> bool:
@@ -130,7 +158,7 @@ def split(specs: list[RunSpec], runs_dir: Path) -> tuple[list[RunSpec], list[Run
 
 def cost(s: RunSpec) -> float:
     """A rough wall-time guess, to start the longest runs first (better packing over the jobs)."""
-    return s.robots ** 2 * (4.0 if s.policy == "individual" else 1.0)
+    return s.robots**2 * (4.0 if s.policy == "individual" else 1.0)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -157,8 +185,13 @@ def prepare(spec: RunSpec, runs_dir: Path) -> Path:
 def _start(spec: RunSpec, runs_dir: Path, env: dict) -> subprocess.Popen:
     d = prepare(spec, runs_dir)
     logf = open(d / "run.log", "wb")
-    p = subprocess.Popen([sys.executable, "-m", "fleet.experiments.worker", str(d / "spec.json"), str(d)],
-                         stdout=logf, stderr=subprocess.STDOUT, env=env, cwd=os.getcwd())
+    p = subprocess.Popen(
+        [sys.executable, "-m", "fleet.experiments.worker", str(d / "spec.json"), str(d)],
+        stdout=logf,
+        stderr=subprocess.STDOUT,
+        env=env,
+        cwd=os.getcwd(),
+    )
     logf.close()
     return p
 
@@ -219,9 +252,12 @@ def extras(run_dir: Path, window_s: float = 30.0) -> dict:
     recs = metrics.read_records(run_dir / "events.jsonl")  # also of a run an older version made
     robots = sorted(s["demonstrations_per_robot"])
     tick_s = eps["tick_s"]
-    e = {"autonomy_per_robot": {r: metrics.autonomy_series(recs, tick_s, window_s, every_s=window_s, robot=r)
-                                for r in robots},
-         "requests_per_episode": metrics.requests_per_episode(recs)}
+    e = {
+        "autonomy_per_robot": {
+            r: metrics.autonomy_series(recs, tick_s, window_s, every_s=window_s, robot=r) for r in robots
+        },
+        "requests_per_episode": metrics.requests_per_episode(recs),
+    }
     p.write_text(json.dumps(e))
     return e
 

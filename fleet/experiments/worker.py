@@ -4,6 +4,7 @@ Calls ``fleet.launch.launcher.run`` (which starts the fleet's processes) into DI
 on fresh episodes (``runner.evaluation``: DIR/evaluation.json); exits 0 once DIR/summary.json is written
 (learned or not), 3 if the run failed.
 """
+
 from __future__ import annotations
 
 import logging
@@ -28,9 +29,11 @@ def main(argv: list[str]) -> int:
         return 130
     extras(out)
     ev = evaluation(out, spec)
-    print(f"{spec.name}: learned={s['learned']} demonstrations={s['demonstrations_total']} "
-          f"training={s['training_time_s']:.0f} s wall={s['wall_time_s']:.0f} s; fresh episodes: "
-          f"{100 * ev['success_rate']:.0f} % completed, {100 * ev['agreement']:.1f} % of steps acceptable")
+    print(
+        f"{spec.name}: learned={s['learned']} demonstrations={s['demonstrations_total']} "
+        f"training={s['training_time_s']:.0f} s wall={s['wall_time_s']:.0f} s; fresh episodes: "
+        f"{100 * ev['success_rate']:.0f} % completed, {100 * ev['agreement']:.1f} % of steps acceptable"
+    )
     return 0
 
 

@@ -13,6 +13,7 @@ other sites to read). Bound to anything but loopback, the page asks for a passwo
 user name) on every request and WebSocket: ``--password-file`` (``flexmlfd credentials`` writes
 ``gui-page.txt`` for a fleet with a GUI) or ``FLEXMLFD_GUI_PASSWORD``; without one it does not start.
 """
+
 from __future__ import annotations
 
 import asyncio
@@ -115,8 +116,10 @@ def page_password(host: str, password_file: str | None, env=None) -> str | None:
             raise OSError(f"gui: --password-file {password_file} is empty")
     pw = pw or (env.get(PASSWORD_ENV) or "").strip() or None
     if pw is None and not is_loopback(host):
-        raise OSError(f"gui: the page would serve other hosts ({host}) to anyone: give it a password "
-                      f"(--password-file, e.g. the gui-page.txt `flexmlfd credentials` writes, or {PASSWORD_ENV})")
+        raise OSError(
+            f"gui: the page would serve other hosts ({host}) to anyone: give it a password "
+            f"(--password-file, e.g. the gui-page.txt `flexmlfd credentials` writes, or {PASSWORD_ENV})"
+        )
     return pw
 
 
@@ -137,9 +140,11 @@ class PasswordGate:
                     await receive()  # websocket.connect
                     await send({"type": "websocket.close", "code": 1008})
                     return
-                await Response("the teacher's page needs its password", status_code=401,
-                               headers={"WWW-Authenticate": 'Basic realm="flexmlfd teacher", charset="UTF-8"'})(
-                    scope, receive, send)
+                await Response(
+                    "the teacher's page needs its password",
+                    status_code=401,
+                    headers={"WWW-Authenticate": 'Basic realm="flexmlfd teacher", charset="UTF-8"'},
+                )(scope, receive, send)
                 return
         await self.app(scope, receive, send)
 
@@ -159,13 +164,18 @@ def spaces_of(cfg: Config) -> dict[str, dict]:
     out = {}
     for rid in cfg.robot_ids:
         mine = cfg.for_robot(rid)
-        out[rid] = {"actions": list(mine.actions), "features": {f.name: f.kind for f in mine.features},
-                    "ranges": [(f.min, f.max) for f in mine.features],
-                    "meta": {f.name: feature_meta(f.kind, f.type, f.min, f.max) for f in mine.features}}
+        out[rid] = {
+            "actions": list(mine.actions),
+            "features": {f.name: f.kind for f in mine.features},
+            "ranges": [(f.min, f.max) for f in mine.features],
+            "meta": {f.name: feature_meta(f.kind, f.type, f.min, f.max) for f in mine.features},
+        }
     return out
 
 
-def parse_command(body: object, actions: list[str] | dict[str, list[str]], robots: list[str]) -> tuple[str, str, object]:
+def parse_command(
+    body: object, actions: list[str] | dict[str, list[str]], robots: list[str]
+) -> tuple[str, str, object]:
     """Check a page's command; return (robot, zenoh key kind, message to send). Pure. ``actions``: the
     fleet's actions, or each robot's own (a heterogeneous fleet)."""
     if not isinstance(body, dict):
@@ -197,16 +207,34 @@ def parse_command(body: object, actions: list[str] | dict[str, list[str]], robot
 
 
 class Gui:
-    def __init__(self, cfg: Config, settings: ZenohSettings, ident: str = "main", exit_on_stop: bool = True,
-                 password: str | None = None, replay: bool = False):
+    def __init__(
+        self,
+        cfg: Config,
+        settings: ZenohSettings,
+        ident: str = "main",
+        exit_on_stop: bool = True,
+        password: str | None = None,
+        replay: bool = False,
+    ):
         self.cfg, self.keys = cfg, Keys(cfg.fleet.name)
         entries = cfg.robot_entries()
-        self.view = FleetView(cfg.fleet.name, [(e.id, e.platform) for e in entries], cfg.actions,
-                              {f.name: f.kind for f in cfg.features}, cfg.teacher.selection, cfg.clock.tick_s,
-                              cfg.clock.autonomy_window_s, arena_of(cfg), cfg.teacher.kind, cfg.clock.mode,
-                              ranges=[(f.min, f.max) for f in cfg.features],
-                              policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
-                              settle_radius=cfg.teacher.settle_radius, spaces=spaces_of(cfg), replay=replay)
+        self.view = FleetView(
+            cfg.fleet.name,
+            [(e.id, e.platform) for e in entries],
+            cfg.actions,
+            {f.name: f.kind for f in cfg.features},
+            cfg.teacher.selection,
+            cfg.clock.tick_s,
+            cfg.clock.autonomy_window_s,
+            arena_of(cfg),
+            cfg.teacher.kind,
+            cfg.clock.mode,
+            ranges=[(f.min, f.max) for f in cfg.features],
+            policy_of={r: cfg.policy_id(r) for r in cfg.robot_ids},
+            settle_radius=cfg.teacher.settle_radius,
+            spaces=spaces_of(cfg),
+            replay=replay,
+        )
         self.lock = threading.Lock()
         self.exit_on_stop = exit_on_stop
         self.page_token = secrets.token_urlsafe(18)  # written into the page; every command must carry it
@@ -268,24 +296,44 @@ class Gui:
         except CommandError as exc:
             return 400, {"ok": False, "error": str(exc)}
         if self.view.replay:
-            return 409, {"ok": False, "robot": rid, "op": op,
-                         "error": f"{rid}: this page shows a replay; the {op} was not sent (nobody records it)"}
+            return 409, {
+                "ok": False,
+                "robot": rid,
+                "op": op,
+                "error": f"{rid}: this page shows a replay; the {op} was not sent (nobody records it)",
+            }
         with self.lock:
             r = self.view.robots[rid]
             connected = r.lci_alive
         if not connected:
-            return 503, {"ok": False, "robot": rid, "op": op,
-                         "error": f"{rid}: its LCI is not connected; the {op} was not sent"}
+            return 503, {
+                "ok": False,
+                "robot": rid,
+                "op": op,
+                "error": f"{rid}: its LCI is not connected; the {op} was not sent",
+            }
         key = getattr(self.keys, op)(rid)
         t = self.cfg.gui.ack_timeout_s
         replies = self.node.get(key, msg, timeout=t)
         if not replies:
-            return 504, {"ok": False, "robot": rid, "op": op,
-                         "error": f"{rid}: no acknowledgement from its LCI within {t:g} s; the {op} is not recorded"}
+            return 504, {
+                "ok": False,
+                "robot": rid,
+                "op": op,
+                "error": f"{rid}: no acknowledgement from its LCI within {t:g} s; the {op} is not recorded",
+            }
         ack = replies[0][1]
-        out = {"ok": ack.ok, "robot": rid, "op": op, "seq": ack.seq, "mode": ack.mode, "trained": ack.trained,
-               "action": getattr(msg, "action", None), "request_id": getattr(msg, "request_id", None),
-               "tick": getattr(msg, "tick", None)}
+        out = {
+            "ok": ack.ok,
+            "robot": rid,
+            "op": op,
+            "seq": ack.seq,
+            "mode": ack.mode,
+            "trained": ack.trained,
+            "action": getattr(msg, "action", None),
+            "request_id": getattr(msg, "request_id", None),
+            "tick": getattr(msg, "tick", None),
+        }
         if not ack.ok:
             out["error"] = f"{rid}: the LCI refused the {op}: {ack.error}"
             return 409, out
@@ -343,9 +391,16 @@ class Gui:
         async def favicon(_req: Request):
             return Response(status_code=204)
 
-        app = Starlette(routes=[Route("/", index), Route("/favicon.ico", favicon), Route("/api/state", state),
-                                Route("/api/command", command, methods=["POST"]), WebSocketRoute("/ws", ws),
-                                Mount("/static", StaticFiles(directory=STATIC), name="static")])
+        app = Starlette(
+            routes=[
+                Route("/", index),
+                Route("/favicon.ico", favicon),
+                Route("/api/state", state),
+                Route("/api/command", command, methods=["POST"]),
+                WebSocketRoute("/ws", ws),
+                Mount("/static", StaticFiles(directory=STATIC), name="static"),
+            ]
+        )
         if self.password:
             return PasswordGate(app, self.password, lambda key, why: self.node.refuse(key, why, "refused"))
         return app
@@ -365,16 +420,28 @@ def bind(host: str, port: int) -> socket.socket:
     return s
 
 
-def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", host: str | None = None, port: int | None = None,
-         ident: str = "main", exit_on_stop: bool = True, password_file: str | None = None, replay: bool = False) -> int:
+def main(
+    cfg: Config,
+    settings: ZenohSettings,
+    out_dir: str = ".",
+    host: str | None = None,
+    port: int | None = None,
+    ident: str = "main",
+    exit_on_stop: bool = True,
+    password_file: str | None = None,
+    replay: bool = False,
+) -> int:
     host = host or cfg.gui.host
     port = cfg.gui.port if port is None else port
     password = page_password(host, password_file)
     sock = bind(host, port)
     url = f"http://{host if ':' not in host else '[' + host + ']'}:{sock.getsockname()[1]}/"
     gui = Gui(cfg, settings, ident, exit_on_stop, password, replay)
-    server = uvicorn.Server(uvicorn.Config(gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio",
-                                           timeout_graceful_shutdown=1))
+    server = uvicorn.Server(
+        uvicorn.Config(
+            gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio", timeout_graceful_shutdown=1
+        )
+    )
 
     def watch_stop() -> None:  # the run is over: give pages a moment to show the end, then exit
         while not server.should_exit:

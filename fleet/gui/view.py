@@ -4,6 +4,7 @@ LCIs and the clock publish, so any number of pages (and a restarted GUI) see the
 
 ``FleetView.snapshot()`` is the JSON the page renders.
 """
+
 from __future__ import annotations
 
 import time
@@ -43,8 +44,9 @@ def feature_meta(kind: str, type_: str, lo: float, hi: float) -> dict:
     return out
 
 
-def can_act(mode: str | None, lci_alive: bool, pending: bool, last_autonomous: bool, records: int,
-            replay: bool = False) -> dict[str, bool]:
+def can_act(
+    mode: str | None, lci_alive: bool, pending: bool, last_autonomous: bool, records: int, replay: bool = False
+) -> dict[str, bool]:
     """Which of a panel's controls can act now, by the LCI's own rules (lci/cba.py): a demonstration in
     manual mode, or in cba / non_interactive with a request pending; a correction of an autonomous step
     in cba, autonomous or non_interactive; an undo while a record is left to undo; a mode change while
@@ -65,14 +67,27 @@ def panel_order(robots: list[str], waiting: list[str]) -> list[str]:
     return first + [r for r in robots if r not in first]
 
 
-def queue_order(pending: list[Pending], selection: str, last: str | None, robots: list[str],
-                seed: int = 0, now: float = 0.0, waited: dict[str, float] | None = None,
-                radius: float = 0.1) -> list[str]:
+def queue_order(
+    pending: list[Pending],
+    selection: str,
+    last: str | None,
+    robots: list[str],
+    seed: int = 0,
+    now: float = 0.0,
+    waited: dict[str, float] | None = None,
+    radius: float = 0.1,
+) -> list[str]:
     """The pending requests in the order the selection function f(D) would take them, one after the
     other (for ``random``, one fixed draw per call)."""
     select = get_selection(selection)
-    state = SelectionState(rng=np.random.default_rng(seed), last=last, robots=list(robots), now=now,
-                           waited=dict(waited or {}), radius=radius)
+    state = SelectionState(
+        rng=np.random.default_rng(seed),
+        last=last,
+        robots=list(robots),
+        now=now,
+        waited=dict(waited or {}),
+        radius=radius,
+    )
     left = list(pending)
     out: list[str] = []
     while left:
@@ -114,11 +129,27 @@ class RobotView:
 class FleetView:
     """The fleet as the page shows it; every ``on_*`` folds one message in and bumps ``version``."""
 
-    def __init__(self, fleet: str, robots: list[tuple[str, str]], actions: list[str], features: dict[str, str],
-                 selection: str, tick_s: float, window_s: float, arena: dict, teacher: str, clock_mode: str,
-                 activity: int = 60, refresh_s: float = 0.5, wall=time.monotonic,
-                 ranges: list[tuple[float, float]] | None = None, policy_of: dict[str, str] | None = None,
-                 settle_radius: float = 0.1, spaces: dict[str, dict] | None = None, replay: bool = False):
+    def __init__(
+        self,
+        fleet: str,
+        robots: list[tuple[str, str]],
+        actions: list[str],
+        features: dict[str, str],
+        selection: str,
+        tick_s: float,
+        window_s: float,
+        arena: dict,
+        teacher: str,
+        clock_mode: str,
+        activity: int = 60,
+        refresh_s: float = 0.5,
+        wall=time.monotonic,
+        ranges: list[tuple[float, float]] | None = None,
+        policy_of: dict[str, str] | None = None,
+        settle_radius: float = 0.1,
+        spaces: dict[str, dict] | None = None,
+        replay: bool = False,
+    ):
         """``spaces``: per robot {"actions", "features" (name -> kind), "ranges", "meta"} where robots
         differ; a robot not in it has the fleet-wide ``actions``, ``features`` and ``ranges``. ``replay``:
         the page watches a replayed log (nobody to command, nobody's liveliness)."""
@@ -144,9 +175,14 @@ class FleetView:
 
     def _new(self, rid: str, platform: str = "") -> RobotView:
         sp = self.spaces.get(rid, {})
-        return RobotView(rid, platform, actions=list(sp.get("actions", self.actions)),
-                         features=dict(sp.get("features", self.features)), ranges=list(sp.get("ranges", self.ranges)),
-                         meta=dict(sp.get("meta", {})))
+        return RobotView(
+            rid,
+            platform,
+            actions=list(sp.get("actions", self.actions)),
+            features=dict(sp.get("features", self.features)),
+            ranges=list(sp.get("ranges", self.ranges)),
+            meta=dict(sp.get("meta", {})),
+        )
 
     def actions_of(self, rid: str) -> list[str]:
         return self.robots[rid].actions if rid in self.robots else list(self.actions)
@@ -169,8 +205,11 @@ class FleetView:
         if ev.kind in PER_TICK:
             r.kind, r.tick, r.action, r.confidence = ev.kind, ev.tick, ev.action, ev.confidence
             if ev.state is not None:
-                r.state = {"private": dict(ev.state.private), "shared": dict(ev.state.shared),
-                           "calculated": dict(ev.state.calculated)}
+                r.state = {
+                    "private": dict(ev.state.private),
+                    "shared": dict(ev.state.shared),
+                    "calculated": dict(ev.state.calculated),
+                }
             if ev.kind == "autonomous":
                 r.last_autonomous = {"tick": ev.tick, "action": ev.action}
             elif ev.kind == "manual":
@@ -181,8 +220,9 @@ class FleetView:
         else:
             if ev.kind == "demonstration":
                 self.last_answered = ev.robot
-            self.activity.appendleft({"time": ev.time, "robot": ev.robot, "kind": ev.kind, "action": ev.action,
-                                      "mode": ev.mode})
+            self.activity.appendleft(
+                {"time": ev.time, "robot": ev.robot, "kind": ev.kind, "action": ev.action, "mode": ev.mode}
+            )
         self.version += 1
 
     def on_request(self, req: DemoRequest) -> None:
@@ -221,18 +261,37 @@ class FleetView:
         return self.clock.time if self.clock else 0.0
 
     def queue(self) -> list[dict]:
-        pend = [(r.id, r.request) for r in self.robots.values()
-                if r.request is not None and (r.lci_alive or self.replay)]
+        pend = [
+            (r.id, r.request) for r in self.robots.values() if r.request is not None and (r.lci_alive or self.replay)
+        ]
         order = list(self.robots)
-        d = [Pending(rid, q.request_id, q.time, q.confidence, order.index(rid), scale(q.state.vector, self.robots[rid].ranges if rid in self.robots else self.ranges),
-                     self.policy_of.get(rid, rid)) for rid, q in pend]
+        d = [
+            Pending(
+                rid,
+                q.request_id,
+                q.time,
+                q.confidence,
+                order.index(rid),
+                scale(q.state.vector, self.robots[rid].ranges if rid in self.robots else self.ranges),
+                self.policy_of.get(rid, rid),
+            )
+            for rid, q in pend
+        ]
         by_id = dict(pend)
         now = self.now()
-        return [{"robot": rid, "request_id": by_id[rid].request_id, "since": by_id[rid].time,
-                 "wait_s": round(max(0.0, now - by_id[rid].time), 3),
-                 "recommendation": by_id[rid].recommendation, "confidence": by_id[rid].confidence}
-                for rid in queue_order(d, self.selection, self.last_answered, order, now=now, waited=self.waited,
-                                       radius=self.settle_radius)]
+        return [
+            {
+                "robot": rid,
+                "request_id": by_id[rid].request_id,
+                "since": by_id[rid].time,
+                "wait_s": round(max(0.0, now - by_id[rid].time), 3),
+                "recommendation": by_id[rid].recommendation,
+                "confidence": by_id[rid].confidence,
+            }
+            for rid in queue_order(
+                d, self.selection, self.last_answered, order, now=now, waited=self.waited, radius=self.settle_radius
+            )
+        ]
 
     def figures(self) -> dict:
         """Live figures, from the same metric functions as summary.json (the record-based ones are
@@ -253,36 +312,83 @@ class FleetView:
             }
             self._figures_at, self._figures_wall = n, now
         demos = {rid: r.demonstrations for rid, r in self.robots.items()}
-        return {**self._figures, "demonstrations": demos, "demonstrations_total": sum(demos.values()),
-                "corrections_total": sum(r.corrections for r in self.robots.values())}
+        return {
+            **self._figures,
+            "demonstrations": demos,
+            "demonstrations_total": sum(demos.values()),
+            "corrections_total": sum(r.corrections for r in self.robots.values()),
+        }
 
     def snapshot(self) -> dict[str, Any]:
         robots = []
         queue = self.queue()
         for r in self.robots.values():
             req = r.request
-            robots.append({
-                "id": r.id, "platform": r.platform, "actions": r.actions, "features": r.features, "meta": r.meta,
-                "robot_alive": r.robot_alive, "lci_alive": r.lci_alive,
-                "bar": bar(r.robot_alive, r.lci_alive, req is not None, self.replay),
-                "can": can_act(r.mode, r.lci_alive, req is not None, r.last_autonomous is not None,
-                               r.demonstrations + r.corrections - r.undos, self.replay),
-                "mode": r.mode, "kind": r.kind,
-                "action": r.action, "tick": r.tick, "episode": r.episode, "policy": r.policy,
-                "state": r.state, "confidence": r.confidence, "status": r.status,
-                "request": None if req is None else {
-                    "id": req.request_id, "since": req.time, "recommendation": req.recommendation,
-                    "confidence": req.confidence, "state": {"private": req.state.private, "shared": req.state.shared,
-                                                            "calculated": req.state.calculated}},
-                "last_autonomous": r.last_autonomous, "last_manual": r.last_manual, "demonstrations": r.demonstrations,
-                "corrections": r.corrections, "undos": r.undos, "pose": r.pose,
-            })
+            robots.append(
+                {
+                    "id": r.id,
+                    "platform": r.platform,
+                    "actions": r.actions,
+                    "features": r.features,
+                    "meta": r.meta,
+                    "robot_alive": r.robot_alive,
+                    "lci_alive": r.lci_alive,
+                    "bar": bar(r.robot_alive, r.lci_alive, req is not None, self.replay),
+                    "can": can_act(
+                        r.mode,
+                        r.lci_alive,
+                        req is not None,
+                        r.last_autonomous is not None,
+                        r.demonstrations + r.corrections - r.undos,
+                        self.replay,
+                    ),
+                    "mode": r.mode,
+                    "kind": r.kind,
+                    "action": r.action,
+                    "tick": r.tick,
+                    "episode": r.episode,
+                    "policy": r.policy,
+                    "state": r.state,
+                    "confidence": r.confidence,
+                    "status": r.status,
+                    "request": None
+                    if req is None
+                    else {
+                        "id": req.request_id,
+                        "since": req.time,
+                        "recommendation": req.recommendation,
+                        "confidence": req.confidence,
+                        "state": {
+                            "private": req.state.private,
+                            "shared": req.state.shared,
+                            "calculated": req.state.calculated,
+                        },
+                    },
+                    "last_autonomous": r.last_autonomous,
+                    "last_manual": r.last_manual,
+                    "demonstrations": r.demonstrations,
+                    "corrections": r.corrections,
+                    "undos": r.undos,
+                    "pose": r.pose,
+                }
+            )
         c = self.clock
         return {
-            "fleet": self.fleet, "actions": self.actions, "features": self.features, "selection": self.selection,
-            "teacher": self.teacher, "clock_mode": self.clock_mode, "arena": self.arena,
+            "fleet": self.fleet,
+            "actions": self.actions,
+            "features": self.features,
+            "selection": self.selection,
+            "teacher": self.teacher,
+            "clock_mode": self.clock_mode,
+            "arena": self.arena,
             "clock": None if c is None else {"tick": c.tick, "time": c.time, "episode": c.episode},
-            "finished": self.finished, "policy_alive": self.policy_alive, "robots": robots, "queue": queue,
-            "order": panel_order(list(self.robots), [q["robot"] for q in queue]), "replay": self.replay,
-            "figures": self.figures(), "activity": list(self.activity), "version": self.version,
+            "finished": self.finished,
+            "policy_alive": self.policy_alive,
+            "robots": robots,
+            "queue": queue,
+            "order": panel_order(list(self.robots), [q["robot"] for q in queue]),
+            "replay": self.replay,
+            "figures": self.figures(),
+            "activity": list(self.activity),
+            "version": self.version,
         }

@@ -10,6 +10,7 @@ every robot in autonomous mode (the policy's best action every tick, no requests
 scores: episodes finished (the task's ``episode_done``, as the clock decides it), ticks to finish, and
 agreement with the task rules (the simulated teacher's oracle) on every visited state.
 """
+
 from __future__ import annotations
 
 import json
@@ -72,13 +73,16 @@ def load_logs(paths: list[Path]):
     ref = out[0][1]
     for p, cfg, _ in out[1:]:
         if cfg.feature_names != ref.feature_names or cfg.actions != ref.actions:
-            raise LogError(f"{p}: features {cfg.feature_names} / actions {cfg.actions} differ from those of "
-                           f"{out[0][0]} ({ref.feature_names} / {ref.actions}); logs of different tasks cannot be pooled")
+            raise LogError(
+                f"{p}: features {cfg.feature_names} / actions {cfg.actions} differ from those of "
+                f"{out[0][0]} ({ref.feature_names} / {ref.actions}); logs of different tasks cannot be pooled"
+            )
     return out
 
 
-def fit_from_logs(items: list[str], mode: str, classifier: str | None = None, params: dict | None = None,
-                  first: int | None = None) -> Bundle:
+def fit_from_logs(
+    items: list[str], mode: str, classifier: str | None = None, params: dict | None = None, first: int | None = None
+) -> Bundle:
     """``first``: only each log's first N records (demonstrations and corrections, before undos are
     applied), i.e. the policies as they could have been after N answers per robot."""
     from lci.log import effective
@@ -107,7 +111,7 @@ def fit_from_logs(items: list[str], mode: str, classifier: str | None = None, pa
                 raise LogError(f"--first {first}: must be at least 1")
             idx = [i for i, rec in enumerate(recs) if rec.kind != "undo"]
             if len(idx) > first:
-                recs = recs[:idx[first]]
+                recs = recs[: idx[first]]
         if not recs:
             continue
         robot = recs[0].robot
@@ -130,8 +134,9 @@ def fit_from_logs(items: list[str], mode: str, classifier: str | None = None, pa
     for pid, pts in sorted(datasets.items()):
         models[pid] = fit(pts, 1, pparams, est)
         counts[pid]["points"] = len(pts)
-    return Bundle(mode, models, pparams, list(cfg.feature_names), list(cfg.actions), dotted,
-                  [str(p) for p, _, _ in logs], counts)
+    return Bundle(
+        mode, models, pparams, list(cfg.feature_names), list(cfg.actions), dotted, [str(p) for p, _, _ in logs], counts
+    )
 
 
 def save(bundle: Bundle, path: str | Path) -> None:
@@ -148,7 +153,9 @@ def load(path: str | Path) -> Bundle:
     try:
         b = joblib.load(path)
     except Exception as exc:
-        raise LogError(f"{path}: not a policy file written by `flexmlfd policy fit` ({type(exc).__name__}: {exc})") from None
+        raise LogError(
+            f"{path}: not a policy file written by `flexmlfd policy fit` ({type(exc).__name__}: {exc})"
+        ) from None
     if not isinstance(b, Bundle):
         raise LogError(f"{path}: holds a {type(b).__name__}, not policies written by `flexmlfd policy fit`")
     return b
@@ -159,8 +166,10 @@ def model_for(bundle: Bundle, rid: str):
     if bundle.mode == "common":
         return "common", bundle.models["common"]
     if rid not in bundle.models:
-        raise LogError(f"robot {rid!r} has no individual policy in the logs (policies: {sorted(bundle.models)}); "
-                       "use fewer --robots or --policy common")
+        raise LogError(
+            f"robot {rid!r} has no individual policy in the logs (policies: {sorted(bundle.models)}); "
+            "use fewer --robots or --policy common"
+        )
     return rid, bundle.models[rid]
 
 
@@ -243,8 +252,11 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
         "success_rate": len(done) / episodes,
         "max_episode_ticks": max_ticks,
         "tick_s": tick_s,
-        "steps_to_finish": ({"mean": statistics.fmean(done), "median": statistics.median(done), "min": min(done),
-                             "max": max(done)} if done else None),
+        "steps_to_finish": (
+            {"mean": statistics.fmean(done), "median": statistics.median(done), "min": min(done), "max": max(done)}
+            if done
+            else None
+        ),
         "states": states,
         "agreement": agree / states if states else 0.0,
         "agreement_best": agree_best / states if states else 0.0,
@@ -270,14 +282,28 @@ def _query(bundle: Bundle, pol: dict, ids: list[str], rows: list[list[float]]):
 
 def format_report(r: dict) -> str:
     s = r["steps_to_finish"]
-    rows = [("robots", r["robots"]), ("policy", r["policy"]), ("classifier", r["classifier"]),
-            ("points", " ".join(f"{k}:{v}" for k, v in r["points"].items())), ("seed", r["seed"]),
-            ("episodes", r["episodes"]), ("completed", f"{r['completed']} ({100 * r['success_rate']:.0f} %)"),
-            ("ticks to finish", f"mean {s['mean']:.1f}, median {s['median']}, min {s['min']}, max {s['max']} "
-                                f"(of at most {r['max_episode_ticks']})" if s else f"- (none finished in {r['max_episode_ticks']})"),
-            ("visited states", r["states"]),
-            ("agreement", f"{100 * r['agreement']:.1f} % acceptable to the task rules, "
-                          f"{100 * r['agreement_best']:.1f} % their best action"),
-            ("confident", f"{100 * r['confident_fraction']:.1f} % of states (CBA would not have asked)")]
+    rows = [
+        ("robots", r["robots"]),
+        ("policy", r["policy"]),
+        ("classifier", r["classifier"]),
+        ("points", " ".join(f"{k}:{v}" for k, v in r["points"].items())),
+        ("seed", r["seed"]),
+        ("episodes", r["episodes"]),
+        ("completed", f"{r['completed']} ({100 * r['success_rate']:.0f} %)"),
+        (
+            "ticks to finish",
+            f"mean {s['mean']:.1f}, median {s['median']}, min {s['min']}, max {s['max']} "
+            f"(of at most {r['max_episode_ticks']})"
+            if s
+            else f"- (none finished in {r['max_episode_ticks']})",
+        ),
+        ("visited states", r["states"]),
+        (
+            "agreement",
+            f"{100 * r['agreement']:.1f} % acceptable to the task rules, "
+            f"{100 * r['agreement_best']:.1f} % their best action",
+        ),
+        ("confident", f"{100 * r['confident_fraction']:.1f} % of states (CBA would not have asked)"),
+    ]
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

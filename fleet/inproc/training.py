@@ -11,6 +11,7 @@ that on short runs: an unstaggered, a staggered and a heterogeneous fleet), at a
 time, because no message is serialised, sent and validated. It is not the product's run: that one is the fleet of
 processes, and every figure quoted as a result comes from it.
 """
+
 from __future__ import annotations
 
 import time as _time
@@ -84,8 +85,9 @@ class Session:
 
     def add(self, rid: str, rec) -> None:
         pid = self.pids[rid]
-        self.service.datasets[pid].apply([(f"{rid}:{rec.seq}", list(rec.state.vector), rec.action)], [],
-                                         self.service.params_by[pid].actions)
+        self.service.datasets[pid].apply(
+            [(f"{rid}:{rec.seq}", list(rec.state.vector), rec.action)], [], self.service.params_by[pid].actions
+        )
         self.refit(pid)
 
     def lci_tick(self, rid: str, tick: int, now: float, episode: int, reset: bool, values: dict) -> LciEvent:
@@ -103,8 +105,9 @@ class Session:
             by[self.kinds[rid][name]][name] = v
         state = StateSnapshot(vector=list(values.values()), **by)
         answer = None
-        if needs_query(core.mode, core.queued, core.pending is not None,
-                       self.shared_policy[rid] or core.changed_while_pending):
+        if needs_query(
+            core.mode, core.queued, core.pending is not None, self.shared_policy[rid] or core.changed_while_pending
+        ):
             model = self.service.models[pid]
             a, c, nn, auto = model.query(self.service.params_by[pid].normalise([state.vector]))[0]
             answer = Answer(a, c, nn, auto, model.version)
@@ -156,7 +159,7 @@ class Session:
                 view = fleet.tick(episode, reset, actions, now)
                 events = {rid: self.lci_tick(rid, tick, now, episode, reset, view.features[rid]) for rid in self.ids}
                 actions = [events[rid].action for rid in self.ids]
-                for cmd in ([] if last else self.teacher.on_tick(now, events)):
+                for cmd in [] if last else self.teacher.on_tick(now, events):
                     self.teach(cmd, episode)
                 _done, reset = self.judge.tick(tick, now, events, view.facts)
                 tick += 1
@@ -174,9 +177,19 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
     s = Session(cfg, observe, keep)
     ticks = s.run()
     eps, ids = s.judge.episodes, s.ids
-    return Result(robots=len(ids), learned=eps.learned, ticks=ticks,
-                  training_time_s=training_time(eps.list, eps.learned, ticks, cfg.clock.tick_s),
-                  episodes=len(eps.list), demonstrations={r: s.cores[r].demonstrations for r in ids},
-                  corrections={r: s.cores[r].corrections for r in ids}, requests=s.requests,
-                  wall_time_s=_time.perf_counter() - wall0, fit_s=s.fit_s, switches=s.teacher.counts["mode"],
-                  records=s.records, models=dict(s.service.models), params=dict(s.service.params_by))
+    return Result(
+        robots=len(ids),
+        learned=eps.learned,
+        ticks=ticks,
+        training_time_s=training_time(eps.list, eps.learned, ticks, cfg.clock.tick_s),
+        episodes=len(eps.list),
+        demonstrations={r: s.cores[r].demonstrations for r in ids},
+        corrections={r: s.cores[r].corrections for r in ids},
+        requests=s.requests,
+        wall_time_s=_time.perf_counter() - wall0,
+        fit_s=s.fit_s,
+        switches=s.teacher.counts["mode"],
+        records=s.records,
+        models=dict(s.service.models),
+        params=dict(s.service.params_by),
+    )

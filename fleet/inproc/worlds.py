@@ -8,6 +8,7 @@ arena for its teammates, its passive-shared features at their minimum, objects h
 Used where no teacher or Zenoh is wanted: ``flexmlfd evaluate`` (learned policies on fresh episodes)
 and the domain conformance test (the task's own rules, acting alone, must finish an episode).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -94,9 +95,11 @@ class InProcessFleet:
         out = TickView()
         sensed = []
         for i, w in enumerate(self.worlds):
-            peers = Peers(shared={j: v for j, v in self.shared.items() if j != i},
-                          poses={j: p for j, p in self.poses.items() if j != i},
-                          platforms={j: p for j, p in self.platforms.items() if j != i})
+            peers = Peers(
+                shared={j: v for j, v in self.shared.items() if j != i},
+                poses={j: p for j, p in self.poses.items() if j != i},
+                platforms={j: p for j, p in self.platforms.items() if j != i},
+            )
             sensed.append(w.sense(self.rngs[i], peers))
         for i, (rid, w, values) in enumerate(zip(self.ids, self.worlds, sensed)):
             missing = [k for k in self.order[rid] if k not in values]

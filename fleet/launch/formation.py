@@ -12,6 +12,7 @@ and their logs, then ends the run with ``explain``'s text instead of restarting 
 Plain data and pure functions (``explain``, ``missing``, ``form_timeout_s``); the launcher's and the
 clock's few lines of glue call them.
 """
+
 from __future__ import annotations
 
 import json
@@ -54,18 +55,26 @@ def why(peer: str, state: ProcState | None, waited_s: float) -> str:
         return f"{peer}: no process of this run is it (started elsewhere? it never announced itself)"
     again = f" (restarted {state.restarts} time{'s' if state.restarts != 1 else ''})" if state.restarts else ""
     if state.exit_status is not None:
-        return f"{peer} never came up: its process exited {state.exit_status}{again}, see {state.log}: {state.last_line}"
+        return (
+            f"{peer} never came up: its process exited {state.exit_status}{again}, see {state.log}: {state.last_line}"
+        )
     if state.logged_up:
-        return (f"{peer}: process alive (pid {state.pid}){again} and up by {state.log}, but its liveliness token "
-                f"did not reach the clock in {waited_s:.0f} s (Zenoh discovery); its last line: {state.last_line}")
-    return (f"{peer}: process alive (pid {state.pid}){again} but no liveliness token after {waited_s:.0f} s; "
-            f"the last line of {state.log}: {state.last_line}")
+        return (
+            f"{peer}: process alive (pid {state.pid}){again} and up by {state.log}, but its liveliness token "
+            f"did not reach the clock in {waited_s:.0f} s (Zenoh discovery); its last line: {state.last_line}"
+        )
+    return (
+        f"{peer}: process alive (pid {state.pid}){again} but no liveliness token after {waited_s:.0f} s; "
+        f"the last line of {state.log}: {state.last_line}"
+    )
 
 
 def explain(missing_peers: list[str], states: dict[str, ProcState], waited_s: float, total: int) -> str:
     """The run's failure text: every missing peer, one line each, with why."""
-    head = (f"the fleet did not form: {len(missing_peers)} of {total} processes never came up within "
-            f"{waited_s:.0f} s (clock.form_timeout_s):")
+    head = (
+        f"the fleet did not form: {len(missing_peers)} of {total} processes never came up within "
+        f"{waited_s:.0f} s (clock.form_timeout_s):"
+    )
     return "\n".join([head, *("  " + why(p, states.get(p), waited_s) for p in missing_peers)])
 
 
@@ -94,8 +103,9 @@ def logged_up(path: Path) -> bool:
 
 def write_failure(out: Path, missing_peers: list[str], waited_s: float, total: int) -> None:
     """The clock's record of a fleet that did not form (read by ``read_failure``)."""
-    (out / FORMATION_FILE).write_text(json.dumps({"missing": missing_peers, "waited_s": round(waited_s, 1),
-                                                  "total": total}))
+    (out / FORMATION_FILE).write_text(
+        json.dumps({"missing": missing_peers, "waited_s": round(waited_s, 1), "total": total})
+    )
 
 
 def read_failure(out: Path) -> dict | None:
@@ -118,6 +128,7 @@ def explain_run(out: Path, procs) -> str | None:
             shown = str(p.log_path.relative_to(out))
         except ValueError:
             shown = str(p.log_path)
-        states[f"{p.role}/{p.ident}"] = ProcState(p.popen.pid if p.popen else None, rc, p.restarts, shown,
-                                                  last_line(p.log_path), logged_up(p.log_path))
+        states[f"{p.role}/{p.ident}"] = ProcState(
+            p.popen.pid if p.popen else None, rc, p.restarts, shown, last_line(p.log_path), logged_up(p.log_path)
+        )
     return explain(rec["missing"], states, rec["waited_s"], rec.get("total", len(procs)))

@@ -6,6 +6,7 @@ supervision loop ``fleet.launch.supervisor``.
 
     flexmlfd run fleet/configs/beacon_homing.toml --robots 7 --policy common --seed 1 --out runs/b
 """
+
 from __future__ import annotations
 
 import logging
@@ -36,8 +37,10 @@ def validate(cfg: Config, source: str) -> None:
     from sim.platforms import check_against_platform
 
     if cfg.teacher.kind == "human" and cfg.clock.mode != "wall":
-        raise ConfigError(f"{source}: clock.mode = {cfg.clock.mode!r} with teacher.kind = 'human': a person cannot "
-                          "keep a lockstep clock; use 'wall' (--teacher human sets it)")
+        raise ConfigError(
+            f"{source}: clock.mode = {cfg.clock.mode!r} with teacher.kind = 'human': a person cannot "
+            "keep a lockstep clock; use 'wall' (--teacher human sets it)"
+        )
     for check in (lambda: check_against_platform(cfg), lambda: get_task(cfg.fleet.task).check_config(cfg)):
         try:
             check()
@@ -45,20 +48,22 @@ def validate(cfg: Config, source: str) -> None:
             raise ConfigError(f"{source}: {exc}") from None
     check_classifier(cfg, source)
     from fleet.teacher.selection import get_selection
+
     try:
         get_selection(cfg.teacher.selection)
     except ValueError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     from sim.world import world_kind
+
     try:
         world_kind(cfg.fleet.task).check(cfg)
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"{source}: world: {exc}") from None
 
 
-
-def overrides_from(robots: int | None, policy: str | None, seed: int | None, teacher: str | None = None,
-                   extra: dict | None = None) -> dict:
+def overrides_from(
+    robots: int | None, policy: str | None, seed: int | None, teacher: str | None = None, extra: dict | None = None
+) -> dict:
     o = dict(extra or {})
     if robots is not None:
         o["robots.count"] = robots
@@ -81,7 +86,6 @@ def check_gui_port(cfg: Config, source: str) -> None:
         bind(cfg.gui.host, cfg.gui.port).close()
     except OSError as exc:
         raise ConfigError(f"{source}: gui.host/gui.port = {cfg.gui.host}:{cfg.gui.port}: {exc}") from None
-
 
 
 class Interrupted(KeyboardInterrupt):
@@ -112,8 +116,16 @@ def _catch_signals(got: list[int]) -> dict:
     return {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
 
 
-def run(config: str, out: str, overrides: dict | None = None, on_started=None, resume: bool = False,
-        gui: bool = False, record: str | None = None, progress: bool = False) -> dict:
+def run(
+    config: str,
+    out: str,
+    overrides: dict | None = None,
+    on_started=None,
+    resume: bool = False,
+    gui: bool = False,
+    record: str | None = None,
+    progress: bool = False,
+) -> dict:
     """Run one training session to the end; returns the summary (also in OUT/summary.json).
     With ``resume`` the LCIs rebuild their policies from the logs already in OUT and go on (the earlier
     session's records are kept in OUT/earlier/<n>/); with ``gui`` (always with a human teacher) the
@@ -144,8 +156,17 @@ def run(config: str, out: str, overrides: dict | None = None, on_started=None, r
             status.close()
 
 
-def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool, gui: bool, record: str | None,
-         status, t_wall: float) -> dict:
+def _run(
+    config: str,
+    out: str,
+    overrides: dict | None,
+    on_started,
+    resume: bool,
+    gui: bool,
+    record: str | None,
+    status,
+    t_wall: float,
+) -> dict:
     cfg = load_config(config, overrides)
     validate(cfg, config)
     if wants_gui(cfg, gui):
@@ -156,13 +177,21 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
     port = free_port()
     rendezvous = f"tcp/127.0.0.1:{port}"
     mode = fleet_mode(cfg.zenoh.mode, len(topology.processes(cfg, gui=wants_gui(cfg, gui))) + bool(record))
-    child = ZenohSettings(mode=mode, connect=cfg.zenoh.connect or [rendezvous],
-                          listen=cfg.zenoh.listen or ["tcp/127.0.0.1:0"], multicast=cfg.zenoh.multicast)
+    child = ZenohSettings(
+        mode=mode,
+        connect=cfg.zenoh.connect or [rendezvous],
+        listen=cfg.zenoh.listen or ["tcp/127.0.0.1:0"],
+        multicast=cfg.zenoh.multicast,
+    )
     procs = plan(cfg, resolved, outp, child, gui)
     recorder = None
     if record:
-        recorder = Proc("recorder", topology.SESSION_ID, [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out",
-                                                str(record), *child.to_args()], outp / "proc" / "recorder.log")
+        recorder = Proc(
+            "recorder",
+            topology.SESSION_ID,
+            [sys.executable, "-m", "fleet.cli", "record", str(resolved), "--out", str(record), *child.to_args()],
+            outp / "proc" / "recorder.log",
+        )
         recorder.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     for p in procs:
         p.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
@@ -171,8 +200,7 @@ def _run(config: str, out: str, overrides: dict | None, on_started, resume: bool
     signals: list[int] = []  # SIGINT / SIGTERM received, in order
     old_handlers = _catch_signals(signals)
     try:
-        failed = supervise(cfg, keys, procs, recorder, env, outp, rendezvous, child, signals, gui, on_started,
-                           status)
+        failed = supervise(cfg, keys, procs, recorder, env, outp, rendezvous, child, signals, gui, on_started, status)
     finally:
         for s, h in old_handlers.items():
             signal.signal(s, h)
@@ -201,8 +229,10 @@ def prepare_out(cfg: Config, out: str, resume: bool, record: str | None) -> Path
     logs = Path(cfg.log.dir) if Path(cfg.log.dir).is_absolute() else outp / cfg.log.dir
     old, empty = demonstration_logs(logs)
     if old and not resume:
-        raise ConfigError(f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
-                          "pass --resume to go on training from them, or choose another --out")
+        raise ConfigError(
+            f"--out {out}: {logs} already holds demonstration logs ({old[0].name}, ...); "
+            "pass --resume to go on training from them, or choose another --out"
+        )
     if record and Path(record).exists():
         raise ConfigError(f"--record {record}: exists; choose another file")
     outp.mkdir(parents=True, exist_ok=True)
@@ -242,4 +272,3 @@ def demonstration_logs(logs: Path) -> tuple[list[Path], list[Path]]:
         # no record, but a log's start read (a file that is not MCAP at all is not ours to remove)
         (empty if got is not None and not got.records and got.bytes_read > 0 else full).append(p)
     return full, empty
-

@@ -3,6 +3,7 @@ is started (``Proc.start``: in its own session, SIGTERMed if the launcher dies),
 (``stop_all``: SIGTERM, then SIGKILL after a grace), and how a failed one is reported (``failure``).
 The supervision loop that uses them is ``fleet.launch.supervisor``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -36,8 +37,9 @@ class Proc:
     def start(self, env) -> None:
         f = open(self.log_path, "ab")
         argv = self.argv + list(self.rejoin_args) if self.restarts else self.argv
-        self.popen = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=env,
-                                      start_new_session=True, preexec_fn=die_with_parent)
+        self.popen = subprocess.Popen(
+            argv, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True, preexec_fn=die_with_parent
+        )
         f.close()
 
 
@@ -74,9 +76,17 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: b
     procs_dir.mkdir(parents=True, exist_ok=True)
     # every role is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each recovers and from
     # where); the session recorder too (in supervise), into a new file; the clock goes on from its records
-    return [Proc(p.role, p.ident, py + [p.command, *common, *p.id_args], procs_dir / log_name(p), restartable=True,
-                 rejoin_args=("--rejoin",) if p.role == "clock" else ())
-            for p in topology.processes(cfg, gui=wants_gui(cfg, gui))]
+    return [
+        Proc(
+            p.role,
+            p.ident,
+            py + [p.command, *common, *p.id_args],
+            procs_dir / log_name(p),
+            restartable=True,
+            rejoin_args=("--rejoin",) if p.role == "clock" else (),
+        )
+        for p in topology.processes(cfg, gui=wants_gui(cfg, gui))
+    ]
 
 
 def log_name(p: topology.Process) -> str:
@@ -109,5 +119,9 @@ def failure(p: Proc, rc, why: str) -> str:
     """Why the run failed, as the launcher says it: the process's role, its exit status and the line of
     its log that says why (``cause``) first, then the last lines of that log."""
     because = cause(tail(p.log_path, 400))
-    return (f"{p.role} {p.ident} exited with {rc}" + (f": {because}" if because else "") +
-            f"\n{why}. The last lines of {p.log_path}:\n" + tail(p.log_path))
+    return (
+        f"{p.role} {p.ident} exited with {rc}"
+        + (f": {because}" if because else "")
+        + f"\n{why}. The last lines of {p.log_path}:\n"
+        + tail(p.log_path)
+    )

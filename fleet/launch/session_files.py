@@ -1,14 +1,22 @@
 """A session's own files in its output folder (plain file operations, no Zenoh): which they are, where
 a restarted recorder goes on, and where an earlier session's records are kept when a session goes on
 from the same folder (``flexmlfd run --resume``, or a clock started again under compose)."""
+
 from __future__ import annotations
 
 from pathlib import Path
 
 from fleet.launch import formation
 
-SESSION_FILES = ("events.jsonl", "episodes.json", "summary.json", "teacher-sim.jsonl", "teacher-sim.json",
-                 "clock.jsonl", formation.FORMATION_FILE)
+SESSION_FILES = (
+    "events.jsonl",
+    "episodes.json",
+    "summary.json",
+    "teacher-sim.jsonl",
+    "teacher-sim.json",
+    "clock.jsonl",
+    formation.FORMATION_FILE,
+)
 
 
 def recording_part(first: Path, n: int) -> Path:

@@ -7,6 +7,7 @@ grow, so the status costs the lockstep nothing: nobody waits for it.
 reads a file's new complete lines; ``StatusLine`` shows the line: refreshed in place on a terminal
 (tqdm), a plain line every ``every_s`` seconds otherwise.
 """
+
 from __future__ import annotations
 
 import json
@@ -46,12 +47,16 @@ def figures(p: Progress) -> dict:
     evs = list(p.robots.values())
     last = max((e.tick for e in evs), default=None)
     now = [e for e in evs if e.tick == last]
-    return {"tick": p.tick, "time": max((e.time for e in now), default=None),
-            "episode": max((e.episode for e in now), default=None),
-            "demonstrations": sum(e.demonstrations for e in evs), "corrections": sum(e.corrections for e in evs),
-            "pending": sum(1 for e in evs if e.pending),
-            "autonomy": (sum(1 for e in now if e.kind == "autonomous") / len(now)) if now else None,
-            "robots": len(evs)}
+    return {
+        "tick": p.tick,
+        "time": max((e.time for e in now), default=None),
+        "episode": max((e.episode for e in now), default=None),
+        "demonstrations": sum(e.demonstrations for e in evs),
+        "corrections": sum(e.corrections for e in evs),
+        "pending": sum(1 for e in evs if e.pending),
+        "autonomy": (sum(1 for e in now if e.kind == "autonomous") / len(now)) if now else None,
+        "robots": len(evs),
+    }
 
 
 def rate(samples: list[tuple[float, int]]) -> float | None:
@@ -77,8 +82,11 @@ def line(f: dict, ticks_per_s: float | None = None) -> str:
         parts.append(f"t {f['time']:.1f} s")
     if f["episode"] is not None:
         parts.append(f"episode {f['episode']}")
-    parts += [f"demos {f['demonstrations']}", f"corrections {f['corrections']}",
-              f"pending {f['pending']}/{f['robots']}"]
+    parts += [
+        f"demos {f['demonstrations']}",
+        f"corrections {f['corrections']}",
+        f"pending {f['pending']}/{f['robots']}",
+    ]
     if f["autonomy"] is not None:
         parts.append(f"autonomy {100 * f['autonomy']:.0f}%")
     if ticks_per_s is not None:
@@ -128,8 +136,7 @@ class StatusLine:
     """Shows the status on stderr. On a terminal: one line refreshed in place; else a plain line every
     ``every_s`` seconds (and the first at once)."""
 
-    def __init__(self, out: Path, stream=None, tty: bool | None = None, every_s: float = 10.0,
-                 refresh_s: float = 0.5):
+    def __init__(self, out: Path, stream=None, tty: bool | None = None, every_s: float = 10.0, refresh_s: float = 0.5):
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
         self.every_s, self.refresh_s = every_s, refresh_s
@@ -144,8 +151,14 @@ class StatusLine:
             from tqdm import tqdm
             from tqdm.contrib.logging import logging_redirect_tqdm
 
-            self.bar = tqdm(total=None, bar_format="{desc}", file=self.stream, ncols=width(),
-                            nrows=shutil.get_terminal_size((120, 24)).lines, leave=True)  # tqdm shows nothing in 0 rows
+            self.bar = tqdm(
+                total=None,
+                bar_format="{desc}",
+                file=self.stream,
+                ncols=width(),
+                nrows=shutil.get_terminal_size((120, 24)).lines,
+                leave=True,
+            )  # tqdm shows nothing in 0 rows
             self._redirect = logging_redirect_tqdm()  # log lines go above the status line, not into it
             self._redirect.__enter__()
 

@@ -1,6 +1,7 @@
 """A run's summary.json, from what its processes wrote: OUT/events.jsonl and episodes.json (the clock),
 the simulated teacher's account, and the robots' demonstration logs (which have the last word on
 counts); and the table ``flexmlfd run`` prints."""
+
 from __future__ import annotations
 
 import json
@@ -50,9 +51,18 @@ def logged_counts(cfg: Config, out: Path, s: dict) -> None:
 def write_summary(cfg: Config, out: Path, wall: float, interrupted: str | None = None) -> dict:
     records = read_records(out)
     eps = json.loads((out / "episodes.json").read_text())
-    s = metrics.summary(records, eps["episodes"], eps["learned"], eps["ticks"], eps["tick_s"], robots=cfg.robot_ids,
-                        policy=cfg.policy_kind, seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
-                        teacher_busy_s=teacher_time(cfg, out))
+    s = metrics.summary(
+        records,
+        eps["episodes"],
+        eps["learned"],
+        eps["ticks"],
+        eps["tick_s"],
+        robots=cfg.robot_ids,
+        policy=cfg.policy_kind,
+        seed=cfg.fleet.seed,
+        window_s=cfg.clock.autonomy_window_s,
+        teacher_busy_s=teacher_time(cfg, out),
+    )
     s["policy_of"] = {r: cfg.policy_id(r) for r in cfg.robot_ids}  # each robot's policy (group)
     logged_counts(cfg, out, s)
     s["wall_time_s"] = round(wall, 3)
@@ -66,13 +76,19 @@ def write_summary(cfg: Config, out: Path, wall: float, interrupted: str | None =
 
 def table(s: dict) -> str:
     rows = [
-        ("robots", s["robots"]), ("policy", s["policy"]), ("seed", s["seed"]), ("learned", s["learned"]),
-        ("episodes", s["episodes"]), ("demonstrations", s["demonstrations_total"]),
+        ("robots", s["robots"]),
+        ("policy", s["policy"]),
+        ("seed", s["seed"]),
+        ("learned", s["learned"]),
+        ("episodes", s["episodes"]),
+        ("demonstrations", s["demonstrations_total"]),
         ("  per robot", " ".join(f"{k}:{v}" for k, v in s["demonstrations_per_robot"].items())),
-        ("corrections", s["corrections_total"]), ("mode switches", s.get("mode_changes_total", 0)),
+        ("corrections", s["corrections_total"]),
+        ("mode switches", s.get("mode_changes_total", 0)),
         ("training time (sim)", f"{s['training_time_s']:.1f} s"),
         ("longest request period", f"{s['longest_request_period_s']:.1f} s"),
-        ("mean wait", f"{s['mean_wait_s']:.2f} s"), ("wall time", f"{s['wall_time_s']:.1f} s"),
+        ("mean wait", f"{s['mean_wait_s']:.2f} s"),
+        ("wall time", f"{s['wall_time_s']:.1f} s"),
         ("ticks/s", s.get("ticks_per_s", "")),
     ]
     w = max(len(k) for k, _ in rows)

@@ -6,6 +6,7 @@ A restart budget is Erlang/OTP's restart intensity: at most ``intensity`` restar
 restarted however long the run; one that keeps dying (a bug that kills it at start-up) exhausts the
 budget within the window and ends the run, instead of being restarted forever.
 """
+
 from __future__ import annotations
 
 import json
@@ -96,4 +97,3 @@ def stop_announced(clock_decisions: Path) -> bool:
         except (ValueError, AttributeError):
             continue  # a line cut at the start of the window, or half written
     return False
-

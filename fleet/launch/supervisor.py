@@ -4,6 +4,7 @@ SIGINT / SIGTERM on to the clock, and stop everyone when the clock ends (docs/AR
 "Faults"). ``supervise`` is what ``fleet.launch.launcher`` runs; the processes themselves are
 ``fleet.launch.processes``.
 """
+
 from __future__ import annotations
 
 import logging
@@ -26,14 +27,29 @@ from fleet.launch.supervision import stop_announced
 log = logging.getLogger("fleet.launch.launcher")  # the launcher's own lines, as before the split
 
 
-def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None, env: dict, outp: Path,
-              rendezvous: str, child: ZenohSettings, signals: list[int], gui: bool, on_started,
-              status=None) -> str | None:
+def supervise(
+    cfg: Config,
+    keys: Keys,
+    procs: list[Proc],
+    recorder: Proc | None,
+    env: dict,
+    outp: Path,
+    rendezvous: str,
+    child: ZenohSettings,
+    signals: list[int],
+    gui: bool,
+    on_started,
+    status=None,
+) -> str | None:
     """Start the processes, restart those that die (within their budget), and stop them all when the
     clock ends or a signal says so; with ``status`` (fleet.launch.status.StatusLine) show progress.
     Returns why the run failed, or None."""
-    with Node(keys, "launcher", topology.MAIN_ID, ZenohSettings(mode=rendezvous_mode(child.mode), listen=[rendezvous],
-                                                                    connect=list(cfg.zenoh.connect))) as node:
+    with Node(
+        keys,
+        "launcher",
+        topology.MAIN_ID,
+        ZenohSettings(mode=rendezvous_mode(child.mode), listen=[rendezvous], connect=list(cfg.zenoh.connect)),
+    ) as node:
         s = Supervisor(cfg, node, procs, recorder, env, outp, signals, status)
         if recorder:
             recorder.start(env)
@@ -61,8 +77,17 @@ def supervise(cfg: Config, keys: Keys, procs: list[Proc], recorder: Proc | None,
 class Supervisor:
     """One session's processes under watch: what the loop knows between two looks (every 0.2 s)."""
 
-    def __init__(self, cfg: Config, node: Node, procs: list[Proc], recorder: Proc | None, env: dict, outp: Path,
-                 signals: list[int], status=None):
+    def __init__(
+        self,
+        cfg: Config,
+        node: Node,
+        procs: list[Proc],
+        recorder: Proc | None,
+        env: dict,
+        outp: Path,
+        signals: list[int],
+        status=None,
+    ):
         self.cfg, self.node, self.procs, self.recorder, self.env, self.outp = cfg, node, procs, recorder, env, outp
         self.signals, self.status = signals, status
         self.clock = next(p for p in procs if p.role == "clock")
@@ -118,8 +143,10 @@ class Supervisor:
         cfg, told = self.cfg, self.told
         if self.signals and told < min(len(self.signals), 2):
             if not told:
-                log.warning("%s: ending the session as the clock's stop does; the summary covers the "
-                            "run so far", signal.Signals(self.signals[0]).name)
+                log.warning(
+                    "%s: ending the session as the clock's stop does; the summary covers the run so far",
+                    signal.Signals(self.signals[0]).name,
+                )
             self.clock.popen.send_signal(signal.SIGTERM)
             self.told, self.told_at = told + 1, now
         elif told == 1 and now - self.told_at > 2 * cfg.clock.peer_timeout_s:
@@ -144,21 +171,30 @@ class Supervisor:
             rc = p.popen.returncode
             if rc == 0:
                 rc = "0 before the clock's stop"
-                log.warning("%s %s exited with 0 before the clock's stop: treated as a failure", p.role,
-                            p.ident)
+                log.warning("%s %s exited with 0 before the clock's stop: treated as a failure", p.role, p.ident)
             if p.role == "clock":
                 self.failed = formation.explain_run(self.outp, self.procs)
                 if self.failed:
                     return  # the fleet did not form: no restart would change that
             if p.restartable and p.budget.allow(now):
                 p.restarts += 1
-                log.warning("%s %s exited (%s); restarting it (restart %d, %d in the last %.0f s)", p.role,
-                            p.ident, rc, p.restarts, p.budget.recent(now), p.budget.period_s)
+                log.warning(
+                    "%s %s exited (%s); restarting it (restart %d, %d in the last %.0f s)",
+                    p.role,
+                    p.ident,
+                    rc,
+                    p.restarts,
+                    p.budget.recent(now),
+                    p.budget.period_s,
+                )
                 p.start(self.env)
             else:
-                why = (f"it died {p.budget.recent(now) + 1} times in {p.budget.period_s:.0f} s (at most "
-                       f"{p.budget.intensity} restarts allowed in that time)" if p.restartable
-                       else "it is not restarted")
+                why = (
+                    f"it died {p.budget.recent(now) + 1} times in {p.budget.period_s:.0f} s (at most "
+                    f"{p.budget.intensity} restarts allowed in that time)"
+                    if p.restartable
+                    else "it is not restarted"
+                )
                 self.failed = failure(p, rc, why)
                 return
 
@@ -177,8 +213,7 @@ class Supervisor:
             log.warning("the session recorder exited (%s); restarting it, recording to %s", rc, part)
             recorder.start(self.env)
         else:
-            self.failed = failure(recorder, rc, "its restarts are used up" if rc != 0 else
-                                  "before the clock's stop")
+            self.failed = failure(recorder, rc, "its restarts are used up" if rc != 0 else "before the clock's stop")
 
     def wind_down(self) -> None:
         """The clock's stop tick ends everyone else; give them a moment, then SIGTERM; the recorder last."""

@@ -12,6 +12,7 @@ comes after its tick is over is still recorded, but not in that tick's episode v
 Every per-tick LCI event is kept as a record (fleet.metrics.EventRecord) in OUT/events.jsonl (the
 summary is computed from it), every decision in OUT/clock.jsonl (a restarted clock goes on from both).
 """
+
 from __future__ import annotations
 
 import collections
@@ -96,8 +97,11 @@ class ClockInputs:
         """Lockstep: every live LCI's event of ``tick`` (and its robot's facts, if the task needs them)
         and every live robot's pose of ``tick`` are in."""
         got, live = self.events.get(tick, {}), set(self.ids) - self.gone
-        return (live <= got.keys() and (not self.facts_needed or live <= self.facts.get(tick, {}).keys())
-                and set(self.ids) - self.robots_gone <= self.heard.get(tick, {}).keys())
+        return (
+            live <= got.keys()
+            and (not self.facts_needed or live <= self.facts.get(tick, {}).keys())
+            and set(self.ids) - self.robots_gone <= self.heard.get(tick, {}).keys()
+        )
 
     def reannounce_s(self, tick: int, now: float, typical_s: float = 0.0) -> float:
         """How often a tick still waited for is announced again: every ``REJOIN_REANNOUNCE_S`` while a
@@ -155,7 +159,9 @@ class Clock:
         self.simulated = cfg.teacher.kind == "simulated"
         self.tick_s = cfg.clock.tick_s
         self.max_ticks = int(round(cfg.clock.max_training_s / self.tick_s))
-        self.inputs = ClockInputs(self.ids, self.keys, bool(getattr(get_task(cfg.fleet.task), "uses_world_facts", False)))
+        self.inputs = ClockInputs(
+            self.ids, self.keys, bool(getattr(get_task(cfg.fleet.task), "uses_world_facts", False))
+        )
         self.announced_at = 0.0  # when the tick was last announced (monotonic s)
         self.first_announced_at = 0.0  # ... and first
         self.took: collections.deque[float] = collections.deque(maxlen=21)  # the last ticks' wall times (s)
@@ -173,8 +179,15 @@ class Clock:
                 self.written.setdefault(r.tick, set()).add(r.robot)
 
     def announcement(self, stop: bool = False) -> ClockTick:
-        return ClockTick(tick=self.tick, time=self.tick * self.tick_s, episode=self.judge.episodes.episode,
-                         reset=self.reset, stop=stop, last=self.last, poses=self.poses)
+        return ClockTick(
+            tick=self.tick,
+            time=self.tick * self.tick_s,
+            episode=self.judge.episodes.episode,
+            reset=self.reset,
+            stop=stop,
+            last=self.last,
+            poses=self.poses,
+        )
 
     def announce(self) -> bool:
         """Publish the next tick; False once that was the stop tick."""
@@ -232,18 +245,28 @@ class Clock:
 
         def stalled() -> bool:
             if self.wind_until is not None and _time.monotonic() > self.wind_until:
-                log.warning("clock: the last tick %d stalled for %.0f s; stopping now", self.tick,
-                            self.cfg.clock.peer_timeout_s)
+                log.warning(
+                    "clock: the last tick %d stalled for %.0f s; stopping now", self.tick, self.cfg.clock.peer_timeout_s
+                )
                 self.hard = self.stopping = True
                 return True
             return False
 
         # a peer that (re)joined after this tick went out hears it again (every second; every 0.2 s while
         # one whose token came back has not put its part: ``reannounce``); robots resend
-        Waiter(self.node, self.take, ready=lambda: self.lockstep and self.inputs.ready(self.tick),
-               missing=lambda: self.inputs.missing(self.tick) or ["the teacher"], what=f"clock: tick {self.tick}",
-               warn_s=self.cfg.clock.peer_timeout_s, deadline=deadline, poll_s=0.2,
-               idle=self.reannounce if self.lockstep else None, idle_s=REJOIN_REANNOUNCE_S, abort=stalled).run()
+        Waiter(
+            self.node,
+            self.take,
+            ready=lambda: self.lockstep and self.inputs.ready(self.tick),
+            missing=lambda: self.inputs.missing(self.tick) or ["the teacher"],
+            what=f"clock: tick {self.tick}",
+            warn_s=self.cfg.clock.peer_timeout_s,
+            deadline=deadline,
+            poll_s=0.2,
+            idle=self.reannounce if self.lockstep else None,
+            idle_s=REJOIN_REANNOUNCE_S,
+            abort=stalled,
+        ).run()
 
     def decide(self) -> None:
         """Judge the tick, write it, and move to the next."""
@@ -287,16 +310,35 @@ class Clock:
                 inputs.teacher_gone = not item.msg
             return False
 
-        Waiter(self.node, take, ready=lambda: self.tick in inputs.teacher_done or self.hard or inputs.teacher_gone,
-               deadline=_time.monotonic() + self.cfg.clock.peer_timeout_s, poll_s=0.2).run()
+        Waiter(
+            self.node,
+            take,
+            ready=lambda: self.tick in inputs.teacher_done or self.hard or inputs.teacher_gone,
+            deadline=_time.monotonic() + self.cfg.clock.peer_timeout_s,
+            poll_s=0.2,
+        ).run()
 
     def write_episodes(self) -> None:
         eps, wall = self.judge.episodes, _time.monotonic() - self.wall0
-        (self.out / "episodes.json").write_text(json.dumps({"episodes": eps.list, "learned": self.learned,
-                                                            "ticks": self.tick, "tick_s": self.tick_s,
-                                                            "wall_time_s": wall}, indent=1))
-        log.info("clock: %d ticks in %.1f s wall (%.0f ticks/s), learned=%s", self.tick, wall,
-                 self.tick / max(wall, 1e-9), self.learned)
+        (self.out / "episodes.json").write_text(
+            json.dumps(
+                {
+                    "episodes": eps.list,
+                    "learned": self.learned,
+                    "ticks": self.tick,
+                    "tick_s": self.tick_s,
+                    "wall_time_s": wall,
+                },
+                indent=1,
+            )
+        )
+        log.info(
+            "clock: %d ticks in %.1f s wall (%.0f ticks/s), learned=%s",
+            self.tick,
+            wall,
+            self.tick / max(wall, 1e-9),
+            self.learned,
+        )
 
 
 def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path | None = None) -> int | None:
@@ -305,8 +347,9 @@ def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path
     ``formation.FORMATION_FAILED``: some never came up; they are logged, all in one line, and written
     to OUT/formation.json for the launcher to explain)."""
     t0 = _time.monotonic()
-    peers = topology.clock_waits_for(cfg) + [(role, ident) for role, _, ident in
-                                             (w.partition("/") for w in wait_for or [])]
+    peers = topology.clock_waits_for(cfg) + [
+        (role, ident) for role, _, ident in (w.partition("/") for w in wait_for or [])
+    ]
     groups: dict[str, set[str]] = {}  # one wait per role, in the topology's order
     for role, ident in peers:
         groups.setdefault(role, set()).add(ident)
@@ -322,8 +365,13 @@ def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path
                     seen[later] = node.alive_now(later)
             gone = formation.missing(peers, seen)
             waited = _time.monotonic() - t0
-            log.error("clock: the fleet did not form in %.0f s: %d of %d missing: %s", waited, len(gone),
-                      len(peers), " ".join(gone))
+            log.error(
+                "clock: the fleet did not form in %.0f s: %d of %d missing: %s",
+                waited,
+                len(gone),
+                len(peers),
+                " ".join(gone),
+            )
             if out is not None:
                 formation.write_failure(out, gone, waited, len(peers))
             return formation.FORMATION_FAILED
@@ -332,8 +380,9 @@ def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path
     return None
 
 
-def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None,
-         rejoin: str = "never") -> int:
+def main(
+    cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None, rejoin: str = "never"
+) -> int:
     """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0.
     ``rejoin`` (``clock_state.how_to_start``): "always", a restart (the launcher's): go on from
     OUT/events.jsonl and OUT/clock.jsonl (fleet/lockstep/clock_state.py) instead of starting the
@@ -347,15 +396,22 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
         kept = keep_earlier(out, clock_state.CLOCK_FILES)
         log.info("clock: %s holds a finished session; its records are kept in %s; a new session starts", out, kept)
     if start == "rejoin":
-        resumed = clock_state.rebuild(judge.episodes, clock_state.read_lines(out / "events.jsonl"),
-                                      clock_state.read_lines(out / clock_state.STATE_FILE), cfg.clock.tick_s)
+        resumed = clock_state.rebuild(
+            judge.episodes,
+            clock_state.read_lines(out / "events.jsonl"),
+            clock_state.read_lines(out / clock_state.STATE_FILE),
+            cfg.clock.tick_s,
+        )
     if resumed is not None:  # only the decided ticks' events stay; the others come again
         tmp = out / "events.jsonl.tmp"
         tmp.write_text("".join(json.dumps(e) + "\n" for e in resumed.events))
         tmp.replace(out / "events.jsonl")
     mode = "a" if resumed is not None else "w"
-    with Node(keys, "clock", topology.MAIN_ID, settings) as node, open(out / "events.jsonl", mode) as evf, \
-            open(out / clock_state.STATE_FILE, mode) as stf:
+    with (
+        Node(keys, "clock", topology.MAIN_ID, settings) as node,
+        open(out / "events.jsonl", mode) as evf,
+        open(out / clock_state.STATE_FILE, mode) as stf,
+    ):
         # SIGTERM / SIGINT: the next tick is the last, then the session stops as at the training cap (the
         # teacher teaches nothing at the last tick, so the summary and the logs agree); a second one, or
         # a wind-down that stalls for peer_timeout_s, stops at once
@@ -377,8 +433,12 @@ def main(cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: lis
                 clock.write_episodes()
             return early
         if resumed is not None:
-            log.info("clock: rejoined; going on with tick %d (episode %d, %d episodes so far)", clock.tick,
-                     judge.episodes.episode, len(judge.episodes.list))
+            log.info(
+                "clock: rejoined; going on with tick %d (episode %d, %d episodes so far)",
+                clock.tick,
+                judge.episodes.episode,
+                len(judge.episodes.list),
+            )
         clock.wall0 = _time.monotonic()
         while clock.announce():
             clock.wait()

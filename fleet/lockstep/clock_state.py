@@ -6,6 +6,7 @@ episode, "stop": the next tick is the stop tick}), both flushed before it announ
 clock restarted by the launcher (``flexmlfd clock --rejoin``) feeds those back through ``Episodes`` and
 goes on with the tick after the last one it decided, announcing it as it was announced before.
 """
+
 from __future__ import annotations
 
 import json
@@ -45,7 +46,7 @@ def read_lines(path: Path) -> list[dict]:
         return []
     data = path.read_bytes()
     if data and not data.endswith(b"\n"):
-        data = data[:data.rfind(b"\n") + 1]
+        data = data[: data.rfind(b"\n") + 1]
         with open(path, "r+b") as f:
             f.truncate(len(data))
     out = []

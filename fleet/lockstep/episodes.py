@@ -10,6 +10,7 @@ episode the same way:
 - an episode is clean when it completed with no request, no demonstration and no correction and
   started with every robot in; ``clock.clean_episodes`` clean episodes in a row: learned (``Episodes``).
 """
+
 from __future__ import annotations
 
 from fleet import metrics
@@ -65,8 +66,13 @@ class Episodes:
             demos = sum(counts[r][0] - v["counts"][r][0] for r in counts if r in v["counts"])
             corrs = sum(counts[r][1] - v["counts"][r][1] for r in counts if r in v["counts"])
             v["record"].update(demonstrations=demos, corrections=corrs)
-            v["record"]["clean"] = (v["record"]["completed"] and demos == 0 and corrs == 0 and v["record"]["requests"] == 0
-                                    and v["record"]["start_tick"] * self.tick_s + 1e-9 >= self.all_in_s)
+            v["record"]["clean"] = (
+                v["record"]["completed"]
+                and demos == 0
+                and corrs == 0
+                and v["record"]["requests"] == 0
+                and v["record"]["start_tick"] * self.tick_s + 1e-9 >= self.all_in_s
+            )
             self.clean_run = self.clean_run + 1 if v["record"]["clean"] else 0
             if not self.learned and self.clean_run >= self.clean_needed:
                 self.learned = True
@@ -77,9 +83,15 @@ class Episodes:
         self.requests += sum(1 for e in events.values() if e.kind == "request")
         timed_out = tick - self.start_tick + 1 >= self.max_ticks
         if done or timed_out:
-            rec = {"episode": self.episode, "start_tick": self.start_tick, "end_tick": tick,
-                   "duration_s": (tick - self.start_tick + 1) * self.tick_s, "end_time": now + self.tick_s,
-                   "completed": bool(done), "requests": self.requests}
+            rec = {
+                "episode": self.episode,
+                "start_tick": self.start_tick,
+                "end_tick": tick,
+                "duration_s": (tick - self.start_tick + 1) * self.tick_s,
+                "end_time": now + self.tick_s,
+                "completed": bool(done),
+                "requests": self.requests,
+            }
             self.list.append(rec)
             self.pending_verdict = {"record": rec, "counts": self.start_counts}
             self.episode += 1
@@ -90,8 +102,6 @@ class Episodes:
         return False
 
 
-
-
 class Judge:
     """The episode judge of one fleet: the task's rule, who has joined when, the episode bookkeeping."""
 
@@ -100,8 +110,7 @@ class Judge:
         self.ctx = self.task.context(cfg)
         self.ids = cfg.robot_ids
         self.starts = {r: cfg.start_time(r) for r in self.ids}  # once: cfg.start_time rebuilds the robot list
-        self.episodes = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s, cfg.all_started_s,
-                                 cfg.clock.clean_episodes)
+        self.episodes = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s, cfg.all_started_s, cfg.clock.clean_episodes)
 
     def joined(self, now: float | None) -> list[str]:
         """The robots in the fleet at simulated time ``now`` (None: all, as in an unstaggered fleet)."""
@@ -112,7 +121,9 @@ class Judge:
         (None: every robot is in, as in fresh episodes in one process)."""
         return episode_verdict(self.task, self.ctx, states, modes or {}, self.joined(now))
 
-    def tick(self, tick: int, now: float, events: dict[str, LciEvent], facts: dict[str, dict] | None = None) -> tuple[bool, bool]:
+    def tick(
+        self, tick: int, now: float, events: dict[str, LciEvent], facts: dict[str, dict] | None = None
+    ) -> tuple[bool, bool]:
         """Judge tick ``tick`` from the LCIs' events: (done, reset: the next tick starts a new episode)."""
         done = self.done(now, states_of(events, facts), {r: e.mode for r, e in events.items()})
         return done, self.episodes.on_tick(tick, now, events, done)

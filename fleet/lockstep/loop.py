@@ -5,6 +5,7 @@ this shell is the only place that reads the Zenoh inbox in a loop, says again wh
 (re)joined may have missed (``idle`` every ``idle_s``), and logs what a stalled tick still waits for
 (every ``warn_s``). It knows no role and no task.
 """
+
 from __future__ import annotations
 
 import logging
@@ -22,11 +23,22 @@ class Waiter:
     ``stop`` (a threading.Event) is set, or after ``give_up_s`` (then ``run`` returns False and logs it).
     """
 
-    def __init__(self, node, take: Callable[[object], bool | None], ready: Callable[[], bool],
-                 missing: Callable[[], list[str]] | None = None, what: str = "", warn_s: float | None = None,
-                 deadline: float | None = None, poll_s: float = 0.5, idle: Callable[[], None] | None = None,
-                 idle_s: float = 1.0, abort: Callable[[], bool] | None = None, stop=None,
-                 give_up_s: float | None = None):
+    def __init__(
+        self,
+        node,
+        take: Callable[[object], bool | None],
+        ready: Callable[[], bool],
+        missing: Callable[[], list[str]] | None = None,
+        what: str = "",
+        warn_s: float | None = None,
+        deadline: float | None = None,
+        poll_s: float = 0.5,
+        idle: Callable[[], None] | None = None,
+        idle_s: float = 1.0,
+        abort: Callable[[], bool] | None = None,
+        stop=None,
+        give_up_s: float | None = None,
+    ):
         self.node, self.take, self.ready, self.missing = node, take, ready, missing
         self.what, self.warn_s, self.deadline, self.poll_s = what, warn_s, deadline, poll_s
         self.idle, self.idle_s, self.abort, self.stop, self.give_up_s = idle, idle_s, abort, stop, give_up_s

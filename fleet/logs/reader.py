@@ -6,6 +6,7 @@
 ``log cat`` and ``log replay``; ``session_summary`` recomputes a run's summary.json from a session
 log alone.
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -61,7 +62,8 @@ class McapContents:
         if self.profile == SESSION_PROFILE or "session" in self.metadata:
             return "session"
         if any(s.name == "flexmlfd.LogRecord" for s in self.schemas.values()) or "robot" in self.metadata.get(
-                "flexmlfd", {}):
+            "flexmlfd", {}
+        ):
             return "demonstrations"
         return "mcap"
 
@@ -143,8 +145,13 @@ def topic_matcher(patterns: list[str] | None, topics: list[str], source: str):
     return lambda t: any(x(t) for x in tests)
 
 
-def select(contents: McapContents, topics: list[str] | None = None, start: float | None = None,
-           end: float | None = None, clock: str = "log") -> list[LogMessage]:
+def select(
+    contents: McapContents,
+    topics: list[str] | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    clock: str = "log",
+) -> list[LogMessage]:
     """Messages in file order whose topic matches and whose time, in seconds from the first message
     (log time, or publish time = simulated time with ``clock="publish"``), is in [start, end]."""
     clock = {"wall": "log", "sim": "publish"}.get(clock, clock)  # replay's names for the same two clocks
@@ -160,8 +167,11 @@ def select(contents: McapContents, topics: list[str] | None = None, start: float
     hi = None if end is None else t0 + int(end * 1e9)
     if start is not None and end is not None and end < start:
         raise LogError(f"--end {end} is before --start {start}")
-    return [m for m in msgs if match(m.topic) and (lo is None or getattr(m, attr) >= lo)
-            and (hi is None or getattr(m, attr) <= hi)]
+    return [
+        m
+        for m in msgs
+        if match(m.topic) and (lo is None or getattr(m, attr) >= lo) and (hi is None or getattr(m, attr) <= hi)
+    ]
 
 
 def as_json(m: LogMessage) -> dict:
@@ -169,8 +179,14 @@ def as_json(m: LogMessage) -> dict:
         body = json.loads(m.data)
     except ValueError:
         body = {"_raw": m.data.decode("utf-8", "replace")}
-    return {"topic": m.topic, "schema": m.schema, "log_time": m.log_time, "publish_time": m.publish_time,
-            "sequence": m.sequence, "message": body}
+    return {
+        "topic": m.topic,
+        "schema": m.schema,
+        "log_time": m.log_time,
+        "publish_time": m.publish_time,
+        "sequence": m.sequence,
+        "message": body,
+    }
 
 
 # ------------------------------------------------------------------ info
@@ -240,14 +256,17 @@ def info(c: McapContents) -> dict:
         "end_ns": max(lt) if lt else None,
         "duration_s": (max(lt) - min(lt)) / 1e9 if lt else 0.0,
         "sim_duration_s": (max(sim_times) - min(sim_times)) if sim_times else None,
-        "channels": {t: {"schema": schema_of[t], "messages": n, "kind": kind_of(t)} for t, n in sorted(per_channel.items())},
+        "channels": {
+            t: {"schema": schema_of[t], "messages": n, "kind": kind_of(t)} for t, n in sorted(per_channel.items())
+        },
         "per_kind": per_kind,
         "robots": robots or sorted(counts),
         "episodes": len(episodes),
         "per_robot": {r: counts[r] for r in sorted(counts)},
         "undos_total": undone if c.kind == "demonstrations" else sum(v["undos"] for v in counts.values()),
-        "metadata": {k: (v if k != "config" else {"json": f"({len(v.get('json', ''))} chars)"})
-                     for k, v in c.metadata.items()},
+        "metadata": {
+            k: (v if k != "config" else {"json": f"({len(v.get('json', ''))} chars)"}) for k, v in c.metadata.items()
+        },
     }
 
 
@@ -255,8 +274,13 @@ def format_info(i: dict) -> str:
     rows = [("file", i["path"]), ("type", i["type"] + (f" (fleet {i['fleet']})" if i["fleet"] else ""))]
     if i["truncated"]:
         pct = 100.0 * i["bytes_read"] / i["bytes_total"] if i["bytes_total"] else 0.0
-        rows.append(("status", f"TRUNCATED ({i['error']}): recovered {i['messages']} messages in {i['chunks']} "
-                               f"complete chunks, {i['bytes_read']} of {i['bytes_total']} bytes ({pct:.1f} %)"))
+        rows.append(
+            (
+                "status",
+                f"TRUNCATED ({i['error']}): recovered {i['messages']} messages in {i['chunks']} "
+                f"complete chunks, {i['bytes_read']} of {i['bytes_total']} bytes ({pct:.1f} %)",
+            )
+        )
     else:
         rows.append(("status", f"complete ({i['chunks']} chunks, {i['bytes_total']} bytes)"))
     if i["type"] == "demonstrations":  # an LCI's records: their simulated time (log time is wall, or sim in old logs)
@@ -267,9 +291,13 @@ def format_info(i: dict) -> str:
         if i["sim_duration_s"] is not None:
             dur += f", {i['sim_duration_s']:.2f} s simulated"
         ep = ("episodes", f"{i['episodes']} seen")
-    rows += [("duration", dur), ("messages", i["messages"]),
-             ("per kind", "  ".join(f"{k} {v}" for k, v in i["per_kind"].items())),
-             ("robots", " ".join(i["robots"]) or "-"), ep]
+    rows += [
+        ("duration", dur),
+        ("messages", i["messages"]),
+        ("per kind", "  ".join(f"{k} {v}" for k, v in i["per_kind"].items())),
+        ("robots", " ".join(i["robots"]) or "-"),
+        ep,
+    ]
     w = max(len(k) for k, _ in rows)
     lines = [f"{k:<{w}}  {v}" for k, v in rows]
     if i["per_robot"]:
@@ -331,8 +359,10 @@ def session_summary(c: McapContents, cfg=None) -> dict:
             if ev.kind in PER_TICK:
                 events[ev.tick][ev.robot] = ev  # the last one of a tick wins, as in the clock
     if last_tick < 0 or not events:
-        raise LogError(f"{c.path}: holds no clock ticks or no LCI events (recorded with --topics that leave "
-                       f"them out?); a run's summary needs {keys.clock()} and {keys.event('*')}")
+        raise LogError(
+            f"{c.path}: holds no clock ticks or no LCI events (recorded with --topics that leave "
+            f"them out?); a run's summary needs {keys.clock()} and {keys.event('*')}"
+        )
     if not ticks:
         ticks = last_tick + 1  # no stop tick (a truncated log): what was recorded
     eps = judge.episodes
@@ -345,8 +375,17 @@ def session_summary(c: McapContents, cfg=None) -> dict:
                 records.append(EventRecord.of(got[r]))
         judge.tick(t, t * cfg.clock.tick_s, got, facts.pop(t, {}))
         learned = learned or eps.learned
-    s = metrics.summary(records, eps.list, learned, ticks, cfg.clock.tick_s, robots=ids, policy=cfg.policy_kind,
-                        seed=cfg.fleet.seed, window_s=cfg.clock.autonomy_window_s,
-                        teacher_busy_s=sum(busy.values()) if busy else None)
+    s = metrics.summary(
+        records,
+        eps.list,
+        learned,
+        ticks,
+        cfg.clock.tick_s,
+        robots=ids,
+        policy=cfg.policy_kind,
+        seed=cfg.fleet.seed,
+        window_s=cfg.clock.autonomy_window_s,
+        teacher_busy_s=sum(busy.values()) if busy else None,
+    )
     s["policy_of"] = {r: cfg.policy_id(r) for r in ids}
     return s

@@ -25,6 +25,7 @@ SIGTERM / SIGINT undeclare the subscriptions, write what is queued and close the
 indexes, footer), then close the Zenoh session; a Zenoh undeclare or close that does not return within
 ``TEARDOWN_S`` is left behind (the file is closed first, and the process exits without it).
 """
+
 from __future__ import annotations
 
 import json
@@ -74,9 +75,16 @@ def publish_time_ns(msg, tick_s: float, log_time: int) -> int:
 class SessionWriter:
     """Plain state of the recorder (no Zenoh): channels, schemas, sequences, chunking."""
 
-    def __init__(self, path: str | Path, metadata: dict[str, dict[str, str]], tick_s: float,
-                 chunk_bytes: int = 256 * 1024, flush_s: float = 0.5, compression: str = "zstd",
-                 arena: dict | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        metadata: dict[str, dict[str, str]],
+        tick_s: float,
+        chunk_bytes: int = 256 * 1024,
+        flush_s: float = 0.5,
+        compression: str = "zstd",
+        arena: dict | None = None,
+    ):
         """``arena``: the world's {"half_size", "marks"} (``sim.world``): with it, the Foxglove scene
         channel is written too."""
         self.path = Path(path)
@@ -138,8 +146,13 @@ class SessionWriter:
             return False
         cid = self._channel_id(key, encoding, schema)
         self._seq[cid] += 1
-        self._w.add_message(cid, log_time=log_time, data=payload,
-                            publish_time=publish_time_ns(msg, self.tick_s, log_time), sequence=self._seq[cid])
+        self._w.add_message(
+            cid,
+            log_time=log_time,
+            data=payload,
+            publish_time=publish_time_ns(msg, self.tick_s, log_time),
+            sequence=self._seq[cid],
+        )
         self.written += 1
         self._pending += 1
         self._pending_bytes += len(payload)
@@ -208,14 +221,23 @@ class SessionWriter:
 
 def session_metadata(cfg, key_exprs: list[str]) -> dict[str, dict[str, str]]:
     return {
-        "session": {"fleet": cfg.fleet.name, "task": cfg.fleet.task, "seed": str(cfg.fleet.seed),
-                    "robots": json.dumps(cfg.robot_ids), "policy": cfg.policy.mode, "tick_s": repr(cfg.clock.tick_s),
-                    "clock": cfg.clock.mode, "keys": json.dumps(key_exprs),
-                    "started_unix_ns": str(time.time_ns())},
+        "session": {
+            "fleet": cfg.fleet.name,
+            "task": cfg.fleet.task,
+            "seed": str(cfg.fleet.seed),
+            "robots": json.dumps(cfg.robot_ids),
+            "policy": cfg.policy.mode,
+            "tick_s": repr(cfg.clock.tick_s),
+            "clock": cfg.clock.mode,
+            "keys": json.dumps(key_exprs),
+            "started_unix_ns": str(time.time_ns()),
+        },
         "versions": versions(),
         "config": {"json": cfg.model_dump_json()},
-        "features": {"order": json.dumps(cfg.feature_names),
-                     "kinds": json.dumps({f.name: f.kind for f in cfg.features})},
+        "features": {
+            "order": json.dumps(cfg.feature_names),
+            "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
+        },
     }
 
 
@@ -279,8 +301,16 @@ def bounded(what: str, fn, timeout: float) -> bool:
     return False
 
 
-def stop_recording(writer: SessionWriter, inbox: queue.SimpleQueue, received: int, undeclare, close,
-                   ident: str = "session", timeout: float = TEARDOWN_S, drain_s: float = DRAIN_S) -> bool:
+def stop_recording(
+    writer: SessionWriter,
+    inbox: queue.SimpleQueue,
+    received: int,
+    undeclare,
+    close,
+    ident: str = "session",
+    timeout: float = TEARDOWN_S,
+    drain_s: float = DRAIN_S,
+) -> bool:
     """The recorder's stop, in an order that keeps the file whole whatever Zenoh does: undeclare the
     subscriptions (bounded), write what arrived before they went, close the MCAP file (summary, indexes,
     footer, fsync), then close the Zenoh session (bounded). The backlog is written for at most
@@ -302,12 +332,29 @@ def stop_recording(writer: SessionWriter, inbox: queue.SimpleQueue, received: in
         else:
             left += 1
     if left:
-        log.warning("recorder %s: %d messages queued at the stop not written (more than %.0f s of backlog)",
-                    ident, left, drain_s)
-    writer.close({"received": received, "written": writer.written, "dropped_malformed": writer.dropped,
-                  "not_written_at_stop": left, "chunks": writer.chunks, "stopped_unix_ns": time.time_ns()})
-    log.info("recorder %s: %d messages written, %d malformed dropped, %d chunks", ident, writer.written,
-             writer.dropped, writer.chunks)
+        log.warning(
+            "recorder %s: %d messages queued at the stop not written (more than %.0f s of backlog)",
+            ident,
+            left,
+            drain_s,
+        )
+    writer.close(
+        {
+            "received": received,
+            "written": writer.written,
+            "dropped_malformed": writer.dropped,
+            "not_written_at_stop": left,
+            "chunks": writer.chunks,
+            "stopped_unix_ns": time.time_ns(),
+        }
+    )
+    log.info(
+        "recorder %s: %d messages written, %d malformed dropped, %d chunks",
+        ident,
+        writer.written,
+        writer.dropped,
+        writer.chunks,
+    )
     return bounded("closing the Zenoh session", close, timeout) and clean
 
 
@@ -329,8 +376,15 @@ def record(writer: SessionWriter, inbox: queue.SimpleQueue, stop: threading.Even
     return received
 
 
-def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str = "session",
-         until_stop: bool = False, flush_s: float = 0.5) -> int:
+def main(
+    cfg,
+    settings,
+    out: str,
+    key_exprs: list[str] | None = None,
+    ident: str = "session",
+    until_stop: bool = False,
+    flush_s: float = 0.5,
+) -> int:
     """The process shell: Zenoh callbacks only enqueue (key, encoding, bytes, receipt time), on Zenoh's
     own thread (``direct``, as every node's subscriptions: no extra Python thread per subscription)."""
     import zenoh
@@ -368,6 +422,7 @@ def main(cfg, settings, out: str, key_exprs: list[str] | None = None, ident: str
         log.info("recorder %s: recording %s to %s", ident, kes, out)
         received = record(writer, inbox, stop, keys.clock() if until_stop else None)
     finally:
+
         def undeclare() -> None:
             for s in subs:
                 try:

@@ -6,6 +6,7 @@ A file whose writer was killed has no footer, and its last record (a chunk) may 
 record before that one is read, and the file is marked truncated with the error that stopped the
 reading. Nothing here knows what the records mean.
 """
+
 from __future__ import annotations
 
 import struct

@@ -10,6 +10,7 @@ simulated time (publish time), so a lockstep run that was slowed by its teacher 
 its simulated clock. Channels the recorder derived rather than received (``foxglove.*``, for viewers)
 are not republished.
 """
+
 from __future__ import annotations
 
 import logging
@@ -27,7 +28,7 @@ def target_fleet(remap: str | None) -> str | None:
         return None
     r = remap.strip("/")
     if r.startswith(ROOT + "/"):
-        r = r[len(ROOT) + 1:]
+        r = r[len(ROOT) + 1 :]
     try:
         return check_chunk(r, "--remap fleet")
     except ValueError as exc:
@@ -80,13 +81,23 @@ def unheard(matching: dict[str, bool]) -> str | None:
     if not none:
         return None
     if len(none) == len(matching):
-        return (f"no subscriber for any of the {len(none)} keys: the replay goes to nobody (start the "
-                f"subscribers first, or give --zenoh-connect / --wait)")
+        return (
+            f"no subscriber for any of the {len(none)} keys: the replay goes to nobody (start the "
+            f"subscribers first, or give --zenoh-connect / --wait)"
+        )
     return f"no subscriber for {len(none)} of {len(matching)} keys, e.g. {none[0]}"
 
 
-def replay(plan: list[tuple[str, LogMessage]], settings, rate: float = 1.0, loop: bool = False,
-           wait_s: float = 2.0, linger_s: float = 1.0, on_round=None, clock: str = "wall") -> int:
+def replay(
+    plan: list[tuple[str, LogMessage]],
+    settings,
+    rate: float = 1.0,
+    loop: bool = False,
+    wait_s: float = 2.0,
+    linger_s: float = 1.0,
+    on_round=None,
+    clock: str = "wall",
+) -> int:
     """The shell: one Zenoh session, one publisher per (key, encoding). Returns messages sent."""
     import zenoh
 
@@ -100,7 +111,8 @@ def replay(plan: list[tuple[str, LogMessage]], settings, rate: float = 1.0, loop
         for key, m in plan:
             if (key, m.encoding) not in pubs:
                 pubs[(key, m.encoding)] = session.declare_publisher(
-                    key, encoding=zenoh.Encoding(m.encoding), congestion_control=zenoh.CongestionControl.BLOCK)
+                    key, encoding=zenoh.Encoding(m.encoding), congestion_control=zenoh.CongestionControl.BLOCK
+                )
         # give subscribers a moment to be known: until every key has one, or wait_s
         deadline = time.monotonic() + wait_s
         while time.monotonic() < deadline and not all(p.matching_status.matching for p in pubs.values()):

@@ -13,6 +13,7 @@ policy_service/). Each task is a plug-in: ``TASKS[name]`` is an object with
 
 ``features`` is a flat {name: value} of everything the teacher can see of a robot's published state.
 """
+
 from __future__ import annotations
 
 from fleet.tasks.ball_sorting import BallSorting

@@ -16,12 +16,16 @@ The colour is read from the noisy BallColorR/G/B by the nearest prototype (red (
 (1,1,0), blue (0,0,1)); the world's sensor noise is small against the prototypes' distance, so a label
 never flips with noise. An episode ends when no robot has a ball to come, on its ramp or in flight.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-PROTOTYPES: dict[str, tuple[float, float, float]] = {"red": (1.0, 0.0, 0.0), "yellow": (1.0, 1.0, 0.0),
-                                                     "blue": (0.0, 0.0, 1.0)}
+PROTOTYPES: dict[str, tuple[float, float, float]] = {
+    "red": (1.0, 0.0, 0.0),
+    "yellow": (1.0, 1.0, 0.0),
+    "blue": (0.0, 0.0, 1.0),
+}
 DEFAULT_BINS: tuple[tuple[str, str], ...] = (("red", "yellow"), ("yellow", "blue"))  # as sim/ball_world.py
 FEATURES = ("HaveBall", "TeammateHaveBall", "BallColorR", "BallColorG", "BallColorB", "SentHaveBall")
 ACTIONS = ("Wait", "SortBallLeft", "SortBallRight", "PassBallRamp", "SendHaveBall")

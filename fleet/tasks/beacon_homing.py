@@ -4,6 +4,7 @@ Given a capacity m robots per beacon: search until a beacon with fewer than m ro
 'full') is in view, go to it (the most centred one, if several), stop within r of it; if the count at the beacon reached exceeds m,
 search for another. An episode ends when every robot occupies a beacon, capacity respected.
 """
+
 from __future__ import annotations
 
 import math
@@ -97,7 +98,9 @@ class BeaconHoming:
         known = set(Ctx.__dataclass_fields__) - {"n_robots", "capacity"}
         bad = set(t) - known
         if bad:
-            raise ValueError(f"task: unknown keys {sorted(bad)} for beacon_homing; known: {sorted(known | {'capacity'})}")
+            raise ValueError(
+                f"task: unknown keys {sorted(bad)} for beacon_homing; known: {sorted(known | {'capacity'})}"
+            )
         return Ctx(n_robots=n, capacity=cap, **t)
 
     def check_config(self, cfg) -> None:
@@ -116,7 +119,9 @@ class BeaconHoming:
         if missing:
             raise ValueError(f"actions: beacon_homing needs {sorted(missing)}")
         if ctx.capacity * ctx.n_beacons < ctx.n_robots:
-            raise ValueError(f"task.capacity = {ctx.capacity}: {ctx.n_beacons} beacons cannot hold {ctx.n_robots} robots")
+            raise ValueError(
+                f"task.capacity = {ctx.capacity}: {ctx.n_beacons} beacons cannot hold {ctx.n_robots} robots"
+            )
 
     oracle = staticmethod(oracle)
     demonstration = staticmethod(demonstration)

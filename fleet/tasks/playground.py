@@ -13,6 +13,7 @@ The labels are crisp functions of the robot's features (booleans, a count, thres
 angle and distance); a tolerance band around the two thresholds only lets nearby autonomous choices
 pass without a correction, it never changes what the teacher demonstrates.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -89,10 +90,16 @@ def oracle(f: dict, ctx: Ctx) -> tuple[str, frozenset[str]]:
 
 def episode_done(by_robot: dict[str, dict], ctx: Ctx) -> bool:
     """Every humanoid's world reports that it led its whole class out."""
-    hums = [r for r in ctx.humanoids if r in by_robot] if ctx.humanoids else \
-        [r for r, f in by_robot.items() if "led_out" in (f.get("world") or {})]
-    return bool(hums) and len(hums) == len(ctx.humanoids or hums) and \
-        all((by_robot[r].get("world") or {}).get("led_out", 0.0) >= 0.5 for r in hums)
+    hums = (
+        [r for r in ctx.humanoids if r in by_robot]
+        if ctx.humanoids
+        else [r for r, f in by_robot.items() if "led_out" in (f.get("world") or {})]
+    )
+    return (
+        bool(hums)
+        and len(hums) == len(ctx.humanoids or hums)
+        and all((by_robot[r].get("world") or {}).get("led_out", 0.0) >= 0.5 for r in hums)
+    )
 
 
 class Playground:
@@ -129,8 +136,9 @@ class Playground:
             elif platform == "quadruped":
                 need_f, need_a = QUADRUPED_FEATURES, QUADRUPED_ACTIONS
             else:
-                raise ValueError(f"robots: robot {rid!r} platform = {platform!r}: the playground has humanoids "
-                                 "and quadrupeds only")
+                raise ValueError(
+                    f"robots: robot {rid!r} platform = {platform!r}: the playground has humanoids and quadrupeds only"
+                )
             missing = [n for n in need_f if n not in names]
             if missing:
                 raise ValueError(f"features: playground robot {rid!r} ({platform}) needs {missing}")

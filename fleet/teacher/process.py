@@ -4,6 +4,7 @@ requests and events, runs the core once every LCI's event of a tick is in (locks
 command to its LCI and waits for the acknowledgement, writes both to OUT/teacher-<id>.jsonl, and says
 when it is done with a tick (``clock/teacher/<id>``: each LCI waits for it before its next tick).
 """
+
 from __future__ import annotations
 
 import json
@@ -31,7 +32,7 @@ def recover_account(core: TeacherCore, path: Path) -> None:
         return
     data = path.read_bytes()
     if data and not data.endswith(b"\n"):  # a line cut short by the kill: dropped, so appending stays JSON lines
-        data = data[:data.rfind(b"\n") + 1]
+        data = data[: data.rfind(b"\n") + 1]
         with open(path, "r+b") as f:
             f.truncate(len(data))
     for line in data.decode("utf-8", "replace").splitlines():
@@ -75,8 +76,14 @@ class TeacherShell:
         """One inbox item, then every tick that is ready; True once the stop tick came."""
         msg, keys = item.msg, self.keys
         if item.tag in ("clock", "request", "event"):  # implausible for the teacher's view of time: dropped
-            why = plausible.for_teacher(item.tag, msg, None if item.tag == "clock" else keys.robot_of(item.key),
-                                        self.tick, self.latest_clock, self.lockstep)
+            why = plausible.for_teacher(
+                item.tag,
+                msg,
+                None if item.tag == "clock" else keys.robot_of(item.key),
+                self.tick,
+                self.latest_clock,
+                self.lockstep,
+            )
             if why:
                 self.node.refuse(item.key, why)
                 return False
@@ -122,8 +129,11 @@ class TeacherShell:
 
     def taking_part(self, tick: int) -> list[str]:
         """The LCIs waited for at ``tick``: not gone, and (a rejoined teacher's) heard from by then."""
-        return [r for r in self.robots if r not in self.gone
-                and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick]
+        return [
+            r
+            for r in self.robots
+            if r not in self.gone and self.joined_at.get(r, tick + 1 if self.rejoined else -1) <= tick
+        ]
 
     def missing(self, stalled_s: float = 0.0) -> list[str]:
         """What the tick this teacher is at still waits for, for the log: nothing unless it has been at
@@ -141,8 +151,10 @@ class TeacherShell:
         out = [f"lci/{r}'s event of tick {tick}" for r in self.taking_part(tick) if r not in got]
         for rid, ev in got.items():
             if ev.pending and ev.request_id is not None and self.core.seen.get(rid, 0) < ev.request_id:
-                out.append(f"lci/{rid}'s request {ev.request_id} (its event of tick {tick} says it is pending; "
-                           f"heard up to {self.core.seen.get(rid, 0)})")
+                out.append(
+                    f"lci/{rid}'s request {ev.request_id} (its event of tick {tick} says it is pending; "
+                    f"heard up to {self.core.seen.get(rid, 0)})"
+                )
         return out
 
     def advance(self) -> bool:
@@ -154,7 +166,7 @@ class TeacherShell:
             if self.lockstep and not self.ready(tick, got):
                 break
             trace.mark("events_in", tick)
-            for cmd in ([] if clk.last else self.core.on_tick(clk.time, got)):
+            for cmd in [] if clk.last else self.core.on_tick(clk.time, got):
                 self.command(cmd, tick, clk.time)
             if self.lockstep:
                 self.done = TeacherTick(tick=tick, teacher=self.tid, busy_s=round(self.core.busy_s, 6))
@@ -171,7 +183,10 @@ class TeacherShell:
         """Give one command to its LCI, wait for the acknowledgement, and log both."""
         keys, tid = self.keys, self.tid
         if cmd.kind == "demonstration":
-            msg, key = Demonstration(action=cmd.action, request_id=cmd.request_id, teacher=tid), keys.demonstration(cmd.robot)
+            msg, key = (
+                Demonstration(action=cmd.action, request_id=cmd.request_id, teacher=tid),
+                keys.demonstration(cmd.robot),
+            )
         elif cmd.kind == "mode":
             msg, key = ModeChange(mode=cmd.action, teacher=tid), keys.mode(cmd.robot)
         else:
@@ -182,9 +197,22 @@ class TeacherShell:
         ack = replies[0][1] if replies else Ack(ok=False, error="no reply")
         if not ack.ok:
             log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
-        self.acks.write(json.dumps({"tick": tick, "time": time, "kind": cmd.kind, "robot": cmd.robot,
-                                    "action": cmd.action, "ok": ack.ok, "seq": ack.seq, "error": ack.error,
-                                    "dur": round(cmd.dur, 6)}) + "\n")
+        self.acks.write(
+            json.dumps(
+                {
+                    "tick": tick,
+                    "time": time,
+                    "kind": cmd.kind,
+                    "robot": cmd.robot,
+                    "action": cmd.action,
+                    "ok": ack.ok,
+                    "seq": ack.seq,
+                    "error": ack.error,
+                    "dur": round(cmd.dur, 6),
+                }
+            )
+            + "\n"
+        )
 
 
 def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> int:
@@ -200,8 +228,17 @@ def main(cfg: Config, tid: str, settings: ZenohSettings, out_dir: str = ".") -> 
         node.watch_alive("lci", "alive")
         shell = TeacherShell(cfg, tid, node, core, acks)
         log.info("simulated teacher %s up (selection %s)", tid, cfg.teacher.selection)
-        Waiter(node, shell.take, ready=lambda: False, stop=stop, poll_s=0.5, idle=shell.say_done, idle_s=0.5,
-               missing=lambda: shell.missing(cfg.clock.peer_timeout_s), what=f"simulated teacher {tid}: its tick",
-               warn_s=cfg.clock.peer_timeout_s).run()
+        Waiter(
+            node,
+            shell.take,
+            ready=lambda: False,
+            stop=stop,
+            poll_s=0.5,
+            idle=shell.say_done,
+            idle_s=0.5,
+            missing=lambda: shell.missing(cfg.clock.peer_timeout_s),
+            what=f"simulated teacher {tid}: its tick",
+            warn_s=cfg.clock.peer_timeout_s,
+        ).run()
     (Path(out_dir) / f"teacher-{tid}.json").write_text(json.dumps(core.report(), indent=1))
     return 0

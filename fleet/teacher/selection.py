@@ -10,6 +10,7 @@ of the same policy within ``settle_radius`` of its state (range-scaled features,
 demonstration there is likely to make those neighbours confident too. The teacher knows nothing of the
 policy's model: it measures plain distances between the states the requests carry.
 """
+
 from __future__ import annotations
 
 import math
@@ -78,8 +79,11 @@ def settles(p: Pending, d: list[Pending], radius: float) -> int:
     """How many other pending requests of p's policy have a state within ``radius`` of p's."""
     if p.vector is None:
         return 0
-    return sum(1 for q in d if q is not p and q.policy == p.policy and q.vector is not None
-               and distance(p.vector, q.vector) <= radius)
+    return sum(
+        1
+        for q in d
+        if q is not p and q.policy == p.policy and q.vector is not None and distance(p.vector, q.vector) <= radius
+    )
 
 
 def settle_most(d: list[Pending], s: SelectionState) -> str:

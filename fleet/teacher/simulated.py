@@ -15,6 +15,7 @@ lognormal whose median is the configured time, a cost for turning to another rob
 attended, and a chance of not noticing a wrong autonomous action each time it is looked at. Its draws
 come from their own random stream, so the default teacher is unchanged.
 """
+
 from __future__ import annotations
 
 import logging
@@ -86,11 +87,25 @@ class TeacherCore:
     them). With ``cba_after`` = j > 0 an autonomous robot that needed j corrections in one episode goes
     back to CBA. Each switch is a command of kind "mode" that takes ``mode_s`` of the teacher's time."""
 
-    def __init__(self, task, ctx, robots: list[str], selection: str, demo_s: float, corr_s: float, seed: int,
-                 correct: bool = True, model: TeacherModel | None = None, policy_of: dict[str, str] | None = None,
-                 ranges: list[tuple[float, float]] | dict[str, list[tuple[float, float]]] | None = None,
-                 settle_radius: float = 0.1, autonomy_after: int = 0, cba_after: int = 0, mode_s: float = 2.0,
-                 autonomy_requests: int = 0):
+    def __init__(
+        self,
+        task,
+        ctx,
+        robots: list[str],
+        selection: str,
+        demo_s: float,
+        corr_s: float,
+        seed: int,
+        correct: bool = True,
+        model: TeacherModel | None = None,
+        policy_of: dict[str, str] | None = None,
+        ranges: list[tuple[float, float]] | dict[str, list[tuple[float, float]]] | None = None,
+        settle_radius: float = 0.1,
+        autonomy_after: int = 0,
+        cba_after: int = 0,
+        mode_s: float = 2.0,
+        autonomy_requests: int = 0,
+    ):
         self.task, self.ctx, self.robots = task, ctx, robots
         # a task may give each robot its own view of the rules (its station, its class)
         for_robot = getattr(task, "for_robot", None)
@@ -124,12 +139,24 @@ class TeacherCore:
         task = get_task(cfg.fleet.task)
         t = cfg.teacher
         ids = cfg.robot_ids
-        return cls(task, task.context(cfg), ids, t.selection, t.demo_response_s, t.correction_response_s,
-                   cfg.fleet.seed, t.correct, model=TeacherModel.from_config(t),
-                   policy_of={r: cfg.policy_id(r) for r in ids},
-                   ranges={r: [(f.min, f.max) for f in cfg.for_robot(r).features] for r in ids},
-                   settle_radius=t.settle_radius, autonomy_after=t.autonomy_after, cba_after=t.cba_after,
-                   mode_s=t.mode_response_s, autonomy_requests=t.autonomy_requests)
+        return cls(
+            task,
+            task.context(cfg),
+            ids,
+            t.selection,
+            t.demo_response_s,
+            t.correction_response_s,
+            cfg.fleet.seed,
+            t.correct,
+            model=TeacherModel.from_config(t),
+            policy_of={r: cfg.policy_id(r) for r in ids},
+            ranges={r: [(f.min, f.max) for f in cfg.for_robot(r).features] for r in ids},
+            settle_radius=t.settle_radius,
+            autonomy_after=t.autonomy_after,
+            cba_after=t.cba_after,
+            mode_s=t.mode_response_s,
+            autonomy_requests=t.autonomy_requests,
+        )
 
     def observe_modes(self, events: dict[str, LciEvent]) -> None:
         """Follow each robot through its episodes and decide its mode switches (``autonomy_after``)."""
@@ -215,9 +242,19 @@ class TeacherCore:
             self.busy = Job("mode", rid, now + self.mode_s, mode, dur=self.mode_s)
             return
         if self.pending:
-            d = [Pending(r.robot, r.request_id, r.time, r.confidence, self.robots.index(r.robot),
-                         self.scaled(r.state.vector, r.robot), self.policy_of.get(r.robot, r.robot))
-                 for r in self.pending.values() if r.robot in self.robots]
+            d = [
+                Pending(
+                    r.robot,
+                    r.request_id,
+                    r.time,
+                    r.confidence,
+                    self.robots.index(r.robot),
+                    self.scaled(r.state.vector, r.robot),
+                    self.policy_of.get(r.robot, r.robot),
+                )
+                for r in self.pending.values()
+                if r.robot in self.robots
+            ]
             if d:
                 self.sel.now = now
                 rid = self.select(d, self.sel)
@@ -275,8 +312,17 @@ class TeacherCore:
 
     def report(self) -> dict:
         """What the teacher spent: written to OUT/teacher-<id>.json at the end of a run."""
-        return {"busy_s": round(self.busy_s, 6), "switches": self.switches, "missed_wrong_actions": self.missed,
-                "demonstrations": self.counts["demonstration"], "corrections": self.counts["correction"],
-                "mode_changes": self.counts["mode"],
-                "model": {"response": self.model.response, "sigma": self.model.sigma,
-                          "switch_cost_s": self.model.switch_cost_s, "miss_probability": self.model.miss_probability}}
+        return {
+            "busy_s": round(self.busy_s, 6),
+            "switches": self.switches,
+            "missed_wrong_actions": self.missed,
+            "demonstrations": self.counts["demonstration"],
+            "corrections": self.counts["correction"],
+            "mode_changes": self.counts["mode"],
+            "model": {
+                "response": self.model.response,
+                "sigma": self.model.sigma,
+                "switch_cost_s": self.model.switch_cost_s,
+                "miss_probability": self.model.miss_probability,
+            },
+        }

@@ -1,4 +1,5 @@
 """The CLI's conventions (issue 18): one name per concept across commands, refused bad values."""
+
 import pytest
 
 from fleet.cli import build_parser
@@ -42,10 +43,13 @@ def test_a_role_that_does_not_exit_after_its_main_returned_says_where_it_hangs_a
     makes the process log every thread's stack and end with the role's own status."""
     import subprocess
     import sys
-    code = ("import threading, time\n"
-            "from fleet.cli import common\n"
-            "threading.Thread(target=time.sleep, args=(60,), name='stuck-here').start()\n"
-            "common.bounded_exit(0, after_s=0.5)\n")
+
+    code = (
+        "import threading, time\n"
+        "from fleet.cli import common\n"
+        "threading.Thread(target=time.sleep, args=(60,), name='stuck-here').start()\n"
+        "common.bounded_exit(0, after_s=0.5)\n"
+    )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)  # not 60 s
     assert p.returncode == 0
     assert "after its main returned; every thread's stack follows" in p.stderr
@@ -57,11 +61,14 @@ def test_a_role_whose_interpreter_would_hang_in_its_finalization_exits_with_its_
     can deadlock): what runs there (here an atexit handler that would take 60 s) does not run."""
     import subprocess
     import sys
-    code = ("import atexit, time\n"
-            "from fleet.cli import common\n"
-            "atexit.register(time.sleep, 60)\n"
-            "print('main done', flush=True)\n"
-            "common.bounded_exit(4, after_s=0.5)\n")
+
+    code = (
+        "import atexit, time\n"
+        "from fleet.cli import common\n"
+        "atexit.register(time.sleep, 60)\n"
+        "print('main done', flush=True)\n"
+        "common.bounded_exit(4, after_s=0.5)\n"
+    )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)  # not 60 s
     assert p.returncode == 4 and p.stdout == "main done\n"
     assert "every thread's stack" not in p.stderr  # nothing was stuck: no stacks

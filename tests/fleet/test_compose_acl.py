@@ -1,5 +1,6 @@
 """The generated router config really is enforced by a zenoh-python router (authentication and ACL
 are in Zenoh's Rust core): a router and several clients on loopback, each its own Zenoh session."""
+
 import json
 import time
 
@@ -24,8 +25,9 @@ def fleet(tmp_path):
     files = credentials(cfg, f, endpoint=f"tcp/127.0.0.1:{port}")
     for name, text in files.items():
         (tmp_path / name).write_text(text)
-    conf, info = load_router_config(str(tmp_path / "router.json5"), str(tmp_path / "users.txt"),
-                                    [f"tcp/127.0.0.1:{port}"])
+    conf, info = load_router_config(
+        str(tmp_path / "router.json5"), str(tmp_path / "users.txt"), [f"tcp/127.0.0.1:{port}"]
+    )
     assert info["acl"]
     router = zenoh.open(conf)
     sessions = []
@@ -78,6 +80,7 @@ def test_each_writes_only_under_its_own_id_and_only_the_teacher_teaches(fleet):
     tokens.append(robot2.liveliness().declare_token(keys.alive("robot", "robot1")))
     tokens.append(robot2.liveliness().declare_token(keys.alive("robot", "robot2")))
     time.sleep(0.5)
+
     def alive(role):
         return {str(r.ok.key_expr) for r in teacher.liveliness().get(keys.alive(role, "*"), timeout=2) if r.ok}
 
@@ -121,17 +124,57 @@ def test_the_public_keys_cover_every_key_but_private_state():
     not reach anyone behind a router, so every key of every kind is checked against the list."""
     keys = Keys("f")
     public = [zenoh.KeyExpr(k) for k in keys.public()]
-    samples = [keys.shared("r1", "myBeaconID"), keys.state("r1", "calculated"), keys.pose("r1"),
-               keys.handover("r1", "r2"), keys.action("r1"), keys.status("r1"), keys.request("r1"),
-               keys.demonstration("r1"), keys.correction("r1"), keys.undo("r1"), keys.mode("r1"), keys.event("r1"),
-               keys.policy_query("common"), keys.policy_train("r1"), keys.clock(), keys.teacher_tick("sim"),
-               keys.alive("robot", "r1")]
+    samples = [
+        keys.shared("r1", "myBeaconID"),
+        keys.state("r1", "calculated"),
+        keys.pose("r1"),
+        keys.handover("r1", "r2"),
+        keys.action("r1"),
+        keys.status("r1"),
+        keys.request("r1"),
+        keys.demonstration("r1"),
+        keys.correction("r1"),
+        keys.undo("r1"),
+        keys.mode("r1"),
+        keys.event("r1"),
+        keys.policy_query("common"),
+        keys.policy_train("r1"),
+        keys.clock(),
+        keys.teacher_tick("sim"),
+        keys.alive("robot", "r1"),
+    ]
     methods = {m for m in dir(Keys) if not m.startswith("_") and callable(getattr(Keys, m))}
     # what is no key of its own: parsing, and the wildcard groups the ACL names (commands, robot_tree)
-    assert methods - {"all", "parse", "robot_of", "rebase", "kind_of", "public", "state", "private_any",
-                      "shared_any", "commands", "robot_tree"} == {"shared", "pose", "handover", "action", "status", "request", "demonstration",
-                                        "correction", "undo", "mode", "event", "policy_query", "policy_train", "clock",
-                                        "teacher_tick", "alive"}, "a new key: add it to the samples and Keys.public"
+    assert methods - {
+        "all",
+        "parse",
+        "robot_of",
+        "rebase",
+        "kind_of",
+        "public",
+        "state",
+        "private_any",
+        "shared_any",
+        "commands",
+        "robot_tree",
+    } == {
+        "shared",
+        "pose",
+        "handover",
+        "action",
+        "status",
+        "request",
+        "demonstration",
+        "correction",
+        "undo",
+        "mode",
+        "event",
+        "policy_query",
+        "policy_train",
+        "clock",
+        "teacher_tick",
+        "alive",
+    }, "a new key: add it to the samples and Keys.public"
     for key in samples:
         assert any(p.includes(zenoh.KeyExpr(key)) for p in public), key
     assert not any(p.intersects(zenoh.KeyExpr(keys.state("r1", "private"))) for p in public)
@@ -152,11 +195,13 @@ def test_over_tls_members_talk_and_a_plain_tcp_client_gets_nothing(tmp_path):
     lci = json.loads((tmp_path / "lci-robot1.json5").read_text())
     assert lci["connect"]["endpoints"] == [f"tls/127.0.0.1:{port}"]
     assert "root_ca_certificate_base64" in lci["transport"]["link"]["tls"]
-    conf, _info = load_router_config(str(tmp_path / "router.json5"), str(tmp_path / "users.txt"),
-                                     [f"tls/127.0.0.1:{port}"])
+    conf, _info = load_router_config(
+        str(tmp_path / "router.json5"), str(tmp_path / "users.txt"), [f"tls/127.0.0.1:{port}"]
+    )
     router = zenoh.open(conf)
     sessions = []
     try:
+
         def client(name: str, **change):
             c = json.loads((tmp_path / f"{name}.json5").read_text())
             c["connect"] = dict(c["connect"], timeout_ms=3000, **change)

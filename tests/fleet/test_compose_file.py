@@ -2,6 +2,7 @@
 docker-compose.yml is the generator's 3-robot output and valid against the Compose specification's
 JSON schema (tests/data/compose-spec.json, vendored: compose-spec/schema/compose-spec.json as shipped
 in the `schemastore` 0.2.3 package's cache)."""
+
 import json
 import subprocess
 import sys
@@ -27,7 +28,9 @@ def generated(robots=3, **kw) -> tuple[str, Fleet, object]:
 
 
 def schema_errors(doc) -> list[str]:
-    return [f"{'/'.join(map(str, e.path))}: {e.message}" for e in jsonschema.Draft201909Validator(SCHEMA).iter_errors(doc)]
+    return [
+        f"{'/'.join(map(str, e.path))}: {e.message}" for e in jsonschema.Draft201909Validator(SCHEMA).iter_errors(doc)
+    ]
 
 
 def test_the_committed_compose_file_is_the_generated_three_robot_one():
@@ -39,8 +42,10 @@ def test_compose_files_are_valid_against_the_compose_spec_schema():
     assert schema_errors(committed) == []
     for kw in ({"robots": 7}, {"robots": 2, "teacher": "human", "policy": "common"}):
         assert schema_errors(yaml.safe_load(generated(**kw)[0])) == [], kw
-    broken = dict(committed, services=dict(committed["services"], router={**committed["services"]["router"],
-                                                                          "ports": "7447", "bogus": 1}))
+    broken = dict(
+        committed,
+        services=dict(committed["services"], router={**committed["services"]["router"], "ports": "7447", "bogus": 1}),
+    )
     assert len(schema_errors(broken)) == 2  # the schema really checks
 
 
@@ -70,7 +75,10 @@ def test_services_are_zenoh_clients_of_the_router_with_their_own_credentials():
     assert doc["services"]["gui"]["ports"] == ["8080:8080"] and doc["services"]["router"]["ports"] == ["7447:7447"]
     for name, svc in doc["services"].items():
         (secret,) = [s for s in svc["secrets"] if s["target"] == "zenoh.json5"]
-        assert secret["source"] == f"zenoh-{name}" and doc["secrets"][secret["source"]]["file"] == f"./secrets/{name}.json5"
+        assert (
+            secret["source"] == f"zenoh-{name}"
+            and doc["secrets"][secret["source"]]["file"] == f"./secrets/{name}.json5"
+        )
         assert svc["environment"]["ZENOH_CONFIG"] == "/run/secrets/zenoh.json5"
         if name != "router":
             assert svc["command"][svc["command"].index("--zenoh-mode") + 1] == "client"
@@ -102,9 +110,16 @@ def _allowed(acl: dict, user: str, message: str, key: str) -> bool:
         if subj & set(p["subjects"]):
             for rid in p["rules"]:
                 r = rules[rid]
-                if "ingress" in r["flows"] and message in r["messages"] and any(
-                        fnmatchcase(key, ke.replace("**", "*")) if "**" in ke else
-                        len(ke.split("/")) == len(key.split("/")) and fnmatchcase(key, ke) for ke in r["key_exprs"]):
+                if (
+                    "ingress" in r["flows"]
+                    and message in r["messages"]
+                    and any(
+                        fnmatchcase(key, ke.replace("**", "*"))
+                        if "**" in ke
+                        else len(ke.split("/")) == len(key.split("/")) and fnmatchcase(key, ke)
+                        for ke in r["key_exprs"]
+                    )
+                ):
                     return True
     return False
 
@@ -121,7 +136,9 @@ def test_the_acl_lets_only_teachers_teach_and_everyone_write_only_under_their_ow
     assert _allowed(acl, "robot1", "put", k.pose("robot1")) and not _allowed(acl, "robot1", "put", k.pose("robot2"))
     assert _allowed(acl, "robot1", "put", k.shared("robot1", "myBeaconID"))
     assert not _allowed(acl, "robot2", "put", k.shared("robot1", "myBeaconID"))
-    assert _allowed(acl, "lci-robot1", "put", k.action("robot1")) and not _allowed(acl, "lci-robot1", "put", k.action("robot2"))
+    assert _allowed(acl, "lci-robot1", "put", k.action("robot1")) and not _allowed(
+        acl, "lci-robot1", "put", k.action("robot2")
+    )
     assert _allowed(acl, "lci-robot1", "query", k.policy_train("robot1"))
     assert not _allowed(acl, "lci-robot1", "query", k.policy_train("robot2"))
     assert _allowed(acl, "lci-robot1", "liveliness_token", k.alive("lci", "robot1"))
@@ -135,8 +152,12 @@ def test_bad_input_is_refused_naming_the_value():
         Fleet(config="c.toml", robots=0)
     with pytest.raises(ComposeError, match="'robot'"):
         Fleet(config="c.toml", robots=1, teacher="robot")
-    r = subprocess.run([sys.executable, "-m", "fleet.cli", "compose", "fleet/configs/nope.toml", "--robots", "2"],
-                       cwd=ROOT, capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "fleet.cli", "compose", "fleet/configs/nope.toml", "--robots", "2"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "fleet/configs/nope.toml" in r.stderr
 
 
@@ -161,8 +182,17 @@ def test_a_bad_credentials_file_is_an_error_naming_the_file_and_line(tmp_path):
 def test_services_list_names_every_role_once():
     cfg = load_config(CONFIG, {"robots.count": 3})
     s = services(cfg)
-    assert [x.name for x in s] == ["policy", "robot1", "robot2", "robot3", "lci-robot1", "lci-robot2", "lci-robot3",
-                                   "teacher", "clock"]
+    assert [x.name for x in s] == [
+        "policy",
+        "robot1",
+        "robot2",
+        "robot3",
+        "lci-robot1",
+        "lci-robot2",
+        "lci-robot3",
+        "teacher",
+        "clock",
+    ]
 
 
 @pytest.mark.parametrize("name", ["ball_sorting", "playground"])
@@ -196,8 +226,9 @@ def test_the_secrets_folder_and_its_files_are_private(tmp_path):
 
 
 def test_one_hosts_part_of_a_fleet_whose_router_runs_elsewhere():
-    f = Fleet(config="fleet/configs/beacon_homing.toml", robots=3, router="tcp/10.1.2.3:7447",
-              only=("robot3", "lci-robot3"))
+    f = Fleet(
+        config="fleet/configs/beacon_homing.toml", robots=3, router="tcp/10.1.2.3:7447", only=("robot3", "lci-robot3")
+    )
     cfg = load_config(CONFIG, overrides(f))
     text = dump(compose_file(cfg, f), f)
     doc = yaml.safe_load(text)
@@ -210,7 +241,9 @@ def test_one_hosts_part_of_a_fleet_whose_router_runs_elsewhere():
     # the host with the router: --only without --router keeps the router and depends on it
     a = Fleet(config="fleet/configs/beacon_homing.toml", robots=3, only=("router", "policy", "clock"))
     doc_a = compose_file(cfg, a)
-    assert set(doc_a["services"]) == {"router", "policy", "clock"} and doc_a["services"]["clock"]["depends_on"] == ["router"]
+    assert set(doc_a["services"]) == {"router", "policy", "clock"} and doc_a["services"]["clock"]["depends_on"] == [
+        "router"
+    ]
     assert "zenoh-users" in doc_a["secrets"] and "volumes" in doc_a
     assert schema_errors(doc_a) == []
 
@@ -228,6 +261,7 @@ def test_router_and_only_are_checked_naming_the_value(tmp_path):
     # the credentials must name the router: `credentials --endpoint` writes it into every ZENOH_CONFIG
     f = Fleet(config="x.toml", robots=3)
     from fleet.deploy.compose import write_credentials
+
     write_credentials(credentials(cfg, f, endpoint="tcp/hosta:7447"), tmp_path)
     assert json.loads((tmp_path / "robot3.json5").read_text())["connect"]["endpoints"] == ["tcp/hosta:7447"]
     assert endpoint_problem(tmp_path, "robot3", "tcp/hosta:7447") is None

@@ -1,6 +1,7 @@
 """A compose file run without Docker: every service's command as a real process on its own "host" (a
 Linux network namespace with its own address on a bridge), through the real router (zenoh-python in
 router mode) with usrpwd authentication and access control. Needs root (`ip netns`)."""
+
 import json
 import os
 import re
@@ -77,8 +78,12 @@ def test_the_fleet_learns_across_hosts_through_the_router(tmp_path, hosts):
     first = ["robot1", "lci-robot1", "robot2", "lci-robot2"]
     run_services(h, doc, tmp_path, tmp_path, first)
     logs = {n: tmp_path / "proc" / f"{n}.log" for n in first}
-    wait_for("the robots to open their sessions", lambda: all("opening its Zenoh session" in logs[r].read_text()
-                                                              for r in ("robot1", "robot2")), 60, h.procs)
+    wait_for(
+        "the robots to open their sessions",
+        lambda: all("opening its Zenoh session" in logs[r].read_text() for r in ("robot1", "robot2")),
+        60,
+        h.procs,
+    )
     time.sleep(2)
     assert not any(" up " in logs[n].read_text() for n in first)  # nobody is up without the router
     run_services(h, doc, tmp_path, tmp_path, [n for n in doc["services"] if n not in first])
@@ -115,7 +120,8 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
     """docker-compose.yml as committed (3 robots, simulated teacher): every service up through the router,
     the clock ticking, then `docker compose down` (SIGTERM to every service): all exit with status 0."""
     (tmp_path / "docker-compose.yml").write_text((ROOT / "docker-compose.yml").read_text())
-    (tmp_path / "fleet").mkdir(); (tmp_path / "fleet" / "configs").symlink_to(SHIPPED)
+    (tmp_path / "fleet").mkdir()
+    (tmp_path / "fleet" / "configs").symlink_to(SHIPPED)
     doc = yaml.safe_load((tmp_path / "docker-compose.yml").read_text())
     assert schema_errors(doc) == []
     f = Fleet(config="fleet/configs/beacon_homing.toml", robots=3)
@@ -123,8 +129,12 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
     h = hosts("c")
     run_services(h, doc, tmp_path, tmp_path)
     events = tmp_path / "volumes" / "runs" / "compose" / "events.jsonl"
-    wait_for("the fleet to run 20 ticks", lambda: events.exists() and len(events.read_text().splitlines()) >= 60,
-             120, h.procs)
+    wait_for(
+        "the fleet to run 20 ticks",
+        lambda: events.exists() and len(events.read_text().splitlines()) >= 60,
+        120,
+        h.procs,
+    )
     # each service's healthcheck, on its host through the router with its own credentials: its token is up
     for name in ("policy", "robot1", "clock"):
         assert healthcheck(h, doc, name, tmp_path, tmp_path) == 0, name
@@ -139,7 +149,8 @@ def test_a_killed_clock_and_recorder_come_back_by_their_restart_policy_and_the_s
     session it had not finished (each tick decided once), the recorder in session.1.mcap; then
     `docker compose down` ends it all cleanly."""
     (tmp_path / "docker-compose.yml").write_text((ROOT / "docker-compose.yml").read_text())
-    (tmp_path / "fleet").mkdir(); (tmp_path / "fleet" / "configs").symlink_to(SHIPPED)
+    (tmp_path / "fleet").mkdir()
+    (tmp_path / "fleet" / "configs").symlink_to(SHIPPED)
     doc = yaml.safe_load((tmp_path / "docker-compose.yml").read_text())
     f = Fleet(config="fleet/configs/beacon_homing.toml", robots=3)
     write_credentials(credentials(load_config(CONFIG, overrides(f)), f), tmp_path / "secrets")
@@ -156,8 +167,11 @@ def test_a_killed_clock_and_recorder_come_back_by_their_restart_policy_and_the_s
     for name, up in (("clock", "rejoined; going on with tick"), ("recorder", "recording")):
         os.kill(h.procs[name].pid, signal.SIGKILL)
         assert restart_by_policy(h, doc, name, tmp_path, tmp_path), name
-        wait_for(f"the {name} up again", lambda name=name, up=up: (logs / f"{name}.log").read_text().count(up) >= (
-            1 if name == "clock" else 2), 120)
+        wait_for(
+            f"the {name} up again",
+            lambda name=name, up=up: (logs / f"{name}.log").read_text().count(up) >= (1 if name == "clock" else 2),
+            120,
+        )
         before = decided()
         wait_for(f"ticks again after the {name}'s restart", lambda before=before: decided() >= before + 20, 120)
     codes = h.stop()
@@ -180,6 +194,7 @@ PAGE_AUTH: dict[str, str] = {}  # the page's password as an HTTP Basic header (t
 
 def page_auth(password: str) -> dict[str, str]:
     import base64
+
     return {"Authorization": "Basic " + base64.b64encode(f"teacher:{password}".encode()).decode()}
 
 
@@ -202,9 +217,12 @@ def page_token(url: str) -> str:
 
 
 def post(url: str, body: dict) -> dict:
-    req = urllib.request.Request(url + "api/command", data=json.dumps(body).encode(), method="POST",
-                                 headers={"Content-Type": "application/json", "X-Flexmlfd-Token": page_token(url),
-                                          **PAGE_AUTH})
+    req = urllib.request.Request(
+        url + "api/command",
+        data=json.dumps(body).encode(),
+        method="POST",
+        headers={"Content-Type": "application/json", "X-Flexmlfd-Token": page_token(url), **PAGE_AUTH},
+    )
     try:
         with urllib.request.urlopen(req, timeout=15) as r:
             return json.loads(r.read())
@@ -220,13 +238,20 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     password = (tmp_path / "secrets" / "gui-page.txt").read_text().strip()
     PAGE_AUTH.clear()
     PAGE_AUTH.update(page_auth(password))
+
     def both(s):
         return all(robot(s, r).get("robot_alive") and robot(s, r).get("lci_alive") for r in ("robot1", "robot2"))
 
     # connected, ticking, and robot1's LCI has reported a tick (its mode comes with its events; with a
     # human teacher and wall time the first event may come a tick after the first clock tick)
-    s = wait_for("the GUI to see both robots connected", lambda: (lambda st: st if both(st) and st["clock"] and robot(
-        st, "robot1").get("mode") else None)(gui_state(url)), 90, h.procs)
+    s = wait_for(
+        "the GUI to see both robots connected",
+        lambda: (lambda st: st if both(st) and st["clock"] and robot(st, "robot1").get("mode") else None)(
+            gui_state(url)
+        ),
+        90,
+        h.procs,
+    )
     assert robot(s, "robot1")["mode"] == "cba"
     # served to other hosts, the page wants its password: without it, or with a wrong one, nothing
     for auth in ({}, page_auth("wrong-" + password)):
@@ -242,8 +267,23 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     users = dict(line.split(":", 1) for line in (tmp_path / "secrets" / "users.txt").read_text().splitlines())
     results = []
     for cred in ([], ["gui", "wrong-" + users["gui"]], ["robot2", users["robot2"]]):
-        r = subprocess.run(["ip", "netns", "exec", h.hosts["rogue"]["ns"], sys.executable, str(ROOT / "tests" / "rogue_client.py"),
-                            "beacon", "tcp/router:7447", *cred], capture_output=True, text=True, timeout=60, cwd=ROOT)
+        r = subprocess.run(
+            [
+                "ip",
+                "netns",
+                "exec",
+                h.hosts["rogue"]["ns"],
+                sys.executable,
+                str(ROOT / "tests" / "rogue_client.py"),
+                "beacon",
+                "tcp/router:7447",
+                *cred,
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=ROOT,
+        )
         results.append(json.loads(r.stdout.strip().splitlines()[-1]))
     none, wrong, stolen = results
     print("rogues:", results)
@@ -262,8 +302,12 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     h.link("robot1", up=False)
     t_cut = time.monotonic()
     tick0 = s["clock"]["tick"]
-    s = wait_for("the GUI to see robot1 not connected", lambda: (lambda st: st if st and not robot(st, "robot1").get(
-        "robot_alive") else None)(gui_state(url)), 60, h.procs)
+    s = wait_for(
+        "the GUI to see robot1 not connected",
+        lambda: (lambda st: st if st and not robot(st, "robot1").get("robot_alive") else None)(gui_state(url)),
+        60,
+        h.procs,
+    )
     assert robot(s, "robot1")["bar"] == "disconnected"
     print(f"robot1 shown not connected {time.monotonic() - t_cut:.1f} s after its link went down")
     assert robot(s, "robot2")["robot_alive"] and robot(s, "robot2")["bar"] != "disconnected"
@@ -271,8 +315,14 @@ def test_a_cut_off_robot_shows_not_connected_and_rejoins_and_rogues_change_nothi
     # plug it back in: it rejoins
     h.link("robot1", up=True)
     t_up = time.monotonic()
-    s = wait_for("robot1 to rejoin", lambda: (lambda st: st if robot(st, "robot1").get("robot_alive") and
-                                               robot(st, "robot1").get("lci_alive") else None)(gui_state(url)), 90, h.procs)
+    s = wait_for(
+        "robot1 to rejoin",
+        lambda: (
+            lambda st: st if robot(st, "robot1").get("robot_alive") and robot(st, "robot1").get("lci_alive") else None
+        )(gui_state(url)),
+        90,
+        h.procs,
+    )
     assert robot(s, "robot1")["bar"] != "disconnected"
     print(f"robot1 connected again {time.monotonic() - t_up:.1f} s after its link came back")
     t1 = robot(s, "robot1").get("tick") or 0
@@ -294,9 +344,13 @@ def test_a_role_waiting_for_its_router_stops_cleanly_on_sigterm(tmp_path):
     write_credentials(credentials(cfg, f, endpoint=f"tcp/127.0.0.1:{free_port()}"), tmp_path)  # nobody there
     log = tmp_path / "robot1.log"
     with open(log, "w") as out:
-        p = subprocess.Popen([sys.executable, "-m", "fleet.cli", "robot", str(CONFIG), "--id", "robot1",
-                              "--zenoh-mode", "client"], cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
-                             env=dict(os.environ, ZENOH_CONFIG=str(tmp_path / "robot1.json5"), PYTHONUNBUFFERED="1"))
+        p = subprocess.Popen(
+            [sys.executable, "-m", "fleet.cli", "robot", str(CONFIG), "--id", "robot1", "--zenoh-mode", "client"],
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=dict(os.environ, ZENOH_CONFIG=str(tmp_path / "robot1.json5"), PYTHONUNBUFFERED="1"),
+        )
     try:
         wait_for("the robot to open its session", lambda: "opening its Zenoh session" in log.read_text(), 60)
         time.sleep(2)
@@ -321,8 +375,10 @@ def test_a_second_host_joins_with_only_its_services_against_the_first_hosts_rout
     write_credentials(credentials(cfg, Fleet(**kw), endpoint=endpoint), tmp_path / "secrets")
     b_names = ("robot2", "lci-robot2")
     docs = {}
-    for host, f in (("a", Fleet(**kw, only=("router", "policy", "teacher", "recorder", "clock", "robot1", "lci-robot1"))),
-                    ("b", Fleet(**kw, router=endpoint, only=b_names))):
+    for host, f in (
+        ("a", Fleet(**kw, only=("router", "policy", "teacher", "recorder", "clock", "robot1", "lci-robot1"))),
+        ("b", Fleet(**kw, router=endpoint, only=b_names)),
+    ):
         (tmp_path / host).mkdir()
         (tmp_path / host / "docker-compose.yml").write_text(dump(compose_file(cfg, f), f))
         docs[host] = yaml.safe_load((tmp_path / host / "docker-compose.yml").read_text())
@@ -335,7 +391,9 @@ def test_a_second_host_joins_with_only_its_services_against_the_first_hosts_rout
     try:
         clock.wait(timeout=300)
     except subprocess.TimeoutExpired:
-        raise AssertionError(f"the fleet did not finish in 300 s; see {tmp_path}/a/proc and {tmp_path}/b/proc") from None
+        raise AssertionError(
+            f"the fleet did not finish in 300 s; see {tmp_path}/a/proc and {tmp_path}/b/proc"
+        ) from None
     out_a = tmp_path / "a" / "volumes" / "runs" / "compose"
     out_b = tmp_path / "b" / "volumes" / "runs" / "compose"
     assert clock.returncode == 0 and json.loads((out_a / "episodes.json").read_text())["learned"] is True
@@ -351,4 +409,5 @@ def test_a_second_host_joins_with_only_its_services_against_the_first_hosts_rout
         assert recs and all(r.teacher == "sim" for r in recs), rid
     session = session_summary(read_mcap(out_a / "session.mcap"))  # host A's recorder heard host B's robot
     assert session["demonstrations_per_robot"]["robot2"] == sum(
-        r.kind == "demonstration" for _, r, _ in read_log(out_b / "logs" / "robot2.mcap").records)
+        r.kind == "demonstration" for _, r, _ in read_log(out_b / "logs" / "robot2.mcap").records
+    )

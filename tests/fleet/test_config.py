@@ -24,19 +24,22 @@ def test_overrides_set_robots_and_common_policy():
     assert len(c.robot_ids) == 7 and c.policy_ids == ["common"]
 
 
-@pytest.mark.parametrize("path,value,expect", [
-    (("clock", "tick_s"), -1, "clock.tick_s = -1"),
-    (("policy", "mode"), "shared", "policy.mode = 'shared'"),
-    (("teacher", "kind"), "robot", "teacher.kind = 'robot'"),
-    (("fleet", "name"), "a/b", "fleet.name = 'a/b'"),
-    (("lci", "initial_mode"), "turbo", "lci.initial_mode = 'turbo'"),
-    (("clock", "tikc_s"), 1, "clock.tikc_s"),
-    # the person-like teacher and the staggered start
-    (("teacher", "miss_probability"), 1.5, "teacher.miss_probability = 1.5"),
-    (("teacher", "response"), "gamma", "teacher.response = 'gamma'"),
-    (("teacher", "switch_cost_s"), -1, "teacher.switch_cost_s = -1"),
-    (("robots", "stagger_s"), -5, "robots.stagger_s = -5"),
-])
+@pytest.mark.parametrize(
+    "path,value,expect",
+    [
+        (("clock", "tick_s"), -1, "clock.tick_s = -1"),
+        (("policy", "mode"), "shared", "policy.mode = 'shared'"),
+        (("teacher", "kind"), "robot", "teacher.kind = 'robot'"),
+        (("fleet", "name"), "a/b", "fleet.name = 'a/b'"),
+        (("lci", "initial_mode"), "turbo", "lci.initial_mode = 'turbo'"),
+        (("clock", "tikc_s"), 1, "clock.tikc_s"),
+        # the person-like teacher and the staggered start
+        (("teacher", "miss_probability"), 1.5, "teacher.miss_probability = 1.5"),
+        (("teacher", "response"), "gamma", "teacher.response = 'gamma'"),
+        (("teacher", "switch_cost_s"), -1, "teacher.switch_cost_s = -1"),
+        (("robots", "stagger_s"), -5, "robots.stagger_s = -5"),
+    ],
+)
 def test_bad_values_name_key_and_value(path, value, expect):
     r = raw()
     r.setdefault(path[0], {})[path[1]] = value
@@ -102,6 +105,7 @@ def test_shipped_configs_are_found_by_name_or_path_and_an_unknown_name_lists_the
 
 def test_cli_stops_on_bad_config_before_starting_anything(tmp_path, capsys):
     from fleet.cli import main
+
     p = tmp_path / "c.toml"
     text = CONFIG.read_text()
     assert "\ntick_s = " in text
@@ -131,6 +135,7 @@ def test_a_gui_port_in_use_stops_the_run_before_anything_starts(tmp_path):
     import socket
 
     from fleet.launch.launcher import overrides_from, run
+
     busy = socket.socket()
     busy.bind(("127.0.0.1", 0))
     busy.listen(1)
@@ -151,6 +156,7 @@ def test_bad_gui_and_speed_values_name_the_key(key, value):
 
 def test_run_refuses_an_out_dir_that_holds_logs(tmp_path):
     from fleet.launch.launcher import run
+
     (tmp_path / "logs").mkdir()
     (tmp_path / "logs" / "robot1.mcap").write_bytes(b"x")
     with pytest.raises(ConfigError, match="--resume"):
@@ -168,16 +174,28 @@ def hetero_raw():
     r = raw()
     r.pop("features"), r.pop("actions")
     r["spaces"] = {
-        "humanoid": {"features": [{"name": "Bell", "kind": "private", "type": "bool", "min": 0, "max": 1},
-                                  {"name": "CalledAIBOs", "kind": "shared", "type": "bool", "min": 0, "max": 1}],
-                     "actions": ["Talk", "CallAIBOs", "Wait"]},
-        "quadruped": {"features": [{"name": "Q1d", "kind": "private", "min": 0, "max": 4000},
-                                   {"name": "RecvdQRIOCall", "kind": "calculated", "type": "bool", "min": 0, "max": 1}],
-                      "actions": ["Forward", "Stop", "Play"]},
+        "humanoid": {
+            "features": [
+                {"name": "Bell", "kind": "private", "type": "bool", "min": 0, "max": 1},
+                {"name": "CalledAIBOs", "kind": "shared", "type": "bool", "min": 0, "max": 1},
+            ],
+            "actions": ["Talk", "CallAIBOs", "Wait"],
+        },
+        "quadruped": {
+            "features": [
+                {"name": "Q1d", "kind": "private", "min": 0, "max": 4000},
+                {"name": "RecvdQRIOCall", "kind": "calculated", "type": "bool", "min": 0, "max": 1},
+            ],
+            "actions": ["Forward", "Stop", "Play"],
+        },
     }
-    r["robots"] = {"entries": [{"id": "q1", "platform": "humanoid", "policy": "humanoids"},
-                               {"id": "a1", "platform": "quadruped", "policy": "quadrupeds"},
-                               {"id": "a2", "platform": "quadruped", "policy": "quadrupeds"}]}
+    r["robots"] = {
+        "entries": [
+            {"id": "q1", "platform": "humanoid", "policy": "humanoids"},
+            {"id": "a1", "platform": "quadruped", "policy": "quadrupeds"},
+            {"id": "a2", "platform": "quadruped", "policy": "quadrupeds"},
+        ]
+    }
     return r
 
 
@@ -187,21 +205,30 @@ def test_spaces_give_each_robot_its_own_features_and_actions():
     assert c.space_of("q1") == "humanoid" and c.space_of("a2") == "quadruped"
     q, a = c.for_robot("q1"), c.for_robot("a1")
     assert q.feature_names == ["Bell", "CalledAIBOs"] and q.actions == ["Talk", "CallAIBOs", "Wait"]
-    assert a.feature_names == ["Q1d", "RecvdQRIOCall"] and [f.name for f in a.features_of("calculated")] == ["RecvdQRIOCall"]
+    assert a.feature_names == ["Q1d", "RecvdQRIOCall"] and [f.name for f in a.features_of("calculated")] == [
+        "RecvdQRIOCall"
+    ]
     assert c.for_policy("quadrupeds").actions == ["Forward", "Stop", "Play"]
     # the policy service builds each policy on its own space
     from policy_service.node import PolicyService
+
     svc = PolicyService(c)
     assert svc.params_by["humanoids"].actions == ("Talk", "CallAIBOs", "Wait")
     assert len(svc.params_by["quadrupeds"].lows) == 2
 
 
-@pytest.mark.parametrize("change,needle", [
-    (lambda r: r["robots"]["entries"][1].update(policy="humanoids"), "policy 'humanoids' is learned by robots of different spaces"),
-    (lambda r: r["robots"]["entries"][0].update(space="flying"), "space = 'flying': no such space"),
-    (lambda r: r["robots"]["entries"][0].update(platform="wheeled"), "top-level features"),
-    (lambda r: r["spaces"]["humanoid"].update(actions=["Talk", "Talk"]), "spaces.humanoid.actions"),
-])
+@pytest.mark.parametrize(
+    "change,needle",
+    [
+        (
+            lambda r: r["robots"]["entries"][1].update(policy="humanoids"),
+            "policy 'humanoids' is learned by robots of different spaces",
+        ),
+        (lambda r: r["robots"]["entries"][0].update(space="flying"), "space = 'flying': no such space"),
+        (lambda r: r["robots"]["entries"][0].update(platform="wheeled"), "top-level features"),
+        (lambda r: r["spaces"]["humanoid"].update(actions=["Talk", "Talk"]), "spaces.humanoid.actions"),
+    ],
+)
 def test_bad_spaces_name_the_robot_and_the_value(change, needle):
     r = hetero_raw()
     change(r)

@@ -1,4 +1,5 @@
 """The experiments' pure parts on hand-made data whose answers are known."""
+
 import json
 
 import pytest
@@ -37,18 +38,34 @@ def test_mean_spread():
 
 def summ(robots, seed, train, demos, policy="common", learned=True, k=None, selection="fifo"):
     per = {f"robot{i + 1}": demos // robots for i in range(robots)}
-    return {"robots": robots, "seed": seed, "policy": policy, "learned": learned, "episodes": 10,
-            "episodes_completed": 9, "training_time_s": train, "demonstrations_total": demos,
-            "demonstrations_per_robot": per, "corrections_total": 2, "longest_request_period_s": 4.0 * robots,
-            "mean_wait_s": 2.0 + robots, "waiting_fraction": {r: 0.25 for r in per},
-            "time_with_k_requests_s": k or {"0": 60.0, "1": 30.0, "2": 10.0}, "teacher_time_s": 120.0,
-            "variant": {"policy": policy, "features": "nr", "selection": selection, "stagger": 0.0,
-                        "teacher": "oracle"}}
+    return {
+        "robots": robots,
+        "seed": seed,
+        "policy": policy,
+        "learned": learned,
+        "episodes": 10,
+        "episodes_completed": 9,
+        "training_time_s": train,
+        "demonstrations_total": demos,
+        "demonstrations_per_robot": per,
+        "corrections_total": 2,
+        "longest_request_period_s": 4.0 * robots,
+        "mean_wait_s": 2.0 + robots,
+        "waiting_fraction": {r: 0.25 for r in per},
+        "time_with_k_requests_s": k or {"0": 60.0, "1": 30.0, "2": 10.0},
+        "teacher_time_s": 120.0,
+        "variant": {"policy": policy, "features": "nr", "selection": selection, "stagger": 0.0, "teacher": "oracle"},
+    }
 
 
 def test_aggregate_groups_by_variant_and_robots_with_mean_spread_and_fit():
-    runs = [summ(1, 1, 100, 30), summ(1, 2, 140, 30), summ(3, 1, 300, 90), summ(3, 2, 340, 90),
-            summ(3, 1, 999, 9, selection="random")]
+    runs = [
+        summ(1, 1, 100, 30),
+        summ(1, 2, 140, 30),
+        summ(3, 1, 300, 90),
+        summ(3, 2, 340, 90),
+        summ(3, 1, 999, 9, selection="random"),
+    ]
     agg = A.aggregate(runs)
     assert set(agg) == {"common-nr-fifo", "common-nr-random"}
     rows = agg["common-nr-fifo"]["by_robots"]
@@ -88,8 +105,12 @@ def test_papers_numbers_and_compare():
 
 def test_resume_skips_finished_runs_and_restarts_unfinished_ones(tmp_path):
     specs = runner.plan([1, 3], 2, ["common"], ["fifo"], [0.0], ["nr"])
-    assert [s.name for s in specs] == ["common-nr-fifo-n01-seed1", "common-nr-fifo-n01-seed2",
-                                       "common-nr-fifo-n03-seed1", "common-nr-fifo-n03-seed2"]
+    assert [s.name for s in specs] == [
+        "common-nr-fifo-n01-seed1",
+        "common-nr-fifo-n01-seed2",
+        "common-nr-fifo-n03-seed1",
+        "common-nr-fifo-n03-seed2",
+    ]
     runs = tmp_path / "runs"
     done = runs / specs[0].name
     done.mkdir(parents=True)
@@ -109,8 +130,15 @@ def test_resume_skips_finished_runs_and_restarts_unfinished_ones(tmp_path):
 
 def test_run_overrides_and_capacity_bool_features():
     papers = str(SHIPPED / "beacon_homing_papers.toml")  # b_nr counts
-    s = runner.RunSpec(robots=5, seed=2, policy="common", selection="settle_most", stagger=30.0,
-                       features="capacity-bool", config=papers)
+    s = runner.RunSpec(
+        robots=5,
+        seed=2,
+        policy="common",
+        selection="settle_most",
+        stagger=30.0,
+        features="capacity-bool",
+        config=papers,
+    )
     o = s.overrides()
     assert o["robots.count"] == 5 and o["policy.mode"] == "common" and o["robots.stagger_s"] == 30.0
     names = [f["name"] for f in o["features"]]

@@ -1,5 +1,6 @@
 """``flexmlfd experiment`` end to end with real runs (every fleet component its own process over Zenoh),
 kept small: 1 and 2 robots, a common policy, one seed."""
+
 import json
 from pathlib import Path
 
@@ -12,14 +13,37 @@ from tests.conftest import CONFIG
 
 pytestmark = pytest.mark.integration
 
-FIGS = ["autonomy.png", "training_time.png", "demos_per_robot.png", "demos_total.png", "attention.png",
-        "simultaneous.png", "delay.png", "waiting_over_time.png", "rohe.png"]
+FIGS = [
+    "autonomy.png",
+    "training_time.png",
+    "demos_per_robot.png",
+    "demos_total.png",
+    "attention.png",
+    "simultaneous.png",
+    "delay.png",
+    "waiting_over_time.png",
+    "rohe.png",
+]
 
 
 def test_scalability_experiment_writes_results_report_and_plots_and_resumes(tmp_path):
     out = tmp_path / "exp"
-    argv = ["experiment", "scalability", "--robots", "1,2", "--seeds", "1", "--policy", "common", "--jobs", "2",
-            "--set", "clock.max_training_s=900", "--out", str(out)]
+    argv = [
+        "experiment",
+        "scalability",
+        "--robots",
+        "1,2",
+        "--seeds",
+        "1",
+        "--policy",
+        "common",
+        "--jobs",
+        "2",
+        "--set",
+        "clock.max_training_s=900",
+        "--out",
+        str(out),
+    ]
     assert cli.main(argv) == 0
     res = json.loads((out / "results.json").read_text())
     assert res["meta"]["finished"] == res["meta"]["planned"] == 2
@@ -45,8 +69,11 @@ def test_scalability_experiment_writes_results_report_and_plots_and_resumes(tmp_
 
 
 def test_a_staggered_robot_joins_later_and_the_fleet_still_learns(tmp_path):
-    s = run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 1, extra={"robots.stagger_s": 15.0,
-                                                                             "clock.max_training_s": 900.0}))
+    s = run(
+        str(CONFIG),
+        str(tmp_path),
+        overrides_from(2, "common", 1, extra={"robots.stagger_s": 15.0, "clock.max_training_s": 900.0}),
+    )
     recs = read_records(Path(tmp_path))
     r2 = [r for r in recs if r.robot == "robot2"]
     assert all(r.mode == "off" for r in r2 if r.time < 15.0 - 1e-9)

@@ -1,5 +1,6 @@
 """Faults, as they happen to a real session: every component its own OS process over real Zenoh,
 killed or signalled from outside (DESIGN.md, "Faults"; docs/ARCHITECTURE.md, "Faults")."""
+
 import json
 import os
 import random
@@ -50,9 +51,12 @@ def left_behind(out: Path) -> list[str]:
 def logged(out: Path, rid: str) -> dict:
     got = read_log(out / "logs" / f"{rid}.mcap")
     recs = [r for _, r, _ in got.records]
-    return {"demonstrations": sum(r.kind == "demonstration" for r in recs),
-            "corrections": sum(r.kind == "correction" for r in recs), "by_seq": {r.seq: r for r in recs},
-            "modes": [m.mode for _, m, _ in got.modes]}
+    return {
+        "demonstrations": sum(r.kind == "demonstration" for r in recs),
+        "corrections": sum(r.kind == "correction" for r in recs),
+        "by_seq": {r.seq: r for r in recs},
+        "modes": [m.mode for _, m, _ in got.modes],
+    }
 
 
 def check_agrees_with_logs(out: Path, s: dict) -> None:
@@ -62,8 +66,10 @@ def check_agrees_with_logs(out: Path, s: dict) -> None:
     acks = [a for a in teacher_acks(out) if a["ok"] and a["kind"] != "mode"]
     for rid in s["demonstrations_per_robot"]:
         got = logged(out, rid)
-        assert (got["demonstrations"], got["corrections"]) == (s["demonstrations_per_robot"][rid],
-                                                               s["corrections_per_robot"][rid]), rid
+        assert (got["demonstrations"], got["corrections"]) == (
+            s["demonstrations_per_robot"][rid],
+            s["corrections_per_robot"][rid],
+        ), rid
         for a in acks:
             if a["robot"] == rid:
                 rec = got["by_seq"][a["seq"]]
@@ -71,15 +77,21 @@ def check_agrees_with_logs(out: Path, s: dict) -> None:
         # every mode change acknowledged is in the log, in order (the log may hold one more whose
         # acknowledgement a killed teacher never wrote down)
         switched = iter(got["modes"])
-        assert all(a["action"] in switched for a in teacher_acks(out)
-                   if a["ok"] and a["kind"] == "mode" and a["robot"] == rid), (rid, got["modes"])
+        assert all(
+            a["action"] in switched for a in teacher_acks(out) if a["ok"] and a["kind"] == "mode" and a["robot"] == rid
+        ), (rid, got["modes"])
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_signalled_run_stops_cleanly_writes_its_summary_and_says_it_was_interrupted(tmp_path, sig):
     out = tmp_path / "run"
-    p = subprocess.Popen([sys.executable, "-m", "fleet.cli", "run", str(CONFIG), "--robots", "3", "--seed", "3",
-                          "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "fleet.cli", "run", str(CONFIG), "--robots", "3", "--seed", "3", "--out", str(out)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 120
         while len(teacher_acks(out)) < 10 and p.poll() is None and time.monotonic() < deadline:
@@ -119,8 +131,12 @@ def test_a_process_that_keeps_dying_ends_the_run_naming_it_and_quoting_its_log(t
         threading.Thread(target=loop, daemon=True).start()
 
     with pytest.raises(RuntimeError) as err:
-        run(str(CONFIG), str(tmp_path), overrides_from(2, "common", 1, extra={"supervision.max_restarts": 2}),
-            on_started=keep_killing)
+        run(
+            str(CONFIG),
+            str(tmp_path),
+            overrides_from(2, "common", 1, extra={"supervision.max_restarts": 2}),
+            on_started=keep_killing,
+        )
     msg = str(err.value)
     assert "robot robot2 exited with -9" in msg and "at most 2 restarts" in msg, msg
     assert f"The last lines of {tmp_path / 'proc' / 'robot-robot2.log'}:" in msg, msg
@@ -144,9 +160,21 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
             while "fleet up" not in clock_log.read_text():
                 time.sleep(0.05)
             for who in ("policy/service", "robot/robot9"):
-                health[who] = subprocess.run([sys.executable, "-m", "fleet.cli", "alive", str(CONFIG), who,
-                                              "--timeout", "2", *settings.to_args()], cwd=ROOT,
-                                             capture_output=True).returncode
+                health[who] = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "fleet.cli",
+                        "alive",
+                        str(CONFIG),
+                        who,
+                        "--timeout",
+                        "2",
+                        *settings.to_args(),
+                    ],
+                    cwd=ROOT,
+                    capture_output=True,
+                ).returncode
 
         def loop():
             rng = random.Random(7)
@@ -179,8 +207,13 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
 
     Proc.start = start
     try:
-        s = run(str(CONFIG), str(tmp_path), overrides_from(3, "common", 5), on_started=chaos,
-                record=str(tmp_path / "session.mcap"))
+        s = run(
+            str(CONFIG),
+            str(tmp_path),
+            overrides_from(3, "common", 5),
+            on_started=chaos,
+            record=str(tmp_path / "session.mcap"),
+        )
     finally:
         Proc.start = real_start
     assert len(kills) == len(order), kills
@@ -194,8 +227,9 @@ def test_chaos_any_role_killed_the_session_heals_learns_and_loses_nothing(tmp_pa
     logs = {p.stem: p.read_text() for p in (tmp_path / "proc").glob("*.log")}
     for k in kills:
         role, ident = k.split()
-        name = {"policy": "policy-service", "teacher": "teacher-sim", "clock": "clock",
-                "recorder": "recorder"}.get(role, f"{role}-{ident}")
+        name = {"policy": "policy-service", "teacher": "teacher-sim", "clock": "clock", "recorder": "recorder"}.get(
+            role, f"{role}-{ident}"
+        )
         up = RECORDING if role == "recorder" else UP
         assert len(up.findall(logs[name])) >= 2, (k, logs[name][-2000:])  # it came up again
     assert not left_behind(tmp_path)

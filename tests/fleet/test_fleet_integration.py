@@ -1,5 +1,6 @@
 """The fleet as it really runs: every component its own OS process, real Zenoh peers on loopback
 (multicast off), real PyBullet worlds, real MCAP logs read back."""
+
 import json
 import os
 import signal
@@ -24,9 +25,21 @@ from tests.conftest import CONFIG
 pytestmark = pytest.mark.integration
 
 WALL = ("wall_time_s", "clock_wall_time_s", "ticks_per_s")
-SUMMARY_KEYS = {"robots", "policy", "seed", "episodes", "demonstrations_total", "demonstrations_per_robot",
-                "corrections_total", "training_time_s", "longest_request_period_s", "mean_wait_s", "autonomy",
-                "learned", "wall_time_s"}
+SUMMARY_KEYS = {
+    "robots",
+    "policy",
+    "seed",
+    "episodes",
+    "demonstrations_total",
+    "demonstrations_per_robot",
+    "corrections_total",
+    "training_time_s",
+    "longest_request_period_s",
+    "mean_wait_s",
+    "autonomy",
+    "learned",
+    "wall_time_s",
+}
 
 
 def teacher_acks(out: Path) -> list[dict]:
@@ -70,8 +83,13 @@ def test_same_config_and_seed_give_the_same_summary(tmp_path):
     r = train(load_config(CONFIG, overrides_from(2, "common", 4)), keep=True)
     assert r.records == read_records(tmp_path / "a")
     assert (r.learned, r.demonstrations, r.corrections, r.episodes, r.training_time_s, r.ticks) == (
-        a["learned"], a["demonstrations_per_robot"], a["corrections_per_robot"], a["episodes"], a["training_time_s"],
-        a["ticks"])
+        a["learned"],
+        a["demonstrations_per_robot"],
+        a["corrections_per_robot"],
+        a["episodes"],
+        a["training_time_s"],
+        a["ticks"],
+    )
 
 
 def run_three_ways(config, overrides: dict, out: Path) -> tuple[dict, Session]:
@@ -88,8 +106,11 @@ def run_three_ways(config, overrides: dict, out: Path) -> tuple[dict, Session]:
     for rid in cfg.robot_ids:
         assert inproc.cores[rid].records == [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records], rid
     eps = json.loads((out / "episodes.json").read_text())
-    assert (inproc.judge.episodes.list, inproc.judge.episodes.learned, ticks) == (eps["episodes"], eps["learned"],
-                                                                                   eps["ticks"])
+    assert (inproc.judge.episodes.list, inproc.judge.episodes.learned, ticks) == (
+        eps["episodes"],
+        eps["learned"],
+        eps["ticks"],
+    )
     assert session_summary(read_mcap(out / "session.mcap")) == {k: v for k, v in s.items() if k not in WALL}
     return s, inproc
 
@@ -97,8 +118,9 @@ def run_three_ways(config, overrides: dict, out: Path) -> tuple[dict, Session]:
 def test_a_staggered_fleet_is_the_same_session_in_process_and_in_its_session_log(tmp_path):
     # robot k joins at 25 k simulated seconds (beacon homing: 1 s ticks), robots 2 and 3 in the middle of
     # an episode of at most 40 s; the cap ends the run after 150 s
-    over = overrides_from(3, "individual", 1, extra={"robots.stagger_s": 25.0, "clock.max_training_s": 150.0,
-                                                     "clock.max_episode_s": 40.0})
+    over = overrides_from(
+        3, "individual", 1, extra={"robots.stagger_s": 25.0, "clock.max_training_s": 150.0, "clock.max_episode_s": 40.0}
+    )
     s, inproc = run_three_ways(CONFIG, over, tmp_path)
     late = [x for x in inproc.records if x.robot == "robot3"]
     assert {x.mode for x in late if x.time < 50.0 - 1e-9} == {"off"} and late[50].mode == "cba"
@@ -110,11 +132,17 @@ def test_a_heterogeneous_fleet_is_the_same_session_in_process_and_in_its_session
     # two quadrupeds, which learn one policy (a group); short episodes, so a few end in the 90 s cap. The
     # quadrupeds join 10 and 20 s late (off until then); from the second episode on the whole fleet is in.
     config = SHIPPED / "playground.toml"
-    entries = [{"id": "qrio1", "platform": "humanoid", "policy": "humanoids"},
-               {"id": "aibo1", "platform": "quadruped", "policy": "quadrupeds"},
-               {"id": "aibo2", "platform": "quadruped", "policy": "quadrupeds"}]
-    over = {"robots.entries": entries, "robots.stagger_s": 10.0, "clock.max_training_s": 90.0,
-            "clock.max_episode_s": 30.0}
+    entries = [
+        {"id": "qrio1", "platform": "humanoid", "policy": "humanoids"},
+        {"id": "aibo1", "platform": "quadruped", "policy": "quadrupeds"},
+        {"id": "aibo2", "platform": "quadruped", "policy": "quadrupeds"},
+    ]
+    over = {
+        "robots.entries": entries,
+        "robots.stagger_s": 10.0,
+        "clock.max_training_s": 90.0,
+        "clock.max_episode_s": 30.0,
+    }
     s, inproc = run_three_ways(config, over, tmp_path)
     assert s["policy_of"] == {"qrio1": "humanoids", "aibo1": "quadrupeds", "aibo2": "quadrupeds"}
     assert s["episodes"] >= 3 and all(n > 0 for n in s["demonstrations_per_robot"].values())
@@ -131,8 +159,9 @@ def test_a_killed_lci_loses_no_acknowledged_demonstration(tmp_path):
             deadline = time.monotonic() + 120
             while time.monotonic() < deadline:
                 try:
-                    acks = [a for a in teacher_acks(tmp_path) if a["ok"] and a["robot"] == "robot2"
-                            and a["kind"] != "mode"]
+                    acks = [
+                        a for a in teacher_acks(tmp_path) if a["ok"] and a["robot"] == "robot2" and a["kind"] != "mode"
+                    ]
                 except FileNotFoundError:
                     acks = []
                 if len(acks) >= 8:
@@ -174,24 +203,51 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path, mon
                 for role, ident in (("clock", "main"), ("policy", "service"), ("lci", "robot1"), ("robot", "robot1")):
                     node.wait_alive(role, {ident}, timeout=60)
                 time.sleep(0.5)
-                put_keys = [keys.clock(), keys.action("robot1"), keys.pose("robot1"), keys.shared("robot1", "myBeaconID"),
-                            keys.state("robot1", "private"), keys.state("robot1", "calculated"),
-                            keys.request("robot1"), keys.event("robot1"), keys.teacher_tick("sim"),
-                            keys.handover("robot2", "robot1"), keys.status("robot1")]
+                put_keys = [
+                    keys.clock(),
+                    keys.action("robot1"),
+                    keys.pose("robot1"),
+                    keys.shared("robot1", "myBeaconID"),
+                    keys.state("robot1", "private"),
+                    keys.state("robot1", "calculated"),
+                    keys.request("robot1"),
+                    keys.event("robot1"),
+                    keys.teacher_tick("sim"),
+                    keys.handover("robot2", "robot1"),
+                    keys.status("robot1"),
+                ]
                 for k in put_keys:
                     for payload in BAD:
-                        for enc in ("application/json;flexmlfd.ClockTick", "text/plain", "application/json;flexmlfd.Pose"):
+                        for enc in (
+                            "application/json;flexmlfd.ClockTick",
+                            "text/plain",
+                            "application/json;flexmlfd.Pose",
+                        ):
                             node.session.put(k, payload, encoding=enc, attachment=node.signer.sign(k, payload))
                 # well-formed, but an object the beacon world cannot take
-                node.publish(keys.handover("robot2", "robot1"),
-                             Handover(tick=0, to="robot1", seq=1, item={"colour": "purple"}))
+                node.publish(
+                    keys.handover("robot2", "robot1"), Handover(tick=0, to="robot1", seq=1, item={"colour": "purple"})
+                )
                 replies = []
-                for k in (keys.policy_query("common"), keys.policy_train("common"), keys.demonstration("robot1"),
-                          keys.correction("robot1"), keys.undo("robot1"), keys.mode("robot1")):
+                for k in (
+                    keys.policy_query("common"),
+                    keys.policy_train("common"),
+                    keys.demonstration("robot1"),
+                    keys.correction("robot1"),
+                    keys.undo("robot1"),
+                    keys.mode("robot1"),
+                ):
                     for payload in BAD:
-                        for r in node.session.get(k, payload=payload, encoding="application/json;flexmlfd.Demonstration",
-                                                  attachment=node.signer.sign(k, payload), timeout=10):
-                            replies.append((k, r.ok is not None and Ack.model_validate_json(r.ok.payload.to_bytes()).ok))
+                        for r in node.session.get(
+                            k,
+                            payload=payload,
+                            encoding="application/json;flexmlfd.Demonstration",
+                            attachment=node.signer.sign(k, payload),
+                            timeout=10,
+                        ):
+                            replies.append(
+                                (k, r.ok is not None and Ack.model_validate_json(r.ok.payload.to_bytes()).ok)
+                            )
                 sent["replies"] = replies
 
         threading.Thread(target=attack, daemon=True).start()

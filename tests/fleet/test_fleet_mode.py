@@ -1,5 +1,6 @@
 """`flexmlfd run`'s Zenoh topology by fleet size (issue 15): peers on loopback for small fleets, clients
 of the launcher as router for large ones, unless the config names a mode."""
+
 from fleet.bus.zconfig import CLIENTS_FROM, fleet_mode, rendezvous_mode
 from fleet.config import load_config
 from tests.conftest import CONFIG

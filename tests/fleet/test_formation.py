@@ -1,5 +1,6 @@
 """A fleet that cannot form says so (issue 15): the pure part (who is missing, why, in one text) and one
 real 2-robot run in which an LCI's process is alive but never declares its liveliness token."""
+
 import os
 import signal
 import threading
@@ -22,19 +23,24 @@ def test_missing_lists_every_absent_peer_in_the_topology_order():
 
 
 def test_explain_says_for_each_missing_process_why():
-    states = {"lci/robot7": ProcState(11, 1, 3, "proc/lci-robot7.log", "ValueError: bad gamma"),
-              "robot/robot24": ProcState(4242, None, 0, "proc/robot-robot24.log", "robot robot24: starting")}
+    states = {
+        "lci/robot7": ProcState(11, 1, 3, "proc/lci-robot7.log", "ValueError: bad gamma"),
+        "robot/robot24": ProcState(4242, None, 0, "proc/robot-robot24.log", "robot robot24: starting"),
+    }
     text = explain(["lci/robot7", "robot/robot24", "recorder/x"], states, 60.0, 49)
     lines = text.splitlines()
     assert lines[0].startswith("the fleet did not form: 3 of 49 processes never came up within 60 s")
-    assert lines[1] == ("  lci/robot7 never came up: its process exited 1 (restarted 3 times), "
-                        "see proc/lci-robot7.log: ValueError: bad gamma")
+    assert lines[1] == (
+        "  lci/robot7 never came up: its process exited 1 (restarted 3 times), "
+        "see proc/lci-robot7.log: ValueError: bad gamma"
+    )
     assert lines[2].startswith("  robot/robot24: process alive (pid 4242) but no liveliness token after 60 s")
     assert lines[2].endswith("robot robot24: starting")
     assert "recorder/x: no process of this run is it" in lines[3]
     seen_up = ProcState(7, None, 0, "proc/lci-robot3.log", "lci robot3 up (policy robot3, mode cba)", logged_up=True)
-    assert "did not reach the clock in 60 s (Zenoh discovery)" in explain(["lci/robot3"], {"lci/robot3": seen_up},
-                                                                          60.0, 49)
+    assert "did not reach the clock in 60 s (Zenoh discovery)" in explain(
+        ["lci/robot3"], {"lci/robot3": seen_up}, 60.0, 49
+    )
 
 
 def test_the_formation_timeout_grows_with_the_fleet_unless_set():
@@ -72,8 +78,12 @@ def test_a_fleet_that_cannot_form_ends_the_run_naming_who_is_missing(tmp_path):
         threading.Thread(target=thaw, daemon=True).start()
 
     with pytest.raises(RuntimeError) as err:
-        run(str(CONFIG), str(tmp_path), overrides_from(2, "individual", 1, extra={"clock.form_timeout_s": 25.0}),
-            on_started=freeze)
+        run(
+            str(CONFIG),
+            str(tmp_path),
+            overrides_from(2, "individual", 1, extra={"clock.form_timeout_s": 25.0}),
+            on_started=freeze,
+        )
     msg = str(err.value)
     assert "the fleet did not form: 1 of 6 processes never came up" in msg, msg
     assert f"lci/robot2: process alive (pid {frozen[0]}) but no liveliness token after" in msg, msg

@@ -1,5 +1,6 @@
 """The session recording's Foxglove channel: Foxglove's published JSON schema (tests/data/foxglove/, see
 SOURCE.md there), messages that validate against it, one whole scene per tick of the poses."""
+
 import json
 from pathlib import Path
 
@@ -23,9 +24,15 @@ def test_the_embedded_schema_is_foxglove_s_published_one():
 
 
 def test_a_scene_validates_and_places_robots_and_marks():
-    u = foxglove.scene_update({"robot2": {"x": 0.5, "y": -0.25, "yaw": 1.0, "r": 0.1, "tick": 3},
-                               "robot1": {"x": 0.0, "y": 0.0, "yaw": 0.0, "r": 0.1, "tick": 3}},
-                              ARENA, 1_765_000_000_123_456_789, {"robot2": "waiting"})
+    u = foxglove.scene_update(
+        {
+            "robot2": {"x": 0.5, "y": -0.25, "yaw": 1.0, "r": 0.1, "tick": 3},
+            "robot1": {"x": 0.0, "y": 0.0, "yaw": 0.0, "r": 0.1, "tick": 3},
+        },
+        ARENA,
+        1_765_000_000_123_456_789,
+        {"robot2": "waiting"},
+    )
     jsonschema.validate(u, json.loads(PUBLISHED.read_text()))
     arena, r1, r2 = u["entities"]
     assert [e["id"] for e in u["entities"]] == ["arena", "robot/robot1", "robot/robot2"]
@@ -50,8 +57,9 @@ def test_the_session_recording_has_the_scene_channel(tmp_path, cfg):
             pose = Pose(tick=t, time=t * 0.5, episode=0, x=0.1 * t, y=float(i), yaw=0.0, radius=0.1)
             w.add(K.pose(rid), Pose.encoding(), encode(pose), t_wall + t * 1000 + i)
         if t == 1:
-            req = DemoRequest(robot="robot1", request_id=1, tick=t, time=0.5, pending=True,
-                              state=StateSnapshot(vector=[0.0]))
+            req = DemoRequest(
+                robot="robot1", request_id=1, tick=t, time=0.5, pending=True, state=StateSnapshot(vector=[0.0])
+            )
             w.add(K.request("robot1"), DemoRequest.encoding(), encode(req), t_wall + 1500)
     w.close({"written": w.written})
     c = read_mcap(p)

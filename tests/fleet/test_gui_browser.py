@@ -3,6 +3,7 @@ real fleet: separate processes, real Zenoh peers, real PyBullet worlds, real MCA
 
 The test plays a person: it reads each robot's state off the page, decides with the task's rules, and
 answers by clicking and by keyboard; every click's acknowledgement is then looked up in the logs."""
+
 import json
 import os
 import shutil
@@ -28,8 +29,15 @@ pytestmark = pytest.mark.integration
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(os.environ.get("FLEXMLFD_ARTIFACTS", ROOT / "test-artifacts"))
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run", "--disable-quic"]
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
 
 # the page's view of each robot: what a person reads off the panel
 READ_PANELS = """() => [...document.querySelectorAll('.panel')].map(p => ({
@@ -45,6 +53,7 @@ def browser():
     if not os.path.exists(CHROMIUM):
         pytest.fail(f"{CHROMIUM} is missing: `make test` installs Debian's chromium package")
     from playwright.sync_api import sync_playwright
+
     with sync_playwright() as p:
         b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
         yield b
@@ -126,6 +135,7 @@ CROSS_SITE = """async (url) => {
 def http_post(url: str, body: bytes, headers: dict) -> int:
     import urllib.error
     import urllib.request
+
     req = urllib.request.Request(url + "api/command", data=body, method="POST", headers=headers)
     try:
         with urllib.request.urlopen(req, timeout=15) as r:
@@ -145,11 +155,16 @@ def cross_site_attempts(browser, url: str) -> tuple[dict, list[int]]:
     ctx.close()
     body = json.dumps({"robot": "robot2", "op": "mode", "mode": "manual", "teacher": "evil"}).encode()
     origin = url.rstrip("/")
-    codes = [http_post(url, body, {"Content-Type": "text/plain", "Origin": "http://evil.example"}),
-             http_post(url, body, {"Content-Type": "application/json", "Origin": "http://evil.example",
-                                   "X-Flexmlfd-Token": "guessed"}),
-             http_post(url, body, {"Content-Type": "application/json", "Origin": origin}),  # no token
-             http_post(url, body, {"Content-Type": "application/json", "Origin": origin, "X-Flexmlfd-Token": "x"})]
+    codes = [
+        http_post(url, body, {"Content-Type": "text/plain", "Origin": "http://evil.example"}),
+        http_post(
+            url,
+            body,
+            {"Content-Type": "application/json", "Origin": "http://evil.example", "X-Flexmlfd-Token": "guessed"},
+        ),
+        http_post(url, body, {"Content-Type": "application/json", "Origin": origin}),  # no token
+        http_post(url, body, {"Content-Type": "application/json", "Origin": origin, "X-Flexmlfd-Token": "x"}),
+    ]
     return seen, codes
 
 
@@ -189,9 +204,18 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         if (done["click"] + done["key"]) % 2 == 0:  # by mouse
             best, _ok = task.oracle(p["features"], ctx)
             done["click"] += 1
-            return checked(p, acked(page, acks, lambda: page.click(
-                f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]', timeout=3000),
-                "demonstration"))
+            return checked(
+                p,
+                acked(
+                    page,
+                    acks,
+                    lambda: page.click(
+                        f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]',
+                        timeout=3000,
+                    ),
+                    "demonstration",
+                ),
+            )
         # by keyboard: take the next request from the queue, read its state, pick the action
         page.locator("aside h2").first.click()  # focus the page, not a control
         page.keyboard.press("n")
@@ -208,9 +232,14 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         another state. Undo it, as a careful person would."""
         if a is None:  # the control was disabled by then: nothing was sent
             return None
-        if a.get("ok") and a.get("seq") and (
+        if (
+            a.get("ok")
+            and a.get("seq")
+            and (
                 (a["op"] == "demonstration" and str(a.get("request_id")) != seen["pending"])
-                or (a["op"] == "correction" and str(a.get("tick")) != seen["tick"])):
+                or (a["op"] == "correction" and str(a.get("tick")) != seen["tick"])
+            )
+        ):
             u = acked(page, acks, lambda: page.click(f'.panel[data-robot="{a["robot"]}"] button.undo'), "undo")
             assert u["ok"] and u["op"] == "undo", u
             return None
@@ -232,9 +261,18 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
             if p["bar"] == "executing" and p["kind"] == "autonomous" and complete(feats):
                 best, ok = task.oracle(feats, ctx)
                 if p["action"] not in ok:  # a wrong autonomous step: correct it
-                    checked(p, acked(page, acks, lambda rid=rid, best=best: page.click(
-                        f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]', timeout=3000),
-                        "correction"))
+                    checked(
+                        p,
+                        acked(
+                            page,
+                            acks,
+                            lambda rid=rid, best=best: page.click(
+                                f'.panel[data-robot="{rid}"] button[data-op="correction"][data-action="{best}"]',
+                                timeout=3000,
+                            ),
+                            "correction",
+                        ),
+                    )
                     return True
         return False
 
@@ -243,8 +281,12 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
         rid = cfg.robot_ids[-1]
         acked(page, acks, lambda: page.select_option(f'.panel[data-robot="{rid}"] select', "manual"), "mode")
         page.wait_for_selector(f'.panel[data-robot="{rid}"][data-mode="manual"]')
-        m = acked(page, acks, lambda: page.click(
-            f'.panel[data-robot="{rid}"] button[data-op="demonstration"][data-action="Search"]'), "demonstration")
+        m = acked(
+            page,
+            acks,
+            lambda: page.click(f'.panel[data-robot="{rid}"] button[data-op="demonstration"][data-action="Search"]'),
+            "demonstration",
+        )
         assert m["ok"] and m["seq"] is None and m["mode"] == "manual", m
         # the robot runs the driven action on its next tick (the panel says so), then back to CBA
         page.wait_for_selector(f'.panel[data-robot="{rid}"][data-last-manual$=":Search"]')
@@ -311,7 +353,9 @@ def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, brows
             assert seen["json"] != 200 and seen["ws"] != "read the state", seen
             assert codes == [415, 403, 403, 403], codes
             gui_log = (tmp_path / "proc" / "gui-main.log").read_text()
-            assert "refused gui/api/command from http://evil.example: commands must be sent as application/json" in gui_log
+            assert (
+                "refused gui/api/command from http://evil.example: commands must be sent as application/json" in gui_log
+            )
             assert "commands need this page's token" in gui_log
             lci = next(p for p in procs if p.role == "lci" and p.ident == "robot1")
             lci.popen.send_signal(signal.SIGKILL)
@@ -319,19 +363,26 @@ def test_a_killed_lci_shows_not_connected_and_the_buttons_refuse(tmp_path, brows
             page.wait_for_selector('.panel[data-robot="robot1"][data-bar="disconnected"]', timeout=30000)
             assert "not connected" in page.inner_text('.panel[data-robot="robot1"] .bar')
             # its controls are disabled; the keyboard still asks, and the GUI says why it cannot
-            page.wait_for_selector('.panel[data-robot="robot1"] button[data-op="demonstration"][data-action="Search"]:disabled')
+            page.wait_for_selector(
+                '.panel[data-robot="robot1"] button[data-op="demonstration"][data-action="Search"]:disabled'
+            )
             assert page.is_disabled('.panel[data-robot="robot1"] select')
             page.click('.panel[data-robot="robot1"] .bar')
             page.locator("aside h2").first.click()  # focus the page, not a control
-            r1 = acked(page, acks, lambda: page.keyboard.press(f"Digit{cfg.actions.index('Search') + 1}"), "demonstration")
+            r1 = acked(
+                page, acks, lambda: page.keyboard.press(f"Digit{cfg.actions.index('Search') + 1}"), "demonstration"
+            )
             assert r1["ok"] is False and r1["robot"] == "robot1"
             err = page.wait_for_selector("#errors .err")
             assert "robot1" in err.inner_text() and "not connected" in err.inner_text()
             page.wait_for_selector('.panel[data-robot="robot1"] .ack:has-text("not done")')
             # the rest of the fleet is untouched: robot2 is still connected and takes a demonstration
             assert page.get_attribute('.panel[data-robot="robot2"]', "data-bar") == "waiting"
-            r2 = acked(page, acks, lambda: page.click(
-                '.panel[data-robot="robot2"] button[data-op="demonstration"][data-action="Search"]'))
+            r2 = acked(
+                page,
+                acks,
+                lambda: page.click('.panel[data-robot="robot2"] button[data-op="demonstration"][data-action="Search"]'),
+            )
             # recorded (seq 1), so robot2 is still in cba mode, not the manual mode the other site asked for
             assert r2["ok"] is True and r2["robot"] == "robot2" and r2["seq"] == 1 and r2["mode"] == "cba", r2
             # a second tab sees the same state
@@ -374,12 +425,14 @@ def test_panels_adapt_to_each_robots_own_features_and_actions(tmp_path, browser)
                 page.wait_for_selector(f'.panel[data-robot="{rid}"][data-bar="waiting"]', timeout=60000)
 
             def buttons(rid):
-                return page.eval_on_selector_all(f'.panel[data-robot="{rid}"] button[data-op="demonstration"]',
-                                                 "bs => bs.map(b => b.dataset.action)")
+                return page.eval_on_selector_all(
+                    f'.panel[data-robot="{rid}"] button[data-op="demonstration"]', "bs => bs.map(b => b.dataset.action)"
+                )
 
             def features(rid):
-                return page.eval_on_selector_all(f'.panel[data-robot="{rid}"] [data-feature]',
-                                                 "ts => ts.map(t => t.dataset.feature)")
+                return page.eval_on_selector_all(
+                    f'.panel[data-robot="{rid}"] [data-feature]', "ts => ts.map(t => t.dataset.feature)"
+                )
 
             for rid in (hum, quad):
                 mine = cfg.for_robot(rid)
@@ -387,8 +440,11 @@ def test_panels_adapt_to_each_robots_own_features_and_actions(tmp_path, browser)
                 assert sorted(features(rid)) == sorted(mine.feature_names)
             assert "Play" not in buttons(hum) and "Talk" not in buttons(quad)
             # the humanoid by mouse, the quadruped by keyboard: select it, press the digit of "Play"
-            r1 = acked(page, acks, lambda: page.click(
-                f'.panel[data-robot="{hum}"] button[data-op="demonstration"][data-action="Talk"]'))
+            r1 = acked(
+                page,
+                acks,
+                lambda: page.click(f'.panel[data-robot="{hum}"] button[data-op="demonstration"][data-action="Talk"]'),
+            )
             assert r1["ok"] is True and r1["robot"] == hum, r1
             page.click(f'.panel[data-robot="{quad}"] .bar')
             page.locator("aside h2").first.click()  # focus the page, not a control
@@ -449,8 +505,9 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
 
     def go():
         try:
-            result["summary"] = run(str(CONFIG), str(tmp_path), over, on_started=lambda ps, _s: procs.extend(ps),
-                                    record=str(record))
+            result["summary"] = run(
+                str(CONFIG), str(tmp_path), over, on_started=lambda ps, _s: procs.extend(ps), record=str(record)
+            )
         except Exception as exc:
             result["error"] = exc
 
@@ -465,14 +522,16 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
         assert len(lay["panels"]) == 7
         assert all(p["bottom"] <= 768 and p["right"] <= 1366 for p in lay["panels"]), lay["panels"]
         waiting = [p["robot"] for p in lay["panels"] if p["bar"] == "waiting"]
-        assert [p["robot"] for p in lay["panels"]][:len(waiting)] == waiting  # waiting ones first ...
+        assert [p["robot"] for p in lay["panels"]][: len(waiting)] == waiting  # waiting ones first ...
         assert waiting == [q for q in lay["queue"] if q in waiting]  # ... in the queue's (f(D)'s) order
         for p in lay["panels"]:
             assert p["demo"] and not p["corr"] and not p["undo"], p  # a request, no autonomous step, no record
         unseen = [c for c in lay["cells"] if c["name"].endswith("_d") and c["value"] == 4000.0]
         seen = [c for c in lay["cells"] if c["name"].endswith("_d") and c["value"] < 4000.0]
         assert all(c["text"] == "not seen" for c in unseen) and all(c["text"].endswith(" mm") for c in seen)
-        assert all(c["text"].endswith(" rad") or c["text"] == "not seen" for c in lay["cells"] if c["name"].endswith("_a"))
+        assert all(
+            c["text"].endswith(" rad") or c["text"] == "not seen" for c in lay["cells"] if c["name"].endswith("_a")
+        )
         # teach a few requests by mouse, until some robot executes on its own and shows its confidence
         deadline = time.monotonic() + 240
         confident = None
@@ -480,9 +539,14 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
             for p in page.evaluate(READ_PANELS):
                 if p["bar"] == "waiting" and p["mode"] == "cba" and len(p["features"]) == len(cfg.features):
                     best, _ok = task.oracle(p["features"], ctx)
-                    acked(page, acks, lambda p=p, best=best: page.click(
-                        f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]',
-                        timeout=2000))
+                    acked(
+                        page,
+                        acks,
+                        lambda p=p, best=best: page.click(
+                            f'.panel[data-robot="{p["robot"]}"] button[data-op="demonstration"][data-action="{best}"]',
+                            timeout=2000,
+                        ),
+                    )
                     break
             lay = page.evaluate(READ_LAYOUT)
             confident = next((p for p in lay["panels"] if p["kind"] == "autonomous" and p["conf"]), None)
@@ -494,7 +558,7 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
         page.wait_for_timeout(400)
         lay = page.evaluate(READ_LAYOUT)
         waiting = [p["robot"] for p in lay["panels"] if p["bar"] == "waiting"]
-        assert [p["robot"] for p in lay["panels"]][:len(waiting)] == waiting, lay["panels"]
+        assert [p["robot"] for p in lay["panels"]][: len(waiting)] == waiting, lay["panels"]
         assert waiting == [q for q in lay["queue"] if q in waiting]
         DOCS.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(DOCS / "gui-7-robots.png"))
@@ -507,8 +571,12 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
         t.join(timeout=120)
     assert "error" not in result, result.get("error")
     # the recording, replayed to the page: robots are "replay", waiting ones show their recorded request
-    rep = subprocess.Popen([sys.executable, "-m", "fleet.cli", "log", "replay", str(record), "--gui", "--port", "0",
-                            "-r", "1"], stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    rep = subprocess.Popen(
+        [sys.executable, "-m", "fleet.cli", "log", "replay", str(record), "--gui", "--port", "0", "-r", "1"],
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     try:
         url = None
         for line in rep.stderr:
@@ -567,8 +635,25 @@ def test_ten_panels_fit_1440x900(tmp_path, browser):
     import subprocess
     import sys
 
-    gui = subprocess.Popen([sys.executable, "-m", "fleet.cli", "gui", str(CONFIG), "--out", str(tmp_path), "--port", "0",
-                            "--stay", "--set", "robots.count=10", "--zenoh-listen", "tcp/127.0.0.1:0"], cwd=ROOT)
+    gui = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleet.cli",
+            "gui",
+            str(CONFIG),
+            "--out",
+            str(tmp_path),
+            "--port",
+            "0",
+            "--stay",
+            "--set",
+            "robots.count=10",
+            "--zenoh-listen",
+            "tcp/127.0.0.1:0",
+        ],
+        cwd=ROOT,
+    )
     try:
         page, _acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
         page.set_viewport_size({"width": 1440, "height": 900})

@@ -1,4 +1,5 @@
 """The GUI's pure parts: the fleet view folded from messages, the queue order, command checking."""
+
 import pytest
 
 from fleet.bus.messages import ClockTick, DemoRequest, LciEvent, Pose, StateSnapshot
@@ -23,19 +24,49 @@ def state(v=1.0):
 
 
 def view(cfg):
-    return FleetView("beacon", [("r1", "wheeled"), ("r2", "wheeled")], ACTIONS,
-                     {"B1_d": "private", "myBeaconID": "shared", "B1_nr": "calculated"}, "fifo", 0.5, 30.0,
-                     arena_of(cfg), "human", "wall", refresh_s=0.0)
+    return FleetView(
+        "beacon",
+        [("r1", "wheeled"), ("r2", "wheeled")],
+        ACTIONS,
+        {"B1_d": "private", "myBeaconID": "shared", "B1_nr": "calculated"},
+        "fifo",
+        0.5,
+        30.0,
+        arena_of(cfg),
+        "human",
+        "wall",
+        refresh_s=0.0,
+    )
 
 
 def ev(robot, tick, kind, pending=False, rid=None, d=0, c=0, action=None, mode="cba"):
-    return LciEvent(robot=robot, tick=tick, time=tick * 0.5, episode=0, mode=mode, kind=kind, action=action,
-                    pending=pending, request_id=rid, state=state(tick), demonstrations=d, corrections=c)
+    return LciEvent(
+        robot=robot,
+        tick=tick,
+        time=tick * 0.5,
+        episode=0,
+        mode=mode,
+        kind=kind,
+        action=action,
+        pending=pending,
+        request_id=rid,
+        state=state(tick),
+        demonstrations=d,
+        corrections=c,
+    )
 
 
 def req(robot, rid, tick, pending=True, rec=None, conf=None):
-    return DemoRequest(robot=robot, request_id=rid, tick=tick, time=tick * 0.5, pending=pending, state=state(tick),
-                       recommendation=rec, confidence=conf)
+    return DemoRequest(
+        robot=robot,
+        request_id=rid,
+        tick=tick,
+        time=tick * 0.5,
+        pending=pending,
+        state=state(tick),
+        recommendation=rec,
+        confidence=conf,
+    )
 
 
 def test_colour_bar():
@@ -54,8 +85,12 @@ def test_queue_follows_the_selection_function():
     # longest_wait counts the waiting of answered requests too
     assert queue_order(d, "longest_wait", None, ["r1", "r2", "r3"], now=6.0, waited={"r1": 10.0})[0] == "r1"
     # settle_most: the request with the most neighbours of the same policy goes first
-    near = [Pending("r1", 1, 1.0, None, 0, (0.0, 0.0), "common"), Pending("r2", 1, 2.0, None, 1, (0.5, 0.5), "common"),
-            Pending("r3", 1, 3.0, None, 2, (0.55, 0.5), "common"), Pending("r4", 1, 4.0, None, 3, (0.5, 0.55), "common")]
+    near = [
+        Pending("r1", 1, 1.0, None, 0, (0.0, 0.0), "common"),
+        Pending("r2", 1, 2.0, None, 1, (0.5, 0.5), "common"),
+        Pending("r3", 1, 3.0, None, 2, (0.55, 0.5), "common"),
+        Pending("r4", 1, 4.0, None, 3, (0.5, 0.55), "common"),
+    ]
     assert queue_order(near, "settle_most", None, ["r1", "r2", "r3", "r4"], radius=0.1)[0] == "r2"
 
 
@@ -117,23 +152,29 @@ def test_figures_use_the_run_metrics(cfg):
     assert f["autonomy"]["r2"] == 1.0 and f["autonomy"]["r1"] == 0.0
 
 
-@pytest.mark.parametrize("body, needle", [
-    ("x", "JSON object"),
-    ({"robot": "nobody", "op": "undo"}, "'nobody'"),
-    ({"robot": "robot1", "op": "dance"}, "'dance'"),
-    ({"robot": "robot1", "op": "demonstration", "action": "Jump"}, "'Jump'"),
-    ({"robot": "robot1", "op": "demonstration", "action": "Left", "request_id": -3}, "-3"),
-    ({"robot": "robot1", "op": "correction", "action": "Left", "tick": "7"}, "'7'"),
-    ({"robot": "robot1", "op": "mode", "mode": "turbo"}, "'turbo'"),
-])
+@pytest.mark.parametrize(
+    "body, needle",
+    [
+        ("x", "JSON object"),
+        ({"robot": "nobody", "op": "undo"}, "'nobody'"),
+        ({"robot": "robot1", "op": "dance"}, "'dance'"),
+        ({"robot": "robot1", "op": "demonstration", "action": "Jump"}, "'Jump'"),
+        ({"robot": "robot1", "op": "demonstration", "action": "Left", "request_id": -3}, "-3"),
+        ({"robot": "robot1", "op": "correction", "action": "Left", "tick": "7"}, "'7'"),
+        ({"robot": "robot1", "op": "mode", "mode": "turbo"}, "'turbo'"),
+    ],
+)
 def test_bad_commands_name_the_bad_value(cfg, body, needle):
     with pytest.raises(CommandError, match=needle):
         parse_command(body, cfg.actions, cfg.robot_ids)
 
 
 def test_commands_become_the_teachers_messages(cfg):
-    rid, op, msg = parse_command({"robot": "robot2", "op": "correction", "action": "Stop", "tick": 12,
-                                  "teacher": "ann"}, cfg.actions, cfg.robot_ids)
+    rid, op, msg = parse_command(
+        {"robot": "robot2", "op": "correction", "action": "Stop", "tick": 12, "teacher": "ann"},
+        cfg.actions,
+        cfg.robot_ids,
+    )
     assert (rid, op, msg.action, msg.tick, msg.teacher) == ("robot2", "correction", "Stop", 12, "gui:ann")
     _, op, msg = parse_command({"robot": "robot1", "op": "mode", "mode": "manual"}, cfg.actions, cfg.robot_ids)
     assert op == "mode" and msg.mode == "manual"
@@ -146,8 +187,19 @@ def test_panels_and_commands_follow_each_robots_own_space():
 
     c = parse_config(hetero_raw())
     sp = spaces_of(c)
-    v = FleetView(c.fleet.name, [(e.id, e.platform) for e in c.robot_entries()], c.actions, {}, "fifo", 0.5, 30.0,
-                  {"half_size": 1, "marks": []}, "human", "wall", spaces=sp)
+    v = FleetView(
+        c.fleet.name,
+        [(e.id, e.platform) for e in c.robot_entries()],
+        c.actions,
+        {},
+        "fifo",
+        0.5,
+        30.0,
+        {"half_size": 1, "marks": []},
+        "human",
+        "wall",
+        spaces=sp,
+    )
     snap = {r["id"]: r for r in v.snapshot()["robots"]}
     assert snap["q1"]["actions"] == ["Talk", "CallAIBOs", "Wait"]
     assert snap["a1"]["features"] == {"Q1d": "private", "RecvdQRIOCall": "calculated"}
@@ -200,8 +252,19 @@ def test_panels_put_waiting_robots_first_in_the_selection_function_s_order(cfg):
     assert panel_order(["r1", "r2", "r3", "r4"], ["r3", "r1"]) == ["r3", "r1", "r2", "r4"]
     assert panel_order(["r1", "r2"], []) == ["r1", "r2"]
     ids = [f"r{i}" for i in range(1, 8)]
-    v = FleetView("beacon", [(r, "wheeled") for r in ids], ACTIONS, {"B1_d": "private"}, "fifo", 0.5, 30.0,
-                  arena_of(cfg), "human", "wall", refresh_s=0.0)
+    v = FleetView(
+        "beacon",
+        [(r, "wheeled") for r in ids],
+        ACTIONS,
+        {"B1_d": "private"},
+        "fifo",
+        0.5,
+        30.0,
+        arena_of(cfg),
+        "human",
+        "wall",
+        refresh_s=0.0,
+    )
     for r in ids:
         v.on_alive("robot", r, True)
         v.on_alive("lci", r, True)
@@ -214,9 +277,19 @@ def test_panels_put_waiting_robots_first_in_the_selection_function_s_order(cfg):
 
 
 def test_features_carry_units_and_the_not_seen_value(cfg):
-    assert feature_meta("private", "real", 0.0, 4000.0) == {"kind": "private", "type": "real", "unit": "mm", "unseen": 4000.0}
+    assert feature_meta("private", "real", 0.0, 4000.0) == {
+        "kind": "private",
+        "type": "real",
+        "unit": "mm",
+        "unseen": 4000.0,
+    }
     assert feature_meta("private", "real", -1.8, 1.8)["unseen"] == 1.8
-    assert feature_meta("shared", "discrete", -1.0, 3.0) == {"kind": "shared", "type": "discrete", "unit": "", "unseen": None}
+    assert feature_meta("shared", "discrete", -1.0, 3.0) == {
+        "kind": "shared",
+        "type": "discrete",
+        "unit": "",
+        "unseen": None,
+    }
     from fleet.gui.server import spaces_of
 
     meta = spaces_of(cfg)["robot1"]["meta"]
@@ -228,15 +301,30 @@ def test_controls_are_enabled_only_when_they_can_act():
     assert not any(off.values())  # no LCI: nothing can act
     assert can_act("cba", True, True, False, 0) == {"demonstrate": True, "correct": False, "undo": False, "mode": True}
     assert can_act("cba", True, False, True, 2) == {"demonstrate": False, "correct": True, "undo": True, "mode": True}
-    assert can_act("manual", True, False, True, 0)["demonstrate"] and not can_act("manual", True, False, True, 0)["correct"]
+    assert (
+        can_act("manual", True, False, True, 0)["demonstrate"]
+        and not can_act("manual", True, False, True, 0)["correct"]
+    )
     assert not can_act("autonomous", True, True, False, 0)["demonstrate"]
     assert not can_act("off", True, False, True, 1)["correct"]
     assert not any(can_act("cba", True, True, True, 3, replay=True).values())
 
 
 def test_a_replay_shows_robots_as_replay_with_the_recorded_requests(cfg):
-    v = FleetView("beacon", [("r1", "wheeled"), ("r2", "wheeled")], ACTIONS, {"B1_d": "private"}, "fifo", 0.5,
-                  30.0, arena_of(cfg), "human", "wall", refresh_s=0.0, replay=True)
+    v = FleetView(
+        "beacon",
+        [("r1", "wheeled"), ("r2", "wheeled")],
+        ACTIONS,
+        {"B1_d": "private"},
+        "fifo",
+        0.5,
+        30.0,
+        arena_of(cfg),
+        "human",
+        "wall",
+        refresh_s=0.0,
+        replay=True,
+    )
     v.on_request(req("r2", 1, 1, rec="Left", conf=0.3))  # nobody's liveliness: a replay has none
     v.on_event(ev("r1", 1, "autonomous", action="Forward"))
     s = v.snapshot()

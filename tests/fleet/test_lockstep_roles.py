@@ -1,4 +1,5 @@
 """Each role's lockstep readiness, and the policy service's fit coalescing, on plain data (no Zenoh)."""
+
 import threading
 
 from fleet.bus.keys import Keys
@@ -14,13 +15,30 @@ IDS = ["r1", "r2"]
 
 
 def event(rid, tick, kind="autonomous"):
-    return LciEvent(robot=rid, tick=tick, time=float(tick), episode=0, mode="cba", kind=kind, action="Stop",
-                    state=StateSnapshot(vector=[0.0]))
+    return LciEvent(
+        robot=rid,
+        tick=tick,
+        time=float(tick),
+        episode=0,
+        mode="cba",
+        kind=kind,
+        action="Stop",
+        state=StateSnapshot(vector=[0.0]),
+    )
 
 
 def pose(tick, shared_version=0, handovers=0):
-    return Pose(tick=tick, time=float(tick), episode=0, x=0.0, y=0.0, yaw=0.0, radius=0.1,
-                shared_version=shared_version, handovers=handovers)
+    return Pose(
+        tick=tick,
+        time=float(tick),
+        episode=0,
+        x=0.0,
+        y=0.0,
+        yaw=0.0,
+        radius=0.1,
+        shared_version=shared_version,
+        handovers=handovers,
+    )
 
 
 def test_the_clock_waits_for_every_live_lci_event_and_robot_pose_of_the_tick():
@@ -162,6 +180,8 @@ def test_a_stalled_teacher_names_what_its_tick_waits_for():
     assert shell.missing() == ["lci/robot1's event of tick 0", "lci/robot2's event of tick 0"]
     asked = event("robot1", 0, kind="request").model_copy(update={"pending": True, "request_id": 3})
     shell.take(Item("event", keys.event("robot1"), asked))
-    assert shell.missing() == ["lci/robot2's event of tick 0",
-                               "lci/robot1's request 3 (its event of tick 0 says it is pending; heard up to 0)"]
+    assert shell.missing() == [
+        "lci/robot2's event of tick 0",
+        "lci/robot1's request 3 (its event of tick 0 says it is pending; heard up to 0)",
+    ]
     assert shell.missing(stalled_s=60.0) == []  # at this tick for less than a minute: not news

@@ -1,4 +1,5 @@
 """Session logs, log reading, replay planning, policies from logs: the pure parts, on real MCAP files."""
+
 import json
 
 import jsonschema
@@ -20,9 +21,11 @@ def write_session(path, cfg, n_ticks=30, flush_every=10):
     sent = []
     w.sizes = []  # file size after each flush
     for t in range(n_ticks):
-        for key, msg in ((K.clock(), ClockTick(tick=t, time=t * 0.5, episode=0)),
-                         (K.state("robot1", "private"), FeatureValues(tick=t, time=t * 0.5, values={"B1_d": 1.0})),
-                         (K.shared("robot1", "myBeaconID"), SharedFeature(tick=t, value=-1.0, version=t + 1))):
+        for key, msg in (
+            (K.clock(), ClockTick(tick=t, time=t * 0.5, episode=0)),
+            (K.state("robot1", "private"), FeatureValues(tick=t, time=t * 0.5, values={"B1_d": 1.0})),
+            (K.shared("robot1", "myBeaconID"), SharedFeature(tick=t, value=-1.0, version=t + 1)),
+        ):
             w.add(key, msg.encoding(), encode(msg), 1_000_000_000 + t * 1000)
             sent.append((key, encode(msg)))
         if (t + 1) % flush_every == 0:
@@ -72,6 +75,7 @@ def test_a_cut_session_log_yields_every_complete_chunk(tmp_path, cfg):
     i = info(c)
     assert i["truncated"] and i["messages"] == 60 and i["bytes_read"] < i["bytes_total"]
     from fleet.logs.reader import format_info
+
     assert "TRUNCATED" in format_info(i) and "recovered 60 messages" in format_info(i)
 
 
@@ -157,6 +161,7 @@ def test_a_summary_needs_clock_and_events(tmp_path, cfg):
 
 def test_publish_time_falls_back_to_receipt():
     from fleet.bus.messages import Undo
+
     assert publish_time_ns(Undo(), 0.5, 123) == 123
 
 
@@ -174,13 +179,38 @@ def demo_logs(tmp_path, cfg, robots=("robot1", "robot2"), n=40, seed=0):
         for s in range(1, n + 1):
             x = lows + rng.random(len(lows)) * (highs - lows)
             action = "Left" if x[1] > 0 else "Right"
-            log.append(LogRecord(seq=s, kind="demonstration" if s % 5 else "correction", robot=rid, policy=rid,
-                                 tick=s, time=s * 0.5, episode=s // 10, action=action,
-                                 state=StateSnapshot(vector=list(map(float, x)))), s)
-        log.append(LogRecord(seq=n + 1, kind="demonstration", robot=rid, policy=rid, tick=n + 1, time=0.5 * n,
-                             episode=4, action="Stop", state=StateSnapshot(vector=list(map(float, lows)))), n + 1)
-        log.append(LogRecord(seq=n + 2, kind="undo", robot=rid, policy=rid, tick=n + 2, time=0.5 * n, episode=4,
-                             undoes=n + 1), n + 2)
+            log.append(
+                LogRecord(
+                    seq=s,
+                    kind="demonstration" if s % 5 else "correction",
+                    robot=rid,
+                    policy=rid,
+                    tick=s,
+                    time=s * 0.5,
+                    episode=s // 10,
+                    action=action,
+                    state=StateSnapshot(vector=list(map(float, x))),
+                ),
+                s,
+            )
+        log.append(
+            LogRecord(
+                seq=n + 1,
+                kind="demonstration",
+                robot=rid,
+                policy=rid,
+                tick=n + 1,
+                time=0.5 * n,
+                episode=4,
+                action="Stop",
+                state=StateSnapshot(vector=list(map(float, lows))),
+            ),
+            n + 1,
+        )
+        log.append(
+            LogRecord(seq=n + 2, kind="undo", robot=rid, policy=rid, tick=n + 2, time=0.5 * n, episode=4, undoes=n + 1),
+            n + 2,
+        )
         log.close()
         paths.append(tmp_path / f"{rid}.mcap")
     return paths
@@ -199,13 +229,24 @@ def test_fit_individual_and_common_leave_undone_out(tmp_path, cfg):
     demo_logs(tmp_path, cfg)
     ind = fit_from_logs([str(tmp_path)], "individual")
     assert sorted(ind.models) == ["robot1", "robot2"]
-    assert ind.counts["robot1"] == {"points": 40, "demonstrations": 32, "corrections": 8, "undone": 1, "robots": ["robot1"]}
-    com = fit_from_logs([str(tmp_path / "robot1.mcap"), str(tmp_path / "robot2.mcap")], "common",
-                        "sklearn.neighbors.KNeighborsClassifier", {"n_neighbors": 3})
+    assert ind.counts["robot1"] == {
+        "points": 40,
+        "demonstrations": 32,
+        "corrections": 8,
+        "undone": 1,
+        "robots": ["robot1"],
+    }
+    com = fit_from_logs(
+        [str(tmp_path / "robot1.mcap"), str(tmp_path / "robot2.mcap")],
+        "common",
+        "sklearn.neighbors.KNeighborsClassifier",
+        {"n_neighbors": 3},
+    )
     assert list(com.models) == ["common"] and com.counts["common"]["points"] == 80
     assert "Stop" not in set(com.models["common"].estimator.classes_)  # the undone demonstration is out
-    early = fit_from_logs([str(tmp_path)], "common", "sklearn.neighbors.KNeighborsClassifier", {"n_neighbors": 3},
-                          first=10)
+    early = fit_from_logs(
+        [str(tmp_path)], "common", "sklearn.neighbors.KNeighborsClassifier", {"n_neighbors": 3}, first=10
+    )
     assert early.counts["common"]["points"] == 20
     save(com, tmp_path / "p.joblib")
     back = load(tmp_path / "p.joblib")
@@ -262,9 +303,20 @@ def test_a_demonstration_log_has_wall_log_time_simulated_publish_time_and_metada
     log = DemoLog(tmp_path / "robot1.mcap", topics, log_metadata(cfg, rid, rid))
     before = time.time_ns()
     for s in range(1, 6):
-        log.append(LogRecord(seq=s, kind="demonstration", robot=rid, policy=rid, tick=s, time=s * 0.5, episode=0,
-                             action="Left" if s % 2 else "Right",
-                             state=StateSnapshot(vector=[float(s)] * len(cfg.features))), time.time_ns())
+        log.append(
+            LogRecord(
+                seq=s,
+                kind="demonstration",
+                robot=rid,
+                policy=rid,
+                tick=s,
+                time=s * 0.5,
+                episode=0,
+                action="Left" if s % 2 else "Right",
+                state=StateSnapshot(vector=[float(s)] * len(cfg.features)),
+            ),
+            time.time_ns(),
+        )
     log.close()
     c = read_mcap(tmp_path / "robot1.mcap")
     assert all(m.log_time >= before for m in c.messages)  # a viewer shows today's date, not 1970

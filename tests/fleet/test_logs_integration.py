@@ -2,6 +2,7 @@
 recorded by `run --record` and by a second `flexmlfd record` that is SIGKILLed mid-run; then the
 session log alone gives back the run's summary, a replay delivers every message byte-identical and
 in order to a real subscriber, and policies fitted from the demonstration logs are evaluated."""
+
 import json
 import signal
 import subprocess
@@ -35,9 +36,23 @@ def run5(tmp_path_factory):
 
     def second_recorder(procs, settings):
         f = open(out / "killed-recorder.log", "wb")
-        p = subprocess.Popen([sys.executable, "-m", "fleet.cli", "record", str(out / "config.json"), "--out",
-                              str(out / "killed.mcap"), "--id", "killed", *settings.to_args()],
-                             stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+        p = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "fleet.cli",
+                "record",
+                str(out / "config.json"),
+                "--out",
+                str(out / "killed.mcap"),
+                "--id",
+                "killed",
+                *settings.to_args(),
+            ],
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
         state["popen"] = p
 
         def watch():
@@ -51,8 +66,13 @@ def run5(tmp_path_factory):
 
         threading.Thread(target=watch, daemon=True).start()
 
-    s = run(str(CONFIG), str(out), overrides_from(5, "individual", 1, extra={"clock.max_training_s": 250.0}),
-            on_started=second_recorder, record=str(out / "session.mcap"))
+    s = run(
+        str(CONFIG),
+        str(out),
+        overrides_from(5, "individual", 1, extra={"clock.max_training_s": 250.0}),
+        on_started=second_recorder,
+        record=str(out / "session.mcap"),
+    )
     state["done"] = True
     p = state["popen"]
     if p.poll() is None:
@@ -74,10 +94,16 @@ def test_the_session_log_alone_gives_back_the_runs_summary(run5):
     assert i["robots"] == [f"robot{k}" for k in range(1, 6)]
     for rid in i["robots"]:
         recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
-        assert i["per_robot"][rid]["demonstrations"] == s["demonstrations_per_robot"][rid] == \
-            sum(r.kind == "demonstration" for r in recs)
-        assert i["per_robot"][rid]["corrections"] == s["corrections_per_robot"][rid] == \
-            sum(r.kind == "correction" for r in recs)
+        assert (
+            i["per_robot"][rid]["demonstrations"]
+            == s["demonstrations_per_robot"][rid]
+            == sum(r.kind == "demonstration" for r in recs)
+        )
+        assert (
+            i["per_robot"][rid]["corrections"]
+            == s["corrections_per_robot"][rid]
+            == sum(r.kind == "correction" for r in recs)
+        )
     assert set(i["per_kind"]) == {"private", "shared", "calculated", "control"}
     # one private and one calculated state per robot and tick (more if a stalled tick was re-announced)
     assert i["per_kind"]["private"] == i["per_kind"]["calculated"] >= 5 * s["ticks"]
@@ -104,8 +130,22 @@ def test_log_info_reads_session_and_demonstration_logs(run5, capsys):
     assert cli(["log", "info", str(out / "session.mcap")]) == 0
     text = capsys.readouterr().out
     assert "complete" in text and "robot5" in text and "flexmlfd/beacon/lci/robot1/event" in text
-    assert cli(["log", "cat", str(out / "session.mcap"), "--topics", "flexmlfd/beacon/lci/*/event",
-                "--start", "0", "--end", "1000"]) == 0
+    assert (
+        cli(
+            [
+                "log",
+                "cat",
+                str(out / "session.mcap"),
+                "--topics",
+                "flexmlfd/beacon/lci/*/event",
+                "--start",
+                "0",
+                "--end",
+                "1000",
+            ]
+        )
+        == 0
+    )
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert lines and all(x["schema"] == "flexmlfd.LciEvent" for x in lines)
     assert cli(["log", "cat", str(out / "session.mcap"), "--topics", "nothing/here"]) == 2
@@ -141,8 +181,10 @@ def test_replay_at_rate_0_delivers_every_message_in_order_byte_identical(run5):
     got = []
     sub_session = zenoh.open(build_config(ZenohSettings(listen=[f"tcp/127.0.0.1:{port}"])))
     try:
-        sub = sub_session.declare_subscriber(Keys("replayed").all(), lambda smp: got.append(
-            (str(smp.key_expr), str(smp.encoding), smp.payload.to_bytes())))
+        sub = sub_session.declare_subscriber(
+            Keys("replayed").all(),
+            lambda smp: got.append((str(smp.key_expr), str(smp.encoding), smp.payload.to_bytes())),
+        )
         plan = remapped(msgs, "replayed")
         sent = replay(plan, ZenohSettings(connect=[f"tcp/127.0.0.1:{port}"]), rate=0, wait_s=10)
         deadline = time.monotonic() + 30
@@ -170,10 +212,33 @@ def test_policies_fitted_from_the_logs_are_evaluated(run5, tmp_path, capsys):
         assert f"{rid}: {points[rid]} points" in fit_out
     assert f"common: {sum(points.values())} points" in fit_out
     reports = {}
-    common = ["evaluate", str(CONFIG), "--robots", "5", "--episodes", "20", "--seed", "9", "--max-episode-s", "30",
-              "--json"]
-    assert cli(common + ["--policy-file", str(tmp_path / "individual.joblib"), "--policy", "individual",
-                         "--out", str(tmp_path / "ind.json")]) == 0
+    common = [
+        "evaluate",
+        str(CONFIG),
+        "--robots",
+        "5",
+        "--episodes",
+        "20",
+        "--seed",
+        "9",
+        "--max-episode-s",
+        "30",
+        "--json",
+    ]
+    assert (
+        cli(
+            common
+            + [
+                "--policy-file",
+                str(tmp_path / "individual.joblib"),
+                "--policy",
+                "individual",
+                "--out",
+                str(tmp_path / "ind.json"),
+            ]
+        )
+        == 0
+    )
     reports["individual"] = json.loads(capsys.readouterr().out)
     assert cli(common + ["--from-logs", str(out / "logs"), "--policy", "common"]) == 0
     reports["common"] = json.loads(capsys.readouterr().out)

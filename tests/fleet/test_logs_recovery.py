@@ -1,4 +1,5 @@
 """The truncation recovery both MCAP readers share (fleet/logs/recovery.py), on real files cut at every byte."""
+
 from mcap.records import Footer, Header, Message
 
 from fleet.bus.messages import StateSnapshot
@@ -6,8 +7,11 @@ from fleet.logs.reader import read_mcap
 from fleet.logs.recovery import read_complete
 from lci.log import DemoLog, LogRecord, read_log
 
-TOPICS = {"demonstration": "flexmlfd/f/lci/r1/demonstration", "correction": "flexmlfd/f/lci/r1/correction",
-          "undo": "flexmlfd/f/lci/r1/undo"}
+TOPICS = {
+    "demonstration": "flexmlfd/f/lci/r1/demonstration",
+    "correction": "flexmlfd/f/lci/r1/correction",
+    "undo": "flexmlfd/f/lci/r1/undo",
+}
 
 
 def write(path, n=6, close=True):
@@ -15,8 +19,20 @@ def write(path, n=6, close=True):
     log = DemoLog(path, TOPICS, {"flexmlfd": {"robot": "r1"}})
     ends = []
     for i in range(1, n + 1):
-        log.append(LogRecord(seq=i, kind="demonstration", robot="r1", policy="r1", tick=i, time=i * 0.25, episode=0,
-                             action="Left", state=StateSnapshot(vector=[float(i)])), i)
+        log.append(
+            LogRecord(
+                seq=i,
+                kind="demonstration",
+                robot="r1",
+                policy="r1",
+                tick=i,
+                time=i * 0.25,
+                episode=0,
+                action="Left",
+                state=StateSnapshot(vector=[float(i)]),
+            ),
+            i,
+        )
         ends.append(path.stat().st_size)
     if close:
         log.close()
@@ -88,6 +104,11 @@ def test_both_readers_say_what_the_shared_recovery_says(tmp_path):
         q.write_bytes(data[:cut])
         _, r = read(q)
         c, d = read_mcap(q), read_log(q)
-        assert (c.truncated, c.error, c.bytes_read, c.bytes_total, c.chunks) == \
-            (r.truncated, r.error, r.bytes_read, r.bytes_total, r.chunks)
+        assert (c.truncated, c.error, c.bytes_read, c.bytes_total, c.chunks) == (
+            r.truncated,
+            r.error,
+            r.bytes_read,
+            r.bytes_total,
+            r.chunks,
+        )
         assert (d.truncated, d.bytes_read, d.bytes_total) == (r.truncated, r.bytes_read, r.bytes_total)

@@ -9,12 +9,15 @@ def test_round_trip():
     assert m.encoding() == "application/json;flexmlfd.ClockTick"
 
 
-@pytest.mark.parametrize("payload,enc,why", [
-    (b"{not json", "application/json;flexmlfd.ClockTick", "ClockTick"),
-    (b'{"tick": -1, "time": 0, "episode": 0}', "application/json;flexmlfd.ClockTick", "tick"),
-    (b'{"tick": 1, "time": 0, "episode": 0}', "application/json;flexmlfd.Pose", "encoding"),
-    (b'{"tick": 1, "time": 0, "episode": 0, "extra": 1}', "application/json;flexmlfd.ClockTick", "extra"),
-])
+@pytest.mark.parametrize(
+    "payload,enc,why",
+    [
+        (b"{not json", "application/json;flexmlfd.ClockTick", "ClockTick"),
+        (b'{"tick": -1, "time": 0, "episode": 0}', "application/json;flexmlfd.ClockTick", "tick"),
+        (b'{"tick": 1, "time": 0, "episode": 0}', "application/json;flexmlfd.Pose", "encoding"),
+        (b'{"tick": 1, "time": 0, "episode": 0, "extra": 1}', "application/json;flexmlfd.ClockTick", "extra"),
+    ],
+)
 def test_bad_messages_say_where_and_why(payload, enc, why):
     with pytest.raises(MessageError) as e:
         decode(payload, enc, ClockTick, "flexmlfd/f/clock")

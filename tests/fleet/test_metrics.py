@@ -8,18 +8,35 @@ from fleet.metrics import EventRecord
 
 
 def r(t, robot, kind, pending=False, q=None, d=0, c=0, mode="cba"):
-    return EventRecord(tick=t, time=t * 0.5, episode=0, robot=robot, kind=kind, action=None, pending=pending,
-                       request_id=q, demonstrations=d, corrections=c, mode=mode)
+    return EventRecord(
+        tick=t,
+        time=t * 0.5,
+        episode=0,
+        robot=robot,
+        kind=kind,
+        action=None,
+        pending=pending,
+        request_id=q,
+        demonstrations=d,
+        corrections=c,
+        mode=mode,
+    )
 
 
 # two robots, tick 0.5 s: A asks at t=1 (answered after 3 ticks), B asks at t=2 (answered after 1)
 RECS = [
-    r(0, "A", "autonomous"), r(0, "B", "autonomous"),
-    r(1, "A", "request", True, 1), r(1, "B", "autonomous"),
-    r(2, "A", "waiting", True, 1), r(2, "B", "request", True, 1),
-    r(3, "A", "waiting", True, 1, d=0), r(3, "B", "autonomous", d=1),
-    r(4, "A", "demonstrated", d=1), r(4, "B", "autonomous", d=1, c=1),
-    r(5, "A", "autonomous", d=1), r(5, "B", "request", True, 2, d=1, c=1),
+    r(0, "A", "autonomous"),
+    r(0, "B", "autonomous"),
+    r(1, "A", "request", True, 1),
+    r(1, "B", "autonomous"),
+    r(2, "A", "waiting", True, 1),
+    r(2, "B", "request", True, 1),
+    r(3, "A", "waiting", True, 1, d=0),
+    r(3, "B", "autonomous", d=1),
+    r(4, "A", "demonstrated", d=1),
+    r(4, "B", "autonomous", d=1, c=1),
+    r(5, "A", "autonomous", d=1),
+    r(5, "B", "request", True, 2, d=1, c=1),
 ]
 
 
@@ -74,8 +91,14 @@ def test_the_aggregates_rohe_is_the_metrics_one():
 def test_requests_per_episode_and_mode_changes():
     recs = [dataclasses.replace(x, episode=0 if x.tick < 3 else 1) for x in RECS]
     assert metrics.requests_per_episode(recs) == {"A": [1, 0], "B": [1, 1]}
-    modes = [r(0, "A", "idle", mode="off"), r(1, "A", "request"), r(2, "A", "autonomous", mode="autonomous"),
-             r(3, "A", "request"), r(0, "B", "autonomous"), r(1, "B", "idle", mode="manual")]
+    modes = [
+        r(0, "A", "idle", mode="off"),
+        r(1, "A", "request"),
+        r(2, "A", "autonomous", mode="autonomous"),
+        r(3, "A", "request"),
+        r(0, "B", "autonomous"),
+        r(1, "B", "idle", mode="manual"),
+    ]
     # A's join from "off" is not a change; to autonomous and back to cba are two; B to manual is one
     assert metrics.mode_changes(modes) == {"A": 2, "B": 1}
 
@@ -83,15 +106,48 @@ def test_requests_per_episode_and_mode_changes():
 def test_a_record_is_written_with_words_and_read_back_also_from_the_old_one_letter_keys(tmp_path):
     from fleet.bus.messages import LciEvent
 
-    ev = LciEvent(robot="A", tick=3, time=1.5, episode=1, mode="cba", kind="request", action="Left", pending=True,
-                  request_id=2, demonstrations=4, corrections=1)
+    ev = LciEvent(
+        robot="A",
+        tick=3,
+        time=1.5,
+        episode=1,
+        mode="cba",
+        kind="request",
+        action="Left",
+        pending=True,
+        request_id=2,
+        demonstrations=4,
+        corrections=1,
+    )
     rec = EventRecord.of(ev)
-    assert rec.as_json() == {"tick": 3, "time": 1.5, "episode": 1, "robot": "A", "kind": "request", "action": "Left",
-                             "pending": True, "request_id": 2, "demonstrations": 4, "corrections": 1, "mode": "cba"}
+    assert rec.as_json() == {
+        "tick": 3,
+        "time": 1.5,
+        "episode": 1,
+        "robot": "A",
+        "kind": "request",
+        "action": "Left",
+        "pending": True,
+        "request_id": 2,
+        "demonstrations": 4,
+        "corrections": 1,
+        "mode": "cba",
+    }
     assert EventRecord.from_json(json.loads(json.dumps(rec.as_json()))) == rec
     # a line of an events.jsonl an older version wrote (an experiment's finished run, read for its report)
-    old = {"t": 3, "time": 1.5, "e": 1, "r": "A", "k": "request", "a": "Left", "p": True, "q": 2, "d": 4, "c": 1,
-           "m": "cba"}
+    old = {
+        "t": 3,
+        "time": 1.5,
+        "e": 1,
+        "r": "A",
+        "k": "request",
+        "a": "Left",
+        "p": True,
+        "q": 2,
+        "d": 4,
+        "c": 1,
+        "m": "cba",
+    }
     assert EventRecord.from_json(old) == rec
     assert EventRecord.from_json({k: v for k, v in old.items() if k != "m"}) == rec  # before modes: CBA
     p = tmp_path / "events.jsonl"

@@ -49,10 +49,12 @@ def test_longest_wait_takes_the_robot_that_has_waited_most_in_all():
 
 
 def test_settle_most_takes_the_request_with_most_neighbours_of_the_same_policy():
-    near = [Pending("r1", 1, 3.0, 0.5, 0, (0.50, 0.50), "common"),
-            Pending("r2", 1, 2.0, 0.5, 1, (0.10, 0.90), "common"),  # oldest, but alone
-            Pending("r3", 1, 4.0, 0.5, 2, (0.55, 0.52), "common"),
-            Pending("r4", 1, 5.0, 0.5, 3, (0.52, 0.47), "common")]
+    near = [
+        Pending("r1", 1, 3.0, 0.5, 0, (0.50, 0.50), "common"),
+        Pending("r2", 1, 2.0, 0.5, 1, (0.10, 0.90), "common"),  # oldest, but alone
+        Pending("r3", 1, 4.0, 0.5, 2, (0.55, 0.52), "common"),
+        Pending("r4", 1, 5.0, 0.5, 3, (0.52, 0.47), "common"),
+    ]
     s = state()
     s.robots = ["r1", "r2", "r3", "r4"]
     s.radius = 0.1

@@ -1,4 +1,5 @@
 """The launcher's supervision rules as plain logic: the restart budget, the log tail, what --resume keeps."""
+
 import pytest
 
 from fleet.launch.session_files import SESSION_FILES, free_part, keep_earlier
@@ -96,9 +97,18 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
             kind = rng.choice(["autonomous", "autonomous", "request", "waiting"])
             counts[r][0] += kind == "request" and rng.random() < 0.5
             counts[r][1] += kind == "autonomous" and rng.random() < 0.1
-            got[r] = EventRecord(tick=t, time=float(t), episode=live.episode, robot=r, kind=kind, action=None,
-                                 pending=kind != "autonomous", request_id=None, demonstrations=counts[r][0],
-                                 corrections=counts[r][1])
+            got[r] = EventRecord(
+                tick=t,
+                time=float(t),
+                episode=live.episode,
+                robot=r,
+                kind=kind,
+                action=None,
+                pending=kind != "autonomous",
+                request_id=None,
+                demonstrations=counts[r][0],
+                corrections=counts[r][1],
+            )
             events.append(got[r])
         done = rng.random() < 0.15
         reset = live.on_tick(t, float(t), got, done)
@@ -108,21 +118,28 @@ def test_a_restarted_clock_rebuilds_its_episodes_from_what_it_wrote(tmp_path):
     (tmp_path / "events.jsonl").write_text("".join(json.dumps(e.as_json()) + "\n" for e in events) + '{"tick": 60, "r')
     (tmp_path / "clock.jsonl").write_text("".join(json.dumps(d) + "\n" for d in decisions[:50]))
     again = Episodes(tick_s=1.0, max_episode_s=8.0)
-    r = clock_state.rebuild(again, clock_state.read_lines(tmp_path / "events.jsonl"),
-                            clock_state.read_lines(tmp_path / "clock.jsonl"), 1.0)
+    r = clock_state.rebuild(
+        again, clock_state.read_lines(tmp_path / "events.jsonl"), clock_state.read_lines(tmp_path / "clock.jsonl"), 1.0
+    )
     assert r.tick == 50 and r.reset == decisions[49]["reset"] and r.stop is False
     assert r.records == [e for e in events if e.tick < 50]  # the undecided ticks' events come again
     assert r.events == [e.as_json() for e in r.records]
     assert (tmp_path / "events.jsonl").read_text().endswith("}\n")  # the cut-short line is gone
     assert again.list and again.list == at_49.list
     assert (again.episode, again.start_tick, again.requests, again.learned, again.start_counts) == (
-        at_49.episode, at_49.start_tick, at_49.requests, at_49.learned, at_49.start_counts)
+        at_49.episode,
+        at_49.start_tick,
+        at_49.requests,
+        at_49.learned,
+        at_49.start_counts,
+    )
     assert (again.pending_verdict is None) == (at_49.pending_verdict is None)
     assert clock_state.rebuild(Episodes(1.0, 8.0), [], [], 1.0) is None  # nothing decided: a fresh start
 
 
 def test_stop_announced_reads_the_clocks_last_decision(tmp_path):
     from fleet.launch.supervision import stop_announced
+
     p = tmp_path / "clock.jsonl"
     assert not stop_announced(p)  # no clock yet
     p.write_text('{"tick": 0, "done": false, "reset": true, "stop": false}\n')
@@ -134,15 +151,21 @@ def test_stop_announced_reads_the_clocks_last_decision(tmp_path):
 def test_cause_is_the_exception_that_ended_the_traceback_or_the_last_error_logged():
     from fleet.launch.supervision import cause
 
-    log = ("INFO policy: starting\nTraceback (most recent call last):\n  File \"x.py\", line 3, in <module>\n"
-           "    raise ValueError('no')\nValueError: classifier sklearn.svm.LinearSVC has no predict_proba: CBA "
-           "needs a confidence\n")
+    log = (
+        'INFO policy: starting\nTraceback (most recent call last):\n  File "x.py", line 3, in <module>\n'
+        "    raise ValueError('no')\nValueError: classifier sklearn.svm.LinearSVC has no predict_proba: CBA "
+        "needs a confidence\n"
+    )
     assert cause(log) == "ValueError: classifier sklearn.svm.LinearSVC has no predict_proba: CBA needs a confidence"
-    chained = log + "\nDuring handling of the above exception, another exception occurred:\n\nTraceback (most " \
-                    "recent call last):\n  File \"y.py\"\nzenoh.ZError: session closed\n"
+    chained = (
+        log + "\nDuring handling of the above exception, another exception occurred:\n\nTraceback (most "
+        'recent call last):\n  File "y.py"\nzenoh.ZError: session closed\n'
+    )
     assert cause(chained) == "zenoh.ZError: session closed"  # the last one raised
-    assert cause("12:00 WARNING lci: slow\n12:01 ERROR lci: cannot open robot1.mcap: disk full\nbye\n") == \
-        "12:01 ERROR lci: cannot open robot1.mcap: disk full"
+    assert (
+        cause("12:00 WARNING lci: slow\n12:01 ERROR lci: cannot open robot1.mcap: disk full\nbye\n")
+        == "12:01 ERROR lci: cannot open robot1.mcap: disk full"
+    )
     assert cause("ValueError: printed, not raised\n") is None  # no traceback, no ERROR line
     assert cause("") is None
 
@@ -151,7 +174,7 @@ def test_a_failure_names_the_role_its_cause_and_quotes_its_log(tmp_path):
     from fleet.launch.processes import Proc, failure
 
     p = Proc("policy", "policy", [], tmp_path / "policy-service.log")
-    p.log_path.write_text("Traceback (most recent call last):\n  File \"n.py\"\nValueError: bad thing\n")
+    p.log_path.write_text('Traceback (most recent call last):\n  File "n.py"\nValueError: bad thing\n')
     msg = failure(p, 1, "it died 6 times in 60 s")
     first, second = msg.splitlines()[:2]
     assert first == "policy policy exited with 1: ValueError: bad thing"
@@ -168,8 +191,12 @@ def test_logs_without_records_are_not_demonstration_logs_to_protect(tmp_path):
     empty.close()
     assert demonstration_logs(tmp_path) == ([], [tmp_path / "robot1.mcap"])
     full = DemoLog(tmp_path / "robot2.mcap", {"demonstration": "demonstration"}, {})
-    full.append(LogRecord(seq=1, kind="demonstration", robot="robot2", policy="robot2", tick=3, time=0.3, episode=0,
-                          action="Stop"), 1)
+    full.append(
+        LogRecord(
+            seq=1, kind="demonstration", robot="robot2", policy="robot2", tick=3, time=0.3, episode=0, action="Stop"
+        ),
+        1,
+    )
     full.close()
     assert demonstration_logs(tmp_path) == ([tmp_path / "robot2.mcap"], [tmp_path / "robot1.mcap"])
     (tmp_path / "robot3.mcap").write_bytes(b"x")  # not a log at all: kept (and protected)
@@ -185,5 +212,7 @@ def test_cause_is_the_command_lines_own_error_when_there_is_no_traceback():
 
     log = "INFO lci/robot2: closed\nflexmlfd: [Errno 20] Not a directory: '/x/logs'\n"
     assert cause(log) == "flexmlfd: [Errno 20] Not a directory: '/x/logs'"
-    assert cause("flexmlfd: bad config:\nx.toml: robots.count = 0: too few\n") == \
-        "flexmlfd: bad config: x.toml: robots.count = 0: too few"
+    assert (
+        cause("flexmlfd: bad config:\nx.toml: robots.count = 0: too few\n")
+        == "flexmlfd: bad config: x.toml: robots.count = 0: too few"
+    )

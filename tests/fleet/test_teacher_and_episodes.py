@@ -13,8 +13,20 @@ def snap(**priv):
 
 
 def ev(rid, tick, kind, action=None, state=None, pending=False, q=None, d=0, c=0):
-    return LciEvent(robot=rid, tick=tick, time=tick * 0.5, episode=0, mode="cba", kind=kind, action=action,
-                    state=state, pending=pending, request_id=q, demonstrations=d, corrections=c)
+    return LciEvent(
+        robot=rid,
+        tick=tick,
+        time=tick * 0.5,
+        episode=0,
+        mode="cba",
+        kind=kind,
+        action=action,
+        state=state,
+        pending=pending,
+        request_id=q,
+        demonstrations=d,
+        corrections=c,
+    )
 
 
 def teacher(ctx=CTX):
@@ -25,11 +37,15 @@ def test_a_request_is_answered_after_the_response_time_with_the_rule():
     t = teacher()
     req = DemoRequest(robot="r2", request_id=1, tick=0, time=0.0, pending=True, state=snap(B1_d=2000.0, B1_a=0.7))
     t.on_request(req)
-    events = {"r1": ev("r1", 0, "autonomous", "Search", snap()), "r2": ev("r2", 0, "request", state=req.state,
-                                                                         pending=True, q=1)}
+    events = {
+        "r1": ev("r1", 0, "autonomous", "Search", snap()),
+        "r2": ev("r2", 0, "request", state=req.state, pending=True, q=1),
+    }
     assert t.consistent(events)
     assert t.on_tick(0.0, events) == []  # busy for 1 s
-    events = {k: e.model_copy(update={"tick": 1, "kind": "waiting" if k == "r2" else e.kind}) for k, e in events.items()}
+    events = {
+        k: e.model_copy(update={"tick": 1, "kind": "waiting" if k == "r2" else e.kind}) for k, e in events.items()
+    }
     assert t.on_tick(0.5, events) == []
     cmds = t.on_tick(1.0, events)
     assert [(c.kind, c.robot, c.action, c.request_id) for c in cmds] == [("demonstration", "r2", "Left", 1)]
@@ -69,8 +85,16 @@ def test_episodes_learned_after_a_clean_episode():
 def test_person_model_lognormal_times_switch_cost_and_missed_actions():
     from fleet.teacher.simulated import TeacherModel
 
-    t = TeacherCore(BeaconHoming(), CTX, ["r1", "r2"], "fifo", demo_s=2.0, corr_s=2.0, seed=0,
-                    model=TeacherModel("lognormal", 0.5, 1.5, 0.0))
+    t = TeacherCore(
+        BeaconHoming(),
+        CTX,
+        ["r1", "r2"],
+        "fifo",
+        demo_s=2.0,
+        corr_s=2.0,
+        seed=0,
+        model=TeacherModel("lognormal", 0.5, 1.5, 0.0),
+    )
     d = [t.duration("demonstration", "r1") for _ in range(2000)]
     d.sort()
     assert 1.85 < d[1000] < 2.15 and d[0] < 1.0 and d[-1] > 5.0  # median 2 s, a real spread
@@ -82,8 +106,9 @@ def test_person_model_lognormal_times_switch_cost_and_missed_actions():
     c.attending = "r2"
     assert c.duration("correction", "r1") == 2.5
     # a teacher who always misses wrong actions never corrects
-    blind = TeacherCore(BeaconHoming(), CTX, ["r1", "r2"], "fifo", 1.0, 1.0, seed=0,
-                        model=TeacherModel(miss_probability=1.0))
+    blind = TeacherCore(
+        BeaconHoming(), CTX, ["r1", "r2"], "fifo", 1.0, 1.0, seed=0, model=TeacherModel(miss_probability=1.0)
+    )
     events = {"r1": ev("r1", 3, "autonomous", "Forward", snap()), "r2": ev("r2", 3, "autonomous", "Search", snap())}
     assert blind.on_tick(1.5, events) == [] and blind.on_tick(2.5, {}) == [] and blind.busy is None
     assert blind.missed == 1
@@ -108,14 +133,28 @@ def test_a_staggered_fleet_is_learned_only_after_an_episode_with_everyone_in():
 
 def test_a_request_near_the_alignment_boundary_is_answered_with_the_robots_acceptable_recommendation():
     follow = Ctx(n_robots=2, capacity=1, follow_recommendation=True)
-    for ctx, rec, want in ((follow, "Forward", "Forward"), (follow, "Right", "Left"), (follow, None, "Left"),
-                           (CTX, "Forward", "Left")):  # by default: the best action
+    for ctx, rec, want in (
+        (follow, "Forward", "Forward"),
+        (follow, "Right", "Left"),
+        (follow, None, "Left"),
+        (CTX, "Forward", "Left"),
+    ):  # by default: the best action
         t = teacher(ctx)
-        req = DemoRequest(robot="r1", request_id=1, tick=0, time=0.0, pending=True, state=snap(B1_d=2000.0, B1_a=0.22),
-                          recommendation=rec, confidence=0.4)
+        req = DemoRequest(
+            robot="r1",
+            request_id=1,
+            tick=0,
+            time=0.0,
+            pending=True,
+            state=snap(B1_d=2000.0, B1_a=0.22),
+            recommendation=rec,
+            confidence=0.4,
+        )
         t.on_request(req)
-        events = {"r1": ev("r1", 0, "request", state=req.state, pending=True, q=1),
-                  "r2": ev("r2", 0, "autonomous", "Search", snap())}
+        events = {
+            "r1": ev("r1", 0, "request", state=req.state, pending=True, q=1),
+            "r2": ev("r2", 0, "autonomous", "Search", snap()),
+        }
         t.on_tick(0.0, events)
         cmds = t.on_tick(1.0, events)
         assert [(c.kind, c.action) for c in cmds] == [("demonstration", want)], (ctx, rec)
@@ -130,8 +169,17 @@ def at_beacon():
 
 
 def ep_ev(rid, tick, episode, kind, action, mode="cba", c=0, state=None):
-    return LciEvent(robot=rid, tick=tick, time=float(tick), episode=episode, mode=mode, kind=kind, action=action,
-                    state=state or at_beacon(), corrections=c)
+    return LciEvent(
+        robot=rid,
+        tick=tick,
+        time=float(tick),
+        episode=episode,
+        mode=mode,
+        kind=kind,
+        action=action,
+        state=state or at_beacon(),
+        corrections=c,
+    )
 
 
 def switcher(**kw):
@@ -149,8 +197,10 @@ def test_a_robot_that_went_a_quiet_episode_is_switched_to_autonomous():
 
 
 def test_a_robot_that_asked_or_was_corrected_is_not_switched():
-    for first, second in ((ep_ev("r1", 0, 0, "request", None), ep_ev("r1", 1, 1, "autonomous", "Stop")),
-                          (ep_ev("r1", 0, 0, "autonomous", "Stop"), ep_ev("r1", 1, 1, "autonomous", "Stop", c=1))):
+    for first, second in (
+        (ep_ev("r1", 0, 0, "request", None), ep_ev("r1", 1, 1, "autonomous", "Stop")),
+        (ep_ev("r1", 0, 0, "autonomous", "Stop"), ep_ev("r1", 1, 1, "autonomous", "Stop", c=1)),
+    ):
         t = switcher(autonomy_after=1)
         t.on_tick(0.0, {"r1": first})
         assert all(c.kind != "mode" for c in t.on_tick(1.0, {"r1": second}) + t.on_tick(2.0, {"r1": second}))
@@ -178,10 +228,13 @@ def test_the_default_teacher_never_switches_and_cba_after_sends_an_erring_robot_
 def test_robots_off_or_in_manual_do_not_hold_an_episode_up():
     from fleet.lockstep.episodes import episode_verdict
     from fleet.tasks.beacon_homing import BeaconHoming
+
     ctx = Ctx(n_robots=3, capacity=1)
-    stopped = {"r1": {"myBeaconID": 1.0, "B1_nr": 0.0, "action": "Stop"},
-               "r2": {"myBeaconID": 2.0, "B2_nr": 0.0, "action": "Stop"},
-               "r3": {"myBeaconID": -1.0, "action": None}}
+    stopped = {
+        "r1": {"myBeaconID": 1.0, "B1_nr": 0.0, "action": "Stop"},
+        "r2": {"myBeaconID": 2.0, "B2_nr": 0.0, "action": "Stop"},
+        "r3": {"myBeaconID": -1.0, "action": None},
+    }
     task = BeaconHoming()
     assert not episode_verdict(task, ctx, stopped, {"r1": "cba", "r2": "autonomous", "r3": "cba"}, ["r1", "r2", "r3"])
     for idle in ("off", "manual"):
@@ -204,11 +257,13 @@ def test_episodes_learned_after_clean_needed_clean_episodes_in_a_row():
 
 def test_mode_switches_do_not_depend_on_the_order_events_arrive_in():
     def switched(order):
-        t = TeacherCore(BeaconHoming(), CTX, ["r1", "r2"], "fifo", demo_s=1.0, corr_s=1.0, seed=0, mode_s=1.0,
-                        autonomy_after=1)
+        t = TeacherCore(
+            BeaconHoming(), CTX, ["r1", "r2"], "fifo", demo_s=1.0, corr_s=1.0, seed=0, mode_s=1.0, autonomy_after=1
+        )
         for k, ep in ((0, 0), (1, 1), (2, 1), (3, 1)):
             evs = {r: ep_ev(r, k, ep, "autonomous", "Stop") for r in order}
             out = [c.robot for c in t.on_tick(float(k), evs) if c.kind == "mode"]
             if out:
                 return out
+
     assert switched(["r1", "r2"]) == switched(["r2", "r1"]) == ["r1"]

@@ -23,16 +23,33 @@ def peers(ps):
 def test_a_simulated_fleet_in_start_order():
     cfg = load()
     assert peers(topology.processes(cfg)) == [
-        ("policy", "service"), ("robot", "robot1"), ("robot", "robot2"), ("lci", "robot1"), ("lci", "robot2"),
-        ("teacher", "sim"), ("clock", "main")]
-    assert [p.command for p in topology.processes(cfg)] == ["policy-service", "robot", "robot", "lci", "lci",
-                                                            "teacher", "clock"]
+        ("policy", "service"),
+        ("robot", "robot1"),
+        ("robot", "robot2"),
+        ("lci", "robot1"),
+        ("lci", "robot2"),
+        ("teacher", "sim"),
+        ("clock", "main"),
+    ]
+    assert [p.command for p in topology.processes(cfg)] == [
+        "policy-service",
+        "robot",
+        "robot",
+        "lci",
+        "lci",
+        "teacher",
+        "clock",
+    ]
 
 
 def test_the_gui_and_the_recorder_come_before_the_clock_and_a_human_teacher_is_a_gui():
     cfg = load()
     assert peers(topology.processes(cfg, gui=True, record=True))[-4:] == [
-        ("teacher", "sim"), ("gui", "main"), ("recorder", "session"), ("clock", "main")]
+        ("teacher", "sim"),
+        ("gui", "main"),
+        ("recorder", "session"),
+        ("clock", "main"),
+    ]
     human = load(**{"teacher.kind": "human", "clock.mode": "wall"})
     assert peers(topology.processes(human))[-2:] == [("gui", "main"), ("clock", "main")]
     assert "teacher" not in [p.role for p in topology.processes(human, gui=True)]
@@ -76,17 +93,31 @@ def test_with_a_recorder_the_clock_waits_for_it_too():
 
 def test_only_per_robot_roles_and_the_teacher_are_told_their_id():
     args = {p.role: p.id_args for p in topology.processes(load(), gui=True, record=True)}
-    assert args == {"policy": [], "robot": ["--id", "robot2"], "lci": ["--id", "robot2"], "teacher": ["--id", "sim"],
-                    "gui": [], "recorder": [], "clock": []}
+    assert args == {
+        "policy": [],
+        "robot": ["--id", "robot2"],
+        "lci": ["--id", "robot2"],
+        "teacher": ["--id", "sim"],
+        "gui": [],
+        "recorder": [],
+        "clock": [],
+    }
 
 
 def test_the_launcher_and_the_acl_start_the_topology(tmp_path: Path):
     cfg = load()
     procs = plan(cfg, tmp_path / "config.json", tmp_path, ZenohSettings(), gui=True)
     assert [(p.role, p.ident) for p in procs] == peers(topology.processes(cfg, gui=True))
-    assert [p.log_path.name for p in procs] == ["policy-service.log", "robot-robot1.log", "robot-robot2.log",
-                                                "lci-robot1.log", "lci-robot2.log", "teacher-sim.log",
-                                                "gui-main.log", "clock.log"]
+    assert [p.log_path.name for p in procs] == [
+        "policy-service.log",
+        "robot-robot1.log",
+        "robot-robot2.log",
+        "lci-robot1.log",
+        "lci-robot2.log",
+        "teacher-sim.log",
+        "gui-main.log",
+        "clock.log",
+    ]
     assert [p.rejoin_args for p in procs if p.rejoin_args] == [("--rejoin",)]
     # under compose the session recorder is recorder/main (the committed docker-compose.yml names it so)
     assert peers(services(cfg, record=True)) == peers(topology.processes(cfg, record=True, recorder_id="main"))

@@ -1,4 +1,5 @@
 """fleet.trace: opt-in timing marks (off without FLEXMLFD_TRACE; a file per process when on)."""
+
 from fleet import trace
 
 

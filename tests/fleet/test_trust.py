@@ -1,4 +1,5 @@
 """What a process trusts in a message (fleet/bus/trust.py, fleet/bus/plausible.py, the schemas): plain logic."""
+
 import json
 import math
 
@@ -64,16 +65,20 @@ def test_ranges_and_ticks():
 
 
 def pose(tick=3, **kw):
-    return Pose(**{"tick": tick, "time": float(tick), "episode": 0, "x": 0.0, "y": 0.0, "yaw": 0.0, "radius": 0.12, **kw})
+    return Pose(
+        **{"tick": tick, "time": float(tick), "episode": 0, "x": 0.0, "y": 0.0, "yaw": 0.0, "radius": 0.12, **kw}
+    )
 
 
 def test_every_number_is_finite_on_receipt_and_when_built():
-    bad = {"Pose": {"tick": 1, "time": 1.0, "episode": 0, "x": math.nan, "y": 0, "yaw": 0, "radius": 0.1},
-           "FeatureValues": {"tick": 1, "time": 1.0, "values": {"a": math.inf}},
-           "TrainRequest": {"add": [{"id": "p", "x": [math.nan], "label": "Stop"}]},
-           "PolicyQuery": {"states": [[0.0, -math.inf]]},
-           "TeacherTick": {"tick": 10**18, "teacher": "sim"},
-           "ClockTick": {"tick": 1, "time": 1e300, "episode": 0}}
+    bad = {
+        "Pose": {"tick": 1, "time": 1.0, "episode": 0, "x": math.nan, "y": 0, "yaw": 0, "radius": 0.1},
+        "FeatureValues": {"tick": 1, "time": 1.0, "values": {"a": math.inf}},
+        "TrainRequest": {"add": [{"id": "p", "x": [math.nan], "label": "Stop"}]},
+        "PolicyQuery": {"states": [[0.0, -math.inf]]},
+        "TeacherTick": {"tick": 10**18, "teacher": "sim"},
+        "ClockTick": {"tick": 1, "time": 1e300, "episode": 0},
+    }
     for name, body in bad.items():
         payload = json.dumps(body).encode()  # NaN / Infinity as a careless peer writes them
         with pytest.raises(MessageError):

@@ -1,6 +1,7 @@
 """Serve the teacher's page (``flexmlfd gui``) and read it once over HTTP and its WebSocket: the page's
 web stack (starlette, uvicorn's websockets-sansio, websockets) at whatever versions are installed.
 Run by tests/floors/check_floors.sh in the floors venv; exit 0 if the page and one state came back."""
+
 import json
 import subprocess
 import sys
@@ -14,9 +15,25 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def main() -> int:
     out = Path(tempfile.mkdtemp(prefix="flexmlfd-smoke-"))
-    gui = subprocess.Popen([sys.executable, "-m", "fleet.cli", "gui", "beacon_homing",
-                            "--out", str(out), "--port", "0", "--stay", "--zenoh-listen", "tcp/127.0.0.1:0"],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    gui = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "fleet.cli",
+            "gui",
+            "beacon_homing",
+            "--out",
+            str(out),
+            "--port",
+            "0",
+            "--stay",
+            "--zenoh-listen",
+            "tcp/127.0.0.1:0",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         url_file = out / "gui-main.url"
         deadline = time.monotonic() + 60

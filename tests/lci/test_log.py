@@ -3,15 +3,26 @@ import os
 from fleet.bus.messages import StateSnapshot
 from lci.log import DemoLog, LogRecord, ModeRecord, effective, read_log, recovered_mode
 
-TOPICS = {"demonstration": "flexmlfd/f/lci/r1/demonstration", "correction": "flexmlfd/f/lci/r1/correction",
-          "undo": "flexmlfd/f/lci/r1/undo"}
+TOPICS = {
+    "demonstration": "flexmlfd/f/lci/r1/demonstration",
+    "correction": "flexmlfd/f/lci/r1/correction",
+    "undo": "flexmlfd/f/lci/r1/undo",
+}
 
 
 def rec(seq, kind="demonstration", action="Left", undoes=None):
-    return LogRecord(seq=seq, kind=kind, robot="r1", policy="r1", tick=seq, time=seq * 0.25, episode=0,
-                     action=action if kind != "undo" else None,
-                     state=StateSnapshot(vector=[float(seq)], private={"x": float(seq)}) if kind != "undo" else None,
-                     undoes=undoes)
+    return LogRecord(
+        seq=seq,
+        kind=kind,
+        robot="r1",
+        policy="r1",
+        tick=seq,
+        time=seq * 0.25,
+        episode=0,
+        action=action if kind != "undo" else None,
+        state=StateSnapshot(vector=[float(seq)], private={"x": float(seq)}) if kind != "undo" else None,
+        undoes=undoes,
+    )
 
 
 def test_round_trip_with_metadata(tmp_path):

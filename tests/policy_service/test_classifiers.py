@@ -1,5 +1,6 @@
 """policy_service.classifiers.fold_decision: the folds' SVMs straight through libsvm give exactly the
 numbers scikit-learn's SVC gives (the fit is on a lockstep tick's path; what is learned must not move)."""
+
 import numpy as np
 import pytest
 from sklearn.svm import SVC

@@ -103,6 +103,7 @@ def test_dataset_ids_make_resends_idempotent():
 
 def test_boundary_thresholds_are_per_pair_of_best_and_runner_up():
     from policy_service.policy import boundary_thresholds
+
     y = np.array(["A", "B", "A", "C"])
     best = np.array(["B", "B", "C", "C"])
     second = np.array(["A", "A", "A", "B"])
@@ -167,6 +168,7 @@ def test_coupled_svc_wrong_answers_are_less_sure_than_right_ones():
 
 def test_precision_thresholds_are_the_lowest_confidence_with_few_errors_above():
     from policy_service.thresholds import precision_thresholds
+
     y_pred = np.array(["A"] * 10 + ["B"] * 3)
     conf = np.array([0.95, 0.9, 0.85, 0.8, 0.75, 0.7, 0.65, 0.6, 0.55, 0.5, 0.9, 0.8, 0.7])
     y_true = np.array(["A"] * 7 + ["B", "B", "A"] + ["B"] * 3)  # A's errors at 0.6 and 0.55 only
@@ -192,6 +194,7 @@ def test_discrete_novelty_makes_an_unseen_discrete_value_novel():
 
 def test_standard_scaling_is_an_option_of_the_svms():
     from policy_service.classifiers import CoupledSVC
+
     rng = np.random.default_rng(0)
     X = np.column_stack([rng.uniform(0, 1, 60), rng.integers(0, 2, 60) / 6.0])  # a bit that moves 1/6
     y = np.where(X[:, 1] > 0.05, "b", "a")

@@ -1,4 +1,5 @@
 """policy.symmetries (policy_service/symmetry.py) and policy.onehot: pure logic on plain numbers."""
+
 import numpy as np
 import pytest
 
@@ -7,9 +8,14 @@ from policy_service.symmetry import Mirror, Permute, augment, resolve
 
 NAMES = ["B1_d", "B1_a", "B2_d", "B2_a", "B3_d", "B3_a", "myBeaconID", "B1_full", "B2_full", "B3_full"]
 ACTIONS = ["Forward", "Left", "Right", "Search", "Stop"]
-SPECS = [{"kind": "permute", "groups": [["B1_d", "B1_a", "B1_full"], ["B2_d", "B2_a", "B2_full"],
-                                        ["B3_d", "B3_a", "B3_full"]], "index": "myBeaconID"},
-         {"kind": "mirror", "negate": ["B1_a", "B2_a", "B3_a"], "keep": 1.8, "swap": [["Left", "Right"]]}]
+SPECS = [
+    {
+        "kind": "permute",
+        "groups": [["B1_d", "B1_a", "B1_full"], ["B2_d", "B2_a", "B2_full"], ["B3_d", "B3_a", "B3_full"]],
+        "index": "myBeaconID",
+    },
+    {"kind": "mirror", "negate": ["B1_a", "B2_a", "B3_a"], "keep": 1.8, "swap": [["Left", "Right"]]},
+]
 
 
 def test_resolve_names_to_indices_and_refuses_what_is_wrong():
@@ -42,8 +48,9 @@ def test_one_label_stands_for_its_images_under_permutation_and_mirror():
     # the mirror: the beacon 0.5 rad to the right, Right; the out-of-view sentinel 1.8 kept
     assert ((1000.0, -0.5, 300.0, 1.8, 4000.0, 1.8, 2.0, 0.0, 1.0, 0.0), "Right") in rows
     # an index of no object (-1: at no beacon) is not renamed
-    X2, _ = augment([[4000.0, 1.8, 4000.0, 1.8, 4000.0, 1.8, -1.0, 0.0, 0.0, 0.0]], ["Search"],
-                    resolve(SPECS, NAMES, ACTIONS))
+    X2, _ = augment(
+        [[4000.0, 1.8, 4000.0, 1.8, 4000.0, 1.8, -1.0, 0.0, 0.0, 0.0]], ["Search"], resolve(SPECS, NAMES, ACTIONS)
+    )
     assert X2.tolist() == [[4000.0, 1.8, 4000.0, 1.8, 4000.0, 1.8, -1.0, 0.0, 0.0, 0.0]]  # its images are itself
 
 
@@ -63,8 +70,10 @@ def test_fit_with_symmetries_learns_the_unseen_beacon_and_side():
     pts = {}
     for i in range(30):  # beacon 1 only, on the left only: centred -> Forward, off to the left -> Left
         a = float(rng.uniform(0.0, 0.7))
-        pts[f"p{i}"] = ([float(rng.uniform(500, 3500)), a, 4000.0, 1.8, 4000.0, 1.8, -1.0, 0.0, 0.0, 0.0],
-                        "Left" if a > 0.2 else "Forward")
+        pts[f"p{i}"] = (
+            [float(rng.uniform(500, 3500)), a, 4000.0, 1.8, 4000.0, 1.8, -1.0, 0.0, 0.0, 0.0],
+            "Left" if a > 0.2 else "Forward",
+        )
     lows = (0.0, -1.8, 0.0, -1.8, 0.0, -1.8, -1.0, 0.0, 0.0, 0.0)
     highs = (4000.0, 1.8, 4000.0, 1.8, 4000.0, 1.8, 3.0, 1.0, 1.0, 1.0)
     from policy_service.classifiers import CoupledSVC
@@ -72,8 +81,12 @@ def test_fit_with_symmetries_learns_the_unseen_beacon_and_side():
     P = Params(actions=tuple(ACTIONS), lows=lows, highs=highs, symmetries=resolve(SPECS, NAMES, ACTIONS))
     m = fit(pts, 1, P, CoupledSVC())
     assert m.points == 30 and len(m.X) > 30  # the labels counted, their images in the model
-    q = P.normalise([[4000.0, 1.8, 4000.0, 1.8, 2000.0, -0.5, -1.0, 0.0, 0.0, 0.0],  # beacon 3, to the right
-                     [4000.0, 1.8, 2000.0, 0.02, 4000.0, 1.8, -1.0, 0.0, 0.0, 0.0]])  # beacon 2, centred
+    q = P.normalise(
+        [
+            [4000.0, 1.8, 4000.0, 1.8, 2000.0, -0.5, -1.0, 0.0, 0.0, 0.0],  # beacon 3, to the right
+            [4000.0, 1.8, 2000.0, 0.02, 4000.0, 1.8, -1.0, 0.0, 0.0, 0.0],
+        ]
+    )  # beacon 2, centred
     assert [r[0] for r in m.query(q)] == ["Right", "Forward"]
     # tau_dist from the labels alone, as without symmetries
     plain = fit(pts, 1, Params(actions=tuple(ACTIONS), lows=lows, highs=highs), CoupledSVC())
@@ -101,9 +114,13 @@ def test_canonical_puts_the_named_group_first_and_leaves_unnamed_states():
 
 def test_canonical_policy_answers_every_beacon_alike_and_keeps_one_point_per_state():
     specs = [dict(SPECS[0], canonical=True), SPECS[1]]
-    P = Params(actions=tuple(ACTIONS), lows=(0, -1.8, 0, -1.8, 0, -1.8, -1, 0, 0, 0),
-               highs=(4000, 1.8, 4000, 1.8, 4000, 1.8, 3, 1, 1, 1), min_points=2,
-               symmetries=resolve(specs, NAMES, ACTIONS))
+    P = Params(
+        actions=tuple(ACTIONS),
+        lows=(0, -1.8, 0, -1.8, 0, -1.8, -1, 0, 0, 0),
+        highs=(4000, 1.8, 4000, 1.8, 4000, 1.8, 3, 1, 1, 1),
+        min_points=2,
+        symmetries=resolve(specs, NAMES, ACTIONS),
+    )
     room = [300.0, 0.0, 4000.0, 1.8, 4000.0, 1.8, 1.0, 0.0, 0.0, 0.0]  # at beacon 1 with room: Stop
     full = [300.0, 0.0, 4000.0, 1.8, 4000.0, 1.8, 1.0, 1.0, 0.0, 0.0]  # at beacon 1, full: Search
     from policy_service.classifiers import CoupledSVC

@@ -1,6 +1,7 @@
 """Ball sorting: the teacher's rules (pure), the arrival schedule, the PyBullet station (a ball rolls
 down the ramp, a sort drops it in a bin, a handover puts a ball on the ramp), and one whole fleet
 learning it (integration)."""
+
 import json
 from collections import Counter
 from pathlib import Path
@@ -24,8 +25,14 @@ Q1, Q2 = BallSorting().for_robot(CTX, "qrio1"), BallSorting().for_robot(CTX, "qr
 
 def state(have=1, sent=1, mate=1, colour=None, rgb=None):
     r, g, b = rgb if rgb is not None else (COLOURS[colour] if colour else (0.0, 0.0, 0.0))
-    return {"HaveBall": float(have), "SentHaveBall": float(sent), "TeammateHaveBall": float(mate),
-            "BallColorR": r, "BallColorG": g, "BallColorB": b}
+    return {
+        "HaveBall": float(have),
+        "SentHaveBall": float(sent),
+        "TeammateHaveBall": float(mate),
+        "BallColorR": r,
+        "BallColorG": g,
+        "BallColorB": b,
+    }
 
 
 # ------------------------------------------------------------------ rules
@@ -94,8 +101,9 @@ def test_config_is_valid_and_the_world_and_rules_agree_on_the_bins():
     assert ctx.feeder == "qrio1"
     assert bins_of(cfg.task, cfg.robot_ids) == {r: (lb, rb) for r, lb, rb in ctx.stations}
     assert WORLD_BINS == DEFAULT_BINS
-    assert bins_of({}, cfg.robot_ids) == {r: (lb, rb) for r, lb, rb in task.context(
-        cfg.model_copy(update={"task": {}})).stations}
+    assert bins_of({}, cfg.robot_ids) == {
+        r: (lb, rb) for r, lb, rb in task.context(cfg.model_copy(update={"task": {}})).stations
+    }
     assert cfg.clock.max_episode_s <= 120 and cfg.clock.tick_s <= 0.5
 
 
@@ -103,8 +111,9 @@ def test_config_errors_name_the_key():
     task = get_task("ball_sorting")
     cfg = load_config(CONFIG)
     with pytest.raises(ValueError, match="two robots"):
-        task.check_config(load_config(CONFIG, {"robots.entries": [
-            {"id": f"q{i}", "platform": "humanoid"} for i in range(3)]}))
+        task.check_config(
+            load_config(CONFIG, {"robots.entries": [{"id": f"q{i}", "platform": "humanoid"} for i in range(3)]})
+        )
     with pytest.raises(ValueError, match="no station sorts"):
         task.check_config(cfg.model_copy(update={"task": {"stations": {"qrio2": {"left": "yellow", "right": "red"}}}}))
     with pytest.raises(ValueError, match="feeder"):

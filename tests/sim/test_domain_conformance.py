@@ -1,6 +1,7 @@
 """What every domain must do, checked for each task in the registry (``fleet.tasks.TASKS``) with its
 shipped config ``configs/<task>.toml``: real PyBullet worlds, one per robot, stepped in this process
 with the robot process's timing (``fleet.inproc.worlds``); no Zenoh, no teacher, no learning."""
+
 import ast
 import math
 from pathlib import Path
@@ -126,5 +127,9 @@ def test_the_learning_parts_import_no_world_and_no_task_rules():
                 elif isinstance(node, ast.ImportFrom) and node.module:
                     names = [node.module]
                 for n in names:
-                    assert not (n == "sim" or n.startswith("sim.") or n.startswith("fleet.tasks")
-                                or n.startswith("fleet.teacher")), f"{path}: imports {n}"
+                    assert not (
+                        n == "sim"
+                        or n.startswith("sim.")
+                        or n.startswith("fleet.tasks")
+                        or n.startswith("fleet.teacher")
+                    ), f"{path}: imports {n}"

@@ -1,5 +1,6 @@
 """Playground: the teacher's rules (pure), the world's pure parts, the PyBullet world, and the fleet
 learning it (integration)."""
+
 import math
 from pathlib import Path
 
@@ -96,8 +97,11 @@ def test_task_context_roles_and_classes():
     assert task.for_robot(ctx, "qrio2").role == "humanoid" and task.for_robot(ctx, "qrio2").class_size == 2
     assert task.for_robot(ctx, "aibo3").role == "quadruped"
     # the task's default classes are the world's
-    assert default_classes(IDS, PLATS) == make_classes(IDS, PLATS) == {"qrio1": ["aibo1", "aibo2"],
-                                                                       "qrio2": ["aibo3", "aibo4"]}
+    assert (
+        default_classes(IDS, PLATS)
+        == make_classes(IDS, PLATS)
+        == {"qrio1": ["aibo1", "aibo2"], "qrio2": ["aibo3", "aibo4"]}
+    )
     assert cfg.policy_ids == ["humanoids", "quadrupeds"]
     assert load_config(INDIVIDUAL).policy_ids == sorted(IDS)
 
@@ -133,7 +137,7 @@ def test_starts_and_wander_stay_in_the_play_area():
         s = quadruped_starts(4, 1, ep, c, r)
         assert s == quadruped_starts(4, 1, ep, c, r)
         assert all(math.hypot(x - c[0], y - c[1]) <= r for x, y, _ in s)
-        assert all(math.hypot(a[0] - b[0], a[1] - b[1]) >= 0.4 for i, a in enumerate(s) for b in s[i + 1:])
+        assert all(math.hypot(a[0] - b[0], a[1] - b[1]) >= 0.4 for i, a in enumerate(s) for b in s[i + 1 :])
     pts = wander_points(1, 0, 2, c, r)
     assert pts == wander_points(1, 0, 2, c, r) and pts != wander_points(1, 1, 2, c, r)
     assert all(math.hypot(x - c[0], y - c[1]) <= r for x, y in pts)
@@ -171,7 +175,9 @@ def test_senses_every_configured_feature_within_its_range():
         w = PlaygroundKind().make(cfg, rid)
         try:
             w.reset(0)
-            peers = Peers(shared={0: {"CalledAIBOs": 1.0}}, poses={j: p for j, p in w.start_poses(0).items() if j != w.me})
+            peers = Peers(
+                shared={0: {"CalledAIBOs": 1.0}}, poses={j: p for j, p in w.start_poses(0).items() if j != w.me}
+            )
             w.set_teammates(peers.poses)
             rng = np.random.default_rng(0)
             for _ in range(30):
@@ -302,9 +308,16 @@ def test_a_scripted_episode_with_the_teachers_rules_ends_with_both_classes_led_o
         shared: dict[int, dict] = {i: {} for i in range(len(IDS))}
 
         def sense_all(poses, shared):
-            return {i: w.sense(rngs[i], Peers(shared={j: s for j, s in shared.items() if j != i},
-                                               poses={j: p for j, p in poses.items() if j != i}))
-                    for i, w in enumerate(worlds)}
+            return {
+                i: w.sense(
+                    rngs[i],
+                    Peers(
+                        shared={j: s for j, s in shared.items() if j != i},
+                        poses={j: p for j, p in poses.items() if j != i},
+                    ),
+                )
+                for i, w in enumerate(worlds)
+            }
 
         feats = sense_all(poses, shared)
         done_at = None

@@ -51,8 +51,15 @@ def test_start_poses_are_deterministic_and_apart():
 
 def test_calculated_features_from_teammates_beacons():
     from sim.sensing import calculated, default_capacity
-    assert calculated([1, 1, 3, -1], 3, 2) == {"B1_nr": 2.0, "B1_full": 1.0, "B2_nr": 0.0, "B2_full": 0.0,
-                                                "B3_nr": 1.0, "B3_full": 0.0}
+
+    assert calculated([1, 1, 3, -1], 3, 2) == {
+        "B1_nr": 2.0,
+        "B1_full": 1.0,
+        "B2_nr": 0.0,
+        "B2_full": 0.0,
+        "B3_nr": 1.0,
+        "B3_full": 0.0,
+    }
     assert default_capacity({}, 7) == 3 and default_capacity({}, 3) == 1 and default_capacity({"capacity": 5}, 7) == 5
 
 

@@ -1,4 +1,5 @@
 """The PyBullet world itself (real physics, one DIRECT client per world)."""
+
 import math
 
 import numpy as np
