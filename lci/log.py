@@ -4,7 +4,7 @@ Every demonstration, correction and undo is one message, each closing its own ch
 fsynced before the teacher is acknowledged. A message's log time is the wall clock when it was
 recorded (ns since 1970, so viewers show the session's date); its publish time, like the record's
 ``time``, is the simulated time. Logs written before this kept simulated time in both; every reader
-here uses the record's ``time`` and reads both. Metadata records (``lci.node.log_metadata``): versions,
+here uses the record's ``time`` and reads both. Metadata records (``log_metadata``): versions,
 robot, policy, seed, the config's text and hash, the features. A log whose writer was killed still yields every complete
 record; reopening such a log rewrites the recovered records into a fresh file (atomically) and goes on.
 
@@ -27,7 +27,9 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel, ConfigDict
 
+from fleet import __version__
 from fleet.bus.messages import StateSnapshot
+from fleet.config import Config
 from fleet.logs.recovery import read_complete
 
 
@@ -144,6 +146,49 @@ def read_log(path: str | Path) -> ReadResult:
         got.bytes_total,
     )
     return out
+
+
+def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
+    d = Path(cfg.log.dir)
+    if not d.is_absolute():
+        d = Path(out_dir) / d
+    return d / f"{rid}.mcap"
+
+
+def log_metadata(cfg: Config, rid: str, pid: str) -> dict[str, dict[str, str]]:
+    """The demonstration log's metadata records: who wrote it with what (versions), for which robot,
+    policy, fleet, seed and config (its text and sha256), and the features in the policy's order."""
+    import hashlib
+    import platform
+    from importlib import metadata as md
+
+    text = cfg.model_dump_json()
+    vers = {"flexmlfd": __version__, "python": platform.python_version()}
+    for dist in ("eclipse-zenoh", "mcap", "pydantic", "scikit-learn", "numpy"):
+        try:
+            vers[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            vers[dist] = "?"
+    return {
+        "flexmlfd": {
+            "version": __version__,
+            "robot": rid,
+            "policy": pid,
+            "task": cfg.fleet.task,
+            "fleet": cfg.fleet.name,
+            "seed": str(cfg.fleet.seed),
+            "log_time": "wall clock, ns since 1970",
+            "publish_time": "simulated time, ns since the run's start",
+        },
+        "versions": vers,
+        "config": {"json": text, "sha256": hashlib.sha256(text.encode()).hexdigest()},
+        "features": {
+            "order": json.dumps(cfg.feature_names),
+            "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
+            "types": json.dumps({f.name: f.type for f in cfg.features}),
+            "ranges": json.dumps({f.name: [f.min, f.max] for f in cfg.features}),
+        },
+    }
 
 
 class DemoLog:

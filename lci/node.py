@@ -8,12 +8,10 @@ are answered only once the record is fsynced to the robot's MCAP log (lci/comman
 
 from __future__ import annotations
 
-import json
 import logging
 import time
-from pathlib import Path
 
-from fleet import __version__, topology, trace
+from fleet import topology, trace
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (
@@ -34,58 +32,17 @@ from fleet.lockstep.loop import Waiter
 
 from .cba import Answer, LciCore, needs_query
 from .commands import TeacherCommands
-from .log import DemoLog, LogRecord, effective, recovered_mode
+from .log import DemoLog, LogRecord, log_metadata, log_path, recovered_mode
+from .peers import Peers
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.bus.plausible.for_lci
 
 
-def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
-    d = Path(cfg.log.dir)
-    if not d.is_absolute():
-        d = Path(out_dir) / d
-    return d / f"{rid}.mcap"
-
-
-def log_metadata(cfg: Config, rid: str, pid: str) -> dict[str, dict[str, str]]:
-    """The demonstration log's metadata records: who wrote it with what (versions), for which robot,
-    policy, fleet, seed and config (its text and sha256), and the features in the policy's order."""
-    import hashlib
-    import platform
-    from importlib import metadata as md
-
-    text = cfg.model_dump_json()
-    vers = {"flexmlfd": __version__, "python": platform.python_version()}
-    for dist in ("eclipse-zenoh", "mcap", "pydantic", "scikit-learn", "numpy"):
-        try:
-            vers[dist] = md.version(dist)
-        except md.PackageNotFoundError:
-            vers[dist] = "?"
-    return {
-        "flexmlfd": {
-            "version": __version__,
-            "robot": rid,
-            "policy": pid,
-            "task": cfg.fleet.task,
-            "fleet": cfg.fleet.name,
-            "seed": str(cfg.fleet.seed),
-            "log_time": "wall clock, ns since 1970",
-            "publish_time": "simulated time, ns since the run's start",
-        },
-        "versions": vers,
-        "config": {"json": text, "sha256": hashlib.sha256(text.encode()).hexdigest()},
-        "features": {
-            "order": json.dumps(cfg.feature_names),
-            "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
-            "types": json.dumps({f.name: f.type for f in cfg.features}),
-            "ranges": json.dumps({f.name: [f.min, f.max] for f in cfg.features}),
-        },
-    }
-
-
-class Lci(TeacherCommands):
+class Lci(TeacherCommands, Peers):
     """The LCI's shell state: core + log + the latest inputs by tick (the teacher's commands are
-    answered by ``TeacherCommands.handle``, lci/commands.py)."""
+    answered by ``TeacherCommands.handle``, lci/commands.py; the teacher and the policy service
+    coming and going by ``Peers``, lci/peers.py)."""
 
     def __init__(self, cfg: Config, rid: str, node: Node, out_dir: str):
         cfg = cfg.for_robot(rid)  # this robot's own features and actions (a heterogeneous fleet)
@@ -175,21 +132,6 @@ class Lci(TeacherCommands):
         log.warning("lci %s: policy %s did not take %d points: %s", self.rid, self.pid, len(req.add), err)
         return False
 
-    def policy_restarted(self) -> None:
-        """The policy service came back with nothing: send it every point this robot's policy holds
-        (the log's effective records; point ids make a resend harmless). Sent with the next tick, or
-        now if the service already listens."""
-        self.untrained = effective(self.core.records)
-        self.unremoved = []
-        log.info("lci %s: policy service back; resending %d points", self.rid, len(self.untrained))
-
-    def on_teacher_done(self, tick: int) -> None:
-        self.teacher_done = max(self.teacher_done, tick)
-        if self.teacher_back:  # a restarted teacher listens now (it says done only once subscribed)
-            self.teacher_back = False
-            if self.core.pending is not None:
-                self.publish_request(self.core.pending, pending=True)
-
     # ------------------------------------------------------------ publishing
     def publish_request(self, req, pending: bool, reason: str = "") -> None:
         self.node.publish(self.keys.request(self.rid), self.core.request_message(req, pending, reason))
@@ -242,23 +184,6 @@ class Lci(TeacherCommands):
         elif item.tag == "alive_policy":
             self.policy_alive(bool(item.msg))
         return self.advance()
-
-    def teacher_alive(self, up: bool) -> None:
-        if not up:
-            self.gone_since["teacher"] = time.monotonic()
-        if up and self.teacher_gone:
-            self.teacher_back = True
-            if not self.wait_teacher and self.core.pending is not None:  # no "done" to wait for
-                self.publish_request(self.core.pending, pending=True)
-        self.teacher_gone = not up
-
-    def policy_alive(self, up: bool) -> None:
-        if not up:
-            self.policy_gone = True
-            self.gone_since["policy"] = time.monotonic()
-        elif self.policy_gone:
-            self.policy_gone = False
-            self.policy_restarted()
 
     def advance(self) -> bool:
         """Run every tick that is ready; True once the stop tick came."""
@@ -314,23 +239,6 @@ class Lci(TeacherCommands):
                 and self.teacher_ok(t)
                 and self.policy_ok()
             )
-        )
-
-    def policy_ok(self) -> bool:
-        """Lockstep: a tick waits while the policy service is gone (restarting), up to peer_timeout_s: it
-        would only answer every state with a request. The wall clock waits for nobody."""
-        return not (self.policy_gone and self.cfg.clock.mode == "lockstep" and not self.given_up("policy"))
-
-    def given_up(self, role: str) -> bool:
-        return time.monotonic() - self.gone_since[role] > self.cfg.clock.peer_timeout_s
-
-    def teacher_ok(self, t: int) -> bool:
-        """The simulated teacher is done with t-1 (or is not waited for: gone, or t is the first tick back)."""
-        return (
-            not self.wait_teacher
-            or (self.teacher_gone and self.given_up("teacher"))
-            or self.teacher_done >= t - 1
-            or (self.first_tick is not None and t <= self.first_tick)
         )
 
     def missing(self, t: int) -> list[str]:

@@ -124,6 +124,28 @@ class BallWorld:
         bc.setGravity(0, 0, -9.81)
         bc.setTimeStep(tick_s / self.substeps)
         bc.setPhysicsEngineParameter(numSolverIterations=10)
+        self._build_ramp()
+        self._build_bins()
+        r = params.ball_radius
+        self.ball_shape = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=r)
+        self.visuals = {
+            c: bc.createVisualShape(pybullet.GEOM_SPHERE, radius=r, rgbaColor=[*rgb, 1]) for c, rgb in COLOURS.items()
+        }
+        self.balls: list[Ball] = []  # on the ramp
+        self.binned: list[Ball] = []  # sorted this episode (bodies lying in the bins)
+        self.to_come: list[tuple[float, str]] = []  # scheduled, not yet on the ramp
+        self.received: list[str] = []  # handed over by the teammate, not yet on the ramp
+        self.outbox: list[tuple[int, dict]] = []
+        self.in_flight = 0
+        self.sent = 0.0  # SentHaveBall
+        self.time = 0.0  # since the episode's start
+        self.sorted_right = self.sorted_wrong = self.passed = self.got = self.lost = 0
+        self.steps = 0
+
+    def _build_ramp(self) -> None:
+        """The ground, the ramp with its side rails and the stop at its foot; where a ball is picked up
+        and where a new one enters."""
+        bc, params = self.bc, self.p
         r = params.ball_radius
         th = math.radians(params.ramp_slope_deg)
         self.u = np.array([math.cos(th), 0.0, -math.sin(th)])  # down the slope
@@ -155,6 +177,9 @@ class BallWorld:
         )
         self.pick = s0 + self.nrm * r  # a ball resting against the stop has its centre here
         self.top = s0 + self.u * (-L + r + 0.02) + self.nrm * (r + 0.002)
+
+    def _build_bins(self) -> None:
+        bc = self.bc
         # bins: a floor plate with four low walls each, left (+y) and right (-y) of the ramp's foot
         self.bin_xy = {"left": (0.25, 0.3), "right": (0.25, -0.3)}
         plate = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[0.1, 0.1, 0.005])
@@ -165,20 +190,6 @@ class BallWorld:
             self.bin_bodies.append(bc.createMultiBody(0, plate, basePosition=[bx, by, 0.005]))
             for dx, dy, shp in ((0, 0.1, wall_x), (0, -0.1, wall_x), (0.1, 0, wall_y), (-0.1, 0, wall_y)):
                 self.bin_bodies.append(bc.createMultiBody(0, shp, basePosition=[bx + dx, by + dy, 0.04]))
-        self.ball_shape = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=r)
-        self.visuals = {
-            c: bc.createVisualShape(pybullet.GEOM_SPHERE, radius=r, rgbaColor=[*rgb, 1]) for c, rgb in COLOURS.items()
-        }
-        self.balls: list[Ball] = []  # on the ramp
-        self.binned: list[Ball] = []  # sorted this episode (bodies lying in the bins)
-        self.to_come: list[tuple[float, str]] = []  # scheduled, not yet on the ramp
-        self.received: list[str] = []  # handed over by the teammate, not yet on the ramp
-        self.outbox: list[tuple[int, dict]] = []
-        self.in_flight = 0
-        self.sent = 0.0  # SentHaveBall
-        self.time = 0.0  # since the episode's start
-        self.sorted_right = self.sorted_wrong = self.passed = self.got = self.lost = 0
-        self.steps = 0
 
     def close(self) -> None:
         self.bc.disconnect()

@@ -66,6 +66,19 @@ class PlaygroundWorld:
         bc.setGravity(0, 0, -9.81)
         bc.setTimeStep(tick_s / self.substeps)
         bc.setPhysicsEngineParameter(numSolverIterations=5)
+        self._build_arena()
+        self._build_robots()
+        self.episode = 0
+        self.t = 0.0  # simulated s since the episode's start
+        self.bell_at = math.inf
+        self.called = False
+        self.led_out = False
+        self.wp: list[tuple[float, float]] = []
+        self.wp_i = 0
+
+    def _build_arena(self) -> None:
+        """The ground and the four walls around it."""
+        bc, p = self.bc, self.p
         h = p.half_size
         ground = bc.createCollisionShape(pybullet.GEOM_BOX, halfExtents=[h + 1, h + 1, 0.05])
         self.ground = bc.createMultiBody(0, ground, basePosition=[0, 0, -0.05])
@@ -74,6 +87,10 @@ class PlaygroundWorld:
             bc.createMultiBody(
                 0, wall, basePosition=[x, y, 0.3], baseOrientation=bc.getQuaternionFromEuler([0, 0, yaw])
             )
+
+    def _build_robots(self) -> None:
+        """This robot's own body (dynamic) and its teammates' kinematic copies, parked out of the arena."""
+        bc, p, me, platforms = self.bc, self.p, self.me, self.platforms
         self.hum_shape = bc.createCollisionShape(
             pybullet.GEOM_CYLINDER, radius=p.humanoid_radius, height=p.humanoid_height
         )
@@ -104,13 +121,6 @@ class PlaygroundWorld:
                 shape = self.hum_shape if pl == HUMANOID else self.quad_shape
                 self.mate_z[j] = p.humanoid_height / 2 if pl == HUMANOID else p.quadruped_radius
                 self.mates[j] = bc.createMultiBody(0, shape, basePosition=[10 + j, 10, -2])
-        self.episode = 0
-        self.t = 0.0  # simulated s since the episode's start
-        self.bell_at = math.inf
-        self.called = False
-        self.led_out = False
-        self.wp: list[tuple[float, float]] = []
-        self.wp_i = 0
 
     # ---------------------------------------------------------------- starts
     def start_poses(self, episode: int) -> dict[int, tuple[float, float, float]]:

@@ -26,76 +26,10 @@ from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
 from .platforms import PLATFORMS
+from .robot_state import RobotState
 from .world import Peers, world_kind
 
 log = logging.getLogger(__name__)
-
-
-class RobotState:
-    """What the robot process knows of its peers, by tick (plain data)."""
-
-    def __init__(self, me: str, ids: list[str]):
-        self.me = me
-        self.ids = ids
-        self.clock: dict[int, ClockTick] = {}
-        self.actions: dict[int, str | None] = {}
-        self.poses: dict[str, dict[int, Pose]] = {r: {} for r in ids if r != me}
-        # passive-shared history: peer -> feature -> [(tick, value)]
-        self.shared: dict[str, dict[str, list[tuple[int, float]]]] = {r: {} for r in ids if r != me}
-        self.shared_version: dict[str, int] = {r: 0 for r in ids if r != me}
-        self.handovers: dict[str, list[Handover]] = {r: [] for r in ids if r != me}  # addressed to me, not taken
-        self.handovers_seen: dict[str, int] = {r: 0 for r in ids if r != me}  # the sender's seq, to anyone
-        # peers whose liveliness token went away: not waited for, hidden. Until a token is seen going,
-        # a peer counts as present, so a lockstep run never depends on when liveliness news arrives.
-        self.gone_robots: set[str] = set()
-        self.lci_gone = False
-
-    def heard_from(self, r: str, tick: int, handovers: bool) -> bool:
-        """Teammate ``r``'s puts of ``tick`` are in: the passive-shared version (and, with ``handovers``,
-        the objects handed over) that its pose of ``tick`` announces. A teammate gone, or with no pose of
-        ``tick`` relayed (gone or restarting: the clock relays an older one), is not waited for."""
-        pose = self.poses[r].get(tick)
-        if r in self.gone_robots or pose is None:
-            return True
-        return self.shared_version[r] >= pose.shared_version and (
-            not handovers or self.handovers_seen[r] >= pose.handovers
-        )
-
-    def ready_to_step(self, tick: int, first: int) -> bool:
-        """Lockstep physics of ``tick``: the LCI's action of tick-1 (not for the first tick after a
-        restart: the LCI put it before this robot listened) and every teammate's puts of tick-1."""
-        return (self.lci_gone or tick == first or (tick - 1) in self.actions) and all(
-            self.heard_from(r, tick - 1, handovers=True) for r in self.poses
-        )
-
-    def ready_to_sense(self, tick: int) -> bool:
-        """Sensing at a tick with no physics (reset, not yet joined) still reads teammates' passive-shared
-        values of tick-1: every put their poses of tick-1 announce."""
-        return all(self.heard_from(r, tick - 1, handovers=False) for r in self.poses)
-
-    def shared_at(self, rid: str, tick: int) -> dict[str, float]:
-        """Peer ``rid``'s passive-shared values as of ``tick`` (a feature never heard of is absent)."""
-        out = {}
-        for name, hist in self.shared.get(rid, {}).items():
-            for t, val in hist:
-                if t <= tick:
-                    out[name] = val
-        return out
-
-    def prune(self, tick: int) -> None:
-        for hist in self.poses.values():
-            for t in [t for t in hist if t < tick - 2]:
-                del hist[t]
-        for t in [t for t in self.clock if t < tick - 2]:
-            del self.clock[t]
-        for t in [t for t in self.actions if t < tick - 2]:
-            del self.actions[t]
-        for per in self.shared.values():
-            for name, hist in per.items():
-                if len(hist) > 8:
-                    keep = [(t, v) for t, v in hist if t >= tick - 2]
-                    older = [(t, v) for t, v in hist if t < tick - 2]
-                    per[name] = older[-1:] + keep
 
 
 class Robot:
@@ -294,13 +228,25 @@ class Robot:
     def sense_and_publish(self, clk: ClockTick) -> None:
         """Sense with the teammates' passive-shared values of tick-1; put the passive-shared features that
         changed, then pose, private and calculated state and status, all tagged with the tick."""
-        st, tick, rid, keys, world, ids = self.st, self.tick, self.rid, self.keys, self.world, self.ids
+        st, tick = self.st, self.tick
         if self.lockstep and tick > 0 and (clk.reset or not self.joined):
             # no physics this tick, but sensing still reads teammates' passive-shared values of t-1: wait for
             # every put their poses of t-1 announce (they come with the clock's tick), or the calculated
             # features of a reset tick would depend on what happened to arrive first
             self.wait_for(lambda: st.ready_to_sense(tick), f"teammates' passive-shared values of tick {tick - 1}")
-        peers = Peers(
+        values = self.world.sense(self.rng, self.teammates(tick))
+        self.put_shared(values, tick)
+        out = self.tick_messages(clk, tick, values)
+        for key, msg in out:
+            self.node.publish(key, msg)
+        trace.mark("published", tick)
+        self.sent.clear()
+        self.sent[tick] = out
+
+    def teammates(self, tick: int) -> Peers:
+        """What this robot senses of its teammates: their passive-shared values and poses of tick-1."""
+        st, ids = self.st, self.ids
+        return Peers(
             shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
             poses={
                 ids.index(r): (p.x, p.y, p.yaw)
@@ -311,7 +257,9 @@ class Robot:
             },
             platforms=self.platforms,
         )
-        values = world.sense(self.rng, peers)
+
+    def put_shared(self, values: dict, tick: int) -> None:
+        """Put the passive-shared features whose value changed, each with a new version."""
         # the passive-shared features this world senses (a platform may offer more than a task uses)
         svals = {k: (values[k] if self.joined else self.absent[k]) for k in self.shared_names if k in values}
         for name in svals:
@@ -319,8 +267,12 @@ class Robot:
                 self.version += 1
                 self.shared_now[name] = (svals[name], tick, self.version)
                 self.node.publish(
-                    keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name], version=self.version)
+                    self.keys.shared(self.rid, name), SharedFeature(tick=tick, value=svals[name], version=self.version)
                 )
+
+    def tick_messages(self, clk: ClockTick, tick: int, values: dict) -> list:
+        """The tick's (key, message) puts: pose, private and calculated state, status."""
+        st, rid, keys, world = self.st, self.rid, self.keys, self.world
         x, y, yaw = world.pose() if self.joined else world.hidden_pose()
         last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
         version = self.version
@@ -361,11 +313,7 @@ class Robot:
                 RobotStatus(tick=tick, status="executing" if last else "idle", action=last, world=world.facts()),
             )
         )
-        for key, msg in out:
-            self.node.publish(key, msg)
-        trace.mark("published", tick)
-        self.sent.clear()
-        self.sent[tick] = out
+        return out
 
 
 def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:

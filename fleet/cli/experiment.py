@@ -68,6 +68,71 @@ def _set(text: str) -> tuple[str, object]:
         return key.strip(), value
 
 
+def _plan_arguments(p, name: str, selections) -> None:
+    """Which runs the experiment plans: fleet sizes, seeds and the variants to compare."""
+    p.add_argument(
+        "--robots",
+        type=_ints,
+        default=[1, 3, 5, 7] if name == "scalability" else [7],
+        help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7)",
+    )
+    p.add_argument("--seeds", type=int, default=3, help="seeds per configuration (1..SEEDS)")
+    p.add_argument("--first-seed", type=int, default=1, help="the first seed (default 1)")
+    if name == "scalability":
+        p.add_argument(
+            "--policy",
+            type=_names(["individual", "common"]),
+            default=["individual"],
+            help="individual | common (or both: individual,common)",
+        )
+    p.add_argument(
+        "--selection",
+        type=_names(sorted(selections)),
+        default=["fifo"],
+        help=f"f(D), or a comma-separated list to compare: {', '.join(sorted(selections))}",
+    )
+    p.add_argument(
+        "--stagger",
+        type=_floats,
+        default=[0.0],
+        help="robot k starts k x SECONDS later (simulated); a list compares several",
+    )
+    p.add_argument(
+        "--features",
+        type=_names(["nr", "capacity-bool"]),
+        default=None,
+        help="nr: robots-at-beacon counts b_nr; capacity-bool: boolean 'beacon full' (the papers' "
+        "proposal); a list compares them (default: what the config has)",
+    )
+    p.add_argument(
+        "--teacher-model",
+        choices=["oracle", "person"],
+        default="oracle",
+        help="person: lognormal response times, a switch cost, missed wrong actions "
+        f"({', '.join(f'{k}={v}' for k, v in PERSON.items())}; change with --set)",
+    )
+
+
+def _run_arguments(p) -> None:
+    """How the planned runs are made: overrides, config, jobs, the output folder."""
+    p.add_argument(
+        "--set",
+        type=_set,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a config override for every run, e.g. clock.max_training_s=3600 (repeatable)",
+    )
+    p.add_argument("--config", default=None, help="the task config (default fleet/configs/beacon_homing.toml)")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (default: cores)")
+    p.add_argument("--out", required=True, help="the experiment's folder (runs/, results.json, report.md)")
+    p.add_argument(
+        "--report-only",
+        action="store_true",
+        help="write results.json, report.md and the plots from the finished runs; run nothing",
+    )
+
+
 def register(sub) -> None:
     from fleet.teacher.selection import SELECTIONS
 
@@ -78,70 +143,34 @@ def register(sub) -> None:
         ("common-vs-individual", "the same fleet with individual and with a common policy"),
     ):
         p = esub.add_parser(name, help=help_)
-        p.add_argument(
-            "--robots",
-            type=_ints,
-            default=[1, 3, 5, 7] if name == "scalability" else [7],
-            help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7)",
-        )
-        p.add_argument("--seeds", type=int, default=3, help="seeds per configuration (1..SEEDS)")
-        p.add_argument("--first-seed", type=int, default=1, help="the first seed (default 1)")
-        if name == "scalability":
-            p.add_argument(
-                "--policy",
-                type=_names(["individual", "common"]),
-                default=["individual"],
-                help="individual | common (or both: individual,common)",
-            )
-        p.add_argument(
-            "--selection",
-            type=_names(sorted(SELECTIONS)),
-            default=["fifo"],
-            help=f"f(D), or a comma-separated list to compare: {', '.join(sorted(SELECTIONS))}",
-        )
-        p.add_argument(
-            "--stagger",
-            type=_floats,
-            default=[0.0],
-            help="robot k starts k x SECONDS later (simulated); a list compares several",
-        )
-        p.add_argument(
-            "--features",
-            type=_names(["nr", "capacity-bool"]),
-            default=None,
-            help="nr: robots-at-beacon counts b_nr; capacity-bool: boolean 'beacon full' (the papers' "
-            "proposal); a list compares them (default: what the config has)",
-        )
-        p.add_argument(
-            "--teacher-model",
-            choices=["oracle", "person"],
-            default="oracle",
-            help="person: lognormal response times, a switch cost, missed wrong actions "
-            f"({', '.join(f'{k}={v}' for k, v in PERSON.items())}; change with --set)",
-        )
-        p.add_argument(
-            "--set",
-            type=_set,
-            action="append",
-            default=[],
-            metavar="KEY=VALUE",
-            help="a config override for every run, e.g. clock.max_training_s=3600 (repeatable)",
-        )
-        p.add_argument("--config", default=None, help="the task config (default fleet/configs/beacon_homing.toml)")
-        p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="runs at a time (default: cores)")
-        p.add_argument("--out", required=True, help="the experiment's folder (runs/, results.json, report.md)")
-        p.add_argument(
-            "--report-only",
-            action="store_true",
-            help="write results.json, report.md and the plots from the finished runs; run nothing",
-        )
+        _plan_arguments(p, name, SELECTIONS)
+        _run_arguments(p)
         p.set_defaults(func=main)
 
 
-def main(args) -> int:
-    from fleet.config import ConfigError, config_path, load_config
-    from fleet.experiments import runner, study
+def _valid(specs) -> bool:
+    """Whether every distinct configuration of the plan is valid; the first bad one is said on stderr."""
+    from fleet.config import ConfigError, load_config
     from fleet.launch.launcher import validate
+
+    # every distinct configuration is validated before anything starts
+    seen = set()
+    for s in specs:
+        key = (s.robots, s.policy, s.selection, s.stagger, s.features)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            validate(load_config(s.config, s.overrides()), s.config)
+        except ConfigError as exc:
+            print(f"flexmlfd: bad config for run {s.name}:\n{exc}", file=sys.stderr)
+            return False
+    return True
+
+
+def main(args) -> int:
+    from fleet.config import config_path
+    from fleet.experiments import runner, study
 
     config = str(config_path(args.config).resolve()) if args.config else str(runner.DEFAULT_CONFIG)
     sets = dict(PERSON) if args.teacher_model == "person" else {}
@@ -163,18 +192,8 @@ def main(args) -> int:
         args.teacher_model,
         args.first_seed,
     )
-    # every distinct configuration is validated before anything starts
-    seen = set()
-    for s in specs:
-        key = (s.robots, s.policy, s.selection, s.stagger, s.features)
-        if key in seen:
-            continue
-        seen.add(key)
-        try:
-            validate(load_config(s.config, s.overrides()), s.config)
-        except ConfigError as exc:
-            print(f"flexmlfd: bad config for run {s.name}:\n{exc}", file=sys.stderr)
-            return 2
+    if not _valid(specs):
+        return 2
     command = (
         "flexmlfd " + " ".join(shlex.quote(a) for a in sys.argv[1:])
         if sys.argv[1:2] == ["experiment"]

@@ -73,7 +73,8 @@ def _selection(p, replay: bool = False) -> None:
 
 @log_errors
 def main(args) -> int:
-    from fleet.logs.reader import as_json, format_info, info, read_mcap, select, session_summary
+    from fleet.logs.info import format_info, info
+    from fleet.logs.reader import as_json, read_mcap, select, session_summary
 
     if args.log_cmd == "info":
         infos = [info(read_mcap(f)) for f in args.files]

@@ -216,20 +216,9 @@ def _episodes(k: int) -> str:
     return "one whole episode" if k == 1 else f"{k} whole episodes in a row"
 
 
-def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], failures: list[str]) -> str:
-    L = [
-        f"# Experiment: {meta['kind']}",
-        "",
-        f"Command: `{meta['command']}`  ",
-        f"Code: commit `{meta.get('commit', '?')}`; written {meta['written']}.  ",
-        f"Runs: {len(runs)} finished of {meta['planned']} planned; wall time of the runs "
-        f"{meta['runs_wall_s'] / 60:.1f} min (summed over runs), of the experiment {meta['experiment_wall_s'] / 60:.1f} min "
-        f"with --jobs {meta['jobs']} on {meta['cores']} cores.",
-        "",
-    ]
-    if failures:
-        L += ["**Unfinished or failed runs:** " + ", ".join(failures), ""]
-    L += [
+def _setup(meta: dict) -> list[str]:
+    """The report's Setup section: how every run was made."""
+    return [
         "## Setup",
         "",
         "Every run is a real `flexmlfd run`: one policy service, one robot process (its own PyBullet world) and "
@@ -251,22 +240,11 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
         "them; * marks a value we derived or read from garbled text (see `aggregate.PAPER_NOTES`).",
         "",
     ]
-    if meta.get("sets"):
-        L += ["Overrides: " + ", ".join(f"`{k} = {v}`" for k, v in meta["sets"].items()), ""]
-    L += ["## Trends against the papers", ""] + trend_notes(agg) + [""]
-    L += ["## Aggregates (mean ± sd over seeds)", ""] + aggregate_table(agg)
-    keys = list(agg)
-    if len(keys) > 1:
-        ns = sorted({int(n) for k in keys for n in agg[k]["by_robots"]})
-        common_n = [n for n in ns if all(str(n) in agg[k]["by_robots"] for k in keys)]
-        if common_n:
-            n = max(common_n)
-            L += [f"## Variants compared at {n} robots", ""] + comparison_table(agg, keys, n) + [""]
-    L += ["## Figures", ""]
-    for title, path in figures.items():
-        L += [f"### {title}", "", f"![{title}]({path})", ""]
-    L += ["## Every run", ""] + runs_table(runs) + [""]
-    L += [
+
+
+def _definitions() -> list[str]:
+    """The report's Definitions section: what each figure means."""
+    return [
         "## Definitions",
         "",
         "- training time: start to the end of the episode that made the run learned (the last of "
@@ -287,4 +265,36 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
         "rules accept.",
         "",
     ]
+
+
+def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], failures: list[str]) -> str:
+    L = [
+        f"# Experiment: {meta['kind']}",
+        "",
+        f"Command: `{meta['command']}`  ",
+        f"Code: commit `{meta.get('commit', '?')}`; written {meta['written']}.  ",
+        f"Runs: {len(runs)} finished of {meta['planned']} planned; wall time of the runs "
+        f"{meta['runs_wall_s'] / 60:.1f} min (summed over runs), of the experiment {meta['experiment_wall_s'] / 60:.1f} min "
+        f"with --jobs {meta['jobs']} on {meta['cores']} cores.",
+        "",
+    ]
+    if failures:
+        L += ["**Unfinished or failed runs:** " + ", ".join(failures), ""]
+    L += _setup(meta)
+    if meta.get("sets"):
+        L += ["Overrides: " + ", ".join(f"`{k} = {v}`" for k, v in meta["sets"].items()), ""]
+    L += ["## Trends against the papers", ""] + trend_notes(agg) + [""]
+    L += ["## Aggregates (mean ± sd over seeds)", ""] + aggregate_table(agg)
+    keys = list(agg)
+    if len(keys) > 1:
+        ns = sorted({int(n) for k in keys for n in agg[k]["by_robots"]})
+        common_n = [n for n in ns if all(str(n) in agg[k]["by_robots"] for k in keys)]
+        if common_n:
+            n = max(common_n)
+            L += [f"## Variants compared at {n} robots", ""] + comparison_table(agg, keys, n) + [""]
+    L += ["## Figures", ""]
+    for title, path in figures.items():
+        L += [f"### {title}", "", f"![{title}]({path})", ""]
+    L += ["## Every run", ""] + runs_table(runs) + [""]
+    L += _definitions()
     return "\n".join(L)

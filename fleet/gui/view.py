@@ -319,59 +319,55 @@ class FleetView:
             "corrections_total": sum(r.corrections for r in self.robots.values()),
         }
 
+    def robot_json(self, r: RobotView) -> dict[str, Any]:
+        """One robot's panel in the snapshot."""
+        req = r.request
+        return {
+            "id": r.id,
+            "platform": r.platform,
+            "actions": r.actions,
+            "features": r.features,
+            "meta": r.meta,
+            "robot_alive": r.robot_alive,
+            "lci_alive": r.lci_alive,
+            "bar": bar(r.robot_alive, r.lci_alive, req is not None, self.replay),
+            "can": can_act(
+                r.mode,
+                r.lci_alive,
+                req is not None,
+                r.last_autonomous is not None,
+                r.demonstrations + r.corrections - r.undos,
+                self.replay,
+            ),
+            "mode": r.mode,
+            "kind": r.kind,
+            "action": r.action,
+            "tick": r.tick,
+            "episode": r.episode,
+            "policy": r.policy,
+            "state": r.state,
+            "confidence": r.confidence,
+            "status": r.status,
+            "request": None
+            if req is None
+            else {
+                "id": req.request_id,
+                "since": req.time,
+                "recommendation": req.recommendation,
+                "confidence": req.confidence,
+                "state": {"private": req.state.private, "shared": req.state.shared, "calculated": req.state.calculated},
+            },
+            "last_autonomous": r.last_autonomous,
+            "last_manual": r.last_manual,
+            "demonstrations": r.demonstrations,
+            "corrections": r.corrections,
+            "undos": r.undos,
+            "pose": r.pose,
+        }
+
     def snapshot(self) -> dict[str, Any]:
-        robots = []
         queue = self.queue()
-        for r in self.robots.values():
-            req = r.request
-            robots.append(
-                {
-                    "id": r.id,
-                    "platform": r.platform,
-                    "actions": r.actions,
-                    "features": r.features,
-                    "meta": r.meta,
-                    "robot_alive": r.robot_alive,
-                    "lci_alive": r.lci_alive,
-                    "bar": bar(r.robot_alive, r.lci_alive, req is not None, self.replay),
-                    "can": can_act(
-                        r.mode,
-                        r.lci_alive,
-                        req is not None,
-                        r.last_autonomous is not None,
-                        r.demonstrations + r.corrections - r.undos,
-                        self.replay,
-                    ),
-                    "mode": r.mode,
-                    "kind": r.kind,
-                    "action": r.action,
-                    "tick": r.tick,
-                    "episode": r.episode,
-                    "policy": r.policy,
-                    "state": r.state,
-                    "confidence": r.confidence,
-                    "status": r.status,
-                    "request": None
-                    if req is None
-                    else {
-                        "id": req.request_id,
-                        "since": req.time,
-                        "recommendation": req.recommendation,
-                        "confidence": req.confidence,
-                        "state": {
-                            "private": req.state.private,
-                            "shared": req.state.shared,
-                            "calculated": req.state.calculated,
-                        },
-                    },
-                    "last_autonomous": r.last_autonomous,
-                    "last_manual": r.last_manual,
-                    "demonstrations": r.demonstrations,
-                    "corrections": r.corrections,
-                    "undos": r.undos,
-                    "pose": r.pose,
-                }
-            )
+        robots = [self.robot_json(r) for r in self.robots.values()]
         c = self.clock
         return {
             "fleet": self.fleet,

@@ -35,8 +35,7 @@ def logged_counts(cfg: Config, out: Path, s: dict) -> None:
     """Demonstrations and corrections per robot as its demonstration log holds them. The events'
     cumulative counts miss what the teacher gave at the tick the clock stopped after (the LCIs put no
     event after the stop tick), so the logs, where every acknowledged command is, have the last word."""
-    from lci.log import counts, read_log
-    from lci.node import log_path
+    from lci.log import counts, log_path, read_log
 
     for rid in cfg.robot_ids:
         p = log_path(cfg, out, rid)

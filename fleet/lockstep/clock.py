@@ -25,126 +25,20 @@ from pathlib import Path
 from fleet import metrics, topology, trace
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
-from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, Pose
-from fleet.bus.node import Node, id_of
+from fleet.bus.messages import ClockTick
+from fleet.bus.node import Node
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.launch import formation
 from fleet.launch.session_files import keep_earlier
 from fleet.lockstep import clock_state
+from fleet.lockstep.clock_inputs import REJOIN_REANNOUNCE_S, ClockInputs
 from fleet.lockstep.episodes import Judge
 from fleet.lockstep.loop import Waiter
 from fleet.tasks import get_task
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"event", "pose", "status", "teacher"})  # inputs judged by fleet.bus.plausible.for_clock
-REANNOUNCE_S = 1.0  # a stalled tick is announced again this often (a peer that (re)joined after it went out)
-REJOIN_REANNOUNCE_S = 0.2  # ... and this often while a peer whose token came back has not put its part of it
-STALL_FACTOR = 3.0  # ... and never sooner than this many times the time a tick takes now (the median of the last)
-REJOIN_S = 10.0  # how long after its token came back a peer counts as rejoining
-
-
-class ClockInputs:
-    """What the clock has heard, by tick (plain data; no Zenoh): the LCIs' events, the robots' poses and
-    status facts, the teacher's done ticks, and who is gone."""
-
-    def __init__(self, ids: list[str], keys: Keys, facts_needed: bool):
-        self.ids, self.keys, self.facts_needed = ids, keys, facts_needed
-        self.events: dict[int, dict[str, LciEvent]] = {}
-        self.facts: dict[int, dict[str, dict]] = {}
-        self.heard: dict[int, dict[str, Pose]] = {}  # tick -> robot -> pose (lockstep)
-        self.latest: dict[str, Pose] = {}  # robot -> its latest pose (wall clock; a robot gone)
-        self.teacher_done: set[int] = set()
-        self.gone: set[str] = set()  # LCIs whose liveliness token went
-        self.robots_gone: set[str] = set()
-        self.teacher_gone = False
-        self.back: dict[str, float] = {}  # "lci/<r>" | "robot/<r>" whose token came back -> when (monotonic s)
-
-    def take(self, item, tick: int, now: float = 0.0) -> LciEvent | None:
-        """Record one checked input while the clock is at ``tick`` (``now``: monotonic seconds, for the
-        tokens that come back); returns an LCI event that came after its tick was decided (wall clock:
-        still a record, no longer a verdict)."""
-        msg = item.msg
-        if item.tag in ("alive_lci", "alive_robot"):
-            r, gone = id_of(item.key), (self.gone if item.tag == "alive_lci" else self.robots_gone)
-            if msg and r in gone:
-                self.back[f"{item.tag[6:]}/{r}"] = now
-        if item.tag == "event" and msg.kind in PER_TICK:
-            if msg.tick < tick:
-                return msg
-            self.events.setdefault(msg.tick, {})[msg.robot] = msg
-        elif item.tag == "status":
-            if msg.tick >= tick:
-                self.facts.setdefault(msg.tick, {})[self.keys.robot_of(item.key)] = msg.world
-        elif item.tag == "pose":
-            r = self.keys.robot_of(item.key)
-            if r in self.ids:
-                if msg.tick >= tick:
-                    self.heard.setdefault(msg.tick, {})[r] = msg
-                if r not in self.latest or msg.tick >= self.latest[r].tick:
-                    self.latest[r] = msg
-        elif item.tag == "teacher":
-            self.teacher_done.add(msg.tick)
-        elif item.tag == "alive_lci":
-            (self.gone.discard if msg else self.gone.add)(id_of(item.key))
-        elif item.tag == "alive_robot":
-            (self.robots_gone.discard if msg else self.robots_gone.add)(id_of(item.key))
-        elif item.tag == "alive_teacher":
-            self.teacher_gone = not msg
-        return None
-
-    def ready(self, tick: int) -> bool:
-        """Lockstep: every live LCI's event of ``tick`` (and its robot's facts, if the task needs them)
-        and every live robot's pose of ``tick`` are in."""
-        got, live = self.events.get(tick, {}), set(self.ids) - self.gone
-        return (
-            live <= got.keys()
-            and (not self.facts_needed or live <= self.facts.get(tick, {}).keys())
-            and set(self.ids) - self.robots_gone <= self.heard.get(tick, {}).keys()
-        )
-
-    def reannounce_s(self, tick: int, now: float, typical_s: float = 0.0) -> float:
-        """How often a tick still waited for is announced again: every ``REJOIN_REANNOUNCE_S`` while a
-        peer whose token came back (a restarted LCI or robot, which may have subscribed after the tick
-        went out) has not put its part of it, else every ``REANNOUNCE_S`` or ``STALL_FACTOR`` times
-        ``typical_s`` (how long a tick takes now), whichever is longer. Every peer done with the tick
-        puts its part again when it hears it, so in a big fleet whose ticks take seconds a fixed
-        second would make each slow tick cost several: the slower the fleet, the more it re-sent."""
-        waiting = set(self.missing(tick))
-        for who, at in list(self.back.items()):
-            if now - at > REJOIN_S:
-                del self.back[who]
-            elif who in waiting:
-                return REJOIN_REANNOUNCE_S
-        return max(REANNOUNCE_S, STALL_FACTOR * typical_s)
-
-    def missing(self, tick: int) -> list[str]:
-        got, posed = self.events.get(tick, {}), self.heard.get(tick, {})
-        out = [f"lci/{r}" for r in self.ids if r not in self.gone and r not in got]
-        out += [f"robot/{r}" for r in self.ids if r not in self.robots_gone and r not in posed]
-        if self.facts_needed:
-            out += [f"robot/{r} status" for r in self.ids if r not in self.gone and r not in self.facts.get(tick, {})]
-        return out
-
-    def poses_for(self, tick: int, lockstep: bool) -> dict[str, Pose]:
-        """The poses tick ``tick`` relays: of tick-1 (lockstep) or the latest (wall). A robot the clock has
-        no such pose from (gone, or restarting) is relayed at the last pose heard: a restarted robot
-        comes back there, teammates keep its copy there and do not wait."""
-        src = self.heard.get(tick - 1, {}) if lockstep else self.latest
-        poses = {r: p for r, p in src.items() if r not in self.robots_gone}
-        for r in self.ids:
-            if r not in poses and r in self.latest:
-                poses[r] = self.latest[r]
-        for t in [t for t in self.heard if t < tick]:
-            del self.heard[t]
-        return poses
-
-    def pop(self, tick: int) -> tuple[dict[str, LciEvent], dict[str, dict]]:
-        """The events and facts of ``tick``, to judge it; older facts are dropped."""
-        got, seen = self.events.pop(tick, {}), self.facts.pop(tick, {})
-        for t in [t for t in self.facts if t < tick]:
-            del self.facts[t]
-        return got, seen
 
 
 class Clock:
@@ -380,16 +274,9 @@ def wait_for_fleet(node: Node, cfg: Config, wait_for: list[str], stop, out: Path
     return None
 
 
-def main(
-    cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None, rejoin: str = "never"
-) -> int:
-    """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0.
-    ``rejoin`` (``clock_state.how_to_start``): "always", a restart (the launcher's): go on from
-    OUT/events.jsonl and OUT/clock.jsonl (fleet/lockstep/clock_state.py) instead of starting the
-    session; "unfinished" (compose's): go on only if this clock had not finished the session there."""
-    keys = Keys(cfg.fleet.name)
-    out = Path(out_dir)
-    judge = Judge(cfg)
+def resume(cfg: Config, out: Path, rejoin: str, judge: Judge) -> clock_state.Resumed | None:
+    """The session this clock goes on with in OUT (``clock_state.how_to_start``), its decided ticks fed
+    back through ``judge``; None: a new session (a finished one in OUT is kept in OUT/earlier/<n>/)."""
     resumed = None
     start = clock_state.how_to_start(out, rejoin)
     if start == "after":  # a finished session in OUT: its records kept in OUT/earlier/<n>/
@@ -406,6 +293,20 @@ def main(
         tmp = out / "events.jsonl.tmp"
         tmp.write_text("".join(json.dumps(e) + "\n" for e in resumed.events))
         tmp.replace(out / "events.jsonl")
+    return resumed
+
+
+def main(
+    cfg: Config, settings: ZenohSettings, out_dir: str = ".", wait_for: list[str] | None = None, rejoin: str = "never"
+) -> int:
+    """``wait_for``: more peers ("role/id", e.g. "recorder/main") that must be up before tick 0.
+    ``rejoin`` (``clock_state.how_to_start``): "always", a restart (the launcher's): go on from
+    OUT/events.jsonl and OUT/clock.jsonl (fleet/lockstep/clock_state.py) instead of starting the
+    session; "unfinished" (compose's): go on only if this clock had not finished the session there."""
+    keys = Keys(cfg.fleet.name)
+    out = Path(out_dir)
+    judge = Judge(cfg)
+    resumed = resume(cfg, out, rejoin, judge)
     mode = "a" if resumed is not None else "w"
     with (
         Node(keys, "clock", topology.MAIN_ID, settings) as node,

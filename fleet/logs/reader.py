@@ -1,30 +1,29 @@
 """Reading MCAP logs (session logs of the recorder and the LCIs' demonstration logs), as pure functions.
 
 ``read_mcap`` yields every message of every complete chunk, also of a file whose writer was killed
-(then ``truncated`` is set and says how much was recovered). ``info`` is the rosbag-style summary of
-``flexmlfd log info``; ``select`` filters by topic (glob or Zenoh key expression) and time for
-``log cat`` and ``log replay``; ``session_summary`` recomputes a run's summary.json from a session
-log alone.
+(then ``truncated`` is set and says how much was recovered). ``info`` (fleet/logs/info.py) is the
+rosbag-style summary of ``flexmlfd log info``; ``select`` filters by topic (glob or Zenoh key expression)
+and time for ``log cat`` and ``log replay``; ``session_summary`` recomputes a run's summary.json from a
+session log alone.
 """
 
 from __future__ import annotations
 
 import fnmatch
 import json
-from collections import Counter, defaultdict
+from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from mcap.exceptions import McapError
 from mcap.records import Channel, Message, Metadata, Schema
 
-from fleet.bus.keys import FEATURE_KINDS, Keys, fleet_of
+from fleet.bus.keys import Keys
 from fleet.logs.recovery import read_complete
 
 MAGIC = b"\x89MCAP0\r\n"
 ZENOH_ENCODING = "zenoh.encoding"  # channel metadata: the Zenoh encoding the message arrived with
 SESSION_PROFILE = "flexmlfd.session"
-KINDS = (*FEATURE_KINDS, "control")
 
 
 class LogError(ValueError):
@@ -189,131 +188,6 @@ def as_json(m: LogMessage) -> dict:
     }
 
 
-# ------------------------------------------------------------------ info
-def kind_of(topic: str) -> str:
-    try:
-        return Keys(fleet_of(topic)).kind_of(topic)
-    except ValueError:
-        return "control"
-
-
-def _robot_of(topic: str) -> str | None:
-    try:
-        parts = Keys(fleet_of(topic)).parse(topic)
-    except ValueError:
-        return None
-    return parts[1] if len(parts) >= 2 and parts[0] in ("robot", "lci") else None
-
-
-def info(c: McapContents) -> dict:
-    """The rosbag-style summary of one log, as plain data."""
-    msgs = c.messages
-    per_channel = Counter(m.topic for m in msgs)
-    schema_of = {m.topic: m.schema for m in msgs}
-    per_kind = {k: 0 for k in KINDS}
-    for t, n in per_channel.items():
-        per_kind[kind_of(t)] += n
-    robots = sorted({r for r in (_robot_of(t) for t in per_channel) if r})
-    counts: dict[str, dict[str, int]] = defaultdict(lambda: {"demonstrations": 0, "corrections": 0, "undos": 0})
-    episodes: set[int] = set()
-    sim_times: list[float] = []
-    names = {"demonstration": "demonstrations", "correction": "corrections", "undo": "undos"}
-    for m in msgs:
-        if m.schema == "flexmlfd.LciEvent":
-            ev = json.loads(m.data)
-            episodes.add(ev["episode"])
-            if ev["kind"] in names:
-                counts[ev["robot"]][names[ev["kind"]]] += 1
-        elif m.schema == "flexmlfd.ClockTick":
-            ck = json.loads(m.data)
-            if not ck["stop"]:
-                episodes.add(ck["episode"])
-            sim_times.append(ck["time"])
-        elif m.schema == "flexmlfd.LogRecord":
-            rec = json.loads(m.data)
-            episodes.add(rec["episode"])
-            counts[rec["robot"]][names[rec["kind"]]] += 1
-            sim_times.append(rec["time"])
-    for r in robots:
-        counts[r]  # every robot listed, also one without demonstrations
-    undone = 0
-    if c.kind == "demonstrations":
-        recs = [json.loads(m.data) for m in msgs if m.schema == "flexmlfd.LogRecord"]
-        undone = sum(1 for r in recs if r["kind"] == "undo")
-    lt = [m.log_time for m in msgs]
-    md = c.metadata.get("session") or c.metadata.get("flexmlfd") or {}
-    return {
-        "path": c.path,
-        "type": c.kind,
-        "fleet": md.get("fleet", ""),
-        "truncated": c.truncated,
-        "error": c.error,
-        "bytes_read": c.bytes_read,
-        "bytes_total": c.bytes_total,
-        "chunks": c.chunks,
-        "messages": len(msgs),
-        "start_ns": min(lt) if lt else None,
-        "end_ns": max(lt) if lt else None,
-        "duration_s": (max(lt) - min(lt)) / 1e9 if lt else 0.0,
-        "sim_duration_s": (max(sim_times) - min(sim_times)) if sim_times else None,
-        "channels": {
-            t: {"schema": schema_of[t], "messages": n, "kind": kind_of(t)} for t, n in sorted(per_channel.items())
-        },
-        "per_kind": per_kind,
-        "robots": robots or sorted(counts),
-        "episodes": len(episodes),
-        "per_robot": {r: counts[r] for r in sorted(counts)},
-        "undos_total": undone if c.kind == "demonstrations" else sum(v["undos"] for v in counts.values()),
-        "metadata": {
-            k: (v if k != "config" else {"json": f"({len(v.get('json', ''))} chars)"}) for k, v in c.metadata.items()
-        },
-    }
-
-
-def format_info(i: dict) -> str:
-    rows = [("file", i["path"]), ("type", i["type"] + (f" (fleet {i['fleet']})" if i["fleet"] else ""))]
-    if i["truncated"]:
-        pct = 100.0 * i["bytes_read"] / i["bytes_total"] if i["bytes_total"] else 0.0
-        rows.append(
-            (
-                "status",
-                f"TRUNCATED ({i['error']}): recovered {i['messages']} messages in {i['chunks']} "
-                f"complete chunks, {i['bytes_read']} of {i['bytes_total']} bytes ({pct:.1f} %)",
-            )
-        )
-    else:
-        rows.append(("status", f"complete ({i['chunks']} chunks, {i['bytes_total']} bytes)"))
-    if i["type"] == "demonstrations":  # an LCI's records: their simulated time (log time is wall, or sim in old logs)
-        dur = f"{i['sim_duration_s'] or 0.0:.2f} s simulated, first to last record"
-        ep = ("episodes", f"{i['episodes']} with a record")
-    else:
-        dur = f"{i['duration_s']:.2f} s log time"
-        if i["sim_duration_s"] is not None:
-            dur += f", {i['sim_duration_s']:.2f} s simulated"
-        ep = ("episodes", f"{i['episodes']} seen")
-    rows += [
-        ("duration", dur),
-        ("messages", i["messages"]),
-        ("per kind", "  ".join(f"{k} {v}" for k, v in i["per_kind"].items())),
-        ("robots", " ".join(i["robots"]) or "-"),
-        ep,
-    ]
-    w = max(len(k) for k, _ in rows)
-    lines = [f"{k:<{w}}  {v}" for k, v in rows]
-    if i["per_robot"]:
-        lines.append("")
-        lines.append(f"{'robot':<12} {'demonstrations':>14} {'corrections':>11} {'undos':>5}")
-        for r, v in i["per_robot"].items():
-            lines.append(f"{r:<12} {v['demonstrations']:>14} {v['corrections']:>11} {v['undos']:>5}")
-    if i["channels"]:
-        lines.append("")
-        tw = max(len(t) for t in i["channels"])
-        lines.append(f"{'channel':<{tw}}  {'kind':<10} {'messages':>8}  schema")
-        for t, v in i["channels"].items():
-            lines.append(f"{t:<{tw}}  {v['kind']:<10} {v['messages']:>8}  {v['schema']}")
-    return "\n".join(lines)
-
-
 # ------------------------------------------------------------------ a run's summary from its session log
 def session_config(c: McapContents):
     from fleet.config import parse_config
@@ -324,6 +198,24 @@ def session_config(c: McapContents):
     return parse_config(json.loads(raw), f"{c.path} (config metadata)")
 
 
+def _judge_ticks(judge, ids: list[str], tick_s: float, ticks: int, events: dict, facts: dict) -> tuple[list, bool]:
+    """The recorded ticks through the clock's episode bookkeeping, in order: the event records (by
+    tick, in the fleet's robot order) and whether the run learned."""
+    from fleet.metrics import EventRecord
+
+    eps = judge.episodes
+    records = []
+    learned = False
+    for t in range(ticks):
+        got = events.get(t, {})
+        for r in ids:
+            if r in got:
+                records.append(EventRecord.of(got[r]))
+        judge.tick(t, t * tick_s, got, facts.pop(t, {}))
+        learned = learned or eps.learned
+    return records, learned
+
+
 def session_summary(c: McapContents, cfg=None) -> dict:
     """summary.json of the recorded run, from the session log alone: the LCIs' per-tick events and the
     clock's ticks go through the same episode bookkeeping and metrics as in the clock and launcher
@@ -331,7 +223,6 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     from fleet import metrics
     from fleet.bus.messages import PER_TICK, ClockTick, LciEvent, RobotStatus, TeacherTick
     from fleet.lockstep.episodes import Judge
-    from fleet.metrics import EventRecord
 
     cfg = cfg or session_config(c)
     judge = Judge(cfg)
@@ -366,15 +257,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
     if not ticks:
         ticks = last_tick + 1  # no stop tick (a truncated log): what was recorded
     eps = judge.episodes
-    records = []
-    learned = False
-    for t in range(ticks):
-        got = events.get(t, {})
-        for r in ids:
-            if r in got:
-                records.append(EventRecord.of(got[r]))
-        judge.tick(t, t * cfg.clock.tick_s, got, facts.pop(t, {}))
-        learned = learned or eps.learned
+    records, learned = _judge_ticks(judge, ids, cfg.clock.tick_s, ticks, events, facts)
     s = metrics.summary(
         records,
         eps.list,

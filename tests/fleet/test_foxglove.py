@@ -10,8 +10,9 @@ from fleet.bus.keys import Keys
 from fleet.bus.messages import ClockTick, DemoRequest, Pose, StateSnapshot, encode
 from fleet.logs import foxglove
 from fleet.logs.reader import read_mcap
-from fleet.logs.recorder import SessionWriter, arena_of, session_metadata
+from fleet.logs.recorder import arena_of
 from fleet.logs.replay import remapped
+from fleet.logs.writer import SessionWriter, session_metadata
 
 PUBLISHED = Path(__file__).parents[1] / "data" / "foxglove" / "SceneUpdate.json"
 K = Keys("beacon")

@@ -3,16 +3,8 @@
 import pytest
 
 from fleet.bus.messages import ClockTick, DemoRequest, LciEvent, Pose, StateSnapshot
-from fleet.gui.server import (
-    CommandError,
-    arena_of,
-    command_refusal,
-    foreign_origin,
-    is_loopback,
-    page_password,
-    parse_command,
-    password_ok,
-)
+from fleet.gui.access import command_refusal, foreign_origin, is_loopback, page_password, password_ok
+from fleet.gui.server import CommandError, arena_of, parse_command
 from fleet.gui.view import FleetView, bar, can_act, feature_meta, panel_order, queue_order
 from fleet.teacher.selection import Pending
 

@@ -5,10 +5,10 @@ import threading
 from fleet.bus.keys import Keys
 from fleet.bus.messages import LciEvent, Pose, SharedFeature, StateSnapshot
 from fleet.bus.node import Item
-from fleet.lockstep.clock import ClockInputs
+from fleet.lockstep.clock_inputs import ClockInputs
 from fleet.lockstep.loop import Waiter
 from policy_service.node import FitQueue
-from sim.robot_node import RobotState
+from sim.robot_state import RobotState
 
 K = Keys("t")
 IDS = ["r1", "r2"]
@@ -56,7 +56,7 @@ def test_the_clock_waits_for_every_live_lci_event_and_robot_pose_of_the_tick():
 
 
 def test_a_stalled_tick_is_announced_again_often_while_a_peer_that_came_back_has_not_put_its_part():
-    from fleet.lockstep.clock import REANNOUNCE_S, REJOIN_REANNOUNCE_S, REJOIN_S, STALL_FACTOR
+    from fleet.lockstep.clock_inputs import REANNOUNCE_S, REJOIN_REANNOUNCE_S, REJOIN_S, STALL_FACTOR
 
     c = ClockInputs(IDS, K, facts_needed=False)
     for r in IDS:

@@ -8,9 +8,10 @@ import pytest
 
 from fleet.bus.keys import Keys, fleet_of
 from fleet.bus.messages import ClockTick, FeatureValues, SharedFeature, StateSnapshot, encode
-from fleet.logs.reader import LogError, info, read_mcap, select, topic_matcher
-from fleet.logs.recorder import SessionWriter, publish_time_ns, session_metadata
+from fleet.logs.info import info
+from fleet.logs.reader import LogError, read_mcap, select, topic_matcher
 from fleet.logs.replay import remapped, schedule, target_fleet
+from fleet.logs.writer import SessionWriter, publish_time_ns, session_metadata
 from lci.log import DemoLog, LogRecord
 
 K = Keys("beacon")
@@ -74,7 +75,7 @@ def test_a_cut_session_log_yields_every_complete_chunk(tmp_path, cfg):
     assert c.truncated and c.chunks == 2 and [(m.topic, m.data) for m in c.messages] == sent[:60]
     i = info(c)
     assert i["truncated"] and i["messages"] == 60 and i["bytes_read"] < i["bytes_total"]
-    from fleet.logs.reader import format_info
+    from fleet.logs.info import format_info
 
     assert "TRUNCATED" in format_info(i) and "recovered 60 messages" in format_info(i)
 
@@ -294,9 +295,8 @@ def test_a_demonstration_log_has_wall_log_time_simulated_publish_time_and_metada
     import time
 
     from fleet.inproc.offline import fit_from_logs
-    from fleet.logs.reader import format_info
-    from lci.log import read_log
-    from lci.node import log_metadata
+    from fleet.logs.info import format_info
+    from lci.log import log_metadata, read_log
 
     rid = "robot1"
     topics = {k: getattr(K, k)(rid) for k in ("demonstration", "correction", "undo")}

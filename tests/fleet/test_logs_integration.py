@@ -18,7 +18,8 @@ from fleet.bus.keys import Keys
 from fleet.bus.zconfig import ZenohSettings, build_config, free_port
 from fleet.cli import main as cli
 from fleet.launch.launcher import overrides_from, run
-from fleet.logs.reader import info, read_mcap, session_summary
+from fleet.logs.info import info
+from fleet.logs.reader import read_mcap, session_summary
 from fleet.logs.replay import remapped, replay
 from lci.log import effective, read_log
 from tests.conftest import CONFIG

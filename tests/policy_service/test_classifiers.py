@@ -1,4 +1,4 @@
-"""policy_service.classifiers.fold_decision: the folds' SVMs straight through libsvm give exactly the
+"""policy_service.libsvm_folds.fold_decision: the folds' SVMs straight through libsvm give exactly the
 numbers scikit-learn's SVC gives (the fit is on a lockstep tick's path; what is learned must not move)."""
 
 import numpy as np
@@ -6,7 +6,8 @@ import pytest
 from sklearn.svm import SVC
 
 from policy_service import classifiers
-from policy_service.classifiers import CalibratedSVC, CoupledSVC, direct_ok, fold_decision
+from policy_service.classifiers import CalibratedSVC, CoupledSVC
+from policy_service.libsvm_folds import direct_ok, fold_decision
 
 
 def data(n, k, d, seed):
