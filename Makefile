@@ -36,6 +36,7 @@ $(CHROMIUM):
 
 test: $(STAMP) $(CHROMIUM) /bin/ip /usr/bin/openssl
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -q
 
 # make bench BENCH_ARGS=--quick: the short version

@@ -109,7 +109,8 @@ def row_scale(r: dict) -> str:
         err = r["error"].replace("\n", " / ").replace("|", "\\|")[:600]
         return (
             f"| {r['robots']} | {r['processes']} | **did not run** after {r['total_s']} s: {err} | | "
-            f"{r.get('max_links', '')} | {r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | | {r['load']} |"
+            f"{r.get('max_links', '')} | {r.get('max_total_rss_mb', '')} / {r.get('max_total_pss_mb', '')} | | "
+            f"{r['load']} |"
         )
     return (
         f"| {r['robots']} | {r['processes']} | {r['ticks_per_s']} ticks/s ({r['ticks']} ticks in "

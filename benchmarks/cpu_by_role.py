@@ -1,7 +1,8 @@
 """Where a big fleet's CPU goes (issue 15: 100 robots at >= 1 tick/s on 2 cores): one `flexmlfd run`
 of N robots over a short simulated span; every process's user+system CPU time sampled from
 /proc/<pid>/stat until it exits, counted from the end of tick 0 (start-up and imports left out);
-printed per role as CPU seconds in all, per process and per tick, and the share of the fleet's CPU. The launcher (this process: the fleet's rendezvous) is a row of its own.
+printed per role as CPU seconds in all, per process and per tick, and the share of the fleet's CPU.
+The launcher (this process: the fleet's rendezvous) is a row of its own.
 Asserts nothing; prints the load next to the figures.
 
     PYTHONPATH=. .venv/bin/python benchmarks/cpu_by_role.py 30 --span 20

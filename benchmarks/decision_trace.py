@@ -50,7 +50,10 @@ def ms(x) -> str:
 
 
 def row(name, xs, total=None) -> str:
-    s = f"| {name} | {ms(pct(xs, 50))} | {ms(pct(xs, 90))} | {ms(pct(xs, 99))} | {ms(max(xs) if xs else float('nan'))} | {ms(sum(xs) / max(1, len(xs)))}"
+    s = (
+        f"| {name} | {ms(pct(xs, 50))} | {ms(pct(xs, 90))} | {ms(pct(xs, 99))} | "
+        f"{ms(max(xs) if xs else float('nan'))} | {ms(sum(xs) / max(1, len(xs)))}"
+    )
     if total is not None:
         s += f" | {sum(xs):.1f} s ({sum(xs) / total:.0%})"
     return s + " |"
@@ -273,7 +276,8 @@ def report(a: dict, head: str) -> None:
     p(f"- fits: {len(f)}, p50 {ms(pct(f, 50))} ms, p99 {ms(pct(f, 99))} ms, {sum(f):.1f} s in all")
     ph = a["phys"]
     p(
-        f"- physics, every robot: p50 {ms(pct(ph, 50))} ms, p99 {ms(pct(ph, 99))} ms, {sum(ph):.1f} s in all (7 processes)"
+        f"- physics, every robot: p50 {ms(pct(ph, 50))} ms, p99 {ms(pct(ph, 99))} ms, "
+        f"{sum(ph):.1f} s in all (7 processes)"
     )
 
 
@@ -383,8 +387,10 @@ def main() -> None:
         s = run(a.robots, a.seed, a.span, parse_sets(a.set), d)
         l1 = load()
         head = (
-            f"## {a.robots} robots, individual, seed {a.seed}{f', {a.span:g} s simulated' if a.span else ', to learned'}"
-            f" ({datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}, commit {rev}{' + changes' if subprocess.run(['git', '-C', str(ROOT), 'diff', '--quiet']).returncode else ''})\n\n"
+            f"## {a.robots} robots, individual, seed {a.seed}"
+            f"{f', {a.span:g} s simulated' if a.span else ', to learned'}"
+            f" ({datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}, commit {rev}"
+            f"{' + changes' if subprocess.run(['git', '-C', str(ROOT), 'diff', '--quiet']).returncode else ''})\n\n"
             f"load (1, 5, 15 min) at the start {l0}, at the end {l1}; learned {s['learned']}, {s['ticks']} ticks, "
             f"{s['demonstrations_total']} demonstrations {json.dumps(s['demonstrations_per_robot'])}, wall "
             f"{s['wall_time_s']} s (clock {s['clock_wall_time_s']} s, {s['ticks_per_s']} ticks/s)"

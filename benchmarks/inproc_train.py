@@ -3,8 +3,8 @@ and simulated time as ``flexmlfd run`` for the same config and seed, several tim
 parameter studies. Prints one JSON line; with ``--why FROM_S``, also the requests made from FROM_S
 simulated seconds on, by (teacher's best action, policy's answer, answer acceptable, state novel).
 
-    .venv/bin/python benchmarks/inproc_train.py fleet/configs/beacon_homing.toml robots.count=7 policy.mode=individual \\
-        fleet.seed=2 [clock.max_training_s=6000] [policy.params.gamma=5 ...] [--why 2000]
+    .venv/bin/python benchmarks/inproc_train.py fleet/configs/beacon_homing.toml robots.count=7 \\
+        policy.mode=individual fleet.seed=2 [clock.max_training_s=6000] [policy.params.gamma=5 ...] [--why 2000]
 """
 
 import collections

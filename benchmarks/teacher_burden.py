@@ -222,7 +222,8 @@ def main() -> None:
             ev = (
                 f"  {100 * statistics.fmean(r['eval_completed'] for r in rs):.0f} % / "
                 f"{100 * statistics.fmean(r['eval_acceptable'] for r in rs):.1f} % "
-                f"(worst {100 * min(r['eval_completed'] for r in rs):.0f} % / {100 * min(r['eval_acceptable'] for r in rs):.1f} %)"
+                f"(worst {100 * min(r['eval_completed'] for r in rs):.0f} % / "
+                f"{100 * min(r['eval_acceptable'] for r in rs):.1f} %)"
             )
         print(
             f"  {v:<14} {pol:<10} N={n:<3} demos {statistics.fmean(d):7.1f} ± {sd:5.1f}  labels "

@@ -1,7 +1,8 @@
 """``flexmlfd experiment``: the papers' evaluation, rerun.
 
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal
-    flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --policy common --selection fifo,settle_most --out exp/sel
+    flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --policy common --selection fifo,settle_most \\
+        --out exp/sel
     flexmlfd experiment common-vs-individual --robots 7 --seeds 3 --out exp/cvi
 
 Every run is a real ``flexmlfd run`` in OUT/runs/<run>/ (its MCAP logs kept there); runs go in

@@ -5,7 +5,8 @@
 
 Pure functions on plain data: ``compose_file`` returns the compose document as a dict (no secrets in
 it: those are files the services mount), ``credentials`` returns {file name: text}. The service list
-is ``fleet.deploy.acl.services`` (``fleet.topology``), so the compose file, the credentials and the ACL name the same services.
+is ``fleet.deploy.acl.services`` (``fleet.topology``), so the compose file, the credentials and the ACL
+name the same services.
 
 Every service is a Zenoh client of the router by explicit endpoint (``tcp/router:7447``; multicast does
 not cross container networks), with its own ``ZENOH_CONFIG`` (a compose secret) holding its

@@ -129,6 +129,18 @@ def aggregate_table(agg: dict) -> list[str]:
     return lines
 
 
+def _linearity(r2: float) -> str:
+    if r2 >= 0.9:
+        return "strongly linear, as in the papers"
+    return "roughly linear" if r2 >= 0.7 else "not a good straight line"
+
+
+def _delay_trend(w0: float, w1: float) -> str:
+    if w1 > w0:
+        return "grows with N, as in the papers: 2 s to 12 s for 1 to 7"
+    return "does not grow with N, unlike the papers"
+
+
 def trend_notes(agg: dict) -> list[str]:
     """Sentences about the papers' three trends, computed from our numbers."""
     out = []
@@ -141,13 +153,12 @@ def trend_notes(agg: dict) -> list[str]:
         f = a["training_time_fit"]
         if f["r2"] is not None and len(ns) >= 3:
             out.append(
-                f"- **{key}**: training time vs N has R² = {f['r2']:.2f} for a straight line "
-                f"({'strongly linear, as in the papers' if f['r2'] >= 0.9 else 'roughly linear' if f['r2'] >= 0.7 else 'not a good straight line'})."
+                f"- **{key}**: training time vs N has R² = {f['r2']:.2f} for a straight line ({_linearity(f['r2'])})."
             )
         w0, w1 = rows[lo]["mean_wait_s"]["mean"], rows[hi]["mean_wait_s"]["mean"]
         out.append(
             f"- **{key}**: mean demonstration delay {w0:.2f} s with {lo} robot(s), {w1:.2f} s with {hi} "
-            f"({'grows with N, as in the papers: 2 s to 12 s for 1 to 7' if w1 > w0 else 'does not grow with N, unlike the papers'})."
+            f"({_delay_trend(w0, w1)})."
         )
         d0, d1 = rows[lo]["demonstrations_per_robot"]["mean"], rows[hi]["demonstrations_per_robot"]["mean"]
         out.append(
@@ -274,8 +285,8 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
         f"Command: `{meta['command']}`  ",
         f"Code: commit `{meta.get('commit', '?')}`; written {meta['written']}.  ",
         f"Runs: {len(runs)} finished of {meta['planned']} planned; wall time of the runs "
-        f"{meta['runs_wall_s'] / 60:.1f} min (summed over runs), of the experiment {meta['experiment_wall_s'] / 60:.1f} min "
-        f"with --jobs {meta['jobs']} on {meta['cores']} cores.",
+        f"{meta['runs_wall_s'] / 60:.1f} min (summed over runs), of the experiment "
+        f"{meta['experiment_wall_s'] / 60:.1f} min with --jobs {meta['jobs']} on {meta['cores']} cores.",
         "",
     ]
     if failures:

@@ -1,8 +1,8 @@
 """Beacon homing (the scalability domain), the teacher's rules as pure functions.
 
 Given a capacity m robots per beacon: search until a beacon with fewer than m robots (b_nr < m, or not
-'full') is in view, go to it (the most centred one, if several), stop within r of it; if the count at the beacon reached exceeds m,
-search for another. An episode ends when every robot occupies a beacon, capacity respected.
+'full') is in view, go to it (the most centred one, if several), stop within r of it; if the count at the
+beacon reached exceeds m, search for another. An episode ends when every robot occupies a beacon, capacity respected.
 """
 
 from __future__ import annotations

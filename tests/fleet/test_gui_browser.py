@@ -115,7 +115,8 @@ CROSS_SITE = """async (url) => {
   const body = JSON.stringify({robot: "robot2", op: "mode", mode: "manual", teacher: "evil"});
   const out = {};
   try {  // the issue's attack: a "simple" request the browser sends without asking first
-    const r = await fetch(url + "api/command", {method: "POST", mode: "no-cors", headers: {"Content-Type": "text/plain"}, body});
+    const r = await fetch(url + "api/command",
+                          {method: "POST", mode: "no-cors", headers: {"Content-Type": "text/plain"}, body});
     out.simple = r.type;
   } catch (e) { out.simple = "failed: " + e; }
   try {  // as JSON: the browser asks first (CORS preflight), and the GUI does not allow another origin
@@ -620,9 +621,11 @@ FILL_STATES = """() => {  // every robot waiting, with a full state (no fleet ru
       const m = r.meta[n] || {};
       st[k][n] = m.unit === "mm" ? (i % 3 ? 1234.0 : 4000.0) : m.unit === "rad" ? (i % 3 ? 0.25 : 1.8) : 1.0;
     });
-    Object.assign(r, {bar: "waiting", mode: "cba", kind: "request", tick: 7, state: st, robot_alive: true, lci_alive: true,
+    Object.assign(r, {bar: "waiting", mode: "cba", kind: "request", tick: 7, state: st,
+                      robot_alive: true, lci_alive: true,
                       request: {id: 3, since: 0, recommendation: "Left", confidence: 0.42, state: st},
-                      last_autonomous: {tick: 5, action: "Left"}, can: {demonstrate: true, correct: true, undo: true, mode: true}});
+                      last_autonomous: {tick: 5, action: "Left"},
+                      can: {demonstrate: true, correct: true, undo: true, mode: true}});
   }
   render();
   return [...document.querySelectorAll('#robots .panel')].map(p => p.getBoundingClientRect().bottom);
