@@ -4,7 +4,7 @@ Every demonstration, correction and undo is one message, each closing its own ch
 fsynced before the teacher is acknowledged. A message's log time is the wall clock when it was
 recorded (ns since 1970, so viewers show the session's date); its publish time, like the record's
 ``time``, is the simulated time. Logs written before this kept simulated time in both; every reader
-here uses the record's ``time`` and reads both. Metadata records (``lci.node.log_metadata``): versions,
+here uses the record's ``time`` and reads both. Metadata records (``log_metadata``): versions,
 robot, policy, seed, the config's text and hash, the features. A log whose writer was killed still yields every complete
 record; reopening such a log rewrites the recovered records into a fresh file (atomically) and goes on.
 
@@ -14,6 +14,7 @@ restarted LCI comes back in the mode it had (``recovered_mode``). ``ReadResult.r
 demonstration records only, as before; the mode changes are in ``ReadResult.modes``. A log written
 before this has no mode channel: it reads as before, with no mode changes.
 """
+
 from __future__ import annotations
 
 import json
@@ -26,7 +27,9 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 from pydantic import BaseModel, ConfigDict
 
+from fleet import __version__
 from fleet.bus.messages import StateSnapshot
+from fleet.config import Config
 from fleet.logs.recovery import read_complete
 
 
@@ -136,8 +139,56 @@ def read_log(path: str | Path) -> ReadResult:
             out.metadata[rec.name] = dict(rec.metadata)
 
     got = read_complete(path, take)
-    out.truncated, out.error, out.bytes_read, out.bytes_total = got.truncated, got.error, got.bytes_read, got.bytes_total
+    out.truncated, out.error, out.bytes_read, out.bytes_total = (
+        got.truncated,
+        got.error,
+        got.bytes_read,
+        got.bytes_total,
+    )
     return out
+
+
+def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
+    d = Path(cfg.log.dir)
+    if not d.is_absolute():
+        d = Path(out_dir) / d
+    return d / f"{rid}.mcap"
+
+
+def log_metadata(cfg: Config, rid: str, pid: str) -> dict[str, dict[str, str]]:
+    """The demonstration log's metadata records: who wrote it with what (versions), for which robot,
+    policy, fleet, seed and config (its text and sha256), and the features in the policy's order."""
+    import hashlib
+    import platform
+    from importlib import metadata as md
+
+    text = cfg.model_dump_json()
+    vers = {"flexmlfd": __version__, "python": platform.python_version()}
+    for dist in ("eclipse-zenoh", "mcap", "pydantic", "scikit-learn", "numpy"):
+        try:
+            vers[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            vers[dist] = "?"
+    return {
+        "flexmlfd": {
+            "version": __version__,
+            "robot": rid,
+            "policy": pid,
+            "task": cfg.fleet.task,
+            "fleet": cfg.fleet.name,
+            "seed": str(cfg.fleet.seed),
+            "log_time": "wall clock, ns since 1970",
+            "publish_time": "simulated time, ns since the run's start",
+        },
+        "versions": vers,
+        "config": {"json": text, "sha256": hashlib.sha256(text.encode()).hexdigest()},
+        "features": {
+            "order": json.dumps(cfg.feature_names),
+            "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
+            "types": json.dumps({f.name: f.type for f in cfg.features}),
+            "ranges": json.dumps({f.name: [f.min, f.max] for f in cfg.features}),
+        },
+    }
 
 
 class DemoLog:
@@ -160,10 +211,12 @@ class DemoLog:
         self._f = open(tmp, "wb")
         self._w = Writer(self._f, chunk_size=1, compression=CompressionType.NONE)
         self._w.start(profile="", library="flexmlfd")
-        schema = self._w.register_schema("flexmlfd.LogRecord", "jsonschema",
-                                         json.dumps(LogRecord.model_json_schema()).encode())
-        self._channels = {kind: self._w.register_channel(topic, "json", schema)
-                          for kind, topic in topics.items() if kind != "mode"}
+        schema = self._w.register_schema(
+            "flexmlfd.LogRecord", "jsonschema", json.dumps(LogRecord.model_json_schema()).encode()
+        )
+        self._channels = {
+            kind: self._w.register_channel(topic, "json", schema) for kind, topic in topics.items() if kind != "mode"
+        }
         self._mode_channel: int | None = None
         self._mode_topic = topics.get("mode", "mode")
         for name, md in metadata.items():
@@ -177,17 +230,28 @@ class DemoLog:
         self._dir_sync()
 
     def _write(self, rec: LogRecord, log_time: int) -> None:
-        self._w.add_message(self._channels[rec.kind], log_time=log_time,
-                            data=rec.model_dump_json().encode(), publish_time=int(rec.time * 1e9),
-                            sequence=rec.seq)
+        self._w.add_message(
+            self._channels[rec.kind],
+            log_time=log_time,
+            data=rec.model_dump_json().encode(),
+            publish_time=int(rec.time * 1e9),
+            sequence=rec.seq,
+        )
         self.records.append(rec)
 
     def _write_mode(self, rec: ModeRecord, log_time: int) -> None:
         if self._mode_channel is None:
-            sid = self._w.register_schema(MODE_SCHEMA, "jsonschema", json.dumps(ModeRecord.model_json_schema()).encode())
+            sid = self._w.register_schema(
+                MODE_SCHEMA, "jsonschema", json.dumps(ModeRecord.model_json_schema()).encode()
+            )
             self._mode_channel = self._w.register_channel(self._mode_topic, "json", sid)
-        self._w.add_message(self._mode_channel, log_time=log_time, data=rec.model_dump_json().encode(),
-                            publish_time=int(rec.time * 1e9), sequence=len(self.modes) + 1)
+        self._w.add_message(
+            self._mode_channel,
+            log_time=log_time,
+            data=rec.model_dump_json().encode(),
+            publish_time=int(rec.time * 1e9),
+            sequence=len(self.modes) + 1,
+        )
         self.modes.append(rec)
 
     def _sync(self) -> None:

@@ -5,14 +5,13 @@ Each tick: take the robot's private, passive-shared and calculated features of t
 tick's event. Teachers' demonstrations, corrections, undo and mode changes arrive on queryables and
 are answered only once the record is fsynced to the robot's MCAP log (lci/commands.py).
 """
+
 from __future__ import annotations
 
-import json
 import logging
 import time
-from pathlib import Path
 
-from fleet import __version__, topology, trace
+from fleet import topology, trace
 from fleet.bus import plausible
 from fleet.bus.keys import Keys
 from fleet.bus.messages import (
@@ -33,49 +32,17 @@ from fleet.lockstep.loop import Waiter
 
 from .cba import Answer, LciCore, needs_query
 from .commands import TeacherCommands
-from .log import DemoLog, LogRecord, effective, recovered_mode
+from .log import DemoLog, LogRecord, log_metadata, log_path, recovered_mode
+from .peers import Peers
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.bus.plausible.for_lci
 
 
-def log_path(cfg: Config, out_dir: str | Path, rid: str) -> Path:
-    d = Path(cfg.log.dir)
-    if not d.is_absolute():
-        d = Path(out_dir) / d
-    return d / f"{rid}.mcap"
-
-
-def log_metadata(cfg: Config, rid: str, pid: str) -> dict[str, dict[str, str]]:
-    """The demonstration log's metadata records: who wrote it with what (versions), for which robot,
-    policy, fleet, seed and config (its text and sha256), and the features in the policy's order."""
-    import hashlib
-    import platform
-    from importlib import metadata as md
-
-    text = cfg.model_dump_json()
-    vers = {"flexmlfd": __version__, "python": platform.python_version()}
-    for dist in ("eclipse-zenoh", "mcap", "pydantic", "scikit-learn", "numpy"):
-        try:
-            vers[dist] = md.version(dist)
-        except md.PackageNotFoundError:
-            vers[dist] = "?"
-    return {
-        "flexmlfd": {"version": __version__, "robot": rid, "policy": pid, "task": cfg.fleet.task,
-                     "fleet": cfg.fleet.name, "seed": str(cfg.fleet.seed), "log_time": "wall clock, ns since 1970",
-                     "publish_time": "simulated time, ns since the run's start"},
-        "versions": vers,
-        "config": {"json": text, "sha256": hashlib.sha256(text.encode()).hexdigest()},
-        "features": {"order": json.dumps(cfg.feature_names),
-                     "kinds": json.dumps({f.name: f.kind for f in cfg.features}),
-                     "types": json.dumps({f.name: f.type for f in cfg.features}),
-                     "ranges": json.dumps({f.name: [f.min, f.max] for f in cfg.features})},
-    }
-
-
-class Lci(TeacherCommands):
+class Lci(TeacherCommands, Peers):
     """The LCI's shell state: core + log + the latest inputs by tick (the teacher's commands are
-    answered by ``TeacherCommands.handle``, lci/commands.py)."""
+    answered by ``TeacherCommands.handle``, lci/commands.py; the teacher and the policy service
+    coming and going by ``Peers``, lci/peers.py)."""
 
     def __init__(self, cfg: Config, rid: str, node: Node, out_dir: str):
         cfg = cfg.for_robot(rid)  # this robot's own features and actions (a heterogeneous fleet)
@@ -86,8 +53,13 @@ class Lci(TeacherCommands):
         topics = {k: str(getattr(self.keys, k)(rid)) for k in ("demonstration", "correction", "undo", "mode")}
         self.log = DemoLog(log_path(cfg, out_dir, rid), topics, log_metadata(cfg, rid, self.pid))
         if self.log.recovered.truncated:
-            log.warning("lci %s: log %s was truncated (%s); recovered %d records", rid, self.log.path,
-                        self.log.recovered.error, len(self.log.records))
+            log.warning(
+                "lci %s: log %s was truncated (%s); recovered %d records",
+                rid,
+                self.log.path,
+                self.log.recovered.error,
+                len(self.log.records),
+            )
         # the mode it had (a restart, a resumed session), else the config's: a staggered robot stays off
         # until it joins the fleet
         mode, self.join_mode = recovered_mode(self.log.modes, cfg.lci.initial_mode, self.start_s)
@@ -132,8 +104,9 @@ class Lci(TeacherCommands):
 
     # ------------------------------------------------------------ policy
     def query(self, vector: list[float]) -> Answer | None:
-        replies = self.node.get(self.keys.policy_query(self.pid), PolicyQuery(states=[vector]),
-                                timeout=self.cfg.clock.peer_timeout_s)
+        replies = self.node.get(
+            self.keys.policy_query(self.pid), PolicyQuery(states=[vector]), timeout=self.cfg.clock.peer_timeout_s
+        )
         if not replies:
             log.warning("lci %s: no answer from policy %s", self.rid, self.pid)
             return None
@@ -147,31 +120,17 @@ class Lci(TeacherCommands):
             return True
         if self.policy_gone:
             return False  # sent when it is back (policy_restarted)
-        req = TrainRequest(add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
-                           remove=list(self.unremoved))
-        replies = self.node.get(self.keys.policy_train(self.pid), req,
-                                timeout=timeout or self.cfg.clock.peer_timeout_s)
+        req = TrainRequest(
+            add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
+            remove=list(self.unremoved),
+        )
+        replies = self.node.get(self.keys.policy_train(self.pid), req, timeout=timeout or self.cfg.clock.peer_timeout_s)
         if replies and replies[0][1].ok:
             self.untrained, self.unremoved = [], []
             return True
         err = replies[0][1].error if replies else "no reply"
         log.warning("lci %s: policy %s did not take %d points: %s", self.rid, self.pid, len(req.add), err)
         return False
-
-    def policy_restarted(self) -> None:
-        """The policy service came back with nothing: send it every point this robot's policy holds
-        (the log's effective records; point ids make a resend harmless). Sent with the next tick, or
-        now if the service already listens."""
-        self.untrained = effective(self.core.records)
-        self.unremoved = []
-        log.info("lci %s: policy service back; resending %d points", self.rid, len(self.untrained))
-
-    def on_teacher_done(self, tick: int) -> None:
-        self.teacher_done = max(self.teacher_done, tick)
-        if self.teacher_back:  # a restarted teacher listens now (it says done only once subscribed)
-            self.teacher_back = False
-            if self.core.pending is not None:
-                self.publish_request(self.core.pending, pending=True)
 
     # ------------------------------------------------------------ publishing
     def publish_request(self, req, pending: bool, reason: str = "") -> None:
@@ -189,8 +148,11 @@ class Lci(TeacherCommands):
         node, keys, rid = self.node, self.keys, self.rid
         next_tick, wall = self.next_tick, self.cfg.clock.mode == "wall"
         if item.tag in CHECKED:  # implausible for this LCI's view of time, out of range: dropped, logged
-            why = (plausible.shared_value(id_of(item.key), item.msg.value, self.ranges) if item.tag == "shared"
-                   else plausible.for_lci(item.tag, item.msg, self.latest_clock, next_tick, not wall, self.ranges))
+            why = (
+                plausible.shared_value(id_of(item.key), item.msg.value, self.ranges)
+                if item.tag == "shared"
+                else plausible.for_lci(item.tag, item.msg, self.latest_clock, next_tick, not wall, self.ranges)
+            )
             if why:
                 node.refuse(item.key, why)
                 return False
@@ -223,31 +185,19 @@ class Lci(TeacherCommands):
             self.policy_alive(bool(item.msg))
         return self.advance()
 
-    def teacher_alive(self, up: bool) -> None:
-        if not up:
-            self.gone_since["teacher"] = time.monotonic()
-        if up and self.teacher_gone:
-            self.teacher_back = True
-            if not self.wait_teacher and self.core.pending is not None:  # no "done" to wait for
-                self.publish_request(self.core.pending, pending=True)
-        self.teacher_gone = not up
-
-    def policy_alive(self, up: bool) -> None:
-        if not up:
-            self.policy_gone = True
-            self.gone_since["policy"] = time.monotonic()
-        elif self.policy_gone:
-            self.policy_gone = False
-            self.policy_restarted()
-
     def advance(self) -> bool:
         """Run every tick that is ready; True once the stop tick came."""
         if self.cfg.clock.mode == "wall" and self.next_tick is not None and not self.ready(self.next_tick):
             # wall clock: states of ticks its robot missed (its link was down) never come
             later = [t for t in self.private if t > self.next_tick and self.ready(t)]
             if later:
-                log.info("lci %s: no state for ticks %d..%d, going on from %d", self.rid, self.next_tick,
-                         min(later) - 1, min(later))
+                log.info(
+                    "lci %s: no state for ticks %d..%d, going on from %d",
+                    self.rid,
+                    self.next_tick,
+                    min(later) - 1,
+                    min(later),
+                )
                 self.next_tick = min(later)
         while self.next_tick is not None and self.ready(self.next_tick):
             if self.clock[self.next_tick].stop:
@@ -263,8 +213,12 @@ class Lci(TeacherCommands):
         what a stalled tick waits for."""
         t, now = self.next_tick, time.monotonic()
         p = self.private.get(t) if t is not None else None
-        if p is not None and p.shared_version > self.shared_version and now > self.reread_at \
-                and now - self.quiet_since > 0.5:
+        if (
+            p is not None
+            and p.shared_version > self.shared_version
+            and now > self.reread_at
+            and now - self.quiet_since > 0.5
+        ):
             self.reread_at = now + 0.5
             for key, msg in self.node.get(self.keys.shared_any(self.rid), None, timeout=1.0):
                 self.shared[id_of(key)] = msg.value
@@ -276,33 +230,35 @@ class Lci(TeacherCommands):
     # ------------------------------------------------------------ ticks
     def ready(self, t: int) -> bool:
         p = self.private.get(t)
-        return (t in self.clock and (self.clock[t].stop or (
-            p is not None and (not self.has_calc or t in self.calculated) and self.shared_version >= p.shared_version
-            and self.teacher_ok(t) and self.policy_ok())))
-
-    def policy_ok(self) -> bool:
-        """Lockstep: a tick waits while the policy service is gone (restarting), up to peer_timeout_s: it
-        would only answer every state with a request. The wall clock waits for nobody."""
-        return not (self.policy_gone and self.cfg.clock.mode == "lockstep" and not self.given_up("policy"))
-
-    def given_up(self, role: str) -> bool:
-        return time.monotonic() - self.gone_since[role] > self.cfg.clock.peer_timeout_s
-
-    def teacher_ok(self, t: int) -> bool:
-        """The simulated teacher is done with t-1 (or is not waited for: gone, or t is the first tick back)."""
-        return (not self.wait_teacher or (self.teacher_gone and self.given_up("teacher")) or self.teacher_done >= t - 1
-                or (self.first_tick is not None and t <= self.first_tick))
+        return t in self.clock and (
+            self.clock[t].stop
+            or (
+                p is not None
+                and (not self.has_calc or t in self.calculated)
+                and self.shared_version >= p.shared_version
+                and self.teacher_ok(t)
+                and self.policy_ok()
+            )
+        )
 
     def missing(self, t: int) -> list[str]:
         """What tick ``t`` still waits for (for the log when a tick stalls)."""
         p = self.private.get(t)
-        out = [what for what, ok in (
-            ("the clock's tick", t in self.clock), ("the robot's private state", p is not None),
-            ("the robot's calculated state", not self.has_calc or t in self.calculated),
-            (f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
-             p is None or self.shared_version >= p.shared_version),
-            (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t)),
-            ("the policy service (restarting)", self.policy_ok())) if not ok]
+        out = [
+            what
+            for what, ok in (
+                ("the clock's tick", t in self.clock),
+                ("the robot's private state", p is not None),
+                ("the robot's calculated state", not self.has_calc or t in self.calculated),
+                (
+                    f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
+                    p is None or self.shared_version >= p.shared_version,
+                ),
+                (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t)),
+                ("the policy service (restarting)", self.policy_ok()),
+            )
+            if not ok
+        ]
         return out
 
     def snapshot(self, t: int) -> StateSnapshot:
@@ -332,8 +288,12 @@ class Lci(TeacherCommands):
         trace.mark("tick", t)
         t0 = time.perf_counter()  # a decision: state to action (through the policy service if asked)
         state = self.snapshot(t)
-        ask = needs_query(self.core.mode, self.core.queued, self.core.pending is not None,
-                          self.shared_policy or self.core.changed_while_pending)
+        ask = needs_query(
+            self.core.mode,
+            self.core.queued,
+            self.core.pending is not None,
+            self.shared_policy or self.core.changed_while_pending,
+        )
         if ask:
             trace.mark("q_start", t)
         answer = self.query(state.vector) if ask else None
@@ -388,7 +348,13 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             lci.log.close()
             if lci.decisions:
                 ds = sorted(lci.decisions)
-                log.info("lci %s: decisions: %d (%d asked the policy), p50 %.2f ms, p99 %.2f ms, max %.2f ms", rid,
-                         len(ds), lci.queried, 1e3 * ds[len(ds) // 2], 1e3 * ds[min(len(ds) - 1, int(0.99 * len(ds)))],
-                         1e3 * ds[-1])
+                log.info(
+                    "lci %s: decisions: %d (%d asked the policy), p50 %.2f ms, p99 %.2f ms, max %.2f ms",
+                    rid,
+                    len(ds),
+                    lci.queried,
+                    1e3 * ds[len(ds) // 2],
+                    1e3 * ds[min(len(ds) - 1, int(0.99 * len(ds)))],
+                    1e3 * ds[-1],
+                )
     return 0

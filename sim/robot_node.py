@@ -9,6 +9,7 @@ publish what the world hands to teammates; sense; publish passive-shared feature
 then private and calculated features, pose and status, all tagged with t. Everything a robot uses at
 t was published at t-1, so a lockstep run is deterministic for a seed.
 """
+
 from __future__ import annotations
 
 import logging
@@ -25,74 +26,10 @@ from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
 from .platforms import PLATFORMS
+from .robot_state import RobotState
 from .world import Peers, world_kind
 
 log = logging.getLogger(__name__)
-
-
-class RobotState:
-    """What the robot process knows of its peers, by tick (plain data)."""
-
-    def __init__(self, me: str, ids: list[str]):
-        self.me = me
-        self.ids = ids
-        self.clock: dict[int, ClockTick] = {}
-        self.actions: dict[int, str | None] = {}
-        self.poses: dict[str, dict[int, Pose]] = {r: {} for r in ids if r != me}
-        # passive-shared history: peer -> feature -> [(tick, value)]
-        self.shared: dict[str, dict[str, list[tuple[int, float]]]] = {r: {} for r in ids if r != me}
-        self.shared_version: dict[str, int] = {r: 0 for r in ids if r != me}
-        self.handovers: dict[str, list[Handover]] = {r: [] for r in ids if r != me}  # addressed to me, not taken
-        self.handovers_seen: dict[str, int] = {r: 0 for r in ids if r != me}  # the sender's seq, to anyone
-        # peers whose liveliness token went away: not waited for, hidden. Until a token is seen going,
-        # a peer counts as present, so a lockstep run never depends on when liveliness news arrives.
-        self.gone_robots: set[str] = set()
-        self.lci_gone = False
-
-    def heard_from(self, r: str, tick: int, handovers: bool) -> bool:
-        """Teammate ``r``'s puts of ``tick`` are in: the passive-shared version (and, with ``handovers``,
-        the objects handed over) that its pose of ``tick`` announces. A teammate gone, or with no pose of
-        ``tick`` relayed (gone or restarting: the clock relays an older one), is not waited for."""
-        pose = self.poses[r].get(tick)
-        if r in self.gone_robots or pose is None:
-            return True
-        return (self.shared_version[r] >= pose.shared_version
-                and (not handovers or self.handovers_seen[r] >= pose.handovers))
-
-    def ready_to_step(self, tick: int, first: int) -> bool:
-        """Lockstep physics of ``tick``: the LCI's action of tick-1 (not for the first tick after a
-        restart: the LCI put it before this robot listened) and every teammate's puts of tick-1."""
-        return ((self.lci_gone or tick == first or (tick - 1) in self.actions)
-                and all(self.heard_from(r, tick - 1, handovers=True) for r in self.poses))
-
-    def ready_to_sense(self, tick: int) -> bool:
-        """Sensing at a tick with no physics (reset, not yet joined) still reads teammates' passive-shared
-        values of tick-1: every put their poses of tick-1 announce."""
-        return all(self.heard_from(r, tick - 1, handovers=False) for r in self.poses)
-
-    def shared_at(self, rid: str, tick: int) -> dict[str, float]:
-        """Peer ``rid``'s passive-shared values as of ``tick`` (a feature never heard of is absent)."""
-        out = {}
-        for name, hist in self.shared.get(rid, {}).items():
-            for t, val in hist:
-                if t <= tick:
-                    out[name] = val
-        return out
-
-    def prune(self, tick: int) -> None:
-        for hist in self.poses.values():
-            for t in [t for t in hist if t < tick - 2]:
-                del hist[t]
-        for t in [t for t in self.clock if t < tick - 2]:
-            del self.clock[t]
-        for t in [t for t in self.actions if t < tick - 2]:
-            del self.actions[t]
-        for per in self.shared.values():
-            for name, hist in per.items():
-                if len(hist) > 8:
-                    keep = [(t, v) for t, v in hist if t >= tick - 2]
-                    older = [(t, v) for t, v in hist if t < tick - 2]
-                    per[name] = older[-1:] + keep
 
 
 class Robot:
@@ -153,8 +90,9 @@ class Robot:
                     st.handovers[r].append(item.msg)
         elif item.tag == "shared_get":
             for name, (val, t, v) in self.shared_now.items():
-                self.node.reply(item, SharedFeature(tick=t, value=val, version=v), key=keys.shared(rid, name),
-                                final=False)
+                self.node.reply(
+                    item, SharedFeature(tick=t, value=val, version=v), key=keys.shared(rid, name), final=False
+                )
             item.query.drop()
         elif item.tag == "alive_robot":
             (st.gone_robots.discard if item.msg else st.gone_robots.add)(id_of(item.key))
@@ -163,8 +101,14 @@ class Robot:
                 st.lci_gone = not item.msg
 
     def wait_for(self, ready, what: str) -> bool:
-        return Waiter(self.node, self.take, ready, what=f"robot {self.rid}: {what}", stop=self.stop,
-                      give_up_s=self.cfg.clock.peer_timeout_s).run()
+        return Waiter(
+            self.node,
+            self.take,
+            ready,
+            what=f"robot {self.rid}: {what}",
+            stop=self.stop,
+            give_up_s=self.cfg.clock.peer_timeout_s,
+        ).run()
 
     def rejoin(self) -> None:
         """A restart (the fleet runs already): come back where this robot was, its last pose as the clock
@@ -176,8 +120,11 @@ class Robot:
         # every version their relayed poses announce is in (the first get may go out before this
         # session has routes to them)
         for _ in range(10):
-            short = [r for r, p in clk.poses.items() if r in st.shared_version and r not in st.gone_robots
-                     and st.shared_version[r] < p.shared_version]
+            short = [
+                r
+                for r, p in clk.poses.items()
+                if r in st.shared_version and r not in st.gone_robots and st.shared_version[r] < p.shared_version
+            ]
             if not short or self.stop.is_set():
                 break
             for key, msg in self.node.get(self.keys.shared_any("*"), None, timeout=1.0):
@@ -193,8 +140,13 @@ class Robot:
                 restore(clk.episode, (own.x, own.y, own.yaw))
             else:
                 self.world.reset(clk.episode)  # a world that cannot resume (or no pose): the episode's start
-        log.info("robot %s rejoined at tick %d (episode %d) %s", self.rid, tick, clk.episode,
-                 f"at its last pose of tick {own.tick}" if own is not None else "with no pose of its own")
+        log.info(
+            "robot %s rejoined at tick %d (episode %d) %s",
+            self.rid,
+            tick,
+            clk.episode,
+            f"at its last pose of tick {own.tick}" if own is not None else "with no pose of its own",
+        )
         self.joined = self.joined or clk.time + 1e-9 >= self.start_s  # a staggered robot that had joined stays
 
     def run(self) -> None:
@@ -210,15 +162,18 @@ class Robot:
         while not self.stop.is_set():
             tick = self.tick
             # wall clock: ticks this robot missed (its link was down) are gone; go on from the next it has
-            if not self.wait_for(lambda tick=tick: tick in st.clock or (not self.lockstep and any(t > tick for t in st.clock)),
-                                 f"clock tick {tick}"):
+            if not self.wait_for(
+                lambda tick=tick: tick in st.clock or (not self.lockstep and any(t > tick for t in st.clock)),
+                f"clock tick {tick}",
+            ):
                 if self.stop.is_set():
                     break
                 continue
             if tick not in st.clock:
                 skipped, self.tick = tick, min(t for t in st.clock if t > tick)
-                log.info("robot %s: missed clock ticks %d..%d, going on from %d", self.rid, skipped, self.tick - 1,
-                         self.tick)
+                log.info(
+                    "robot %s: missed clock ticks %d..%d, going on from %d", self.rid, skipped, self.tick - 1, self.tick
+                )
             clk = st.clock[self.tick]
             if clk.stop:
                 break
@@ -263,8 +218,9 @@ class Robot:
             trace.mark("physics_end", tick)
             for j, item in world.take_handovers():
                 self.handed += 1
-                self.node.publish(self.keys.handover(self.rid, ids[j]),
-                                  Handover(tick=tick, to=ids[j], seq=self.handed, item=item))
+                self.node.publish(
+                    self.keys.handover(self.rid, ids[j]), Handover(tick=tick, to=ids[j], seq=self.handed, item=item)
+                )
         if clk.reset or tick == 0:
             for r in st.handovers:
                 st.handovers[r].clear()  # a new episode: objects in flight belong to the old one
@@ -272,44 +228,92 @@ class Robot:
     def sense_and_publish(self, clk: ClockTick) -> None:
         """Sense with the teammates' passive-shared values of tick-1; put the passive-shared features that
         changed, then pose, private and calculated state and status, all tagged with the tick."""
-        st, tick, rid, keys, world, ids = self.st, self.tick, self.rid, self.keys, self.world, self.ids
+        st, tick = self.st, self.tick
         if self.lockstep and tick > 0 and (clk.reset or not self.joined):
             # no physics this tick, but sensing still reads teammates' passive-shared values of t-1: wait for
             # every put their poses of t-1 announce (they come with the clock's tick), or the calculated
             # features of a reset tick would depend on what happened to arrive first
             self.wait_for(lambda: st.ready_to_sense(tick), f"teammates' passive-shared values of tick {tick - 1}")
-        peers = Peers(shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
-                      poses={ids.index(r): (p.x, p.y, p.yaw) for r in st.poses if r not in st.gone_robots
-                             for p in [st.poses[r].get(tick - 1)] if p is not None},
-                      platforms=self.platforms)
-        values = world.sense(self.rng, peers)
+        values = self.world.sense(self.rng, self.teammates(tick))
+        self.put_shared(values, tick)
+        out = self.tick_messages(clk, tick, values)
+        for key, msg in out:
+            self.node.publish(key, msg)
+        trace.mark("published", tick)
+        self.sent.clear()
+        self.sent[tick] = out
+
+    def teammates(self, tick: int) -> Peers:
+        """What this robot senses of its teammates: their passive-shared values and poses of tick-1."""
+        st, ids = self.st, self.ids
+        return Peers(
+            shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
+            poses={
+                ids.index(r): (p.x, p.y, p.yaw)
+                for r in st.poses
+                if r not in st.gone_robots
+                for p in [st.poses[r].get(tick - 1)]
+                if p is not None
+            },
+            platforms=self.platforms,
+        )
+
+    def put_shared(self, values: dict, tick: int) -> None:
+        """Put the passive-shared features whose value changed, each with a new version."""
         # the passive-shared features this world senses (a platform may offer more than a task uses)
         svals = {k: (values[k] if self.joined else self.absent[k]) for k in self.shared_names if k in values}
         for name in svals:
             if name not in self.shared_now or self.shared_now[name][0] != svals[name]:
                 self.version += 1
                 self.shared_now[name] = (svals[name], tick, self.version)
-                self.node.publish(keys.shared(rid, name), SharedFeature(tick=tick, value=svals[name],
-                                                                        version=self.version))
+                self.node.publish(
+                    self.keys.shared(self.rid, name), SharedFeature(tick=tick, value=svals[name], version=self.version)
+                )
+
+    def tick_messages(self, clk: ClockTick, tick: int, values: dict) -> list:
+        """The tick's (key, message) puts: pose, private and calculated state, status."""
+        st, rid, keys, world = self.st, self.rid, self.keys, self.world
         x, y, yaw = world.pose() if self.joined else world.hidden_pose()
         last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
         version = self.version
-        out = [(keys.pose(rid), Pose(tick=tick, time=clk.time, episode=clk.episode, x=x, y=y, yaw=yaw,
-                                     radius=world.radius, shared_version=version, handovers=self.handed)),
-               (keys.state(rid, "private"), FeatureValues(tick=tick, time=clk.time,
-                                                          values={k: values[k] for k in self.priv},
-                                                          shared_version=version))]
+        out = [
+            (
+                keys.pose(rid),
+                Pose(
+                    tick=tick,
+                    time=clk.time,
+                    episode=clk.episode,
+                    x=x,
+                    y=y,
+                    yaw=yaw,
+                    radius=world.radius,
+                    shared_version=version,
+                    handovers=self.handed,
+                ),
+            ),
+            (
+                keys.state(rid, "private"),
+                FeatureValues(
+                    tick=tick, time=clk.time, values={k: values[k] for k in self.priv}, shared_version=version
+                ),
+            ),
+        ]
         if self.calc:
-            out.append((keys.state(rid, "calculated"), FeatureValues(tick=tick, time=clk.time,
-                                                                     values={k: values[k] for k in self.calc},
-                                                                     shared_version=version)))
-        out.append((keys.status(rid), RobotStatus(tick=tick, status="executing" if last else "idle", action=last,
-                                                  world=world.facts())))
-        for key, msg in out:
-            self.node.publish(key, msg)
-        trace.mark("published", tick)
-        self.sent.clear()
-        self.sent[tick] = out
+            out.append(
+                (
+                    keys.state(rid, "calculated"),
+                    FeatureValues(
+                        tick=tick, time=clk.time, values={k: values[k] for k in self.calc}, shared_version=version
+                    ),
+                )
+            )
+        out.append(
+            (
+                keys.status(rid),
+                RobotStatus(tick=tick, status="executing" if last else "idle", action=last, world=world.facts()),
+            )
+        )
+        return out
 
 
 def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
