@@ -129,6 +129,9 @@ class TeacherSection(Strict):
     autonomy_after: int = Field(default=0, ge=0)  # quiet episodes in a row before the switch (0: never)
     autonomy_requests: int = Field(default=0, ge=0)  # quiet: at most this many requests, no correction
     cba_after: int = Field(default=0, ge=0)  # corrections of an autonomous robot in one episode: back to cba (0: never)
+    # which corrections count towards cba_after: any, or only those of an action the policy was unsure of
+    # (below its tau_conf or beyond tau_dist: the LCI's event says so, and the GUI shows it)
+    cba_on: Literal["any", "unsure"] = "any"
     mode_response_s: float = Field(default=2.0, ge=0)  # simulated seconds per mode switch (one click)
 
 

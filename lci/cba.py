@@ -104,6 +104,7 @@ class LciCore:
             action=action,
             confidence=answer.confidence if answer else None,
             autonomous=kind == "autonomous",
+            confident=answer.autonomous if answer else None,
             pending=self.pending is not None,
             request_id=self.pending.id if self.pending else None,
             state=state,

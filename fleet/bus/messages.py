@@ -231,6 +231,9 @@ class LciEvent(Msg):
     action: str | None = None
     confidence: Unit | None = None
     autonomous: bool = False
+    # the policy's own test for the action acted on (c >= tau_conf(a) and d_NN <= tau_dist): False is an
+    # action it was unsure of, which in CBA mode would have been a request; None: no policy answer
+    confident: bool | None = None
     pending: bool = False
     request_id: Count | None = None
     state: StateSnapshot | None = None

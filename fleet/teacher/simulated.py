@@ -39,6 +39,7 @@ class Job:
     request_id: int | None = None
     tick: int | None = None
     dur: float = 0.0
+    unsure: bool = False  # a correction of an action the policy was unsure of (the event said so)
 
 
 @dataclass
@@ -85,7 +86,10 @@ class TeacherCore:
     task; the teacher
     switches it to autonomous (it asks no more, and the teacher corrects its wrong actions as it sees
     them). With ``cba_after`` = j > 0 an autonomous robot that needed j corrections in one episode goes
-    back to CBA. Each switch is a command of kind "mode" that takes ``mode_s`` of the teacher's time."""
+    back to CBA; with ``cba_on`` = "unsure" only corrections of actions the policy was unsure of
+    (the event's ``confident`` False: below tau_conf or beyond tau_dist) count, so a robot that is
+    confidently wrong is corrected but keeps its mode. Each switch is a command of kind "mode" that
+    takes ``mode_s`` of the teacher's time."""
 
     def __init__(
         self,
@@ -105,6 +109,7 @@ class TeacherCore:
         cba_after: int = 0,
         mode_s: float = 2.0,
         autonomy_requests: int = 0,
+        cba_on: str = "any",
     ):
         self.task, self.ctx, self.robots = task, ctx, robots
         # a task may give each robot its own view of the rules (its station, its class)
@@ -128,6 +133,9 @@ class TeacherCore:
         self.busy_s = 0.0  # teacher time spent
         self.autonomy_after, self.cba_after, self.mode_s = autonomy_after, cba_after, mode_s
         self.autonomy_requests = autonomy_requests
+        if cba_on not in ("any", "unsure"):
+            raise ValueError(f"cba_on {cba_on!r}: choose any or unsure")
+        self.cba_on = cba_on
         self.watch = {r: Watch() for r in robots}
         self.switch_to: dict[str, str] = {}  # robot -> the mode the teacher has decided to switch it to
         self.counts["mode"] = 0
@@ -156,6 +164,7 @@ class TeacherCore:
             cba_after=t.cba_after,
             mode_s=t.mode_response_s,
             autonomy_requests=t.autonomy_requests,
+            cba_on=t.cba_on,
         )
 
     def observe_modes(self, events: dict[str, LciEvent]) -> None:
@@ -272,7 +281,7 @@ class TeacherCore:
                 if self.model.miss_probability > 0 and self.mrng.random() < self.model.miss_probability:
                     self.missed += 1  # not noticed this time
                     continue
-                self.busy = self._job("correction", rid, now, best, tick=ev.tick)
+                self.busy = self._job("correction", rid, now, best, tick=ev.tick, unsure=ev.confident is False)
                 return
 
     def on_tick(self, now: float, events: dict[str, LciEvent]) -> list[Command]:
@@ -296,7 +305,7 @@ class TeacherCore:
                 del self.pending[job.robot]
                 self.sel.last = job.robot
                 self.sel.waited[job.robot] = self.sel.waited.get(job.robot, 0.0) + max(0.0, now - req.time)
-            if job.kind == "correction" and self.cba_after:
+            if job.kind == "correction" and self.cba_after and (self.cba_on == "any" or job.unsure):
                 w = self.watch[job.robot]
                 w.corrected += 1
                 if w.mode == "autonomous" and w.corrected >= self.cba_after and job.robot not in self.switch_to:

@@ -1,3 +1,5 @@
+import pytest
+
 from fleet.bus.messages import DemoRequest, LciEvent, StateSnapshot
 from fleet.lockstep.episodes import Episodes
 from fleet.tasks.beacon_homing import BeaconHoming, Ctx
@@ -223,6 +225,23 @@ def test_the_default_teacher_never_switches_and_cba_after_sends_an_erring_robot_
     for k in range(1, 8):
         kinds += [c.kind + ":" + c.action for c in t.on_tick(float(k), {"r1": wrong.model_copy(update={"tick": k})})]
     assert kinds[:3] == ["correction:Stop", "correction:Stop", "mode:cba"]
+
+
+def test_cba_on_unsure_counts_only_corrections_of_actions_the_policy_was_unsure_of():
+    """cba_on = "unsure": a confidently wrong robot is corrected and stays autonomous; one that was
+    unsure of its wrong action (the event's confident False) goes back to CBA after cba_after of them."""
+    for confident, expect in ((True, ["correction:Stop"] * 3), (False, ["correction:Stop", "mode:cba"])):
+        t = switcher(autonomy_after=1, cba_after=1, cba_on="unsure")
+        wrong = ep_ev("r1", 0, 0, "autonomous", "Search", mode="autonomous").model_copy(update={"confident": confident})
+        t.on_tick(0.0, {"r1": wrong})
+        kinds = []
+        for k in range(1, 8):
+            kinds += [
+                c.kind + ":" + c.action for c in t.on_tick(float(k), {"r1": wrong.model_copy(update={"tick": k})})
+            ]
+        assert kinds[: len(expect)] == expect, (confident, kinds)
+    with pytest.raises(ValueError, match="cba_on 'sometimes'"):
+        switcher(cba_on="sometimes")
 
 
 def test_robots_off_or_in_manual_do_not_hold_an_episode_up():
