@@ -116,6 +116,7 @@ class RobotView:
     policy: str = ""
     state: dict[str, dict[str, float]] = field(default_factory=dict)  # by kind: private / shared / calculated
     confidence: float | None = None
+    confident: bool | None = None  # the policy's own test passed for the action (False: it is unsure)
     request: DemoRequest | None = None
     last_autonomous: dict | None = None  # {tick, action}: what a correction would relabel
     last_manual: dict | None = None  # {tick, action}: the last step the teacher drove in manual mode
@@ -204,6 +205,7 @@ class FleetView:
         r.demonstrations, r.corrections, r.undos = ev.demonstrations, ev.corrections, ev.undos
         if ev.kind in PER_TICK:
             r.kind, r.tick, r.action, r.confidence = ev.kind, ev.tick, ev.action, ev.confidence
+            r.confident = ev.confident
             if ev.state is not None:
                 r.state = {
                     "private": dict(ev.state.private),
@@ -347,6 +349,7 @@ class FleetView:
             "policy": r.policy,
             "state": r.state,
             "confidence": r.confidence,
+            "confident": r.confident,
             "status": r.status,
             "request": None
             if req is None

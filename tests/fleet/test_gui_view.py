@@ -106,6 +106,10 @@ def test_view_folds_requests_events_liveliness_and_figures(cfg):
     # r2's event says nothing is pending: its request is gone, it executes
     assert by["r2"]["bar"] == "executing" and by["r2"]["request"] is None
     assert by["r2"]["last_autonomous"] == {"tick": 1, "action": "Forward"}
+    assert by["r2"]["confident"] is None  # the event did not say
+    guess = ev("r2", 1, "autonomous", action="Left", mode="autonomous").model_copy(update={"confident": False})
+    v.on_event(guess)  # an autonomous robot acting on an answer its policy is unsure of: the page says so
+    assert next(r for r in v.snapshot()["robots"] if r["id"] == "r2")["confident"] is False
     v.on_event(ev("r2", 2, "manual", action="Search", mode="manual"))
     assert next(r for r in v.snapshot()["robots"] if r["id"] == "r2")["last_manual"] == {"tick": 2, "action": "Search"}
     # the answer arrives: withdrawal, then the durable demonstration's event

@@ -148,6 +148,8 @@ function updatePanel(r) {
   else p.doing.textContent = `${r.kind || "—"}: ${r.action || "(holding still)"}` +
     // how sure the policy is of the action the robot executes (Confident Execution's confidence)
     (r.confidence !== null && r.confidence !== undefined && r.action ? ` (conf. ${fmt(r.confidence)})` : "") +
+    // an autonomous robot acting on an answer its policy is unsure of (in CBA mode it would have asked)
+    (r.kind === "autonomous" && r.mode === "autonomous" && r.confident === false ? " · unsure" : "") +
     (r.mode === "manual" && r.last_manual ? ` · last driven: ${r.last_manual.action} (tick ${r.last_manual.tick})` : "") +
     // the clock's episode verdict and the learned test leave robots that are off or in manual out
     (r.mode === "off" || r.mode === "manual" ? " · not counted for the episode's end or for learned" : "");
