@@ -163,5 +163,9 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
         for s, h in old.items():
             signal.signal(s, h)
     if "error" in result:
-        raise result["error"]
+        exc = result["error"]
+        if isinstance(exc, zenoh.ZError):  # e.g. no router at the endpoint: said in one line, not a traceback
+            why = str(exc).split("  at /")[0].split(" at /")[0]  # zenoh appends the Rust source location
+            raise RuntimeError(f"the Zenoh session did not open: {why}") from None
+        raise exc
     return result["session"]

@@ -49,14 +49,21 @@ def main(argv: list[str] | None = None) -> int:
         # a role told to stop while it still imports or waits for its router exits cleanly (status 0);
         # once up, each role's own handler takes over (fleet.bus.node.Node.stop_on_signals)
         signal.signal(signal.SIGTERM, _stop_early)
+    role_process = getattr(args, "bounded_exit", False) and argv is None  # a role process, not a call from Python
     try:
         rc = args.func(args)
+    except SystemExit as exc:  # told to stop early (_stop_early): still no interpreter finalization
+        if not role_process:
+            raise
+        if exc.code is not None and not isinstance(exc.code, int):
+            print(exc.code, file=sys.stderr)  # sys.exit("why"): said, and status 1, as Python does
+        rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
     except ConfigError as exc:
         print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
         rc = 2
     except (RuntimeError, OSError) as exc:
         print(f"flexmlfd: {exc}", file=sys.stderr)
         rc = 3
-    if getattr(args, "bounded_exit", False) and argv is None:  # a role process, not a call from Python
+    if role_process:
         common.bounded_exit(rc or 0)  # does not return
     return rc

@@ -72,3 +72,38 @@ def test_a_role_whose_interpreter_would_hang_in_its_finalization_exits_with_its_
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)  # not 60 s
     assert p.returncode == 4 and p.stdout == "main done\n"
     assert "every thread's stack" not in p.stderr  # nothing was stuck: no stacks
+
+
+def test_a_role_whose_router_is_not_there_says_so_in_one_line(tmp_path):
+    """A client role pointed at an endpoint with nothing behind it (its config does not say to wait)
+    stops with status 3 and one line naming the endpoint, not a Zenoh traceback."""
+    import subprocess
+    import sys
+
+    from fleet.bus.zconfig import free_port
+    from tests.conftest import CONFIG
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fleet.cli",
+            "lci",
+            str(CONFIG),
+            "--id",
+            "robot1",
+            "--out",
+            str(tmp_path),
+            "--zenoh-mode",
+            "client",
+            "--zenoh-connect",
+            endpoint,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert p.returncode == 3, p.stderr
+    assert "flexmlfd: the Zenoh session did not open: Unable to connect" in p.stderr and endpoint in p.stderr
+    assert "Traceback" not in p.stderr
