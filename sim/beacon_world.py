@@ -112,15 +112,7 @@ class BeaconWorld:
         body = bc.createCollisionShape(pybullet.GEOM_SPHERE, radius=params.robot_radius)
         self.z = params.robot_radius
         self.body = bc.createMultiBody(params.robot_mass, body, basePosition=[0, 0, self.z])
-        bc.changeDynamics(
-            self.body,
-            -1,
-            lateralFriction=0.0,
-            spinningFriction=0.0,
-            rollingFriction=0.0,
-            linearDamping=0.0,
-            angularDamping=0.0,
-        )
+        bullet.frictionless(bc, self.body)
         self.inertia_z = 0.4 * params.robot_mass * params.robot_radius**2
         self.mates: dict[int, int] = {}
         for j in range(n_robots):

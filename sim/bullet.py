@@ -64,3 +64,11 @@ def direct() -> Client:
     """A new physics server in this process (no GUI, no shared memory)."""
     with quiet():
         return Client(connection_mode=pybullet.DIRECT)
+
+
+def frictionless(bc: Client, body: int) -> None:
+    """No friction and no damping on ``body``: a robot's motion is the servo's (sim/servo.py), not
+    the contact's."""
+    bc.changeDynamics(
+        body, -1, lateralFriction=0.0, spinningFriction=0.0, rollingFriction=0.0, linearDamping=0.0, angularDamping=0.0
+    )

@@ -104,15 +104,7 @@ class PlaygroundWorld:
             self.body = bc.createMultiBody(mass, self.quad_shape, basePosition=[0, 0, self.z])
             self.inertia_z = 0.4 * mass * p.quadruped_radius**2
         self.mass = mass
-        bc.changeDynamics(
-            self.body,
-            -1,
-            lateralFriction=0.0,
-            spinningFriction=0.0,
-            rollingFriction=0.0,
-            linearDamping=0.0,
-            angularDamping=0.0,
-        )
+        bullet.frictionless(bc, self.body)
         self.mates: dict[int, int] = {}
         self.mate_z: dict[int, float] = {}
         self.mate_pose: dict[int, tuple[float, float, float]] = {}
