@@ -133,6 +133,11 @@ class Stopped(SystemExit):
     """SIGTERM/SIGINT while the session was still waiting for its router: a clean exit (status 0)."""
 
 
+def zenoh_reason(exc: Exception) -> str:
+    """A Zenoh error's message without the Rust source location zenoh appends (" at /root/.cargo/...")."""
+    return str(exc).split(" at /")[0].rstrip()
+
+
 def open_session(conf: zenoh.Config) -> zenoh.Session:
     """``zenoh.open`` that a SIGTERM or SIGINT can interrupt. A client whose config says to wait for
     its router (``connect/timeout_ms: -1``) blocks in ``zenoh.open`` until the router is there; that
@@ -165,7 +170,6 @@ def open_session(conf: zenoh.Config) -> zenoh.Session:
     if "error" in result:
         exc = result["error"]
         if isinstance(exc, zenoh.ZError):  # e.g. no router at the endpoint: said in one line, not a traceback
-            why = str(exc).split("  at /")[0].split(" at /")[0]  # zenoh appends the Rust source location
-            raise RuntimeError(f"the Zenoh session did not open: {why}") from None
+            raise RuntimeError(f"the Zenoh session did not open: {zenoh_reason(exc)}") from None
         raise exc
     return result["session"]

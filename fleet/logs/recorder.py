@@ -55,12 +55,13 @@ def arena_of(cfg) -> dict | None:
 def check_key_exprs(key_exprs: list[str]) -> list[str]:
     import zenoh
 
+    from fleet.bus.zconfig import zenoh_reason
+
     for ke in key_exprs:
         try:
             zenoh.KeyExpr(ke)
         except Exception as exc:
-            why = str(exc).split(" at /")[0]  # zenoh appends the Rust source location
-            raise ValueError(f"--topics {ke!r} is not a Zenoh key expression: {why}") from None
+            raise ValueError(f"--topics {ke!r} is not a Zenoh key expression: {zenoh_reason(exc)}") from None
     return key_exprs
 
 

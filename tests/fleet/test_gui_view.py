@@ -15,12 +15,12 @@ def state(v=1.0):
     return StateSnapshot(vector=[v, v], private={"B1_d": v}, shared={"myBeaconID": -1.0}, calculated={"B1_nr": 0.0})
 
 
-def view(cfg):
+def view(cfg, ids=("r1", "r2"), kinds=None, **kw):
     return FleetView(
         "beacon",
-        [("r1", "wheeled"), ("r2", "wheeled")],
+        [(r, "wheeled") for r in ids],
         ACTIONS,
-        {"B1_d": "private", "myBeaconID": "shared", "B1_nr": "calculated"},
+        kinds or {"B1_d": "private", "myBeaconID": "shared", "B1_nr": "calculated"},
         "fifo",
         0.5,
         30.0,
@@ -28,6 +28,7 @@ def view(cfg):
         "human",
         "wall",
         refresh_s=0.0,
+        **kw,
     )
 
 
@@ -248,19 +249,7 @@ def test_panels_put_waiting_robots_first_in_the_selection_function_s_order(cfg):
     assert panel_order(["r1", "r2", "r3", "r4"], ["r3", "r1"]) == ["r3", "r1", "r2", "r4"]
     assert panel_order(["r1", "r2"], []) == ["r1", "r2"]
     ids = [f"r{i}" for i in range(1, 8)]
-    v = FleetView(
-        "beacon",
-        [(r, "wheeled") for r in ids],
-        ACTIONS,
-        {"B1_d": "private"},
-        "fifo",
-        0.5,
-        30.0,
-        arena_of(cfg),
-        "human",
-        "wall",
-        refresh_s=0.0,
-    )
+    v = view(cfg, ids, {"B1_d": "private"})
     for r in ids:
         v.on_alive("robot", r, True)
         v.on_alive("lci", r, True)
@@ -307,20 +296,7 @@ def test_controls_are_enabled_only_when_they_can_act():
 
 
 def test_a_replay_shows_robots_as_replay_with_the_recorded_requests(cfg):
-    v = FleetView(
-        "beacon",
-        [("r1", "wheeled"), ("r2", "wheeled")],
-        ACTIONS,
-        {"B1_d": "private"},
-        "fifo",
-        0.5,
-        30.0,
-        arena_of(cfg),
-        "human",
-        "wall",
-        refresh_s=0.0,
-        replay=True,
-    )
+    v = view(cfg, kinds={"B1_d": "private"}, replay=True)
     v.on_request(req("r2", 1, 1, rec="Left", conf=0.3))  # nobody's liveliness: a replay has none
     v.on_event(ev("r1", 1, "autonomous", action="Forward"))
     s = v.snapshot()
