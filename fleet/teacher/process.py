@@ -149,12 +149,11 @@ class TeacherShell:
             return []
         tick, got = self.tick, self.events.get(self.tick, {})
         out = [f"lci/{r}'s event of tick {tick}" for r in self.taking_part(tick) if r not in got]
-        for rid, ev in got.items():
-            if ev.pending and ev.request_id is not None and self.core.seen.get(rid, 0) < ev.request_id:
-                out.append(
-                    f"lci/{rid}'s request {ev.request_id} (its event of tick {tick} says it is pending; "
-                    f"heard up to {self.core.seen.get(rid, 0)})"
-                )
+        for rid, request_id in self.core.unheard(got).items():
+            out.append(
+                f"lci/{rid}'s request {request_id} (its event of tick {tick} says it is pending; "
+                f"heard up to {self.core.seen.get(rid, 0)})"
+            )
         return out
 
     def advance(self) -> bool:

@@ -200,13 +200,18 @@ class TeacherCore:
             if req.robot in self.pending and self.pending[req.robot].request_id == req.request_id:
                 del self.pending[req.robot]
 
+    def unheard(self, events: dict[str, LciEvent]) -> dict[str, int]:
+        """Robot -> the request its event says is pending but which has not been heard yet (request
+        messages travel apart from events)."""
+        return {
+            rid: ev.request_id
+            for rid, ev in events.items()
+            if ev.pending and ev.request_id is not None and self.seen.get(rid, 0) < ev.request_id
+        }
+
     def consistent(self, events: dict[str, LciEvent]) -> bool:
-        """Whether D agrees with the tick's events (request messages travel apart from events)."""
-        for rid, ev in events.items():
-            if ev.pending and ev.request_id is not None:
-                if self.seen.get(rid, 0) < ev.request_id:
-                    return False
-        return True
+        """Whether D agrees with the tick's events."""
+        return not self.unheard(events)
 
     def reconcile(self, events: dict[str, LciEvent]) -> None:
         for rid, ev in events.items():
