@@ -88,7 +88,7 @@ def is_up(log: Path) -> bool:
 def decisions(proc_dir: Path) -> dict:
     """The LCIs' own decision times (state to action), from their logs' last line about them: the worst
     p50 and p99 over the robots, and how many decisions in all."""
-    pat = re.compile(r"decisions: (\d+) \((\d+) asked the policy\), p50 ([\d.]+) ms, p99 ([\d.]+) ms")
+    pat = re.compile(r"decisions: (\d+) \((\d+) asked the policy[^)]*\), p50 ([\d.]+) ms, p99 ([\d.]+) ms")
     rows = []
     for f in sorted(proc_dir.glob("lci-*.log")):
         found = pat.findall(f.read_text(errors="replace"))

@@ -27,7 +27,7 @@ from fleet.config import parse_config
 from fleet.tasks import get_task
 from lci.log import effective, read_log
 from policy_service.classifiers import make_classifier
-from policy_service.node import params_of
+from policy_service.model import params_of
 from policy_service.policy import empty_model, fit
 
 

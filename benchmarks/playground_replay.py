@@ -16,7 +16,7 @@ import numpy as np
 
 from fleet.config import load_config, resolve_dotted
 from fleet.tasks import get_task
-from policy_service.node import params_of
+from policy_service.model import params_of
 from policy_service.policy import fit
 from sim.world import Peers, world_kind
 

@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fleet.config import parse_config
 from lci.log import read_log
 from policy_service.classifiers import make_classifier
-from policy_service.node import params_of
+from policy_service.model import params_of
 from policy_service.policy import fit
 
 path = sys.argv[1]

@@ -81,6 +81,7 @@ class PolicySection(Strict):
     discrete_novelty: bool = False  # d_NN with a discrete feature's unit step as long as a real feature's range
     symmetries: list[dict[str, Any]] = []  # exchangeable feature groups / mirrors (policy_service/symmetry.py)
     onehot: list[str] = []  # discrete features the classifier sees as one indicator per value (an id)
+    replica: bool = True  # an LCI decides with a copy of its individual policy (each train reply carries it)
 
     @field_validator("classifier")
     @classmethod

@@ -29,6 +29,7 @@ from fleet.bus.node import Item, Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.lockstep.loop import Waiter
+from policy_service.model import Model, decide, from_wire, params_of
 
 from .cba import Answer, LciCore, needs_query
 from .commands import TeacherCommands
@@ -45,10 +46,16 @@ class Lci(TeacherCommands, Peers):
     coming and going by ``Peers``, lci/peers.py)."""
 
     def __init__(self, cfg: Config, rid: str, node: Node, out_dir: str):
+        self.params = params_of(cfg.for_policy(cfg.policy_id(rid)))  # its policy's columns and actions
         cfg = cfg.for_robot(rid)  # this robot's own features and actions (a heterogeneous fleet)
         self.cfg, self.rid, self.node, self.keys = cfg, rid, node, node.keys
         self.pid = cfg.policy_id(rid)
         self.shared_policy = sum(cfg.policy_id(r) == self.pid for r in cfg.robot_ids) > 1
+        # policy.replica: an individual policy changes only by this LCI's own train requests, so the
+        # model each train reply carries is the service's current one until this LCI trains again: the
+        # LCI decides with it, without a round trip (a shared policy changes with the others' too)
+        self.replica_on = cfg.policy.replica and not self.shared_policy
+        self.model: Model | None = None  # that copy (None: ask the policy service)
         self.start_s = cfg.start_time(rid)  # a staggered robot stays off until it joins the fleet
         topics = {k: str(getattr(self.keys, k)(rid)) for k in ("demonstration", "correction", "undo", "mode")}
         self.log = DemoLog(log_path(cfg, out_dir, rid), topics, log_metadata(cfg, rid, self.pid))
@@ -96,13 +103,34 @@ class Lci(TeacherCommands, Peers):
         self.next_tick: int | None = None  # the next tick to run (None: no clock tick heard yet)
         self.quiet_since = time.monotonic()  # the last tick run
         self.decisions: list[float] = []  # seconds from state to action, per tick (logged at the end)
-        self.queried = 0  # decisions that asked the policy service
+        self.queried = 0  # decisions that asked the policy (the service, or the copy here)
+        self.local = 0  # of them, answered by the copy here
         self.reread_at = 0.0
         self.latest_clock: int | None = None  # the latest clock tick taken (fleet.bus.plausible judges by it)
         self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
         self.last_event: LciEvent | None = None
 
     # ------------------------------------------------------------ policy
+    def ask_policy(self, vector: list[float]) -> Answer | None:
+        """CBA's answer for a state: from this LCI's copy of its policy if it has one, else from the
+        policy service. Both decide with ``policy_service.model.decide`` on the same arrays."""
+        if self.model is None:
+            return self.query(vector)
+        ((a, c, nn, auto),) = decide(self.model, self.params, [vector])
+        self.local += 1
+        return Answer(a, c, nn, auto, self.model.version)
+
+    def took_model(self, msg) -> None:
+        """A train reply's model (None: the service's classifier has no copy to give): the copy to
+        decide with from now on; one that does not fit this policy is refused, and the service asked."""
+        self.model = None
+        if msg is None:
+            return
+        try:
+            self.model = from_wire(msg, self.params)
+        except ValueError as exc:
+            self.node.refuse(self.keys.policy_train(self.pid), f"the model in its reply: {exc}")
+
     def query(self, vector: list[float]) -> Answer | None:
         replies = self.node.get(
             self.keys.policy_query(self.pid), PolicyQuery(states=[vector]), timeout=self.cfg.clock.peer_timeout_s
@@ -123,11 +151,15 @@ class Lci(TeacherCommands, Peers):
         req = TrainRequest(
             add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
             remove=list(self.unremoved),
+            model=self.replica_on,
         )
         replies = self.node.get(self.keys.policy_train(self.pid), req, timeout=timeout or self.cfg.clock.peer_timeout_s)
         if replies and replies[0][1].ok:
             self.untrained, self.unremoved = [], []
+            if self.replica_on:
+                self.took_model(replies[0][1].model)
             return True
+        self.model = None  # the service may or may not hold these points now: ask it until a train succeeds
         err = replies[0][1].error if replies else "no reply"
         log.warning("lci %s: policy %s did not take %d points: %s", self.rid, self.pid, len(req.add), err)
         return False
@@ -296,7 +328,7 @@ class Lci(TeacherCommands, Peers):
         )
         if ask:
             trace.mark("q_start", t)
-        answer = self.query(state.vector) if ask else None
+        answer = self.ask_policy(state.vector) if ask else None
         if ask:
             trace.mark("q_end", t)
         step = self.core.step(t, clk.time, clk.episode, state, answer)
@@ -349,10 +381,12 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             if lci.decisions:
                 ds = sorted(lci.decisions)
                 log.info(
-                    "lci %s: decisions: %d (%d asked the policy), p50 %.2f ms, p99 %.2f ms, max %.2f ms",
+                    "lci %s: decisions: %d (%d asked the policy, %d of them its copy here), p50 %.2f ms, "
+                    "p99 %.2f ms, max %.2f ms",
                     rid,
                     len(ds),
                     lci.queried,
+                    lci.local,
                     1e3 * ds[len(ds) // 2],
                     1e3 * ds[min(len(ds) - 1, int(0.99 * len(ds)))],
                     1e3 * ds[-1],

@@ -20,10 +20,7 @@ from sklearn.svm import SVC
 from fleet.config import resolve_dotted
 
 from .libsvm_folds import direct_ok, fold_decision
-
-
-def _ovr(decision: np.ndarray) -> np.ndarray:
-    return np.column_stack([-decision, decision]) if decision.ndim == 1 else decision
+from .rbf import RbfOvo, Replica, calibrated, coupled, ovr, toward_first
 
 
 def _lean():
@@ -122,7 +119,7 @@ class CalibratedSVC(_RbfSVM):
     def fit(self, X, y):
         X, y, classes, yf, dec = self._out_of_fold(X, y)
         n = len(y)
-        oof = _ovr(dec)
+        oof = ovr(dec)
         self.classes_ = classes
         self.calibrators_ = []
         for j, c in enumerate(classes):
@@ -131,26 +128,33 @@ class CalibratedSVC(_RbfSVM):
             self.calibrators_.append(lr)
         self.cal_a_ = np.array([c.coef_[0, 0] for c in self.calibrators_])
         self.cal_b_ = np.array([c.intercept_[0] for c in self.calibrators_])
-        self.oof_proba_ = self._calibrate(oof)[:n]  # the original points only
+        self.oof_proba_ = calibrated(oof, self.cal_a_, self.cal_b_)[:n]  # the original points only
         with _lean():
             self.svc_ = self._svc().fit(X, y)
-        self._fast_ = _FastRBF(self.svc_)
-        probe = X[: min(len(X), 8)]
-        if not np.allclose(self._fast_(probe), _ovr(self.svc_.decision_function(probe)), atol=1e-6):
-            self._fast_ = None  # a layout this code does not know: use scikit-learn's own path
+        self.replica_ = _replica(self, "calibrated", {"cal_a": self.cal_a_, "cal_b": self.cal_b_}, X)
         return self
-
-    def _calibrate(self, d: np.ndarray) -> np.ndarray:
-        p = 1.0 / (1.0 + np.exp(-(d * self.cal_a_ + self.cal_b_)))
-        s = p.sum(axis=1, keepdims=True)
-        return np.where(s > 0, p / np.where(s > 0, s, 1), 1.0 / p.shape[1])
 
     def decision(self, X) -> np.ndarray:
         X = self._scaled(X)
-        return self._fast_(X) if self._fast_ is not None else _ovr(self.svc_.decision_function(X))
+        return self.replica_.rbf(X) if self.replica_ is not None else ovr(self.svc_.decision_function(X))
 
     def predict_proba(self, X):
-        return self._calibrate(self.decision(X))
+        if self.replica_ is not None:
+            return self.replica_.predict_proba(X)
+        return calibrated(self.decision(X), self.cal_a_, self.cal_b_)
+
+
+def _replica(clf, kind: str, cal: dict, X: np.ndarray) -> Replica | None:
+    """The fitted classifier as arrays (what answers its queries, and what an LCI can hold a copy of),
+    checked against scikit-learn's own decision values on a few training points ``X`` (as the SVM
+    sees them); None if they disagree (a layout this code does not know: then scikit-learn answers)."""
+    svc = clf.svc_
+    rep = Replica(kind, svc.classes_, rbf_of(svc), cal, clf.mean_, clf.scale_)
+    probe = X[: min(len(X), 8)]
+    ref = svc.decision_function(probe)
+    mine = rep.rbf(probe) if kind == "calibrated" else rep.rbf.pairwise(probe)
+    ref = ovr(ref) if kind == "calibrated" else ref.reshape(len(probe), -1)
+    return rep if np.allclose(mine, ref, atol=1e-6) else None
 
 
 def platt(f: np.ndarray, target: np.ndarray, iters: int = 100) -> tuple[float, float]:
@@ -166,7 +170,8 @@ def platt(f: np.ndarray, target: np.ndarray, iters: int = 100) -> tuple[float, f
 
     def loss(a, b):
         z = f * a + b
-        return float(np.sum(np.where(z >= 0, t * z + np.log1p(np.exp(-z)), (t - 1) * z + np.log1p(np.exp(z)))))
+        with np.errstate(over="ignore"):  # np.where computes both branches; the one it takes is finite
+            return float(np.sum(np.where(z >= 0, t * z + np.log1p(np.exp(-z)), (t - 1) * z + np.log1p(np.exp(z)))))
 
     fval = loss(a, b)
     for _ in range(iters):
@@ -199,26 +204,6 @@ def platt(f: np.ndarray, target: np.ndarray, iters: int = 100) -> tuple[float, f
     return a, b
 
 
-def couple(r: np.ndarray) -> np.ndarray:
-    """Class probabilities from pairwise ones (Wu, Lin & Weng 2004, method 2, as libsvm's ``-b 1``):
-    ``r[n, i, j]`` = P(i | i or j, x); minimises sum_i sum_j (r_ji p_i - r_ij p_j)^2 with sum p = 1."""
-    n, k, _ = r.shape
-    rt = np.swapaxes(r, 1, 2)
-    off = np.eye(k, dtype=bool)[None]
-    Q = np.where(off, 0.0, -rt * r)  # Q_ij = -r_ji r_ij
-    diag = np.sum(np.where(off, 0.0, rt * rt), axis=2)  # Q_ii = sum_j r_ji^2
-    Q[:, np.arange(k), np.arange(k)] = diag
-    A = np.zeros((n, k + 1, k + 1))
-    A[:, :k, :k] = Q
-    A[:, :k, k] = 1.0
-    A[:, k, :k] = 1.0
-    rhs = np.zeros((n, k + 1))
-    rhs[:, k] = 1.0
-    p = np.linalg.solve(A, rhs[..., None])[..., 0][:, :k]
-    p = np.clip(p, 0.0, None)
-    return p / p.sum(axis=1, keepdims=True)
-
-
 class CoupledSVC(_RbfSVM):
     """The papers' classifier as libsvm computes it with ``-b 1``: an RBF SVC, one-against-one; each
     pair's decision value Platt-calibrated on out-of-fold values of that pair's points; the pairwise
@@ -232,14 +217,10 @@ class CoupledSVC(_RbfSVM):
             kernel="rbf", C=self.C, gamma=self.gamma, decision_function_shape="ovo", random_state=self.random_state
         )
 
-    def _toward_i(self, dec: np.ndarray) -> np.ndarray:
-        """Pairwise decision values, positive towards the first class of each pair (i < j)."""
-        return -dec[:, None] if dec.ndim == 1 else dec  # scikit-learn's binary case: positive = classes_[1]
-
     def fit(self, X, y):
         X, y, classes, yf, dec = self._out_of_fold(X, y)
         n = len(y)
-        oof = self._toward_i(dec)
+        oof = toward_first(dec)
         k = len(classes)
         self.classes_ = classes
         self.pairs_ = [(i, j) for i in range(k) for j in range(i + 1, k)]
@@ -248,82 +229,32 @@ class CoupledSVC(_RbfSVM):
             m = (yf == classes[i]) | (yf == classes[j])
             ab.append(platt(oof[m, p], yf[m] == classes[i]))
         self.platt_ = np.array(ab)  # (pairs, 2): P(i | i or j) = 1 / (1 + exp(A f + B))
-        self.oof_proba_ = self._proba(oof)[:n]
+        self.oof_proba_ = coupled(oof, self.platt_, k)[:n]
         with _lean():
             self.svc_ = self._svc().fit(X, y)
-        self._fast_ = _FastRBF(self.svc_)
-        probe = X[: min(len(X), 8)]
-        if not np.allclose(
-            self._fast_.pairwise(probe), self.svc_.decision_function(probe).reshape(len(probe), -1), atol=1e-6
-        ):
-            self._fast_ = None  # a layout this code does not know: use scikit-learn's own path
+        self.replica_ = _replica(self, "coupled", {"platt": self.platt_}, X)
         return self
 
-    def _proba(self, dec: np.ndarray) -> np.ndarray:
-        k = len(self.classes_)
-        z = dec * self.platt_[:, 0] + self.platt_[:, 1]
-        rij = np.clip(1.0 / (1.0 + np.exp(np.clip(z, -500, 500))), 1e-7, 1 - 1e-7)
-        r = np.full((len(dec), k, k), 0.5)
-        for p, (i, j) in enumerate(self.pairs_):
-            r[:, i, j] = rij[:, p]
-            r[:, j, i] = 1.0 - rij[:, p]
-        return couple(r)
-
     def predict_proba(self, X):
+        if self.replica_ is not None:
+            return self.replica_.predict_proba(X)
         X = self._scaled(X)
-        dec = self._fast_.pairwise(X) if self._fast_ is not None else self.svc_.decision_function(X)
-        return self._proba(
-            self._toward_i(
-                dec.reshape(len(X)) if dec.ndim == 2 and dec.shape[1] == 1 and len(self.classes_) == 2 else dec
-            )
-        )
+        dec = self.svc_.decision_function(X)
+        return coupled(toward_first(dec), self.platt_, len(self.classes_))
 
 
-class _FastRBF:
-    """The fitted SVC's ovr-shaped decision values in plain numpy (one-against-one pairs, then
-    voting as scikit-learn does): ~10x less overhead per single-row query than ``decision_function``.
-    Checked against scikit-learn at fit time; not used if they disagree."""
-
-    def __init__(self, svc: SVC):
-        self.sv = svc.support_vectors_
-        self.sv_sq = np.sum(self.sv**2, axis=1)
-        self.gamma = svc._gamma
-        k = len(svc.classes_)
-        self.k = k
-        starts = np.concatenate([[0], np.cumsum(svc.n_support_)])
-        coef = svc.dual_coef_
-        pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
-        # one weight row per pair over all support vectors
-        W = np.zeros((len(pairs), len(self.sv)))
-        for p, (i, j) in enumerate(pairs):
-            W[p, starts[i] : starts[i + 1]] = coef[j - 1, starts[i] : starts[i + 1]]
-            W[p, starts[j] : starts[j + 1]] = coef[i, starts[j] : starts[j + 1]]
-        self.W = W
-        self.b = svc.intercept_
-        self.pi = np.array([p[0] for p in pairs])
-        self.pj = np.array([p[1] for p in pairs])
-
-    def pairwise(self, X: np.ndarray) -> np.ndarray:
-        """The one-against-one decision values, as scikit-learn's ``decision_function_shape="ovo"``:
-        (n, pairs) positive towards the pair's first class; (n, 1) positive towards classes_[1] if k = 2."""
-        d2 = np.sum(X**2, axis=1)[:, None] + self.sv_sq[None, :] - 2.0 * X @ self.sv.T
-        K = np.exp(-self.gamma * np.maximum(d2, 0.0))
-        return K @ self.W.T + self.b
-
-    def __call__(self, X: np.ndarray) -> np.ndarray:
-        dec = self.pairwise(X)  # (n, pairs), > 0 votes for i
-        if self.k == 2:
-            return _ovr(dec[:, 0])
-        votes = np.zeros((len(X), self.k))
-        conf = np.zeros((len(X), self.k))
-        for p in range(len(self.pi)):
-            i, j = self.pi[p], self.pj[p]
-            pos = dec[:, p] > 0
-            votes[:, i] += pos
-            votes[:, j] += ~pos
-            conf[:, i] += dec[:, p]
-            conf[:, j] -= dec[:, p]
-        return votes + conf / (3.0 * (np.abs(conf) + 1.0))
+def rbf_of(svc: SVC) -> RbfOvo:
+    """A fitted scikit-learn SVC's one-against-one decision as arrays: one weight row per pair over all
+    support vectors (~10x less overhead per single-row query than ``decision_function``)."""
+    k = len(svc.classes_)
+    starts = np.concatenate([[0], np.cumsum(svc.n_support_)])
+    coef = svc.dual_coef_
+    pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
+    W = np.zeros((len(pairs), len(svc.support_vectors_)))
+    for p, (i, j) in enumerate(pairs):
+        W[p, starts[i] : starts[i + 1]] = coef[j - 1, starts[i] : starts[i + 1]]
+        W[p, starts[j] : starts[j + 1]] = coef[i, starts[j] : starts[j + 1]]
+    return RbfOvo(np.asarray(svc.support_vectors_, dtype=float), svc._gamma, W, np.asarray(svc.intercept_), k)
 
 
 def make_classifier(dotted: str, params: dict):

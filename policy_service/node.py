@@ -14,8 +14,6 @@ import queue
 import threading
 import time
 
-import numpy as np
-
 from fleet import topology, trace
 from fleet.bus.keys import Keys
 from fleet.bus.messages import PolicyAnswer, PolicyQuery, PolicyReply, Thresholds, TrainReply, TrainRequest
@@ -26,49 +24,10 @@ from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
 from .classifiers import make_classifier
-from .policy import Dataset, Model, Params, empty_model, fit
-from .symmetry import resolve
+from .model import decide, params_of, to_wire
+from .policy import Dataset, Model, empty_model, fit
 
 log = logging.getLogger(__name__)
-
-
-def params_of(cfg: Config) -> Params:
-    return Params(
-        actions=tuple(cfg.actions),
-        lows=tuple(f.min for f in cfg.features),
-        highs=tuple(f.max for f in cfg.features),
-        dist_multiplier=cfg.policy.dist_multiplier,
-        conf_no_error=cfg.policy.conf_no_error,
-        min_points=cfg.policy.min_points,
-        cv_folds=cfg.policy.cv_folds,
-        seed=cfg.fleet.seed,
-        boundary=cfg.policy.thresholds == "boundary",
-        precision=cfg.policy.max_error if cfg.policy.thresholds == "precision" else None,
-        novelty_weights=(
-            tuple(f.max - f.min if f.type != "real" else 1.0 for f in cfg.features)
-            if cfg.policy.discrete_novelty
-            else None
-        ),
-        symmetries=resolve(cfg.policy.symmetries, list(cfg.feature_names), list(cfg.actions)),
-        onehot=onehot_of(cfg),
-    )
-
-
-def onehot_of(cfg: Config) -> tuple:
-    """``policy.onehot``: (index, values) of each named discrete feature, its values every whole number
-    of its declared range."""
-    names = list(cfg.feature_names)
-    out = []
-    for n in cfg.policy.onehot:
-        if n not in names:
-            raise ValueError(f"policy.onehot: {n!r} is not a feature ({names})")
-        f = cfg.features[names.index(n)]
-        if f.type == "real":
-            raise ValueError(f"policy.onehot: {n!r} is real; only a discrete or bool feature has values to name")
-        out.append((names.index(n), tuple(float(v) for v in range(int(np.ceil(f.min)), int(np.floor(f.max)) + 1))))
-    if out and cfg.policy.discrete_novelty:
-        raise ValueError("policy.onehot and policy.discrete_novelty: choose one")
-    return tuple(out)
 
 
 class PolicyService:
@@ -95,11 +54,9 @@ class PolicyService:
             why = vector_out_of_range(s, params.lows, params.highs)
             if why:
                 raise ValueError(f"policy {pid!r}: {why}")
-        rows = model.query(params.normalise(np.asarray(q.states)))
+        rows = decide(model, params, q.states)
         return PolicyReply(
-            answers=[
-                PolicyAnswer(action=a, confidence=c, nn_distance=min(d, 1e9), autonomous=ok) for a, c, d, ok in rows
-            ],
+            answers=[PolicyAnswer(action=a, confidence=c, nn_distance=d, autonomous=ok) for a, c, d, ok in rows],
             thresholds=Thresholds(confidence=model.tau_conf, distance=model.tau_dist),
             points=model.points,
             version=model.version,
@@ -231,9 +188,13 @@ class ServiceShell:
         if item.tag == "fitted" and self.svc.models[pid].version < result.version:
             self.svc.models[pid] = result
         done, again = self.fits.fitted(pid)
+        wire = None  # the model as the reply carries it, made once for every request that asked for it
         for i in done:
             if item.tag == "fitted":
-                self.node.reply(i, TrainReply(ok=True, points=result.points, version=result.version))
+                if i.msg.model and wire is None:
+                    wire = to_wire(result)
+                model = wire if i.msg.model else None
+                self.node.reply(i, TrainReply(ok=True, points=result.points, version=result.version, model=model))
                 trace.mark("replied_train", -1, pid)
             else:
                 self.node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))

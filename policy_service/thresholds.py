@@ -32,14 +32,6 @@ def distance_threshold(X: np.ndarray, multiplier: float) -> float:
     return float(multiplier * nn_distances(X).mean())
 
 
-def nearest_distance(X: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """For each row of x, the distance to the nearest training point."""
-    if len(X) == 0:
-        return np.full(len(x), math.inf)
-    d2 = np.sum(x * x, axis=1)[:, None] + np.sum(X * X, axis=1)[None, :] - 2.0 * x @ X.T
-    return np.sqrt(np.maximum(d2.min(axis=1), 0.0))
-
-
 def misclassified_confidence(y_true, y_pred, conf, actions, no_error: float) -> dict[str, float]:
     """Mean confidence of wrong predictions, per predicted action."""
     out = {}
@@ -105,10 +97,3 @@ def confidence_thresholds(
     if len(t) == 0:
         return {a: 1.0 for a in actions}
     return misclassified_confidence(t, p, c, actions, no_error)
-
-
-def confident(action: str | None, confidence: float, nn: float, tau_conf: dict[str, float], tau_dist: float) -> bool:
-    """Confident Execution: act only if c >= tau_conf(a) and d_NN(s) <= tau_dist."""
-    if action is None:
-        return False
-    return confidence >= tau_conf.get(action, 1.0) and nn <= tau_dist

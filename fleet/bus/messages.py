@@ -7,6 +7,8 @@ raises ``MessageError`` naming the key, the schema and what was wrong.
 
 from __future__ import annotations
 
+import base64
+import binascii
 import math
 from typing import Annotated, Any, Literal
 
@@ -276,6 +278,53 @@ class TrainPoint(Msg):
 class TrainRequest(Msg):
     add: list[TrainPoint] = []
     remove: list[str] = []
+    model: bool = False  # reply with the fitted policy (an LCI that decides with its own copy of it)
+
+
+class Array(Msg):
+    """A float64 array as bytes (little-endian, C order, base64): exact, and ~2x shorter than JSON
+    numbers. ``value()`` checks the size against the shape and every number finite."""
+
+    shape: list[Annotated[int, Field(ge=0, le=10**7)]] = Field(max_length=4)
+    data: str
+
+    @classmethod
+    def of(cls, a) -> Array:
+        import numpy as np  # here: the processes that never see an array (the clock) need no numpy
+
+        a = np.asarray(a, dtype="<f8", order="C")  # (ascontiguousarray would make a scalar 1-d)
+        return cls(shape=list(a.shape), data=base64.b64encode(a.tobytes()).decode())
+
+    def value(self):
+        """The array (a numpy.ndarray)."""
+        import numpy as np
+
+        try:
+            raw = base64.b64decode(self.data, validate=True)
+        except binascii.Error as exc:
+            raise ValueError(f"not base64: {exc}") from None
+        n = math.prod(self.shape)
+        if len(raw) != 8 * n:
+            raise ValueError(f"{len(raw)} bytes for shape {self.shape} (needs {8 * n})")
+        a = np.frombuffer(raw, dtype="<f8").reshape(self.shape).astype(float)  # a copy: aligned, writable
+        if not np.all(np.isfinite(a)):
+            raise ValueError("holds a number that is not finite")
+        return a
+
+
+class PolicyModel(Msg):
+    """A fitted policy as the policy service answers with it (``policy_service/model.py``): the
+    classifier's arrays (``policy_service/rbf.py``; kind "none": no classifier yet, every step a
+    request), the points in d_NN's space (``X``, and ``weights``) and the CBA thresholds."""
+
+    version: Count
+    points: Count
+    kind: Literal["none", "calibrated", "coupled"]
+    classes: list[str] = Field(default=[], max_length=1000)
+    arrays: dict[str, Array] = Field(max_length=16)
+    tau_conf: dict[str, Unit]
+    tau_dist: float = Field(ge=0, le=1e9)
+    boundary: bool = False
 
 
 class TrainReply(Msg):
@@ -283,6 +332,7 @@ class TrainReply(Msg):
     error: str = ""
     points: Count = 0
     version: Count = 0
+    model: PolicyModel | None = None  # asked for (TrainRequest.model): the policy after this fit
 
 
 SCHEMAS: dict[str, type[Msg]] = {
@@ -307,6 +357,7 @@ SCHEMAS: dict[str, type[Msg]] = {
         PolicyReply,
         TrainRequest,
         TrainReply,
+        PolicyModel,
     )
 }
 

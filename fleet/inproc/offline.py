@@ -87,7 +87,7 @@ def fit_from_logs(
     applied), i.e. the policies as they could have been after N answers per robot."""
     from lci.log import effective
     from policy_service.classifiers import make_classifier
-    from policy_service.node import params_of
+    from policy_service.model import params_of
     from policy_service.policy import fit
 
     if mode not in ("individual", "common"):

@@ -25,6 +25,7 @@ from fleet.metrics import EventRecord, training_time
 from fleet.teacher.simulated import TeacherCore
 from lci.cba import Answer, LciCore, Refused, needs_query
 from lci.log import recovered_mode
+from policy_service.model import decide
 from policy_service.node import PolicyService
 from policy_service.policy import fit
 
@@ -109,7 +110,7 @@ class Session:
             core.mode, core.queued, core.pending is not None, self.shared_policy[rid] or core.changed_while_pending
         ):
             model = self.service.models[pid]
-            a, c, nn, auto = model.query(self.service.params_by[pid].normalise([state.vector]))[0]
+            ((a, c, nn, auto),) = decide(model, self.service.params_by[pid], [state.vector])
             answer = Answer(a, c, nn, auto, model.version)
         step = core.step(tick, now, episode, state, answer)
         if self.observe is not None:

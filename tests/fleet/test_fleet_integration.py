@@ -3,6 +3,7 @@
 
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -90,6 +91,26 @@ def test_same_config_and_seed_give_the_same_summary(tmp_path):
         a["training_time_s"],
         a["ticks"],
     )
+
+
+def decisions(out: Path, rid: str) -> tuple[int, int]:
+    """(decisions that asked the policy, of them answered by the LCI's own copy), from its last log line."""
+    line = [x for x in (out / "proc" / f"lci-{rid}.log").read_text().splitlines() if "decisions:" in x][-1]
+    m = re.search(r"\((\d+) asked the policy, (\d+) of them its copy here\)", line)
+    return int(m[1]), int(m[2])
+
+
+def test_an_lci_decides_with_its_copy_of_its_individual_policy_as_the_service_would(tmp_path):
+    # policy.replica (the default): each train reply carries the fitted model and the LCI decides with it;
+    # off, every decision is a query to the policy service. The same session either way, event by event.
+    over = overrides_from(2, "individual", 3, extra={"clock.max_training_s": 150.0})
+    run(str(CONFIG), str(tmp_path / "copy"), over)
+    run(str(CONFIG), str(tmp_path / "service"), {**over, "policy.replica": False})
+    assert read_records(tmp_path / "copy") == read_records(tmp_path / "service")
+    for rid in ("robot1", "robot2"):
+        asked, local = decisions(tmp_path / "copy", rid)
+        assert asked > 20 and local > asked // 2  # only the decisions before its first demonstration asked
+        assert decisions(tmp_path / "service", rid) == (asked, 0)
 
 
 def run_three_ways(config, overrides: dict, out: Path) -> tuple[dict, Session]:

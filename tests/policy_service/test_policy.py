@@ -5,14 +5,9 @@ import pytest
 from sklearn.svm import SVC
 
 from policy_service.classifiers import CalibratedSVC, make_classifier
+from policy_service.model import confident, nearest_distance
 from policy_service.policy import Dataset, Params, fit
-from policy_service.thresholds import (
-    confident,
-    distance_threshold,
-    misclassified_confidence,
-    nearest_distance,
-    nn_distances,
-)
+from policy_service.thresholds import distance_threshold, misclassified_confidence, nn_distances
 
 
 def test_nn_distances_and_distance_threshold():
@@ -55,7 +50,7 @@ def _blobs(k=3, n=90, seed=0):
 def test_fast_decision_path_matches_scikit_learn(k):
     X, y = _blobs(k)
     m = CalibratedSVC().fit(X, y)
-    assert m._fast_ is not None
+    assert m.replica_ is not None
     ref = SVC(kernel="rbf", C=m.C, gamma="scale", decision_function_shape="ovr", random_state=0).fit(X, y)
     d = ref.decision_function(X[:20])
     d = np.column_stack([-d, d]) if d.ndim == 1 else d
@@ -113,7 +108,7 @@ def test_boundary_thresholds_are_per_pair_of_best_and_runner_up():
 
 
 def test_coupling_recovers_consistent_pairwise_probabilities():
-    from policy_service.classifiers import couple
+    from policy_service.rbf import couple
 
     p = np.array([[0.6, 0.3, 0.1], [0.2, 0.2, 0.6]])
     r = p[:, :, None] / (p[:, :, None] + p[:, None, :])  # r_ij = p_i / (p_i + p_j)
@@ -133,16 +128,17 @@ def test_platt_sigmoid_is_finite_on_separated_values():
 @pytest.mark.parametrize("k", [2, 3, 5])
 def test_coupled_svc_probabilities_follow_the_margin(k):
     from policy_service.classifiers import CoupledSVC
+    from policy_service.rbf import coupled, toward_first
 
     X, y = _blobs(k, 150, seed=1)
     m = CoupledSVC().fit(X, y)
-    assert m._fast_ is not None
+    assert m.replica_ is not None
     p = m.predict_proba(X)
     assert np.allclose(p.sum(axis=1), 1.0) and (p >= 0).all()
     assert (m.predict(X) == y).mean() > 0.9
     assert m.oof_proba_.shape == (len(y), k)
     # the fast path is scikit-learn's own one-against-one decision, coupled the same way
-    ref = m._proba(m._toward_i(m.svc_.decision_function(X[:20])))
+    ref = coupled(toward_first(m.svc_.decision_function(X[:20])), m.platt_, k)
     assert np.allclose(p[:20], ref, atol=1e-9)
     # far from every blob centre's neighbours, between two classes, the confidence drops
     centres = np.array([X[y == c].mean(axis=0) for c in m.classes_])
