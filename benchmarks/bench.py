@@ -10,8 +10,9 @@ in docs/results/bench.md). Asserts nothing; every figure is next to the machine'
 2. ticks/s at 7, 30 and 100 robots over a fixed short simulated span (or what happened, and when);
 3. resident memory per process of each role (RSS and PSS, /proc/<pid>/smaps_rollup), and whether
    scikit-learn / matplotlib / scipy are mapped into it;
-4. p50/p99 of a decision (an LCI's state to action, through the policy service when it asks), from the
-   LCIs' own timings;
+4. p50/p99 of a decision (an LCI's state to action: with its copy of its individual policy, or through
+   the policy service), from the LCIs' own timings; the same session with every decision a query
+   (``policy.replica = false``), and the 7-robot common policy (every decision a query);
 5. fit time (fit + thresholds) against dataset size.
 """
 
@@ -119,6 +120,17 @@ def row_scale(r: dict) -> str:
     )
 
 
+def decision_line(what: str, run: dict) -> str:
+    d = run.get("decisions") or {}
+    if not d:
+        return f"{what}: no LCI said"
+    return (
+        f"{what}, {d['n']} decisions, {d['asked']} asked the policy ({d['local']} of them the LCI's copy, "
+        f"{d['asked'] - d['local']} the policy service): p50 {d['p50_ms_median']} ms (worst LCI {d['p50_ms_max']} ms), "
+        f"p99 {d['p99_ms_median']} ms (worst LCI {d['p99_ms_max']} ms)"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="short spans, no 100-robot run")
@@ -182,13 +194,27 @@ def main() -> None:
                 f"- the policy service's fits: {f['n']:.0f}, median {f['median_ms']} ms, max {f['max_ms']} ms, "
                 f"{f['total_s']} s in all (in-process: {inp['fit_s']} s of fits)"
             )
-        d = dist.get("decisions") or {}
-        if d:
+        out("- " + decision_line("**decision** (state to action in the LCI)", dist))
+    # the same session with every decision a query to the policy service (policy.replica = false), and the
+    # 7-robot common policy, which every LCI asks (a shared policy has no copy in the LCIs)
+    for what, policy, extra in (
+        (
+            "the same session, every decision a query to the policy service (`policy.replica = false`)",
+            "individual",
+            {"policy.replica": False},
+        ),
+        ("7 robots, common policy (a shared policy: every decision a query)", "common", {}),
+    ):
+        lo = load()
+        r = measure(7, span7 or 14400.0, policy=policy, extra=extra)
+        if r["ok"]:
             out(
-                f"- **decision** (state to action in the LCI, {d['n']} decisions, {d['asked']} asked the policy "
-                f"service): p50 {d['p50_ms_median']} ms (worst LCI {d['p50_ms_max']} ms), p99 {d['p99_ms_median']} ms "
-                f"(worst LCI {d['p99_ms_max']} ms)"
+                f"- {what}: {r['wall_s']:.1f} s wall (clock {r['clock_wall_s']:.1f} s), {r['ticks']} ticks, "
+                f"{r['demonstrations']} demonstrations; load {lo}"
             )
+            out("  - " + decision_line("decision", r))
+        else:
+            out(f"- {what}: failed: {r['error'][:300]}; load {lo}")
     out()
 
     # 2. ticks/s by fleet size, 3. memory

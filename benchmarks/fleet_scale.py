@@ -88,18 +88,23 @@ def is_up(log: Path) -> bool:
 def decisions(proc_dir: Path) -> dict:
     """The LCIs' own decision times (state to action), from their logs' last line about them: the worst
     p50 and p99 over the robots, and how many decisions in all."""
-    pat = re.compile(r"decisions: (\d+) \((\d+) asked the policy[^)]*\), p50 ([\d.]+) ms, p99 ([\d.]+) ms")
+    pat = re.compile(
+        r"decisions: (\d+) \((\d+) asked the policy(?:, (\d+) of them its copy here)?\), p50 ([\d.]+) ms, "
+        r"p99 ([\d.]+) ms"
+    )
     rows = []
     for f in sorted(proc_dir.glob("lci-*.log")):
         found = pat.findall(f.read_text(errors="replace"))
         if found:
-            rows.append(tuple(map(float, found[-1])))
+            n, asked, local, p50, p99 = found[-1]
+            rows.append((float(n), float(asked), float(p50), float(p99), float(local or 0)))
     if not rows:
         return {}
     return {
         "lcis": len(rows),
         "n": int(sum(r[0] for r in rows)),
         "asked": int(sum(r[1] for r in rows)),
+        "local": int(sum(r[4] for r in rows)),  # of them answered by the LCI's copy of its policy (policy.replica)
         "p50_ms_median": sorted(r[2] for r in rows)[len(rows) // 2],
         "p50_ms_max": max(r[2] for r in rows),
         "p99_ms_median": sorted(r[3] for r in rows)[len(rows) // 2],
