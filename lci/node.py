@@ -51,11 +51,8 @@ class Lci(TeacherCommands, Peers):
         self.cfg, self.rid, self.node, self.keys = cfg, rid, node, node.keys
         self.pid = cfg.policy_id(rid)
         self.shared_policy = sum(cfg.policy_id(r) == self.pid for r in cfg.robot_ids) > 1
-        # policy.replica: an individual policy changes only by this LCI's own train requests, so the
-        # model each train reply carries is the service's current one until this LCI trains again: the
-        # LCI decides with it, without a round trip (a shared policy changes with the others' too)
-        self.replica_on = cfg.policy.replica and not self.shared_policy
-        self.model: Model | None = None  # that copy (None: ask the policy service)
+        self.replica_on = cfg.policy.replica and not self.shared_policy  # see took_model
+        self.model: Model | None = None  # the copy of its policy it decides with (None: ask the service)
         self.start_s = cfg.start_time(rid)  # a staggered robot stays off until it joins the fleet
         topics = {k: str(getattr(self.keys, k)(rid)) for k in ("demonstration", "correction", "undo", "mode")}
         self.log = DemoLog(log_path(cfg, out_dir, rid), topics, log_metadata(cfg, rid, self.pid))
@@ -103,8 +100,7 @@ class Lci(TeacherCommands, Peers):
         self.next_tick: int | None = None  # the next tick to run (None: no clock tick heard yet)
         self.quiet_since = time.monotonic()  # the last tick run
         self.decisions: list[float] = []  # seconds from state to action, per tick (logged at the end)
-        self.queried = 0  # decisions that asked the policy (the service, or the copy here)
-        self.local = 0  # of them, answered by the copy here
+        self.queried = self.local = 0  # decisions that asked the policy; of them, answered by the copy here
         self.reread_at = 0.0
         self.latest_clock: int | None = None  # the latest clock tick taken (fleet.bus.plausible judges by it)
         self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
@@ -122,7 +118,10 @@ class Lci(TeacherCommands, Peers):
 
     def took_model(self, msg) -> None:
         """A train reply's model (None: the service's classifier has no copy to give): the copy to
-        decide with from now on; one that does not fit this policy is refused, and the service asked."""
+        decide with from now on; one that does not fit this policy is refused, and the service asked.
+        ``policy.replica``: an individual policy changes only by this LCI's own train requests, so the
+        model each reply carries is the service's current one until this LCI trains again (a shared
+        policy changes with the others' demonstrations too: it is always asked)."""
         self.model = None
         if msg is None:
             return
