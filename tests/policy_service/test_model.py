@@ -155,3 +155,12 @@ def test_a_model_that_does_not_fit_the_policy_is_refused_by_name():
     raw["model"]["tau_conf"]["Left"] = 3.0
     with pytest.raises(MessageError, match="model.tau_conf.Left"):
         decode(json.dumps(raw).encode(), TrainReply.encoding(), TrainReply, "policy/robot1/train")
+
+
+def test_a_classifier_with_no_arrays_to_ship_answers_only_in_the_service():
+    from sklearn.linear_model import LogisticRegression
+
+    params = Params(ACTIONS, LOWS, HIGHS, min_points=5)
+    model = fit(points(60), 2, params, LogisticRegression(max_iter=500))
+    assert model.replica is None and to_wire(model) is None  # the LCI then asks the service every time
+    assert len(decide(model, params, states(3, seed=4).tolist())) == 3
