@@ -6,6 +6,8 @@ clock for all). Prints markdown; asserts nothing. The machine's load is printed 
     .venv/bin/python benchmarks/decision_trace.py --robots 7 --seed 2 --span 300 [--set k=v ...]
     .venv/bin/python benchmarks/decision_trace.py --dir TRACE_DIR  # analyse the marks of an earlier run
 
+With the LCI's copy of its individual policy (``policy.replica``, the default) only each robot's first
+decisions ask the service: ``--set policy.replica=false`` splits every decision's round trip.
 A decision (an LCI's state to action, ``lci/node.py`` ``do_tick``) that asks the policy service is split
 into: the query's way there (LCI send -> the service's Zenoh callback), its wait in the service's inbox
 (behind other queries being answered, or for the main thread to wake and get the GIL), the answer
@@ -115,7 +117,10 @@ def analyse(d: Path) -> dict:
         start, qs, qe, decided = by(rows, "tick"), by(rows, "q_start"), by(rows, "q_end"), by(rows, "decided")
         srv = served.get(rid, [])
         for i, t in enumerate(sorted(qs)):
-            if t not in qe or t not in decided or i >= len(srv):
+            if t not in qe or t not in decided:
+                continue
+            if i >= len(srv):  # answered by the LCI's copy of its policy (policy.replica), after its queries
+                dec["total_local"].append(decided[t] - start[t])
                 continue
             q_in, take, rep = srv[i]
             total = decided[t] - start[t]
@@ -226,7 +231,9 @@ def report(a: dict, head: str) -> None:
     n = len(dec["total"])
     p(
         f"### Decisions that asked the policy service ({n}; {len(dec['total_unasked'])} did not ask: p50 "
-        f"{ms(pct(dec['total_unasked'], 50))} ms, p99 {ms(pct(dec['total_unasked'], 99))} ms)"
+        f"{ms(pct(dec['total_unasked'], 50))} ms, p99 {ms(pct(dec['total_unasked'], 99))} ms; "
+        f"{len(dec['total_local'])} asked the LCI's copy of its policy: p50 {ms(pct(dec['total_local'], 50))} ms, "
+        f"p99 {ms(pct(dec['total_local'], 99))} ms)"
     )
     p()
     p("| part (ms) | p50 | p90 | p99 | max | mean |")
