@@ -20,7 +20,7 @@ from sklearn.svm import SVC
 from fleet.config import resolve_dotted
 
 from .libsvm_folds import direct_ok, fold_decision
-from .rbf import RbfOvo, Replica, calibrated, coupled, ovr, toward_first
+from .rbf import RbfOvo, Replica, calibrated, coupled, ovr, pairs, toward_first
 
 
 def _lean():
@@ -223,7 +223,7 @@ class CoupledSVC(_RbfSVM):
         oof = toward_first(dec)
         k = len(classes)
         self.classes_ = classes
-        self.pairs_ = [(i, j) for i in range(k) for j in range(i + 1, k)]
+        self.pairs_ = pairs(k)
         ab = []
         for p, (i, j) in enumerate(self.pairs_):
             m = (yf == classes[i]) | (yf == classes[j])
@@ -249,9 +249,8 @@ def rbf_of(svc: SVC) -> RbfOvo:
     k = len(svc.classes_)
     starts = np.concatenate([[0], np.cumsum(svc.n_support_)])
     coef = svc.dual_coef_
-    pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
-    W = np.zeros((len(pairs), len(svc.support_vectors_)))
-    for p, (i, j) in enumerate(pairs):
+    W = np.zeros((len(pairs(k)), len(svc.support_vectors_)))
+    for p, (i, j) in enumerate(pairs(k)):
         W[p, starts[i] : starts[i + 1]] = coef[j - 1, starts[i] : starts[i + 1]]
         W[p, starts[j] : starts[j + 1]] = coef[i, starts[j] : starts[j + 1]]
     return RbfOvo(np.asarray(svc.support_vectors_, dtype=float), svc._gamma, W, np.asarray(svc.intercept_), k)

@@ -16,6 +16,11 @@ KINDS = ("calibrated", "coupled")
 CAL = {"calibrated": ("cal_a", "cal_b"), "coupled": ("platt",)}  # each kind's calibration arrays
 
 
+def pairs(k: int) -> list[tuple[int, int]]:
+    """The one-against-one pairs of ``k`` classes, in libsvm's (and scikit-learn's) order."""
+    return [(i, j) for i in range(k) for j in range(i + 1, k)]
+
+
 def ovr(decision: np.ndarray) -> np.ndarray:
     return np.column_stack([-decision, decision]) if decision.ndim == 1 else decision
 
@@ -27,9 +32,8 @@ class RbfOvo:
     def __init__(self, sv: np.ndarray, gamma: float, W: np.ndarray, b: np.ndarray, k: int):
         self.sv, self.gamma, self.W, self.b, self.k = sv, float(gamma), W, b, k
         self.sv_sq = np.sum(sv**2, axis=1)
-        pairs = [(i, j) for i in range(k) for j in range(i + 1, k)]
-        self.pi = np.array([p[0] for p in pairs], dtype=int)
-        self.pj = np.array([p[1] for p in pairs], dtype=int)
+        self.pi = np.array([i for i, _ in pairs(k)], dtype=int)
+        self.pj = np.array([j for _, j in pairs(k)], dtype=int)
 
     def pairwise(self, X: np.ndarray) -> np.ndarray:
         """The one-against-one decision values, as scikit-learn's ``decision_function_shape="ovo"``:
@@ -89,12 +93,9 @@ def coupled(dec: np.ndarray, platt: np.ndarray, k: int) -> np.ndarray:
     z = dec * platt[:, 0] + platt[:, 1]
     rij = np.clip(1.0 / (1.0 + np.exp(np.clip(z, -500, 500))), 1e-7, 1 - 1e-7)
     r = np.full((len(dec), k, k), 0.5)
-    p = 0
-    for i in range(k):
-        for j in range(i + 1, k):
-            r[:, i, j] = rij[:, p]
-            r[:, j, i] = 1.0 - rij[:, p]
-            p += 1
+    for p, (i, j) in enumerate(pairs(k)):
+        r[:, i, j] = rij[:, p]
+        r[:, j, i] = 1.0 - rij[:, p]
     return couple(r)
 
 
@@ -109,14 +110,8 @@ class Replica:
     ``mean``/``scale``: the classifier's input scaling, if any."""
 
     def __init__(self, kind: str, classes, rbf: RbfOvo, cal: dict, mean=None, scale=None):
-        self.kind, self.classes_, self.rbf, self.cal, self.mean, self.scale = (
-            kind,
-            np.asarray(classes),
-            rbf,
-            cal,
-            mean,
-            scale,
-        )
+        self.kind, self.classes_, self.rbf, self.cal = kind, np.asarray(classes), rbf, cal
+        self.mean, self.scale = mean, scale
 
     def predict_proba(self, X) -> np.ndarray:
         X = np.asarray(X, dtype=float)
@@ -144,7 +139,7 @@ class Replica:
         k = len(classes)
         if k < 2 or len(set(classes)) != k:
             raise ValueError(f"classes {classes}: need 2 or more, each once")
-        pairs = k * (k - 1) // 2
+        n_pairs = len(pairs(k))
         need = {"sv": 2, "gamma": 0, "W": 2, "b": 1} | {n: (2 if n == "platt" else 1) for n in CAL[kind]}
         scaled = "mean" in arrays or "scale" in arrays
         if scaled:
@@ -160,11 +155,11 @@ class Replica:
         sv, W = arrays["sv"], arrays["W"]
         shapes = {
             "sv": (len(sv), width),
-            "W": (pairs, len(sv)),
-            "b": (pairs,),
+            "W": (n_pairs, len(sv)),
+            "b": (n_pairs,),
             "cal_a": (k,),
             "cal_b": (k,),
-            "platt": (pairs, 2),
+            "platt": (n_pairs, 2),
             "mean": (width,),
             "scale": (width,),
         }
