@@ -131,6 +131,7 @@ class Model:
     weights: np.ndarray | None = None  # Params.novelty_weights, applied to a query's d_NN
     labelled: int | None = None  # the dataset's points when X also holds their images (Params.symmetries)
     replica: Replica | None = None  # the classifier as arrays: what answers queries, where there is one
+    wire: PolicyModel | None = None  # the service's: the message it was decoded from, for train replies
 
     @property
     def points(self) -> int:

@@ -24,7 +24,7 @@ from fleet.config import Config
 from fleet.lockstep.loop import Waiter
 
 from .classifiers import make_classifier
-from .model import decide, params_of, to_wire
+from .model import decide, params_of
 from .policy import Dataset, Model, empty_model, fit
 
 log = logging.getLogger(__name__)
@@ -188,12 +188,9 @@ class ServiceShell:
         if item.tag == "fitted" and self.svc.models[pid].version < result.version:
             self.svc.models[pid] = result
         done, again = self.fits.fitted(pid)
-        wire = None  # the model as the reply carries it, made once for every request that asked for it
         for i in done:
             if item.tag == "fitted":
-                if i.msg.model and wire is None:
-                    wire = to_wire(result)
-                model = wire if i.msg.model else None
+                model = result.wire if i.msg.model else None  # encoded once, by the fit (policy.answering)
                 self.node.reply(i, TrainReply(ok=True, points=result.points, version=result.version, model=model))
                 trace.mark("replied_train", -1, pid)
             else:

@@ -80,11 +80,13 @@ def fit(dataset_points: dict[str, tuple[list[float], str]], version: int, params
 def answering(model: Model, params: Params) -> Model:
     """The model as it answers queries: its classifier's replica (``policy_service/rbf.py``) and its
     points, decoded from the bytes a train reply carries, so the service and an LCI that holds a copy
-    (``policy.replica``) decide with the same arrays. A classifier with no replica answers itself."""
+    (``policy.replica``) decide with the same arrays; the message is kept (``Model.wire``) for the train
+    replies. A classifier with no replica answers itself."""
     replica = getattr(model.estimator, "replica_", None)
     if model.estimator is not None and replica is None:
         return model
-    return from_wire(to_wire(replace(model, replica=replica)), params, model.estimator)
+    wire = to_wire(replace(model, replica=replica))
+    return replace(from_wire(wire, params, model.estimator), wire=wire)
 
 
 def dedup_images(X: np.ndarray, y: np.ndarray, originals: int) -> list[int]:
