@@ -33,11 +33,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import numpy as np  # noqa: E402
-from fleet_scale import measure  # noqa: E402
-
-
-def load() -> str:
-    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+from fleet_scale import load, measure  # noqa: E402
 
 
 def mem_available_gb() -> float:

@@ -27,6 +27,11 @@ sys.path.insert(0, str(ROOT))
 UP = re.compile(rb" up(?: \(|:| in )")
 
 
+def load() -> str:
+    """The machine's load averages (1, 5, 15 min), as every benchmark prints them next to its figures."""
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
 def rss_pss_kb(pid: int) -> tuple[int, int]:
     rss = pss = 0
     try:

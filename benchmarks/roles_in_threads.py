@@ -32,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
+from fleet_scale import load  # noqa: E402
 
 from fleet.bus import node as nodemod  # noqa: E402
 
@@ -149,7 +150,7 @@ def main() -> None:
                 "inproc_trainer_wall_s": round(wall_inproc, 1),
                 "slower": round(wall / wall_inproc, 1),
                 "every_event_alike": same,
-                "load": " ".join(f"{x:.1f}" for x in os.getloadavg()),
+                "load": load(),
             }
         )
     )

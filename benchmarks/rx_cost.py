@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import zenoh  # noqa: E402
+from fleet_scale import load  # noqa: E402
 
 from fleet.bus.keys import Keys  # noqa: E402
 from fleet.bus.messages import FeatureValues  # noqa: E402
@@ -110,7 +111,7 @@ def main() -> None:
     if a.publish:
         publish(a.n, a.gap, a.publish)
         return
-    print(f"{a.n} messages, one every {a.gap * 1e3:.1f} ms; load {' '.join(f'{x:.1f}' for x in os.getloadavg())}")
+    print(f"{a.n} messages, one every {a.gap * 1e3:.1f} ms; load {load()}")
     print()
     print("| receiver | received | CPU per message, by thread (us) |")
     print("|---|---|---|")
