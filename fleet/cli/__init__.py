@@ -7,6 +7,7 @@ its parser and the function that runs it.
     flexmlfd record|log|policy|evaluate ...      # the logs (fleet/cli/record.py, log.py, policy.py, evaluate.py)
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # fleet/cli/experiment.py
     flexmlfd router|credentials|compose ...                        # deployment (fleet/cli/deploy.py)
+    flexmlfd schemas --out DIR                    # the wire messages' JSON Schemas (fleet/cli/schemas.py)
 """
 
 from __future__ import annotations
@@ -16,10 +17,10 @@ import os
 import signal
 import sys
 
-from fleet.cli import alive, common, deploy, evaluate, experiment, log, policy, record, roles, run
+from fleet.cli import alive, common, deploy, evaluate, experiment, log, policy, record, roles, run, schemas
 from fleet.config import ConfigError
 
-COMMANDS = (run, roles, alive, record, log, policy, evaluate, experiment, deploy)
+COMMANDS = (run, roles, alive, record, log, policy, evaluate, experiment, deploy, schemas)
 
 
 def build_parser() -> argparse.ArgumentParser:
