@@ -40,6 +40,8 @@ class RobotEntry(Strict):
     policy: str | None = None  # policy group; default: own id (individual) or "common"
     space: str | None = None  # its features and actions: spaces.<name>; default: the space named
     # like its platform if there is one, else the top-level features and actions
+    external: bool = False  # run by a program outside flexmlfd (docs/robot-contract.md): `run` starts no
+    # robot process for it, writes OUT/external-<id>.json (endpoint, token) and waits for it like any other
 
     @field_validator("id")
     @classmethod
@@ -54,6 +56,8 @@ class RobotsSection(Strict):
     id_prefix: str = "robot"
     entries: list[RobotEntry] = []
     stagger_s: float = Field(default=0.0, ge=0)  # robot k (0-based) joins at k x stagger_s simulated seconds
+    external: list[str] = []  # ids of robots run by programs outside flexmlfd (as an entry's external = true;
+    # `run --external-robot ID`)
 
     @model_validator(mode="after")
     def _one(self) -> RobotsSection:

@@ -41,6 +41,14 @@ def register(sub) -> None:
     r.add_argument("--resume", action="store_true", help="go on from the demonstration logs already in --out")
     r.add_argument("--record", metavar="FILE", help="also record the whole session to this MCAP file")
     r.add_argument(
+        "--external-robot",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="robot ID is run by a program outside flexmlfd (docs/robot-contract.md): no robot process is "
+        "started for it; OUT/external-ID.json says what it needs (repeatable; robots.external)",
+    )
+    r.add_argument(
         "-q",
         "--quiet",
         action="store_true",
@@ -57,6 +65,8 @@ def main(args) -> int:
     if args.selection:
         extra["teacher.selection"] = args.selection
     clock = {"sim": "lockstep"}.get(args.clock, args.clock)
+    if args.external_robot:
+        extra["robots.external"] = list(args.external_robot)
     for key, val in (
         ("gui.host", args.host),
         ("gui.port", args.port),

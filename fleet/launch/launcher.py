@@ -22,7 +22,7 @@ from fleet.bus.keys import Keys
 from fleet.bus.trust import TOKEN_ENV, new_token
 from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port
 from fleet.config import Config, ConfigError, check_classifier, load_config
-from fleet.launch.processes import Proc, failure, plan, wants_gui
+from fleet.launch.processes import Proc, external_robots, failure, plan, wants_gui, write_external
 from fleet.launch.session_files import SESSION_FILES, keep_earlier
 from fleet.launch.summary import write_summary
 from fleet.launch.supervision import RestartBudget
@@ -169,6 +169,10 @@ def _run(
 ) -> dict:
     cfg = load_config(config, overrides)
     validate(cfg, config)
+    try:
+        external_robots(cfg)  # robots run by programs outside flexmlfd (docs/robot-contract.md)
+    except ValueError as exc:
+        raise ConfigError(f"{config}: {exc}") from None
     if wants_gui(cfg, gui):
         check_gui_port(cfg, config)
     outp = prepare_out(cfg, out, resume, record)
@@ -196,6 +200,7 @@ def _run(
     for p in procs:
         p.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     env = child_env()
+    write_external(cfg, outp, child, env.get(TOKEN_ENV))  # OUT/external-<id>.json: what their programs need
     keys = Keys(cfg.fleet.name)
     signals: list[int] = []  # SIGINT / SIGTERM received, in order
     old_handlers = _catch_signals(signals)

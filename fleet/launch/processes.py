@@ -6,7 +6,9 @@ The supervision loop that uses them is ``fleet.launch.supervisor``.
 
 from __future__ import annotations
 
+import json
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -15,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fleet import topology
+from fleet.bus.trust import TOKEN_ENV
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.launch.supervision import RestartBudget, cause, tail
@@ -68,12 +71,70 @@ def wants_gui(cfg: Config, gui: bool) -> bool:
     return gui or cfg.teacher.kind == "human"
 
 
+def external_robots(cfg: Config) -> list[str]:
+    """The robots run by a program outside flexmlfd (an entry's ``external = true``, or an id in
+    ``robots.external``): ``run`` starts no robot process for them (docs/robot-contract.md). ValueError
+    for an id that is not one of the fleet's robots."""
+    ids = cfg.robot_ids
+    unknown = [r for r in cfg.robots.external if r not in ids]
+    if unknown:
+        raise ValueError(f"robots.external = {unknown}: not a robot of this fleet; its robots are {ids}")
+    return [e.id for e in cfg.robot_entries() if e.external or e.id in cfg.robots.external]
+
+
+def write_external(cfg: Config, out: Path, settings: ZenohSettings, token: str | None) -> list[Path]:
+    """OUT/external-<id>.json for every external robot: what its program needs to join this session (the
+    fleet name, its id, the Zenoh mode and endpoints, the session token it signs with, the clock, its
+    features with their declared ranges, its actions, the config's [world] and [task]); mode 600, since
+    it holds the token. Each is also said on stderr. Returns the files written."""
+    ids, written = cfg.robot_ids, []
+    for rid in external_robots(cfg):
+        mine = cfg.for_robot(rid)
+        info = {
+            "contract": "docs/robot-contract.md",
+            "fleet": cfg.fleet.name,
+            "robot": rid,
+            "index": ids.index(rid),
+            "robots": ids,
+            "seed": cfg.fleet.seed,
+            "task": cfg.fleet.task,
+            "zenoh": {
+                "mode": settings.mode,
+                "connect": list(settings.connect),
+                "listen": [] if settings.mode == "client" else ["tcp/127.0.0.1:0"],
+                "multicast": settings.multicast,
+            },
+            "token_env": TOKEN_ENV,
+            "token": token,
+            "clock": {"mode": cfg.clock.mode, "tick_s": cfg.clock.tick_s, "speed": cfg.clock.speed},
+            "features": [f.model_dump() for f in mine.features],
+            "actions": list(mine.actions),
+            "world": dict(cfg.world),
+            "task_params": dict(cfg.task),
+        }
+        path = out / f"external-{rid}.json"
+        path.unlink(missing_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as f:
+            json.dump(info, f, indent=1)
+        written.append(path)
+        print(
+            f"external robot {rid}: not started here; start its program against {', '.join(settings.connect)} "
+            f"(fleet {cfg.fleet.name!r}; endpoints and session token in {path}). The clock waits for "
+            f"alive/robot/{rid} before tick 0.",
+            file=sys.stderr,
+            flush=True,
+        )
+    return written
+
+
 def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: bool = False) -> list[Proc]:
     py = [sys.executable, "-m", "fleet.cli"]
     zargs = settings.to_args()
     common = [str(cfg_path), "--out", str(out), *zargs]
     procs_dir = out / "proc"
     procs_dir.mkdir(parents=True, exist_ok=True)
+    external = set(external_robots(cfg))
     # every role is restarted when it dies (docs/ARCHITECTURE.md, "Faults": what each recovers and from
     # where); the session recorder too (in supervise), into a new file; the clock goes on from its records
     return [
@@ -86,6 +147,7 @@ def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: b
             rejoin_args=("--rejoin",) if p.role == "clock" else (),
         )
         for p in topology.processes(cfg, gui=wants_gui(cfg, gui))
+        if not (p.role == "robot" and p.ident in external)  # their own programs: the clock waits for them
     ]
 
 
