@@ -1,8 +1,9 @@
 """Confidence-Based Autonomy for one robot, as plain logic on plain data (no Zenoh, no disk).
 
 ``LciCore`` holds the execution mode, the pending demonstration request, the queued action and a
-short history of autonomous steps. The process shell (lci/node.py) asks the policy, writes the log
-and talks to the robot and the teachers; this class decides.
+short window of its recent autonomous steps (a correction names the step it relabels: ``find_step``).
+The process shell (lci/node.py) asks the policy, writes the log and talks to the robot and the
+teachers; this class decides.
 """
 
 from __future__ import annotations
@@ -13,6 +14,11 @@ from dataclasses import dataclass, field
 from fleet.bus.messages import MODES, DemoRequest, LciEvent, StateSnapshot
 
 from .log import LogRecord, counts, effective, last_undoable
+
+# a correction relabels one of the robot's last CORRECTION_WINDOW autonomous steps: long enough for a person's
+# reaction and a few seconds of looking (a step of one tick each; 60 s at the beacon config's 1 s tick), short
+# enough that a label is about a state the teacher can still have judged
+CORRECTION_WINDOW = 60
 
 
 class Refused(ValueError):
@@ -28,6 +34,7 @@ class Answer:
     nn_distance: float
     autonomous: bool
     version: int = 0
+    tau_conf: float | None = None  # tau_conf of the action (None: not known, e.g. per decision boundary)
 
 
 @dataclass
@@ -39,6 +46,7 @@ class Request:
     recommendation: str | None
     confidence: float | None
     version: int
+    tau_conf: float | None = None  # the recommendation's tau_conf, as the policy answered
 
 
 @dataclass
@@ -62,6 +70,30 @@ def needs_query(mode: str, queued: str | None, pending: bool = False, shared_pol
     return mode == "cba" and queued is None and (not pending or shared_policy)
 
 
+def find_step(history, tick: int | None, robot: str) -> tuple:
+    """The autonomous step a correction names (``tick``; None: the last one) among ``history``'s
+    (tick, time, episode, state, action), oldest first; ``Refused`` saying why there is none."""
+    if not history:
+        raise Refused(f"robot {robot} has made no autonomous step yet")
+    if tick is None:
+        return history[-1]
+    first, last = history[0][0], history[-1][0]
+    if tick > last:
+        raise Refused(f"robot {robot}: tick {tick} is after its last autonomous step (t{last})")
+    if tick < first:
+        raise Refused(
+            f"robot {robot} no longer holds tick {tick}: it keeps its last {len(history)} autonomous steps "
+            f"(t{first}..t{last})"
+        )
+    for h in reversed(history):
+        if h[0] == tick:
+            return h
+    raise Refused(
+        f"robot {robot} made no autonomous step at tick {tick} (it asked, was shown or held still then); "
+        f"it holds t{first}..t{last}"
+    )
+
+
 @dataclass
 class LciCore:
     robot: str
@@ -71,16 +103,21 @@ class LciCore:
     pending: Request | None = None
     queued: str | None = None  # the demonstrated (or manual) action to run next tick
     records: list[LogRecord] = field(default_factory=list)
-    history: deque = field(default_factory=lambda: deque(maxlen=400))  # (tick, time, episode, state, action)
+    window: int = CORRECTION_WINDOW  # autonomous steps kept for corrections
+    history: deque = field(default_factory=deque)  # (tick, time, episode, state, action), the last ``window``
     next_request_id: int = 1
     demonstrations: int = 0
     corrections: int = 0
     undos: int = 0
     changed_while_pending: bool = False  # a correction or undo retrained the policy under the request
+    corrected: dict = field(default_factory=dict)  # tick of a corrected step -> (action, seq) of its correction
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode {self.mode!r}: choose from {MODES}")
+        if self.window < 1:
+            raise ValueError(f"window {self.window}: keep at least one autonomous step")
+        self.history = deque(self.history, maxlen=self.window)
 
     # ---------------------------------------------------------------- what it says
     def event(
@@ -92,8 +129,10 @@ class LciCore:
         action: str | None,
         state: StateSnapshot | None = None,
         answer: Answer | None = None,
+        step: int | None = None,
     ) -> LciEvent:
-        """The LCI's event of a tick (or of a mode change) as it publishes it on lci/<robot>/event."""
+        """The LCI's event of a tick (or of a command) as it publishes it on lci/<robot>/event; ``step``: the
+        tick of the step a correction relabelled."""
         return LciEvent(
             robot=self.robot,
             tick=max(tick, 0),
@@ -112,6 +151,7 @@ class LciCore:
             corrections=self.corrections,
             undos=self.undos,
             policy=self.policy,
+            step=step,
         )
 
     def request_message(self, req: Request, pending: bool, reason: str = "") -> DemoRequest:
@@ -125,6 +165,7 @@ class LciCore:
             state=req.state,
             recommendation=req.recommendation,
             confidence=req.confidence,
+            tau_conf=req.tau_conf,
             reason=reason,
         )
 
@@ -178,6 +219,7 @@ class LciCore:
             answer.action if answer else None,
             answer.confidence if answer else None,
             answer.version if answer else -1,
+            answer.tau_conf if answer else None,
         )
         self.next_request_id += 1
         self.pending = req
@@ -228,19 +270,12 @@ class LciCore:
         self.check_action(action)
         if self.mode not in ("cba", "autonomous", "non_interactive"):
             raise Refused(f"robot {self.robot} is in mode {self.mode!r}, which takes no corrections")
-        step = None
-        for h in reversed(self.history):
-            if tick is None or h[0] == tick:
-                step = h
-                break
-        if step is None:
-            what = (
-                "no autonomous step yet"
-                if tick is None
-                else f"no autonomous step at tick {tick} (kept: last {len(self.history)})"
+        t, tm, ep, state, _wrong = find_step(self.history, tick, self.robot)
+        if t in self.corrected:
+            done, seq = self.corrected[t]
+            raise Refused(
+                f"robot {self.robot}: its step at tick {t} is already corrected to {done} (#{seq}); undo that first"
             )
-            raise Refused(f"robot {self.robot}: {what}")
-        t, tm, ep, state, _wrong = step
         return self._record("correction", t, tm, ep, action, state, teacher=teacher)
 
     def plan_undo(self, tick: int, time: float, episode: int, teacher: str) -> LogRecord:
@@ -260,8 +295,10 @@ class LciCore:
                 self.queued = rec.action
         elif rec.kind == "correction":
             self.corrections += 1
+            self.corrected[rec.tick] = (rec.action, rec.seq)
         elif rec.kind == "undo":
             self.undos += 1
+            self.corrected = {t: c for t, c in self.corrected.items() if c[1] != rec.undoes}
         if rec.kind != "demonstration" and self.pending is not None:
             self.changed_while_pending = True
         return answered

@@ -39,7 +39,7 @@ class TeacherCommands:
         trace.mark("trained", self.tick)
         if answered is not None:
             self.publish_request(answered, pending=False, reason="answered")
-        self.publish_event(rec.kind, rec.action, state=rec.state)
+        self.publish_event(rec.kind, rec.action, state=rec.state, step=rec.tick if rec.kind == "correction" else None)
         return trained
 
     def handle(self, item: Item) -> None:

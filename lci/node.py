@@ -114,7 +114,8 @@ class Lci(TeacherCommands, Peers):
             return self.query(vector)
         ((a, c, nn, auto),) = decide(self.model, self.params, [vector])
         self.local += 1
-        return Answer(a, c, nn, auto, self.model.version)
+        tau = None if self.model.boundary or a is None else self.model.tau_conf.get(a)  # per boundary: not one
+        return Answer(a, c, nn, auto, self.model.version, tau)
 
     def took_model(self, msg) -> None:
         """A train reply's model (None: the service's classifier has no copy to give): the copy to
@@ -139,7 +140,8 @@ class Lci(TeacherCommands, Peers):
             return None
         r = replies[0][1]
         a = r.answers[0]
-        return Answer(a.action, a.confidence, a.nn_distance, a.autonomous, r.version)
+        tau = r.thresholds.confidence.get(a.action) if a.action is not None else None  # (none per boundary)
+        return Answer(a.action, a.confidence, a.nn_distance, a.autonomous, r.version, tau)
 
     def train(self, timeout: float | None = None) -> bool:
         """Send every durable record the policy does not hold yet (ids make resends harmless)."""
@@ -167,8 +169,8 @@ class Lci(TeacherCommands, Peers):
     def publish_request(self, req, pending: bool, reason: str = "") -> None:
         self.node.publish(self.keys.request(self.rid), self.core.request_message(req, pending, reason))
 
-    def publish_event(self, kind: str, action, state=None, answer: Answer | None = None) -> None:
-        ev = self.core.event(self.tick, self.time, self.episode, kind, action, state, answer)
+    def publish_event(self, kind: str, action, state=None, answer: Answer | None = None, step=None) -> None:
+        ev = self.core.event(self.tick, self.time, self.episode, kind, action, state, answer, step)
         self.node.publish(self.keys.event(self.rid), ev)
         if kind in PER_TICK:
             self.last_event = ev  # put again if the clock announces this tick again (a restarted clock)

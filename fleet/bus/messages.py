@@ -176,6 +176,7 @@ class DemoRequest(Msg):
     state: StateSnapshot
     recommendation: str | None = None
     confidence: Unit | None = None
+    tau_conf: Unit | None = None  # tau_conf of the recommendation (None: not known): below it the policy is unsure
     reason: str = ""  # why withdrawn: answered | confident | mode | episode
 
 
@@ -188,7 +189,9 @@ class Demonstration(Msg):
 
 
 class Correction(Msg):
-    """teacher -> LCI: relabel the state of an autonomous step (tick None: the last one)."""
+    """teacher -> LCI: relabel the state of the autonomous step at ``tick``, the one the teacher judged
+    (None: the LCI's last one). The LCI keeps a window of recent autonomous steps and refuses a tick
+    outside it, or one already corrected, saying why (lci.cba.find_step)."""
 
     action: str
     tick: Tick | None = None
@@ -243,6 +246,7 @@ class LciEvent(Msg):
     corrections: Count = 0
     undos: Count = 0
     policy: str = ""
+    step: Tick | None = None  # a correction's event: the tick of the step it relabelled
 
 
 # ---------------------------------------------------------------- LCI <-> policy service

@@ -1,7 +1,7 @@
 import pytest
 
 from fleet.bus.messages import StateSnapshot
-from lci.cba import Answer, LciCore, Refused, needs_query
+from lci.cba import Answer, LciCore, Refused, find_step, needs_query
 
 S = StateSnapshot(vector=[1.0, 2.0], private={"a": 1.0}, shared={"b": 2.0})
 SURE = Answer("Forward", 0.95, 0.01, True, version=3)
@@ -110,3 +110,66 @@ def test_an_action_driven_in_manual_mode_survives_an_episode_reset():
     d.commit(d.plan_demonstration("Left", d.pending.id, 0, "t"))
     d.new_episode()  # a demonstrated action is about the last episode's state: dropped
     assert d.queued is None
+
+
+def state_at(t):
+    return StateSnapshot(vector=[float(t), 0.0], private={"a": float(t)})
+
+
+def test_a_correction_relabels_the_step_it_names_not_the_latest():
+    c = core()
+    for t in range(10, 15):
+        c.step(t, t * 0.25, 0, state_at(t), SURE)
+    rec = c.plan_correction("Left", 11, "person")  # judged at t11; the robot is at t14 by now
+    assert rec.tick == 11 and rec.state == state_at(11) and rec.time == 11 * 0.25
+
+
+def test_the_lci_keeps_a_window_of_steps_and_says_why_it_refuses_one():
+    c = LciCore("r1", "r1", ("Forward", "Left", "Stop"), window=3)
+    with pytest.raises(Refused, match="no autonomous step yet"):
+        c.plan_correction("Left", 5, "t")
+    c.step(1, 0.0, 0, state_at(1), SURE)
+    c.step(2, 0.0, 0, state_at(2), UNSURE)  # a request: not an autonomous step
+    c.step(3, 0.0, 0, state_at(3), None)  # waiting
+    c.commit(c.plan_demonstration("Left", c.pending.id, 0, "t"))
+    c.step(4, 0.0, 0, state_at(4), None)  # demonstrated
+    for t in (5, 6, 7):
+        c.step(t, 0.0, 0, state_at(t), SURE)
+    with pytest.raises(Refused, match=r"no longer holds tick 1: it keeps its last 3 autonomous steps \(t5..t7\)"):
+        c.plan_correction("Left", 1, "t")
+    with pytest.raises(Refused, match="after its last autonomous step"):
+        c.plan_correction("Left", 8, "t")
+    c.step(9, 0.0, 0, state_at(9), UNSURE)
+    c.commit(c.plan_demonstration("Stop", c.pending.id, 0, "t"))
+    c.step(10, 0.0, 0, state_at(10), None)
+    c.step(11, 0.0, 0, state_at(11), SURE)
+    with pytest.raises(Refused, match="no autonomous step at tick 9"):
+        c.plan_correction("Left", 9, "t")
+    assert c.plan_correction("Left", 6, "t").state == state_at(6)
+    assert c.plan_correction("Left", None, "t").tick == 11  # no tick: the last step
+
+
+def test_find_step_is_plain():
+    h = [(3, 0.0, 0, "s3", "Forward"), (5, 0.0, 0, "s5", "Left")]
+    assert find_step(h, 5, "r1")[3] == "s5" and find_step(h, None, "r1")[0] == 5
+    with pytest.raises(Refused, match="t3..t5"):
+        find_step(h, 4, "r1")
+
+
+def test_a_step_is_corrected_once_until_its_correction_is_undone():
+    c = core()
+    c.step(4, 1.0, 0, S, SURE)
+    first = c.plan_correction("Left", 4, "t")
+    c.commit(first)
+    with pytest.raises(Refused, match=r"already corrected to Left \(#1\)"):
+        c.plan_correction("Stop", 4, "t")
+    c.commit(c.plan_undo(5, 1.25, 0, "t"))
+    assert c.plan_correction("Stop", 4, "t").action == "Stop"
+
+
+def test_a_request_carries_the_recommendation_s_tau_conf():
+    c = core()
+    c.step(0, 0.0, 0, S, Answer("Left", 0.31, 0.1, False, version=1, tau_conf=0.62))
+    msg = c.request_message(c.pending, True)
+    assert msg.recommendation == "Left" and msg.confidence == 0.31 and msg.tau_conf == 0.62
+    assert c.event(1, 0.0, 0, "correction", "Left", step=0).step == 0
