@@ -69,10 +69,10 @@ def spy_teacher(log: list):
 def fresh_mistakes(cfg, bundle, episodes: int, seed: int) -> dict:
     """The fresh episodes of ``fleet.offline.evaluate``, again, with every unacceptable step named by
     ``category`` and each unfinished episode's last tick described (robots per beacon, their actions)."""
+    from fleet.domains import load_domain
     from fleet.inproc.offline import autonomous_episodes
-    from fleet.tasks import get_task
 
-    ctx = get_task(cfg.fleet.task).context(cfg)
+    ctx = load_domain(cfg.fleet.task).rules().context(cfg)
     cats: Counter = Counter()
     stuck: Counter = Counter()
     examples: dict[str, list] = {}

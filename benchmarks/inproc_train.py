@@ -15,8 +15,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fleet.bus.messages import flat
 from fleet.config import load_config, parse_sets
+from fleet.domains import load_domain
 from fleet.inproc.training import train
-from fleet.tasks import get_task
 
 
 def main() -> None:
@@ -28,7 +28,7 @@ def main() -> None:
         del args[i : i + 2]
     path, *sets = args
     cfg = load_config(path, parse_sets(sets))
-    task = get_task(cfg.fleet.task)
+    task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
     why = collections.Counter()
 

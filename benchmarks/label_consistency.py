@@ -28,7 +28,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fleet.config import parse_config
-from fleet.tasks import get_task
+from fleet.domains import load_domain
 from lci.log import effective, read_log
 from policy_service.classifiers import make_classifier
 from policy_service.model import params_of
@@ -71,7 +71,7 @@ def main() -> None:
     path = sys.argv[1]
     log = read_log(path)
     cfg = parse_config(json.loads(log.metadata["config"]["json"]))
-    task = get_task(cfg.fleet.task)
+    task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
     for a in sys.argv[2:]:  # key=value: try other task parameters (e.g. tolerance_rad=0.2)
         if "=" in a:

@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fleet.config import parse_config
-from fleet.tasks import get_task
+from fleet.domains import load_domain
 from lci.log import effective, read_log
 from policy_service.classifiers import make_classifier
 from policy_service.model import params_of
@@ -39,7 +39,7 @@ def stream(path: str):
 
 
 def replay(cfg, recs, est, params, every: int):
-    task = get_task(cfg.fleet.task)
+    task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
     pts: dict[str, tuple[list[float], str]] = {}
     model = empty_model(params)

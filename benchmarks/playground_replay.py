@@ -14,11 +14,12 @@ import json
 
 import numpy as np
 
-from fleet.config import load_config, resolve_dotted
-from fleet.tasks import get_task
+from fleet.config import load_config
+from fleet.domains import load_domain
+from fleet.domains.interface import Peers
+from fleet.dotted import resolve_dotted
 from policy_service.model import params_of
 from policy_service.policy import fit
-from sim.world import Peers, world_kind
 
 ap = argparse.ArgumentParser()
 ap.add_argument("config")
@@ -32,10 +33,10 @@ for s in a.set:
     k, v = s.split("=", 1)
     ov[k] = json.loads(v)
 cfg = load_config(a.config, ov)
-task = get_task("playground")
+task = load_domain("playground").rules()
 ctx = task.context(cfg)
 ids = cfg.robot_ids
-kind = world_kind("playground")
+kind = load_domain("playground").world()
 worlds = [kind.make(cfg, r) for r in ids]
 ctxs = {r: task.for_robot(ctx, r) for r in ids}
 rngs = [np.random.default_rng([a.seed, i, 7]) for i in range(len(ids))]

@@ -137,9 +137,9 @@ def one(job: tuple) -> dict:
     if why:
         from burden_why import summarise_labels
 
-        from fleet.tasks import get_task
+        from fleet.domains import load_domain
 
-        out["labels_why"] = summarise_labels(labels, get_task(cfg.fleet.task).context(cfg))
+        out["labels_why"] = summarise_labels(labels, load_domain(cfg.fleet.task).rules().context(cfg))
     out["wall_s"] = round(time.perf_counter() - t0, 1)
     return out
 

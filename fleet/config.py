@@ -1,9 +1,9 @@
 """Task configuration: one TOML file per task, in the spirit of the paper's XML file.
 
-``load_config(path, overrides)`` parses and validates everything before any process starts; a bad
-file raises ``ConfigError`` whose message names the file, the key and the value. This module knows
-no robot platform and no task rules (so `lci/` and `policy_service/` may use it); the launcher checks
-the config against the platform registry of `sim/` and the task registry of `fleet/tasks/` as well.
+``load_config(path, overrides)`` parses and checks every section; a bad file raises ``ConfigError``
+whose message names the file, the key and the value. This module knows no robot platform and no task
+rules (so `lci/` and `policy_service/` may use it); ``fleet.validate`` holds a config to its domain
+and to the learning side before any process starts.
 
 Each section's model is in ``fleet.config_sections``; here is ``Config`` (the sections together, the
 checks that span them, and what is derived: robot ids, policy ids, each robot's space), the shipped
@@ -12,7 +12,6 @@ configs found by name, loading with overrides, and ``--set`` parsing.
 
 from __future__ import annotations
 
-import importlib
 import json
 import tomllib
 from pathlib import Path
@@ -36,6 +35,7 @@ from fleet.config_sections import (
     TeacherSection,
     ZenohSection,
 )
+from fleet.domains import DomainError, find_config, shipped_config_names
 
 
 class ConfigError(ValueError):
@@ -198,47 +198,29 @@ def parse_config(raw: dict, source: str = "<config>") -> Config:
     return cfg
 
 
-def check_classifier(cfg: Config, source: str = "<config>"):
-    """Import the configured classifier and make one with policy.params, as the policy service will: it
-    must take those parameters and offer ``predict_proba`` (kept out of parse_config so robots need not
-    import sklearn). Returns the class."""
-    try:
-        cls = resolve_dotted(cfg.policy.classifier)
-    except ConfigError as exc:
-        raise ConfigError(f"{source}: policy.classifier = {cfg.policy.classifier!r}: {exc}") from None
-    if not hasattr(cls, "predict_proba"):  # said first: other parameters would not make it usable
-        raise ConfigError(
-            f"{source}: policy.classifier = {cfg.policy.classifier!r}: it has no predict_proba: CBA "
-            "needs a confidence; choose one that has (e.g. policy_service.classifiers.CalibratedSVC)"
-        )
-    from policy_service.classifiers import make_classifier
-
-    try:
-        make_classifier(cfg.policy.classifier, cfg.policy.params)
-    except ValueError as exc:
-        raise ConfigError(
-            f"{source}: policy.classifier = {cfg.policy.classifier!r} with policy.params = {cfg.policy.params}: {exc}"
-        ) from None
-    return cls
-
-
-SHIPPED = Path(__file__).parent / "configs"  # the shipped task configs (package data), found by name
+SHIPPED = Path(__file__).parent / "configs"  # the configs of the shipped domains (package data)
 
 
 def shipped_configs() -> list[str]:
-    return sorted(p.stem for p in SHIPPED.glob("*.toml"))
+    """The names of the configs every installed domain ships (``flexmlfd run NAME``)."""
+    return shipped_config_names()
 
 
 def config_path(path: str | Path) -> Path:
-    """A config file by path, or a shipped one by name (``beacon_homing`` or ``beacon_homing.toml``)."""
+    """A config file by path, or one an installed domain ships by name (``beacon_homing`` or
+    ``beacon_homing.toml``; fleet.domains.find_config)."""
     p = Path(path)
     if p.exists() or len(p.parts) != 1:
         return p
-    shipped = SHIPPED / (p.name if p.suffix else p.name + ".toml")
-    if shipped.exists():
-        return shipped
+    try:
+        found = find_config(p.name)
+    except DomainError as exc:
+        raise ConfigError(str(exc)) from None
+    if found is not None:
+        return found
     raise ConfigError(
-        f"config {str(p)!r}: no such file, and no shipped config of that name (shipped: {', '.join(shipped_configs())})"
+        f"config {str(p)!r}: no such file, and no installed domain ships a config of that name "
+        f"(shipped: {', '.join(shipped_configs())})"
     )
 
 
@@ -260,19 +242,6 @@ def load_config(path: str | Path, overrides: dict[str, Any] | None = None) -> Co
             node = node.setdefault(part, {})
         node[parts[-1]] = value
     return parse_config(raw, str(p))
-
-
-def resolve_dotted(path: str):
-    """Import ``pkg.module.Name``; ConfigError if it cannot be found."""
-    mod_name, _, attr = path.rpartition(".")
-    try:
-        mod = importlib.import_module(mod_name)
-    except ImportError as exc:
-        raise ConfigError(f"cannot import module {mod_name!r} ({exc})") from None
-    try:
-        return getattr(mod, attr)
-    except AttributeError:
-        raise ConfigError(f"module {mod_name!r} has no {attr!r}") from None
 
 
 def parse_sets(items: list[str]) -> dict:

@@ -101,6 +101,7 @@ class Feature(Strict):
     type: Literal["real", "discrete", "bool"] = "real"
     min: float
     max: float
+    unit: str | None = None  # if given, it must be the unit the robot's platform declares (checked with the domain)
 
     @model_validator(mode="after")
     def _range(self) -> Feature:

@@ -17,7 +17,7 @@ from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import StratifiedKFold
 from sklearn.svm import SVC
 
-from fleet.config import resolve_dotted
+from fleet.dotted import resolve_dotted
 
 from .libsvm_folds import direct_ok, fold_decision
 from .rbf import RbfOvo, Replica, calibrated, coupled, ovr, pairs, toward_first

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fleet.domains.interface import Peers
 from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 from . import bullet
-from .world import Peers
 
 COLOURS: dict[str, tuple[float, float, float]] = {
     "red": (1.0, 0.0, 0.0),
@@ -363,7 +363,7 @@ def station_pose(i: int) -> tuple[float, float, float]:
 
 
 class BallSortingKind:
-    """The ball sorting world as a plug-in of ``sim.world``."""
+    """The ball sorting world (``fleet.domains.interface.WorldKind``)."""
 
     name = "ball_sorting"
 

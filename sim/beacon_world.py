@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from fleet.domains.interface import Peers
 from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 from . import bullet
@@ -22,7 +23,6 @@ from .sensing import (
     start_poses,
 )
 from .servo import push
-from .world import Peers
 
 COLOURS = [(1, 0, 0, 1), (0, 0.8, 0, 1), (0, 0.3, 1, 1)]
 
@@ -235,7 +235,7 @@ class BeaconWorld:
 
 
 class BeaconKind:
-    """The beacon homing world as a plug-in of ``sim.world``."""
+    """The beacon homing world (``fleet.domains.interface.WorldKind``)."""
 
     name = "beacon_homing"
 

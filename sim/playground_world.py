@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 
+from fleet.domains.interface import Peers
 from sim.bullet import pybullet  # imported with its banner kept off stdout
 
 from . import bullet
@@ -36,7 +37,6 @@ from .playground_parts import (
 )
 from .sensing import in_view, observe, relative
 from .servo import push
-from .world import Peers
 
 
 # ---------------------------------------------------------------------------- the world
@@ -279,7 +279,7 @@ class PlaygroundWorld:
 
 
 class PlaygroundKind:
-    """The playground world as a plug-in of ``sim.world``."""
+    """The playground world (``fleet.domains.interface.WorldKind``)."""
 
     name = "playground"
 

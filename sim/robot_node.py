@@ -7,7 +7,8 @@ the LCI chose at t-1 for one tick of physics, with teammates' kinematic copies a
 poses in one message rather than one from each teammate);
 publish what the world hands to teammates; sense; publish passive-shared features (only on change),
 then private and calculated features, pose and status, all tagged with t. Everything a robot uses at
-t was published at t-1, so a lockstep run is deterministic for a seed.
+t was published at t-1, so a lockstep run is deterministic for a seed. At an episode's first tick it
+uses nothing its teammates published: that belongs to the episode that ended (``RobotState.peers``).
 """
 
 from __future__ import annotations
@@ -21,13 +22,15 @@ from fleet import trace
 from fleet.bus.keys import Keys
 from fleet.bus.messages import ClockTick, FeatureValues, Handover, Pose, RobotStatus, SharedFeature
 from fleet.bus.node import Item, Node, id_of
+from fleet.bus.trust import out_of_range
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
+from fleet.domains import ContractError, domain_of, world_of
+from fleet.domains.check import check_members
+from fleet.domains.interface import Peers
 from fleet.lockstep.loop import Waiter
 
-from .platforms import PLATFORMS
-from .robot_state import RobotState
-from .world import Peers, world_kind
+from .robot_state import RobotState, starts_episode
 
 log = logging.getLogger(__name__)
 
@@ -41,8 +44,10 @@ class Robot:
         self.keys, self.ids = node.keys, cfg.robot_ids
         me = cfg.index_of(rid)
         entries = cfg.robot_entries()
-        platform = PLATFORMS[entries[me].platform]
+        domain = domain_of(cfg)
+        platform = domain.platform(entries[me].platform)
         self.platform_name = platform.name
+        self.where = f"robot {rid} (platform {platform.name!r} of domain {domain.name!r})"
         self.rng = np.random.default_rng([cfg.fleet.seed, me, 7])
         mine = cfg.for_robot(rid)  # this robot's own state and action set
         self.priv = [f.name for f in mine.features_of("private")]
@@ -50,7 +55,10 @@ class Robot:
         # every passive-shared feature the platform offers is published (teammates may compute theirs from
         # it); a robot not yet in the fleet publishes each at its minimum (myBeaconID -1: at no beacon)
         self.shared_names = [f.name for f in platform.features if f.kind == "shared"]
-        self.absent = {f.name: f.min for f in platform.features if f.kind == "shared"}
+        self.absent = {f.name: f.not_seen for f in platform.features if f.kind == "shared"}
+        # what it may publish: the config's ranges for its features, the platform's for the rest
+        self.ranges = {f.name: (f.min, f.max) for f in platform.features}
+        self.ranges.update({f.name: (f.min, f.max) for f in mine.features})
         self.platforms = {j: e.platform for j, e in enumerate(entries) if j != me}
         self.handed = 0  # objects handed to teammates so far
         self.lockstep = cfg.clock.mode == "lockstep"
@@ -60,6 +68,8 @@ class Robot:
         self.shared_now: dict[str, tuple[float, int, int]] = {}  # name -> (value, tick, version)
         self.version = 0
         self.tick: int | None = None  # the first tick heard: 0, or the clock's current tick after a restart
+        self.episode: int | None = None  # the episode of the last tick run
+        self.new_episode = False  # the tick being run is the first this robot runs of its episode
         self.sent: dict[int, list] = {}  # the last tick's messages, resent if the clock announces that tick again
 
     def take(self, item) -> None:
@@ -148,6 +158,7 @@ class Robot:
             f"at its last pose of tick {own.tick}" if own is not None else "with no pose of its own",
         )
         self.joined = self.joined or clk.time + 1e-9 >= self.start_s  # a staggered robot that had joined stays
+        self.episode = clk.episode  # back in this episode, not starting it (unless the tick is a reset)
 
     def run(self) -> None:
         st = self.st
@@ -177,8 +188,10 @@ class Robot:
             clk = st.clock[self.tick]
             if clk.stop:
                 break
+            self.new_episode = starts_episode(clk, self.tick, self.episode)
             self.physics(clk, first)
             self.sense_and_publish(clk)
+            self.episode = clk.episode
             st.prune(self.tick)
             self.tick += 1
 
@@ -187,7 +200,7 @@ class Robot:
         teammates at their poses of tick-1 and the objects they handed over."""
         st, tick, world, ids = self.st, self.tick, self.world, self.ids
         was_joined, self.joined = self.joined, self.joined or clk.time + 1e-9 >= self.start_s
-        if clk.reset or tick == 0:
+        if self.new_episode:
             world.reset(clk.episode)
         elif not self.joined:
             pass  # not in the fleet yet: no physics, teammates see it outside the arena
@@ -221,7 +234,7 @@ class Robot:
                 self.node.publish(
                     self.keys.handover(self.rid, ids[j]), Handover(tick=tick, to=ids[j], seq=self.handed, item=item)
                 )
-        if clk.reset or tick == 0:
+        if self.new_episode:
             for r in st.handovers:
                 st.handovers[r].clear()  # a new episode: objects in flight belong to the old one
 
@@ -229,12 +242,16 @@ class Robot:
         """Sense with the teammates' passive-shared values of tick-1; put the passive-shared features that
         changed, then pose, private and calculated state and status, all tagged with the tick."""
         st, tick = self.st, self.tick
-        if self.lockstep and tick > 0 and (clk.reset or not self.joined):
+        if self.lockstep and not self.joined and not self.new_episode:
             # no physics this tick, but sensing still reads teammates' passive-shared values of t-1: wait for
             # every put their poses of t-1 announce (they come with the clock's tick), or the calculated
-            # features of a reset tick would depend on what happened to arrive first
+            # features would depend on what happened to arrive first. An episode's first tick reads none
+            # (``RobotState.peers``): what teammates put at t-1 belongs to the episode that ended.
             self.wait_for(lambda: st.ready_to_sense(tick), f"teammates' passive-shared values of tick {tick - 1}")
-        values = self.world.sense(self.rng, self.teammates(tick))
+        values = self.world.sense(self.rng, self.teammates(tick, clk))
+        bad = out_of_range(values, self.ranges)
+        if bad:  # an error at its source, not a silent drop at the LCI (docs/robot-contract.md)
+            raise ContractError(f"{self.where} at tick {tick}: {bad}")
         self.put_shared(values, tick)
         out = self.tick_messages(clk, tick, values)
         for key, msg in out:
@@ -243,18 +260,14 @@ class Robot:
         self.sent.clear()
         self.sent[tick] = out
 
-    def teammates(self, tick: int) -> Peers:
-        """What this robot senses of its teammates: their passive-shared values and poses of tick-1."""
-        st, ids = self.st, self.ids
+    def teammates(self, tick: int, clk: ClockTick) -> Peers:
+        """What this robot senses of its teammates: their passive-shared values and poses of tick-1, of
+        this episode only (none at its first tick: ``RobotState.peers``)."""
+        ids = self.ids
+        shared, poses = self.st.peers(tick, clk, self.new_episode)
         return Peers(
-            shared={ids.index(r): st.shared_at(r, tick - 1) for r in st.shared if r not in st.gone_robots},
-            poses={
-                ids.index(r): (p.x, p.y, p.yaw)
-                for r in st.poses
-                if r not in st.gone_robots
-                for p in [st.poses[r].get(tick - 1)]
-                if p is not None
-            },
+            shared={ids.index(r): v for r, v in shared.items()},
+            poses={ids.index(r): (p.x, p.y, p.yaw) for r, p in poses.items()},
             platforms=self.platforms,
         )
 
@@ -274,7 +287,7 @@ class Robot:
         """The tick's (key, message) puts: pose, private and calculated state, status."""
         st, rid, keys, world = self.st, self.rid, self.keys, self.world
         x, y, yaw = world.pose() if self.joined else world.hidden_pose()
-        last = None if (clk.reset or tick == 0) else st.actions.get(tick - 1)
+        last = None if self.new_episode else st.actions.get(tick - 1)
         version = self.version
         out = [
             (
@@ -318,7 +331,8 @@ class Robot:
 
 def main(cfg: Config, rid: str, settings: ZenohSettings) -> int:
     keys = Keys(cfg.fleet.name)
-    world = world_kind(cfg.fleet.task).make(cfg, rid)
+    world = world_of(cfg).make(cfg, rid)
+    check_members(world, "world", domain_of(cfg).where)
     log.info("robot %s: world made; opening its Zenoh session", rid)
     with Node(keys, "robot", rid, settings) as node:
         stop = node.stop_on_signals()

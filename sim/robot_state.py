@@ -7,6 +7,13 @@ from __future__ import annotations
 from fleet.bus.messages import ClockTick, Handover, Pose
 
 
+def starts_episode(clk: ClockTick, tick: int, last_episode: int | None) -> bool:
+    """Whether ``tick`` is the first a robot runs of ``clk``'s episode: the clock announces a reset, it is
+    the session's first tick, or the episode is not the one of the last tick this robot ran (wall clock:
+    a robot that missed the reset tick starts the episode at the tick it has)."""
+    return clk.reset or tick == 0 or (last_episode is not None and clk.episode != last_episode)
+
+
 class RobotState:
     """What the robot process knows of its peers, by tick (plain data)."""
 
@@ -45,9 +52,38 @@ class RobotState:
         )
 
     def ready_to_sense(self, tick: int) -> bool:
-        """Sensing at a tick with no physics (reset, not yet joined) still reads teammates' passive-shared
-        values of tick-1: every put their poses of tick-1 announce."""
+        """Sensing at a tick with no physics (not yet joined) still reads teammates' passive-shared values
+        of tick-1: every put their poses of tick-1 announce. (An episode's first tick reads none.)"""
         return all(self.heard_from(r, tick - 1, handovers=False) for r in self.poses)
+
+    def in_episode(self, r: str, clk: ClockTick) -> bool:
+        """Whether teammate ``r`` has said it is in ``clk``'s episode: the pose the clock relays with the
+        tick is of that episode (wall clock: a teammate that has not run the episode's first tick yet
+        still shows the last one). A teammate with no pose relayed (the first tick after a clock's
+        restart) is taken at its word of before."""
+        p = clk.poses.get(r)
+        return p is None or p.episode == clk.episode
+
+    def peers(self, tick: int, clk: ClockTick, new_episode: bool) -> tuple[dict[str, dict[str, float]], dict[str, Pose]]:
+        """What this robot senses of its teammates at ``tick``: their passive-shared values and poses of
+        tick-1, of this episode only. At an episode's first tick (``new_episode``) that is nothing: what
+        they published at tick-1 belongs to the episode that ended, and nothing is published in an
+        episode before its first tick. Their copies in the world stand at their start poses (placed by
+        the world's ``reset``); each teammate counts as not yet heard, its passive-shared features at
+        their not-seen value (the lockstep latency of one tick, as at every tick; never the state of
+        another episode). A teammate gone (no liveliness) is absent."""
+        if new_episode:
+            return {}, {}
+        live = [r for r in self.shared if r not in self.gone_robots]
+        shared = {r: self.shared_at(r, tick - 1) for r in live if self.in_episode(r, clk)}
+        poses = {
+            r: p
+            for r in self.poses
+            if r not in self.gone_robots
+            for p in [self.poses[r].get(tick - 1)]
+            if p is not None and p.episode == clk.episode
+        }
+        return shared, poses
 
     def shared_at(self, rid: str, tick: int) -> dict[str, float]:
         """Peer ``rid``'s passive-shared values as of ``tick`` (a feature never heard of is absent)."""

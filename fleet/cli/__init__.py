@@ -7,6 +7,7 @@ its parser and the function that runs it.
     flexmlfd record|log|policy|evaluate ...      # the logs (fleet/cli/record.py, log.py, policy.py, evaluate.py)
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal   # fleet/cli/experiment.py
     flexmlfd router|credentials|compose ...                        # deployment (fleet/cli/deploy.py)
+    flexmlfd domains | new-domain NAME --out DIR                   # plug-ins (fleet/cli/domains.py)
     flexmlfd schemas --out DIR                    # the wire messages' JSON Schemas (fleet/cli/schemas.py)
 """
 
@@ -17,10 +18,11 @@ import os
 import signal
 import sys
 
-from fleet.cli import alive, common, deploy, evaluate, experiment, log, policy, record, roles, run, schemas
+from fleet.cli import alive, common, deploy, domains, evaluate, experiment, log, policy, record, roles, run, schemas
 from fleet.config import ConfigError
+from fleet.domains import CONTRACT_EXIT, ContractError
 
-COMMANDS = (run, roles, alive, record, log, policy, evaluate, experiment, deploy, schemas)
+COMMANDS = (run, roles, alive, record, log, policy, evaluate, experiment, deploy, schemas, domains)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -62,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"flexmlfd: bad config:\n{exc}", file=sys.stderr)
         rc = 2
+    except ContractError as exc:  # before RuntimeError: a restart would not change it (the supervisor knows)
+        print(f"flexmlfd: {exc}", file=sys.stderr)
+        rc = CONTRACT_EXIT
     except (RuntimeError, OSError) as exc:
         print(f"flexmlfd: {exc}", file=sys.stderr)
         rc = 3

@@ -8,7 +8,7 @@ from fleet.config import ConfigError, load_config
 
 
 def _fleet_args(p) -> None:
-    p.add_argument("config", help="the task config: a shipped one by name or a file (the compose file names it)")
+    p.add_argument("config", help="the task config: a shipped one by name or a file (the compose file carries it)")
     p.add_argument(
         "--robots",
         type=int,
@@ -74,23 +74,13 @@ def register(sub) -> None:
         p.set_defaults(func=run)
 
 
-def _config_file(name: str) -> str:
-    """The compose file names a file: a shipped config given by name is named by its installed path."""
-    from pathlib import Path
-
-    from fleet.config import config_path
-
-    p = config_path(name)
-    return name if p == Path(name) else str(p)
-
-
 def fleet_of(args):
     from fleet.deploy.compose import Fleet, overrides
-    from fleet.launch.launcher import validate
+    from fleet.validate import validate
 
     only = getattr(args, "only", None)
     f = Fleet(
-        config=_config_file(args.config),
+        config=args.config,  # as named (the header); the file carries the config's text
         robots=args.robots,
         teacher=args.teacher,
         policy=args.policy,

@@ -31,8 +31,9 @@ def register(sub) -> None:
 def main(args) -> int:
     from fleet.config import load_config
     from fleet.inproc.offline import evaluate, fit_from_logs, format_report, load
-    from fleet.launch.launcher import overrides_from, validate
+    from fleet.launch.launcher import overrides_from
     from fleet.logs.reader import LogError
+    from fleet.validate import validate
 
     extra = {"clock.max_episode_s": args.max_episode_s} if args.max_episode_s else {}
     cfg = load_config(args.config, overrides_from(args.robots, args.policy, None, None, extra))

@@ -152,7 +152,7 @@ def register(sub) -> None:
 def _valid(specs) -> bool:
     """Whether every distinct configuration of the plan is valid; the first bad one is said on stderr."""
     from fleet.config import ConfigError, load_config
-    from fleet.launch.launcher import validate
+    from fleet.validate import validate
 
     # every distinct configuration is validated before anything starts
     seen = set()

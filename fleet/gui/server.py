@@ -33,34 +33,37 @@ from fleet.bus.messages import MODES, Correction, Demonstration, ModeChange, Und
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
+from fleet.domains import arena_of, domain_of
 from fleet.gui.access import TOKEN_META, PasswordGate, command_refusal, foreign_origin, page_password
+from fleet.gui.end import end_of
 from fleet.gui.view import FleetView, feature_meta
 
 log = logging.getLogger(__name__)
 STATIC = Path(__file__).parent / "static"
 OPS = ("demonstration", "correction", "undo", "mode")
+END_LINGER_S = 3.0  # after the end is on the page: time for every open page to get it before the GUI exits
 
 
 class CommandError(ValueError):
     """A command from a page that cannot be sent; the message names the bad value."""
 
 
-def arena_of(cfg: Config) -> dict:
-    from sim.world import world_kind  # the GUI draws the world the robots run in
-
-    return world_kind(cfg.fleet.task).arena(cfg)
-
-
 def spaces_of(cfg: Config) -> dict[str, dict]:
     """Each robot's own actions, features (name -> kind, in order) and ranges, for the panels."""
     out = {}
-    for rid in cfg.robot_ids:
-        mine = cfg.for_robot(rid)
-        out[rid] = {
+    domain = domain_of(cfg)
+    for entry in cfg.robot_entries():
+        mine = cfg.for_robot(entry.id)
+        offered = domain.platform(entry.platform)
+        meta = {}
+        for f in mine.features:
+            spec = offered.feature(f.name)  # validated: the platform offers it
+            meta[f.name] = feature_meta(f.kind, f.type, spec.unit if spec else "", spec.absent if spec else None)
+        out[entry.id] = {
             "actions": list(mine.actions),
             "features": {f.name: f.kind for f in mine.features},
             "ranges": [(f.min, f.max) for f in mine.features],
-            "meta": {f.name: feature_meta(f.kind, f.type, f.min, f.max) for f in mine.features},
+            "meta": meta,
         }
     return out
 
@@ -107,8 +110,9 @@ class Gui:
         exit_on_stop: bool = True,
         password: str | None = None,
         replay: bool = False,
+        out_dir: str = ".",
     ):
-        self.cfg, self.keys = cfg, Keys(cfg.fleet.name)
+        self.cfg, self.keys, self.out_dir = cfg, Keys(cfg.fleet.name), out_dir
         entries = cfg.robot_entries()
         self.view = FleetView(
             cfg.fleet.name,
@@ -126,12 +130,14 @@ class Gui:
             settle_radius=cfg.teacher.settle_radius,
             spaces=spaces_of(cfg),
             replay=replay,
+            mode_rule=(cfg.teacher.autonomy_after, cfg.teacher.autonomy_requests, cfg.teacher.cba_after),
         )
         self.lock = threading.Lock()
         self.exit_on_stop = exit_on_stop
         self.page_token = secrets.token_urlsafe(18)  # written into the page; every command must carry it
         self.password = password  # HTTP Basic on every request, when the page serves other hosts
         self.stopped_at: float | None = None
+        self.ended_at: float | None = None  # the end (verdict, summary, files) is in the view since
         self.node = Node(self.keys, "gui", ident, settings)
         k = self.keys
         self.node.subscribe(k.clock(), "clock")
@@ -160,6 +166,8 @@ class Gui:
                     v.on_clock(item.msg)
                     if item.msg.stop and self.stopped_at is None:
                         self.stopped_at = time.monotonic()
+                        if not self.replay:
+                            threading.Thread(target=self._end, args=(item.msg.tick,), daemon=True).start()
                 elif item.tag == "event":
                     v.on_event(item.msg)
                 elif item.tag == "request":
@@ -170,6 +178,23 @@ class Gui:
                     v.on_status(self.keys.robot_of(item.key), item.msg)
                 elif item.tag.startswith("alive:"):
                     v.on_alive(item.tag.split(":", 1)[1], id_of(item.key), bool(item.msg))
+
+    @property
+    def replay(self) -> bool:
+        return self.view.replay
+
+    def _end(self, stop_tick: int) -> None:
+        """The session has stopped: put its verdict, summary and files on the page."""
+        try:
+            end = end_of(self.cfg, self.out_dir, stop_tick)
+        except Exception as exc:  # the page still says it has ended
+            log.warning("gui: the session's end could not be summarised: %s", exc)
+            end = {"learned": None, "why": f"the session has ended ({exc})", "rows": [], "files": {}, "evaluate": ""}
+        with self.lock:
+            self.view.end = end
+            self.view.version += 1
+        self.ended_at = time.monotonic()
+        log.info("gui: session ended: %s", end["why"])
 
     def snapshot_json(self) -> tuple[int, str]:
         """The view as JSON, built once per version however many pages are open."""
@@ -328,7 +353,7 @@ def main(
     password = page_password(host, password_file)
     sock = bind(host, port)
     url = f"http://{host if ':' not in host else '[' + host + ']'}:{sock.getsockname()[1]}/"
-    gui = Gui(cfg, settings, ident, exit_on_stop, password, replay)
+    gui = Gui(cfg, settings, ident, exit_on_stop, password, replay, out_dir)
     server = uvicorn.Server(
         uvicorn.Config(
             gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio", timeout_graceful_shutdown=1
@@ -337,8 +362,11 @@ def main(
 
     def watch_stop() -> None:  # the run is over: give pages a moment to show the end, then exit
         while not server.should_exit:
-            if gui.exit_on_stop and gui.stopped_at is not None and time.monotonic() - gui.stopped_at > 2.0:
-                server.should_exit = True
+            now = time.monotonic()
+            if gui.exit_on_stop and gui.stopped_at is not None:
+                shown = gui.ended_at is not None and now - gui.ended_at > END_LINGER_S
+                if shown or now - gui.stopped_at > 8.0 or (gui.replay and now - gui.stopped_at > 2.0):
+                    server.should_exit = True  # (the launcher stops what is still up 10 s after the stop)
             time.sleep(0.2)
 
     gui.server = server

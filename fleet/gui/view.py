@@ -18,10 +18,22 @@ from fleet import metrics
 from fleet.bus.messages import PER_TICK, ClockTick, DemoRequest, LciEvent, Pose, RobotStatus
 from fleet.teacher.selection import Pending, SelectionState, get_selection, scale
 
+STRIP = 8  # autonomous steps a panel keeps (tick, action, confidence): what a correction can name
+EPISODES = 4  # episodes a panel counts requests and corrections of (the last ones, the current one last)
+WITHDRAW_REASONS = {
+    "confident": "another label made the policy sure of it",
+    "episode": "a new episode began",
+    "mode": "the mode was switched",
+    "answered": "answered",
+}
 
-def bar(robot_alive: bool, lci_alive: bool, pending: bool, replay: bool = False) -> str:
+
+def bar(robot_alive: bool, lci_alive: bool, pending: bool, replay: bool = False, finished: bool = False) -> str:
     """The paper's colour bar: not connected / waiting for a demonstration / executing; in a replay
-    (nobody alive, nothing to command) a robot is "replay", or "waiting" while its recorded request is."""
+    (nobody alive, nothing to command) a robot is "replay", or "waiting" while its recorded request is;
+    once the session has ended, "finished"."""
+    if finished:
+        return "finished"
     if replay:
         return "waiting" if pending else "replay"
     if not (robot_alive and lci_alive):
@@ -29,35 +41,57 @@ def bar(robot_alive: bool, lci_alive: bool, pending: bool, replay: bool = False)
     return "waiting" if pending else "executing"
 
 
-def feature_meta(kind: str, type_: str, lo: float, hi: float) -> dict:
-    """How the page shows a feature: its unit and the value that means "not seen". The sensing model's
-    out-of-view defaults (``sim.sensing``, the papers'): a beacon or landmark not in view has distance
-    FAR_MM (4000 mm, beyond the sensor's range) and bearing FAR_RAD (1.8 rad, outside its field of view);
-    a feature declared over exactly [0, FAR_MM] or [-FAR_RAD, FAR_RAD] is such a distance or bearing."""
-    from sim.sensing import FAR_MM, FAR_RAD
-
-    out = {"kind": kind, "type": type_, "unit": "", "unseen": None}
-    if type_ == "real" and (lo, hi) == (0.0, FAR_MM):
-        out.update(unit="mm", unseen=FAR_MM)
-    elif type_ == "real" and (lo, hi) == (-FAR_RAD, FAR_RAD):
-        out.update(unit="rad", unseen=FAR_RAD)
-    return out
+def feature_meta(kind: str, type_: str, unit: str = "", unseen: float | None = None) -> dict:
+    """How the page shows a feature: its unit and the value that means "not seen", both as the robot's
+    platform declares them (``fleet.domains.interface.FeatureSpec``: ``unit``, ``absent``)."""
+    return {"kind": kind, "type": type_, "unit": unit, "unseen": unseen}
 
 
 def can_act(
-    mode: str | None, lci_alive: bool, pending: bool, last_autonomous: bool, records: int, replay: bool = False
+    mode: str | None,
+    lci_alive: bool,
+    pending: bool,
+    last_autonomous: bool,
+    records: int,
+    replay: bool = False,
+    finished: bool = False,
 ) -> dict[str, bool]:
     """Which of a panel's controls can act now, by the LCI's own rules (lci/cba.py): a demonstration in
     manual mode, or in cba / non_interactive with a request pending; a correction of an autonomous step
     in cba, autonomous or non_interactive; an undo while a record is left to undo; a mode change while
-    the LCI is there. Nothing in a replay."""
-    live = lci_alive and not replay
+    the LCI is there. Nothing in a replay or once the session has ended."""
+    live = lci_alive and not replay and not finished
     return {
         "demonstrate": live and (mode == "manual" or (mode in ("cba", "non_interactive") and pending)),
         "correct": live and mode in ("cba", "autonomous", "non_interactive") and last_autonomous,
         "undo": live and records > 0,
         "mode": live,
     }
+
+
+def mode_hint(mode: str | None, episodes: list[dict], rule: tuple[int, int, int]) -> dict | None:
+    """When the docs' rule for a mode switch holds (README, "Configuration"; the simulated teacher's
+    ``autonomy_after``, ``autonomy_requests``, ``cba_after``): a robot in CBA whose last k whole episodes,
+    each spent in CBA, asked at most q times and needed no correction has shown it knows the task (to
+    autonomous); an autonomous robot corrected j times in its current episode should ask again (to CBA).
+    ``episodes``: the robot's episodes, oldest first, each {episode, requests, corrections, modes, done}.
+    None: no switch to suggest (or the rule is off, k = 0 / j = 0)."""
+    k, q, j = rule
+    if mode == "cba" and k > 0:
+        whole = [e for e in episodes if e["done"]][-k:]
+        if len(whole) == k and all(
+            e["modes"] == ["cba"] and e["requests"] <= q and e["corrections"] == 0 for e in whole
+        ):
+            return {
+                "to": "autonomous",
+                "why": f"its last {k} whole episodes in CBA asked at most {q} time{'s' * (q != 1)} "
+                "and needed no correction",
+            }
+    if mode == "autonomous" and j > 0 and episodes and not episodes[-1]["done"]:
+        n = episodes[-1]["corrections"]
+        if n >= j:
+            return {"to": "cba", "why": f"it needed {n} correction{'s' * (n != 1)} in this episode"}
+    return None
 
 
 def panel_order(robots: list[str], waiting: list[str]) -> list[str]:
@@ -118,7 +152,11 @@ class RobotView:
     confidence: float | None = None
     confident: bool | None = None  # the policy's own test passed for the action (False: it is unsure)
     request: DemoRequest | None = None
-    last_autonomous: dict | None = None  # {tick, action}: what a correction would relabel
+    pending_id: int | None = None  # the request its last per-tick event says is pending
+    withdrawn: dict | None = None  # its last request withdrawn unanswered: {id, tick, time, reason, mode}
+    last_autonomous: dict | None = None  # {tick, action}: its last autonomous step
+    recent: deque = field(default_factory=lambda: deque(maxlen=STRIP))  # its last autonomous steps
+    episodes: dict = field(default_factory=dict)  # episode -> {requests, corrections, modes}: the last ones
     last_manual: dict | None = None  # {tick, action}: the last step the teacher drove in manual mode
     demonstrations: int = 0
     corrections: int = 0
@@ -150,11 +188,13 @@ class FleetView:
         settle_radius: float = 0.1,
         spaces: dict[str, dict] | None = None,
         replay: bool = False,
+        mode_rule: tuple[int, int, int] = (0, 0, 0),
     ):
         """``spaces``: per robot {"actions", "features" (name -> kind), "ranges", "meta"} where robots
         differ; a robot not in it has the fleet-wide ``actions``, ``features`` and ``ranges``. ``replay``:
-        the page watches a replayed log (nobody to command, nobody's liveliness)."""
-        self.replay = replay
+        the page watches a replayed log (nobody to command, nobody's liveliness). ``mode_rule``: the docs'
+        rule for mode switches, (autonomy_after, autonomy_requests, cba_after), for ``mode_hint``."""
+        self.replay, self.mode_rule = replay, tuple(mode_rule)
         self.fleet, self.actions, self.features = fleet, list(actions), dict(features)
         self.selection, self.tick_s, self.window_s = selection, tick_s, window_s
         self.arena, self.teacher, self.clock_mode = arena, teacher, clock_mode
@@ -168,6 +208,7 @@ class FleetView:
         self.activity: deque = deque(maxlen=activity)
         self.last_answered: str | None = None
         self.finished = False
+        self.end: dict | None = None  # once the session has ended: the verdict, the summary, the files
         self.version = 0
         self._figures: dict | None = None
         self._figures_at = -1
@@ -199,13 +240,30 @@ class FleetView:
         self.finished = msg.stop
         self.version += 1
 
+    def _episode(self, r: RobotView, episode: int, mode: str) -> dict:
+        """The counts of ``r``'s episode (made when first heard of; the oldest beyond EPISODES dropped)."""
+        e = r.episodes.get(episode)
+        if e is None:
+            e = r.episodes[episode] = {"requests": 0, "corrections": 0, "modes": []}
+            for old in sorted(r.episodes)[:-EPISODES]:
+                del r.episodes[old]
+        if mode not in e["modes"]:
+            e["modes"].append(mode)
+        return e
+
     def on_event(self, ev: LciEvent) -> None:
         r = self.robot(ev.robot)
         r.mode, r.policy, r.episode = ev.mode, ev.policy, ev.episode
         r.demonstrations, r.corrections, r.undos = ev.demonstrations, ev.corrections, ev.undos
         if ev.kind in PER_TICK:
+            if r.tick is not None and ev.tick < r.tick:
+                return  # an older tick's event (a copy put again): the panel shows the newest tick only
             r.kind, r.tick, r.action, r.confidence = ev.kind, ev.tick, ev.action, ev.confidence
             r.confident = ev.confident
+            r.pending_id = ev.request_id if ev.pending else None
+            e = self._episode(r, ev.episode, ev.mode) if ev.kind != "idle" or ev.mode != "off" else None
+            if e is not None and ev.kind == "request":
+                e["requests"] += 1
             if ev.state is not None:
                 r.state = {
                     "private": dict(ev.state.private),
@@ -214,14 +272,29 @@ class FleetView:
                 }
             if ev.kind == "autonomous":
                 r.last_autonomous = {"tick": ev.tick, "action": ev.action}
+                r.recent.append(
+                    {
+                        "tick": ev.tick,
+                        "episode": ev.episode,
+                        "action": ev.action,
+                        "confidence": ev.confidence,
+                        "confident": ev.confident,
+                        "corrected": None,
+                    }
+                )
             elif ev.kind == "manual":
                 r.last_manual = {"tick": ev.tick, "action": ev.action}
-            if not ev.pending:
-                r.request = None
+            if not ev.pending or (r.request is not None and r.request.request_id != ev.request_id):
+                r.request = None  # the request the tick's event names is the one pending
             self.records.append(metrics.EventRecord.of(ev))
         else:
             if ev.kind == "demonstration":
                 self.last_answered = ev.robot
+            if ev.kind == "correction":
+                self._episode(r, ev.episode, ev.mode)["corrections"] += 1
+                for s in r.recent:
+                    if s["tick"] == ev.step:
+                        s["corrected"] = ev.action
             self.activity.appendleft(
                 {"time": ev.time, "robot": ev.robot, "kind": ev.kind, "action": ev.action, "mode": ev.mode}
             )
@@ -232,9 +305,12 @@ class FleetView:
         if req.pending:
             if r.request is None or req.request_id >= r.request.request_id:
                 r.request = req
+                r.withdrawn = None
         elif r.request is not None and r.request.request_id == req.request_id:
             if req.reason == "answered":
                 self.waited[req.robot] = self.waited.get(req.robot, 0.0) + max(0.0, self.now() - req.time)
+            else:  # withdrawn unanswered: the panel says so, and why
+                r.withdrawn = {"id": req.request_id, "tick": req.tick, "time": self.now(), "reason": req.reason}
             r.request = None
         self.version += 1
 
@@ -321,9 +397,18 @@ class FleetView:
             "corrections_total": sum(r.corrections for r in self.robots.values()),
         }
 
+    def episodes_json(self, r: RobotView) -> list[dict]:
+        """``r``'s last episodes, oldest first: requests, corrections, the modes it was in, and whether
+        the episode is over (a later one has begun)."""
+        current = self.clock.episode if self.clock else max(r.episodes, default=0)
+        return [{"episode": k, **r.episodes[k], "done": k < max(current, r.episode)} for k in sorted(r.episodes)]
+
     def robot_json(self, r: RobotView) -> dict[str, Any]:
-        """One robot's panel in the snapshot."""
+        """One robot's panel in the snapshot: every value of it from the same tick (``tick``: the last
+        per-tick event's; a request newer than it shows its own tick and state)."""
         req = r.request
+        waiting = req is not None or r.pending_id is not None
+        episodes = self.episodes_json(r)
         return {
             "id": r.id,
             "platform": r.platform,
@@ -332,14 +417,15 @@ class FleetView:
             "meta": r.meta,
             "robot_alive": r.robot_alive,
             "lci_alive": r.lci_alive,
-            "bar": bar(r.robot_alive, r.lci_alive, req is not None, self.replay),
+            "bar": bar(r.robot_alive, r.lci_alive, waiting, self.replay, self.finished),
             "can": can_act(
                 r.mode,
                 r.lci_alive,
-                req is not None,
-                r.last_autonomous is not None,
+                req is not None,  # a request whose state the page shows
+                bool(r.recent),
                 r.demonstrations + r.corrections - r.undos,
                 self.replay,
+                self.finished,
             ),
             "mode": r.mode,
             "kind": r.kind,
@@ -351,16 +437,25 @@ class FleetView:
             "confidence": r.confidence,
             "confident": r.confident,
             "status": r.status,
+            "pending_id": r.pending_id,
+            "withdrawn": r.withdrawn,
             "request": None
             if req is None
             else {
                 "id": req.request_id,
+                "tick": req.tick,
                 "since": req.time,
                 "recommendation": req.recommendation,
                 "confidence": req.confidence,
+                "tau_conf": req.tau_conf,
+                # the suggestion is one to follow only if the policy reached its own bar for it
+                "sure": req.confidence is not None and req.tau_conf is not None and req.confidence >= req.tau_conf,
                 "state": {"private": req.state.private, "shared": req.state.shared, "calculated": req.state.calculated},
             },
             "last_autonomous": r.last_autonomous,
+            "recent": list(r.recent),
+            "episodes": episodes,
+            "hint": None if self.finished or self.replay else mode_hint(r.mode, episodes, self.mode_rule),
             "last_manual": r.last_manual,
             "demonstrations": r.demonstrations,
             "corrections": r.corrections,
@@ -382,6 +477,7 @@ class FleetView:
             "arena": self.arena,
             "clock": None if c is None else {"tick": c.tick, "time": c.time, "episode": c.episode},
             "finished": self.finished,
+            "end": self.end,
             "policy_alive": self.policy_alive,
             "robots": robots,
             "queue": queue,

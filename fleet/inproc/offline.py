@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fleet.config import Config, parse_config
+from fleet.domains import rules_of
 from fleet.logs.reader import LogError
 
 
@@ -209,15 +210,13 @@ def autonomous_episodes(cfg: Config, bundle: Bundle, episodes: int, seed: int, o
 
 def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
     """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
-    from fleet.tasks import get_task
-
     if cfg.heterogeneous:
         raise LogError("evaluate: robots with different spaces (a heterogeneous fleet) are not supported yet")
     if cfg.feature_names != bundle.features:
         raise LogError(f"config features {cfg.feature_names} differ from the policies' {bundle.features}")
     if episodes < 1:
         raise LogError(f"--episodes {episodes}: must be at least 1")
-    task = get_task(cfg.fleet.task)
+    task = rules_of(cfg)
     ctx = task.context(cfg)
     for_robot = getattr(task, "for_robot", None)
     ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}

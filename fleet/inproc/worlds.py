@@ -1,7 +1,7 @@
 """A whole fleet's worlds stepped in this one process, with the robot process's timing: at tick t each
 world takes the objects handed to it at t-1, sees its teammates at their poses of t-1, runs the action
-chosen at t-1 and senses with its teammates' passive-shared values of t-1 (``sim/robot_node.py`` does
-the same over Zenoh). Each robot keeps its own PyBullet world. Given the simulated time, a staggered
+chosen at t-1 and senses with its teammates' passive-shared values of t-1, none at an episode's first
+tick (``sim/robot_node.py`` does the same over Zenoh). Each robot keeps its own PyBullet world. Given the simulated time, a staggered
 robot (``robots.stagger_s``) waits as the robot process does until it joins: no physics, outside the
 arena for its teammates, its passive-shared features at their minimum, objects handed to it kept.
 
@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fleet.config import Config
+from fleet.domains import domain_of, world_of
+from fleet.domains.interface import Peers
 
 
 @dataclass
@@ -28,19 +30,17 @@ class TickView:
 
 class InProcessFleet:
     def __init__(self, cfg: Config, seed: int | None = None):
-        from sim.platforms import PLATFORMS
-        from sim.world import world_kind
-
         self.cfg = cfg
         self.seed = cfg.fleet.seed if seed is None else seed
         if self.seed != cfg.fleet.seed:
             cfg = cfg.model_copy(update={"fleet": cfg.fleet.model_copy(update={"seed": self.seed})})
         self.ids = cfg.robot_ids
-        kind = world_kind(cfg.fleet.task)
+        kind = world_of(cfg)
         entries = cfg.robot_entries()
         self.platforms = {i: e.platform for i, e in enumerate(entries)}
-        self.shared_names = [[f.name for f in PLATFORMS[e.platform].features if f.kind == "shared"] for e in entries]
-        self.absent = [{f.name: f.min for f in PLATFORMS[e.platform].features if f.kind == "shared"} for e in entries]
+        shared = [[f for f in domain_of(cfg).platform(e.platform).features if f.kind == "shared"] for e in entries]
+        self.shared_names = [[f.name for f in fs] for fs in shared]
+        self.absent = [{f.name: f.not_seen for f in fs} for fs in shared]
         self.starts = [cfg.start_time(rid) for rid in self.ids]
         self.joined = [s <= 0 for s in self.starts]
         self.order = {rid: cfg.for_robot(rid).feature_names for rid in self.ids}
@@ -70,8 +70,6 @@ class InProcessFleet:
     def tick(self, episode: int, reset: bool, actions: list[str | None], now: float | None = None) -> TickView:
         """One tick: ``reset`` starts ``episode``; else each world runs ``actions[i]`` (the last tick's).
         ``now``: the tick's simulated time, for staggered robots (None: every robot is in)."""
-        from sim.world import Peers
-
         was = list(self.joined)
         self.joined = [j or now is None or now + 1e-9 >= s for j, s in zip(self.joined, self.starts)]
         if reset:
@@ -95,9 +93,11 @@ class InProcessFleet:
         out = TickView()
         sensed = []
         for i, w in enumerate(self.worlds):
+            # an episode's first tick senses nothing teammates published: that was the episode that ended
+            # (sim/robot_state.py, ``RobotState.peers``)
             peers = Peers(
-                shared={j: v for j, v in self.shared.items() if j != i},
-                poses={j: p for j, p in self.poses.items() if j != i},
+                shared={} if reset else {j: v for j, v in self.shared.items() if j != i},
+                poses={} if reset else {j: p for j, p in self.poses.items() if j != i},
                 platforms={j: p for j, p in self.platforms.items() if j != i},
             )
             sensed.append(w.sense(self.rngs[i], peers))

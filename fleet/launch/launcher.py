@@ -21,44 +21,15 @@ from fleet import topology
 from fleet.bus.keys import Keys
 from fleet.bus.trust import TOKEN_ENV, new_token
 from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port
-from fleet.config import Config, ConfigError, check_classifier, load_config
+from fleet.config import Config, ConfigError, load_config
 from fleet.launch.processes import Proc, external_robots, failure, plan, wants_gui, write_external
 from fleet.launch.session_files import SESSION_FILES, keep_earlier
 from fleet.launch.summary import write_summary
 from fleet.launch.supervision import RestartBudget
 from fleet.launch.supervisor import supervise
-from fleet.tasks import get_task
+from fleet.validate import validate
 
 log = logging.getLogger(__name__)
-
-
-def validate(cfg: Config, source: str) -> None:
-    """Everything that can be checked before a process starts."""
-    from sim.platforms import check_against_platform
-
-    if cfg.teacher.kind == "human" and cfg.clock.mode != "wall":
-        raise ConfigError(
-            f"{source}: clock.mode = {cfg.clock.mode!r} with teacher.kind = 'human': a person cannot "
-            "keep a lockstep clock; use 'wall' (--teacher human sets it)"
-        )
-    for check in (lambda: check_against_platform(cfg), lambda: get_task(cfg.fleet.task).check_config(cfg)):
-        try:
-            check()
-        except ValueError as exc:
-            raise ConfigError(f"{source}: {exc}") from None
-    check_classifier(cfg, source)
-    from fleet.teacher.selection import get_selection
-
-    try:
-        get_selection(cfg.teacher.selection)
-    except ValueError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
-    from sim.world import world_kind
-
-    try:
-        world_kind(cfg.fleet.task).check(cfg)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{source}: world: {exc}") from None
 
 
 def overrides_from(

@@ -19,6 +19,7 @@ from fleet.bus.keys import Keys
 from fleet.bus.node import Node
 from fleet.bus.zconfig import ZenohSettings, rendezvous_mode
 from fleet.config import Config
+from fleet.domains import CONTRACT_EXIT
 from fleet.launch import formation
 from fleet.launch.processes import Proc, failure, stop_all, wants_gui
 from fleet.launch.session_files import recording_part
@@ -176,6 +177,9 @@ class Supervisor:
                 self.failed = formation.explain_run(self.outp, self.procs)
                 if self.failed:
                     return  # the fleet did not form: no restart would change that
+            if rc == CONTRACT_EXIT:  # a value outside its declared range: the next start would send it again
+                self.failed = failure(p, rc, "it broke the robot contract; a restart would not change that")
+                return
             if p.restartable and p.budget.allow(now):
                 p.restarts += 1
                 log.warning(

@@ -35,7 +35,6 @@ from fleet.lockstep import clock_state
 from fleet.lockstep.clock_inputs import REJOIN_REANNOUNCE_S, ClockInputs
 from fleet.lockstep.episodes import Judge
 from fleet.lockstep.loop import Waiter
-from fleet.tasks import get_task
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"event", "pose", "status", "teacher"})  # inputs judged by fleet.bus.plausible.for_clock
@@ -53,9 +52,7 @@ class Clock:
         self.simulated = cfg.teacher.kind == "simulated"
         self.tick_s = cfg.clock.tick_s
         self.max_ticks = int(round(cfg.clock.max_training_s / self.tick_s))
-        self.inputs = ClockInputs(
-            self.ids, self.keys, bool(getattr(get_task(cfg.fleet.task), "uses_world_facts", False))
-        )
+        self.inputs = ClockInputs(self.ids, self.keys, bool(getattr(self.judge.task, "uses_world_facts", False)))
         self.announced_at = 0.0  # when the tick was last announced (monotonic s)
         self.first_announced_at = 0.0  # ... and first
         self.took: collections.deque[float] = collections.deque(maxlen=21)  # the last ticks' wall times (s)

@@ -16,7 +16,8 @@ from __future__ import annotations
 from fleet import metrics
 from fleet.bus.messages import LciEvent, flat
 from fleet.config import Config
-from fleet.tasks import get_task
+from fleet.domains import rules_of
+from fleet.domains.interface import EPISODE_DONE_FACT
 
 
 def robot_state(features: dict[str, float], action: str | None, facts: dict | None = None) -> dict:
@@ -102,11 +103,30 @@ class Episodes:
         return False
 
 
+class ReportedDone:
+    """The episode rule of a domain without task rules (one a person teaches): an episode is done when
+    a robot's world reports it (its fact ``episode_done`` set) or the teacher ends it at the page (the
+    clock's ``EpisodeEnd`` input)."""
+
+    uses_world_facts = True
+
+    def context(self, cfg) -> None:
+        return None
+
+    def episode_done(self, states: dict[str, dict], ctx) -> bool:
+        return any(s.get("world", {}).get(EPISODE_DONE_FACT, 0.0) >= 0.5 for s in states.values())
+
+
+def episode_rule(cfg: Config):
+    """What decides a config's episodes: its domain's rules, or ``ReportedDone`` without them."""
+    return rules_of(cfg) or ReportedDone()
+
+
 class Judge:
     """The episode judge of one fleet: the task's rule, who has joined when, the episode bookkeeping."""
 
     def __init__(self, cfg: Config):
-        self.task = get_task(cfg.fleet.task)
+        self.task = episode_rule(cfg)
         self.ctx = self.task.context(cfg)
         self.ids = cfg.robot_ids
         self.starts = {r: cfg.start_time(r) for r in self.ids}  # once: cfg.start_time rebuilds the robot list

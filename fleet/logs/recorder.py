@@ -44,9 +44,9 @@ log = logging.getLogger(__name__)
 def arena_of(cfg) -> dict | None:
     """The world's walls and marks for the Foxglove scene; None (no scene channel) if it has none."""
     try:
-        from sim.world import world_kind
+        from fleet.domains import arena_of
 
-        return world_kind(cfg.fleet.task).arena(cfg)
+        return arena_of(cfg)
     except Exception as exc:  # a recording without a map is still a recording
         log.warning("recorder: no arena for the Foxglove scene (%s)", exc)
         return None

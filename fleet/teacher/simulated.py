@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fleet.bus.messages import DemoRequest, LciEvent, flat
-from fleet.tasks import get_task
+from fleet.domains import rules_of
 from fleet.teacher.selection import Pending, SelectionState, get_selection, scale
 
 log = logging.getLogger(__name__)
@@ -144,7 +144,7 @@ class TeacherCore:
     def from_config(cls, cfg) -> TeacherCore:
         """The simulated teacher of ``cfg`` (fleet.config.Config), as the teacher process and the
         in-process trainer build it."""
-        task = get_task(cfg.fleet.task)
+        task = rules_of(cfg)  # validated: a simulated teacher is only made for a domain with rules
         t = cfg.teacher
         ids = cfg.robot_ids
         return cls(

@@ -18,10 +18,10 @@ from fleet.bus.keys import Keys
 from fleet.bus.node import Node
 from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.config import SHIPPED, load_config
+from fleet.domains import load_domain
 from fleet.launch.launcher import overrides_from, run
 from fleet.launch.processes import plan
 from fleet.launch.summary import read_records
-from fleet.tasks import get_task
 from lci.log import read_log
 from tests.conftest import CONFIG, ROOT
 
@@ -181,7 +181,7 @@ def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path,
     # the page, and a person's wall-clock session stays short
     over = overrides_from(1, "individual", 1, "human", {"gui.port": 0, "clock.speed": 4.0, "clock.clean_episodes": 1})
     cfg = load_config(CONFIG, over)
-    task = get_task(cfg.fleet.task)
+    task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
     result: dict = {}
     procs: list = []
@@ -498,7 +498,7 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
 
     over = overrides_from(7, "individual", 1, "human", {"gui.port": 0, "clock.speed": 2.0})
     cfg = load_config(CONFIG, over)
-    task = get_task(cfg.fleet.task)
+    task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
     result: dict = {}
     procs: list = []

@@ -261,24 +261,19 @@ def test_panels_put_waiting_robots_first_in_the_selection_function_s_order(cfg):
     assert s["order"] == ["r7", "r6", "r3", "r1", "r2", "r4", "r5"]
 
 
-def test_features_carry_units_and_the_not_seen_value(cfg):
-    assert feature_meta("private", "real", 0.0, 4000.0) == {
+def test_features_carry_the_units_and_not_seen_values_their_platform_declares(cfg):
+    assert feature_meta("private", "real", "mm", 4000.0) == {
         "kind": "private",
         "type": "real",
         "unit": "mm",
         "unseen": 4000.0,
     }
-    assert feature_meta("private", "real", -1.8, 1.8)["unseen"] == 1.8
-    assert feature_meta("shared", "discrete", -1.0, 3.0) == {
-        "kind": "shared",
-        "type": "discrete",
-        "unit": "",
-        "unseen": None,
-    }
     from fleet.gui.server import spaces_of
 
     meta = spaces_of(cfg)["robot1"]["meta"]
-    assert meta["B1_d"]["unit"] == "mm" and meta["B1_a"]["unit"] == "rad" and meta["B1_full"]["type"] == "bool"
+    assert meta["B1_d"] == {"kind": "private", "type": "real", "unit": "mm", "unseen": 4000.0}
+    assert meta["B1_a"]["unit"] == "rad" and meta["B1_a"]["unseen"] == 1.8 and meta["B1_full"]["type"] == "bool"
+    assert meta["myBeaconID"] == {"kind": "shared", "type": "discrete", "unit": "", "unseen": None}
 
 
 def test_controls_are_enabled_only_when_they_can_act():
@@ -305,3 +300,126 @@ def test_a_replay_shows_robots_as_replay_with_the_recorded_requests(cfg):
     assert [q["robot"] for q in s["queue"]] == ["r2"] and s["order"] == ["r2", "r1"]
     assert not any(by["r2"]["can"].values())
     assert bar(False, False, False, replay=True) == "replay"
+
+
+# ---------------------------------------------------------------- issue 29: a person teaching seven robots
+def live(cfg, ids=("r1", "r2"), **kw):
+    v = view(cfg, ids, **kw)
+    for r in ids:
+        v.on_alive("robot", r, True)
+        v.on_alive("lci", r, True)
+    return v
+
+
+def panel(v, rid):
+    return next(r for r in v.snapshot()["robots"] if r["id"] == rid)
+
+
+def test_the_panel_keeps_a_strip_of_its_last_autonomous_steps_and_marks_a_correction(cfg):
+    from fleet.gui.view import STRIP
+
+    v = live(cfg)
+    for t in range(1, STRIP + 3):
+        e = ev("r1", t, "autonomous", action="Forward").model_copy(update={"confidence": 0.8, "confident": True})
+        v.on_event(e)
+    strip = panel(v, "r1")["recent"]
+    assert [s["tick"] for s in strip] == list(range(3, STRIP + 3))  # the last STRIP, oldest first
+    assert strip[0] == {
+        "tick": 3,
+        "episode": 0,
+        "action": "Forward",
+        "confidence": 0.8,
+        "confident": True,
+        "corrected": None,
+    }
+    # a correction's event names the step it relabelled (not the tick it arrived at)
+    v.on_event(ev("r1", STRIP + 2, "correction", c=1, action="Left").model_copy(update={"step": 5}))
+    strip = panel(v, "r1")["recent"]
+    assert [s["corrected"] for s in strip if s["tick"] == 5] == ["Left"]
+    assert all(s["corrected"] is None for s in strip if s["tick"] != 5)
+    assert panel(v, "r1")["can"]["correct"] and not panel(v, "r2")["can"]["correct"]
+
+
+def test_every_value_of_a_panel_belongs_to_the_tick_shown(cfg):
+    v = live(cfg)
+    # the tick's event says a request is pending before its message (and state) came: waiting, no state to judge
+    v.on_event(ev("r1", 3, "request", pending=True, rid=4))
+    p = panel(v, "r1")
+    assert p["bar"] == "waiting" and p["pending_id"] == 4 and p["request"] is None and not p["can"]["demonstrate"]
+    v.on_request(req("r1", 4, 3, rec="Left", conf=0.31).model_copy(update={"tau_conf": 0.62}))
+    p = panel(v, "r1")
+    assert p["request"]["tick"] == 3 and p["can"]["demonstrate"]
+    assert p["request"]["sure"] is False and p["request"]["tau_conf"] == 0.62  # below its tau: not one to follow
+    # an older tick's event (a copy put again) does not overwrite the newer one
+    v.on_event(ev("r1", 4, "waiting", pending=True, rid=4))
+    v.on_event(ev("r1", 2, "autonomous", action="Forward"))
+    p = panel(v, "r1")
+    assert p["tick"] == 4 and p["kind"] == "waiting" and p["bar"] == "waiting"
+    # a request withdrawn by a mode switch says so
+    v.on_request(req("r1", 4, 3, pending=False).model_copy(update={"reason": "mode"}))
+    v.on_event(ev("r1", 5, "autonomous", action="Forward", mode="autonomous"))
+    p = panel(v, "r1")
+    assert p["bar"] == "executing" and p["withdrawn"]["id"] == 4 and p["withdrawn"]["reason"] == "mode"
+    # a sure suggestion (the request came from the distance test): highlighted on the page
+    v.on_request(req("r2", 1, 5, rec="Stop", conf=0.9).model_copy(update={"tau_conf": 0.62}))
+    assert panel(v, "r2")["request"]["sure"] is True
+
+
+def test_mode_hints_follow_the_docs_rule():
+    from fleet.gui.view import mode_hint
+
+    def ep(k, requests, corrections, modes=("cba",), done=True):
+        return {"episode": k, "requests": requests, "corrections": corrections, "modes": list(modes), "done": done}
+
+    rule = (2, 1, 1)  # the shipped beacon config: 2 quiet episodes, at most 1 request, back to CBA at 1 correction
+    quiet = [ep(1, 5, 0), ep(2, 1, 0), ep(3, 0, 0), ep(4, 0, 0, done=False)]
+    assert mode_hint("cba", quiet, rule)["to"] == "autonomous"
+    assert mode_hint("cba", quiet[:2] + [ep(3, 2, 0), ep(4, 0, 0, done=False)], rule) is None  # asked twice
+    assert mode_hint("cba", [ep(2, 1, 0), ep(3, 0, 1)], rule) is None  # needed a correction
+    assert mode_hint("cba", [ep(2, 0, 0, ("cba", "autonomous")), ep(3, 0, 0)], rule) is None  # not a CBA episode
+    assert mode_hint("cba", quiet, (0, 1, 1)) is None  # the rule is off
+    assert mode_hint("autonomous", [ep(3, 0, 0), ep(4, 0, 1, ("autonomous",), done=False)], rule)["to"] == "cba"
+    assert mode_hint("autonomous", [ep(3, 0, 1), ep(4, 0, 0, ("autonomous",), done=False)], rule) is None
+
+
+def test_the_view_counts_requests_and_corrections_per_episode(cfg):
+    v = live(cfg, mode_rule=(2, 1, 1))
+    for k in (0, 1, 2):
+        v.on_clock(ClockTick(tick=10 * k, time=5.0 * k, episode=k))
+        e = ev("r1", 10 * k, "request", pending=True, rid=k + 1).model_copy(update={"episode": k})
+        v.on_event(e)
+    v.on_clock(ClockTick(tick=30, time=15.0, episode=3))
+    v.on_event(ev("r1", 30, "autonomous", action="Forward").model_copy(update={"episode": 3}))
+    p = panel(v, "r1")
+    assert [(e["episode"], e["requests"], e["done"]) for e in p["episodes"]] == [
+        (0, 1, True),
+        (1, 1, True),
+        (2, 1, True),
+        (3, 0, False),
+    ]
+    assert p["hint"]["to"] == "autonomous"
+
+
+def test_the_end_says_why_and_where_the_files_are(cfg, tmp_path):
+    import json
+
+    from fleet.gui.end import end_of, verdict
+
+    assert verdict(True, 600, 1.0, 14400.0, 3).startswith("learned: 3 whole episodes in a row")
+    assert "training cap" in verdict(False, 14400, 1.0, 14400.0, 3)
+    assert "told to stop" in verdict(False, 100, 1.0, 14400.0, 3)
+    e = end_of(cfg, tmp_path, 10, wait_s=0.0)  # no clock files here
+    assert e["learned"] is None and e["files"]["summary"] == str(tmp_path.resolve() / "summary.json")
+    (tmp_path / "episodes.json").write_text(
+        json.dumps({"episodes": [], "learned": False, "ticks": 10, "tick_s": 1.0, "wall_time_s": 3.0})
+    )
+    (tmp_path / "events.jsonl").write_text("")
+    e = end_of(cfg, tmp_path, 10, wait_s=0.0)
+    assert e["learned"] is False and "told to stop" in e["why"] and e["rows"][0][0] == "training time (simulated)"
+    assert "flexmlfd evaluate" in e["evaluate"]
+    v = live(cfg)
+    v.on_clock(ClockTick(tick=10, time=5.0, episode=1, stop=True))
+    v.end = e
+    s = v.snapshot()
+    assert s["finished"] and s["end"]["learned"] is False
+    assert all(r["bar"] == "finished" and not any(r["can"].values()) for r in s["robots"])

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from fleet.config import SHIPPED, load_config
-from fleet.tasks import get_task
+from fleet.domains import load_domain
+from fleet.domains.interface import Peers
 from fleet.tasks.ball_sorting import DEFAULT_BINS, BallSorting, Ctx, colour_of, episode_done, oracle
 from sim.ball_world import COLOURS, BallParams, BallSortingKind, BallWorld, bins_of, read_colour, schedule
 from sim.ball_world import DEFAULT_BINS as WORLD_BINS
-from sim.platforms import HUMANOID, check_against_platform
-from sim.world import Peers
+from sim.platforms import HUMANOID
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = SHIPPED / "ball_sorting.toml"
@@ -90,12 +90,11 @@ def test_episode_done_needs_every_world_empty():
 
 # ------------------------------------------------------------------ config
 def test_config_is_valid_and_the_world_and_rules_agree_on_the_bins():
-    from fleet.launch.launcher import validate
+    from fleet.validate import validate
 
     cfg = load_config(CONFIG)
     validate(cfg, str(CONFIG))
-    check_against_platform(cfg)
-    task = get_task("ball_sorting")
+    task = load_domain("ball_sorting").rules()
     assert task.uses_world_facts
     ctx = task.context(cfg)
     assert ctx.feeder == "qrio1"
@@ -108,7 +107,7 @@ def test_config_is_valid_and_the_world_and_rules_agree_on_the_bins():
 
 
 def test_config_errors_name_the_key():
-    task = get_task("ball_sorting")
+    task = load_domain("ball_sorting").rules()
     cfg = load_config(CONFIG)
     with pytest.raises(ValueError, match="two robots"):
         task.check_config(

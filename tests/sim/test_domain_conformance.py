@@ -1,6 +1,8 @@
-"""What every domain must do, checked for each task in the registry (``fleet.tasks.TASKS``) with its
-shipped config ``configs/<task>.toml``: real PyBullet worlds, one per robot, stepped in this process
-with the robot process's timing (``fleet.inproc.worlds``); no Zenoh, no teacher, no learning."""
+"""What every domain must do, checked for each installed domain (entry-point group
+``flexmlfd.domains``: the shipped ones, and any the environment holds) with each config it ships: real
+worlds, one per robot, stepped in this process with the robot process's timing
+(``fleet.inproc.worlds``); no Zenoh, no teacher, no learning. ``tests/fleet/test_domain_plugins.py``
+runs these same checks over a domain installed from an out-of-tree package."""
 
 import ast
 import math
@@ -8,30 +10,34 @@ from pathlib import Path
 
 import pytest
 
-from fleet.config import SHIPPED, load_config
+from fleet.config import load_config
+from fleet.domains import all_domains, load_domain
+from fleet.domains.interface import Peers
 from fleet.inproc import worlds as inproc
 from fleet.inproc.worlds import InProcessFleet
-from fleet.launch.launcher import validate
-from fleet.tasks import TASKS
-from sim.platforms import PLATFORMS
-from sim.world import world_kind
+from fleet.validate import validate
 
 ROOT = Path(__file__).resolve().parents[2]
-DOMAINS = sorted(TASKS)
+# every config of every installed domain that has a world and rules (the checks below need both)
+CONFIGS = [
+    pytest.param(path, id=f"{d.name}:{name}")
+    for d in all_domains()
+    if d.world() is not None and d.rules() is not None
+    for name, path in sorted(d.config_files().items())
+]
 
 
-@pytest.fixture(params=DOMAINS)
+@pytest.fixture(params=CONFIGS)
 def cfg(request):
-    path = SHIPPED / f"{request.param}.toml"
-    assert path.exists(), f"task {request.param!r} has no shipped config {path}"
+    path = request.param
+    assert path.exists(), f"a domain ships a config {path} that does not exist"
     c = load_config(path)
     validate(c, path.name)
-    assert c.fleet.task == request.param
     return c
 
 
 def contexts(cfg):
-    task = TASKS[cfg.fleet.task]
+    task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
     for_robot = getattr(task, "for_robot", None)
     return task, ctx, {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}
@@ -55,10 +61,12 @@ def run_rules(cfg, episode, max_ticks=None):
         return inproc.run_rules(fleet, episode, max_ticks)
 
 
-def test_every_task_has_a_world_and_a_config():
-    for name in DOMAINS:
-        assert world_kind(name).name == name
-        assert (SHIPPED / f"{name}.toml").exists()
+def test_every_installed_domain_ships_a_config_that_names_it():
+    for d in all_domains():
+        files = d.config_files()
+        assert files, f"{d.where} ships no config"
+        for path in files.values():
+            assert load_config(path).fleet.task == d.name, f"{path} does not run domain {d.name!r}"
 
 
 def test_worlds_sense_every_configured_feature_in_range_under_every_primitive(cfg):
@@ -80,9 +88,8 @@ def test_worlds_sense_every_configured_feature_in_range_under_every_primitive(cf
 def test_worlds_sense_only_what_the_platform_offers(cfg):
     import numpy as np
 
-    from sim.world import Peers
-
-    kind = world_kind(cfg.fleet.task)
+    domain = load_domain(cfg.fleet.task)
+    kind = domain.world()
     for e in cfg.robot_entries():
         w = kind.make(cfg, e.id)
         try:
@@ -90,7 +97,7 @@ def test_worlds_sense_only_what_the_platform_offers(cfg):
             values = w.sense(np.random.default_rng(0), Peers())
         finally:
             w.close()
-        offered = {f.name for f in PLATFORMS[e.platform].features}
+        offered = {f.name for f in domain.platform(e.platform).features}
         assert set(values) <= offered, f"{e.id}: senses {sorted(set(values) - offered)} its platform does not offer"
 
 
@@ -110,7 +117,7 @@ def test_a_seed_gives_the_same_episode(cfg):
 
 
 def test_the_map_has_an_arena(cfg):
-    a = world_kind(cfg.fleet.task).arena(cfg)
+    a = load_domain(cfg.fleet.task).world().arena(cfg)
     assert a["half_size"] > 0
     for m in a["marks"]:
         assert {"x", "y", "colour", "label"} <= set(m)

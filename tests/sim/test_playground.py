@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from fleet.config import SHIPPED, load_config
-from fleet.tasks import get_task
+from fleet.domains import load_domain
+from fleet.domains.interface import Peers
 from fleet.tasks.playground import Ctx, default_classes, episode_done, humanoid_rule, oracle
-from sim.platforms import PLATFORMS
 from sim.playground_parts import (
     PlaygroundParams,
     bell_time,
@@ -21,7 +21,6 @@ from sim.playground_parts import (
     wander_points,
 )
 from sim.playground_world import PlaygroundKind
-from sim.world import Peers
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = SHIPPED / "playground.toml"
@@ -89,7 +88,7 @@ def test_episode_done_needs_every_humanoid_led_out():
 
 def test_task_context_roles_and_classes():
     cfg = load_config(CONFIG)
-    task = get_task("playground")
+    task = load_domain("playground").rules()
     task.check_config(cfg)
     assert task.uses_world_facts
     ctx = task.context(cfg)
@@ -158,9 +157,9 @@ def world(rid, tick_s=0.5, seed=1):
 
 
 def test_world_kind_registered_and_checks():
-    from sim.world import world_kind
+    from fleet.domains import load_domain
 
-    kind = world_kind("playground")
+    kind = load_domain("playground").world()
     cfg = load_config(CONFIG)
     kind.check(cfg)
     arena = kind.arena(cfg)
@@ -187,7 +186,7 @@ def test_senses_every_configured_feature_within_its_range():
                 for f in mine.features:
                     assert f.name in vals, f.name
                     assert f.min <= vals[f.name] <= f.max, (f.name, vals[f.name])
-                offered = {f.name for f in PLATFORMS[w.platform].features}
+                offered = {f.name for f in load_domain("playground").platform(w.platform).features}
                 assert set(vals) <= offered
         finally:
             w.close()
@@ -295,7 +294,7 @@ def test_a_scripted_episode_with_the_teachers_rules_ends_with_both_classes_led_o
     """All six worlds in one process, exchanging poses and shared values as the robot processes do
     (everything a robot uses at t was published at t-1), driven by the teacher's best actions."""
     cfg = load_config(CONFIG)
-    task = get_task("playground")
+    task = load_domain("playground").rules()
     ctx = task.context(cfg)
     kind = PlaygroundKind()
     worlds = [kind.make(cfg, r) for r in IDS]
