@@ -48,6 +48,14 @@ def logged_counts(cfg: Config, out: Path, s: dict) -> None:
 
 
 def write_summary(cfg: Config, out: Path, wall: float, interrupted: str | None = None) -> dict:
+    s = summary_of(cfg, out, wall, interrupted)
+    (out / "summary.json").write_text(json.dumps(s, indent=1))
+    return s
+
+
+def summary_of(cfg: Config, out: Path, wall: float, interrupted: str | None = None) -> dict:
+    """The summary of the run in OUT, from its files, as ``write_summary`` writes it (the GUI shows it
+    at the end, before the launcher writes it)."""
     records = read_records(out)
     eps = json.loads((out / "episodes.json").read_text())
     s = metrics.summary(
@@ -69,7 +77,6 @@ def write_summary(cfg: Config, out: Path, wall: float, interrupted: str | None =
     s["ticks_per_s"] = round(eps["ticks"] / max(eps["wall_time_s"], 1e-9), 1)
     if interrupted:
         s["interrupted"] = interrupted  # by this signal: the summary covers the run until then
-    (out / "summary.json").write_text(json.dumps(s, indent=1))
     return s
 
 
