@@ -370,8 +370,8 @@ class Robot:
         elif tag == "action":
             a = msg.get("action")
             if a is not None and a not in ACTIONS:
-                self.wire.drop(key, f"unknown primitive {a!r}")
-                return
+                self.wire.drop(key, f"unknown primitive {a!r}; holding still instead")
+                a = None
             self.actions[msg["tick"]] = a
         elif tag == "shared":
             r, name = key.split("/")[3], key.rsplit("/", 1)[-1]

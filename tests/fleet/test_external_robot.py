@@ -5,6 +5,7 @@ robots are the PyBullet ones, and the fleet learns, in lockstep and in wall mode
 import ast
 import importlib.util
 import json
+import os
 import stat
 import subprocess
 import sys
@@ -13,7 +14,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from fleet.bus.trust import Signer
+from fleet.bus.trust import TOKEN_ENV, Signer
 from fleet.config import ConfigError
 from fleet.launch.launcher import overrides_from, run
 from lci.log import read_log
@@ -72,18 +73,33 @@ class External:
     """Starts the example as the external robot once the launcher has started the fleet (on_started),
     from the OUT/external-<id>.json the launcher wrote; ``close`` waits for it (it ends at the stop tick)."""
 
-    def __init__(self, out: Path, rid: str):
-        self.out, self.rid, self.proc, self.info = out, rid, None, None
+    def __init__(self, out: Path, rid: str, by_args: bool = False):
+        self.out, self.rid, self.proc, self.info, self.by_args = out, rid, None, None, by_args
 
     def __call__(self, procs, child) -> None:
         path = self.out / f"external-{self.rid}.json"
         self.info = json.loads(path.read_text())
         self.mode = stat.S_IMODE(path.stat().st_mode)
         assert not any(p.role == "robot" and p.ident == self.rid for p in procs)  # not started by the launcher
+        argv, env = [sys.executable, str(EXAMPLE), "--info", str(path)], None
+        if self.by_args:  # everything on its command line, the token in its environment, as a person would
+            i = self.info
+            argv = [
+                sys.executable,
+                str(EXAMPLE),
+                "--fleet",
+                i["fleet"],
+                "--id",
+                self.rid,
+                "--robots",
+                ",".join(i["robots"]),
+            ]
+            argv += ["--clock", i["clock"]["mode"], "--seed", str(i["seed"]), "--mode", i["zenoh"]["mode"]]
+            argv += [a for ep in i["zenoh"]["connect"] for a in ("--connect", ep)]
+            argv += ["--turn-rps", str(i["world"]["turn_rps"]), "--beacons", "0,1.7;-1.6,-0.9;1.6,-0.9"]
+            env = {**os.environ, TOKEN_ENV: i["token"]}
         log = open(self.out / "external.log", "w")
-        self.proc = subprocess.Popen(
-            [sys.executable, str(EXAMPLE), "--info", str(path)], stdout=log, stderr=subprocess.STDOUT
-        )
+        self.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env)
         log.close()
 
     def close(self) -> int | None:
@@ -97,8 +113,8 @@ class External:
             return None
 
 
-def run_with_external(out: Path, robots: int, rid: str, extra: dict) -> tuple[dict, External]:
-    ext = External(out, rid)
+def run_with_external(out: Path, robots: int, rid: str, extra: dict, by_args: bool = False) -> tuple[dict, External]:
+    ext = External(out, rid, by_args)
     try:
         s = run(
             str(CONFIG),
@@ -122,7 +138,9 @@ def check_session(out: Path, s: dict, ext: External, robots: int, rid: str) -> N
     recs = [r for _, r, _ in read_log(out / "logs" / f"{rid}.mcap").records]
     assert sum(r.kind == "demonstration" for r in recs) == s["demonstrations_per_robot"][rid]
     assert set(recs[0].state.private) == {"B1_d", "B1_a", "B2_d", "B2_a", "B3_d", "B3_a"}
-    assert set(recs[0].state.calculated) == {"B1_full", "B2_full", "B3_full"}
+    # what the config names (--info), or every calculated feature the platform offers (told nothing of them)
+    calculated = {"B1_full", "B2_full", "B3_full"} | ({"B1_nr", "B2_nr", "B3_nr"} if ext.by_args else set())
+    assert set(recs[0].state.calculated) == calculated
     # every member took every message of the external robot: nothing dropped for a bad signature or value
     for log in (out / "proc").glob("*.log"):
         closed = [line for line in log.read_text().splitlines() if ": closed; " in line]
@@ -138,9 +156,10 @@ def test_the_external_robot_joins_and_the_fleet_learns_in_lockstep(tmp_path):
 
 @pytest.mark.integration
 def test_the_external_robot_joins_and_the_fleet_learns_in_wall_time(tmp_path):
-    # 20 simulated seconds per wall second; the cap bounds a session that would not learn (75 s of wall time)
+    # 20 simulated seconds per wall second; the cap bounds a session that would not learn (75 s of wall time).
+    # The robot is given everything on its command line here, its token in its environment
     extra = {"clock.mode": "wall", "clock.speed": 20.0, "clock.max_training_s": 1500.0}
-    s, ext = run_with_external(tmp_path, 2, "robot2", extra)
+    s, ext = run_with_external(tmp_path, 2, "robot2", extra, by_args=True)
     check_session(tmp_path, s, ext, 2, "robot2")
     assert ext.info["clock"]["mode"] == "wall"
 
