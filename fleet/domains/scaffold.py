@@ -7,7 +7,8 @@
 What it writes (docs/your-own-task.md walks through each file):
 
     DIR/pyproject.toml             the package, and its entry point in group flexmlfd.domains
-    DIR/NAME/__init__.py           the Domain: its platform (features with kind, type, range, unit), world, rules, config
+    DIR/NAME/__init__.py           the Domain: its platform (each feature's kind, type, range, unit), world,
+                                   rules and config
     DIR/NAME/world.py              a PyBullet world: a square floor, one light, a disc robot per process
     DIR/NAME/rules.py              the teacher's rules: turn to the light, drive to it, stop there
     DIR/NAME/NAME.toml             the task config: features, actions, policy, teacher, clock
