@@ -14,8 +14,9 @@ Search and Stop.
     python examples/external_robot/robot.py --fleet beacon --id robot3 --robots 3 \\
         --connect tcp/127.0.0.1:7447 --beacons "0,1.7;-1.6,-0.9;1.6,-0.9"     # token: $FLEXMLFD_SESSION_TOKEN
 
-Exit status: 0 at the session's stop tick (or on SIGTERM/SIGINT), 2 for bad arguments, 3 when one of
-its own values is outside its declared range (an error at its source, as the contract asks).
+Exit status: 0 at the session's stop tick (or on SIGTERM/SIGINT), 2 for bad arguments, 4 when one of
+its own values is outside its declared range (an error at its source, as the contract asks; the shipped
+robots exit with 4 too).
 """
 
 from __future__ import annotations
@@ -119,10 +120,12 @@ class World:
                 return False
         return True
 
-    def sense(self, mates: list[tuple[float, float, int]], mate_beacons: list[int]) -> dict[str, float]:
-        """Every feature of the wheeled platform. ``mates``: teammates' (x, y, myBeaconID) at t-1."""
+    def sense(
+        self, bodies: list[tuple[float, float]], mates: list[tuple[float, float, int]], mate_beacons: list[int]
+    ) -> dict[str, float]:
+        """Every feature of the wheeled platform. ``bodies``: where teammates stand (they may hide a
+        beacon); ``mates``: teammates' (x, y, myBeaconID) of t-1; ``mate_beacons``: their myBeaconID of t-1."""
         out: dict[str, float] = {}
-        bodies = [(mx, my) for mx, my, _ in mates]
         for i, b in enumerate(self.beacons):
             d = 1000.0 * math.hypot(b[0] - self.x, b[1] - self.y)
             a = wrap(math.atan2(b[1] - self.y, b[0] - self.x) - self.yaw)
@@ -354,7 +357,9 @@ class Robot:
         self.shared_now: dict[str, tuple[float, int, int]] = {}  # feature -> (value, tick, version)
         self.version = 0
         self.sent: tuple[int, list] = (-1, [])  # the last tick's puts, put again if the clock says it again
-        self.ran: str | None = None
+        self.ran: str | None = None  # the primitive run during the tick
+        self.episode: int | None = None  # the episode of the last tick run
+        self.new_episode = False
         self.stop = False
 
     # ------------------------------------------------------------ the inbox
@@ -452,9 +457,15 @@ class Robot:
             if clk.get("stop"):
                 say(f"stop at tick {tick}")
                 return 0
+            # the first tick of an episode: a reset, the session's first tick, or (wall clock, a reset missed)
+            # a tick of another episode than the last one run
+            self.new_episode = (
+                clk.get("reset") or tick == 0 or (self.episode is not None and clk["episode"] != self.episode)
+            )
             self.physics(clk, tick, first)
             values = self.sense(clk, tick)
             self.publish(clk, tick, values)
+            self.episode = clk["episode"]
             for d in (self.clock, self.actions):
                 for t in [t for t in d if t < tick - 2 and t != max(d)]:  # the latest action stays (wall clock)
                     del d[t]
@@ -491,7 +502,7 @@ class Robot:
 
     def physics(self, clk: dict, tick: int, first: int) -> None:
         self.ran = None
-        if clk.get("reset") or tick == 0:
+        if self.new_episode:
             self.world.x, self.world.y, self.world.yaw = self.world.start_pose(self.index, clk["episode"])
             return
         if self.lockstep:
@@ -508,22 +519,38 @@ class Robot:
         self.world.step(self.ran, dt, [(x, y) for _, x, y in self.mates(clk)])
 
     def sense(self, clk: dict, tick: int) -> dict[str, float]:
-        if self.lockstep and tick > 0 and clk.get("reset"):
-            self.wait(lambda: self.heard(clk, False), f"teammates' passive-shared values of tick {tick - 1}")
-        mine = {r: self.shared_at(r, tick - 1) for r in self.mates_ids if r not in self.gone}
-        crowd = [(x, y, int(mine.get(r, {}).get("myBeaconID", -1))) for r, x, y in self.mates(clk)]
-        return self.world.sense(crowd, [int(s.get("myBeaconID", -1)) for s in mine.values()])
+        """With what teammates put at t-1, of this episode only. At an episode's first tick that is nothing
+        (what they put at t-1 belongs to the episode that ended): their bodies stand at their start poses,
+        and none is at a beacon yet."""
+        if self.new_episode:
+            bodies = [
+                self.world.start_pose(j, clk["episode"])[:2]
+                for j, r in enumerate(self.args.robots)
+                if r != self.me and r not in self.gone
+            ]
+            return self.world.sense(bodies, [], [])
+        poses = clk.get("poses", {})
+        mine = {
+            r: self.shared_at(r, tick - 1)
+            for r in self.mates_ids
+            if r not in self.gone and (r not in poses or poses[r]["episode"] == clk["episode"])
+        }
+        here = self.mates(clk)
+        crowd = [(x, y, int(mine.get(r, {}).get("myBeaconID", -1))) for r, x, y in here]
+        return self.world.sense(
+            [(x, y) for _, x, y in here], crowd, [int(v.get("myBeaconID", -1)) for v in mine.values()]
+        )
 
     def check(self, values: dict[str, float]) -> None:
-        """A value outside its declared range is an error here, at its source: said, and exit 3."""
+        """A value outside its declared range is an error here, at its source: said, and exit 4."""
         for name, v in values.items():
             r = self.ranges.get(name)
             if not math.isfinite(v):
                 say(f"{self.me}: feature {name!r} = {v} is not a finite number")
-                raise SystemExit(3)
+                raise SystemExit(4)
             if r is not None and not r[0] <= v <= r[1]:
                 say(f"{self.me}: feature {name!r} = {v} is outside its declared range [{r[0]}, {r[1]}]")
-                raise SystemExit(3)
+                raise SystemExit(4)
 
     def publish(self, clk: dict, tick: int, values: dict[str, float]) -> None:
         """Passive-shared features that changed (each put a new version), then pose, private state,
