@@ -64,7 +64,9 @@ class RobotState:
         p = clk.poses.get(r)
         return p is None or p.episode == clk.episode
 
-    def peers(self, tick: int, clk: ClockTick, new_episode: bool) -> tuple[dict[str, dict[str, float]], dict[str, Pose]]:
+    def peers(
+        self, tick: int, clk: ClockTick, new_episode: bool
+    ) -> tuple[dict[str, dict[str, float]], dict[str, Pose]]:
         """What this robot senses of its teammates at ``tick``: their passive-shared values and poses of
         tick-1, of this episode only. At an episode's first tick (``new_episode``) that is nothing: what
         they published at tick-1 belongs to the episode that ended, and nothing is published in an

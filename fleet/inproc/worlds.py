@@ -1,9 +1,10 @@
 """A whole fleet's worlds stepped in this one process, with the robot process's timing: at tick t each
 world takes the objects handed to it at t-1, sees its teammates at their poses of t-1, runs the action
 chosen at t-1 and senses with its teammates' passive-shared values of t-1, none at an episode's first
-tick (``sim/robot_node.py`` does the same over Zenoh). Each robot keeps its own PyBullet world. Given the simulated time, a staggered
-robot (``robots.stagger_s``) waits as the robot process does until it joins: no physics, outside the
-arena for its teammates, its passive-shared features at their minimum, objects handed to it kept.
+tick (``sim/robot_node.py`` does the same over Zenoh). Each robot keeps its own PyBullet world. Given
+the simulated time, a staggered robot (``robots.stagger_s``) waits as the robot process does until it
+joins: no physics, outside the arena for its teammates, its passive-shared features at their minimum,
+objects handed to it kept.
 
 Used where no teacher or Zenoh is wanted: ``flexmlfd evaluate`` (learned policies on fresh episodes)
 and the domain conformance test (the task's own rules, acting alone, must finish an episode).
