@@ -152,6 +152,10 @@ class Keys:
         return Topic(f"{self.prefix}/clock/teacher/{tid}", m.TeacherTick)
 
     # liveliness
+    def episode_end(self, tid: str = "*") -> str:
+        """A teacher's "this episode is done" (a person's, at the page): the clock ends the episode."""
+        return Topic(f"{self.prefix}/clock/teacher/{tid}/episode_end", m.EpisodeEnd)
+
     def alive(self, role: str = "*", ident: str = "*") -> str:
         if role != "*" and role not in ROLES:
             raise ValueError(f"liveliness role {role!r}: choose from {ROLES}")

@@ -73,6 +73,14 @@ class ClockTick(Msg):
     poses: dict[str, Pose] = {}
 
 
+class EpisodeEnd(Msg):
+    """A teacher ends the episode (the page's "episode done" control): the clock ends it at its next
+    decided tick. ``tick``: the tick the teacher saw; ``teacher``: who ended it."""
+
+    tick: Tick
+    teacher: str
+
+
 class TeacherTick(Msg):
     """A simulated teacher is done with this tick (every reply it waited for has come back)."""
 

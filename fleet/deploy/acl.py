@@ -78,9 +78,9 @@ def writes(keys: Keys, cfg, s: Process) -> list[tuple[list[str], list[str]]]:
     if s.role == "policy":
         return [alive, (["declare_queryable", "reply"], [keys.policy_query("*"), keys.policy_train("*")])]
     if s.role == "teacher":
-        return [alive, (["query"], teach), (["put"], [keys.teacher_tick(s.ident)])]
+        return [alive, (["query"], teach), (["put"], [keys.teacher_tick(s.ident), keys.episode_end(s.ident)])]
     if s.role == "gui":
-        return [alive, (["query"], teach)]
+        return [alive, (["query"], teach), (["put"], [keys.episode_end(s.ident)])]
     if s.role == "clock":
         return [alive, (["put"], [keys.clock()])]
     if s.role == "recorder":

@@ -29,7 +29,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import MODES, Correction, Demonstration, ModeChange, Undo
+from fleet.bus.messages import MODES, Correction, Demonstration, EpisodeEnd, ModeChange, Undo
 from fleet.bus.node import Node, id_of
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
@@ -139,6 +139,7 @@ class Gui:
         self.stopped_at: float | None = None
         self.ended_at: float | None = None  # the end (verdict, summary, files) is in the view since
         self.node = Node(self.keys, "gui", ident, settings)
+        self.ident = ident
         k = self.keys
         self.node.subscribe(k.clock(), "clock")
         self.node.subscribe(k.event("*"), "event")
@@ -204,8 +205,23 @@ class Gui:
             return self._cache
 
     # ------------------------------------------------------------ page -> LCI
+    def end_episode(self, body: dict) -> tuple[int, dict]:
+        """The page's "episode done": the clock ends the episode at the tick it decides next (a domain
+        without task rules ends its episodes so; any domain may). Returns (HTTP status, reply)."""
+        if self.view.replay:
+            return 409, {"ok": False, "op": "episode_end", "error": "this page shows a replay; nothing was ended"}
+        with self.lock:
+            clk = self.view.clock
+        if clk is None:
+            return 503, {"ok": False, "op": "episode_end", "error": "the clock has not started; nothing was ended"}
+        teacher = f"gui:{body.get('teacher') or 'teacher'}"
+        self.node.publish(self.keys.episode_end(self.ident), EpisodeEnd(tick=clk.tick, teacher=teacher))
+        return 200, {"ok": True, "op": "episode_end", "tick": clk.tick, "episode": clk.episode}
+
     def command(self, body: object) -> tuple[int, dict]:
         """Send one command and wait for the LCI's acknowledgement. Returns (HTTP status, reply)."""
+        if isinstance(body, dict) and body.get("op") == "episode_end":
+            return self.end_episode(body)
         with self.lock:
             robots = list(self.view.robots)
         try:

@@ -209,7 +209,10 @@ def autonomous_episodes(cfg: Config, bundle: Bundle, episodes: int, seed: int, o
 
 
 def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
-    """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher."""
+    """Fresh episodes, every robot autonomous with ``bundle``'s policies, no teacher. Without task rules
+    (a domain a person teaches) it reports what it can: completion from the world's ``episode_done``
+    fact, the policy's confidence and the requests CBA would have made; agreement with the rules is
+    None, and ``cannot`` says why."""
     if cfg.heterogeneous:
         raise LogError("evaluate: robots with different spaces (a heterogeneous fleet) are not supported yet")
     if cfg.feature_names != bundle.features:
@@ -217,7 +220,7 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
     if episodes < 1:
         raise LogError(f"--episodes {episodes}: must be at least 1")
     task = rules_of(cfg)
-    ctx = task.context(cfg)
+    ctx = task.context(cfg) if task is not None else None
     for_robot = getattr(task, "for_robot", None)
     ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in cfg.robot_ids}
     ids = cfg.robot_ids
@@ -229,17 +232,20 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
 
     def step(rid: str, features: dict, answer) -> None:
         a, _c, _d, conf_ok = answer
-        best, ok = task.oracle(features, ctxs[rid])
         counts["states"] += 1
-        counts["agree"] += a in ok
-        counts["agree_best"] += a == best
         counts["confident"] += bool(conf_ok)
         per_robot[rid][0] += 1
+        if task is None:
+            return
+        best, ok = task.oracle(features, ctxs[rid])
+        counts["agree"] += a in ok
+        counts["agree_best"] += a == best
         per_robot[rid][1] += a in ok
 
     per_ep, _last = autonomous_episodes(cfg, bundle, episodes, seed, step)
     states, agree, agree_best, confident_n = (counts[k] for k in ("states", "agree", "agree_best", "confident"))
     done = [e["ticks"] for e in per_ep if e["completed"]]
+    judged = task is not None
     return {
         "robots": n,
         "policy": bundle.mode,
@@ -257,11 +263,18 @@ def evaluate(cfg: Config, bundle: Bundle, episodes: int, seed: int) -> dict:
             else None
         ),
         "states": states,
-        "agreement": agree / states if states else 0.0,
-        "agreement_best": agree_best / states if states else 0.0,
+        "agreement": (agree / states if states else 0.0) if judged else None,
+        "agreement_best": (agree_best / states if states else 0.0) if judged else None,
         "confident_fraction": confident_n / states if states else 0.0,
-        "agreement_per_robot": {r: (v[1] / v[0] if v[0] else 0.0) for r, v in per_robot.items()},
+        "would_request": states - confident_n,  # the steps at which CBA would have asked for a demonstration
+        "agreement_per_robot": {r: (v[1] / v[0] if v[0] else 0.0) for r, v in per_robot.items()} if judged else None,
         "per_episode": per_ep,
+        "cannot": None
+        if judged
+        else (
+            f"domain {cfg.fleet.task!r} has no task rules: whether each action was right cannot be judged; "
+            "an episode completes only when a robot's world reports episode_done"
+        ),
     }
 
 
@@ -300,9 +313,14 @@ def format_report(r: dict) -> str:
         (
             "agreement",
             f"{100 * r['agreement']:.1f} % acceptable to the task rules, "
-            f"{100 * r['agreement_best']:.1f} % their best action",
+            f"{100 * r['agreement_best']:.1f} % their best action"
+            if r["agreement"] is not None
+            else "- (no task rules to judge the actions by)",
         ),
         ("confident", f"{100 * r['confident_fraction']:.1f} % of states (CBA would not have asked)"),
+        ("would request", f"{r['would_request']} demonstrations (the states CBA was not confident in)"),
     ]
+    if r.get("cannot"):
+        rows.append(("cannot judge", r["cannot"]))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)

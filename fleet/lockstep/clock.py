@@ -60,6 +60,7 @@ class Clock:
         if resumed is not None:
             self.tick, self.reset, self.stopping = resumed.tick, resumed.reset, resumed.stop
         self.winding = False  # told to stop: the next tick is announced as the last
+        self.ended_by: str | None = None  # a teacher who ended this episode at the page (EpisodeEnd)
         self.hard = False  # told twice, or the wind-down stalled: stop at once
         self.wind_until: float | None = None
         self.learned = judge.episodes.learned
@@ -104,6 +105,18 @@ class Clock:
 
     def take(self, item) -> bool:
         """One inbox item while waiting for the tick; True: stop waiting (stop at once)."""
+        if item.tag == "episode_end":
+            if item.msg.tick > self.tick:  # a tick not yet announced: not one the teacher saw
+                self.node.refuse(item.key, f"episode end for tick {item.msg.tick}, ahead of tick {self.tick}")
+            elif self.ended_by is None:
+                self.ended_by = item.msg.teacher
+                log.info(
+                    "clock: teacher %s ended episode %d at tick %d",
+                    item.msg.teacher,
+                    self.judge.episodes.episode,
+                    self.tick,
+                )
+            return False
         if item.tag == "stop":
             if self.winding or self.tick + 1 >= self.max_ticks:
                 self.hard = self.stopping = True
@@ -169,7 +182,8 @@ class Clock:
                 self.write_event(got[r])
         for t in [t for t in self.written if t < self.tick - 100]:  # copies come within seconds
             del self.written[t]
-        done, self.reset = self.judge.tick(self.tick, self.tick * self.tick_s, got, seen)
+        done, self.reset = self.judge.tick(self.tick, self.tick * self.tick_s, got, seen, self.ended_by is not None)
+        self.ended_by = None
         if self.judge.episodes.learned:
             self.learned = self.stopping = True
         if self.last:  # the cap: this tick was announced as the last
@@ -317,6 +331,7 @@ def main(
         clock = Clock(cfg, node, out, evf, stf, judge, resumed)
         node.subscribe(keys.event("*"), "event")
         node.subscribe(keys.teacher_tick("*"), "teacher")
+        node.subscribe(keys.episode_end("*"), "episode_end")
         if clock.inputs.facts_needed:  # a task whose goal only the world can see (all balls sorted)
             node.subscribe(keys.status("*"), "status")
         # the robots' poses, relayed to every robot in the next tick's message: one message per robot

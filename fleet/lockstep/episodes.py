@@ -142,8 +142,14 @@ class Judge:
         return episode_verdict(self.task, self.ctx, states, modes or {}, self.joined(now))
 
     def tick(
-        self, tick: int, now: float, events: dict[str, LciEvent], facts: dict[str, dict] | None = None
+        self,
+        tick: int,
+        now: float,
+        events: dict[str, LciEvent],
+        facts: dict[str, dict] | None = None,
+        ended: bool = False,
     ) -> tuple[bool, bool]:
-        """Judge tick ``tick`` from the LCIs' events: (done, reset: the next tick starts a new episode)."""
-        done = self.done(now, states_of(events, facts), {r: e.mode for r, e in events.items()})
+        """Judge tick ``tick`` from the LCIs' events: (done, reset: the next tick starts a new episode).
+        ``ended``: a teacher ended the episode at the page (it counts as completed: the teacher judged it)."""
+        done = ended or self.done(now, states_of(events, facts), {r: e.mode for r, e in events.items()})
         return done, self.episodes.on_tick(tick, now, events, done)

@@ -100,15 +100,20 @@ function demonstrate(robot, action, reqId) {
   });
 }
 
-function corrTarget(r) {  // the step a correction of r relabels now: chosen or held, else its newest
-  const recent = r.recent || [];
+function stepsShown(r) {  // the autonomous steps r's strip shows, newest first (held still under the pointer)
+  const p = panels[r.id];
+  return (p && p.shownSteps) || (r.recent || []).slice().reverse();
+}
+
+function corrTarget(r) {  // the step a correction of r relabels now: chosen or held, else the newest shown
+  const shown = stepsShown(r);
   const t = target[r.id];
   if (t) {
-    const s = recent.find((x) => x.tick === t.tick);
+    const s = shown.find((x) => x.tick === t.tick);
     if (s) return {...s, chosen: !!t.chosen, held: !t.chosen};
     delete target[r.id];  // it left the strip
   }
-  return recent.length ? {...recent[recent.length - 1], chosen: false, held: false} : null;
+  return shown.length ? {...shown[0], chosen: false, held: false} : null;
 }
 
 function correct(robot, action) {
@@ -117,8 +122,7 @@ function correct(robot, action) {
   if (!step) { showError(`${robot}: no autonomous step to correct`); return Promise.resolve({ok: false}); }
   return send(robot, {op: "correction", action, tick: step.tick}).then((reply) => {
     if (reply.ok) {
-      const s = (r.recent || []).find((x) => x.tick === step.tick);
-      if (s) s.corrected = action;
+      for (const s of [...(r.recent || []), ...stepsShown(r)]) if (s.tick === step.tick) s.corrected = action;
       delete target[robot];
       render();
     }
@@ -126,16 +130,22 @@ function correct(robot, action) {
   });
 }
 
-function hold(robot) {  // the person begins a correction: the step on screen now is the one it names
-  const r = robotOf(robot);
-  if (!r || (target[robot] && target[robot].chosen)) return;
-  const recent = r.recent || [];
-  if (recent.length) target[robot] = {tick: recent[recent.length - 1].tick, chosen: false};
+function hold(robot) {  // the person begins a correction: the step on screen now is the one it names, and
+  const r = robotOf(robot);  // the strip holds still until the pointer leaves it (or Shift goes up)
+  const p = panels[robot];
+  if (!r || !p) return;
+  p.holding += 1;
+  const shown = stepsShown(r);
+  if (shown.length && !(target[robot] && target[robot].chosen)) target[robot] = {tick: shown[0].tick, chosen: false};
   render();
 }
 
 function release(robot) {
-  if (target[robot] && !target[robot].chosen) { delete target[robot]; if (S) render(); }
+  const p = panels[robot];
+  if (!p) return;
+  p.holding = Math.max(0, p.holding - 1);
+  if (p.holding === 0 && target[robot] && !target[robot].chosen) delete target[robot];
+  if (S) render();
 }
 
 function choose(robot, tick) {
@@ -169,9 +179,12 @@ function makePanel(r) {
   parts.doing = el("div", {class: "doing"});
   parts.rec = el("span", {class: "rec"});
   parts.demo = el("div", {class: "row acts"}, el("span", {class: "lbl", text: "demo"}));
-  parts.strip = el("div", {class: "strip", title: "its last autonomous steps, newest first: click one to correct it"});
-  parts.corr = el("div", {class: "row acts corr-row", onpointerenter: () => hold(r.id), onpointerleave: () => release(r.id)},
-                  parts.corrLbl = el("span", {class: "lbl", text: "correct"}));
+  parts.strip = el("div", {class: "strip", title: "its last autonomous steps, newest first: click one to correct it " +
+                                                 "(the strip holds still while the pointer is on it)"});
+  parts.corr = el("div", {class: "row acts corr-row"}, parts.corrLbl = el("span", {class: "lbl", text: "correct"}));
+  // the strip and the correction buttons: where a correction is judged and given
+  parts.judge = el("div", {class: "judge", onpointerenter: () => hold(r.id), onpointerleave: () => release(r.id)},
+                   parts.strip, parts.corr);
   (r.actions || S.actions).forEach((a, i) => {
     parts.demo.append(el("button", {class: "demo", "data-action": a, "data-op": "demonstration",
       title: `demonstrate ${a} (key ${i + 1})`, text: `${i + 1} ${a}`,
@@ -209,9 +222,9 @@ function makePanel(r) {
     parts.bar,
     el("div", {class: "body"},
       el("div", {class: "row"}, parts.mode, parts.undo, parts.eps),
-      parts.doing, parts.rec, parts.demo, parts.strip, parts.corr, parts.hint, parts.ack, parts.state));
+      parts.doing, parts.rec, parts.demo, parts.judge, parts.hint, parts.ack, parts.state));
   $("robots").append(root);
-  return {root, ...parts, arrivedAt: 0, reqAt: 0, reqId: null};
+  return {root, ...parts, arrivedAt: 0, reqAt: 0, reqId: null, holding: 0, shownSteps: null};
 }
 
 const WHY = {confident: "another label made the policy sure of it", episode: "a new episode began",
@@ -281,10 +294,17 @@ function updatePanel(r, rank) {
   p.rec.classList.toggle("unsure", !!req && !sure);
   p.root.dataset.sure = req ? String(sure) : "";
   p.demo.querySelectorAll("button").forEach((b) => b.classList.toggle("rec-btn", !!(req && sure && b.dataset.action === req.recommendation)));
-  // the strip of its last autonomous steps (newest first); the marked one is what a correction relabels
+  // the strip of its last autonomous steps (newest first; held still while the person judges them); the
+  // marked one is what a correction relabels
+  const fresh = (r.recent || []).slice().reverse();
+  if (!p.holding || !p.shownSteps) p.shownSteps = fresh;
+  else for (const s of p.shownSteps) { const f = fresh.find((x) => x.tick === s.tick); if (f && f.corrected) s.corrected = f.corrected; }
+  p.root.dataset.holding = p.holding ? "1" : "";
   const step = corrTarget(r);
-  const recent = (r.recent || []).slice().reverse();
-  p.strip.replaceChildren(...recent.map((s) => el("span", {
+  const recent = p.shownSteps;
+  // rebuilt only when what it shows changes (a chip replaced between press and release loses its click)
+  const sig = recent.map((s) => `${s.tick}:${s.corrected || ""}`).join(",") + "|" + (step ? step.tick : "");
+  if (sig !== p.stripSig) { p.stripSig = sig; p.strip.replaceChildren(...recent.map((s) => el("span", {
     class: "step" + (step && s.tick === step.tick ? " target" : "") + (s.corrected ? " corrected" : "") +
       (s.confident === false ? " unsure" : ""),
     "data-tick": String(s.tick), "data-action": s.action, "data-corrected": s.corrected || "",
@@ -292,7 +312,7 @@ function updatePanel(r, rank) {
       (s.corrected ? `; corrected to ${s.corrected}` : "; click to mark it for a correction"),
     text: `t${s.tick} ${s.action} ${fmt(s.confidence)}${s.corrected ? " → " + s.corrected : ""}`,
     onclick: (e) => { e.stopPropagation(); choose(r.id, s.tick); }})));
-  if (!recent.length) p.strip.append(el("span", {class: "empty", text: "no autonomous step yet"}));
+  if (!recent.length) p.strip.append(el("span", {class: "empty", text: "no autonomous step yet"})); }
   p.root.dataset.target = step ? String(step.tick) : "";
   p.corrLbl.textContent = step ? `t${step.tick} ${step.action} →` : "correct";
   p.corrLbl.title = step ? `a correction relabels tick ${step.tick}` + (step.chosen ? " (chosen)" : step.held ? " (held)" : " (the newest step: click one in the strip to choose another)") : "";
@@ -302,8 +322,12 @@ function updatePanel(r, rank) {
   const eps = r.episodes || [];
   p.eps.textContent = eps.length ? "asks/corr.: " + eps.map((e) => `${e.done ? "e" + e.episode : "now"} ${e.requests}/${e.corrections}`).join(" · ") : "";
   p.eps.title = "requests / corrections in each of its last episodes (the current one last)";
-  p.hint.replaceChildren();
-  if (r.hint && r.can && r.can.mode) {
+  const hintSig = r.hint && r.can && r.can.mode ? `${r.hint.to}|${r.hint.why}` : "";
+  if (hintSig !== p.hintSig) {
+    p.hintSig = hintSig;
+    p.hint.replaceChildren();
+  }
+  if (hintSig && !p.hint.children.length) {
     p.hint.append(el("span", {text: `→ ${r.hint.to}? ${r.hint.why} `}),
       el("button", {class: "hint-btn", text: `switch to ${r.hint.to}`, "data-mode": r.hint.to,
         onclick: guarded(r.id, "mode", () => send(r.id, {op: "mode", mode: r.hint.to}))}));
@@ -505,7 +529,7 @@ document.addEventListener("keydown", (e) => {
   const ids = S.robots.map((r) => r.id);
   const digit = /^Digit([1-9])$/.exec(e.code);
   if (e.key === "Shift") {
-    if (selected && !e.repeat) hold(selected);  // a correction begins: the step on screen now is the one
+    if (selected && !e.repeat && !shiftHeld) { shiftHeld = selected; hold(selected); }  // a correction begins
   } else if (e.key === "n" || e.key === " ") {
     e.preventDefault();
     if (S.queue.length) select(S.queue[0].robot); else showError("no pending request to take");
@@ -543,8 +567,27 @@ document.addEventListener("keydown", (e) => {
     $("help").classList.toggle("hidden");
   }
 });
-document.addEventListener("keyup", (e) => { if (e.key === "Shift" && selected) release(selected); });
+let shiftHeld = null;  // the robot whose strip Shift holds
+document.addEventListener("keyup", (e) => { if (e.key === "Shift" && shiftHeld) { release(shiftHeld); shiftHeld = null; } });
 $("help-btn").onclick = () => $("help").classList.toggle("hidden");
+// the teacher ends the episode (a task with no rules ends only so, or when a robot's world says it is done)
+$("episode-end").onclick = async () => {
+  const btn = $("episode-end");
+  btn.disabled = true;
+  let reply;
+  try {
+    const r = await fetch("/api/command", {method: "POST", headers: {"Content-Type": "application/json",
+                                                                     "X-Flexmlfd-Token": PAGE_TOKEN},
+      body: JSON.stringify({op: "episode_end", teacher: $("teacher-name").value})});
+    reply = await r.json();
+  } catch (e) {
+    reply = {ok: false, error: `the GUI did not answer (${e}); the episode goes on`};
+  }
+  btn.disabled = false;
+  btn.textContent = reply.ok ? `episode ${reply.episode} ended at t${reply.tick}` : "episode done";
+  if (!reply.ok) showError(reply.error || "the episode was not ended");
+  setTimeout(() => { btn.textContent = "episode done"; }, 3000);
+};
 
 // ---------------------------------------------------------------- live state
 let retries = 0;
