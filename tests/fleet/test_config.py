@@ -58,7 +58,9 @@ def test_empty_feature_range_is_refused():
 def test_platform_and_task_checks_name_the_feature():
     r = raw()
     r["features"].append({"name": "laser", "kind": "private", "min": 0, "max": 1})
-    with pytest.raises(ConfigError, match="'laser' .robot 'robot1', platform 'wheeled' of domain 'beacon_homing'. is not"):
+    with pytest.raises(
+        ConfigError, match="'laser' .robot 'robot1', platform 'wheeled' of domain 'beacon_homing'. is not"
+    ):
         validate(parse_config(r, "x.toml"), "x.toml")
     r = raw()
     r["robots"]["platform"] = "tank"
