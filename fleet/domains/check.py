@@ -105,8 +105,9 @@ def check_robots(cfg, d: LoadedDomain) -> None:
                 )
 
 
-def external(entry) -> bool:
-    return bool(getattr(entry, "external", False))
+def external(cfg, entry) -> bool:
+    """A robot run by a program of its own (docs/robot-contract.md), not by this domain's world."""
+    return entry.external or entry.id in cfg.robots.external
 
 
 def check_world_once(cfg, d: LoadedDomain, kind) -> None:
@@ -114,7 +115,7 @@ def check_world_once(cfg, d: LoadedDomain, kind) -> None:
     and sense once: every configured feature must be sensed, finite and within its configured range."""
     seen = set()
     for r in cfg.robot_entries():
-        if r.platform in seen or external(r):
+        if r.platform in seen or external(cfg, r):
             continue
         seen.add(r.platform)
         try:
@@ -169,11 +170,11 @@ def check_domain(cfg, deep: bool = True) -> LoadedDomain:
         )
     kind = d.world()
     if kind is None:
-        inside = [r.id for r in cfg.robot_entries() if not external(r)]
+        inside = [r.id for r in cfg.robot_entries() if not external(cfg, r)]
         if inside:
             raise DomainError(
                 f"{d.where} has no world, so robots {inside} cannot be started by flexmlfd; mark them "
-                "external (robots.entries: external = true) and run your own robot programs"
+                "external (robots.external = [...], or run --external-robot ID) and run your own robot programs"
             )
         return d
     check_members(kind, "world kind", d.where)
