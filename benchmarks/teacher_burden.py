@@ -8,10 +8,17 @@ switches (the teacher's labels and clicks), demonstrations per robot, episodes, 
 the demonstrations given after each robot's first request-free episode (the tail), the fresh-episode
 scores (episodes completed, steps whose action the rules accept), and after each robot's first quiet
 episode the share of its episodes without a request (quiet) and the share in which the whole fleet
-was (fleetq: what the stopping rule waits for). Then the means per variant and robot count.
+was (fleetq: what the stopping rule waits for). Then the means per variant, robot count and seed set:
+the quality on fresh episodes (mean and worst run) beside its price (labels, the teacher's time).
 
     .venv/bin/python benchmarks/teacher_burden.py --robots 1,7 --seeds 1,2,3 --policy individual \\
         --variant base: --variant auto1:teacher.autonomy_after=1 [--episodes 20] [--jobs 2] [--json OUT] [--figure PNG]
+    .venv/bin/python benchmarks/teacher_burden.py --robots 3 --seeds both:3    # tuning and held-out, side by side
+
+Seeds (``fleet.experiments.seeds``, DESIGN.md "Seeds: tune on some, report on others"): ``tune`` is seeds
+1-10, where choices are made; ``heldout`` is seeds 101-110, run once per change that affects learning and
+never tuned on; ``both``, ``NAME:K`` (the first K of a set) or a list (``1,2,101``; a bare number is that
+seed). The means keep the sets apart, one row each, never pooled.
 
 A variant is NAME:KEY=VALUE,KEY=VALUE (dotted config overrides, as ``--set``, and ``features=nr`` or
 ``features=capacity-bool`` as ``experiment --features``; without it, the config's features, as
@@ -30,6 +37,7 @@ import time
 from pathlib import Path
 
 from fleet.config import SHIPPED
+from fleet.experiments.seeds import parse, set_of, split
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -102,12 +110,14 @@ def one(job: tuple) -> dict:
         "robots": robots,
         "policy": policy,
         "seed": seed,
+        "seed_set": set_of(seed),
         "learned": r.learned,
         "robot_quiet_share": round(sum(shares) / len(shares), 3) if shares else None,
         "fleet_quiet_share": round(sum(fleet_quiet) / len(fleet_quiet), 3) if fleet_quiet else None,
         "demonstrations": r.demonstrations_total,
         "corrections": sum(r.corrections.values()),
         "mode_switches": r.switches,
+        "teacher_s": round(r.teacher_s, 1),
         "per_robot": r.demonstrations,
         "episodes": r.episodes,
         "training_time_s": r.training_time_s,
@@ -152,10 +162,32 @@ def fmt(r: dict) -> str:
         else "      -       -"
     )
     return (
-        f"{r['variant']:<14} {r['robots']:>3} {r['policy']:<10} {r['seed']:>4} {str(r['learned']):<5} "
-        f"{r['demonstrations']:>6} {r['corrections']:>5} {r['mode_switches']:>4} {min(pr):>4}-{max(pr):<4} "
+        f"{r['variant']:<14} {r['robots']:>3} {r['policy']:<10} {r['seed_set']:<7} {r['seed']:>4} "
+        f"{str(r['learned']):<5} {r['demonstrations']:>6} {r['corrections']:>5} {r['mode_switches']:>4} "
+        f"{r['teacher_s']:>7.0f} {min(pr):>4}-{max(pr):<4} "
         f"{r['episodes']:>4} {r['training_time_s']:>7.0f} {r['tail_demonstrations']:>6} {ev} {r['wall_s']:>6.1f} "
         f"{_pct(r['robot_quiet_share']):>6} {_pct(r['fleet_quiet_share']):>6}"
+    )
+
+
+def mean_line(rs: list[dict], n: int) -> str:
+    """One seed set's means: the price (labels, teacher time) beside the quality (fresh episodes)."""
+    d = [r["demonstrations"] for r in rs]
+    sd = statistics.stdev(d) if len(d) > 1 else 0.0
+    ev = ""
+    if all("eval_completed" in r for r in rs):
+        ev = (
+            f"  fresh {100 * statistics.fmean(r['eval_completed'] for r in rs):.0f} % / "
+            f"{100 * statistics.fmean(r['eval_acceptable'] for r in rs):.1f} % "
+            f"(worst {100 * min(r['eval_completed'] for r in rs):.0f} % / "
+            f"{100 * min(r['eval_acceptable'] for r in rs):.1f} %)"
+        )
+    return (
+        f"seeds {','.join(str(r['seed']) for r in rs)}: demos {statistics.fmean(d):6.1f} ± {sd:5.1f}  corr "
+        f"{statistics.fmean(r['corrections'] for r in rs):5.1f}  labels "
+        f"{statistics.fmean(r['demonstrations'] + r['corrections'] for r in rs):6.1f}  per robot "
+        f"{statistics.fmean(d) / n:5.1f}  teacher {statistics.fmean(r['teacher_s'] for r in rs):6.0f} s  "
+        f"learned {sum(r['learned'] for r in rs)}/{len(rs)}{ev}"
     )
 
 
@@ -164,9 +196,9 @@ def _pct(x) -> str:
 
 
 HEAD = (
-    f"{'variant':<14} {'N':>3} {'policy':<10} {'seed':>4} {'lrnd':<5} {'demos':>6} {'corr':>5} {'mode':>4} "
-    f"{'per robot':<9} {'eps':>4} {'train_s':>7} {'tail':>6} {'fresh ok':>7} {'accept':>7} {'wall':>6} "
-    f"{'quiet':>6} {'fleetq':>6}"
+    f"{'variant':<14} {'N':>3} {'policy':<10} {'set':<7} {'seed':>4} {'lrnd':<5} {'demos':>6} {'corr':>5} "
+    f"{'mode':>4} {'teach_s':>7} {'per robot':<9} {'eps':>4} {'train_s':>7} {'tail':>6} {'fresh ok':>7} "
+    f"{'accept':>7} {'wall':>6} {'quiet':>6} {'fleetq':>6}"
 )
 
 
@@ -174,7 +206,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default=str(SHIPPED / "beacon_homing.toml"))
     ap.add_argument("--robots", default="1,7")
-    ap.add_argument("--seeds", default="1,2,3")
+    ap.add_argument(
+        "--seeds",
+        default="1,2,3",
+        help="tune (1-10), heldout (101-110), both, NAME:K (e.g. both:3), or a list (1,2,101); default 1,2,3",
+    )
     ap.add_argument("--policy", default="individual")
     ap.add_argument("--variant", action="append", default=[], help="NAME:KEY=VALUE,... (repeat)")
     ap.add_argument("--episodes", type=int, default=20, help="fresh episodes to judge each learned policy (0: none)")
@@ -191,13 +227,17 @@ def main() -> None:
         help="also draw each variant's requests per episode, every robot, of its largest fleet's first seed (PNG)",
     )
     a = ap.parse_args()
+    try:
+        seeds = parse(a.seeds, bare_is_count=False)
+    except ValueError as exc:
+        ap.error(str(exc))
     variants = [parse_variant(v) for v in (a.variant or ["config:"])]
     jobs = [
         (a.config, name, sets, n, pol, s, a.episodes, a.why)
         for name, sets in variants
         for pol in a.policy.split(",")
         for n in map(int, a.robots.split(","))
-        for s in map(int, a.seeds.split(","))
+        for s in seeds
     ]
     print(HEAD, flush=True)
     rows = []
@@ -209,27 +249,17 @@ def main() -> None:
                 for key in ("labels_why", "fresh_why"):
                     if key in r:
                         print(f"    {key}: {json.dumps(r[key])}", flush=True)
-    print("\nmeans over seeds:  demos (labels = demos + corrections)  per robot  fresh completed / acceptable")
+    print(
+        "\nmeans over seeds, each seed set apart (never pooled): demos ± sd, corrections, labels (demos +"
+        " corrections), per robot, the teacher's time, learned; fresh completed / acceptable, mean (worst run)"
+    )
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
         groups.setdefault((r["variant"], r["policy"], r["robots"]), []).append(r)
-    for (v, pol, n), rs in groups.items():
-        d = [r["demonstrations"] for r in rs]
-        lab = [r["demonstrations"] + r["corrections"] for r in rs]
-        sd = statistics.stdev(d) if len(d) > 1 else 0.0
-        ev = ""
-        if all("eval_completed" in r for r in rs):
-            ev = (
-                f"  {100 * statistics.fmean(r['eval_completed'] for r in rs):.0f} % / "
-                f"{100 * statistics.fmean(r['eval_acceptable'] for r in rs):.1f} % "
-                f"(worst {100 * min(r['eval_completed'] for r in rs):.0f} % / "
-                f"{100 * min(r['eval_acceptable'] for r in rs):.1f} %)"
-            )
-        print(
-            f"  {v:<14} {pol:<10} N={n:<3} demos {statistics.fmean(d):7.1f} ± {sd:5.1f}  labels "
-            f"{statistics.fmean(lab):7.1f}  per robot {statistics.fmean(d) / n:6.1f}  "
-            f"learned {sum(r['learned'] for r in rs)}/{len(rs)}{ev}"
-        )
+    for (v, pol, n), all_rs in groups.items():
+        by_set = split([r["seed"] for r in all_rs])
+        for name, ss in by_set.items():
+            print(f"  {v:<14} {pol:<10} N={n:<3} {name:<7} {mean_line([r for r in all_rs if r['seed'] in ss], n)}")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     if a.figure:

@@ -3,7 +3,11 @@
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --out exp/scal
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --policy common --selection fifo,settle_most \\
         --out exp/sel
-    flexmlfd experiment common-vs-individual --robots 7 --seeds 3 --out exp/cvi
+    flexmlfd experiment common-vs-individual --robots 7 --seeds both:3 --out exp/cvi
+
+--seeds names the seeds (``fleet.experiments.seeds``): tune (1-10, where choices are made), heldout
+(101-110, never tuned on), both, NAME:K for the first K of a set, a list, or a count from --first-seed.
+The report keeps the tuning and held-out seeds apart, side by side.
 
 Every run is a real ``flexmlfd run`` in OUT/runs/<run>/ (its MCAP logs kept there); runs go in
 parallel (--jobs); an interrupted experiment resumes from its finished runs. Writes OUT/results.json,
@@ -77,8 +81,14 @@ def _plan_arguments(p, name: str, selections) -> None:
         default=[1, 3, 5, 7] if name == "scalability" else [7],
         help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7)",
     )
-    p.add_argument("--seeds", type=int, default=3, help="seeds per configuration (1..SEEDS)")
-    p.add_argument("--first-seed", type=int, default=1, help="the first seed (default 1)")
+    p.add_argument(
+        "--seeds",
+        default="3",
+        help="tune (seeds 1-10), heldout (101-110), both, NAME:K (the first K of a set, e.g. both:3), "
+        "a list (1,2,101), or a count N: N seeds from --first-seed (default 3: seeds 1-3). Tuning and "
+        "held-out seeds are reported side by side, never pooled",
+    )
+    p.add_argument("--first-seed", type=int, default=1, help="with a count of seeds: the first (default 1)")
     if name == "scalability":
         p.add_argument(
             "--policy",
@@ -172,18 +182,24 @@ def _valid(specs) -> bool:
 def main(args) -> int:
     from fleet.config import config_path
     from fleet.experiments import runner, study
+    from fleet.experiments import seeds as seed_sets
 
     config = str(config_path(args.config).resolve()) if args.config else str(runner.DEFAULT_CONFIG)
     sets = dict(PERSON) if args.teacher_model == "person" else {}
     sets.update(dict(args.set))
     policies = args.policy if args.experiment == "scalability" else ["individual", "common"]
-    if args.seeds < 1 or args.jobs < 1:
-        print("flexmlfd: --seeds and --jobs must be at least 1", file=sys.stderr)
+    try:
+        seeds = seed_sets.parse(args.seeds, args.first_seed)
+    except ValueError as exc:
+        print(f"flexmlfd: {exc}", file=sys.stderr)
+        return 2
+    if args.jobs < 1:
+        print("flexmlfd: --jobs must be at least 1", file=sys.stderr)
         return 2
     features = args.features or [runner.config_features(config)]  # default: what the config has
     specs = runner.plan(
         args.robots,
-        args.seeds,
+        seeds,
         policies,
         args.selection,
         args.stagger,

@@ -146,7 +146,7 @@ LABELS = {
 }
 
 
-def variant_key(v: dict) -> str:
+def base_key(v: dict) -> str:
     """A short stable name of a variant: policy, features, selection, stagger, teacher model."""
     parts = [v["policy"], v.get("features", "nr"), v.get("selection", "fifo")]
     if v.get("stagger", 0):
@@ -154,6 +154,13 @@ def variant_key(v: dict) -> str:
     if v.get("teacher", "oracle") != "oracle":
         parts.append(v["teacher"])
     return "-".join(parts)
+
+
+def variant_key(v: dict) -> str:
+    """What runs are grouped by: the variant (``base_key``) and its seed set, ``@tune``, ``@heldout``
+    or ``@other`` (``fleet.experiments.seeds``), so that no figure pools tuning and held-out seeds.
+    Summaries written before seed sets were recorded have none."""
+    return base_key(v) + (f"@{v['seeds']}" if v.get("seeds") else "")
 
 
 def group(runs: list[dict]) -> dict[str, dict[int, list[dict]]]:

@@ -4,7 +4,8 @@ the papers' values in ``aggregate.PAPER``)."""
 
 from __future__ import annotations
 
-from fleet.experiments.aggregate import PAPER_NOTES, compare, paper_value
+from fleet.experiments import seeds as seed_sets
+from fleet.experiments.aggregate import PAPER_NOTES, base_key, compare, paper_value
 
 TABLE_METRICS = [
     "learned",
@@ -172,7 +173,20 @@ def trend_notes(agg: dict) -> list[str]:
     ]
     feats = [a["variant"].get("features", "nr") for _, a in plain]
     first = feats[0] if feats else "nr"  # compare the policies with the first variant's features
-    pols = {a["variant"]["policy"]: k for k, a in plain if a["variant"].get("features", "nr") == first}
+    for name in sorted({a["variant"].get("seeds", "") for _, a in plain}):  # each seed set apart
+        pols = {
+            a["variant"]["policy"]: k
+            for k, a in plain
+            if a["variant"].get("features", "nr") == first and a["variant"].get("seeds", "") == name
+        }
+        out += _policies(agg, pols, name)
+    return [x for x in out if x]
+
+
+def _policies(agg: dict, pols: dict[str, str], seeds: str) -> list[str]:
+    """Sentences on common against individual policies, over one seed set."""
+    out = []
+    over = f" ({seed_sets.label(seeds)})" if seeds else ""
     if "common" in pols and "individual" in pols:
         ci, cc = agg[pols["individual"]]["by_robots"], agg[pols["common"]]["by_robots"]
         for n in sorted({int(n) for n in ci} & {int(n) for n in cc}):
@@ -184,12 +198,12 @@ def trend_notes(agg: dict) -> list[str]:
             w = c["mean_wait_s"]
             if w["ratio"] is not None:
                 out.append(
-                    f"- common vs individual, {n} robots: mean wait {w[pols['common']]:.2f} s against "
+                    f"- common vs individual, {n} robots{over}: mean wait {w[pols['common']]:.2f} s against "
                     f"{w[pols['individual']]:.2f} s (the papers: 1.2 s against 12 s)."
                 )
             if r is not None:
                 out.append(
-                    f"- common vs individual, {n} robots: common needs {100 * r:.0f} % of the individual "
+                    f"- common vs individual, {n} robots{over}: common needs {100 * r:.0f} % of the individual "
                     f"demonstrations (the papers: roughly half, ~140 vs ~300) and {100 * (t or 0):.0f} % of "
                     f"the training time (the papers: 23 vs 95 min, 24 %)"
                     + (
@@ -198,7 +212,45 @@ def trend_notes(agg: dict) -> list[str]:
                         else "."
                     )
                 )
-    return [x for x in out if x]
+    return out
+
+
+def _share(r: dict) -> str:
+    """A share's mean and worst over seeds, in per cent."""
+    if r["mean"] is None:
+        return "–"
+    return f"{100 * r['mean']:.0f} % / {100 * r['min']:.0f} %"
+
+
+def seed_sets_table(agg: dict) -> list[str]:
+    """The tuning and the held-out seeds side by side (``fleet.experiments.seeds``): per variant and
+    fleet size a row per seed set, never a mean over both; the quality on fresh episodes beside its
+    price (the teacher's labels and time)."""
+    by_base: dict[str, list[dict]] = {}
+    for a in agg.values():
+        by_base.setdefault(base_key(a["variant"]), []).append(a)
+    order = {name: i for i, name in enumerate(seed_sets.ORDER)}
+    lines = [
+        "| variant | robots | seed set | seeds | learned | demos | corrections | demos + corr. | teacher (s) | "
+        "fresh: completed (mean / worst) | fresh: acceptable (mean / worst) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for base, parts in by_base.items():
+        parts = sorted(parts, key=lambda a: order.get(a["variant"].get("seeds", "other"), len(order)))
+        for n in sorted({int(n) for a in parts for n in a["by_robots"]}):
+            for a in parts:
+                row = a["by_robots"].get(str(n))
+                if row is None:
+                    continue
+                lines.append(
+                    f"| {base} | {n} | {a['variant'].get('seeds', '?')} | {','.join(map(str, row['seeds']))} | "
+                    + " | ".join(
+                        cell(row, m) for m in ("learned", "demonstrations_total", "corrections_total", "labels_total")
+                    )
+                    + f" | {cell(row, 'teacher_time_s')} | {_share(row['fresh_completed'])} | "
+                    f"{_share(row['fresh_acceptable'])} |"
+                )
+    return lines
 
 
 def comparison_table(agg: dict, keys: list[str], robots: int) -> list[str]:
@@ -301,6 +353,15 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
     if meta.get("sets"):
         L += ["Overrides: " + ", ".join(f"`{k} = {v}`" for k, v in meta["sets"].items()), ""]
     L += ["## Trends against the papers", ""] + trend_notes(agg) + [""]
+    L += [
+        "## Tuning and held-out seeds, side by side",
+        "",
+        "Choices that affect learning are made on the tuning seeds 1-10 only; the held-out seeds 101-110 are "
+        "run once per such change and reported here beside them, never tuned on and never pooled with them "
+        "(docs/results/README.md). Worst: the lowest run of the set.",
+        "",
+    ]
+    L += seed_sets_table(agg) + [""]
     L += ["## Aggregates (mean ± sd over seeds)", ""] + aggregate_table(agg)
     keys = list(agg)
     if len(keys) > 1:

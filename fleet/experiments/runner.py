@@ -23,6 +23,7 @@ from pathlib import Path
 
 from fleet import metrics
 from fleet.config import SHIPPED
+from fleet.experiments import seeds as seed_sets
 
 DEFAULT_CONFIG = SHIPPED / "beacon_homing.toml"
 
@@ -41,12 +42,15 @@ class RunSpec:
 
     @property
     def variant(self) -> dict:
+        """What the run is grouped by in a report: the variant and its seed set (tuning and held-out
+        seeds are reported apart, never pooled: ``fleet.experiments.seeds``)."""
         return {
             "policy": self.policy,
             "features": self.features,
             "selection": self.selection,
             "stagger": self.stagger,
             "teacher": self.teacher,
+            "seeds": seed_sets.set_of(self.seed),
         }
 
     @property
@@ -122,7 +126,7 @@ def features_for(config: str, kind: str, robots: int) -> list[dict] | None:
 
 def plan(
     robots: list[int],
-    seeds: int,
+    seeds: int | list[int],
     policies: list[str],
     selections: list[str],
     staggers: list[float],
@@ -132,7 +136,10 @@ def plan(
     teacher: str = "oracle",
     first_seed: int = 1,
 ) -> list[RunSpec]:
+    """Every run: policies x features x selections x staggers x robots x seeds. ``seeds``: the seeds
+    (``fleet.experiments.seeds.parse``), or a count of them from ``first_seed``."""
     st = tuple(sorted((sets or {}).items()))
+    seeds = list(range(first_seed, first_seed + seeds)) if isinstance(seeds, int) else list(seeds)
     return [
         RunSpec(n, seed, p, sel, stg, feat, teacher, config, st)
         for p in policies
@@ -140,7 +147,7 @@ def plan(
         for sel in selections
         for stg in staggers
         for n in robots
-        for seed in range(first_seed, first_seed + seeds)
+        for seed in seeds
     ]
 
 

@@ -43,6 +43,7 @@ class Result:
     wall_time_s: float = 0.0
     fit_s: float = 0.0
     switches: int = 0  # the teacher's mode changes
+    teacher_s: float = 0.0  # simulated seconds the teacher spent (demonstrations, corrections, mode changes)
     records: list = field(default_factory=list)  # every LCI event as a fleet.metrics.EventRecord (keep=True)
     models: dict = field(default_factory=dict)  # pid -> the final policy_service.policy.Model
     params: dict = field(default_factory=dict)  # pid -> its Params
@@ -190,6 +191,7 @@ def train(cfg: Config, observe=None, keep: bool = False) -> Result:
         wall_time_s=_time.perf_counter() - wall0,
         fit_s=s.fit_s,
         switches=s.teacher.counts["mode"],
+        teacher_s=s.teacher.busy_s,
         records=s.records,
         models=dict(s.service.models),
         params=dict(s.service.params_by),

@@ -153,3 +153,39 @@ def test_run_overrides_and_capacity_bool_features():
     assert "features" not in runner.RunSpec(robots=7, seed=1, features="capacity-bool").overrides()
     nr = [f["name"] for f in runner.RunSpec(robots=7, seed=1, features="nr").overrides()["features"]]
     assert nr[-3:] == ["B1_nr", "B2_nr", "B3_nr"] and not any(n.endswith("_full") for n in nr)
+
+
+def test_the_named_seed_sets_are_defined_once_and_parsed_as_the_protocol_says():
+    from fleet.experiments import seeds as S
+
+    assert S.TUNE == tuple(range(1, 11)) and S.HELDOUT == tuple(range(101, 111))
+    assert S.parse("tune") == list(S.TUNE) and S.parse("heldout") == list(S.HELDOUT)
+    assert S.parse("both:2") == [1, 2, 101, 102] and S.parse("heldout:3") == [101, 102, 103]
+    assert S.parse("1,101") == [1, 101] and S.parse("3") == [1, 2, 3] and S.parse("2", first=5) == [5, 6]
+    assert S.parse("5", bare_is_count=False) == [5]  # teacher_burden.py: a bare number is that seed
+    for bad in ("tune:x", "tune:0", "1,1", "many", "0"):
+        with pytest.raises(ValueError):
+            S.parse(bad)
+    assert [S.set_of(s) for s in (1, 10, 11, 101, 110)] == ["tune", "tune", "other", "heldout", "heldout"]
+    assert S.split([101, 1, 50, 2]) == {"tune": [1, 2], "heldout": [101], "other": [50]}
+
+
+def test_tuning_and_held_out_seeds_are_reported_side_by_side_and_never_pooled():
+    from fleet.experiments import report as R
+
+    specs = runner.plan([3], [1, 2, 101], ["common"], ["fifo"], [0.0], ["nr"])
+    assert [s.variant["seeds"] for s in specs] == ["tune", "tune", "heldout"]
+    runs = []
+    for spec, demos in zip(specs, (30, 50, 90)):
+        s = summ(3, spec.seed, 300, demos)
+        s["variant"] = spec.variant
+        s["evaluation"] = {"success_rate": 1.0 if spec.seed < 100 else 0.9, "agreement": 0.99}
+        runs.append(s)
+    agg = A.aggregate(runs)
+    assert set(agg) == {"common-nr-fifo@tune", "common-nr-fifo@heldout"}  # two groups, no mean over both
+    assert agg["common-nr-fifo@tune"]["by_robots"]["3"]["demonstrations_total"]["mean"] == 40
+    assert agg["common-nr-fifo@heldout"]["by_robots"]["3"]["demonstrations_total"]["mean"] == 90
+    table = R.seed_sets_table(agg)
+    assert table[2].startswith("| common-nr-fifo | 3 | tune | 1,2 | 2/2 | 40 ± 14 |")
+    assert table[3].startswith("| common-nr-fifo | 3 | heldout | 101 | 1/1 | 90 |") and "90 % / 90 %" in table[3]
+    assert len(table) == 4

@@ -51,6 +51,7 @@ def test_scalability_experiment_writes_results_report_and_plots_and_resumes(tmp_
         assert (out / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", f
     report = (out / "report.md").read_text()
     assert "training_time.png" in report and "| 2 | 1 |" in report
+    assert "| common-capacity-bool-fifo | 2 | tune | 1 |" in report  # the seed sets' table: seed 1 is a tuning seed
     # the numbers in results.json are the runs' own summaries
     for r in res["runs"]:
         d = out / "runs" / r["run"]
@@ -58,7 +59,7 @@ def test_scalability_experiment_writes_results_report_and_plots_and_resumes(tmp_
         for k in ("demonstrations_total", "training_time_s", "mean_wait_s", "longest_request_period_s", "learned"):
             assert r[k] == own[k]
         assert (d / "logs" / "robot1.mcap").stat().st_size > 0  # every run keeps its MCAP logs
-        agg = res["aggregates"]["common-capacity-bool-fifo"]["by_robots"][str(own["robots"])]
+        agg = res["aggregates"]["common-capacity-bool-fifo@tune"]["by_robots"][str(own["robots"])]
         assert agg["demonstrations_total"]["mean"] == own["demonstrations_total"]
         assert agg["training_time_s"]["n"] == 1
     # a second invocation runs nothing: every run is finished
