@@ -10,10 +10,13 @@ they never hold that thread for long, and each message then costs one thread han
 thread -> the process's own thread) instead of two. The inbox is a ``queue.SimpleQueue`` (C, no
 Condition), which is also safe to put into from a signal handler.
 
-With a session token in the environment (``fleet.bus.trust``: the launcher hands one to every child),
-every put, query and reply carries the session's signature as its attachment, and whatever arrives
-without a valid one is dropped before it is even decoded. Every drop and every refusal goes through
-``refuse``: logged with its reason, rate-limited per key, and counted in the node's last log line.
+With a keyring in the environment (``fleet.bus.trust``: the launcher hands each child its own), every
+put, query and reply carries this member's signed header and MACs as its attachment. Whatever arrives
+without a valid MAC for this member, from a member that does not own the key, signed too long ago, or
+not newer than the last message taken from that sender on that key (a replay) is dropped, the MAC and
+the owner checked before it is even decoded; a reply counts only if it is bound to the nonce of the
+query it answers. Every drop and every refusal goes through ``refuse``: logged with its reason,
+rate-limited per key, and counted in the node's last log line.
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ import zenoh
 from fleet import trace
 from fleet.bus.keys import Keys, Topic
 from fleet.bus.messages import Ack, MessageError, Msg, decode, encode
-from fleet.bus.trust import Rejections, Signer, token_from_env
+from fleet.bus.trust import PUT, QUERY, Auth, Rejections, Signer, keyring_from_env
 from fleet.bus.zconfig import ZenohSettings, build_config, open_session
 
 log = logging.getLogger(__name__)
@@ -47,6 +50,12 @@ class Item:
     key: str
     msg: Any = None
     query: Any = None  # a zenoh.Query to reply to, for queryable items
+    auth: Auth | None = None  # its checked signature header (who sent it; a query's nonce), when signed
+
+    @property
+    def sender(self) -> str | None:
+        """The member ("role/id") that signed it, or None (nothing is signed in this session)."""
+        return self.auth.sender if self.auth is not None else None
 
 
 class Node:
@@ -58,7 +67,8 @@ class Node:
         self.ident = ident
         self.inbox: queue.SimpleQueue[Item] = queue.SimpleQueue()
         self.dropped = 0  # messages dropped (malformed, foreign, implausible)
-        self.signer = Signer(token_from_env())
+        self.signer = Signer(keyring_from_env(f"{role}/{ident}"))
+        self._send_locks: dict[str, threading.Lock] = {}  # per key: numbered and sent in one order
         self.rejections = Rejections()
         self._decls: list[Any] = []
         self._stop = threading.Event()
@@ -108,10 +118,17 @@ class Node:
             log.warning("%s/%s: %s", self.role, self.ident, line)
 
     def foreign(self, key: str, payload: bytes, attachment) -> str | None:
-        """Why a message is not this session's (no or a wrong signature), or None (or no token: not checked)."""
+        """Why a put may not be taken (no or a wrong MAC, another role's key, a replay), or None (taken;
+        without keys nothing is checked)."""
         if not self.signer.active:
             return None
         return self.signer.check(key, payload, attachment.to_bytes() if attachment is not None else None)
+
+    def _send_lock(self, key: str) -> threading.Lock:
+        lock = self._send_locks.get(key)
+        if lock is None:
+            lock = self._send_locks.setdefault(key, threading.Lock())
+        return lock
 
     def stop_on_signals(self, dump_after_s: float = STOP_DUMP_S) -> threading.Event:
         """SIGTERM/SIGINT set the returned event (and wake the inbox) so the process can exit cleanly.
@@ -149,7 +166,11 @@ class Node:
             )
             self._publishers[key] = pub
         payload = encode(msg)
-        pub.put(payload, attachment=self.signer.sign(key, payload))
+        if not self.signer.active:
+            pub.put(payload)
+            return
+        with self._send_lock(key):  # two threads on one key: numbered in the order they go out
+            pub.put(payload, attachment=self.signer.put(key, payload))
 
     def subscribe(
         self, key: Topic, tag: str, on_item: Callable[[Item], None] | None = None, remote_only: bool = False
@@ -159,22 +180,31 @@ class Node:
         need its own back)."""
         sink = on_item or self.inbox.put
         expected = key.schema
+        signer = self.signer
 
         def callback(sample: zenoh.Sample) -> None:
             k = str(sample.key_expr)
             if sample.kind != zenoh.SampleKind.PUT:
                 return
             payload = sample.payload.to_bytes()
-            why = self.foreign(k, payload, sample.attachment)
-            if why:
-                self.refuse(k, why)
-                return
+            auth = None
+            if signer.active:
+                att = sample.attachment
+                why, auth = signer.verify(PUT, k, payload, att.to_bytes() if att is not None else None)
+                if why:
+                    self.refuse(k, why)
+                    return
             try:
                 msg = decode(payload, str(sample.encoding), expected, k)
             except MessageError as exc:
                 self.refuse(k, f"dropped malformed message: {exc}")
                 return
-            sink(Item(tag, k, msg))
+            if auth is not None:  # newer than the last taken from its sender on this key (after decoding:
+                why = signer.fresh(k, auth)  # a malformed one takes nobody's place)
+                if why:
+                    self.refuse(k, why)
+                    return
+            sink(Item(tag, k, msg, auth=auth))
 
         origin = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
         self._decls.append(self.session.declare_subscriber(key, direct(callback), allowed_origin=origin))
@@ -183,34 +213,48 @@ class Node:
         """Enqueue valid queries (of the topic's schema; ``plain``: reads that carry nothing); a
         malformed query gets an error reply at once (and is logged)."""
         expected = None if plain else key.schema
+        signer = self.signer
 
         def callback(query: zenoh.Query) -> None:
             k = str(query.key_expr)
-            if expected is None:  # a plain read (e.g. a late joiner's get of passive-shared values)
-                self.inbox.put(Item(tag, k, None, query))
-                return
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            why = self.foreign(k, payload, query.attachment)
+            why, auth = None, None
+            if signer.active:
+                att = query.attachment
+                why, auth = signer.verify(QUERY, k, payload, att.to_bytes() if att is not None else None)
+            if expected is None:  # a plain read (e.g. a late joiner's get of passive-shared values)
+                why = why or (signer.fresh(k, auth) if auth is not None else None)
+                if why:  # not answered at all: a member's reads are signed
+                    self.refuse(k, f"read {why}")
+                    query.drop()
+                    return
+                self.inbox.put(Item(tag, k, None, query, auth))
+                return
             try:
                 if why:
                     raise MessageError(f"{k}: {why}")
                 if query.payload is None:
                     raise MessageError(f"{k}: query has no payload")
                 msg = decode(payload, str(query.encoding), expected, k)
+                why = signer.fresh(k, auth) if auth is not None else None
+                if why:
+                    raise MessageError(f"{k}: {why}")
             except MessageError as exc:
                 self.refuse(k, why or f"dropped malformed query: {exc}")
                 body = encode(Ack(ok=False, error=str(exc)))
-                query.reply(k, body, encoding=zenoh.Encoding(Ack.encoding()), attachment=self.signer.sign(k, body))
+                att = signer.reply(k, body, auth)  # bound to its nonce (if it was one of ours)
+                query.reply(k, body, encoding=zenoh.Encoding(Ack.encoding()), attachment=att)
                 query.drop()
                 return
             trace.mark("in:" + tag, -1, k)  # on Zenoh's thread, as the query arrives (FLEXMLFD_TRACE only)
-            self.inbox.put(Item(tag, k, msg, query))
+            self.inbox.put(Item(tag, k, msg, query, auth))
 
         self._decls.append(self.session.declare_queryable(key, direct(callback)))
 
     def reply(self, item: Item, msg: Msg, key: str | None = None, final: bool = True) -> None:
         k, body = key or item.key, encode(msg)
-        item.query.reply(k, body, encoding=zenoh.Encoding(msg.encoding()), attachment=self.signer.sign(k, body))
+        att = self.signer.reply(k, body, item.auth)  # one MAC, for the querier, bound to its query's nonce
+        item.query.reply(k, body, encoding=zenoh.Encoding(msg.encoding()), attachment=att)
         if final:
             item.query.drop()
 
@@ -222,18 +266,21 @@ class Node:
         # every reply, not one per key: a foreign queryable answering on the same key must not be the
         # one Zenoh keeps (its reply is dropped below, the genuine one is still there)
         every = zenoh.ConsolidationMode.NONE
-        if msg is None:
-            replies = self.session.get(key, timeout=timeout, consolidation=every)
-        else:
-            body = encode(msg)
-            replies = self.session.get(
-                key,
-                payload=body,
-                encoding=zenoh.Encoding(msg.encoding()),
-                attachment=self.signer.sign(key, body),
-                timeout=timeout,
-                consolidation=every,
-            )
+        body = b"" if msg is None else encode(msg)
+        with self._send_lock(key):  # numbered in the order the queries go out
+            att, nonce = self.signer.query(key, body)
+            if msg is None:
+                replies = self.session.get(key, timeout=timeout, consolidation=every, attachment=att)
+            else:
+                replies = self.session.get(
+                    key,
+                    payload=body,
+                    encoding=zenoh.Encoding(msg.encoding()),
+                    attachment=att,
+                    timeout=timeout,
+                    consolidation=every,
+                )
+        seen: set = set()
         for reply in replies:
             if reply.ok is None:
                 why = reply.err.payload.to_string() if reply.err else "?"
@@ -244,10 +291,12 @@ class Node:
             sample = reply.ok
             k = str(sample.key_expr)
             body = sample.payload.to_bytes()
-            why = self.foreign(k, body, sample.attachment)
-            if why:  # a foreign queryable answering in the session's name
-                self.refuse(k, f"reply {why}")
-                continue
+            if self.signer.active:  # a foreign queryable answering in the session's name, an old reply
+                a = sample.attachment
+                why = self.signer.check_reply(k, body, a.to_bytes() if a is not None else None, nonce, seen)
+                if why:
+                    self.refuse(k, f"reply {why}")
+                    continue
             try:
                 out.append((k, decode(body, str(sample.encoding), expected, k)))
             except MessageError as exc:

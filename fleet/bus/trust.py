@@ -1,14 +1,25 @@
 """What a process trusts in a message it receives, as plain functions (no Zenoh here).
 
-- **Who sent it.** A session started by ``flexmlfd run`` has a secret, the session token: the launcher
-  makes one (``new_token``) and hands it to every child in the environment (``FLEXMLFD_SESSION_TOKEN``;
-  the environment, not the command line, which every user of the machine can read). Every message a
-  member puts, queries or replies carries HMAC-SHA256(token, key, payload) as its Zenoh attachment
-  (``Signer``); a member drops whatever arrives without a valid one. So a receiver decides from the
-  message alone whether it comes from this session: a stop, a reset, a teacher's done or a pose from
-  a foreign peer is dropped, whatever it says. Zenoh's ``source_info`` is no proof (the sender sets it).
-  Without a token (a process started by hand, a compose service) nothing is signed or checked, and
-  behind a router the ACL is what says who may write a key.
+- **Who sent it, and that it is new.** A session started by ``flexmlfd run`` has a secret, the session
+  token (``new_token``), which the launcher keeps. Each member gets only its own keyring
+  (``Keyring``, in ``FLEXMLFD_KEYS``): its *role key* K_me = HKDF-SHA256(secret, "role/id"), from which
+  it derives one *pair key* K_{me->r} = HMAC-SHA256(K_me, "to " + r) per member r of the session's
+  roster, and the pair keys K_{s->me} of every member s, which only the launcher (holding the
+  secret) can compute. Every put, query and reply carries, as its Zenoh attachment, a header (who
+  sent it, its incarnation, its sequence number, its wall time, a query's nonce) and a MAC vector:
+  for each member r, BLAKE2s-128 keyed with K_{s->r} over SHA-256(header, key, payload) (a reply
+  has one MAC: for the querier). A receiver checks its own entry with K_{s->me}: it learns that the
+  member named in the header sent exactly this, on this key, and no other member can have made that
+  entry, since no other holds K_{s->me} (only me, who cannot forge for anyone else). Then
+  ``owns``: the sender must be the role that owns the key (only the clock puts ``clock``, only
+  robot2 puts ``robot/robot2/...``, only its LCI puts its robot's action, only teachers and the GUI
+  send demonstrations, corrections, modes, undos and episode ends, only an LCI trains or asks its own
+  policy). Then ``Freshness``: per (sender, key), a message is taken only if it is newer than the
+  last one taken (a later incarnation, or the same one with a higher sequence number) and signed
+  within ``FRESH_S`` of the receiver's wall time; a replayed, duplicated or older message is dropped.
+  A reply is taken only if it is bound to the nonce of the query it answers. Zenoh's ``source_info``
+  is no proof (the sender sets it). Without keys (a process started by hand, a compose service)
+  nothing is signed or checked, and behind a router the ACL says who may write a key.
 - **What it says.** Every number is finite and in range: the schemas (``fleet.bus.messages``) check
   that on receipt and when a message is built, so no process can send or relay what others would
   reject. Values that have a declared range (features, policy inputs) are checked against it by the
@@ -24,14 +35,34 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import itertools
+import json
 import math
 import os
 import secrets
+import struct
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
-TOKEN_ENV = "FLEXMLFD_SESSION_TOKEN"
+TOKEN_ENV = "FLEXMLFD_SESSION_TOKEN"  # the session secret: the launcher's (and a person's who starts a role by hand)
+KEYS_ENV = "FLEXMLFD_KEYS"  # a member's own keyring (Keyring.to_json), handed to it alone
+KEYS_FIELD = "keys"  # the keyring's field in an external robot's OUT/external-<id>.json
+ROSTER_ENV = "FLEXMLFD_ROSTER"  # with the secret only: the session's members, comma-separated role/id
+POLICIES_ENV = "FLEXMLFD_POLICIES"  # with the secret, the launcher's: LCI id -> policy id, JSON
+ROOT = "flexmlfd"  # fleet.bus.keys.ROOT (not imported: this module stays free of the key builders)
+
+MAGIC = b"F2"
+PUT, QUERY, REPLY = b"P", b"Q", b"R"
+MAC_LEN = 16  # bytes of each MAC kept (128 bits)
+NONCE_LEN = 16
+FRESH_S = 60.0  # a message signed longer ago than this (by the receiver's wall clock) is a replay
+_FIXED = struct.Struct(">QQQ")  # incarnation, sequence number, wall time (ns)
+_SALT = b"flexmlfd session keys v2"
+_blake2s = hashlib.blake2s  # keyed BLAKE2s (RFC 7693) is a MAC: 3.5x cheaper than an HMAC call here
 
 
 def new_token() -> str:
@@ -43,29 +74,362 @@ def token_from_env(env: Mapping[str, str] | None = None) -> str | None:
     return value or None
 
 
-class Signer:
-    """HMAC-SHA256 of (key, payload) under the session token; inactive (signs and checks nothing) without one."""
+# ---------------------------------------------------------------- keys
+def hkdf(secret: bytes, info: bytes, length: int = 32, salt: bytes = _SALT) -> bytes:
+    """HKDF-SHA256 (RFC 5869), extract then expand."""
+    prk = hmac.digest(salt, secret, "sha256")
+    out, block = b"", b""
+    for i in range(1, -(-length // 32) + 1):
+        block = hmac.digest(prk, block + info + bytes([i]), "sha256")
+        out += block
+    return out[:length]
 
-    def __init__(self, token: str | None):
-        self._key = token.encode() if token else None
+
+def role_key(secret: str, who: str) -> bytes:
+    """K_who: the key member ``who`` ("role/id") signs with, derived from the session secret."""
+    return hkdf(secret.encode(), b"flexmlfd role key " + who.encode())
+
+
+def pair_key(sender_key: bytes, receiver: str) -> bytes:
+    """K_{sender->receiver}: what the sender MACs for ``receiver`` with, from the sender's role key."""
+    return hmac.digest(sender_key, b"to " + receiver.encode(), "sha256")
+
+
+def session_roster(robot_ids: Sequence[str]) -> tuple[str, ...]:
+    """Every member a ``flexmlfd run`` session can have, whether it is started or not (a GUI started
+    later by hand, the session recorder, an external robot): the policy service, each robot and its
+    LCI, the simulated teacher, the GUI, the recorder, the clock (fleet.topology's ids)."""
+    return (
+        "policy/service",
+        *(f"robot/{r}" for r in robot_ids),
+        *(f"lci/{r}" for r in robot_ids),
+        "teacher/sim",
+        "gui/main",
+        "recorder/session",
+        "clock/main",
+    )
+
+
+@dataclass
+class Keyring:
+    """What one member holds: its role key, the roster (the order of every MAC vector), the pair keys
+    it verifies with (sender -> K_{sender->me}), and which policy each LCI may train and ask."""
+
+    me: str
+    key: bytes
+    roster: tuple[str, ...]
+    verify: dict[str, bytes]
+    policies: dict[str, str] = field(default_factory=dict)
+
+    @classmethod
+    def derive(cls, secret: str, roster: Sequence[str], me: str, policies: Mapping[str, str] | None = None) -> Keyring:
+        """The keyring of member ``me`` (what only the holder of the secret can make)."""
+        roster = tuple(roster)
+        return cls(
+            me,
+            role_key(secret, me),
+            roster,
+            {s: pair_key(role_key(secret, s), me) for s in roster},
+            dict(policies or {}),
+        )
+
+    def to_json(self) -> str:
+        return json.dumps(
+            {
+                "v": 2,
+                "me": self.me,
+                "key": self.key.hex(),
+                "roster": list(self.roster),
+                "verify": {s: k.hex() for s, k in self.verify.items()},
+                "policies": self.policies,
+            },
+            separators=(",", ":"),
+        )
+
+    @classmethod
+    def from_json(cls, text: str) -> Keyring:
+        d = json.loads(text)
+        if d.get("v") != 2:
+            raise ValueError(f"keyring version {d.get('v')!r}, expected 2")
+        return cls(
+            d["me"],
+            bytes.fromhex(d["key"]),
+            tuple(d["roster"]),
+            {s: bytes.fromhex(k) for s, k in d["verify"].items()},
+            dict(d.get("policies") or {}),
+        )
+
+
+def keyring_from_env(who: str, env: Mapping[str, str] | None = None) -> Keyring | None:
+    """This member's keyring: ``FLEXMLFD_KEYS`` (the launcher's children), else derived from the secret
+    and ``FLEXMLFD_ROSTER`` (a role a person starts by hand next to a running session); None without
+    either (nothing signed or checked). ValueError for a keyring of another member."""
+    env = os.environ if env is None else env
+    text = env.get(KEYS_ENV, "").strip()
+    if text:
+        ring = Keyring.from_json(text)
+        if ring.me != who:
+            raise ValueError(f"{KEYS_ENV} holds the keys of {ring.me}, not of {who}")
+        return ring
+    secret, roster = token_from_env(env), env.get(ROSTER_ENV, "").strip()
+    if secret and roster:
+        return Keyring.derive(secret, [r for r in roster.split(",") if r], who)
+    return None
+
+
+def child_env(env: Mapping[str, str], who: str) -> dict:
+    """The environment of the launcher's child ``who``: without the session secret, with its own
+    keyring (from the secret and the roster the launcher put in ``env``). Unchanged without a secret."""
+    out = dict(env)
+    secret = out.pop(TOKEN_ENV, None)
+    roster = out.pop(ROSTER_ENV, None)
+    policies = json.loads(out.pop(POLICIES_ENV, "{}") or "{}")
+    if secret and roster:
+        out[KEYS_ENV] = Keyring.derive(secret, roster.split(","), who, policies).to_json()
+    return out
+
+
+# ---------------------------------------------------------------- who owns a key
+def owns(who: str, kind: bytes, key: str, policies: Mapping[str, str] | None = None) -> str | None:
+    """None if member ``who`` ("role/id") may send a ``kind`` (PUT, QUERY, REPLY) on ``key``, else why not."""
+    role, _, ident = who.partition("/")
+    parts = str(key).split("/")
+    rest = parts[2:] if len(parts) > 2 and parts[0] == ROOT else None
+    ok = False
+    if rest:
+        head, n = rest[0], len(rest)
+        if kind == PUT:
+            if head == "clock":
+                if n == 1:
+                    ok = role == "clock"
+                elif n == 3 and rest[1] == "teacher":
+                    ok = role == "teacher" and ident == rest[2]
+                elif n == 4 and rest[1] == "teacher" and rest[3] == "episode_end":
+                    ok = role in ("teacher", "gui") and ident == rest[2]
+            elif head == "robot" and n >= 3:
+                ok = (role == "lci") if rest[2:] == ["action"] else (role == "robot")
+                ok = ok and ident == rest[1]
+            elif head == "lci" and n == 3 and rest[2] in ("request", "event"):
+                ok = role == "lci" and ident == rest[1]
+        elif kind == QUERY:
+            if head == "lci" and n == 3 and rest[2] in ("demonstration", "correction", "undo", "mode"):
+                ok = role in ("teacher", "gui")
+            elif head == "policy" and n == 3 and rest[2] in ("query", "train"):
+                ok = role == "lci" and (policies or {}).get(ident, rest[1]) == rest[1]
+            elif head == "robot" and n == 5 and rest[2:4] == ["state", "shared"]:
+                ok = True  # a plain read of passive-shared values (a late joiner): any member
+        elif kind == REPLY:
+            if head == "policy":
+                ok = role == "policy"
+            elif head == "lci" and n >= 2:
+                ok = role == "lci" and ident == rest[1]
+            elif head == "robot" and n == 5 and rest[2:4] == ["state", "shared"]:
+                ok = role == "robot" and ident == rest[1]
+    if ok:
+        return None
+    what = {PUT: "put on", QUERY: "query", REPLY: "reply on"}.get(kind, "send on")
+    return f"signed by {who}, which may not {what} {key} (another role's key)"
+
+
+# ---------------------------------------------------------------- signing and checking
+class Auth(NamedTuple):
+    """A message's signed header, as checked: who sent it, when, and (queries, replies) its nonce."""
+
+    sender: str
+    kind: bytes
+    incarnation: int
+    seq: int
+    ts: int
+    nonce: bytes
+
+
+def _header(kind: bytes, sender: bytes, inc: int, seq: int, ts: int, nonce: bytes) -> bytes:
+    return MAGIC + kind + bytes([len(sender)]) + sender + _FIXED.pack(inc, seq, ts) + nonce
+
+
+def _digest(header: bytes, key: str, payload: bytes) -> bytes:
+    return hashlib.sha256(header + str(key).encode() + b"\x00" + payload).digest()
+
+
+def parse(attachment: bytes) -> tuple[Auth, bytes, list[bytes]] | str:
+    """(the header, its bytes, the MACs) of an attachment, or why it is none of this session's."""
+    a = bytes(attachment)
+    if len(a) < 4 or a[:2] != MAGIC or a[2:3] not in (PUT, QUERY, REPLY):
+        return "not signed with this session's keys (a foreign peer, or an old member)"
+    n = a[3]
+    end = 4 + n + _FIXED.size + NONCE_LEN
+    if len(a) < end + 2:
+        return "a cut signature header"
+    sender = a[4 : 4 + n].decode(errors="replace")
+    inc, seq, ts = _FIXED.unpack_from(a, 4 + n)
+    nonce = a[end - NONCE_LEN : end]
+    (count,) = struct.unpack_from(">H", a, end)
+    macs = a[end + 2 :]
+    if len(macs) != count * MAC_LEN:
+        return "a cut MAC vector"
+    auth = Auth(sender, a[2:3], inc, seq, ts, nonce)
+    return auth, a[:end], [macs[i : i + MAC_LEN] for i in range(0, len(macs), MAC_LEN)]
+
+
+class Freshness:
+    """Per (sender, key): the (incarnation, sequence number) of the last message taken. A message is
+    fresh if it is later than that: a new incarnation (the sender restarted), or a higher number in
+    the same one. Thread-safe; at most ``max_entries`` pairs (the oldest forgotten first)."""
+
+    def __init__(self, max_entries: int = 16384):
+        self.last: OrderedDict[tuple[str, str], tuple[int, int]] = OrderedDict()
+        self.max_entries = max_entries
+        self._lock = threading.Lock()
+
+    def take(self, sender: str, key: str, inc: int, seq: int) -> str | None:
+        k = (sender, key)
+        with self._lock:
+            cur = self.last.get(k)
+            if cur is None or inc > cur[0] or (inc == cur[0] and seq > cur[1]):
+                self.last[k] = (inc, seq)
+                if cur is None and len(self.last) > self.max_entries:
+                    self.last.popitem(last=False)
+                return None
+        if inc < cur[0]:
+            return f"from an earlier incarnation of {sender} than its latest on this key (a replay)"
+        return f"seen or older than the latest from {sender} on this key (number {seq}, latest {cur[1]}): a replay"
+
+
+class Signer:
+    """One member's signing and checking (``Keyring``); inactive (signs and checks nothing) without one.
+
+    ``put``/``query``/``reply`` give the attachment to send; ``check`` says why a received put or query
+    may not be taken (its MAC, its sender's right to the key, its age), ``fresh`` whether it is newer
+    than the last taken from that sender on that key (and takes it), ``check_reply`` the same for a
+    reply to a query of ours (bound to its nonce). ``now``: the wall clock, in ns."""
+
+    def __init__(self, ring: Keyring | None, now: Callable[[], int] = time.time_ns):
+        self.ring, self.now = ring, now
+        self.incarnation = now()  # a restarted member is a later incarnation
+        self._seq = itertools.count(1)
+        self.freshness = Freshness()
+        self._owners: dict[tuple[str, bytes, str], str | None] = {}
+        if ring is None:
+            return
+        self._me = ring.me.encode()
+        if len(self._me) > 255:
+            raise ValueError(f"member name {ring.me!r} is too long")
+        self._out = [pair_key(ring.key, r) for r in ring.roster]  # K_{me->r}, roster order
+        self._slot = {s: i for i, s in enumerate(ring.roster)}.get(ring.me)  # my MAC in others' vectors
+        self._pair: dict[str, bytes] = {}
 
     @property
     def active(self) -> bool:
-        return self._key is not None
+        return self.ring is not None
 
-    def sign(self, key: str, payload: bytes) -> bytes | None:
-        if self._key is None:
-            return None
-        return hmac.new(self._key, str(key).encode() + b"\x00" + payload, hashlib.sha256).digest()
+    @property
+    def me(self) -> str | None:
+        return self.ring.me if self.ring else None
 
-    def check(self, key: str, payload: bytes, attachment: bytes | None) -> str | None:
-        """None if the message may be taken, else the reason it may not."""
-        if self._key is None:
+    # -------------------------------------------------------- sending
+    def _sign(self, kind: bytes, key: str, payload: bytes, nonce: bytes, to: list[bytes]) -> bytes:
+        head = _header(kind, self._me, self.incarnation, next(self._seq), self.now(), nonce)
+        d = _digest(head, key, payload)
+        macs = [_blake2s(d, key=k, digest_size=MAC_LEN).digest() for k in to]
+        return b"".join([head, struct.pack(">H", len(to)), *macs])
+
+    def put(self, key: str, payload: bytes) -> bytes | None:
+        if self.ring is None:
             return None
+        return self._sign(PUT, key, payload, bytes(NONCE_LEN), self._out)
+
+    sign = put  # the old name
+
+    def query(self, key: str, payload: bytes) -> tuple[bytes | None, bytes | None]:
+        """(the attachment, the query's nonce: what its replies must be bound to)."""
+        if self.ring is None:
+            return None, None
+        nonce = secrets.token_bytes(NONCE_LEN)
+        return self._sign(QUERY, key, payload, nonce, self._out), nonce
+
+    def reply(self, key: str, payload: bytes, to: Auth | None) -> bytes | None:
+        """A reply to the query whose header is ``to``: one MAC, for the querier, bound to its nonce."""
+        if self.ring is None or to is None or to.sender not in self.ring.verify:
+            return None
+        k = self._pair.get(to.sender)
+        if k is None:
+            k = self._pair[to.sender] = pair_key(self.ring.key, to.sender)
+        return self._sign(REPLY, key, payload, to.nonce, [k])
+
+    # -------------------------------------------------------- receiving
+    def owner(self, who: str, kind: bytes, key: str) -> str | None:
+        k = (who, kind, key)
+        try:
+            return self._owners[k]
+        except KeyError:
+            why = owns(who, kind, key, self.ring.policies if self.ring else None)
+            if len(self._owners) < 8192:
+                self._owners[k] = why
+            return why
+
+    def verify(self, kind: bytes, key: str, payload: bytes, attachment: bytes | None) -> tuple[str | None, Auth | None]:
+        """(why not, the header): the MAC of this member for a ``kind`` message, its sender's right to
+        ``key``, its age. The header comes back even when the check fails, if it could be read (an
+        error reply is still addressed to its querier)."""
         if not attachment:
-            return "not signed with this session's token (a foreign peer)"
-        if not hmac.compare_digest(self.sign(key, payload), bytes(attachment)):
-            return "bad session signature (a foreign peer, or altered on the way)"
+            return "not signed with this session's keys (a foreign peer)", None
+        got = parse(attachment)
+        if isinstance(got, str):
+            return got, None
+        auth, head, macs = got
+        if auth.kind != kind:
+            return f"a {auth.kind.decode()} header on a {kind.decode()}", None
+        k = self.ring.verify.get(auth.sender)
+        if k is None:
+            return f"signed as {auth.sender!r}, not a member of this session", auth
+        if kind == REPLY:
+            slot = 0
+        else:
+            if len(macs) != len(self.ring.roster):
+                return f"a MAC vector of {len(macs)}, this session has {len(self.ring.roster)} members", auth
+            slot = self._slot
+            if slot is None:
+                return f"{self.ring.me} is not in this session's roster", auth
+        if slot >= len(macs) or not hmac.compare_digest(
+            _blake2s(_digest(head, key, payload), key=k, digest_size=MAC_LEN).digest(), macs[slot]
+        ):
+            return f"bad signature for {auth.sender} (a foreign peer, or altered on the way)", auth
+        why = self.owner(auth.sender, kind, key)
+        if why:
+            return why, auth
+        age = (self.now() - auth.ts) / 1e9
+        if age > FRESH_S:
+            return f"signed {age:.0f} s ago by {auth.sender} (a replay)", auth
+        if age < -FRESH_S:
+            return f"signed {-age:.0f} s in the future by {auth.sender}", auth
+        return None, auth
+
+    def fresh(self, key: str, auth: Auth) -> str | None:
+        """None if this is the newest message from its sender on ``key`` (it is then taken), else why not."""
+        return self.freshness.take(auth.sender, key, auth.incarnation, auth.seq)
+
+    def check(self, key: str, payload: bytes, attachment: bytes | None, kind: bytes = PUT) -> str | None:
+        """``verify`` and ``fresh`` in one (the message is taken if None comes back)."""
+        if self.ring is None:
+            return None
+        why, auth = self.verify(kind, key, payload, attachment)
+        return why or self.fresh(key, auth)
+
+    def check_reply(
+        self, key: str, payload: bytes, attachment: bytes | None, nonce: bytes | None, seen: set
+    ) -> str | None:
+        """Why a reply to our query with ``nonce`` may not be taken; ``seen``: the (sender, number)
+        pairs already taken for this query (a reply comes once)."""
+        if self.ring is None:
+            return None
+        why, auth = self.verify(REPLY, key, payload, attachment)
+        if why:
+            return why
+        if nonce is None or not hmac.compare_digest(auth.nonce, nonce):
+            return f"a reply by {auth.sender} bound to another query (an old reply, replayed)"
+        if (auth.sender, auth.seq) in seen:
+            return f"a reply by {auth.sender} seen already for this query"
+        seen.add((auth.sender, auth.seq))
         return None
 
 

@@ -19,20 +19,141 @@ from fleet.bus.messages import (
     decode,
     encode,
 )
-from fleet.bus.trust import Rejections, Signer, out_of_range, tick_ahead, vector_out_of_range
+from fleet.bus.trust import (
+    KEYS_ENV,
+    POLICIES_ENV,
+    PUT,
+    QUERY,
+    REPLY,
+    ROSTER_ENV,
+    TOKEN_ENV,
+    Keyring,
+    Rejections,
+    Signer,
+    hkdf,
+    keyring_from_env,
+    out_of_range,
+    owns,
+    session_roster,
+    tick_ahead,
+    vector_out_of_range,
+)
+from fleet.bus.trust import child_env as trust_child_env
 from policy_service.node import PolicyService
 
+ROSTER = session_roster(["robot1", "robot2"])
+POLICIES = {"robot1": "robot1", "robot2": "robot2"}
 
-def test_a_signature_binds_key_payload_and_token():
-    s = Signer("secret")
-    sig = s.sign("k/a", b"{}")
-    assert s.check("k/a", b"{}", sig) is None
-    assert "not signed" in s.check("k/a", b"{}", None)
-    assert "bad session signature" in s.check("k/b", b"{}", sig)  # replayed on another key
-    assert "bad session signature" in s.check("k/a", b"{ }", sig)  # altered
-    assert "bad session signature" in Signer("other").check("k/a", b"{}", sig)
-    off = Signer(None)  # no token: nothing signed, nothing checked
-    assert not off.active and off.sign("k/a", b"{}") is None and off.check("k/a", b"{}", None) is None
+
+def ring(who: str, secret: str = "secret") -> Keyring:
+    return Keyring.derive(secret, ROSTER, who, POLICIES)
+
+
+def test_hkdf_is_rfc5869():
+    # RFC 5869 test case 1 (the extract step's salt and the expand step's info as given there)
+    ikm, salt, info = (
+        bytes.fromhex("0b" * 22),
+        bytes.fromhex("000102030405060708090a0b0c"),
+        bytes.fromhex("f0f1f2f3f4f5f6f7f8f9"),
+    )
+    okm = "3cb25f25faacd57a90434f64d0362f2a2d2d0a90cf1a5a4c5db02d56ecc4c5bf34007208d5b887185865"
+    assert hkdf(ikm, info, 42, salt=salt).hex() == okm
+
+
+def test_a_signature_binds_sender_key_payload_and_receiver():
+    robot, lci, other = Signer(ring("robot/robot1")), Signer(ring("lci/robot1")), Signer(ring("lci/robot2"))
+    k = "flexmlfd/beacon/robot/robot1/pose"
+    att = robot.put(k, b"{}")
+    assert lci.check(k, b"{}", att) is None and other.check(k, b"{}", att) is None  # each checks its own MAC
+    assert "not signed" in lci.check(k, b"{}", None)
+    assert "bad signature" in lci.check(k.replace("pose", "status"), b"{}", robot.put(k, b"{}"))  # another key
+    assert "bad signature" in lci.check(k, b"{ }", robot.put(k, b"{}"))  # altered
+    forged = bytearray(robot.put(k, b"{}"))
+    forged[-16:] = bytes(16)  # the last MAC (the clock's) zeroed: only the clock's check fails
+    assert lci.check(k, b"{}", bytes(forged)) is None
+    assert "bad signature" in Signer(ring("clock/main")).check(k, b"{}", bytes(forged))
+    assert "bad signature" in Signer(ring("lci/robot1", "another session")).check(k, b"{}", robot.put(k, b"{}"))
+    off = Signer(None)  # no keys: nothing signed, nothing checked
+    assert not off.active and off.put(k, b"{}") is None and off.check(k, b"{}", None) is None
+
+
+def test_a_member_cannot_sign_for_another_role():
+    lci = Signer(ring("lci/robot1"))
+    # robot2 holds its own keys only: whatever it puts on keys it does not own is dropped
+    robot2 = Signer(ring("robot/robot2"))
+    p = "flexmlfd/beacon/"
+    for key in ("clock", "robot/robot1/pose", "robot/robot2/action", "lci/robot1/event", "clock/teacher/sim"):
+        assert "may not put on" in lci.check(p + key, b"{}", robot2.put(p + key, b"{}")), key
+    for key in ("lci/robot1/demonstration", "policy/robot1/train", "policy/robot2/query"):
+        att, _ = robot2.query(p + key, b"{}")
+        assert "may not query" in lci.verify(QUERY, p + key, b"{}", att)[0], key
+    assert lci.check(p + "robot/robot2/pose", b"{}", robot2.put(p + "robot/robot2/pose", b"{}")) is None
+    # an LCI trains and asks its own policy only; teachers and the GUI teach
+    assert owns("lci/robot1", QUERY, p + "policy/robot1/train", POLICIES) is None
+    assert "may not query" in owns("lci/robot1", QUERY, p + "policy/robot2/train", POLICIES)
+    assert owns("lci/robot1", QUERY, p + "policy/common/train", {"robot1": "common"}) is None
+    assert owns("gui/main", QUERY, p + "lci/robot1/correction") is None
+    assert owns("teacher/sim", QUERY, p + "lci/robot1/demonstration") is None
+    assert owns("gui/main", PUT, p + "clock/teacher/main/episode_end") is None
+    assert "may not put" in owns("gui/main", PUT, p + "clock/teacher/sim/episode_end")
+    assert owns("robot/robot1", REPLY, p + "robot/robot1/state/shared/myBeaconID") is None
+    assert "may not reply" in owns("robot/robot2", REPLY, p + "robot/robot1/state/shared/myBeaconID")
+    assert "may not reply" in owns("lci/robot1", REPLY, p + "policy/robot1/query")
+    assert owns("lci/robot2", QUERY, p + "robot/*/state/shared/*") is None  # a plain read: any member
+    # a name not in the roster has no key anyone checks with
+    stranger = Signer(Keyring.derive("secret", ROSTER + ("gui/rogue",), "gui/rogue"))
+    assert "not a member" in lci.check(p + "robot/robot1/pose", b"{}", stranger.put(p + "robot/robot1/pose", b"{}"))
+
+
+def test_a_replayed_or_older_message_is_dropped_and_a_restarted_sender_is_taken():
+    now = [10**18]
+    k = "flexmlfd/beacon/robot/robot1/pose"
+    lci = Signer(ring("lci/robot1"), now=lambda: now[0])
+    robot = Signer(ring("robot/robot1"), now=lambda: now[0])
+    first, second = robot.put(k, b"1"), robot.put(k, b"2")
+    assert lci.check(k, b"2", second) is None
+    assert "a replay" in lci.check(k, b"2", second)  # the same again
+    assert "a replay" in lci.check(k, b"1", first)  # an older one
+    other = "flexmlfd/beacon/robot/robot1/status"  # numbers are per sender, windows per key
+    assert lci.check(other, b"1", robot.put(other, b"1")) is None
+    now[0] += 1
+    restarted = Signer(ring("robot/robot1"), now=lambda: now[0])  # a later incarnation, numbering from 1
+    assert lci.check(k, b"3", restarted.put(k, b"3")) is None
+    assert "earlier incarnation" in lci.check(k, b"9", robot.put(k, b"9"))  # the one before the restart
+    late = Signer(ring("lci/robot1"), now=lambda: now[0])  # a receiver that (re)started meanwhile
+    now[0] += int(61e9)
+    assert "s ago" in late.check(k, b"2", second)  # too old for anyone, whatever its numbers
+
+
+def test_a_reply_is_bound_to_its_query():
+    p = "flexmlfd/beacon/policy/robot1/"
+    lci, svc = Signer(ring("lci/robot1")), Signer(ring("policy/service"))
+    att, nonce = lci.query(p + "train", b"{}")
+    why, auth = svc.verify(QUERY, p + "train", b"{}", att)
+    assert why is None and auth.sender == "lci/robot1" and auth.nonce == nonce
+    reply = svc.reply(p + "train", b"ok", auth)
+    seen: set = set()
+    assert lci.check_reply(p + "train", b"ok", reply, nonce, seen) is None
+    assert "seen already" in lci.check_reply(p + "train", b"ok", reply, nonce, seen)
+    _, nonce2 = lci.query(p + "train", b"{}")
+    assert "bound to another query" in lci.check_reply(p + "train", b"ok", reply, nonce2, set())
+    assert "bad signature" in Signer(ring("lci/robot2")).check_reply(p + "train", b"ok", reply, nonce, set())
+    # a reply on a key its sender does not serve
+    fake = Signer(ring("robot/robot1")).reply(p + "train", b"ok", auth)
+    assert "may not reply" in lci.check_reply(p + "train", b"ok", fake, nonce, set())
+
+
+def test_the_launcher_hands_each_child_its_own_keys_and_never_the_secret():
+    env = {TOKEN_ENV: "secret", ROSTER_ENV: ",".join(ROSTER), POLICIES_ENV: '{"robot1": "robot1"}', "X": "1"}
+    child = trust_child_env(env, "robot/robot2")
+    assert TOKEN_ENV not in child and ROSTER_ENV not in child and child["X"] == "1"
+    got = keyring_from_env("robot/robot2", child)
+    assert got.me == "robot/robot2"
+    assert got.key == ring("robot/robot2").key and "secret" not in child[KEYS_ENV]
+    assert got.verify == ring("robot/robot2").verify and got.policies == {"robot1": "robot1"}
+    with pytest.raises(ValueError, match="holds the keys of robot/robot2"):
+        keyring_from_env("clock/main", child)
+    assert trust_child_env({"X": "1"}, "robot/robot2") == {"X": "1"}  # no secret: nothing signed
 
 
 def test_rejections_are_rate_limited_per_key_and_counted():
