@@ -12,7 +12,7 @@ Search and Stop.
 
     python examples/external_robot/robot.py --info runs/x/external-robot3.json
     python examples/external_robot/robot.py --fleet beacon --id robot3 --robots 3 \\
-        --connect tcp/127.0.0.1:7447 --beacons "0,1.7;-1.6,-0.9;1.6,-0.9"     # token: $FLEXMLFD_SESSION_TOKEN
+        --connect tcp/127.0.0.1:7447 --beacons "0,1.7;-1.6,-0.9;1.6,-0.9"     # its keys: $FLEXMLFD_KEYS
 
 Exit status: 0 at the session's stop tick (or on SIGTERM/SIGINT), 2 for bad arguments, 4 when one of
 its own values is outside its declared range (an error at its source, as the contract asks; the shipped
@@ -24,19 +24,22 @@ from __future__ import annotations
 import argparse
 import hashlib
 import hmac
+import itertools
 import json
 import math
 import os
 import queue
 import random
+import secrets
 import signal
+import struct
 import sys
 import time
 
 import numpy as np
 import zenoh
 
-TOKEN_ENV = "FLEXMLFD_SESSION_TOKEN"
+KEYS_ENV = "FLEXMLFD_KEYS"  # this robot's keyring (JSON), as OUT/external-<id>.json's "keys"
 ACTIONS = ("Forward", "Left", "Right", "Search", "Stop")
 FAR_MM, FAR_RAD = 4000.0, 1.8  # a beacon not in view
 MAX_COUNT = 10**9
@@ -44,6 +47,79 @@ MAX_COUNT = 10**9
 
 def say(*parts) -> None:
     print("external robot:", *parts, file=sys.stderr, flush=True)
+
+
+# ---------------------------------------------------------------- signing (docs/robot-contract.md)
+class Signing:
+    """This robot's keyring: it signs every put, query and reply with a header (who, incarnation,
+    number, wall time, nonce) and one MAC per member of the roster (keyed BLAKE2s-128 over SHA-256 of
+    header, key and payload), and takes only what carries a valid MAC for it, from the key's owner,
+    signed within 60 s and newer than the last message from that sender on that key."""
+
+    FIXED = struct.Struct(">QQQ")
+
+    def __init__(self, ring: dict | None):
+        self.on = ring is not None
+        if not self.on:
+            return
+        self.me, self.roster = ring["me"], list(ring["roster"])
+        self.slot = self.roster.index(self.me)
+        own = bytes.fromhex(ring["key"])  # K_me; K_{me->r} = HMAC-SHA256(K_me, "to " + r)
+        self.to = {r: hmac.digest(own, b"to " + r.encode(), "sha256") for r in self.roster}
+        self.verify = {s: bytes.fromhex(k) for s, k in ring["verify"].items()}  # K_{s->me}
+        self.incarnation, self.numbers, self.last = time.time_ns(), itertools.count(1), {}
+
+    def sign(self, kind: bytes, key: str, payload: bytes, nonce: bytes = bytes(16), to: list[str] | None = None):
+        if not self.on:
+            return None
+        me = self.me.encode()
+        head = b"F2" + kind + bytes([len(me)]) + me
+        head += self.FIXED.pack(self.incarnation, next(self.numbers), time.time_ns()) + nonce
+        d = hashlib.sha256(head + key.encode() + b"\x00" + payload).digest()
+        keys = [self.to[r] for r in (to or self.roster)]
+        return (
+            head
+            + struct.pack(">H", len(keys))
+            + b"".join(hashlib.blake2s(d, key=k, digest_size=16).digest() for k in keys)
+        )
+
+    def check(self, kind: bytes, key: str, payload: bytes, attachment, owner, nonce: bytes | None = None):
+        """(why not, the header's sender and nonce): ``owner(sender)`` says whether the sender may send it."""
+        if not self.on:
+            return None, None
+        a = attachment.to_bytes() if attachment is not None else b""
+        if len(a) < 4 or a[:3] != b"F2" + kind:
+            return "not signed with this session's keys", None
+        end = 4 + a[3] + self.FIXED.size + 16
+        if len(a) < end + 2:
+            return "a cut signature", None
+        sender = a[4 : 4 + a[3]].decode(errors="replace")
+        inc, num, ts = self.FIXED.unpack_from(a, 4 + a[3])
+        got_nonce, (count,) = a[end - 16 : end], struct.unpack_from(">H", a, end)
+        slot = 0 if kind == b"R" else self.slot
+        k = self.verify.get(sender)
+        if k is None or len(a) != end + 2 + 16 * count or slot >= count:
+            return f"signed as {sender!r}: not a member, or not for this robot", None
+        d = hashlib.sha256(a[:end] + key.encode() + b"\x00" + payload).digest()
+        mac = a[end + 2 + 16 * slot : end + 2 + 16 * (slot + 1)]
+        if not hmac.compare_digest(hashlib.blake2s(d, key=k, digest_size=16).digest(), mac):
+            return f"bad signature for {sender}", None
+        if not owner(sender):
+            return f"signed by {sender}, which does not own {key}", None
+        if abs(time.time_ns() - ts) > 60e9:
+            return f"signed too long ago by {sender} (a replay)", None
+        if kind == b"R":
+            return (None, (sender, got_nonce)) if got_nonce == nonce else ("a reply to another query", None)
+        last = self.last.get((sender, key))
+        if last is not None and (inc, num) <= last:
+            return f"not newer than the last from {sender} on this key (a replay)", None
+        self.last[(sender, key)] = (inc, num)
+        return None, (sender, got_nonce)
+
+
+def owned_by(role: str, ident: str | None = None):
+    """The owner test of a key: the role, and the id if given (e.g. only lci/robot3 puts robot3's action)."""
+    return lambda sender: sender.partition("/")[0] == role and (ident is None or sender.partition("/")[2] == ident)
 
 
 # ---------------------------------------------------------------- the world (its own physics)
@@ -230,7 +306,7 @@ class Wire:
     def __init__(self, args, inbox: queue.SimpleQueue):
         self.prefix = f"flexmlfd/{args.fleet}"
         self.me = args.id
-        self.key = args.token.encode() if args.token else None
+        self.signing = Signing(args.keys)
         self.inbox = inbox
         self.dropped = 0
         conf = zenoh.Config()
@@ -245,15 +321,15 @@ class Wire:
     def k(self, *chunks: str) -> str:
         return "/".join((self.prefix, *chunks))
 
-    # signing: HMAC-SHA256(token, key + b"\0" + payload) as the attachment
-    def sign(self, key: str, payload: bytes) -> bytes | None:
-        return hmac.new(self.key, key.encode() + b"\x00" + payload, hashlib.sha256).digest() if self.key else None
-
-    def genuine(self, key: str, payload: bytes, attachment) -> bool:
-        if self.key is None:
-            return True
-        got = attachment.to_bytes() if attachment is not None else b""
-        return hmac.compare_digest(self.sign(key, payload), got)
+    def owner(self, key: str):
+        """Who may put ``key`` (its chunks after the fleet): the clock the clock, a robot's LCI its
+        action, robot <rid> the rest of robot/<rid>/..."""
+        chunks = key[len(self.prefix) + 1 :].split("/")
+        if chunks[0] == "clock":
+            return owned_by("clock")
+        if chunks[2:] == ["action"]:
+            return owned_by("lci", chunks[1])
+        return owned_by("robot", chunks[1])
 
     def put(self, key: str, schema: str, msg: dict) -> None:
         pub = self.pubs.get(key)
@@ -265,12 +341,14 @@ class Wire:
             )
             self.pubs[key] = pub
         payload = json.dumps(msg, separators=(",", ":")).encode()
-        pub.put(payload, attachment=self.sign(key, payload))
+        pub.put(payload, attachment=self.signing.sign(b"P", key, payload))
 
-    def take(self, tag: str, schema: str, key: str, payload: bytes, encoding, attachment) -> None:
-        """Check a received message (this session's signature, its schema name, JSON) and queue it."""
-        if not self.genuine(key, payload, attachment):
-            self.drop(key, "not signed with this session's token")
+    def take(self, tag: str, schema: str, key: str, payload: bytes, encoding, attachment, nonce=None) -> None:
+        """Check a received message (its signature, its sender, its schema name, JSON) and queue it;
+        ``nonce``: a reply to our query with it."""
+        why, _ = self.signing.check(b"P" if nonce is None else b"R", key, payload, attachment, self.owner(key), nonce)
+        if why:
+            self.drop(key, why)
             return
         if str(encoding).split(";", 1)[-1] != f"flexmlfd.{schema}":
             self.drop(key, f"encoding {encoding} is not flexmlfd.{schema}")
@@ -306,22 +384,25 @@ class Wire:
         (key, message) pairs from ``answer()``, each reply signed with its own key."""
 
         def cb(query: zenoh.Query) -> None:
+            k = str(query.key_expr)
+            why, auth = self.signing.check(b"Q", k, b"", query.attachment, lambda sender: True)  # any member reads
+            if why:
+                self.drop(k, f"read {why}")
+                return
             for k, msg in answer():
                 body = json.dumps(msg, separators=(",", ":")).encode()
-                query.reply(
-                    k,
-                    body,
-                    encoding=zenoh.Encoding("application/json;flexmlfd.SharedFeature"),
-                    attachment=self.sign(k, body),
-                )
+                att = None if auth is None else self.signing.sign(b"R", k, body, auth[1], [auth[0]])
+                query.reply(k, body, encoding=zenoh.Encoding("application/json;flexmlfd.SharedFeature"), attachment=att)
 
         self.decls.append(self.session.declare_queryable(key, cb))
 
     def get(self, key: str, tag: str, schema: str) -> None:
-        for reply in self.session.get(key, timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE):
+        nonce = secrets.token_bytes(16)  # its replies must carry it
+        att = self.signing.sign(b"Q", key, b"", nonce)
+        for reply in self.session.get(key, timeout=2.0, consolidation=zenoh.ConsolidationMode.NONE, attachment=att):
             s = reply.ok
             if s is not None:
-                self.take(tag, schema, str(s.key_expr), s.payload.to_bytes(), s.encoding, s.attachment)
+                self.take(tag, schema, str(s.key_expr), s.payload.to_bytes(), s.encoding, s.attachment, nonce)
 
     def watch_alive(self, role: str, tag: str) -> None:
         def cb(sample: zenoh.Sample) -> None:
@@ -606,7 +687,7 @@ class Robot:
 # ---------------------------------------------------------------- arguments
 def arguments(argv: list[str] | None = None):
     ap = argparse.ArgumentParser(description="A beacon-homing robot for a flexmlfd fleet (docs/robot-contract.md).")
-    ap.add_argument("--info", help="the launcher's OUT/external-<id>.json: every value below, the token too")
+    ap.add_argument("--info", help="the launcher's OUT/external-<id>.json: every value below, the keys too")
     ap.add_argument("--fleet", help="the fleet's name (fleet.name in its config)")
     ap.add_argument("--id", help="this robot's id (as in the fleet's config)")
     ap.add_argument("--robots", help="the fleet's robot ids, comma-separated, or their number (robot1..robotN)")
@@ -615,7 +696,7 @@ def arguments(argv: list[str] | None = None):
         "--listen", action="append", default=[], help="a Zenoh endpoint to listen on (default tcp/127.0.0.1:0)"
     )
     ap.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (default peer)")
-    ap.add_argument("--token", help=f"the session token (default ${TOKEN_ENV}; none: nothing signed or checked)")
+    ap.add_argument("--keys", help=f"this robot's keyring, a JSON file (default ${KEYS_ENV}; none: nothing signed)")
     ap.add_argument("--clock", choices=["lockstep", "wall"], help="the fleet's clock.mode (default lockstep)")
     ap.add_argument("--seed", type=int, help="fleet.seed: the start poses (default 1)")
     ap.add_argument("--beacons", help='beacon positions in metres, "x,y;x,y;..." (default the shipped three)')
@@ -638,7 +719,14 @@ def arguments(argv: list[str] | None = None):
     a.connect = a.connect or z.get("connect", [])
     a.mode = a.mode or z.get("mode", "peer")
     a.listen = a.listen or z.get("listen") or ["tcp/127.0.0.1:0"]
-    a.token = a.token or os.environ.get(TOKEN_ENV) or info.get("token")
+    if a.keys:
+        a.keys = json.loads(open(a.keys).read())
+    elif os.environ.get(KEYS_ENV):
+        a.keys = json.loads(os.environ[KEYS_ENV])
+    else:
+        a.keys = info.get("keys")
+    if a.keys is not None and a.keys.get("me") != f"robot/{a.id}":
+        ap.error(f"the keyring is {a.keys.get('me')}'s, not robot/{a.id}'s")
     a.clock = a.clock or info.get("clock", {}).get("mode", "lockstep")
     a.seed = a.seed if a.seed is not None else info.get("seed", 1)
     a.features = info.get("features", [])
@@ -676,7 +764,7 @@ def main(argv: list[str] | None = None) -> int:
         token = wire.session.liveliness().declare_token(k("alive", "robot", me))
         say(
             f"{me} up: fleet {args.fleet}, {len(args.robots)} robots, {args.mode} to {args.connect}, "
-            f"{'signed' if args.token else 'unsigned'}, {args.clock} clock"
+            f"{'signed' if args.keys else 'unsigned'}, {args.clock} clock"
         )
         rc = robot.run()
         token.undeclare()

@@ -9,6 +9,7 @@ supervision loop ``fleet.launch.supervisor``.
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import signal
@@ -19,7 +20,7 @@ from pathlib import Path
 
 from fleet import topology
 from fleet.bus.keys import Keys
-from fleet.bus.trust import TOKEN_ENV, new_token
+from fleet.bus.trust import POLICIES_ENV, ROSTER_ENV, TOKEN_ENV, new_token, session_roster
 from fleet.bus.zconfig import ZenohSettings, fleet_mode, free_port
 from fleet.config import Config, ConfigError, load_config
 from fleet.launch.processes import Proc, external_robots, failure, plan, wants_gui, write_external
@@ -170,8 +171,8 @@ def _run(
         recorder.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
     for p in procs:
         p.budget = RestartBudget(cfg.supervision.max_restarts, cfg.supervision.restart_period_s)
-    env = child_env()
-    write_external(cfg, outp, child, env.get(TOKEN_ENV))  # OUT/external-<id>.json: what their programs need
+    env = child_env(cfg)
+    write_external(cfg, outp, child, env)  # OUT/external-<id>.json: what their programs need
     keys = Keys(cfg.fleet.name)
     signals: list[int] = []  # SIGINT / SIGTERM received, in order
     old_handlers = _catch_signals(signals)
@@ -223,10 +224,14 @@ def prepare_out(cfg: Config, out: str, resume: bool, record: str | None) -> Path
     return outp
 
 
-def child_env() -> dict:
-    """The environment every child process starts with: this one's, plus the session's signing token."""
+def child_env(cfg: Config | None = None) -> dict:
+    """The environment the children start from: this one's, plus the session's secret and roster, from
+    which each child is handed its own keyring instead (``Proc.start``: fleet.bus.trust.child_env)."""
     env = dict(os.environ)
-    env.setdefault(TOKEN_ENV, new_token())  # every child signs what it sends with it (fleet/bus/trust.py)
+    env.setdefault(TOKEN_ENV, new_token())  # the launcher's alone: each child gets its own keys from it
+    if cfg is not None:
+        env[ROSTER_ENV] = ",".join(session_roster(cfg.robot_ids))  # every member's MAC vector, in this order
+        env[POLICIES_ENV] = json.dumps({r: cfg.policy_id(r) for r in cfg.robot_ids})  # who trains which
     env.setdefault("PYTHONUNBUFFERED", "1")
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         env.setdefault(var, "1")  # tiny matrices: BLAS threads only fight the other processes for 2 cores

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fleet import topology
-from fleet.bus.trust import TOKEN_ENV
+from fleet.bus.trust import KEYS_ENV, KEYS_FIELD
+from fleet.bus.trust import child_env as keyed_env
 from fleet.bus.zconfig import ZenohSettings
 from fleet.config import Config
 from fleet.launch.supervision import RestartBudget, cause, tail
@@ -40,6 +41,7 @@ class Proc:
     def start(self, env) -> None:
         f = open(self.log_path, "ab")
         argv = self.argv + list(self.rejoin_args) if self.restarts else self.argv
+        env = keyed_env(env, f"{self.role}/{self.ident}")  # its own keys, not the session's secret
         self.popen = subprocess.Popen(
             argv, stdout=f, stderr=subprocess.STDOUT, env=env, start_new_session=True, preexec_fn=die_with_parent
         )
@@ -82,11 +84,12 @@ def external_robots(cfg: Config) -> list[str]:
     return [e.id for e in cfg.robot_entries() if e.external or e.id in cfg.robots.external]
 
 
-def write_external(cfg: Config, out: Path, settings: ZenohSettings, token: str | None) -> list[Path]:
+def write_external(cfg: Config, out: Path, settings: ZenohSettings, env: dict) -> list[Path]:
     """OUT/external-<id>.json for every external robot: what its program needs to join this session (the
-    fleet name, its id, the Zenoh mode and endpoints, the session token it signs with, the clock, its
-    features with their declared ranges, its actions, the config's [world] and [task]); mode 600, since
-    it holds the token. Each is also said on stderr. Returns the files written."""
+    fleet name, its id, the Zenoh mode and endpoints, its own keyring to sign and check with, from the
+    launcher's ``env``, the clock, its features with their declared ranges, its actions, the config's
+    [world] and [task]); mode 600, since it holds its keys. Each is also said on stderr. Returns the
+    files written."""
     ids, written = cfg.robot_ids, []
     for rid in external_robots(cfg):
         mine = cfg.for_robot(rid)
@@ -104,8 +107,8 @@ def write_external(cfg: Config, out: Path, settings: ZenohSettings, token: str |
                 "listen": [] if settings.mode == "client" else ["tcp/127.0.0.1:0"],
                 "multicast": settings.multicast,
             },
-            "token_env": TOKEN_ENV,
-            "token": token,
+            "keys_env": KEYS_ENV,
+            KEYS_FIELD: keyring_of(env, f"robot/{rid}"),
             "clock": {"mode": cfg.clock.mode, "tick_s": cfg.clock.tick_s, "speed": cfg.clock.speed},
             "features": [f.model_dump() for f in mine.features],
             "actions": list(mine.actions),
@@ -120,12 +123,18 @@ def write_external(cfg: Config, out: Path, settings: ZenohSettings, token: str |
         written.append(path)
         print(
             f"external robot {rid}: not started here; start its program against {', '.join(settings.connect)} "
-            f"(fleet {cfg.fleet.name!r}; endpoints and session token in {path}). The clock waits for "
+            f"(fleet {cfg.fleet.name!r}; endpoints and its keys in {path}). The clock waits for "
             f"alive/robot/{rid} before tick 0.",
             file=sys.stderr,
             flush=True,
         )
     return written
+
+
+def keyring_of(env: dict, who: str) -> dict | None:
+    """The keyring the launcher hands ``who`` (None: nothing is signed in this session)."""
+    text = keyed_env(env, who).get(KEYS_ENV)
+    return json.loads(text) if text else None
 
 
 def plan(cfg: Config, cfg_path: Path, out: Path, settings: ZenohSettings, gui: bool = False) -> list[Proc]:

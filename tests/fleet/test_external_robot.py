@@ -14,7 +14,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from fleet.bus.trust import TOKEN_ENV, Signer
+from fleet.bus.trust import KEYS_ENV, PUT, REPLY, Keyring, Signer, session_roster
 from fleet.config import ConfigError
 from fleet.launch.launcher import overrides_from, run
 from lci.log import read_log
@@ -59,8 +59,46 @@ def test_the_examples_signature_is_the_sessions():
     spec = importlib.util.spec_from_file_location("external_robot", EXAMPLE)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
+    roster = session_roster(["robot1", "robot2", "robot3"])
+    mine = mod.Signing(json.loads(Keyring.derive("s3cret", roster, "robot/robot3").to_json()))
+    clock, lci = (Signer(Keyring.derive("s3cret", roster, who)) for who in ("clock/main", "lci/robot3"))
     key, payload = "flexmlfd/beacon/robot/robot3/pose", b'{"tick":1}'
-    assert mod.Wire.sign(SimpleNamespace(key=b"0123abcd"), key, payload) == Signer("0123abcd").sign(key, payload)
+    att = mine.sign(b"P", key, payload)
+    assert clock.check(key, payload, att) is None and lci.check(key, payload, att) is None  # every member's MAC
+    assert "a replay" in clock.check(key, payload, att)
+    assert "may not put" in clock.check(
+        key.replace("robot3", "robot1"), payload, mine.sign(b"P", key.replace("robot3", "robot1"), payload)
+    )
+    # and it checks what the members sign: the clock's tick, its LCI's action, not another's
+    tick = clock.put("flexmlfd/beacon/clock", b"{}")
+    assert mine.check(
+        b"P", "flexmlfd/beacon/clock", b"{}", SimpleNamespace(to_bytes=lambda: tick), mod.owned_by("clock")
+    ) == (None, ("clock/main", bytes(16)))
+    again = mine.check(
+        b"P", "flexmlfd/beacon/clock", b"{}", SimpleNamespace(to_bytes=lambda: tick), mod.owned_by("clock")
+    )
+    assert "a replay" in again[0]
+    act = lci.put("flexmlfd/beacon/robot/robot3/action", b"{}")
+    assert (
+        "does not own"
+        in mine.check(
+            b"P",
+            "flexmlfd/beacon/robot/robot3/action",
+            b"{}",
+            SimpleNamespace(to_bytes=lambda: act),
+            mod.owned_by("lci", "robot2"),
+        )[0]
+    )
+    # a reply to a member's query: bound to its nonce
+    q, nonce = lci.query("flexmlfd/beacon/robot/robot3/state/shared/*", b"")
+    why, auth = mine.check(
+        b"Q", "flexmlfd/beacon/robot/robot3/state/shared/*", b"", SimpleNamespace(to_bytes=lambda: q), lambda s: True
+    )
+    assert why is None and auth == ("lci/robot3", nonce)
+    k = "flexmlfd/beacon/robot/robot3/state/shared/myBeaconID"
+    reply = mine.sign(b"R", k, b"{}", nonce, ["lci/robot3"])
+    assert lci.check_reply(k, b"{}", reply, nonce, set()) is None
+    assert PUT == b"P" and REPLY == b"R"
 
 
 def test_an_external_robot_not_in_the_fleet_stops_the_run_before_anything_starts(tmp_path):
@@ -97,7 +135,7 @@ class External:
             argv += ["--clock", i["clock"]["mode"], "--seed", str(i["seed"]), "--mode", i["zenoh"]["mode"]]
             argv += [a for ep in i["zenoh"]["connect"] for a in ("--connect", ep)]
             argv += ["--turn-rps", str(i["world"]["turn_rps"]), "--beacons", "0,1.7;-1.6,-0.9;1.6,-0.9"]
-            env = {**os.environ, TOKEN_ENV: i["token"]}
+            env = {**os.environ, KEYS_ENV: json.dumps(i["keys"])}
         log = open(self.out / "external.log", "w")
         self.proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env)
         log.close()
@@ -130,7 +168,8 @@ def run_with_external(out: Path, robots: int, rid: str, extra: dict, by_args: bo
 
 def check_session(out: Path, s: dict, ext: External, robots: int, rid: str) -> None:
     assert ext.rc == 0, (out / "external.log").read_text()[-2000:]
-    assert ext.mode == 0o600 and ext.info["token"] and ext.info["robot"] == rid and ext.info["fleet"] == "beacon"
+    assert ext.mode == 0o600 and ext.info["robot"] == rid and ext.info["fleet"] == "beacon"
+    assert ext.info["keys"]["me"] == f"robot/{rid}" and "token" not in ext.info  # its keys, not the secret
     assert not (out / "proc" / f"robot-{rid}.log").exists()
     assert s["learned"] is True, s
     assert set(s["demonstrations_per_robot"]) == {f"robot{i + 1}" for i in range(robots)}
