@@ -93,6 +93,7 @@ class Lci(TeacherCommands, Peers):
         self.teacher_gone = False
         self.teacher_back = False  # the teacher's token came back: say the pending request again
         self.policy_gone = False
+        self.trained = 0  # how many of this LCI's train requests the service holds: what the next extends
         # when a token went (wall clock, fault handling only): lockstep ticks wait this long for the
         # teacher or the policy service to come back (restarted), then go on without
         self.gone_since = {"teacher": 0.0, "policy": 0.0}
@@ -149,17 +150,35 @@ class Lci(TeacherCommands, Peers):
             return True
         if self.policy_gone:
             return False  # sent when it is back (policy_restarted)
-        req = TrainRequest(
-            add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
-            remove=list(self.unremoved),
-            model=self.replica_on,
-        )
-        replies = self.node.get(self.keys.policy_train(self.pid), req, timeout=timeout or self.cfg.clock.peer_timeout_s)
-        if replies and replies[0][1].ok:
-            self.untrained, self.unremoved = [], []
-            if self.replica_on:
-                self.took_model(replies[0][1].model)
-            return True
+        for _ in range(3):  # a stale or a too-new request is answered with the version to extend: again with it
+            req = TrainRequest(
+                add=[TrainPoint(id=r.point_id, x=r.state.vector, label=r.action) for r in self.untrained],
+                remove=list(self.unremoved),
+                model=self.replica_on,
+                source=self.rid,
+                extends=self.trained,
+            )
+            timeout = timeout or self.cfg.clock.peer_timeout_s
+            replies = self.node.get(self.keys.policy_train(self.pid), req, timeout=timeout)
+            if not replies:
+                break
+            r = replies[0][1]
+            if r.ok and r.taken:
+                self.trained = r.source_version
+                self.untrained, self.unremoved = [], []
+                if self.replica_on:
+                    self.took_model(r.model)
+                return True
+            if r.source_version == req.extends and not r.ok:  # refused for what it holds, not its version
+                break
+            log.info(
+                "lci %s: policy %s holds %d of its requests, not %d: resending",
+                self.rid,
+                self.pid,
+                r.source_version,
+                req.extends,
+            )
+            self.trained = r.source_version
         self.model = None  # the service may or may not hold these points now: ask it until a train succeeds
         err = replies[0][1].error if replies else "no reply"
         log.warning("lci %s: policy %s did not take %d points: %s", self.rid, self.pid, len(req.add), err)

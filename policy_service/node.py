@@ -40,6 +40,8 @@ class PolicyService:
         self.estimator = make_classifier(cfg.policy.classifier, cfg.policy.params)
         self.datasets = {p: Dataset() for p in self.pids}
         self.models: dict[str, Model] = {p: empty_model(self.params_by[p]) for p in self.pids}
+        # (policy, source LCI) -> how many of its train requests were taken: the version the next extends
+        self.sources: dict[tuple[str, str], int] = {}
         self.fit_seconds: list[float] = []
 
     def check_pid(self, pid: str) -> None:
@@ -62,6 +64,26 @@ class PolicyService:
             version=model.version,
         )
 
+    def source_version(self, pid: str, source: str) -> int:
+        return self.sources.get((pid, source), 0)
+
+    def stale(self, pid: str, req: TrainRequest, sender: str | None = None) -> bool:
+        """True for a duplicate or stale request (it extends fewer of its source's requests than were
+        taken: answered with the current state, nothing changed). ValueError for one signed by another
+        LCI than its source, or one that extends requests this service never took (it restarted, or one
+        was lost: the LCI resends from the version in the reply)."""
+        self.check_pid(pid)
+        if sender is not None and sender != f"lci/{req.source}":
+            raise ValueError(f"a train request for source {req.source!r} signed by {sender}")
+        if not req.source:
+            return False
+        have = self.source_version(pid, req.source)
+        if req.extends > have:
+            raise ValueError(
+                f"extends {req.extends} of {req.source}'s requests, this service holds {have}: resend from {have}"
+            )
+        return req.extends < have
+
     def apply(self, pid: str, req: TrainRequest) -> tuple[dict, int]:
         self.check_pid(pid)
         params = self.params_by[pid]
@@ -73,6 +95,8 @@ class PolicyService:
                 raise ValueError(f"point {p.id!r}: label {p.label!r} is not one of the actions {list(params.actions)}")
         ds = self.datasets[pid]
         ds.apply([(p.id, p.x, p.label) for p in req.add], req.remove, params.actions)
+        if req.source:
+            self.sources[(pid, req.source)] = req.extends + 1
         return dict(ds.points), ds.version
 
     def refit(self, pid: str, points: dict, version: int) -> Model:
@@ -163,12 +187,35 @@ class ServiceShell:
                 item.query.reply_err(str(exc))
                 item.query.drop()
         elif item.tag == "train":
-            pid = self.keys.robot_of(item.key)
+            pid, req = self.keys.robot_of(item.key), item.msg
             try:
-                svc.apply(pid, item.msg)
+                if svc.stale(pid, req, item.sender):  # a duplicate or a stale one: the current state, no change
+                    have = svc.source_version(pid, req.source)
+                    node.refuse(
+                        item.key,
+                        f"a duplicate or stale train request of {req.source} (extends {req.extends}, "
+                        f"{have} taken): answered with the current state, nothing changed",
+                        "refused",
+                    )
+                    model = svc.models[pid]
+                    wire = getattr(model, "wire", None) if req.model else None
+                    node.reply(
+                        item,
+                        TrainReply(
+                            ok=True,
+                            taken=False,
+                            points=model.points,
+                            version=model.version,
+                            model=wire,
+                            source_version=have,
+                        ),
+                    )
+                    return self.over()
+                svc.apply(pid, req)
             except ValueError as exc:
                 node.refuse(item.key, str(exc), "refused")
-                node.reply(item, TrainReply(ok=False, error=str(exc)))
+                have = svc.source_version(pid, req.source) if pid in svc.pids else 0
+                node.reply(item, TrainReply(ok=False, error=str(exc), source_version=have))
                 return self.over()
             if self.fits.train(pid, item):
                 self.start_fit(pid)
@@ -191,7 +238,11 @@ class ServiceShell:
         for i in done:
             if item.tag == "fitted":
                 model = result.wire if i.msg.model else None  # encoded once, by the fit (policy.answering)
-                self.node.reply(i, TrainReply(ok=True, points=result.points, version=result.version, model=model))
+                have = self.svc.source_version(pid, i.msg.source)
+                reply = TrainReply(
+                    ok=True, points=result.points, version=result.version, model=model, source_version=have
+                )
+                self.node.reply(i, reply)
                 trace.mark("replied_train", -1, pid)
             else:
                 self.node.reply(i, TrainReply(ok=False, error=f"fit failed: {result}"))

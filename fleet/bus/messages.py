@@ -288,9 +288,16 @@ class TrainPoint(Msg):
 
 
 class TrainRequest(Msg):
+    """Points to add and ids to remove. ``source``: the LCI's robot id; ``extends``: how many of this
+    source's requests the service had taken when it was made (the dataset version it extends): the
+    service takes it only if that is still so, and answers a duplicate or stale one with its current
+    state (issue 26). An empty ``source``: not versioned (taken as it comes)."""
+
     add: list[TrainPoint] = []
     remove: list[str] = []
     model: bool = False  # reply with the fitted policy (an LCI that decides with its own copy of it)
+    source: str = ""
+    extends: Count = 0
 
 
 class Array(Msg):
@@ -345,6 +352,8 @@ class TrainReply(Msg):
     points: Count = 0
     version: Count = 0
     model: PolicyModel | None = None  # asked for (TrainRequest.model): the policy after this fit
+    taken: bool = True  # False: a duplicate or stale request, answered with the current state
+    source_version: Count = 0  # the service's count of the source's requests (what the next one extends)
 
 
 SCHEMAS: dict[str, type[Msg]] = {

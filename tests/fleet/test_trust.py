@@ -281,3 +281,36 @@ def test_a_bad_train_point_never_reaches_a_dataset(cfg):
         svc.answer(pid, PolicyQuery(states=[[1e6] * 10]))
     svc.apply(pid, TrainRequest(add=[good]))
     assert set(ds.points) == {"a"}
+
+
+def test_a_duplicate_stale_or_reordered_train_request_changes_nothing(cfg):
+    svc = PolicyService(cfg)
+    pid = sorted(svc.pids)[0]
+    ds = svc.datasets[pid]
+
+    def req(n: int, *ids: str, remove=()) -> TrainRequest:
+        add = [TrainPoint(id=i, x=[100.0, 0.0] * 3 + [-1.0, 0.0, 0.0, 0.0], label="Stop") for i in ids]
+        return TrainRequest(add=add, remove=list(remove), source="robot1", extends=n)
+
+    first, second, undo = req(0, "a", "b"), req(1, "c"), req(2, remove=["a"])
+    # an LCI's requests as sent: each extends the ones before
+    for r in (first, second, undo):
+        assert not svc.stale(pid, r, "lci/robot1")
+        svc.apply(pid, r)
+    after = (dict(ds.points), ds.version, svc.source_version(pid, "robot1"))
+    assert set(after[0]) == {"b", "c"} and after[2] == 3
+    # the same again, in any order: stale, so nothing is applied (the undone point does not come back)
+    for r in (second, first, undo, first):
+        assert svc.stale(pid, r, "lci/robot1")
+    assert (dict(ds.points), ds.version, svc.source_version(pid, "robot1")) == after
+    # one that extends requests this service never took (it restarted, or one was lost): refused
+    with pytest.raises(ValueError, match="resend from 3"):
+        svc.stale(pid, req(5, "z"), "lci/robot1")
+    # in another's name: refused, whoever signed it
+    with pytest.raises(ValueError, match="signed by lci/robot2"):
+        svc.stale(pid, req(3, "z"), "lci/robot2")
+    # a restarted service holds nothing: an LCI's next request is refused with the version to resend from
+    fresh = PolicyService(cfg)
+    with pytest.raises(ValueError, match="resend from 0"):
+        fresh.stale(pid, req(3, "b", "c"), "lci/robot1")
+    assert not fresh.stale(pid, req(0, "b", "c"), "lci/robot1")
