@@ -147,6 +147,9 @@ class ClockSection(Strict):
     max_training_s: float = Field(default=14400.0, gt=0)
     max_episode_s: float = Field(default=240.0, gt=0)
     clean_episodes: int = Field(default=1, ge=1)  # learned: this many episodes in a row with no request, no correction
+    # ... and every robot that acts has acted on its policy this many steps in a row with no request and no
+    # correction (0: not asked; fleet/lockstep/episodes.py)
+    certify_steps: int = Field(default=0, ge=0)
     autonomy_window_s: float = Field(default=30.0, gt=0)
     peer_timeout_s: float = Field(default=20.0, gt=0)
     # before tick 0: how long the clock waits for the whole fleet (0: 6 x peer_timeout_s + 2 s per process);

@@ -8,7 +8,9 @@ episode the same way:
 - a tick ends the episode when the task's ``episode_done`` holds over the robots that take part: those
   that have joined (``robots.stagger_s``) and are in a mode in which they act (``episode_verdict``);
 - an episode is clean when it completed with no request, no demonstration and no correction and
-  started with every robot in; ``clock.clean_episodes`` clean episodes in a row: learned (``Episodes``).
+  started with every robot in; ``clock.clean_episodes`` clean episodes in a row: learned (``Episodes``),
+  if every robot that acts has also acted on its own policy for ``clock.certify_steps`` steps in a row
+  with no request and no correction (each robot's own certificate, not only the fleet's last episodes).
 """
 
 from __future__ import annotations
@@ -43,10 +45,16 @@ def episode_verdict(task, ctx, states: dict[str, dict], modes: dict[str, str], j
 class Episodes:
     """Episode bookkeeping on plain data."""
 
-    def __init__(self, tick_s: float, max_episode_s: float, all_in_s: float = 0.0, clean_needed: int = 1):
+    def __init__(
+        self, tick_s: float, max_episode_s: float, all_in_s: float = 0.0, clean_needed: int = 1, certify_steps: int = 0
+    ):
         self.tick_s, self.max_ticks = tick_s, max(1, int(round(max_episode_s / tick_s)))
         self.all_in_s = all_in_s  # staggered robots: only an episode started with every robot in can be clean
         self.clean_needed = clean_needed  # learned: this many clean episodes in a row (DESIGN.md: one)
+        self.certify_steps = certify_steps  # ... and every acting robot this many clean steps in a row
+        self.streak: dict[str, int] = {}  # robot -> steps in a row on its policy, no request, no correction
+        self.modes: dict[str, str] = {}  # robot -> its mode at the last tick
+        self.seen_corrections: dict[str, int] = {}
         self.clean_run = 0
         self.episode = 0
         self.start_tick = 0
@@ -58,6 +66,29 @@ class Episodes:
 
     def counts(self, events: dict[str, LciEvent]) -> dict[str, tuple[int, int]]:
         return {r: (e.demonstrations, e.corrections) for r, e in events.items()}
+
+    def count_steps(self, events: dict[str, LciEvent]) -> None:
+        """Each robot's run of steps acted on its own policy (kind ``autonomous``: CBA was confident, or
+        the robot is in autonomous mode) with no request, no demonstration and no correction in between.
+        A robot off or in manual mode starts again from 0 when it is back."""
+        for r, e in events.items():
+            self.modes[r] = e.mode
+            corrected = e.corrections > self.seen_corrections.get(r, e.corrections)
+            self.seen_corrections[r] = e.corrections
+            if e.mode not in metrics.ACTIVE or corrected or e.kind in ("request", "waiting", "demonstrated"):
+                self.streak[r] = 0
+            elif e.kind == "autonomous":
+                self.streak[r] = self.streak.get(r, 0) + 1
+
+    def uncertified(self) -> dict[str, int]:
+        """The robots that act but have not yet acted ``certify_steps`` clean steps in a row: robot -> its run."""
+        if self.certify_steps <= 0:
+            return {}
+        return {
+            r: n
+            for r, n in sorted(self.streak.items())
+            if self.modes.get(r) in metrics.ACTIVE and n < self.certify_steps
+        }
 
     def on_tick(self, tick: int, now: float, events: dict[str, LciEvent], done: bool) -> bool:
         """Record tick ``tick``; return True if the next tick starts a new episode."""
@@ -76,9 +107,14 @@ class Episodes:
             )
             self.clean_run = self.clean_run + 1 if v["record"]["clean"] else 0
             if not self.learned and self.clean_run >= self.clean_needed:
-                self.learned = True
-                v["record"]["learned"] = True
+                short = self.uncertified()
+                if short:  # the fleet's episodes are clean, but not every robot has shown enough yet
+                    v["record"]["uncertified"] = short
+                else:
+                    self.learned = True
+                    v["record"]["learned"] = True
             self.pending_verdict = None
+        self.count_steps(events)
         if self.start_counts is None:
             self.start_counts = counts
         self.requests += sum(1 for e in events.values() if e.kind == "request")
@@ -130,7 +166,13 @@ class Judge:
         self.ctx = self.task.context(cfg)
         self.ids = cfg.robot_ids
         self.starts = {r: cfg.start_time(r) for r in self.ids}  # once: cfg.start_time rebuilds the robot list
-        self.episodes = Episodes(cfg.clock.tick_s, cfg.clock.max_episode_s, cfg.all_started_s, cfg.clock.clean_episodes)
+        self.episodes = Episodes(
+            cfg.clock.tick_s,
+            cfg.clock.max_episode_s,
+            cfg.all_started_s,
+            cfg.clock.clean_episodes,
+            cfg.clock.certify_steps,
+        )
 
     def joined(self, now: float | None) -> list[str]:
         """The robots in the fleet at simulated time ``now`` (None: all, as in an unstaggered fleet)."""
