@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from fleet.bus.keys import Keys
-from fleet.bus.messages import Ack, Handover
+from fleet.bus.messages import Ack, Handover, encode
 from fleet.bus.node import Node
-from fleet.bus.trust import TOKEN_ENV
+from fleet.bus.trust import TOKEN_ENV, Keyring, Signer, session_roster
 from fleet.config import SHIPPED, load_config
 from fleet.inproc.training import Session, train
 from fleet.launch.launcher import overrides_from, run
@@ -212,10 +212,27 @@ BAD = [b"\x00not json", b'{"schema": "other"}', b'{"tick": -5}']
 
 
 def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path, monkeypatch):
-    # the rogue holds the session's token (a member gone wrong): a foreign peer's messages would not even
-    # be decoded (tests/fleet/test_hostile.py)
+    # the rogue holds every member's keys (members gone wrong: each key signed by the role that owns it):
+    # a foreign peer's messages would not even be decoded (tests/fleet/test_hostile.py)
     monkeypatch.setenv(TOKEN_ENV, "malformed-test-token")
     sent = {}
+    roster = session_roster(["robot1", "robot2", "robot3"])
+    as_ = {
+        who: Signer(
+            Keyring.derive("malformed-test-token", roster, who, dict.fromkeys(["robot1", "robot2", "robot3"], "common"))
+        )
+        for who in roster
+    }
+
+    def owner(k: str) -> Signer:
+        rest = k.split("/")[2:]
+        if rest[0] == "clock":
+            return as_["clock/main" if len(rest) == 1 else "teacher/sim"]
+        if rest[0] == "policy":
+            return as_["lci/robot1"]
+        if rest[0] == "lci":
+            return as_["lci/robot1"] if rest[2] in ("request", "event") else as_["gui/main"]
+        return as_["lci/robot1"] if rest[2] == "action" else as_[f"robot/{rest[1]}"]
 
     def rogue(procs, settings):
         def attack():
@@ -244,11 +261,11 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path, mon
                             "text/plain",
                             "application/json;flexmlfd.Pose",
                         ):
-                            node.session.put(k, payload, encoding=enc, attachment=node.signer.sign(k, payload))
+                            node.session.put(k, payload, encoding=enc, attachment=owner(k).put(k, payload))
                 # well-formed, but an object the beacon world cannot take
-                node.publish(
-                    keys.handover("robot2", "robot1"), Handover(tick=0, to="robot1", seq=1, item={"colour": "purple"})
-                )
+                k = keys.handover("robot2", "robot1")
+                body = encode(Handover(tick=0, to="robot1", seq=1, item={"colour": "purple"}))
+                node.session.put(k, body, encoding=Handover.encoding(), attachment=owner(k).put(k, body))
                 replies = []
                 for k in (
                     keys.policy_query("common"),
@@ -263,7 +280,7 @@ def test_malformed_messages_are_dropped_and_logged_without_a_crash(tmp_path, mon
                             k,
                             payload=payload,
                             encoding="application/json;flexmlfd.Demonstration",
-                            attachment=node.signer.sign(k, payload),
+                            attachment=owner(k).query(k, payload)[0],
                             timeout=10,
                         ):
                             replies.append(
