@@ -287,11 +287,21 @@ def dump(doc: dict, f: Fleet) -> str:
 
 
 # ------------------------------------------------------------------ credentials
-def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT, ca: str | None = None) -> dict:
-    """A service's ZENOH_CONFIG; with ``ca`` (PEM) the link is TLS and only that CA's router is trusted."""
+def client_config(
+    user: str, password: str, endpoint: str = ROUTER_ENDPOINT, ca: str | None = None, cert: dict | None = None
+) -> dict:
+    """A service's ZENOH_CONFIG; with ``ca`` (PEM) the link is TLS and only that CA's router is trusted;
+    with ``cert`` ({"key", "cert"}, PEM: fleet.deploy.tls) the service shows the router its own
+    certificate (mutual TLS)."""
     transport: dict = {"auth": {"usrpwd": {"user": user, "password": password}}}
     if ca is not None:
         transport["link"] = {"tls": {"root_ca_certificate_base64": b64(ca)}}
+        if cert is not None:
+            transport["link"]["tls"].update(
+                enable_mtls=True,
+                connect_private_key_base64=b64(cert["key"]),
+                connect_certificate_base64=b64(cert["cert"]),
+            )
     return {
         "mode": "client",
         # -1: keep trying until the router is there (a client started first must not give up)
@@ -303,7 +313,8 @@ def client_config(user: str, password: str, endpoint: str = ROUTER_ENDPOINT, ca:
 
 
 def router_config(cfg, svcs: list[Process], port: int = ROUTER_PORT, tls: dict[str, str] | None = None) -> dict:
-    """The router's config; with ``tls`` (``fleet.deploy.tls.certificates``) it listens on TLS only."""
+    """The router's config; with ``tls`` (``fleet.deploy.tls.certificates``) it listens on TLS only and
+    takes only clients with a certificate of the fleet's CA (mutual TLS)."""
     conf = {
         "mode": "router",
         "listen": {"endpoints": [f"{'tls' if tls else 'tcp'}/0.0.0.0:{port}"]},
@@ -314,7 +325,12 @@ def router_config(cfg, svcs: list[Process], port: int = ROUTER_PORT, tls: dict[s
     if tls:
         conf["transport"] = {
             "link": {
-                "tls": {"listen_private_key_base64": b64(tls["key"]), "listen_certificate_base64": b64(tls["cert"])}
+                "tls": {
+                    "listen_private_key_base64": b64(tls["key"]),
+                    "listen_certificate_base64": b64(tls["cert"]),
+                    "root_ca_certificate_base64": b64(tls["ca"]),  # the clients' certificates: this CA's
+                    "enable_mtls": True,
+                }
             }
         }
     return conf
@@ -342,7 +358,7 @@ def credentials(
     certs = None
     if tls:
         endpoint, host = tls_endpoint(endpoint)
-        certs = certificates(list(dict.fromkeys(["router", host])))
+        certs = certificates(list(dict.fromkeys(["router", host])), clients=[s.name for s in svcs])
     pw = dict(passwords or {})
     for s in svcs:
         pw.setdefault(s.name, _secrets.token_urlsafe(18))
@@ -352,9 +368,8 @@ def credentials(
         "router.json5": json.dumps(router_config(cfg, svcs, tls=certs), indent=1) + "\n",
     }
     for s in svcs:
-        files[f"{s.name}.json5"] = (
-            json.dumps(client_config(s.name, pw[s.name], endpoint, certs["ca"] if certs else None), indent=1) + "\n"
-        )
+        ca, cert = (certs["ca"], certs["clients"][s.name]) if certs else (None, None)
+        files[f"{s.name}.json5"] = json.dumps(client_config(s.name, pw[s.name], endpoint, ca, cert), indent=1) + "\n"
     return files
 
 

@@ -1,11 +1,15 @@
-"""Certificates for a fleet's router link over TLS (``flexmlfd credentials --tls``).
+"""Certificates for a fleet's router links over mutual TLS (``flexmlfd credentials --tls``).
 
 A fresh certificate authority signs one certificate for the router, valid for the names the clients
-connect to (``router`` under compose, the ``--endpoint`` host otherwise); the clients trust only that
-CA. Zenoh takes the PEM texts inline (``*_base64`` keys of ``transport/link/tls``), so the certificates
-travel inside the ZENOH_CONFIG files the credentials already are, and no extra file is mounted. The
-CA's private key is not kept: a new host means new credentials. Made with the ``openssl`` command
-(no Python dependency for a one-off step).
+connect to (``router`` under compose, the ``--endpoint`` host otherwise), and one client certificate
+per service (its name as the subject, for client authentication only). The router asks every client
+for a certificate of that CA and refuses a link without one (Zenoh's ``enable_mtls``), so a process
+that has a service's password but not its certificate, or a certificate of another CA, gets no
+session; the clients trust only that CA for the router. Zenoh takes the PEM texts inline
+(``*_base64`` keys of ``transport/link/tls``), so the certificates travel inside the ZENOH_CONFIG
+files the credentials already are, and no extra file is mounted. The CA's private key is not kept: a
+new host or service means new credentials. Made with the ``openssl`` command (no Python dependency
+for a one-off step).
 """
 
 from __future__ import annotations
@@ -34,8 +38,9 @@ def san(names: list[str]) -> str:
     return "subjectAltName=" + ",".join(out)
 
 
-def certificates(names: list[str], days: int = 3650) -> dict[str, str]:
-    """{"ca": CA certificate, "key": the router's private key, "cert": its certificate}, PEM text."""
+def certificates(names: list[str], days: int = 3650, clients: list[str] = ()) -> dict:
+    """{"ca": CA certificate, "key": the router's private key, "cert": its certificate, "clients":
+    {client: {"key", "cert"}} for each of ``clients``}, PEM text."""
     openssl = shutil.which("openssl")
     if openssl is None:
         raise TlsError("--tls needs the openssl command (Debian: apt-get install openssl)")
@@ -78,6 +83,12 @@ def certificates(names: list[str], days: int = 3650) -> dict[str, str]:
             ],
         ]
         (d / "ext.cnf").write_text(san(names) + "\n")
+        (d / "client.cnf").write_text("extendedKeyUsage=clientAuth\n")
+        for i, name in enumerate(clients):
+            csr = ["-keyout", f"c{i}.key", "-out", f"c{i}.csr", "-subj", f"/CN={name}"]
+            sign = ["-in", f"c{i}.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", f"c{i}.pem"]
+            steps.append([openssl, "req", *ec, *csr])
+            steps.append([openssl, "x509", "-req", *sign, "-days", str(days), "-extfile", "client.cnf"])
         for argv in steps:
             r = subprocess.run(argv, cwd=d, capture_output=True, text=True)
             if r.returncode != 0:
@@ -86,6 +97,10 @@ def certificates(names: list[str], days: int = 3650) -> dict[str, str]:
             "ca": (d / "ca.pem").read_text(),
             "key": (d / "router.key").read_text(),
             "cert": (d / "router.pem").read_text(),
+            "clients": {
+                name: {"key": (d / f"c{i}.key").read_text(), "cert": (d / f"c{i}.pem").read_text()}
+                for i, name in enumerate(clients)
+            },
         }
 
 
