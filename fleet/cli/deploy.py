@@ -51,8 +51,9 @@ def register(sub) -> None:
     c.add_argument(
         "--tls",
         action="store_true",
-        help="TLS between the router and every client: a fresh CA and a "
-        "router certificate for the endpoint's host (needs openssl)",
+        help="mutual TLS between the router and every client: a fresh CA, a router certificate for the "
+        "endpoint's host and a client certificate per service; the router refuses a client without one "
+        "(needs openssl)",
     )
     g = sub.add_parser(
         "compose", help="print a docker compose file for a fleet behind a Zenoh router (needs Docker Compose v2)"
