@@ -106,6 +106,7 @@ class Lci(TeacherCommands, Peers):
         self.latest_clock: int | None = None  # the latest clock tick taken (fleet.bus.plausible judges by it)
         self.ranges = {f.name: (f.min, f.max) for f in cfg.features}  # declared ranges, checked on receipt
         self.last_event: LciEvent | None = None
+        self.last_action: ActionCommand | None = None  # put again to a robot that did its tick again
 
     # ------------------------------------------------------------ policy
     def ask_policy(self, vector: list[float]) -> Answer | None:
@@ -224,6 +225,11 @@ class Lci(TeacherCommands, Peers):
                     node.publish(keys.action(rid), ActionCommand(tick=item.msg.tick - 1, action=None))
         elif item.tag in ("private", "calculated"):
             getattr(self, item.tag)[item.msg.tick] = item.msg
+            last = self.last_action
+            if item.tag == "private" and last is not None and last.tick == item.msg.tick and next_tick == last.tick + 1:
+                # the state of a tick this LCI has decided, again: its robot was restarted after it put the
+                # action, did that tick again, and waits for the action before its next one (issue 27)
+                node.publish(keys.action(rid), last)
         elif item.tag == "shared":
             self.shared[id_of(item.key)] = item.msg.value
             self.shared_version = max(self.shared_version, item.msg.version)
@@ -352,7 +358,8 @@ class Lci(TeacherCommands, Peers):
         if ask:
             trace.mark("q_end", t)
         step = self.core.step(t, clk.time, clk.episode, state, answer)
-        self.node.publish(self.keys.action(self.rid), ActionCommand(tick=t, action=step.action))
+        self.last_action = ActionCommand(tick=t, action=step.action)
+        self.node.publish(self.keys.action(self.rid), self.last_action)
         self.decisions.append(time.perf_counter() - t0)
         trace.mark("decided", t)
         self.queried += ask

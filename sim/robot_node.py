@@ -33,6 +33,7 @@ from fleet.lockstep.loop import Waiter
 from .robot_state import RobotState, starts_episode
 
 log = logging.getLogger(__name__)
+REJOIN_READ_S = 1.5  # a restarted robot reads its teammates' passive-shared values for at most this long
 
 
 class Robot:
@@ -127,20 +128,26 @@ class Robot:
         st, tick = self.st, self.tick
         clk = st.clock[tick]
         # teammates' passive-shared values as they are now (put long ago, only on change): read until
-        # every version their relayed poses announce is in (the first get may go out before this
-        # session has routes to them)
-        for _ in range(10):
+        # every version their relayed poses announce is in, for at most REJOIN_READ_S (the first get may
+        # go out before this session has routes to them; a teammate restarting too has nothing to give
+        # before its first tick, and is heard from at that tick). Between reads this robot answers its
+        # own inbox (teammates' reads of its values): two robots restarting at once each waited out the
+        # other's unanswered get, 10 times 1.2 s (issue 27)
+        deadline = time.monotonic() + REJOIN_READ_S
+        while not self.stop.is_set() and time.monotonic() < deadline:
             short = [
                 r
                 for r, p in clk.poses.items()
                 if r in st.shared_version and r not in st.gone_robots and st.shared_version[r] < p.shared_version
             ]
-            if not short or self.stop.is_set():
+            if not short:
                 break
-            for key, msg in self.node.get(self.keys.shared_any("*"), None, timeout=1.0):
+            for key, msg in self.node.get(self.keys.shared_any("*"), None, timeout=0.3):
                 self.take(Item("shared", key, msg))
+            while not self.node.inbox.empty():
+                self.take(self.node.inbox.get())
             if any(st.shared_version[r] < clk.poses[r].shared_version for r in short):
-                time.sleep(0.2)
+                time.sleep(0.1)
         own = clk.poses.get(self.rid)
         if own is not None:
             self.version, self.handed = own.shared_version, own.handovers

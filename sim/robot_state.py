@@ -45,9 +45,14 @@ class RobotState:
         )
 
     def ready_to_step(self, tick: int, first: int) -> bool:
-        """Lockstep physics of ``tick``: the LCI's action of tick-1 (not for the first tick after a
-        restart: the LCI put it before this robot listened) and every teammate's puts of tick-1."""
-        return (self.lci_gone or tick == first or (tick - 1) in self.actions) and all(
+        """Lockstep physics of ``tick``: the LCI's action of tick-1 and every teammate's puts of tick-1.
+        Neither for the first tick after a restart: the LCI and the teammates put them before this robot
+        listened (``Robot.rejoin`` read the teammates' values since). A teammate restarting at the same
+        time cannot put them again before its own first tick, which waited for this robot's: two robots
+        down at once waited for each other until ``peer_timeout_s`` (issue 27)."""
+        if tick == first:
+            return True
+        return (self.lci_gone or (tick - 1) in self.actions) and all(
             self.heard_from(r, tick - 1, handovers=True) for r in self.poses
         )
 

@@ -113,6 +113,20 @@ def test_a_robot_does_not_wait_for_a_gone_teammate_nor_for_the_action_before_its
     assert not st.ready_to_step(11, first=10)
 
 
+def test_two_robots_restarted_at_once_do_not_wait_for_each_other_at_their_first_tick():
+    """r2 restarted too: the passive-shared version its pose of 9 announces is gone with its old process
+    and it puts nothing before its own first tick, which waited for r1's (issue 27: both gave up after
+    peer_timeout_s). From the next tick on, r1 waits for r2's puts as ever."""
+    st = RobotState("r1", IDS)
+    st.poses["r2"][9] = pose(9, shared_version=5)
+    assert st.ready_to_step(10, first=10)
+    st.poses["r2"][10] = pose(10, shared_version=6)
+    st.actions[10] = "Forward"
+    assert not st.ready_to_step(11, first=10)
+    st.shared_version["r2"] = 6
+    assert st.ready_to_step(11, first=10)
+
+
 def test_fits_are_coalesced_one_at_a_time_per_policy():
     q = FitQueue()
     assert q.train("p", "a") is True  # no fit running: start one
