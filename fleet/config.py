@@ -32,6 +32,7 @@ from fleet.config_sections import (
     Space,
     Strict,
     SupervisionSection,
+    TeacherEntry,
     TeacherSection,
     ZenohSection,
 )
@@ -177,6 +178,46 @@ class Config(Strict):
     @property
     def all_started_s(self) -> float:
         return max((self.start_time(r) for r in self.robot_ids), default=0.0)
+
+    # ---------------------------------------------------------- the teachers
+    def teacher_entries(self) -> list[TeacherEntry]:
+        """Every teacher of the session in rank order (the allocation's order), each with its kind: the
+        ``teacher.team`` list, or ``teacher.count`` of ``teacher.kind`` (one: "sim", the simulated
+        teacher, or "main", the one person at the page; more: sim1..simN or person1..personN)."""
+        t = self.teacher
+        if t.team:
+            return [e if e.kind else e.model_copy(update={"kind": t.kind}) for e in t.team]
+        if t.count == 1:
+            return [TeacherEntry(id="sim" if t.kind == "simulated" else "main", kind=t.kind)]
+        prefix = "sim" if t.kind == "simulated" else "person"
+        return [TeacherEntry(id=f"{prefix}{i + 1}", kind=t.kind) for i in range(t.count)]
+
+    @property
+    def teacher_ids(self) -> list[str]:
+        return [e.id for e in self.teacher_entries()]
+
+    @property
+    def simulated_teachers(self) -> list[str]:
+        """The simulated teachers' ids: each a ``flexmlfd teacher`` process, waited for in lockstep."""
+        return [e.id for e in self.teacher_entries() if e.kind == "simulated"]
+
+    @property
+    def team(self) -> bool:
+        """More than one teacher, or a team listed entry by entry: people are role teacher/<id> pages."""
+        return bool(self.teacher.team) or self.teacher.count > 1
+
+    @property
+    def people(self) -> list[str]:
+        """The ids of the people who teach (each at a page of their own)."""
+        return [e.id for e in self.teacher_entries() if e.kind == "human"]
+
+    def teacher_for(self, tid: str) -> TeacherSection:
+        """``[teacher]`` as teacher ``tid`` has it: the section with its entry's own settings."""
+        for e in self.teacher_entries():
+            if e.id == tid:
+                own = {k: v for k, v in e.model_dump().items() if v is not None and k not in ("id", "port")}
+                return self.teacher.model_copy(update=own)
+        raise ConfigError(f"teacher id {tid!r} is not one of this session's teachers {self.teacher_ids}")
 
 
 def _format(exc: ValidationError, source: str, raw: dict) -> str:

@@ -118,8 +118,35 @@ class Space(Strict):
     actions: list[str] = Field(min_length=2)
 
 
+class TeacherEntry(Strict):
+    """One teacher of a team (``teacher.team``): its id (its liveliness and signing identity is
+    teacher/<id>) and what it does differently from ``[teacher]`` (unset: the section's value)."""
+
+    id: str
+    kind: Literal["simulated", "human"] | None = None
+    demo_response_s: float | None = Field(default=None, ge=0)
+    correction_response_s: float | None = Field(default=None, ge=0)
+    mode_response_s: float | None = Field(default=None, ge=0)
+    response: Literal["constant", "lognormal"] | None = None
+    response_sigma: float | None = Field(default=None, ge=0, le=3)
+    switch_cost_s: float | None = Field(default=None, ge=0)
+    miss_probability: float | None = Field(default=None, ge=0, le=1)
+    port: int | None = Field(default=None, ge=0, le=65535)  # a person's page (default: gui.port + its place)
+
+    @field_validator("id")
+    @classmethod
+    def _id(cls, v: str) -> str:
+        check_chunk(v, "teacher id")
+        return v
+
+
 class TeacherSection(Strict):
     kind: Literal["simulated", "human"] = "simulated"
+    # several teachers share the fleet (fleet/teacher/allocation.py): a count (ids sim1..simN, or
+    # person1..personN for people) or a team of entries, each with its own settings
+    count: int = Field(default=1, ge=1, le=100)
+    team: list[TeacherEntry] = []
+    allocation: str = "shared"  # who serves which request or robot: shared | partition | priority | dotted path
     demo_response_s: float = Field(default=2.0, ge=0)
     correction_response_s: float = Field(default=2.0, ge=0)
     selection: str = "fifo"
@@ -139,6 +166,17 @@ class TeacherSection(Strict):
     # (below its tau_conf or beyond tau_dist: the LCI's event says so, and the GUI shows it)
     cba_on: Literal["any", "unsure"] = "any"
     mode_response_s: float = Field(default=2.0, ge=0)  # simulated seconds per mode switch (one click)
+
+    @model_validator(mode="after")
+    def _team(self) -> TeacherSection:
+        if self.team and self.count not in (1, len(self.team)):
+            raise ValueError(
+                f"teacher.count = {self.count} and teacher.team ({len(self.team)} teachers) disagree; give one"
+            )
+        ids = [e.id for e in self.team]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"teacher.team: duplicate ids in {ids}")
+        return self
 
 
 class ClockSection(Strict):

@@ -229,6 +229,58 @@ def return_on_human_effort(successes: int, teacher_s: float, untaught: float | N
     return float("inf") if successes else 0.0
 
 
+# ---------------------------------------------------------------- interactive fleet learning (IFL) metrics
+# Fleet-DAgger / the IFL benchmark (Hoque et al., CoRL 2022) report, beside success, the teachers' time,
+# how long robots sit idle waiting for one, and hard resets; here from a run's records, the teachers'
+# command logs (OUT/teacher-<id>.jsonl: one row per command with its duration "dur") and its episodes.
+def teacher_time(commands: list[dict]) -> float:
+    """Simulated seconds a teacher spent: the durations of its commands (a demonstration, a correction, a
+    mode switch each take the teacher's time whether the LCI took the command or not)."""
+    return sum(float(c.get("dur", 0.0)) for c in commands)
+
+
+def teacher_accounts(commands: dict[str, list[dict]], session_s: float, kinds: dict[str, str] | None = None) -> dict:
+    """Per teacher: busy time (its commands' durations), idle time (the rest of the ``session_s`` it was
+    part of), its share busy, and what it gave: demonstrations, corrections, mode changes, and of them the
+    ones the LCI refused (another teacher was first, the request was withdrawn). ``commands``: teacher ->
+    its command log's rows; ``kinds``: teacher -> simulated | human."""
+    out = {}
+    for tid in sorted(commands):
+        rows = commands[tid]
+        busy = teacher_time(rows)
+        given = {
+            k: sum(1 for r in rows if r.get("kind") == k and r.get("ok", True))
+            for k in ("demonstration", "correction", "mode")
+        }
+        out[tid] = {
+            "kind": (kinds or {}).get(tid, "simulated"),
+            "busy_s": round(busy, 6),
+            "idle_s": round(max(0.0, session_s - busy), 6),
+            "busy_share": round(busy / session_s, 6) if session_s > 0 else 0.0,
+            "demonstrations": given["demonstration"],
+            "corrections": given["correction"],
+            "mode_changes": given["mode"],
+            "refused": sum(1 for r in rows if not r.get("ok", True)),
+        }
+    return out
+
+
+def robot_idle(records: list[EventRecord], tick_s: float) -> dict[str, float]:
+    """Per robot, the simulated seconds it sat idle waiting for a teacher (its ticks in an active mode with
+    a request pending: CBA's robot stops and waits, IFL's "robot idle time")."""
+    out: dict[str, float] = defaultdict(float)
+    for r in records:
+        if r.mode in ACTIVE:
+            out[r.robot] += tick_s if r.pending else 0.0
+    return {k: round(v, 6) for k, v in sorted(out.items())}
+
+
+def hard_resets(episodes: list[dict], cap_s: float) -> int:
+    """Episodes that ran into their cap (``clock.max_episode_s``) unfinished: the fleet was reset by force,
+    IFL's hard reset (a robot that needed help too long)."""
+    return sum(1 for e in episodes if not e.get("completed") and e.get("duration_s", 0.0) + 1e-9 >= cap_s)
+
+
 def final_counts(records: list[EventRecord]) -> tuple[dict[str, int], dict[str, int]]:
     """Demonstrations and corrections per robot (the cumulative counts of each robot's last record)."""
     last: dict[str, EventRecord] = {}

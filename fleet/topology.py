@@ -31,18 +31,35 @@ class Process:
 
     ``role``: the liveliness role it announces itself with (``fleet.bus.keys.ROLES``); ``ident``: its
     liveliness id; ``command``: the ``flexmlfd`` command that runs it; ``name``: its name as a service (the
-    compose service, the router's user); ``waits_for``: the peers it waits for before its first tick."""
+    compose service, the router's user); ``waits_for``: the peers it waits for before its first tick;
+    ``args``: more arguments of its command (a person's page of a team: it is that teacher, on its port)."""
 
     role: str
     ident: str
     command: str
     name: str
     waits_for: tuple[Peer, ...] = ()
+    args: tuple[str, ...] = ()
 
     @property
     def id_args(self) -> list[str]:
-        """``--id`` as its command is given it (the others use their command's default id)."""
-        return ["--id", self.ident] if self.role in ("robot", "lci", "teacher") else []
+        """``--id`` as its command is given it (the others use their command's default id), and ``args``."""
+        return (["--id", self.ident] if self.role in ("robot", "lci", "teacher") else []) + list(self.args)
+
+
+def teachers(cfg) -> list[Peer]:
+    """Every teacher of a team as a peer, in rank order: teacher/<id> (a person's page of a team is
+    role teacher too; the one person of a fleet without a team is the page gui/main)."""
+    return [("teacher", t) for t in cfg.teacher_ids] if cfg.team or cfg.teacher.kind == "simulated" else []
+
+
+def page_port(cfg, tid: str) -> int:
+    """The port of person ``tid``'s page: its entry's ``port``, else gui.port + its place among the people
+    (gui.port 0: any free port for each)."""
+    for e in cfg.teacher_entries():
+        if e.id == tid and e.port is not None:
+            return e.port
+    return cfg.gui.port + cfg.people.index(tid) if cfg.gui.port else 0
 
 
 def clock_waits_for(cfg) -> list[Peer]:
@@ -51,8 +68,8 @@ def clock_waits_for(cfg) -> list[Peer]:
     lockstep: a wall clock waits for no teacher)."""
     ids = cfg.robot_ids
     peers = [("policy", POLICY_ID), *(("robot", r) for r in ids), *(("lci", r) for r in ids)]
-    if cfg.teacher.kind == "simulated" and cfg.clock.mode == "lockstep":
-        peers.append(("teacher", SIM_TEACHER_ID))
+    if cfg.clock.mode == "lockstep":
+        peers += [("teacher", t) for t in cfg.simulated_teachers]
     return peers
 
 
@@ -69,10 +86,20 @@ def processes(
     out = [Process("policy", POLICY_ID, "policy-service", "policy")]
     out += [Process("robot", r, "robot", r) for r in ids]
     out += [Process("lci", r, "lci", f"lci-{r}", waits_for=(("policy", POLICY_ID),)) for r in ids]
-    if teacher == "simulated":
-        out.append(Process("teacher", SIM_TEACHER_ID, "teacher", "teacher"))
-    if gui or teacher == "human":
-        out.append(Process("gui", MAIN_ID, "gui", "gui"))
+    if cfg.team:  # several teachers: each its own process, a simulated teacher or a person's page
+        for e in cfg.teacher_entries():
+            if e.kind == "simulated":
+                out.append(Process("teacher", e.id, "teacher", f"teacher-{e.id}"))
+            else:
+                port = ("--port", str(page_port(cfg, e.id)))
+                out.append(Process("teacher", e.id, "gui", f"gui-{e.id}", args=("--as-teacher", *port)))
+        if gui:
+            out.append(Process("gui", MAIN_ID, "gui", "gui"))
+    else:
+        if teacher == "simulated":
+            out.append(Process("teacher", SIM_TEACHER_ID, "teacher", "teacher"))
+        if gui or teacher == "human":
+            out.append(Process("gui", MAIN_ID, "gui", "gui"))
     waits = clock_waits_for(cfg)
     if record:
         out.append(Process("recorder", recorder_id, "record", "recorder"))

@@ -9,6 +9,7 @@ from fleet.config import Config, ConfigError
 from fleet.domains import DomainError, LoadedDomain
 from fleet.domains.check import check_domain
 from fleet.dotted import DottedPathError, resolve_dotted
+from fleet.teacher.allocation import get_allocation
 from fleet.teacher.selection import get_selection
 from policy_service.classifiers import make_classifier
 
@@ -37,9 +38,10 @@ def check_classifier(cfg: Config, source: str = "<config>"):
 def validate(cfg: Config, source: str, deep: bool = True) -> LoadedDomain:
     """Hold ``cfg`` (read from ``source``) to its domain and to the learning side; returns its domain.
     ``deep``: also make one world per platform and sense once (fleet.domains.check.check_world_once)."""
-    if cfg.teacher.kind == "human" and cfg.clock.mode != "wall":
+    if cfg.people and cfg.clock.mode != "wall":
+        who = "" if cfg.teacher.kind == "human" and not cfg.teacher.team else f" ({', '.join(cfg.people)})"
         raise ConfigError(
-            f"{source}: clock.mode = {cfg.clock.mode!r} with teacher.kind = 'human': a person cannot "
+            f"{source}: clock.mode = {cfg.clock.mode!r} with teacher.kind = 'human'{who}: a person cannot "
             "keep a lockstep clock; use 'wall' (--teacher human sets it)"
         )
     try:
@@ -49,6 +51,7 @@ def validate(cfg: Config, source: str, deep: bool = True) -> LoadedDomain:
     check_classifier(cfg, source)
     try:
         get_selection(cfg.teacher.selection)
+        get_allocation(cfg.teacher.allocation)
     except ValueError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     return domain

@@ -47,6 +47,7 @@ class Request:
     confidence: float | None
     version: int
     tau_conf: float | None = None  # the recommendation's tau_conf, as the policy answered
+    nn_distance: float | None = None  # d_NN of its state, as the policy answered
 
 
 @dataclass
@@ -111,6 +112,8 @@ class LciCore:
     undos: int = 0
     changed_while_pending: bool = False  # a correction or undo retrained the policy under the request
     corrected: dict = field(default_factory=dict)  # tick of a corrected step -> (action, seq) of its correction
+    # request id -> (teacher, seq) of the demonstration that answered it: a second one is refused
+    answered_by: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -130,6 +133,7 @@ class LciCore:
         state: StateSnapshot | None = None,
         answer: Answer | None = None,
         step: int | None = None,
+        teacher: str = "",
     ) -> LciEvent:
         """The LCI's event of a tick (or of a command) as it publishes it on lci/<robot>/event; ``step``: the
         tick of the step a correction relabelled."""
@@ -152,6 +156,7 @@ class LciCore:
             undos=self.undos,
             policy=self.policy,
             step=step,
+            teacher=teacher,
         )
 
     def request_message(self, req: Request, pending: bool, reason: str = "") -> DemoRequest:
@@ -167,6 +172,8 @@ class LciCore:
             confidence=req.confidence,
             tau_conf=req.tau_conf,
             reason=reason,
+            nn_distance=req.nn_distance,
+            teacher=self.answered_by.get(req.id, ("", 0))[0] if reason == "answered" else "",
         )
 
     # ---------------------------------------------------------------- per tick
@@ -220,6 +227,7 @@ class LciCore:
             answer.confidence if answer else None,
             answer.version if answer else -1,
             answer.tau_conf if answer else None,
+            answer.nn_distance if answer and answer.nn_distance is not None else None,
         )
         self.next_request_id += 1
         self.pending = req
@@ -257,6 +265,9 @@ class LciCore:
             return None
         if self.mode not in ("cba", "non_interactive"):
             raise Refused(f"robot {self.robot} is in mode {self.mode!r}, which takes no demonstrations")
+        if request_id is not None and request_id in self.answered_by:  # a second teacher for one request
+            who, seq = self.answered_by[request_id]
+            raise Refused(f"request {request_id} of robot {self.robot} was already answered by {who} (#{seq})")
         if self.pending is None:
             raise Refused(f"robot {self.robot} has no pending request")
         if request_id is not None and request_id != self.pending.id:
@@ -290,6 +301,8 @@ class LciCore:
         answered = None
         if rec.kind == "demonstration":
             self.demonstrations += 1
+            if rec.request_id is not None:
+                self.answered_by[rec.request_id] = (rec.teacher, rec.seq)
             if self.pending is not None and rec.request_id == self.pending.id:
                 answered, self.pending = self.pending, None
                 self.queued = rec.action
@@ -316,6 +329,9 @@ class LciCore:
     def restore(self, records: list[LogRecord]) -> list[LogRecord]:
         """Rebuild from a log; returns the points the policy must hold."""
         self.records = list(records)
+        self.answered_by = {
+            r.request_id: (r.teacher, r.seq) for r in records if r.kind == "demonstration" and r.request_id
+        }
         n = counts(records)
         self.demonstrations, self.corrections, self.undos = n["demonstration"], n["correction"], n["undo"]
         return effective(self.records)

@@ -39,7 +39,13 @@ class TeacherCommands:
         trace.mark("trained", self.tick)
         if answered is not None:
             self.publish_request(answered, pending=False, reason="answered")
-        self.publish_event(rec.kind, rec.action, state=rec.state, step=rec.tick if rec.kind == "correction" else None)
+        self.publish_event(
+            rec.kind,
+            rec.action,
+            state=rec.state,
+            step=rec.tick if rec.kind == "correction" else None,
+            teacher=rec.teacher,
+        )
         return trained
 
     def handle(self, item: Item) -> None:
@@ -77,7 +83,7 @@ class TeacherCommands:
                 old = self.core.set_mode(msg.mode)
                 if old is not None:
                     self.publish_request(old, pending=False, reason="mode")
-                self.publish_event("mode", None)
+                self.publish_event("mode", None, teacher=msg.teacher)
                 self.node.reply(item, Ack(ok=True, mode=self.core.mode))
             else:
                 self.node.reply(item, Ack(ok=False, error=f"unexpected {type(msg).__name__}"))

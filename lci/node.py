@@ -88,10 +88,12 @@ class Lci(TeacherCommands, Peers):
         # lockstep with the simulated teacher: tick t runs only once the teacher is done with t-1 (every
         # demonstration and correction of t-1 is in the log and the policy), except the first tick
         # after (re)joining, whose predecessor's "done" may have gone out before this LCI listened
-        self.wait_teacher = cfg.clock.mode == "lockstep" and cfg.teacher.kind == "simulated"
-        self.teacher_done = -1
-        self.teacher_gone = False
-        self.teacher_back = False  # the teacher's token came back: say the pending request again
+        # (a team: every simulated teacher's done, fleet/teacher/allocation.py)
+        self.teachers = list(cfg.simulated_teachers)
+        self.wait_teacher = cfg.clock.mode == "lockstep" and bool(self.teachers)
+        self.teacher_done = {t: -1 for t in self.teachers}
+        self.teachers_gone: dict[str, float] = {}  # teachers whose token went -> when (monotonic s)
+        self.teacher_back = False  # a teacher's token came back: say the pending request again
         self.policy_gone = False
         self.trained = 0  # how many of this LCI's train requests the service holds: what the next extends
         # when a token went (wall clock, fault handling only): lockstep ticks wait this long for the
@@ -189,8 +191,10 @@ class Lci(TeacherCommands, Peers):
     def publish_request(self, req, pending: bool, reason: str = "") -> None:
         self.node.publish(self.keys.request(self.rid), self.core.request_message(req, pending, reason))
 
-    def publish_event(self, kind: str, action, state=None, answer: Answer | None = None, step=None) -> None:
-        ev = self.core.event(self.tick, self.time, self.episode, kind, action, state, answer, step)
+    def publish_event(
+        self, kind: str, action, state=None, answer: Answer | None = None, step=None, teacher: str = ""
+    ) -> None:
+        ev = self.core.event(self.tick, self.time, self.episode, kind, action, state, answer, step, teacher)
         self.node.publish(self.keys.event(self.rid), ev)
         if kind in PER_TICK:
             self.last_event = ev  # put again if the clock announces this tick again (a restarted clock)
@@ -236,9 +240,9 @@ class Lci(TeacherCommands, Peers):
         elif item.tag == "teacher":
             self.handle(item)
         elif item.tag == "teacher_done":
-            self.on_teacher_done(item.msg.tick)
+            self.on_teacher_done(item.msg.tick, id_of(item.key))
         elif item.tag == "alive_teacher":
-            self.teacher_alive(bool(item.msg))
+            self.teacher_alive(bool(item.msg), id_of(item.key))
         elif item.tag == "alive_policy":
             self.policy_alive(bool(item.msg))
         return self.advance()
@@ -312,7 +316,7 @@ class Lci(TeacherCommands, Peers):
                     f"passive-shared version {p.shared_version if p else '?'} (have {self.shared_version})",
                     p is None or self.shared_version >= p.shared_version,
                 ),
-                (f"the teacher's done with tick {t - 1} (have {self.teacher_done})", self.teacher_ok(t)),
+                (f"the teacher's done with tick {t - 1} (have {self.teachers_behind(t)})", self.teacher_ok(t)),
                 ("the policy service (restarting)", self.policy_ok()),
             )
             if not ok

@@ -29,21 +29,25 @@ class Peers:
         self.unremoved = []
         log.info("lci %s: policy service back; resending %d points", self.rid, len(self.untrained))
 
-    def on_teacher_done(self, tick: int) -> None:
-        self.teacher_done = max(self.teacher_done, tick)
+    def on_teacher_done(self, tick: int, tid: str) -> None:
+        if tid in self.teacher_done:  # (a person's page puts its claims there too: not waited for)
+            self.teacher_done[tid] = max(self.teacher_done[tid], tick)
         if self.teacher_back:  # a restarted teacher listens now (it says done only once subscribed)
             self.teacher_back = False
             if self.core.pending is not None:
                 self.publish_request(self.core.pending, pending=True)
 
-    def teacher_alive(self, up: bool) -> None:
+    def teacher_alive(self, up: bool, tid: str) -> None:
+        """A teacher's token went or came (a team: each teacher's own; a person's page while it is open)."""
         if not up:
-            self.gone_since["teacher"] = time.monotonic()
-        if up and self.teacher_gone:
-            self.teacher_back = True
-            if not self.wait_teacher and self.core.pending is not None:  # no "done" to wait for
+            self.teachers_gone[tid] = time.monotonic()
+            return
+        if self.teachers_gone.pop(tid, None) is not None or tid not in self.teacher_done:
+            # back, or a person's page opened: say the pending request again (a restarted simulated teacher
+            # hears it once it says done: it has subscribed by then)
+            self.teacher_back = self.teacher_back or tid in self.teacher_done
+            if (not self.wait_teacher or tid not in self.teacher_done) and self.core.pending is not None:
                 self.publish_request(self.core.pending, pending=True)
-        self.teacher_gone = not up
 
     def policy_alive(self, up: bool) -> None:
         if not up:
@@ -62,10 +66,19 @@ class Peers:
         return time.monotonic() - self.gone_since[role] > self.cfg.clock.peer_timeout_s
 
     def teacher_ok(self, t: int) -> bool:
-        """The simulated teacher is done with t-1 (or is not waited for: gone, or t is the first tick back)."""
+        """Every simulated teacher is done with t-1 (or is not waited for: gone for peer_timeout_s, or t is
+        the first tick back)."""
         return (
             not self.wait_teacher
-            or (self.teacher_gone and self.given_up("teacher"))
-            or self.teacher_done >= t - 1
+            or not self.teachers_behind(t)
             or (self.first_tick is not None and t <= self.first_tick)
         )
+
+    def teachers_behind(self, t: int) -> list[str]:
+        """The simulated teachers tick ``t`` still waits for (not done with t-1, not given up on)."""
+        now, limit = time.monotonic(), self.cfg.clock.peer_timeout_s
+        return [
+            tid
+            for tid, done in self.teacher_done.items()
+            if done < t - 1 and not (tid in self.teachers_gone and now - self.teachers_gone[tid] > limit)
+        ]

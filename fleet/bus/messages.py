@@ -81,12 +81,27 @@ class EpisodeEnd(Msg):
     teacher: str
 
 
+class TeacherJob(Msg):
+    """What a teacher of a team works on (fleet/teacher/allocation.py): no other teacher takes its robot."""
+
+    kind: Literal["demonstration", "correction", "mode"]
+    robot: str
+    due: Time  # simulated time it is done
+    request_id: Annotated[int, Field(ge=1, le=MAX_COUNT)] | None = None
+
+
 class TeacherTick(Msg):
-    """A simulated teacher is done with this tick (every reply it waited for has come back)."""
+    """A simulated teacher is done with this tick (every reply it waited for has come back); in a team,
+    also its claim: what it holds after the tick and what it finished at it (a person's page puts one
+    too, at its own pace, saying whether a page is open and which robots the person took)."""
 
     tick: Tick
     teacher: str
     busy_s: Time = 0.0  # simulated seconds the teacher has spent so far
+    job: TeacherJob | None = None  # what it works on after this tick (None: free)
+    done: list[TeacherJob] = []  # what it finished at this tick
+    present: bool = True  # a person's page: someone is at it (else the person holds nothing)
+    takes: list[str] = []  # a person's page: the robots the person took from another's queue, oldest first
 
 
 # ---------------------------------------------------------------- robot
@@ -186,6 +201,8 @@ class DemoRequest(Msg):
     confidence: Unit | None = None
     tau_conf: Unit | None = None  # tau_conf of the recommendation (None: not known): below it the policy is unsure
     reason: str = ""  # why withdrawn: answered | confident | mode | episode
+    nn_distance: Annotated[float, Field(ge=0, le=1e12)] | None = None  # d_NN of the state (novelty; None: no data)
+    teacher: str = ""  # withdrawn as answered: the teacher who answered it
 
 
 class Demonstration(Msg):
@@ -255,6 +272,7 @@ class LciEvent(Msg):
     undos: Count = 0
     policy: str = ""
     step: Tick | None = None  # a correction's event: the tick of the step it relabelled
+    teacher: str = ""  # a demonstration's, correction's, undo's or mode change's event: the teacher who gave it
 
 
 # ---------------------------------------------------------------- LCI <-> policy service

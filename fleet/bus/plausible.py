@@ -75,4 +75,7 @@ def for_teacher(
         if why:
             return why
         return tick_ahead(msg.tick, latest_clock, 1) if lockstep else None
+    if tag == "claim":  # another teacher's done (and claim) of a tick: it may come just before that tick's clock
+        why = tick_ahead(msg.tick, latest_clock, 1) if lockstep else None
+        return f"a teacher's done two ticks ahead: {why}" if why else None
     return None

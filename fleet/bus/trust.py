@@ -95,15 +95,17 @@ def pair_key(sender_key: bytes, receiver: str) -> bytes:
     return hmac.digest(sender_key, b"to " + receiver.encode(), "sha256")
 
 
-def session_roster(robot_ids: Sequence[str]) -> tuple[str, ...]:
+def session_roster(robot_ids: Sequence[str], teachers: Sequence[str] = ()) -> tuple[str, ...]:
     """Every member a ``flexmlfd run`` session can have, whether it is started or not (a GUI started
     later by hand, the session recorder, an external robot): the policy service, each robot and its
-    LCI, the simulated teacher, the GUI, the recorder, the clock (fleet.topology's ids)."""
+    LCI, the simulated teacher and a team's other teachers (``teachers``: Config.teacher_ids; a person
+    of a team is teacher/<id> too), the GUI, the recorder, the clock (fleet.topology's ids)."""
     return (
         "policy/service",
         *(f"robot/{r}" for r in robot_ids),
         *(f"lci/{r}" for r in robot_ids),
         "teacher/sim",
+        *(f"teacher/{t}" for t in teachers if t != "sim"),
         "gui/main",
         "recorder/session",
         "clock/main",

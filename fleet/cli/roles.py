@@ -60,6 +60,11 @@ def register(sub) -> None:
         "--replay",
         action="store_true",
         help="watch a replayed log (`log replay --gui`): robots show as replay, commands are refused",
+    g.add_argument(
+        "--as-teacher",
+        action="store_true",
+        help="the page of one person of a team (teacher.team / teacher.count): this process is teacher/<--id>",
+    )
     )
     g.set_defaults(func=main, bounded_exit=True)
 
@@ -107,3 +112,4 @@ def main(args) -> int:
         password_file=args.password_file,
         replay=args.replay,
     )
+        as_teacher=args.as_teacher,

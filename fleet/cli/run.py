@@ -25,6 +25,19 @@ def register(sub) -> None:
         choices=["simulated", "human"],
         help="human: a person teaches from the web GUI; the clock runs in wall time",
     )
+    r.add_argument(
+        "--teachers",
+        type=int,
+        metavar="M",
+        help="M teachers share the fleet, each its own process (teacher.count; with --teacher human: M "
+        "people, each at a page of their own on gui.port, gui.port+1, ...)",
+    )
+    r.add_argument(
+        "--allocation",
+        help="who of the teachers serves which request or robot: shared (one queue, f(D)), partition (robots "
+        "dealt among the teachers), priority (a wrong autonomous action first, then lowest confidence, largest "
+        "d_NN, longest wait) or a dotted path (teacher.allocation)",
+    )
     r.add_argument("--gui", action="store_true", help="serve the teacher's web page (always on with --teacher human)")
     r.add_argument("--host", help="the page's bind address (default gui.host, 127.0.0.1)")
     r.add_argument("--port", type=int, help="the page's port (default gui.port, 8080; 0: any free port)")
@@ -68,6 +81,8 @@ def main(args) -> int:
     if args.external_robot:
         extra["robots.external"] = list(args.external_robot)
     for key, val in (
+        ("teacher.count", args.teachers),
+        ("teacher.allocation", args.allocation),
         ("gui.host", args.host),
         ("gui.port", args.port),
         ("clock.speed", args.speed),

@@ -163,9 +163,10 @@ def check_domain(cfg, deep: bool = True) -> LoadedDomain:
             rules.context(cfg)
         except ValueError as exc:
             raise DomainError(f"{exc} ({d.where})") from None
-    elif cfg.teacher.kind != "human":
+    elif cfg.simulated_teachers:
+        who = f" ({', '.join(cfg.simulated_teachers)})" if cfg.team else ""
         raise DomainError(
-            f"teacher.kind = {cfg.teacher.kind!r}, but {d.where} has no task rules: a simulated teacher needs "
+            f"teacher.kind = 'simulated'{who}, but {d.where} has no task rules: a simulated teacher needs "
             "them; a person teaches it (--teacher human) and ends each episode at the page"
         )
     kind = d.world()

@@ -363,7 +363,9 @@ def main(
     exit_on_stop: bool = True,
     password_file: str | None = None,
     replay: bool = False,
+    as_teacher: bool = False,
 ) -> int:
+    """``as_teacher``: the page of one person of a team, teacher/<ident> (fleet/gui/team.py)."""
     host = host or cfg.gui.host
     port = cfg.gui.port if port is None else port
     password = page_password(host, password_file)

@@ -22,6 +22,7 @@ from fleet.config import Config
 from fleet.inproc.worlds import InProcessFleet
 from fleet.lockstep.episodes import Judge
 from fleet.metrics import EventRecord, training_time
+from fleet.teacher.allocation import Team, get_allocation
 from fleet.teacher.simulated import TeacherCore
 from lci.cba import Answer, LciCore, Refused, needs_query
 from lci.log import recovered_mode
@@ -58,8 +59,8 @@ class Session:
     stepped in the order of a lockstep tick."""
 
     def __init__(self, cfg: Config, observe=None, keep: bool = False):
-        if cfg.clock.mode != "lockstep" or cfg.teacher.kind != "simulated":
-            raise ValueError("in-process training needs clock.mode = lockstep and a simulated teacher")
+        if cfg.clock.mode != "lockstep" or cfg.people:
+            raise ValueError("in-process training needs clock.mode = lockstep and simulated teachers")
         self.cfg, self.observe, self.keep = cfg, observe, keep
         self.judge = Judge(cfg)
         self.ids = ids = cfg.robot_ids
@@ -73,7 +74,16 @@ class Session:
         modes = {r: recovered_mode([], cfg.lci.initial_mode, self.starts[r]) for r in ids}
         self.join_modes = {r: modes[r][1] for r in ids}
         self.cores = {r: LciCore(r, pids[r], tuple(cfgs[r].actions), mode=modes[r][0]) for r in ids}
-        self.teacher = TeacherCore.from_config(cfg)
+        # a team: its teachers in rank order, each with the claims its process would hear (allocation.Team)
+        self.teacher = (
+            Team(
+                {t: TeacherCore.from_config(cfg, t) for t in cfg.teacher_ids},
+                ids,
+                get_allocation(cfg.teacher.allocation),
+            )
+            if cfg.team
+            else TeacherCore.from_config(cfg)
+        )
         self.fit_s = 0.0
         self.requests = 0
         self.records: list[EventRecord] = []
@@ -136,9 +146,9 @@ class Session:
             return
         try:
             if cmd.kind == "demonstration":
-                rec = core.plan_demonstration(cmd.action, cmd.request_id, episode, "sim")
+                rec = core.plan_demonstration(cmd.action, cmd.request_id, episode, cmd.teacher or "sim")
             else:
-                rec = core.plan_correction(cmd.action, cmd.tick, "sim")
+                rec = core.plan_correction(cmd.action, cmd.tick, cmd.teacher or "sim")
         except Refused:
             return
         if rec is None:

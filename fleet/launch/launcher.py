@@ -230,7 +230,7 @@ def child_env(cfg: Config | None = None) -> dict:
     env = dict(os.environ)
     env.setdefault(TOKEN_ENV, new_token())  # the launcher's alone: each child gets its own keys from it
     if cfg is not None:
-        env[ROSTER_ENV] = ",".join(session_roster(cfg.robot_ids))  # every member's MAC vector, in this order
+        env[ROSTER_ENV] = ",".join(session_roster(cfg.robot_ids, cfg.teacher_ids))  # every member's MAC vector
         env[POLICIES_ENV] = json.dumps({r: cfg.policy_id(r) for r in cfg.robot_ids})  # who trains which
     env.setdefault("PYTHONUNBUFFERED", "1")
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):

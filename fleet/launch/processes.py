@@ -70,7 +70,9 @@ def die_with_parent() -> None:
 
 
 def wants_gui(cfg: Config, gui: bool) -> bool:
-    return gui or cfg.teacher.kind == "human"
+    """Whether the page gui/main runs: asked for, or the one person of a fleet without a team (the people
+    of a team each have a page of their own, role teacher/<id>)."""
+    return gui or (cfg.teacher.kind == "human" and not cfg.team)
 
 
 def external_robots(cfg: Config) -> list[str]:

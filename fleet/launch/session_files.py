@@ -41,6 +41,8 @@ def keep_earlier(out: Path, files: tuple[str, ...] = SESSION_FILES) -> Path | No
     history stays complete; the demonstration logs stay where they are and go on growing. Returns the
     folder, or None if there was nothing to keep."""
     there = [f for f in files if (out / f).exists()]
+    if files is SESSION_FILES:  # a team's teachers: teacher-<id>.jsonl / .json each
+        there += sorted(p.name for p in out.glob("teacher-*.json*") if p.name not in there)
     if not there:
         return None
     n = 1

@@ -66,6 +66,9 @@ def supervise(
             p.start(env)
         if wants_gui(cfg, gui):
             announce_gui(outp, next(p for p in procs if p.role == "gui"), signals)
+        for p in procs:  # a team's people: a page each
+            if p.role == "teacher" and p.ident in cfg.people and cfg.team:
+                announce_gui(outp, p, signals, p.ident)
         if on_started:
             on_started(procs, child)
         try:
@@ -233,13 +236,16 @@ class Supervisor:
             stop_all([recorder], grace=30.0)  # it may still be writing a backlog
 
 
-def announce_gui(out: Path, proc: Proc, signals: list[int] | None = None, timeout: float = 30.0) -> None:
-    """Print the page's address as soon as the GUI process serves it."""
-    url_file = out / "gui-main.url"
+def announce_gui(
+    out: Path, proc: Proc, signals: list[int] | None = None, ident: str = "main", timeout: float = 30.0
+) -> None:
+    """Print the page's address as soon as the GUI process serves it (``ident``: a team's person's page)."""
+    url_file = out / f"gui-{ident}.url"
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and proc.popen.poll() is None and not signals:
         if url_file.exists() and url_file.read_text().strip():
-            print(f"teacher's page: {url_file.read_text().strip()}", file=sys.stderr, flush=True)
+            who = "teacher's page" if ident == "main" else f"{ident}'s page"
+            print(f"{who}: {url_file.read_text().strip()}", file=sys.stderr, flush=True)
             return
         time.sleep(0.1)
     log.warning("the GUI did not come up; see %s", proc.log_path)

@@ -49,7 +49,8 @@ class Clock:
         self.keys = Keys(cfg.fleet.name)
         self.ids = cfg.robot_ids
         self.lockstep = cfg.clock.mode == "lockstep"
-        self.simulated = cfg.teacher.kind == "simulated"
+        self.teachers = cfg.simulated_teachers  # waited for before the stop tick, each by its own done
+        self.simulated = bool(self.teachers)
         self.tick_s = cfg.clock.tick_s
         self.max_ticks = int(round(cfg.clock.max_training_s / self.tick_s))
         self.inputs = ClockInputs(self.ids, self.keys, bool(getattr(self.judge.task, "uses_world_facts", False)))
@@ -192,14 +193,14 @@ class Clock:
             self.wait_teacher()
         done_ticks = self.inputs.teacher_done
         for t in [t for t in done_ticks if t < self.tick]:
-            done_ticks.discard(t)
+            del done_ticks[t]
         self.evf.flush()  # to the OS at every tick: a restarted clock goes on from these two files
         self.stf.write(clock_state.decision(self.tick, done, self.reset, self.stopping))
         self.stf.flush()
         self.tick += 1
 
     def wait_teacher(self) -> None:
-        """Before the stop tick: let the teacher finish what it does at this tick."""
+        """Before the stop tick: let the teachers finish what they do at this tick."""
         inputs = self.inputs
 
         def take(item) -> bool:
@@ -208,17 +209,17 @@ class Clock:
                 if why:
                     self.node.refuse(item.key, why)
                 else:
-                    inputs.teacher_done.add(item.msg.tick)
+                    inputs.take(item, self.tick)
             elif item.tag == "stop":
                 self.hard = True
             elif item.tag == "alive_teacher":
-                inputs.teacher_gone = not item.msg
+                inputs.take(item, self.tick)
             return False
 
         Waiter(
             self.node,
             take,
-            ready=lambda: self.tick in inputs.teacher_done or self.hard or inputs.teacher_gone,
+            ready=lambda: inputs.teachers_done(self.tick, self.teachers) or self.hard,
             deadline=_time.monotonic() + self.cfg.clock.peer_timeout_s,
             poll_s=0.2,
         ).run()

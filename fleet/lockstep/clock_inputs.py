@@ -16,7 +16,7 @@ REJOIN_S = 10.0  # how long after its token came back a peer counts as rejoining
 
 class ClockInputs:
     """What the clock has heard, by tick (plain data; no Zenoh): the LCIs' events, the robots' poses and
-    status facts, the teacher's done ticks, and who is gone."""
+    status facts, each teacher's done ticks, and who is gone."""
 
     def __init__(self, ids: list[str], keys: Keys, facts_needed: bool):
         self.ids, self.keys, self.facts_needed = ids, keys, facts_needed
@@ -24,10 +24,10 @@ class ClockInputs:
         self.facts: dict[int, dict[str, dict]] = {}
         self.heard: dict[int, dict[str, Pose]] = {}  # tick -> robot -> pose (lockstep)
         self.latest: dict[str, Pose] = {}  # robot -> its latest pose (wall clock; a robot gone)
-        self.teacher_done: set[int] = set()
+        self.teacher_done: dict[int, set[str]] = {}  # tick -> the teachers done with it
         self.gone: set[str] = set()  # LCIs whose liveliness token went
         self.robots_gone: set[str] = set()
-        self.teacher_gone = False
+        self.teachers_gone: set[str] = set()  # teachers whose liveliness token went
         self.back: dict[str, float] = {}  # "lci/<r>" | "robot/<r>" whose token came back -> when (monotonic s)
 
     def take(self, item, tick: int, now: float = 0.0) -> LciEvent | None:
@@ -54,14 +54,19 @@ class ClockInputs:
                 if r not in self.latest or msg.tick >= self.latest[r].tick:
                     self.latest[r] = msg
         elif item.tag == "teacher":
-            self.teacher_done.add(msg.tick)
+            self.teacher_done.setdefault(msg.tick, set()).add(id_of(item.key))
         elif item.tag == "alive_lci":
             (self.gone.discard if msg else self.gone.add)(id_of(item.key))
         elif item.tag == "alive_robot":
             (self.robots_gone.discard if msg else self.robots_gone.add)(id_of(item.key))
         elif item.tag == "alive_teacher":
-            self.teacher_gone = not msg
+            (self.teachers_gone.discard if msg else self.teachers_gone.add)(id_of(item.key))
         return None
+
+    def teachers_done(self, tick: int, teachers: list[str]) -> bool:
+        """Every one of ``teachers`` (the simulated teachers) is done with ``tick``, or gone."""
+        done = self.teacher_done.get(tick, set())
+        return all(t in done or t in self.teachers_gone for t in teachers)
 
     def ready(self, tick: int) -> bool:
         """Lockstep: every live LCI's event of ``tick`` (and its robot's facts, if the task needs them)

@@ -27,6 +27,7 @@ class Pending:
     order: int  # the robot's index in the fleet
     vector: tuple[float, ...] | None = None  # the request's state, scaled by the features' ranges
     policy: str | None = None  # the policy the robot learns (a demonstration only helps its own policy)
+    nn_distance: float | None = None  # d_NN of the request's state, as its policy answered (novelty)
 
 
 @dataclass

@@ -25,6 +25,7 @@ import numpy as np
 
 from fleet.bus.messages import DemoRequest, LciEvent, flat
 from fleet.domains import rules_of
+from fleet.teacher.allocation import Allocation, Claim, Hold, Shared, TeamView, get_allocation
 from fleet.teacher.selection import Pending, SelectionState, get_selection, scale
 
 log = logging.getLogger(__name__)
@@ -50,6 +51,7 @@ class Command:
     request_id: int | None = None
     tick: int | None = None
     dur: float = 0.0  # teacher time this command took (simulated s)
+    teacher: str = ""  # in a team: the teacher who gave it (fleet.teacher.allocation.Team)
 
 
 @dataclass(frozen=True)
@@ -110,16 +112,27 @@ class TeacherCore:
         mode_s: float = 2.0,
         autonomy_requests: int = 0,
         cba_on: str = "any",
+        allocation: Allocation | None = None,
+        stream: int = 0,
     ):
+        """``allocation``: a team's rule (fleet/teacher/allocation.py; alone: the shared queue, which is
+        Algorithm 1); ``stream``: this teacher's place in its team, for random streams of its own (0:
+        a teacher alone)."""
         self.task, self.ctx, self.robots = task, ctx, robots
         # a task may give each robot its own view of the rules (its station, its class)
         for_robot = getattr(task, "for_robot", None)
         self.ctxs = {r: (for_robot(ctx, r) if for_robot else ctx) for r in robots}
         self.select = get_selection(selection)
-        self.sel = SelectionState(rng=np.random.default_rng([seed, 11]), robots=list(robots), radius=settle_radius)
+        own = [stream] if stream else []  # a team's teachers draw from streams of their own
+        self.sel = SelectionState(
+            rng=np.random.default_rng([seed, 11, *own]), robots=list(robots), radius=settle_radius
+        )
         self.demo_s, self.corr_s, self.correct = demo_s, corr_s, correct
         self.model = model or TeacherModel()
-        self.mrng = np.random.default_rng([seed, 13])  # the person model's own stream
+        self.mrng = np.random.default_rng([seed, 13, *own])  # the person model's own stream
+        self.allocation = allocation or Shared()
+        self.team: TeamView | None = None  # what it knows of its team at the tick it decides (None: alone)
+        self.finished: list[Job] = []  # the jobs it finished at the tick it decided last
         self.policy_of = policy_of or {}
         self.ranges = ranges
         self.attending: str | None = None  # the robot the teacher last turned to
@@ -141,11 +154,12 @@ class TeacherCore:
         self.counts["mode"] = 0
 
     @classmethod
-    def from_config(cls, cfg) -> TeacherCore:
-        """The simulated teacher of ``cfg`` (fleet.config.Config), as the teacher process and the
-        in-process trainer build it."""
+    def from_config(cls, cfg, tid: str | None = None) -> TeacherCore:
+        """The simulated teacher ``tid`` of ``cfg`` (fleet.config.Config; None: the one teacher), as the
+        teacher process and the in-process trainer build it."""
         task = rules_of(cfg)  # validated: a simulated teacher is only made for a domain with rules
-        t = cfg.teacher
+        t = cfg.teacher if tid is None else cfg.teacher_for(tid)
+        stream = cfg.teacher_ids.index(tid) + 1 if tid is not None and cfg.team else 0
         ids = cfg.robot_ids
         return cls(
             task,
@@ -165,6 +179,8 @@ class TeacherCore:
             mode_s=t.mode_response_s,
             autonomy_requests=t.autonomy_requests,
             cba_on=t.cba_on,
+            allocation=get_allocation(t.allocation),
+            stream=stream,
         )
 
     def observe_modes(self, events: dict[str, LciEvent]) -> None:
@@ -249,11 +265,19 @@ class TeacherCore:
             return choose(f, ctx, req.recommendation)
         return self.task.oracle(f, ctx)[0]
 
+    def may(self, rid: str) -> bool:
+        """Whether this teacher may take robot ``rid`` now (alone: always; in a team: nobody else holds
+        it and the allocation does not give it to another)."""
+        return self.team is None or self.team.may(rid)
+
     def _start(self, now: float, events: dict[str, LciEvent]) -> None:
-        if self.switch_to:  # a decided mode switch first: it stops requests or mistakes at once
-            rid = next(iter(self.switch_to))
-            mode = self.switch_to.pop(rid)
-            self.busy = Job("mode", rid, now + self.mode_s, mode, dur=self.mode_s)
+        for rid in list(self.switch_to):  # a decided mode switch first: it stops requests or mistakes at once
+            if self.may(rid):
+                mode = self.switch_to.pop(rid)
+                self.busy = Job("mode", rid, now + self.mode_s, mode, dur=self.mode_s)
+                return
+        first = self.allocation.corrections_first  # priority: a robot acting wrongly before any request
+        if first and self._correct(now, events):
             return
         if self.pending:
             d = [
@@ -265,33 +289,55 @@ class TeacherCore:
                     self.robots.index(r.robot),
                     self.scaled(r.state.vector, r.robot),
                     self.policy_of.get(r.robot, r.robot),
+                    r.nn_distance,
                 )
                 for r in self.pending.values()
-                if r.robot in self.robots
+                if r.robot in self.robots and self.may(r.robot)
             ]
             if d:
                 self.sel.now = now
-                rid = self.select(d, self.sel)
+                rid = self.allocation.pick(d, self.sel, self.select)
                 req = self.pending[rid]
                 self.busy = self._job("demonstration", rid, now, self.demonstrate(req), request_id=req.request_id)
                 return
-        if not self.correct:
-            return
-        for rid in self.robots:
-            ev = events.get(rid)
-            if ev is None or ev.kind != "autonomous" or ev.state is None:
-                continue
-            best, ok = self.task.oracle(flat(ev.state), self.ctxs.get(rid, self.ctx))
-            if ev.action not in ok:
-                if self.model.miss_probability > 0 and self.mrng.random() < self.model.miss_probability:
-                    self.missed += 1  # not noticed this time
-                    continue
-                self.busy = self._job("correction", rid, now, best, tick=ev.tick, unsure=ev.confident is False)
-                return
+        if not first:
+            self._correct(now, events)
 
-    def on_tick(self, now: float, events: dict[str, LciEvent]) -> list[Command]:
-        """Commands to carry out now (the shell sends them and waits for each acknowledgement)."""
+    def _correct(self, now: float, events: dict[str, LciEvent]) -> bool:
+        """Watch the robots acting autonomously and start correcting a wrong action (True: started)."""
+        if not self.correct:
+            return False
+        wrong, best = [], {}
+        for i, rid in enumerate(self.robots):
+            ev = events.get(rid)
+            if ev is None or ev.kind != "autonomous" or ev.state is None or not self.may(rid):
+                continue
+            b, ok = self.task.oracle(flat(ev.state), self.ctxs.get(rid, self.ctx))
+            if ev.action not in ok:
+                wrong.append((rid, ev.confidence, i))
+                best[rid] = b
+        for rid in self.allocation.wrong_order(wrong):
+            ev = events[rid]
+            if self.model.miss_probability > 0 and self.mrng.random() < self.model.miss_probability:
+                self.missed += 1  # not noticed this time
+                continue
+            self.busy = self._job("correction", rid, now, best[rid], tick=ev.tick, unsure=ev.confident is False)
+            return True
+        return False
+
+    def on_tick(self, now: float, events: dict[str, LciEvent], team: TeamView | None = None) -> list[Command]:
+        """Commands to carry out now (the shell sends them and waits for each acknowledgement). ``team``:
+        in a team, what the others hold, answered and took (fleet.teacher.allocation.view_of)."""
         out: list[Command] = []
+        self.team, self.finished = team, []
+        if team is not None:
+            for rid, request_id in team.answered.items():  # another teacher answered it
+                p = self.pending.get(rid)
+                if p is not None and p.request_id == request_id:
+                    del self.pending[rid]
+                self.withdrawn[rid] = max(self.withdrawn.get(rid, 0), request_id)
+            for rid in team.modes:  # another teacher took this switch
+                self.switch_to.pop(rid, None)
         self.reconcile(events)
         self.observe_modes(events)
         for _ in range(len(self.robots) + 1):
@@ -321,8 +367,19 @@ class TeacherCore:
                 if job.action != "autonomous":
                     self.watch[job.robot].streak = 0
             self.counts[job.kind] += 1
+            self.finished.append(job)
             out.append(Command(job.kind, job.robot, job.action, job.request_id, job.tick, job.dur))
         return out
+
+    def claim(self, me: str, tick: int) -> Claim:
+        """What this teacher holds after ``tick`` and what it finished at it (a team's claims)."""
+
+        def hold(j: Job) -> Hold:
+            return Hold(j.kind, j.robot, j.due, j.request_id)
+
+        return Claim(
+            me, tick, hold(self.busy) if self.busy is not None else None, tuple(hold(j) for j in self.finished)
+        )
 
     def report(self) -> dict:
         """What the teacher spent: written to OUT/teacher-<id>.json at the end of a run."""
