@@ -192,7 +192,7 @@ def get_allocation(name: str) -> Allocation:
             obj = resolve_dotted(name)
         except DottedPathError as exc:
             raise ValueError(f"teacher.allocation = {name!r}: {exc}") from None
-        rule = obj() if isinstance(obj, type) else obj
+        rule = obj() if isinstance(obj, type) and issubclass(obj, Allocation) else obj
         if not isinstance(rule, Allocation):
             raise ValueError(f"teacher.allocation = {name!r} is not a fleet.teacher.allocation.Allocation")
         return rule
