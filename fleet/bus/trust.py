@@ -61,6 +61,7 @@ MAC_LEN = 16  # bytes of each MAC kept (128 bits)
 NONCE_LEN = 16
 FRESH_S = 60.0  # a message signed longer ago than this (by the receiver's wall clock) is a replay
 _FIXED = struct.Struct(">QQQ")  # incarnation, sequence number, wall time (ns)
+_COUNT = struct.Struct(">H")  # how many MACs follow
 _SALT = b"flexmlfd session keys v2"
 _blake2s = hashlib.blake2s  # keyed BLAKE2s (RFC 7693) is a MAC: 3.5x cheaper than an HMAC call here
 
@@ -253,24 +254,22 @@ def _digest(header: bytes, key: str, payload: bytes) -> bytes:
     return hashlib.sha256(header + str(key).encode() + b"\x00" + payload).digest()
 
 
-def parse(attachment: bytes) -> tuple[Auth, bytes, list[bytes]] | str:
-    """(the header, its bytes, the MACs) of an attachment, or why it is none of this session's."""
-    a = bytes(attachment)
+def parse(attachment: bytes) -> tuple[Auth, int, int] | str:
+    """(the header, where it ends, how many MACs follow it) of an attachment, or why it is none of
+    this session's. MAC i is ``attachment[end + 2 + 16 i : end + 2 + 16 (i + 1)]``."""
+    a = attachment
     if len(a) < 4 or a[:2] != MAGIC or a[2:3] not in (PUT, QUERY, REPLY):
         return "not signed with this session's keys (a foreign peer, or an old member)"
     n = a[3]
     end = 4 + n + _FIXED.size + NONCE_LEN
     if len(a) < end + 2:
         return "a cut signature header"
-    sender = a[4 : 4 + n].decode(errors="replace")
     inc, seq, ts = _FIXED.unpack_from(a, 4 + n)
-    nonce = a[end - NONCE_LEN : end]
-    (count,) = struct.unpack_from(">H", a, end)
-    macs = a[end + 2 :]
-    if len(macs) != count * MAC_LEN:
+    (count,) = _COUNT.unpack_from(a, end)
+    if len(a) != end + 2 + count * MAC_LEN:
         return "a cut MAC vector"
-    auth = Auth(sender, a[2:3], inc, seq, ts, nonce)
-    return auth, a[:end], [macs[i : i + MAC_LEN] for i in range(0, len(macs), MAC_LEN)]
+    auth = Auth(a[4 : 4 + n].decode(errors="replace"), a[2:3], inc, seq, ts, a[end - NONCE_LEN : end])
+    return auth, end, count
 
 
 class Freshness:
@@ -316,7 +315,11 @@ class Signer:
         self._me = ring.me.encode()
         if len(self._me) > 255:
             raise ValueError(f"member name {ring.me!r} is too long")
-        self._out = [pair_key(ring.key, r) for r in ring.roster]  # K_{me->r}, roster order
+        # keyed BLAKE2s states, copied for each MAC (cheaper than keying one anew): K_{me->r} in roster
+        # order, and K_{s->me} by sender
+        self._out = [_blake2s(key=pair_key(ring.key, r), digest_size=MAC_LEN) for r in ring.roster]
+        self._in = {s: _blake2s(key=k, digest_size=MAC_LEN) for s, k in ring.verify.items()}
+        self._count = _COUNT.pack(len(ring.roster))
         self._slot = {s: i for i, s in enumerate(ring.roster)}.get(ring.me)  # my MAC in others' vectors
         self._pair: dict[str, bytes] = {}
 
@@ -329,11 +332,15 @@ class Signer:
         return self.ring.me if self.ring else None
 
     # -------------------------------------------------------- sending
-    def _sign(self, kind: bytes, key: str, payload: bytes, nonce: bytes, to: list[bytes]) -> bytes:
+    def _sign(self, kind: bytes, key: str, payload: bytes, nonce: bytes, to: list) -> bytes:
         head = _header(kind, self._me, self.incarnation, next(self._seq), self.now(), nonce)
         d = _digest(head, key, payload)
-        macs = [_blake2s(d, key=k, digest_size=MAC_LEN).digest() for k in to]
-        return b"".join([head, struct.pack(">H", len(to)), *macs])
+        out = [head, self._count if to is self._out else _COUNT.pack(len(to))]
+        for state in to:
+            h = state.copy()
+            h.update(d)
+            out.append(h.digest())
+        return b"".join(out)
 
     def put(self, key: str, payload: bytes) -> bytes | None:
         if self.ring is None:
@@ -355,7 +362,7 @@ class Signer:
             return None
         k = self._pair.get(to.sender)
         if k is None:
-            k = self._pair[to.sender] = pair_key(self.ring.key, to.sender)
+            k = self._pair[to.sender] = _blake2s(key=pair_key(self.ring.key, to.sender), digest_size=MAC_LEN)
         return self._sign(REPLY, key, payload, to.nonce, [k])
 
     # -------------------------------------------------------- receiving
@@ -378,23 +385,24 @@ class Signer:
         got = parse(attachment)
         if isinstance(got, str):
             return got, None
-        auth, head, macs = got
+        auth, end, count = got
         if auth.kind != kind:
             return f"a {auth.kind.decode()} header on a {kind.decode()}", None
-        k = self.ring.verify.get(auth.sender)
-        if k is None:
+        state = self._in.get(auth.sender)
+        if state is None:
             return f"signed as {auth.sender!r}, not a member of this session", auth
         if kind == REPLY:
             slot = 0
         else:
-            if len(macs) != len(self.ring.roster):
-                return f"a MAC vector of {len(macs)}, this session has {len(self.ring.roster)} members", auth
+            if count != len(self.ring.roster):
+                return f"a MAC vector of {count}, this session has {len(self.ring.roster)} members", auth
             slot = self._slot
             if slot is None:
                 return f"{self.ring.me} is not in this session's roster", auth
-        if slot >= len(macs) or not hmac.compare_digest(
-            _blake2s(_digest(head, key, payload), key=k, digest_size=MAC_LEN).digest(), macs[slot]
-        ):
+        h = state.copy()
+        h.update(_digest(attachment[:end], key, payload))
+        at = end + 2 + slot * MAC_LEN
+        if slot >= count or not hmac.compare_digest(h.digest(), attachment[at : at + MAC_LEN]):
             return f"bad signature for {auth.sender} (a foreign peer, or altered on the way)", auth
         why = self.owner(auth.sender, kind, key)
         if why:

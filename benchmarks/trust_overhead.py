@@ -1,0 +1,124 @@
+"""What issue 26's signing costs a whole session: the 7-robot individual session of `make bench`
+(beacon homing, seed 1, to learned) run alternately from two source trees, the issue-17 scheme (one
+HMAC under the shared session token) and the issue-26 one (per-role keys, a header and a MAC vector,
+freshness and owner checks), rounds interleaved so that the machine's load hits both alike. Prints
+markdown: each run's wall and clock time, and the medians' ratio.
+
+    .venv/bin/python benchmarks/trust_overhead.py [--rounds 3] [--robots 7] [--base COMMIT] [--head COMMIT]
+
+The trees are exported from git (``git archive``): ``--base`` (default: the commit before issue 26's
+first) with ``--head`` for every file issue 26 did not touch, and ``--head`` itself. Nothing of the
+working tree is used, so edits under way elsewhere do not count.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# the files issue 26 changed that a session runs (its tests and tools aside)
+TOUCHED = (
+    "fleet/bus/trust.py",
+    "fleet/bus/node.py",
+    "fleet/bus/messages.py",
+    "fleet/launch/launcher.py",
+    "fleet/launch/processes.py",
+    "policy_service/node.py",
+    "lci/node.py",
+)
+SESSION = """
+import json, sys
+from fleet.config import SHIPPED
+from fleet.launch.launcher import overrides_from, run
+s = run(str(SHIPPED / "beacon_homing.toml"), sys.argv[1], overrides_from(int(sys.argv[2]), "individual", 1,
+        extra={"clock.max_training_s": 14400.0}))
+print(json.dumps(s))
+"""
+
+
+def git(*args: str) -> str:
+    return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, check=True).stdout
+
+
+def export(tree: Path, head: str, base: str | None) -> None:
+    tree.mkdir(parents=True)
+    tar = subprocess.run(["git", "-C", str(ROOT), "archive", head], capture_output=True, check=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=tar, check=True)
+    if base:
+        for path in TOUCHED:
+            (tree / path).write_text(git("show", f"{base}:{path}"))
+
+
+def session(tree: Path, out: Path, robots: int) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    env.pop("FLEXMLFD_SESSION_TOKEN", None)
+    load = os.getloadavg()[0]
+    t0 = time.monotonic()
+    log = out.with_suffix(".stdout")
+    with open(log, "w") as f:
+        p = subprocess.Popen(
+            [sys.executable, "-c", SESSION, str(out), str(robots)],
+            cwd=tree,
+            env=env,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+        )
+        # the CPU of the launcher and every process it started and waited for (the whole fleet)
+        _pid, status, usage = os.wait4(p.pid, 0)
+    if status != 0:
+        raise RuntimeError(log.read_text()[-2000:])
+    s = json.loads(log.read_text().strip().splitlines()[-1])
+    s["load"], s["elapsed"], s["cpu_s"] = load, time.monotonic() - t0, usage.ru_utime + usage.ru_stime
+    return s
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--robots", type=int, default=7)
+    ap.add_argument("--base", default=None, help="the commit of the issue-17 scheme (default: before issue 26)")
+    ap.add_argument("--head", default="HEAD", help="the commit of the issue-26 scheme (default HEAD)")
+    a = ap.parse_args()
+    first = git("log", "--reverse", "--format=%h", "--grep", "issue 26", a.head).split()[0]
+    base = a.base or git("rev-parse", "--short", f"{first}^").strip()
+    head = git("rev-parse", "--short", a.head).strip()
+    work = Path(tempfile.mkdtemp(prefix="trust_overhead-"))
+    trees = {"issue 17 (shared token)": work / "old", "issue 26 (per-role keys)": work / "new"}
+    export(trees["issue 17 (shared token)"], head, base)
+    export(trees["issue 26 (per-role keys)"], head, None)
+    print(f"# trust overhead: {a.robots} robots, individual, seed 1, to learned; HEAD {head}, base {base}\n")
+    print("| round | scheme | wall | clock | CPU, all processes | ticks | demonstrations | load at start |")
+    print("|---|---|---|---|---|---|---|---|")
+    got: dict[str, list[dict]] = {k: [] for k in trees}
+    for i in range(a.rounds):
+        order = list(trees) if i % 2 == 0 else list(reversed(trees))
+        for name in order:
+            s = session(trees[name], work / f"out-{name[:8].replace(' ', '')}-{i}", a.robots)
+            got[name].append(s)
+            print(
+                f"| {i + 1} | {name} | {s['wall_time_s']:.1f} s | {s['clock_wall_time_s']:.1f} s | "
+                f"{s['cpu_s']:.1f} s | {s['ticks']} | "
+                f"{s['demonstrations_total']} | {s['load']:.1f} |",
+                flush=True,
+            )
+    old, new = (got[k] for k in trees)
+    same = all(
+        (o["ticks"], o["demonstrations_per_robot"]) == (n["ticks"], n["demonstrations_per_robot"])
+        for o, n in zip(old, new)
+    )
+    for what in ("wall_time_s", "clock_wall_time_s", "cpu_s"):
+        mo, mn = (statistics.median(s[what] for s in runs) for runs in (old, new))
+        print(f"\n- median {what}: issue 17 {mo:.1f} s, issue 26 {mn:.1f} s: ratio **{mn / mo:.3f}**")
+    print(f"- the same session (ticks, demonstrations per robot) both ways: {same}")
+
+
+if __name__ == "__main__":
+    main()
