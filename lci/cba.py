@@ -112,6 +112,7 @@ class LciCore:
     undos: int = 0
     changed_while_pending: bool = False  # a correction or undo retrained the policy under the request
     corrected: dict = field(default_factory=dict)  # tick of a corrected step -> (action, seq) of its correction
+    held: bool = False  # a teacher holds the robot still to judge its recent steps (not logged: a restart lets go)
     # request id -> (teacher, seq) of the demonstration that answered it: a second one is refused
     answered_by: dict = field(default_factory=dict)
 
@@ -157,6 +158,7 @@ class LciCore:
             policy=self.policy,
             step=step,
             teacher=teacher,
+            held=self.held,
         )
 
     def request_message(self, req: Request, pending: bool, reason: str = "") -> DemoRequest:
@@ -195,6 +197,8 @@ class LciCore:
         if self.queued is not None and mode in ("cba", "non_interactive"):
             a, self.queued = self.queued, None
             return Step(a, "demonstrated")
+        if self.held and self.pending is None:
+            return Step(None, "idle")  # held still by the teacher: no decision, no request
         if mode == "autonomous":
             a = answer.action if answer else None
             if a is not None:
@@ -316,10 +320,19 @@ class LciCore:
             self.changed_while_pending = True
         return answered
 
+    def set_hold(self, mode: str, on: bool) -> None:
+        """Hold the robot still (``on``) or let it go on, in the mode the teacher saw (``mode``)."""
+        if mode != self.mode:
+            raise Refused(f"robot {self.robot} is in mode {self.mode!r}, not {mode!r}; nothing held or let go")
+        if on and self.mode in ("off", "manual"):
+            raise Refused(f"robot {self.robot} is in mode {self.mode!r}: it acts on nothing to hold")
+        self.held = on
+
     def set_mode(self, mode: str) -> Request | None:
         if mode not in MODES:
             raise Refused(f"mode {mode!r}: choose from {MODES}")
         self.mode = mode
+        self.held = False  # a mode switch lets a held robot go on
         old = None
         if mode not in ("cba", "non_interactive") and self.pending is not None:
             old, self.pending = self.pending, None

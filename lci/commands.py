@@ -68,6 +68,10 @@ class TeacherCommands:
                 rec = self.core.plan_undo(max(self.tick, 0), self.time, self.episode, msg.teacher)
                 trained = self.durable(rec)
                 self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
+            elif isinstance(msg, ModeChange) and msg.hold is not None:  # hold still / go on: not a mode change
+                self.core.set_hold(msg.mode, msg.hold)
+                log.info("lci %s: %s by %s", self.rid, "held" if msg.hold else "let go", msg.teacher)
+                self.node.reply(item, Ack(ok=True, mode=self.core.mode))
             elif isinstance(msg, ModeChange):  # a valid mode (the message's type); logged before it is taken
                 self.log.append_mode(
                     ModeRecord(

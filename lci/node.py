@@ -350,7 +350,7 @@ class Lci(TeacherCommands, Peers):
         trace.mark("tick", t)
         t0 = time.perf_counter()  # a decision: state to action (through the policy service if asked)
         state = self.snapshot(t)
-        ask = needs_query(
+        ask = not (self.core.held and self.core.pending is None) and needs_query(
             self.core.mode,
             self.core.queued,
             self.core.pending is not None,

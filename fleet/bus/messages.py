@@ -228,8 +228,12 @@ class Undo(Msg):
 
 
 class ModeChange(Msg):
+    """teacher -> LCI: switch the execution mode; with ``hold`` set, instead hold the robot still (True: the
+    person judges its recent steps) or let it go on (False), in the mode it is in (``mode`` must be it)."""
+
     mode: Mode
     teacher: str = "teacher"
+    hold: bool | None = None
 
 
 class Ack(Msg):
@@ -272,6 +276,7 @@ class LciEvent(Msg):
     undos: Count = 0
     policy: str = ""
     step: Tick | None = None  # a correction's event: the tick of the step it relabelled
+    held: bool = False  # a teacher holds the robot still (ModeChange.hold): it acts on nothing meanwhile
     teacher: str = ""  # a demonstration's, correction's, undo's or mode change's event: the teacher who gave it
 
 

@@ -83,6 +83,8 @@ def end_of(cfg: Config, out: str | Path, stop_tick: int, wait_s: float = 5.0) ->
     why = verdict(eps["learned"], eps["ticks"], eps["tick_s"], cfg.clock.max_training_s, cfg.clock.clean_episodes)
     try:
         table = rows(summary_of(cfg, out, eps.get("wall_time_s", 0.0)))
-    except (OSError, ValueError, KeyError) as exc:  # a file the clock or an LCI is still writing
-        table = [["summary", f"not readable yet ({exc}); see summary.json once the run has exited"]]
+    except Exception as exc:  # a file still being written, or a summary that cannot be built: the verdict stands
+        table = [
+            ["summary", f"not available here ({type(exc).__name__}: {exc}); see summary.json once the run has exited"]
+        ]
     return {"learned": bool(eps["learned"]), "why": why, "rows": table, "files": files, "evaluate": evaluate}

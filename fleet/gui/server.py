@@ -40,7 +40,7 @@ from fleet.gui.view import FleetView, feature_meta
 
 log = logging.getLogger(__name__)
 STATIC = Path(__file__).parent / "static"
-OPS = ("demonstration", "correction", "undo", "mode")
+OPS = ("demonstration", "correction", "undo", "mode", "hold")  # hold: ModeChange.hold, on the mode queryable
 END_LINGER_S = 3.0  # after the end is on the page: time for every open page to get it before the GUI exits
 
 
@@ -98,6 +98,10 @@ def parse_command(
     mode = body.get("mode")
     if mode not in MODES:
         raise CommandError(f"mode {mode!r}: choose from {list(MODES)}")
+    if op == "hold":
+        if not isinstance(body.get("hold"), bool):
+            raise CommandError(f"hold {body.get('hold')!r} is not true or false")
+        return rid, op, ModeChange(mode=mode, teacher=teacher, hold=body["hold"])
     return rid, op, ModeChange(mode=mode, teacher=teacher)
 
 
@@ -245,7 +249,7 @@ class Gui:
                 "op": op,
                 "error": f"{rid}: its LCI is not connected; the {op} was not sent",
             }
-        key = getattr(self.keys, op)(rid)
+        key = getattr(self.keys, "mode" if op == "hold" else op)(rid)
         t = self.cfg.gui.ack_timeout_s
         replies = self.node.get(key, msg, timeout=t)
         if not replies:

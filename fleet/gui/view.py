@@ -84,13 +84,12 @@ def mode_hint(mode: str | None, episodes: list[dict], rule: tuple[int, int, int]
         ):
             return {
                 "to": "autonomous",
-                "why": f"its last {k} whole episodes in CBA asked at most {q} time{'s' * (q != 1)} "
-                "and needed no correction",
+                "why": f"last {k} episodes in CBA: at most {q} request{'s' * (q != 1)}, no correction",
             }
     if mode == "autonomous" and j > 0 and episodes and not episodes[-1]["done"]:
         n = episodes[-1]["corrections"]
         if n >= j:
-            return {"to": "cba", "why": f"it needed {n} correction{'s' * (n != 1)} in this episode"}
+            return {"to": "cba", "why": f"{n} correction{'s' * (n != 1)} in this episode"}
     return None
 
 
@@ -153,6 +152,7 @@ class RobotView:
     confident: bool | None = None  # the policy's own test passed for the action (False: it is unsure)
     request: DemoRequest | None = None
     pending_id: int | None = None  # the request its last per-tick event says is pending
+    held: bool = False  # a teacher holds it still (its last per-tick event says so)
     withdrawn: dict | None = None  # its last request withdrawn unanswered: {id, tick, time, reason, mode}
     last_autonomous: dict | None = None  # {tick, action}: its last autonomous step
     recent: deque = field(default_factory=lambda: deque(maxlen=STRIP))  # its last autonomous steps
@@ -261,6 +261,7 @@ class FleetView:
             r.kind, r.tick, r.action, r.confidence = ev.kind, ev.tick, ev.action, ev.confidence
             r.confident = ev.confident
             r.pending_id = ev.request_id if ev.pending else None
+            r.held = ev.held
             e = self._episode(r, ev.episode, ev.mode) if ev.kind != "idle" or ev.mode != "off" else None
             if e is not None and ev.kind == "request":
                 e["requests"] += 1
@@ -417,7 +418,10 @@ class FleetView:
             "meta": r.meta,
             "robot_alive": r.robot_alive,
             "lci_alive": r.lci_alive,
-            "bar": bar(r.robot_alive, r.lci_alive, waiting, self.replay, self.finished),
+            "bar": "held"
+            if r.held and not waiting and bar(r.robot_alive, r.lci_alive, False) == "executing" and not self.finished
+            else bar(r.robot_alive, r.lci_alive, waiting, self.replay, self.finished),
+            "held": r.held,
             "can": can_act(
                 r.mode,
                 r.lci_alive,

@@ -554,13 +554,15 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
             page.wait_for_timeout(50)
         assert confident is not None, "no robot executed on its own"
         assert re.search(r"\(conf\. \d\.\d\d\)", confident["doing"]), confident
-        # the order held still under the pointer; off the panels it catches up: waiting ones first again
-        page.mouse.move(600, 5)
+        # the order is f(D)'s at all times, the pointer over the panels or not: waiting ones first, the head marked
+        page.mouse.move(700, 300)
         page.wait_for_timeout(400)
         lay = page.evaluate(READ_LAYOUT)
         waiting = [p["robot"] for p in lay["panels"] if p["bar"] == "waiting"]
         assert [p["robot"] for p in lay["panels"]][: len(waiting)] == waiting, lay["panels"]
         assert waiting == [q for q in lay["queue"] if q in waiting]
+        if waiting:
+            assert page.get_attribute(f'.panel[data-robot="{lay["queue"][0]}"]', "data-rank") == "1"
         DOCS.mkdir(parents=True, exist_ok=True)
         page.screenshot(path=str(DOCS / "gui-7-robots.png"))
         assert not errors, errors
@@ -621,10 +623,17 @@ FILL_STATES = """() => {  // every robot waiting, with a full state (no fleet ru
       const m = r.meta[n] || {};
       st[k][n] = m.unit === "mm" ? (i % 3 ? 1234.0 : 4000.0) : m.unit === "rad" ? (i % 3 ? 0.25 : 1.8) : 1.0;
     });
-    Object.assign(r, {bar: "waiting", mode: "cba", kind: "request", tick: 7, state: st,
+    const recent = [...Array(8).keys()].map((i) => ({tick: 1000 + i, episode: 12, action: "Forward",
+                                                    confidence: 0.93, confident: true, corrected: null}));
+    Object.assign(r, {bar: "waiting", mode: "cba", kind: "request", tick: 1007, state: st,
                       robot_alive: true, lci_alive: true,
-                      request: {id: 3, since: 0, recommendation: "Left", confidence: 0.42, state: st},
-                      last_autonomous: {tick: 5, action: "Left"},
+                      request: {id: 3, tick: 1007, since: 0, recommendation: "Right", confidence: 0.42, tau_conf: 0.6,
+                                sure: false, state: st},
+                      last_autonomous: {tick: 1006, action: "Forward"}, recent,
+                      episodes: [10, 11, 12, 13].map((k) => ({episode: k, requests: 12, corrections: 3,
+                                                              modes: ["cba"], done: k < 13})),
+                      hint: {to: "autonomous",
+                             why: "its last 2 whole episodes in CBA asked at most 1 time and needed no correction"},
                       can: {demonstrate: true, correct: true, undo: true, mode: true}});
   }
   render();
@@ -633,8 +642,8 @@ FILL_STATES = """() => {  // every robot waiting, with a full state (no fleet ru
 
 
 def test_ten_panels_fit_1440x900(tmp_path, browser):
-    """Ten robots' panels, each filled as a waiting robot's (the longest a panel gets), fit a 1440x900
-    screen: the page alone, no fleet behind it."""
+    """Ten robots' panels, each filled as a waiting robot's (the longest a panel gets: a full strip of
+    steps, episode counts, a mode hint), fit a 1440x900 screen: the page alone, no fleet behind it."""
     import subprocess
     import sys
 
@@ -669,3 +678,118 @@ def test_ten_panels_fit_1440x900(tmp_path, browser):
     finally:
         gui.terminate()
         gui.wait(timeout=20)
+
+
+# the page's own logic, on a made-up state (a standalone GUI, no fleet; commands answered by the test)
+ACKED = "(rid) => document.querySelector(`.panel[data-robot='${rid}'] .ack`).textContent.includes('✓')"
+SET_ROBOT = """([rid, fields]) => {
+  const r = S.robots.find((x) => x.id === rid);
+  Object.assign(r, {robot_alive: true, lci_alive: true, mode: "autonomous", bar: "executing", kind: "autonomous",
+                    request: null, pending_id: null, can: {demonstrate: false, correct: true, undo: true, mode: true}},
+                fields);
+  render();
+}"""
+
+
+def steps(ticks, corrected=None):
+    return [
+        {"tick": t, "episode": 1, "action": "Forward", "confidence": 0.9, "confident": True, "corrected": corrected}
+        for t in ticks
+    ]
+
+
+def test_a_correction_names_the_step_judged_and_a_moved_panel_takes_no_click(tmp_path, browser):
+    """The strip of recent autonomous steps: a correction relabels the step clicked in it, or the step on screen
+    when Shift went down, never a newer one that came meanwhile; a panel that moved or showed a new request
+    under the pointer less than a second ago takes no click; a suggestion below its tau_conf is not highlighted;
+    the end is said, and once the GUI has gone the page stops trying to reach it."""
+    import subprocess
+    import sys
+
+    gui = subprocess.Popen(
+        [sys.executable, "-m", "fleet.cli", "gui", str(CONFIG), "--out", str(tmp_path), "--port", "0", "--stay",
+         "--set", "robots.count=3", "--zenoh-listen", "tcp/127.0.0.1:0"],
+        cwd=ROOT,
+    )  # fmt: skip
+    try:
+        page, _acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+        page.set_viewport_size({"width": 1366, "height": 768})
+        page.wait_for_function("document.querySelectorAll('#robots .panel').length === 3")
+        bodies: list[dict] = []
+
+        def answer(route):
+            b = json.loads(route.request.post_data)
+            bodies.append(b)
+            route.fulfill(
+                status=200,
+                content_type="application/json",
+                body=json.dumps({"ok": True, "robot": b["robot"], "op": b["op"], "seq": len(bodies), **b}),
+            )
+
+        page.route("**/api/command", answer)
+        page.evaluate(SET_ROBOT, ["robot1", {"tick": 5, "recent": steps(range(1, 6))}])
+        page.wait_for_timeout(1100)  # the panel has been where it is for longer than the click guard
+        # by mouse: the person judged t3 (it is still in the strip): click it, then the action
+        page.click('.panel[data-robot="robot1"] .strip .step[data-tick="3"]')
+        page.evaluate(SET_ROBOT, ["robot1", {"tick": 7, "recent": steps(range(1, 8))}])  # newer steps meanwhile
+        assert page.get_attribute('.panel[data-robot="robot1"]', "data-target") == "3"
+        page.click('.panel[data-robot="robot1"] button[data-op="correction"][data-action="Left"]')
+        page.wait_for_function(ACKED, arg="robot1")
+        assert bodies[-1] == {"op": "correction", "action": "Left", "tick": 3, "robot": "robot1", "teacher": "teacher"}
+        # by keyboard: the step on screen when Shift went down, though newer ones come before the digit
+        page.mouse.move(700, 5)  # the pointer off the panels
+        page.evaluate(SET_ROBOT, ["robot2", {"tick": 9, "recent": steps(range(4, 10))}])
+        page.click('.panel[data-robot="robot2"] .bar')
+        page.mouse.move(700, 5)
+        page.keyboard.down("Shift")
+        page.evaluate(SET_ROBOT, ["robot2", {"tick": 11, "recent": steps(range(4, 12))}])
+        page.keyboard.press("Digit2")
+        page.keyboard.up("Shift")
+        page.wait_for_function(ACKED, arg="robot2")
+        assert bodies[-1]["op"] == "correction" and bodies[-1]["tick"] == 9 and bodies[-1]["action"] == "Left"
+        # a step already corrected shows so, and its correction buttons wait for another step to be marked
+        page.evaluate(SET_ROBOT, ["robot3", {"tick": 4, "recent": steps([4], corrected="Stop")}])
+        assert page.get_attribute('.panel[data-robot="robot3"] .step[data-tick="4"]', "data-corrected") == "Stop"
+        assert page.is_disabled('.panel[data-robot="robot3"] button[data-op="correction"][data-action="Left"]')
+        # a request that just appeared under the pointer takes no click; the suggestion below tau is not highlighted
+        n = len(bodies)
+        req = {"id": 7, "tick": 12, "since": 0, "recommendation": "Forward", "confidence": 0.31, "tau_conf": 0.62,
+               "sure": False, "state": {"private": {}, "shared": {}, "calculated": {}}}  # fmt: skip
+        waiting = {"mode": "cba", "bar": "waiting", "kind": "request", "tick": 12, "request": req,
+                   "can": {"demonstrate": True, "correct": False, "undo": True, "mode": True}}  # fmt: skip
+        page.evaluate(SET_ROBOT, ["robot3", waiting])
+        page.click('.panel[data-robot="robot3"] button[data-op="demonstration"][data-action="Forward"]')
+        page.wait_for_selector("#errors .err:has-text('robot3: not sent')")
+        assert len(bodies) == n
+        assert page.locator('.panel[data-robot="robot3"] button.rec-btn').count() == 0
+        assert "unsure" in page.inner_text('.panel[data-robot="robot3"] .rec')
+        page.wait_for_timeout(1100)  # read for a second: now the click goes out, with the request id it showed
+        page.click('.panel[data-robot="robot3"] button[data-op="demonstration"][data-action="Left"]')
+        page.wait_for_function(ACKED, arg="robot3")
+        assert bodies[-1]["op"] == "demonstration" and bodies[-1]["request_id"] == 7, bodies[-1]
+        sure = dict(waiting, request=dict(req, id=8, confidence=0.9, sure=True))
+        page.evaluate(SET_ROBOT, ["robot3", sure])
+        assert page.get_attribute('.panel[data-robot="robot3"] button.rec-btn', "data-action") == "Forward"
+        # the end: said on the page; once the GUI has gone, no more connection attempts
+        end = {
+            "learned": True,
+            "why": "learned: 3 whole episodes in a row with no request and no correction",
+            "rows": [["demonstrations", 12]],
+            "files": {"folder": str(tmp_path)},
+            "evaluate": "flexmlfd evaluate",
+        }
+        page.evaluate("(end) => { S.finished = true; S.end = end; render(); }", end)
+        assert "Training is done" in page.inner_text("#end") and str(tmp_path) in page.inner_text("#end")
+        sockets: list = []
+        page.on("websocket", lambda ws: sockets.append(ws.url))
+        gui.terminate()
+        gui.wait(timeout=20)
+        page.wait_for_selector("#link:has-text('session ended')")
+        page.wait_for_timeout(3000)
+        assert sockets == [], sockets
+        shot(page, "gui-page-logic.png")
+        assert not errors, errors
+    finally:
+        if gui.poll() is None:
+            gui.terminate()
+            gui.wait(timeout=20)

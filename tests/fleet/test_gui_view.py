@@ -423,3 +423,21 @@ def test_the_end_says_why_and_where_the_files_are(cfg, tmp_path):
     s = v.snapshot()
     assert s["finished"] and s["end"]["learned"] is False
     assert all(r["bar"] == "finished" and not any(r["can"].values()) for r in s["robots"])
+
+
+def test_a_person_can_hold_a_robot_still_to_judge_it(cfg):
+    from fleet.bus.messages import ModeChange
+
+    robots = cfg.robot_ids
+    rid, op, msg = parse_command(
+        {"robot": robots[0], "op": "hold", "hold": True, "mode": "autonomous"}, ACTIONS, robots
+    )
+    assert op == "hold" and msg == ModeChange(mode="autonomous", hold=True, teacher="gui:teacher")
+    with pytest.raises(CommandError, match="not true or false"):
+        parse_command({"robot": robots[0], "op": "hold", "hold": "yes", "mode": "cba"}, ACTIONS, robots)
+    v = live(cfg)
+    v.on_event(ev("r1", 3, "idle", mode="autonomous").model_copy(update={"held": True}))
+    p = panel(v, "r1")
+    assert p["bar"] == "held" and p["held"] is True
+    v.on_event(ev("r1", 4, "autonomous", action="Forward", mode="autonomous"))
+    assert panel(v, "r1")["bar"] == "executing"

@@ -173,3 +173,21 @@ def test_a_request_carries_the_recommendation_s_tau_conf():
     msg = c.request_message(c.pending, True)
     assert msg.recommendation == "Left" and msg.confidence == 0.31 and msg.tau_conf == 0.62
     assert c.event(1, 0.0, 0, "correction", "Left", step=0).step == 0
+
+
+def test_a_held_robot_holds_still_until_let_go_and_keeps_its_steps_to_correct():
+    c = core("autonomous")
+    c.step(1, 0.0, 0, state_at(1), SURE)
+    c.set_hold("autonomous", True)
+    st = c.step(2, 0.0, 0, state_at(2), SURE)
+    assert st.action is None and st.kind == "idle" and c.event(2, 0.0, 0, st.kind, None).held
+    assert c.plan_correction("Left", 1, "t").state == state_at(1)  # the step judged is still there
+    with pytest.raises(Refused, match="not 'cba'"):
+        c.set_hold("cba", False)  # the page saw another mode: nothing is let go
+    c.set_hold("autonomous", False)
+    assert c.step(3, 0.0, 0, state_at(3), SURE).action == "Forward"
+    c.set_hold("autonomous", True)
+    c.set_mode("cba")  # a mode switch lets go
+    assert not c.held
+    with pytest.raises(Refused, match="acts on nothing"):
+        core("manual").set_hold("manual", True)
