@@ -138,8 +138,15 @@ def service_mounts(doc: dict, name: str, base: Path, volumes: Path) -> dict[str,
         target = s.get("target", s["source"])
         m[target if target.startswith("/") else f"/run/secrets/{target}"] = str((base / src).resolve())
     for c in svc.get("configs", []):
-        src = doc["configs"][c["source"]]["file"]
-        m[c.get("target", f"/{c['source']}")] = str((base / src).resolve())
+        conf = doc["configs"][c["source"]]
+        if "content" in conf:  # carried in the file ($$ is Compose's escape of $): a file of its own here
+            f = volumes.parent / "configs" / c["source"]
+            f.parent.mkdir(parents=True, exist_ok=True)
+            f.write_text(conf["content"].replace("$$", "$"))
+            src = str(f)
+        else:
+            src = str((base / conf["file"]).resolve())
+        m[c.get("target", f"/{c['source']}")] = src
     for v in svc.get("volumes", []):
         vol, _, target = v.partition(":")
         d = volumes / vol
@@ -169,6 +176,8 @@ def start_service(hosts: Hosts, doc: dict, name: str, base: Path, work: Path) ->
     env = {k: v for k, v in os.environ.items() if k in ("PATH", "HOME", "LANG", "PYTHONPATH")}
     env.update({"PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
     env.update({k: mapped(str(v), m) for k, v in (svc.get("environment") or {}).items()})
+    if "FLEXMLFD_HEALTH_FILE" in env:  # each "container" its own /tmp
+        env["FLEXMLFD_HEALTH_FILE"] = str(work / "proc" / f"{name}.health")
     argv = [sys.executable, "-m", "fleet.cli", *[mapped(str(a), m) for a in svc["command"]]]
     log = work / "proc" / f"{name}.log"
     hosts.start(name, argv, env, log)
@@ -187,16 +196,17 @@ def restart_by_policy(hosts: Hosts, doc: dict, name: str, base: Path, work: Path
 
 
 def healthcheck(hosts: Hosts, doc: dict, name: str, base: Path, work: Path, timeout: float = 60.0) -> int:
-    """Run service ``name``'s compose healthcheck (``CMD flexmlfd ...``) on its host, as Docker would;
-    its exit status."""
+    """Run service ``name``'s compose healthcheck (``CMD-SHELL ...``, with Compose's ``$$`` unescaped) on
+    its host, as Docker would, with the health file ``start_service`` gave it; its exit status."""
     svc = doc["services"][name]
-    m = service_mounts(doc, name, base, work / "volumes")
-    env = {k: v for k, v in os.environ.items() if k in ("PATH", "HOME", "LANG", "PYTHONPATH")}
-    env.update({k: mapped(str(v), m) for k, v in (svc.get("environment") or {}).items()})
+    env = {k: v for k, v in os.environ.items() if k in ("PATH", "HOME", "LANG")}
+    env["FLEXMLFD_HEALTH_FILE"] = str(work / "proc" / f"{name}.health")
     test = svc["healthcheck"]["test"]
-    assert test[:2] == ["CMD", "flexmlfd"], test
-    argv = [sys.executable, "-m", "fleet.cli", *[mapped(str(a), m) for a in test[2:]]]
+    assert test[0] == "CMD-SHELL" and len(test) == 2, test
     ns = hosts.hosts[name]["ns"]
     return subprocess.run(
-        ["ip", "netns", "exec", ns, *argv], env=env, cwd=ROOT, capture_output=True, timeout=timeout
+        ["ip", "netns", "exec", ns, "sh", "-c", test[1].replace("$$", "$")],
+        env=env,
+        capture_output=True,
+        timeout=timeout,
     ).returncode

@@ -138,7 +138,18 @@ def zenoh_reason(exc: Exception) -> str:
     return str(exc).split(" at /")[0].rstrip()
 
 
-def open_session(conf: zenoh.Config) -> zenoh.Session:
+def open_session(conf: zenoh.Config, health: bool = True) -> zenoh.Session:
+    """``zenoh.open`` that a SIGTERM or SIGINT can interrupt; with ``health`` the session keeps the
+    container's health file fresh while it is linked (``fleet.bus.health``: only with its variable set)."""
+    from fleet.bus import health as _health
+
+    session = _open(conf)
+    if health:
+        _health.start(session, router=json.loads(conf.get_json("mode") or "null") == "router")
+    return session
+
+
+def _open(conf: zenoh.Config) -> zenoh.Session:
     """``zenoh.open`` that a SIGTERM or SIGINT can interrupt. A client whose config says to wait for
     its router (``connect/timeout_ms: -1``) blocks in ``zenoh.open`` until the router is there; that
     wait runs on a helper thread so the process still stops cleanly if told to meanwhile."""

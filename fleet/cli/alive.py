@@ -28,7 +28,7 @@ def main(args) -> int:
     if not role or not ident:
         raise ConfigError(f"alive {args.who!r}: expected ROLE/ID, e.g. robot/robot1")
     cfg = load_config(args.config, parse_sets(args.set) or None)
-    session = zconfig.open_session(zconfig.build_config(zconfig.from_args(args)))
+    session = zconfig.open_session(zconfig.build_config(zconfig.from_args(args)), health=False)
     try:
         key = Keys(cfg.fleet.name).alive(role, ident)
         deadline = time.monotonic() + args.timeout

@@ -11,6 +11,9 @@ flexmlfd gui CONFIG --out runs/a --port 8080   # the teacher's web page (fleet/g
 from __future__ import annotations
 
 import os
+import sys
+import time
+from pathlib import Path
 
 from fleet.bus import zconfig
 from fleet.cli.common import role_parser
@@ -45,12 +48,23 @@ def register(sub) -> None:
         "clock did not finish there, else keep a finished one's records in OUT/earlier/<n>/ and "
         "start a new one",
     )
+    ck.add_argument(
+        "--summary",
+        action="store_true",
+        help="write OUT/summary.json (and print its table) when the session ends, as `flexmlfd run` does "
+        "(compose's: no launcher there to write it)",
+    )
     ck.set_defaults(func=main, bounded_exit=True)
     g = role_parser(sub, "gui", "the teacher's web page (one more Zenoh node, no learning state)", False)
     g.add_argument("--id", default=MAIN_ID, help=f"the page's liveliness id (default {MAIN_ID})")
     g.add_argument("--host", help="the page's bind address (default gui.host)")
     g.add_argument("--port", type=int, help="the page's port (default gui.port; 0: any free port)")
     g.add_argument("--stay", action="store_true", help="keep serving after the run's clock stops")
+    g.add_argument(
+        "--as-teacher",
+        action="store_true",
+        help="the page of one person of a team (teacher.team / teacher.count): this process is teacher/<--id>",
+    )
     g.add_argument(
         "--password-file",
         help="the page's password (HTTP Basic); needed when --host is not loopback (or FLEXMLFD_GUI_PASSWORD)",
@@ -60,11 +74,6 @@ def register(sub) -> None:
         "--replay",
         action="store_true",
         help="watch a replayed log (`log replay --gui`): robots show as replay, commands are refused",
-    g.add_argument(
-        "--as-teacher",
-        action="store_true",
-        help="the page of one person of a team (teacher.team / teacher.count): this process is teacher/<--id>",
-    )
     )
     g.set_defaults(func=main, bounded_exit=True)
 
@@ -98,7 +107,13 @@ def main(args) -> int:
         bad = [w for w in args.wait_for if "/" not in w or not all(w.partition("/")[::2])]
         if bad:
             raise ConfigError(f"--wait-for {bad[0]!r}: expected ROLE/ID, e.g. recorder/main")
-        return m(cfg, settings, args.out, args.wait_for, rejoin=args.rejoin)
+        t0 = time.monotonic()
+        status = m(cfg, settings, args.out, args.wait_for, rejoin=args.rejoin)
+        if args.summary and status == 0 and (Path(args.out) / "episodes.json").exists():
+            from fleet.launch.summary import table, write_summary
+
+            print(table(write_summary(cfg, Path(args.out), time.monotonic() - t0)), file=sys.stderr)
+        return status
     from fleet.gui.server import main as m
 
     return m(
@@ -111,5 +126,5 @@ def main(args) -> int:
         exit_on_stop=not args.stay,
         password_file=args.password_file,
         replay=args.replay,
-    )
         as_teacher=args.as_teacher,
+    )

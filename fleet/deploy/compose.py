@@ -11,6 +11,9 @@ name the same services.
 Every service is a Zenoh client of the router by explicit endpoint (``tcp/router:7447``; multicast does
 not cross container networks), with its own ``ZENOH_CONFIG`` (a compose secret) holding its
 username and password; a client started before the router keeps trying (``connect/timeout_ms: -1``).
+The task config's text is in the compose file (a compose config with ``content``), so the file names
+no path of the machine that made it; the image runs every role as an unprivileged user
+(fleet/deploy/entrypoint.sh hands it the service's secrets).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import secrets as _secrets
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
+from fleet.config import config_path
 from fleet.deploy.acl import acl, services
 from fleet.deploy.tls import b64, certificates
 from fleet.topology import Process
@@ -44,7 +48,7 @@ class ComposeError(ValueError):
 class Fleet:
     """What a generated fleet is: the config file (as the compose file names it), the settings."""
 
-    config: str  # path of the task config, relative to the compose file's folder (or absolute)
+    config: str  # the task config as the user named it (a shipped config's name or a file): for the header
     robots: int | None = None  # None: the config's own robots (a fleet listed robot by robot)
     teacher: str = "simulated"  # or "human"
     policy: str | None = None  # None: the config's policy.mode
@@ -52,6 +56,8 @@ class Fleet:
     secrets_dir: str = "./secrets"
     router: str | None = None  # a router that runs elsewhere (tcp/HOST:7447): no router service here
     only: tuple[str, ...] | None = None  # this host's services (None: all of them)
+    # the task config's text, carried in the compose file (so it runs on any host; None: read ``config``)
+    config_text: str | None = None
 
     def __post_init__(self) -> None:
         if self.router is not None and not ENDPOINT.match(self.router):
@@ -99,8 +105,9 @@ def command(f: Fleet, s: Process, recorder: str | None = None) -> list[str]:
         cmd += ["--out", f"{OUT}/session.mcap", "--id", s.ident, "--until-stop", "--new-part"]
     if s.role == "clock" and recorder is not None:  # tick 0 only once the recorder hears it
         cmd += ["--wait-for", f"recorder/{recorder}"]
-    if s.role == "clock":  # started again: goes on with the session it had not finished, else a new one
-        cmd += ["--rejoin", "unfinished"]
+    if s.role == "clock":  # started again: goes on with the session it had not finished, else a new one;
+        # no launcher here: the clock writes OUT/summary.json itself
+        cmd += ["--rejoin", "unfinished", "--summary"]
     if s.role == "gui":  # served to other hosts: with the page's password (credentials' gui-page.txt)
         cmd += ["--host", "0.0.0.0", "--port", str(GUI_PORT), "--stay", "--password-file", f"{SECRET_DIR}/{GUI_PAGE}"]
     return cmd + ["--zenoh-mode", "client", *set_args(overrides(f))]
@@ -109,18 +116,20 @@ def command(f: Fleet, s: Process, recorder: str | None = None) -> list[str]:
 GUI_PAGE = "gui-page.txt"  # the teacher's page's password (HTTP Basic), for a fleet with a GUI
 
 
-def healthcheck(f: Fleet, s: Process) -> dict:
-    """Healthy = the service's own liveliness token is up (asked through the router with its own
-    credentials, by a session that declares no token): the process is up and in the fleet, not only
-    started."""
-    who = f"{s.role}/{s.ident}"
-    return {
-        "test": ["CMD", "flexmlfd", "alive", task_target(f), who, "--zenoh-mode", "client", *set_args(overrides(f))],
-        "interval": "30s",
-        "timeout": "15s",
-        "retries": 3,
-        "start_period": "60s",
-    }
+HEALTH_FILE = "/tmp/flexmlfd.health"  # touched every second while the process is linked (fleet/bus/health.py)
+HEALTH_FRESH_S = 5
+
+
+def healthcheck() -> dict:
+    """Healthy = the process touched its health file in the last ``HEALTH_FRESH_S`` s: it does so
+    every second while its Zenoh session has a link to the router, so while its liveliness token is in
+    the fleet (the router's: while it runs). A shell comparing two numbers, not a Python process with a
+    Zenoh session per check, so it can run every 2 s from the first seconds of a session (Compose's
+    ``start_interval`` needs Docker Engine 25; a fleet's whole session may last 20 s). ``$$`` is
+    Compose's escape for a ``$`` the container's shell is to see."""
+    fresh = f'test $$(( $$(date +%s) - $$(stat -c %Y "$$FLEXMLFD_HEALTH_FILE") )) -le {HEALTH_FRESH_S}'
+    # timeout: a `docker exec` of that shell took over 2 s on this 2-core machine at a load of 20
+    return {"test": ["CMD-SHELL", fresh], "interval": "2s", "timeout": "10s", "retries": 3, "start_period": "60s"}
 
 
 def secret_name(s: str) -> str:
@@ -155,12 +164,13 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
         "image": IMAGE,
         "build": ".",
         "command": ["router", "--users", f"{SECRET_DIR}/users.txt"],
-        "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5"},
+        "environment": {"ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5", "FLEXMLFD_HEALTH_FILE": HEALTH_FILE},
         "secrets": [
             {"source": secret_name("router"), "target": "zenoh.json5"},
             {"source": "zenoh-users", "target": "users.txt"},
         ],
         "ports": [f"{ROUTER_PORT}:{ROUTER_PORT}"],
+        "healthcheck": healthcheck(),
         "restart": "unless-stopped",
     }
     if not with_router:
@@ -175,12 +185,13 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
                 "ZENOH_CONFIG": f"{SECRET_DIR}/zenoh.json5",
                 "OMP_NUM_THREADS": "1",
                 "OPENBLAS_NUM_THREADS": "1",
+                "FLEXMLFD_HEALTH_FILE": HEALTH_FILE,
             },
             "secrets": [{"source": secret_name(s.name), "target": "zenoh.json5"}],
             "configs": [{"source": "task", "target": task_target(f)}],
             **({"depends_on": ["router"]} if with_router else {}),
             "stop_grace_period": "15s",
-            "healthcheck": healthcheck(f, s),
+            "healthcheck": healthcheck(),
         }
         if "--out" in svc["command"]:
             svc["volumes"] = [f"runs:{RUNS}"]
@@ -191,8 +202,9 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
             svc["ports"] = [f"{GUI_PORT}:{GUI_PORT}"]
             svc["secrets"].append({"source": "gui-page", "target": GUI_PAGE})
         doc["services"][s.name] = svc
-    if mine:
-        doc["configs"] = {"task": {"file": f.config}}
+    if mine:  # the config itself, not a path of the machine that made the file ($ is Compose's to expand)
+        text = f.config_text if f.config_text is not None else config_path(f.config).read_text()
+        doc["configs"] = {"task": {"content": text.replace("$", "$$")}}
     names = (["router"] if with_router else []) + [s.name for s in mine]
     doc["secrets"] = {
         **({"zenoh-users": {"file": f"{f.secrets_dir}/users.txt"}} if with_router else {}),
@@ -250,8 +262,11 @@ HEADER = """\
 # Generated by `flexmlfd compose {config}{robots}{extra}{where}`: do not edit, regenerate.
 # A flexmlfd fleet as containers behind one Zenoh router with authentication and access control.
 # First: `flexmlfd credentials {config}{robots}{extra}{endpoint} --out {secrets}` writes the secrets
-# this file mounts (one Zenoh user per service, the router's ACL). Then: `docker compose up`.
-# Logs, summaries and the session recording (session.mcap) go to the "runs" volume ({out}).
+# this file mounts (one Zenoh user per service, the router's ACL). Then: `docker compose up -d && docker
+# compose wait clock` (returns when the session ends, with the clock's exit status; `docker compose down`
+# stops the router). The task config is carried below (configs: task): the file runs on any host with
+# the image and the secrets folder beside it. Logs, summary.json and the session recording
+# (session.mcap) go to the "runs" volume ({out}).
 # Needs {needs}; docker-compose 1.x rejects it.{part}
 """
 
@@ -259,6 +274,10 @@ HEADER = """\
 def dump(doc: dict, f: Fleet) -> str:
     import yaml
 
+    class Dumper(yaml.SafeDumper):
+        pass
+
+    Dumper.add_representer(str, _literal)
     extra = (
         (f" --teacher {f.teacher}" if f.teacher != "simulated" else "")
         + (f" --policy {f.policy}" if f.policy else "")
@@ -283,7 +302,12 @@ def dump(doc: dict, f: Fleet) -> str:
         needs=COMPOSE_NEEDS,
         part=part,
     )
-    return head + yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=120)
+    return head + yaml.dump(doc, Dumper=Dumper, sort_keys=False, default_flow_style=None, width=120)
+
+
+def _literal(dumper, text: str):
+    """A text of several lines (the task config) as a YAML block, readable as the file it was."""
+    return dumper.represent_scalar("tag:yaml.org,2002:str", text, style="|" if "\n" in text else None)
 
 
 # ------------------------------------------------------------------ credentials

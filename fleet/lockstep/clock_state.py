@@ -18,7 +18,8 @@ from fleet.metrics import EventRecord
 
 STATE_FILE = "clock.jsonl"
 FINISHED_FILE = "episodes.json"  # written once, when the clock ends its session
-CLOCK_FILES = ("events.jsonl", STATE_FILE, FINISHED_FILE, FORMATION_FILE)  # what the clock writes in OUT
+# what the clock writes in OUT (summary.json with `flexmlfd clock --summary`, as under compose)
+CLOCK_FILES = ("events.jsonl", STATE_FILE, FINISHED_FILE, FORMATION_FILE, "summary.json")
 
 
 def how_to_start(out: Path, rejoin: str) -> str:

@@ -49,22 +49,46 @@ def test_compose_files_are_valid_against_the_compose_spec_schema():
     assert len(schema_errors(broken)) == 2  # the schema really checks
 
 
-def test_every_service_has_a_restart_policy_and_a_healthcheck_of_its_own_liveliness_token():
-    """Any container may die (issue 16): each is started again by Docker, and is healthy only once its
-    own token is in the fleet. The clock comes back into the session it had not finished, the recorder
-    into a new part of the recording."""
+def test_every_service_has_a_restart_policy_and_a_healthcheck_that_reports_in_the_first_seconds():
+    """Any container may die (issue 16): each is started again by Docker. Each is healthy while its
+    process keeps its health file fresh, which it does while linked to the router (fleet/bus/health.py):
+    a shell per check, every 2 s, so a session of 20 s shows healthy services (issue 27; the Python
+    check every 30 s after a 60 s start period never reported). The clock comes back into the session it
+    had not finished and writes the summary; the recorder goes on in a new part of the recording."""
     for teacher in ("simulated", "human"):
         text, f, cfg = generated(teacher=teacher)
         svcs = yaml.safe_load(text)["services"]
         tokens = {s.name: f"{s.role}/{s.ident}" for s in services(cfg, teacher, True)}
         assert set(svcs) == {"router", *tokens}
         assert svcs["router"]["restart"] == "unless-stopped"
-        for name, who in tokens.items():
-            assert svcs[name]["restart"] == "on-failure", name  # a clean end (the clock's stop) is not restarted
-            assert svcs[name]["healthcheck"]["test"][:5] == ["CMD", "flexmlfd", "alive", "/etc/flexmlfd/task.toml", who]
+        for name, svc in svcs.items():
+            if name != "router":  # a clean end (the clock's stop) is not restarted
+                assert svc["restart"] == "on-failure", name
+            check = svc["healthcheck"]
+            assert check["test"][0] == "CMD-SHELL" and "$$FLEXMLFD_HEALTH_FILE" in check["test"][1], name
+            assert check["interval"] == "2s" and svc["environment"]["FLEXMLFD_HEALTH_FILE"] == "/tmp/flexmlfd.health"
         clock, rec = svcs["clock"]["command"], svcs["recorder"]["command"]
-        assert clock[clock.index("--rejoin") + 1] == "unfinished"
+        assert clock[clock.index("--rejoin") + 1] == "unfinished" and "--summary" in clock
         assert "--new-part" in rec and "--until-stop" in rec
+
+
+def test_the_file_carries_the_task_config_and_names_no_path_of_the_machine_that_made_it(tmp_path):
+    """Host B has no checkout (issue 27: a bind of /.../fleet/configs/beacon_homing.toml failed there):
+    the config's text is in the file, a $ escaped for Compose; the secrets are beside it."""
+    text, f, cfg = generated()
+    doc = yaml.safe_load(text)
+    assert doc["configs"] == {"task": {"content": CONFIG.read_text().replace("$", "$$")}}
+    odd = Fleet(config="x.toml", robots=2, config_text='# costs $5\n[fleet]\nname = "a"\n')
+    assert compose_file(cfg, odd)["configs"]["task"]["content"] == '# costs $$5\n[fleet]\nname = "a"\n'
+    out = subprocess.run(
+        [sys.executable, "-m", "fleet.cli", "compose", "beacon_homing", "--robots", "2"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    assert str(ROOT) not in out and str(SHIPPED) not in out
+    assert yaml.safe_load(out)["configs"]["task"]["content"] == CONFIG.read_text()
 
 
 def test_services_are_zenoh_clients_of_the_router_with_their_own_credentials():
@@ -197,7 +221,7 @@ def test_services_list_names_every_role_once():
 
 @pytest.mark.parametrize("name", ["ball_sorting", "playground"])
 def test_a_fleet_listed_robot_by_robot_composes_and_may_hand_objects_only_from_its_own_world(name):
-    f = Fleet(config=f"configs/{name}.toml")
+    f = Fleet(config=name)  # a shipped config by name, as on the command line
     cfg = load_config(SHIPPED / f"{name}.toml", overrides(f))
     doc = yaml.safe_load(dump(compose_file(cfg, f), f))
     assert schema_errors(doc) == []

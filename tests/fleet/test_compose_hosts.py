@@ -135,7 +135,7 @@ def test_the_committed_compose_file_runs_across_hosts_and_stops_on_sigterm(tmp_p
         120,
         h.procs,
     )
-    # each service's healthcheck, on its host through the router with its own credentials: its token is up
+    # each service's healthcheck, on its host: its process keeps its health file fresh while linked to the router
     for name in ("policy", "robot1", "clock"):
         assert healthcheck(h, doc, name, tmp_path, tmp_path) == 0, name
     codes = h.stop()
