@@ -101,7 +101,7 @@ class TeacherTick(Msg):
     job: TeacherJob | None = None  # what it works on after this tick (None: free)
     done: list[TeacherJob] = []  # what it finished at this tick
     present: bool = True  # a person's page: someone is at it (else the person holds nothing)
-    takes: list[str] = []  # a person's page: the robots the person took from another's queue, oldest first
+    takes: dict[str, Tick] = {}  # a person's page: robot -> the clock tick the person took it (from another's queue)
 
 
 # ---------------------------------------------------------------- robot

@@ -36,11 +36,16 @@ from fleet.config import Config
 from fleet.domains import arena_of, domain_of
 from fleet.gui.access import TOKEN_META, PasswordGate, command_refusal, foreign_origin, page_password
 from fleet.gui.end import end_of
+from fleet.gui.team import PageTeam
 from fleet.gui.view import FleetView, feature_meta
+from fleet.teacher.allocation import get_allocation
 
 log = logging.getLogger(__name__)
 STATIC = Path(__file__).parent / "static"
 OPS = ("demonstration", "correction", "undo", "mode", "hold")  # hold: ModeChange.hold, on the mode queryable
+TEAM_OPS = ("take", "release")  # a team's page: take a robot from another's queue, give it back
+CLAIM_S = 0.5  # a team's page says its claim (present, takes) at least this often
+AWAY_S = 2.0  # ... and the person counts as gone this long after their last page closed (a reload is not leaving)
 END_LINGER_S = 3.0  # after the end is on the page: time for every open page to get it before the GUI exits
 
 
@@ -69,10 +74,11 @@ def spaces_of(cfg: Config) -> dict[str, dict]:
 
 
 def parse_command(
-    body: object, actions: list[str] | dict[str, list[str]], robots: list[str]
+    body: object, actions: list[str] | dict[str, list[str]], robots: list[str], me: str = "teacher"
 ) -> tuple[str, str, object]:
     """Check a page's command; return (robot, zenoh key kind, message to send). Pure. ``actions``: the
-    fleet's actions, or each robot's own (a heterogeneous fleet)."""
+    fleet's actions, or each robot's own (a heterogeneous fleet); ``me``: a team's person, the teacher
+    of a command whose ``teacher`` is None."""
     if not isinstance(body, dict):
         raise CommandError(f"command must be a JSON object, got {type(body).__name__}")
     rid, op = body.get("robot"), body.get("op")
@@ -80,7 +86,7 @@ def parse_command(
         raise CommandError(f"robot {rid!r} is not one of this fleet's robots {robots}")
     if op not in OPS:
         raise CommandError(f"op {op!r}: choose from {list(OPS)}")
-    teacher = f"gui:{body.get('teacher') or 'teacher'}"
+    teacher = me if "teacher" in body and body["teacher"] is None else f"gui:{body.get('teacher') or 'teacher'}"
     if op in ("demonstration", "correction"):
         action = body.get("action")
         mine = actions.get(rid, []) if isinstance(actions, dict) else actions
@@ -115,7 +121,10 @@ class Gui:
         password: str | None = None,
         replay: bool = False,
         out_dir: str = ".",
+        as_teacher: bool = False,
     ):
+        """``as_teacher``: the page of person ``ident`` of a team (fleet/gui/team.py): this process is
+        teacher/<ident>, shows the person's own queue and says what the person holds and took."""
         self.cfg, self.keys, self.out_dir = cfg, Keys(cfg.fleet.name), out_dir
         entries = cfg.robot_entries()
         self.view = FleetView(
@@ -142,8 +151,14 @@ class Gui:
         self.password = password  # HTTP Basic on every request, when the page serves other hosts
         self.stopped_at: float | None = None
         self.ended_at: float | None = None  # the end (verdict, summary, files) is in the view since
-        self.node = Node(self.keys, "gui", ident, settings)
+        self.node = Node(self.keys, "teacher" if as_teacher else "gui", ident, settings)
         self.ident = ident
+        self.team: PageTeam | None = None
+        self.pages, self.claimed_at, self.away_since = 0, 0.0, 0.0
+        if as_teacher:
+            kinds = {e.id: e.kind for e in cfg.teacher_entries()}
+            rule = get_allocation(cfg.teacher_for(ident).allocation) if ident in kinds else get_allocation("shared")
+            self.team = PageTeam(ident, cfg.teacher_ids, cfg.robot_ids, rule, kinds)
         k = self.keys
         self.node.subscribe(k.clock(), "clock")
         self.node.subscribe(k.event("*"), "event")
@@ -152,6 +167,9 @@ class Gui:
         self.node.subscribe(k.status("*"), "status")
         for role in ("robot", "lci", "policy"):
             self.node.watch_alive(role, f"alive:{role}")
+        if self.team is not None:  # the team's claims, and who of it is up
+            self.node.subscribe(k.teacher_tick("*"), "claim")
+            self.node.watch_alive("teacher", "alive:teacher")
         self._cache: tuple[int, str] = (-1, "")
         self.server = None  # the uvicorn server, once serving: its should_exit ends the WebSocket loops
         self._quit = threading.Event()
@@ -162,12 +180,23 @@ class Gui:
     def _pump(self) -> None:
         v = self.view
         while not self._quit.is_set():
+            self.say_claim()
             try:
                 item = self.node.inbox.get(timeout=0.2)
             except queue.Empty:
                 continue
             with self.lock:
+                if item.tag == "claim" and self.team is not None:
+                    if self.team.on_claim(id_of(item.key), item.msg):
+                        v.version += 1
+                    continue
+                if item.tag == "alive:teacher" and self.team is not None:
+                    self.team.on_alive(id_of(item.key), bool(item.msg))
+                    v.version += 1
+                    continue
                 if item.tag == "clock":
+                    if self.team is not None:
+                        self.team.tick = max(self.team.tick, item.msg.tick)
                     v.on_clock(item.msg)
                     if item.msg.stop and self.stopped_at is None:
                         self.stopped_at = time.monotonic()
@@ -188,6 +217,32 @@ class Gui:
     def replay(self) -> bool:
         return self.view.replay
 
+    def say_claim(self, now_too: bool = False) -> None:
+        """A team's page: say who is here and what they took, every CLAIM_S (at once with ``now_too``)."""
+        team = self.team
+        if team is None:
+            return
+        now = time.monotonic()
+        with self.lock:
+            present = self.pages > 0 or now - self.away_since < AWAY_S
+            changed = present != team.present
+            team.pages = 1 if present else 0
+            if changed:
+                self.view.version += 1
+            if not (now_too or changed or now - self.claimed_at >= CLAIM_S):
+                return
+            msg = team.claim()
+        self.claimed_at = now
+        self.node.publish(self.keys.teacher_tick(self.ident), msg)
+
+    def page_opened(self, opened: bool) -> None:
+        """A page of this GUI connected (or went): a team's person is here while one is open."""
+        with self.lock:
+            self.pages += 1 if opened else -1
+            if not opened and self.pages == 0:
+                self.away_since = time.monotonic()
+        self.say_claim(now_too=opened)
+
     def _end(self, stop_tick: int) -> None:
         """The session has stopped: put its verdict, summary and files on the page."""
         try:
@@ -205,8 +260,26 @@ class Gui:
         """The view as JSON, built once per version however many pages are open."""
         with self.lock:
             if self._cache[0] != self.view.version:
-                self._cache = (self.view.version, json.dumps(self.view.snapshot()))
+                snap = self.view.snapshot()
+                if self.team is not None:  # a team's page: whose each robot is, the person's own queue
+                    snap["team"] = self.team.snapshot(snap["queue"])
+                self._cache = (self.view.version, json.dumps(snap))
             return self._cache
+
+    def team_command(self, body: dict) -> tuple[int, dict]:
+        """A team's page: take a robot from another's queue, or give it back. Returns (HTTP status, reply)."""
+        op, rid = body.get("op"), body.get("robot")
+        if self.team is None:
+            return 409, {"ok": False, "op": op, "error": f"this page is not a team's: there is nobody to {op} from"}
+        if rid not in self.cfg.robot_ids:
+            return 400, {"ok": False, "op": op, "error": f"robot {rid!r} is not one of this fleet's robots"}
+        with self.lock:
+            (self.team.take if op == "take" else self.team.release)(rid)
+            self.view.version += 1
+            owner = self.team.view().owner(rid)
+        self.say_claim(now_too=True)
+        log.info("gui %s: %s %s", self.ident, "took" if op == "take" else "gave back", rid)
+        return 200, {"ok": True, "op": op, "robot": rid, "owner": owner}
 
     # ------------------------------------------------------------ page -> LCI
     def end_episode(self, body: dict) -> tuple[int, dict]:
@@ -226,10 +299,14 @@ class Gui:
         """Send one command and wait for the LCI's acknowledgement. Returns (HTTP status, reply)."""
         if isinstance(body, dict) and body.get("op") == "episode_end":
             return self.end_episode(body)
+        if isinstance(body, dict) and body.get("op") in TEAM_OPS:
+            return self.team_command(body)
+        if self.team is not None and isinstance(body, dict):  # a team's person is the teacher of their labels
+            body = {**body, "teacher": None}
         with self.lock:
             robots = list(self.view.robots)
         try:
-            rid, op, msg = parse_command(body, {r: self.view.actions_of(r) for r in robots}, robots)
+            rid, op, msg = parse_command(body, {r: self.view.actions_of(r) for r in robots}, robots, self.ident)
         except CommandError as exc:
             return 400, {"ok": False, "error": str(exc)}
         if self.view.replay:
@@ -313,6 +390,7 @@ class Gui:
                 await sock.close(code=1008)  # policy violation
                 return
             await sock.accept()
+            await run_in_threadpool(self.page_opened, True)
             last = -1
             try:
                 while not (self.server is not None and self.server.should_exit):
@@ -324,6 +402,8 @@ class Gui:
                 await sock.close(code=1001)  # going away: the page says the GUI is not reachable
             except (WebSocketDisconnect, RuntimeError, ConnectionError):
                 return
+            finally:
+                await run_in_threadpool(self.page_opened, False)
 
         async def favicon(_req: Request):
             return Response(status_code=204)
@@ -375,7 +455,7 @@ def main(
     password = page_password(host, password_file)
     sock = bind(host, port)
     url = f"http://{host if ':' not in host else '[' + host + ']'}:{sock.getsockname()[1]}/"
-    gui = Gui(cfg, settings, ident, exit_on_stop, password, replay, out_dir)
+    gui = Gui(cfg, settings, ident, exit_on_stop, password, replay, out_dir, as_teacher)
     server = uvicorn.Server(
         uvicorn.Config(
             gui.app(), log_level="warning", lifespan="off", ws="websockets-sansio", timeout_graceful_shutdown=1

@@ -60,7 +60,7 @@ class Claim:
     job: Hold | None = None
     done: tuple[Hold, ...] = ()
     present: bool = True
-    takes: tuple[str, ...] = ()
+    takes: tuple[tuple[str, int], ...] = ()  # (robot, the tick it was taken)
 
     @classmethod
     def of(cls, msg) -> Claim:
@@ -75,7 +75,7 @@ class Claim:
             hold(msg.job) if msg.job is not None else None,
             tuple(hold(j) for j in msg.done),
             msg.present,
-            tuple(msg.takes),
+            tuple(sorted(msg.takes.items())),
         )
 
 
@@ -239,7 +239,11 @@ def view_of(
     takes: list[tuple[int, int, str, str]] = []  # (tick, rank, robot, person): the latest take wins
     for t in ranked:
         c = claims.get(t)
-        if t == me or c is None or not c.present:
+        if c is None or not c.present:
+            continue
+        for r, at in c.takes:  # (``me``'s own claim counts for its takes only)
+            takes.append((at, ranked.index(t), r, t))
+        if t == me:
             continue
         if c.job is not None:
             v.held[c.job.robot] = t
@@ -252,8 +256,6 @@ def view_of(
                 v.answered[d.robot] = d.request_id
             if d.kind == "mode":
                 v.modes.add(d.robot)
-        for r in c.takes:
-            takes.append((c.tick, ranked.index(t), r, t))
     for _tick, _rank, r, t in sorted(takes):
         v.takes[r] = t
     return v

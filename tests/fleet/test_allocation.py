@@ -133,14 +133,14 @@ def test_a_view_holds_what_others_work_on_and_finished_at_this_tick():
 
 def test_people_away_from_their_page_hold_nothing_and_a_take_moves_a_robot():
     claims = {
-        "p1": Claim("p1", 3, None, present=True, takes=("r2",)),
+        "p1": Claim("p1", 3, None, present=True, takes=(("r2", 2),)),
         "p2": Claim("p2", 4, Hold("demonstration", "r1", 9.0, 1), present=False),
     }
     v = view_of("p3", ["p1", "p2", "p3"], ROBOTS, Partition(), claims, 5)
     assert v.teachers == ["p1", "p3"] and v.held == {}
     assert v.owner("r2") == "p1"  # taken, although the deal gives it to p3
     assert [r for r in ROBOTS if v.may(r)] == ["r4"]  # dealt r1, r3 to p1 and r2 (taken), r4 to p3
-    later = {**claims, "p3": Claim("p3", 6, None, takes=("r2",))}
+    later = {**claims, "p3": Claim("p3", 6, None, takes=(("r2", 5),))}
     assert view_of("p1", ["p1", "p2", "p3"], ROBOTS, Partition(), later, 6).owner("r2") == "p3"  # the later take
 
 

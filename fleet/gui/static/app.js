@@ -280,6 +280,9 @@ function updatePanel(r, rank) {
   p.root.dataset.lastManual = r.last_manual ? `${r.last_manual.tick}:${r.last_manual.action}` : "";
   p.root.dataset.rank = rank ? String(rank) : "";
   p.root.dataset.hint = r.hint ? r.hint.to : "";
+  const owner = S.team ? S.team.owner[r.id] : null, heldBy = S.team ? S.team.held[r.id] : null;
+  p.root.dataset.owner = owner || "";  // a team's page: whose robot this is (none: anyone's)
+  p.root.classList.toggle("others", !!S.team && ((owner && owner !== S.team.me) || (heldBy && heldBy !== S.team.me)));
   p.root.classList.toggle("head", rank === 1);
   p.rank.textContent = rank === 1 ? "next ▶" : (rank ? `#${rank}` : "");
   p.rank.title = rank === 1 ? "the next request the selection function takes (n)" : (rank ? `place ${rank} in the queue` : "");
@@ -374,7 +377,11 @@ function orderPanels() {
   if (pressing) return;
   const box = $("robots");
   const bar = Object.fromEntries(S.robots.map((r) => [r.id, r.bar]));
-  const first = (S.order || []).filter((id) => bar[id] === "waiting");
+  let first = (S.order || []).filter((id) => bar[id] === "waiting");
+  if (S.team) {  // a team's page: this person's own waiting robots first
+    const mine = new Set(myQueue().map((q) => q.robot));
+    first = [...first.filter((id) => mine.has(id)), ...first.filter((id) => !mine.has(id))];
+  }
   const now = performance.now();
   [...first, ...S.robots.map((r) => r.id).filter((id) => !first.includes(id))].forEach((id, i) => {
     const p = panels[id];
@@ -397,18 +404,34 @@ function select(rid) {
   renderQueue();
 }
 
-function advance(done) {  // after answering, move to the next request in the queue
-  const next = S.queue.find((q) => q.robot !== done);
+const myQueue = () => S.team ? S.queue.filter((q) => q.mine) : S.queue;  // a team's page: this person's own
+
+function advance(done) {  // after answering, move to the next request in the queue (this person's own)
+  const next = myQueue().find((q) => q.robot !== done);
   select(next ? next.robot : done);
 }
 
 function renderQueue() {
   if (!S) return;
-  const ol = $("queue");
-  ol.replaceChildren(...S.queue.map((q) => el("li", {class: q.robot === selected ? "sel" : "", "data-robot": q.robot,
-    onclick: () => select(q.robot),
-    text: `${q.robot} · #${q.request_id} · ${fmt(q.wait_s, 1)} s` + (q.recommendation ? ` · ${q.recommendation} ${fmt(q.confidence)}` : "")})));
-  if (!S.queue.length) ol.append(el("li", {class: "empty", text: "no pending requests"}));
+  const ol = $("queue"), mine = myQueue();
+  const text = (q) => `${q.robot} · #${q.request_id} · ${fmt(q.wait_s, 1)} s` + (q.recommendation ? ` · ${q.recommendation} ${fmt(q.confidence)}` : "");
+  ol.replaceChildren(...mine.map((q) => el("li", {class: q.robot === selected ? "sel" : "", "data-robot": q.robot,
+    onclick: () => select(q.robot), text: text(q)})));
+  if (!mine.length) ol.append(el("li", {class: "empty", text: S.team && S.queue.length ? "none of yours pending" : "no pending requests"}));
+  $("others-box").classList.toggle("hidden", !S.team);
+  if (!S.team) return;
+  // everyone else's requests: whose each is, and a take that moves the robot to this person's queue
+  const rest = S.queue.filter((q) => !q.mine);
+  $("queue-others").replaceChildren(...rest.map((q) => el("li", {"data-robot": q.robot, "data-owner": q.held_by || q.owner || "",
+    onclick: () => select(q.robot)}, el("span", {text: `${text(q)} · ${q.held_by ? "on it: " + q.held_by : q.owner}`}),
+    el("button", {class: "take", "data-robot": q.robot, text: "take", title: `take ${q.robot} into your queue`,
+                  onclick: (e) => { e.stopPropagation(); take(q.robot); }}))));
+  if (!rest.length) $("queue-others").append(el("li", {class: "empty", text: "nothing pending in the others' queues"}));
+}
+
+async function take(robot, op = "take") {  // a team's page: this robot is this person's from now on (or given back)
+  const reply = await send(robot, {op});
+  if (reply.ok && op === "take") select(robot);
 }
 
 function drawMap() {
@@ -511,7 +534,7 @@ function render() {
   const sel = robotOf(selected);
   $("help-actions").textContent = ((sel && sel.actions) || S.actions).map((a, i) => `${i + 1} ${a}`).join(", ") +
     (sel ? ` (${sel.id})` : "");
-  const rank = Object.fromEntries(S.queue.map((q, i) => [q.robot, i + 1]));
+  const rank = Object.fromEntries(myQueue().map((q, i) => [q.robot, i + 1]));
   for (const r of S.robots) updatePanel(r, rank[r.id]);
   orderPanels();
   renderQueue();
@@ -521,6 +544,18 @@ function render() {
   const act = $("activity");
   act.replaceChildren(...S.activity.slice(0, 30).map((a) => el("li", {text: `${fmt(a.time, 1)} s ${a.robot} ${a.kind}${a.action ? " " + a.action : ""}${a.kind === "mode" ? " → " + a.mode : ""}`})));
   document.body.dataset.version = String(S.version);
+  renderTeam();
+}
+
+function renderTeam() {  // a team's page: who this person is, who else is here and whose robots are whose
+  const chip = $("team");
+  chip.classList.toggle("hidden", !S.team);
+  if (!S.team) return;
+  const t = S.team, name = $("teacher-name");
+  name.value = t.me; name.disabled = true;
+  document.body.dataset.me = t.me;
+  chip.textContent = `you: ${t.me} · ${t.allocation} · ` + t.teachers.filter((x) => x.id !== t.me)
+    .map((x) => `${x.id} ${x.here ? "here" : "away"}${x.robots.length && x.here ? " (" + x.robots.join(", ") + ")" : ""}`).join(" · ");
 }
 
 // ---------------------------------------------------------------- keyboard
@@ -532,7 +567,8 @@ document.addEventListener("keydown", (e) => {
     if (selected && !e.repeat && !shiftHeld) { shiftHeld = selected; hold(selected); }  // a correction begins
   } else if (e.key === "n" || e.key === " ") {
     e.preventDefault();
-    if (S.queue.length) select(S.queue[0].robot); else showError("no pending request to take");
+    const mine = myQueue();
+    if (mine.length) select(mine[0].robot); else showError(S.team && S.queue.length ? "none of your robots is waiting (take one from the others' queues)" : "no pending request to take");
   } else if (digit) {
     e.preventDefault();
     if (!selected) { showError("select a robot first (n takes the next request)"); return; }
