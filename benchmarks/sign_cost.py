@@ -46,6 +46,7 @@ def main() -> None:
     print(f"payload {a.size} B, load {os.getloadavg()[0]:.1f}; us of CPU per message (thread time)\n")
     print("| scheme | roster | sign (sender, per put) | check (per receiver) | attachment bytes |")
     print("|---|---|---|---|---|")
+    tick = "flexmlfd/beacon/clock"
     tok = b"0123456789abcdef0123456789abcdef"
     msg = key.encode() + b"\0" + payload
     sig = hmac.new(tok, msg, hashlib.sha256).digest()
@@ -58,9 +59,14 @@ def main() -> None:
         receiver = Signer(Keyring.derive("secret", roster, "lci/robot3"))
         att = sender.put(key, payload)
         assert receiver.verify(b"P", key, payload, att)[0] is None
-        s = per_call(lambda: sender.put(key, payload), max(200, a.n // len(roster)))
-        c = per_call(lambda: receiver.verify(b"P", key, payload, att), a.n)
-        print(f"| mac-vector (issue 26) | {len(roster)} members ({robots} robots) | {s:.1f} | {c:.1f} | {len(att)} |")
+        s = per_call(lambda s=sender: s.put(key, payload), max(200, a.n // 10))
+        c = per_call(lambda r=receiver, at=att: r.verify(b"P", key, payload, at), a.n)
+        clock = Signer(Keyring.derive("secret", roster, "clock/main"))
+        everyone = per_call(lambda c=clock: c.put(tick, payload), max(200, a.n // len(roster)))
+        print(
+            f"| mac-vector (issue 26) | {len(roster)} members ({robots} robots) | {s:.1f} (a private state: 2 "
+            f"MACs); {everyone:.1f} (a clock tick: {len(roster)} MACs) | {c:.1f} | {len(att)} |"
+        )
     try:
         from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey
     except ImportError:
@@ -70,8 +76,10 @@ def main() -> None:
     pk = sk.public_key()
     sig = sk.sign(msg)
     n = max(500, a.n // 10)
-    print(f"| ed25519 (cryptography) | any | {per_call(lambda: sk.sign(msg), n):.1f} | "
-          f"{per_call(lambda: pk.verify(sig, msg), n):.1f} | 64 |")
+    print(
+        f"| ed25519 (cryptography) | any | {per_call(lambda: sk.sign(msg), n):.1f} | "
+        f"{per_call(lambda: pk.verify(sig, msg), n):.1f} | 64 |"
+    )
 
 
 if __name__ == "__main__":

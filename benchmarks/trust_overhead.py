@@ -86,6 +86,9 @@ def main() -> None:
     ap.add_argument("--robots", type=int, default=7)
     ap.add_argument("--base", default=None, help="the commit of the issue-17 scheme (default: before issue 26)")
     ap.add_argument("--head", default="HEAD", help="the commit of the issue-26 scheme (default HEAD)")
+    ap.add_argument(
+        "--newer", action="append", default=[], metavar="PATH=COMMIT", help="in both trees, PATH as of COMMIT"
+    )
     a = ap.parse_args()
     first = git("log", "--reverse", "--format=%h", "--grep", "issue 26", a.head).split()[0]
     base = a.base or git("rev-parse", "--short", f"{first}^").strip()
@@ -94,7 +97,11 @@ def main() -> None:
     trees = {"issue 17 (shared token)": work / "old", "issue 26 (per-role keys)": work / "new"}
     export(trees["issue 17 (shared token)"], head, base)
     export(trees["issue 26 (per-role keys)"], head, None)
-    print(f"# trust overhead: {a.robots} robots, individual, seed 1, to learned; HEAD {head}, base {base}\n")
+    for spec in a.newer:  # e.g. a later fleet/bus/trust.py on a head whose other files are known to run
+        path, _, commit = spec.partition("=")
+        (trees["issue 26 (per-role keys)"] / path).write_text(git("show", f"{commit}:{path}"))
+    newer = f", {', '.join(a.newer)}" if a.newer else ""
+    print(f"# trust overhead: {a.robots} robots, individual, seed 1, to learned; head {head}{newer}, base {base}\n")
     print("| round | scheme | wall | clock | CPU, all processes | ticks | demonstrations | load at start |")
     print("|---|---|---|---|---|---|---|---|")
     got: dict[str, list[dict]] = {k: [] for k in trees}

@@ -62,6 +62,7 @@ NONCE_LEN = 16
 FRESH_S = 60.0  # a message signed longer ago than this (by the receiver's wall clock) is a replay
 _FIXED = struct.Struct(">QQQ")  # incarnation, sequence number, wall time (ns)
 _COUNT = struct.Struct(">H")  # how many MACs follow
+_ZERO_MAC = bytes(MAC_LEN)  # the place of a member that does not take the key (``audience``)
 _SALT = b"flexmlfd session keys v2"
 _blake2s = hashlib.blake2s  # keyed BLAKE2s (RFC 7693) is a MAC: 3.5x cheaper than an HMAC call here
 
@@ -234,6 +235,60 @@ def owns(who: str, kind: bytes, key: str, policies: Mapping[str, str] | None = N
     return f"signed by {who}, which may not {what} {key} (another role's key)"
 
 
+# ---------------------------------------------------------------- who takes a key
+_EVERYONE = None
+_WATCHERS = ("gui", "teacher", "recorder")  # the page, the teachers and the recorder read most of the fleet
+
+
+def audience(kind: bytes, key: str) -> Callable[[str], bool] | None:
+    """Which members take a ``kind`` message on ``key`` (None: everyone): a put or query carries a MAC
+    for those only, and zeros for the others (the MAC vector's cost is the sender's, per MAC). Who
+    subscribes to what is fleet.bus.keys' table (``flexmlfd schemas``'s index); the watchers (the
+    GUI, the teachers, the recorder) are in every audience but the robots' private state's."""
+    parts = str(key).split("/")
+    rest = parts[2:] if len(parts) > 2 and parts[0] == ROOT else None
+    if not rest:
+        return _EVERYONE
+    head, n = rest[0], len(rest)
+
+    def roles(*names: str, own: str | None = None, rid: str | None = None) -> Callable[[str], bool]:
+        """Members of these roles, and ``own`` ("role") with id ``rid`` only."""
+
+        def takes(member: str) -> bool:
+            role, _, ident = member.partition("/")
+            return role in names or (role == own and ident == rid)
+
+        return takes
+
+    if kind == QUERY:
+        if head == "policy":
+            return roles("policy")
+        if head == "lci" and n == 3:
+            return roles(own="lci", rid=rest[1])
+        if head == "robot" and n == 5 and rest[2:4] == ["state", "shared"]:
+            return roles("robot")
+        return _EVERYONE
+    if kind != PUT or head == "clock" and n == 1:
+        return _EVERYONE
+    if head == "clock" and n >= 3 and rest[1] == "teacher":
+        return roles("clock", "lci", *_WATCHERS) if n == 3 else roles("clock", *_WATCHERS)
+    if head == "lci" and n == 3 and rest[2] in ("request", "event"):
+        return roles("clock", *_WATCHERS)
+    if head == "robot" and n >= 3:
+        rid, what = rest[1], rest[2:]
+        if what in (["state", "private"], ["state", "calculated"]):
+            return roles("recorder", own="lci", rid=rid)
+        if what[:2] == ["state", "shared"]:
+            return roles("robot", *_WATCHERS, own="lci", rid=rid)
+        if what in (["pose"], ["status"]):
+            return roles("clock", *_WATCHERS)
+        if what == ["action"]:
+            return roles(*_WATCHERS, own="robot", rid=rid)
+        if what[0] == "handover":
+            return roles("robot", "recorder")
+    return _EVERYONE
+
+
 # ---------------------------------------------------------------- signing and checking
 class Auth(NamedTuple):
     """A message's signed header, as checked: who sent it, when, and (queries, replies) its nonce."""
@@ -320,6 +375,7 @@ class Signer:
         self._out = [_blake2s(key=pair_key(ring.key, r), digest_size=MAC_LEN) for r in ring.roster]
         self._in = {s: _blake2s(key=k, digest_size=MAC_LEN) for s, k in ring.verify.items()}
         self._count = _COUNT.pack(len(ring.roster))
+        self._vectors: dict[tuple[bytes, str], list] = {}  # (kind, key) -> a state per member, None: not it
         self._slot = {s: i for i, s in enumerate(ring.roster)}.get(ring.me)  # my MAC in others' vectors
         self._pair: dict[str, bytes] = {}
 
@@ -335,17 +391,31 @@ class Signer:
     def _sign(self, kind: bytes, key: str, payload: bytes, nonce: bytes, to: list) -> bytes:
         head = _header(kind, self._me, self.incarnation, next(self._seq), self.now(), nonce)
         d = _digest(head, key, payload)
-        out = [head, self._count if to is self._out else _COUNT.pack(len(to))]
+        out = [head, self._count if len(to) == len(self._out) else _COUNT.pack(len(to))]
         for state in to:
+            if state is None:
+                out.append(_ZERO_MAC)
+                continue
             h = state.copy()
             h.update(d)
             out.append(h.digest())
         return b"".join(out)
 
+    def _vector(self, kind: bytes, key: str) -> list:
+        """The states to MAC a ``kind`` message on ``key`` with: the key's audience's, None elsewhere."""
+        k = (kind, str(key))
+        v = self._vectors.get(k)
+        if v is None:
+            takes = audience(kind, key)
+            v = self._out if takes is None else [st if takes(r) else None for st, r in zip(self._out, self.ring.roster)]
+            if len(self._vectors) < 4096:
+                self._vectors[k] = v
+        return v
+
     def put(self, key: str, payload: bytes) -> bytes | None:
         if self.ring is None:
             return None
-        return self._sign(PUT, key, payload, bytes(NONCE_LEN), self._out)
+        return self._sign(PUT, key, payload, bytes(NONCE_LEN), self._vector(PUT, key))
 
     sign = put  # the old name
 
@@ -354,7 +424,7 @@ class Signer:
         if self.ring is None:
             return None, None
         nonce = secrets.token_bytes(NONCE_LEN)
-        return self._sign(QUERY, key, payload, nonce, self._out), nonce
+        return self._sign(QUERY, key, payload, nonce, self._vector(QUERY, key)), nonce
 
     def reply(self, key: str, payload: bytes, to: Auth | None) -> bytes | None:
         """A reply to the query whose header is ``to``: one MAC, for the querier, bound to its nonce."""
@@ -402,7 +472,10 @@ class Signer:
         h = state.copy()
         h.update(_digest(attachment[:end], key, payload))
         at = end + 2 + slot * MAC_LEN
-        if slot >= count or not hmac.compare_digest(h.digest(), attachment[at : at + MAC_LEN]):
+        mac = attachment[at : at + MAC_LEN]
+        if slot >= count or not hmac.compare_digest(h.digest(), mac):
+            if mac == _ZERO_MAC:
+                return f"not addressed to {self.ring.me} ({auth.sender} MACs this key for its audience)", auth
             return f"bad signature for {auth.sender} (a foreign peer, or altered on the way)", auth
         why = self.owner(auth.sender, kind, key)
         if why:

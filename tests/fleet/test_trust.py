@@ -61,33 +61,42 @@ def test_hkdf_is_rfc5869():
 
 
 def test_a_signature_binds_sender_key_payload_and_receiver():
-    robot, lci, other = Signer(ring("robot/robot1")), Signer(ring("lci/robot1")), Signer(ring("lci/robot2"))
-    k = "flexmlfd/beacon/robot/robot1/pose"
+    robot, lci, other = Signer(ring("robot/robot1")), Signer(ring("lci/robot1")), Signer(ring("robot/robot2"))
+    k = "flexmlfd/beacon/robot/robot1/state/shared/myBeaconID"
     att = robot.put(k, b"{}")
     assert lci.check(k, b"{}", att) is None and other.check(k, b"{}", att) is None  # each checks its own MAC
     assert "not signed" in lci.check(k, b"{}", None)
-    assert "bad signature" in lci.check(k.replace("pose", "status"), b"{}", robot.put(k, b"{}"))  # another key
+    assert "bad signature" in lci.check(k.replace("myBeaconID", "x"), b"{}", robot.put(k, b"{}"))  # another key
     assert "bad signature" in lci.check(k, b"{ }", robot.put(k, b"{}"))  # altered
     forged = bytearray(robot.put(k, b"{}"))
-    forged[-16:] = bytes(16)  # the last MAC (the clock's) zeroed: only the clock's check fails
+    forged[-32:-16] = b"x" * 16  # the recorder's MAC spoilt (the last but one; the clock's, last, is zeros)
     assert lci.check(k, b"{}", bytes(forged)) is None
-    assert "bad signature" in Signer(ring("clock/main")).check(k, b"{}", bytes(forged))
+    assert "bad signature" in Signer(ring("recorder/session")).check(k, b"{}", bytes(forged))
     assert "bad signature" in Signer(ring("lci/robot1", "another session")).check(k, b"{}", robot.put(k, b"{}"))
+    # a MAC for its audience only: robot1's private state for its LCI (and the recorder), nobody else
+    private = "flexmlfd/beacon/robot/robot1/state/private"
+    att = robot.put(private, b"{}")
+    assert (
+        lci.check(private, b"{}", att) is None and Signer(ring("recorder/session")).check(private, b"{}", att) is None
+    )
+    assert "not addressed to lci/robot2" in Signer(ring("lci/robot2")).check(private, b"{}", att)
+    assert "not addressed to clock/main" in Signer(ring("clock/main")).check(private, b"{}", att)
     off = Signer(None)  # no keys: nothing signed, nothing checked
     assert not off.active and off.put(k, b"{}") is None and off.check(k, b"{}", None) is None
 
 
 def test_a_member_cannot_sign_for_another_role():
-    lci = Signer(ring("lci/robot1"))
+    rec = Signer(ring("recorder/session"))  # the recorder takes every put
     # robot2 holds its own keys only: whatever it puts on keys it does not own is dropped
     robot2 = Signer(ring("robot/robot2"))
     p = "flexmlfd/beacon/"
     for key in ("clock", "robot/robot1/pose", "robot/robot2/action", "lci/robot1/event", "clock/teacher/sim"):
-        assert "may not put on" in lci.check(p + key, b"{}", robot2.put(p + key, b"{}")), key
+        assert "may not put on" in rec.check(p + key, b"{}", robot2.put(p + key, b"{}")), key
     for key in ("lci/robot1/demonstration", "policy/robot1/train", "policy/robot2/query"):
         att, _ = robot2.query(p + key, b"{}")
-        assert "may not query" in lci.verify(QUERY, p + key, b"{}", att)[0], key
-    assert lci.check(p + "robot/robot2/pose", b"{}", robot2.put(p + "robot/robot2/pose", b"{}")) is None
+        who = Signer(ring("policy/service" if key.startswith("policy") else "lci/robot1"))  # its queryable
+        assert "may not query" in who.verify(QUERY, p + key, b"{}", att)[0], key
+    assert rec.check(p + "robot/robot2/pose", b"{}", robot2.put(p + "robot/robot2/pose", b"{}")) is None
     # an LCI trains and asks its own policy only; teachers and the GUI teach
     assert owns("lci/robot1", QUERY, p + "policy/robot1/train", POLICIES) is None
     assert "may not query" in owns("lci/robot1", QUERY, p + "policy/robot2/train", POLICIES)
@@ -102,13 +111,13 @@ def test_a_member_cannot_sign_for_another_role():
     assert owns("lci/robot2", QUERY, p + "robot/*/state/shared/*") is None  # a plain read: any member
     # a name not in the roster has no key anyone checks with
     stranger = Signer(Keyring.derive("secret", ROSTER + ("gui/rogue",), "gui/rogue"))
-    assert "not a member" in lci.check(p + "robot/robot1/pose", b"{}", stranger.put(p + "robot/robot1/pose", b"{}"))
+    assert "not a member" in rec.check(p + "robot/robot1/pose", b"{}", stranger.put(p + "robot/robot1/pose", b"{}"))
 
 
 def test_a_replayed_or_older_message_is_dropped_and_a_restarted_sender_is_taken():
     now = [10**18]
     k = "flexmlfd/beacon/robot/robot1/pose"
-    lci = Signer(ring("lci/robot1"), now=lambda: now[0])
+    lci = Signer(ring("clock/main"), now=lambda: now[0])  # the clock takes every pose
     robot = Signer(ring("robot/robot1"), now=lambda: now[0])
     first, second = robot.put(k, b"1"), robot.put(k, b"2")
     assert lci.check(k, b"2", second) is None
@@ -120,7 +129,7 @@ def test_a_replayed_or_older_message_is_dropped_and_a_restarted_sender_is_taken(
     restarted = Signer(ring("robot/robot1"), now=lambda: now[0])  # a later incarnation, numbering from 1
     assert lci.check(k, b"3", restarted.put(k, b"3")) is None
     assert "earlier incarnation" in lci.check(k, b"9", robot.put(k, b"9"))  # the one before the restart
-    late = Signer(ring("lci/robot1"), now=lambda: now[0])  # a receiver that (re)started meanwhile
+    late = Signer(ring("clock/main"), now=lambda: now[0])  # a receiver that (re)started meanwhile
     now[0] += int(61e9)
     assert "s ago" in late.check(k, b"2", second)  # too old for anyone, whatever its numbers
 
