@@ -275,6 +275,27 @@ def robot_idle(records: list[EventRecord], tick_s: float) -> dict[str, float]:
     return {k: round(v, 6) for k, v in sorted(out.items())}
 
 
+def teacher_bound(
+    episodes: list[dict], commands: dict[str, list[dict]], cap_s: float, share: float = 0.9
+) -> list[int]:
+    """The episodes bound by their teachers: run into their cap (a hard reset) while the teachers were
+    busy at least ``share`` of it (their commands' spans [time - dur, time] over the episode's, summed
+    over the teachers and divided by their number): the teachers were the bottleneck, not the robots."""
+    spans = [[(r["time"] - r.get("dur", 0.0), r["time"]) for r in rows if "time" in r] for rows in commands.values()]
+    if not spans:
+        return []
+    out = []
+    for e in episodes:
+        if e.get("completed") or e.get("duration_s", 0.0) + 1e-9 < cap_s:
+            continue
+        end = e["end_time"]
+        start = end - e["duration_s"]
+        busy = sum(max(0.0, min(b, end) - max(a, start)) for rows in spans for a, b in rows)
+        if busy / (len(spans) * e["duration_s"]) >= share:
+            out.append(e["episode"])
+    return out
+
+
 def hard_resets(episodes: list[dict], cap_s: float) -> int:
     """Episodes that ran into their cap (``clock.max_episode_s``) unfinished: the fleet was reset by force,
     IFL's hard reset (a robot that needed help too long)."""

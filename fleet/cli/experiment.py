@@ -4,6 +4,7 @@
     flexmlfd experiment scalability --robots 1,3,5,7 --seeds 3 --policy common --selection fifo,settle_most \\
         --out exp/sel
     flexmlfd experiment common-vs-individual --robots 7 --seeds both:3 --out exp/cvi
+    flexmlfd experiment teachers --robots 100 --teachers 1,2,5,10 --out exp/team   # IFL's figures (ROHE, idle)
 
 --seeds names the seeds (``fleet.experiments.seeds``): tune (1-10, where choices are made), heldout
 (101-110, never tuned on), both, NAME:K for the first K of a set, a list, or a count from --first-seed.
@@ -78,9 +79,24 @@ def _plan_arguments(p, name: str, selections) -> None:
     p.add_argument(
         "--robots",
         type=_ints,
-        default=[1, 3, 5, 7] if name == "scalability" else [7],
-        help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7)",
+        default={"scalability": [1, 3, 5, 7], "teachers": [100]}.get(name, [7]),
+        help="fleet sizes, comma-separated (default 1,3,5,7; common-vs-individual: 7; teachers: 100)",
     )
+    if name == "teachers":
+        from fleet.teacher.allocation import ALLOCATIONS
+
+        p.add_argument(
+            "--teachers",
+            type=_ints,
+            default=[1, 2, 5, 10],
+            help="team sizes to compare, comma-separated (default 1,2,5,10): M simulated teachers share the fleet",
+        )
+        p.add_argument(
+            "--allocation",
+            type=_names(sorted(ALLOCATIONS)),
+            default=["shared"],
+            help=f"who serves which request: {', '.join(sorted(ALLOCATIONS))}, or a list to compare",
+        )
     p.add_argument(
         "--seeds",
         default="3",
@@ -89,7 +105,7 @@ def _plan_arguments(p, name: str, selections) -> None:
         "held-out seeds are reported side by side, never pooled",
     )
     p.add_argument("--first-seed", type=int, default=1, help="with a count of seeds: the first (default 1)")
-    if name == "scalability":
+    if name in ("scalability", "teachers"):
         p.add_argument(
             "--policy",
             type=_names(["individual", "common"]),
@@ -152,6 +168,7 @@ def register(sub) -> None:
     for name, help_ in (
         ("scalability", "1, 3, 5, 7 robots (or any list) x seeds: Figs. 5-11 of the papers"),
         ("common-vs-individual", "the same fleet with individual and with a common policy"),
+        ("teachers", "a team of 1, 2, 5, 10 teachers (or any list) shares the fleet: IFL's figures (ROHE, idle time)"),
     ):
         p = esub.add_parser(name, help=help_)
         _plan_arguments(p, name, SELECTIONS)
@@ -167,7 +184,7 @@ def _valid(specs) -> bool:
     # every distinct configuration is validated before anything starts
     seen = set()
     for s in specs:
-        key = (s.robots, s.policy, s.selection, s.stagger, s.features)
+        key = (s.robots, s.policy, s.selection, s.stagger, s.features, s.teachers, s.allocation)
         if key in seen:
             continue
         seen.add(key)
@@ -187,7 +204,7 @@ def main(args) -> int:
     config = str(config_path(args.config).resolve()) if args.config else str(runner.DEFAULT_CONFIG)
     sets = dict(PERSON) if args.teacher_model == "person" else {}
     sets.update(dict(args.set))
-    policies = args.policy if args.experiment == "scalability" else ["individual", "common"]
+    policies = args.policy if args.experiment in ("scalability", "teachers") else ["individual", "common"]
     try:
         seeds = seed_sets.parse(args.seeds, args.first_seed)
     except ValueError as exc:
@@ -208,6 +225,8 @@ def main(args) -> int:
         sets,
         args.teacher_model,
         args.first_seed,
+        getattr(args, "teachers", None),
+        getattr(args, "allocation", None),
     )
     if not _valid(specs):
         return 2

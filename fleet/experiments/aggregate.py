@@ -124,6 +124,13 @@ METRICS: dict[str, Callable[[dict], float | None]] = {
     "labels_total": lambda s: s["demonstrations_total"] + s["corrections_total"],
     "fresh_completed": lambda s: s["evaluation"]["success_rate"] if "evaluation" in s else None,
     "fresh_acceptable": lambda s: s["evaluation"]["agreement"] if "evaluation" in s else None,
+    # interactive fleet learning's figures (a team of teachers, fleet.metrics)
+    "teachers": lambda s: s.get("teacher_count", 1),
+    "teacher_busy_share": lambda s: mean_of({t: a["busy_share"] for t, a in s.get("teachers", {}).items()}),
+    "robot_idle_mean_s": lambda s: s.get("robot_idle_mean_s"),
+    "hard_resets": lambda s: s.get("hard_resets"),
+    "teacher_bound_episodes": lambda s: len(s["teacher_bound_episodes"]) if "teacher_bound_episodes" in s else None,
+    "labels_per_robot": lambda s: (s["demonstrations_total"] + s["corrections_total"]) / max(1, s["robots"]),
 }
 LABELS = {
     "training_time_s": "training time (simulated s)",
@@ -143,6 +150,12 @@ LABELS = {
     "labels_total": "demonstrations + corrections",
     "fresh_completed": "fresh episodes completed (share)",
     "fresh_acceptable": "fresh steps acceptable to the rules (share)",
+    "teachers": "teachers",
+    "teacher_busy_share": "share of its time a teacher was busy (mean over the teachers)",
+    "robot_idle_mean_s": "robot idle time waiting for a teacher, per robot (s)",
+    "hard_resets": "hard resets (episodes that hit their cap)",
+    "teacher_bound_episodes": "teacher-bound episodes (hit their cap with the teachers >= 90 % busy)",
+    "labels_per_robot": "labels (demonstrations + corrections) per robot",
 }
 
 
@@ -153,6 +166,8 @@ def base_key(v: dict) -> str:
         parts.append(f"stagger{v['stagger']:g}")
     if v.get("teacher", "oracle") != "oracle":
         parts.append(v["teacher"])
+    if "teachers" in v:  # a team (fleet/teacher/allocation.py)
+        parts.append(f"t{v['teachers']}-{str(v.get('allocation', 'shared')).rsplit('.', 1)[-1].rsplit(':', 1)[-1]}")
     return "-".join(parts)
 
 

@@ -5,6 +5,7 @@ the papers' values in ``aggregate.PAPER``)."""
 from __future__ import annotations
 
 from fleet.experiments import seeds as seed_sets
+from fleet.experiments import teachers
 from fleet.experiments.aggregate import PAPER_NOTES, base_key, compare, paper_value
 
 TABLE_METRICS = [
@@ -362,6 +363,8 @@ def write(meta: dict, runs: list[dict], agg: dict, figures: dict[str, str], fail
         "",
     ]
     L += seed_sets_table(agg) + [""]
+    if meta["kind"] == "teachers" or any(s.get("teacher_count", 1) > 1 for s in runs):
+        L += teachers.section(runs)
     L += ["## Aggregates (mean ± sd over seeds)", ""] + aggregate_table(agg)
     keys = list(agg)
     if len(keys) > 1:

@@ -39,6 +39,8 @@ class RunSpec:
     teacher: str = "oracle"  # oracle | person (the person model of the teacher table, from --set)
     config: str = str(DEFAULT_CONFIG)
     sets: tuple[tuple[str, object], ...] = field(default_factory=tuple)  # extra dotted overrides
+    teachers: int = 1  # teachers sharing the fleet (teacher.count)
+    allocation: str = "shared"  # who of them serves which request (teacher.allocation)
 
     @property
     def variant(self) -> dict:
@@ -51,7 +53,13 @@ class RunSpec:
             "stagger": self.stagger,
             "teacher": self.teacher,
             "seeds": seed_sets.set_of(self.seed),
+            **({"teachers": self.teachers, "allocation": self.allocation} if self.team else {}),
         }
+
+    @property
+    def team(self) -> bool:
+        """Several teachers, or a rule other than the shared queue (a variant of its own)."""
+        return self.teachers != 1 or self.allocation != "shared"
 
     @property
     def name(self) -> str:
@@ -60,6 +68,8 @@ class RunSpec:
             parts.append(f"stagger{self.stagger:g}")
         if self.teacher != "oracle":
             parts.append(self.teacher)
+        if self.team:
+            parts.append(f"t{self.teachers}-{self.allocation.rsplit('.', 1)[-1].rsplit(':', 1)[-1]}")
         return "-".join(parts) + f"-n{self.robots:02d}-seed{self.seed}"
 
     def overrides(self) -> dict:
@@ -72,6 +82,9 @@ class RunSpec:
         }
         if self.stagger:
             o["robots.stagger_s"] = self.stagger
+        if self.team:
+            o["teacher.count"] = self.teachers
+            o["teacher.allocation"] = self.allocation
         feats = features_for(self.config, self.features, self.robots)
         if feats is not None:
             o["features"] = feats
@@ -135,17 +148,24 @@ def plan(
     sets: dict | None = None,
     teacher: str = "oracle",
     first_seed: int = 1,
+    teachers: list[int] | None = None,
+    allocations: list[str] | None = None,
 ) -> list[RunSpec]:
-    """Every run: policies x features x selections x staggers x robots x seeds. ``seeds``: the seeds
-    (``fleet.experiments.seeds.parse``), or a count of them from ``first_seed``."""
+    """Every run: policies x features x selections x staggers x allocations x teachers x robots x seeds.
+    ``seeds``: the seeds (``fleet.experiments.seeds.parse``), or a count of them from ``first_seed``;
+    ``teachers``: team sizes (default one teacher), ``allocations``: their rules (default the shared queue;
+    one teacher is planned once whatever the rules, as the rule only splits work between teachers)."""
     st = tuple(sorted((sets or {}).items()))
     seeds = list(range(first_seed, first_seed + seeds)) if isinstance(seeds, int) else list(seeds)
+    teams = [(m, "shared" if m == 1 else a) for a in (allocations or ["shared"]) for m in (teachers or [1])]
+    teams = list(dict.fromkeys(teams))  # one teacher once
     return [
-        RunSpec(n, seed, p, sel, stg, feat, teacher, config, st)
+        RunSpec(n, seed, p, sel, stg, feat, teacher, config, st, m, alloc)
         for p in policies
         for feat in features
         for sel in selections
         for stg in staggers
+        for m, alloc in teams
         for n in robots
         for seed in seeds
     ]
@@ -165,7 +185,7 @@ def split(specs: list[RunSpec], runs_dir: Path) -> tuple[list[RunSpec], list[Run
 
 def cost(s: RunSpec) -> float:
     """A rough wall-time guess, to start the longest runs first (better packing over the jobs)."""
-    return s.robots**2 * (4.0 if s.policy == "individual" else 1.0)
+    return s.robots**2 * (4.0 if s.policy == "individual" else 1.0) / max(1, s.teachers) ** 0.5
 
 
 # --------------------------------------------------------------------------------------------------

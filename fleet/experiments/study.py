@@ -14,6 +14,7 @@ from fleet.config import load_config
 from fleet.experiments import aggregate as A
 from fleet.experiments import report as R
 from fleet.experiments import runner
+from fleet.experiments import teachers as T
 
 
 def commit_of(root: Path) -> str:
@@ -169,6 +170,7 @@ def make_figures(kind: str, out: Path, runs: list[dict], agg: dict, runs_dir: Pa
             P.waiting_over_time(runs, out / "waiting_over_time.png", "waiting for a demonstration"),
         ),
         *variant_figures(kind, out, runs, agg),
+        *(T.figures(out, runs) if kind == "teachers" or any(s.get("teacher_count", 1) > 1 for s in runs) else []),
     ]
     return {title: path.name for title, path in figs}
 

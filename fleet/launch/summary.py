@@ -81,6 +81,7 @@ def team_figures(cfg: Config, out: Path, records, episodes: list[dict], s: dict)
         "robot_idle_total_s": round(sum(idle.values()), 6),
         "robot_idle_mean_s": round(sum(idle.values()) / len(idle), 6) if idle else 0.0,
         "hard_resets": metrics.hard_resets(episodes, cfg.clock.max_episode_s),
+        "teacher_bound_episodes": metrics.teacher_bound(episodes, cmds, cfg.clock.max_episode_s),
     }
 
 
