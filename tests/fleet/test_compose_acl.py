@@ -141,6 +141,7 @@ def test_the_public_keys_cover_every_key_but_private_state():
         keys.policy_train("r1"),
         keys.clock(),
         keys.teacher_tick("sim"),
+        keys.episode_end("main"),
         keys.alive("robot", "r1"),
     ]
     methods = {m for m in dir(Keys) if not m.startswith("_") and callable(getattr(Keys, m))}
