@@ -59,7 +59,7 @@ READ = """() => {
     panels: [...document.querySelectorAll('#robots .panel')].map(p => ({
       robot: p.dataset.robot, bar: p.dataset.bar, mode: p.dataset.mode, pending: p.dataset.pending,
       reqTick: p.dataset.reqTick, kind: p.dataset.kind, tick: p.dataset.tick, action: p.dataset.action,
-      rank: p.dataset.rank, hint: p.dataset.hint, target: p.dataset.target,
+      rank: p.dataset.rank, hint: p.dataset.hint, target: p.dataset.target, rec: p.dataset.rec || null,
       features: Object.fromEntries([...p.querySelectorAll('[data-feature]')]
         .filter(c => c.dataset.value !== undefined).map(c => [c.dataset.feature, Number(c.dataset.value)])),
       demo: buttons(p, "demonstration"), corr: buttons(p, "correction"),
@@ -173,6 +173,14 @@ class PersonAtPage:
     def judge(self, p: dict) -> tuple[str, list[str]]:
         return self.task.oracle(p["features"], self.ctxs[p["robot"]])
 
+    def answer(self, p: dict) -> str:
+        """What the person demonstrates for a request: as the simulated teacher does, the task's choice
+        given the suggestion the page shows (beacon homing: the suggestion when the rules accept it)."""
+        choose = getattr(self.task, "demonstration", None)
+        if choose is not None:
+            return choose(p["features"], self.ctxs[p["robot"]], p["rec"])
+        return self.judge(p)[0]
+
     def see_wrong_steps(self, v: dict) -> None:
         """The steps the panels show now: a wrong autonomous one is noted (seen)."""
         for p in v["panels"]:
@@ -236,7 +244,7 @@ class PersonAtPage:
         first = v["panels"][0] if v["panels"] else None
         if first and first["bar"] == "waiting" and first["pending"] and first["mode"] in ("cba", "non_interactive"):
             if self.complete(first):
-                best, _ok = self.judge(first)
+                best = self.answer(first)
                 head = bool(v["queue"]) and v["queue"][0] == first["robot"]
                 due = now + float(self.rng.uniform(*self.p.demo_reaction))
                 return Plan("demonstration", first["robot"], due, best, request=int(first["pending"]), head=head)

@@ -131,21 +131,26 @@ function correct(robot, action) {
 }
 
 function hold(robot) {  // the person begins a correction: the step on screen now is the one it names, and
-  const r = robotOf(robot);  // the strip holds still until the pointer leaves it (or Shift goes up)
-  const p = panels[robot];
-  if (!r || !p) return;
-  p.holding += 1;
+  const r = robotOf(robot);  // the strip holds still while the pointer is on it (or Shift is down)
+  if (!r || !panels[robot]) return;
   const shown = stepsShown(r);
   if (shown.length && !(target[robot] && target[robot].chosen)) target[robot] = {tick: shown[0].tick, chosen: false};
   render();
 }
 
 function release(robot) {
-  const p = panels[robot];
-  if (!p) return;
-  p.holding = Math.max(0, p.holding - 1);
-  if (p.holding === 0 && target[robot] && !target[robot].chosen) delete target[robot];
+  if (target[robot] && !target[robot].chosen) delete target[robot];
   if (S) render();
+}
+
+function holding(p, rid) {  // from the pointer's actual place (enter/leave events can be missed when panels move)
+  return p.judge.matches(":hover") || shiftHeld === rid;
+}
+
+function toggleHold(robot) {  // hold the robot still to judge its steps, or let it go on (its mode unchanged)
+  const r = robotOf(robot);
+  if (!r || !r.mode) return Promise.resolve({ok: false});
+  return send(robot, {op: "hold", hold: !r.held, mode: r.mode});
 }
 
 function choose(robot, tick) {
@@ -165,6 +170,16 @@ function featText(v, m) {
   return fmt(v, d) + (m && m.unit ? ` ${m.unit}` : "");
 }
 
+function short(actions) {  // each action's shortest unique prefix: the strip's compact labels (F, L, R, Se, St)
+  const out = {};
+  for (const a of actions) {
+    let n = 1;
+    while (actions.some((b) => b !== a && b.slice(0, n) === a.slice(0, n)) && n < a.length) n += 1;
+    out[a] = a.slice(0, n);
+  }
+  return out;
+}
+
 function guarded(robot, what, fn) {  // a panel's button: not sent if the panel just moved or changed under it
   return () => { if (!jumped(robot, what)) fn(); };
 }
@@ -178,7 +193,7 @@ function makePanel(r) {
   for (const m of ["off", "manual", "non_interactive", "cba", "autonomous"]) parts.mode.append(el("option", {value: m, text: m}));
   parts.doing = el("div", {class: "doing"});
   parts.rec = el("span", {class: "rec"});
-  parts.demo = el("div", {class: "row acts"}, el("span", {class: "lbl", text: "demo"}));
+  parts.demo = el("div", {class: "row acts", title: "demonstrate: answer the request (keys 1-9)"});
   parts.strip = el("div", {class: "strip", title: "its last autonomous steps, newest first: click one to correct it " +
                                                  "(the strip holds still while the pointer is on it)"});
   parts.corr = el("div", {class: "row acts corr-row"}, parts.corrLbl = el("span", {class: "lbl", text: "correct"}));
@@ -198,6 +213,9 @@ function makePanel(r) {
   });
   parts.undo = el("button", {class: "undo", text: "undo", title: "undo the last demonstration or correction (u)",
                              onclick: guarded(r.id, "undo", () => send(r.id, {op: "undo"}))});
+  parts.hold = el("button", {class: "hold", "data-op": "hold", text: "hold",
+                             title: "hold the robot still while you judge its steps; again to let it go on (h)",
+                             onclick: guarded(r.id, "hold", () => toggleHold(r.id))});
   parts.eps = el("div", {class: "eps"});
   parts.hint = el("div", {class: "hint"});
   parts.ack = el("div", {class: "ack"});
@@ -221,10 +239,10 @@ function makePanel(r) {
   const root = el("div", {class: "panel", "data-robot": r.id, onclick: () => select(r.id)},
     parts.bar,
     el("div", {class: "body"},
-      el("div", {class: "row"}, parts.mode, parts.undo, parts.eps),
+      el("div", {class: "row"}, parts.mode, parts.undo, parts.hold, parts.eps),
       parts.doing, parts.rec, parts.demo, parts.judge, parts.hint, parts.ack, parts.state));
   $("robots").append(root);
-  return {root, ...parts, arrivedAt: 0, reqAt: 0, reqId: null, holding: 0, shownSteps: null};
+  return {root, ...parts, arrivedAt: 0, reqAt: 0, reqId: null, shownSteps: null, short: short(r.actions || S.actions)};
 }
 
 const WHY = {confident: "another label made the policy sure of it", episode: "a new episode began",
@@ -234,6 +252,7 @@ function doingText(r) {
   const req = r.request, a = answered[r.id];
   if (r.bar === "disconnected") return "—";
   if (r.bar === "finished") return "the session has ended";
+  if (r.bar === "held") return `t${r.tick} held still by the teacher: it acts again on "go on" (h)`;
   if (req) return `t${req.tick} asks: request #${req.id} · waiting ${fmt(S.clock ? S.clock.time - req.since : 0, 1)} s`;
   if (a && r.kind === "waiting") return `answered #${a.id} with ${a.action}: it runs that next`;
   if (r.bar === "waiting") return `t${r.tick} request #${r.pending_id}: its state is on the way`;
@@ -262,7 +281,7 @@ function suggestion(req) {  // the policy's suggestion: highlighted only when it
 function updatePanel(r, rank) {
   const p = panels[r.id] || (panels[r.id] = makePanel(r));
   const labels = {disconnected: "not connected", waiting: "waiting", executing: "executing", replay: "replay",
-                  finished: "finished"};
+                  finished: "finished", held: "held"};
   const req = r.request;
   const reqId = req ? req.id : null;
   if (reqId !== p.reqId) { p.reqId = reqId; if (reqId !== null) p.reqAt = performance.now(); }  // a new request to read
@@ -280,6 +299,7 @@ function updatePanel(r, rank) {
   p.root.dataset.lastManual = r.last_manual ? `${r.last_manual.tick}:${r.last_manual.action}` : "";
   p.root.dataset.rank = rank ? String(rank) : "";
   p.root.dataset.hint = r.hint ? r.hint.to : "";
+  p.root.dataset.held = r.held ? "1" : "";
   const owner = S.team ? S.team.owner[r.id] : null, heldBy = S.team ? S.team.held[r.id] : null;
   p.root.dataset.owner = owner || "";  // a team's page: whose robot this is (none: anyone's)
   p.root.classList.toggle("others", !!S.team && ((owner && owner !== S.team.me) || (heldBy && heldBy !== S.team.me)));
@@ -296,13 +316,16 @@ function updatePanel(r, rank) {
   p.rec.textContent = recText;
   p.rec.classList.toggle("unsure", !!req && !sure);
   p.root.dataset.sure = req ? String(sure) : "";
+  p.root.dataset.rec = req && req.recommendation ? req.recommendation : "";  // the suggestion the text shows
   p.demo.querySelectorAll("button").forEach((b) => b.classList.toggle("rec-btn", !!(req && sure && b.dataset.action === req.recommendation)));
   // the strip of its last autonomous steps (newest first; held still while the person judges them); the
   // marked one is what a correction relabels
   const fresh = (r.recent || []).slice().reverse();
-  if (!p.holding || !p.shownSteps) p.shownSteps = fresh;
+  const held = holding(p, r.id);
+  if (!held && target[r.id] && !target[r.id].chosen) delete target[r.id];
+  if (!held || !p.shownSteps) p.shownSteps = fresh;
   else for (const s of p.shownSteps) { const f = fresh.find((x) => x.tick === s.tick); if (f && f.corrected) s.corrected = f.corrected; }
-  p.root.dataset.holding = p.holding ? "1" : "";
+  p.root.dataset.holding = held ? "1" : "";
   const step = corrTarget(r);
   const recent = p.shownSteps;
   // rebuilt only when what it shows changes (a chip replaced between press and release loses its click)
@@ -313,11 +336,12 @@ function updatePanel(r, rank) {
     "data-tick": String(s.tick), "data-action": s.action, "data-corrected": s.corrected || "",
     title: `tick ${s.tick} (episode ${s.episode}): ${s.action}, confidence ${fmt(s.confidence)}` +
       (s.corrected ? `; corrected to ${s.corrected}` : "; click to mark it for a correction"),
-    text: `t${s.tick} ${s.action} ${fmt(s.confidence)}${s.corrected ? " → " + s.corrected : ""}`,
+    text: `t${s.tick} ${p.short[s.action] || s.action} ${fmt(s.confidence).replace(/^0\./, ".")}` +
+      (s.corrected ? `→${p.short[s.corrected] || s.corrected}` : ""),
     onclick: (e) => { e.stopPropagation(); choose(r.id, s.tick); }})));
   if (!recent.length) p.strip.append(el("span", {class: "empty", text: "no autonomous step yet"})); }
   p.root.dataset.target = step ? String(step.tick) : "";
-  p.corrLbl.textContent = step ? `t${step.tick} ${step.action} →` : "correct";
+  p.corrLbl.textContent = step ? `t${step.tick} →` : "correct";
   p.corrLbl.title = step ? `a correction relabels tick ${step.tick}` + (step.chosen ? " (chosen)" : step.held ? " (held)" : " (the newest step: click one in the strip to choose another)") : "";
   p.counts.textContent = `d ${r.demonstrations} · c ${r.corrections} · u ${r.undos}`;
   p.counts.title = `demonstrations ${r.demonstrations}, corrections ${r.corrections}, undos ${r.undos}`;
@@ -331,15 +355,18 @@ function updatePanel(r, rank) {
     p.hint.replaceChildren();
   }
   if (hintSig && !p.hint.children.length) {
-    p.hint.append(el("span", {text: `→ ${r.hint.to}? ${r.hint.why} `}),
-      el("button", {class: "hint-btn", text: `switch to ${r.hint.to}`, "data-mode": r.hint.to,
-        onclick: guarded(r.id, "mode", () => send(r.id, {op: "mode", mode: r.hint.to}))}));
+    p.hint.title = `the docs' rule for a mode switch holds: ${r.hint.why}`;
+    p.hint.append(el("button", {class: "hint-btn", text: `→ ${r.hint.to}`, "data-mode": r.hint.to,
+        onclick: guarded(r.id, "mode", () => send(r.id, {op: "mode", mode: r.hint.to}))}),
+      el("span", {text: ` ${r.hint.why}`}));
   }
   // controls enabled only when they can act (the GUI says when, by the LCI's rules)
   const can = r.can || {};
   p.demo.querySelectorAll("button").forEach((b) => { b.disabled = !can.demonstrate; });
   p.corr.querySelectorAll("button").forEach((b) => { b.disabled = !(can.correct && step && !step.corrected); });
   p.undo.disabled = !can.undo;
+  p.hold.disabled = !(can.mode && ["cba", "autonomous", "non_interactive"].includes(r.mode));
+  p.hold.textContent = r.held ? "go on" : "hold";
   p.mode.disabled = !can.mode;
   const state = req ? req.state : r.state;  // while waiting: the state the request is about
   const meta = r.meta || {};
@@ -444,7 +471,8 @@ function drawMap() {
     g.fillStyle = b.colour; g.beginPath(); g.arc(X(b.x), Y(b.y), 7, 0, 7); g.fill();
     g.fillStyle = "#000"; g.fillText(b.label, X(b.x) + 9, Y(b.y) + 4);
   }
-  const col = {disconnected: "#6b7280", executing: "#16a34a", waiting: "#dc2626", replay: "#2563eb", finished: "#475569"};
+  const col = {disconnected: "#6b7280", executing: "#16a34a", waiting: "#dc2626", replay: "#2563eb", finished: "#475569",
+               held: "#d97706"};
   for (const r of S.robots) {
     if (!r.pose) continue;
     const x = X(r.pose.x), y = Y(r.pose.y), rad = Math.max(4, r.pose.r * k);
@@ -508,7 +536,8 @@ function renderEnd() {  // the session has ended: say so, with its verdict, summ
   if (!S.finished) return;
   box.className = e ? (e.learned ? "learned" : (e.learned === false ? "not-learned" : "")) : "";
   const title = !e ? "Training is over: the session has stopped; its summary is being made…"
-    : e.learned ? "Training is done: the policies have learned" : "Training is over: the policies have not learned";
+    : e.learned ? "Training is done: the policies have learned"
+    : e.learned === false ? "Training is over: the policies have not learned" : "Training is over";
   box.replaceChildren(el("h2", {text: title}));
   if (!e) return;
   box.append(el("p", {class: "why", text: e.why}));
@@ -585,6 +614,8 @@ document.addEventListener("keydown", (e) => {
     demonstrate(selected, a, selReq !== null ? selReq : (sel && sel.request ? sel.request.id : null));
   } else if (e.key === "u" && selected) {
     send(selected, {op: "undo"});
+  } else if (e.key === "h" && selected) {
+    toggleHold(selected);
   } else if ((e.key === "ArrowUp" || e.key === "ArrowDown") && selected) {
     e.preventDefault();  // move the marked step along the strip: up older, down newer
     const r = robotOf(selected), recent = (r && r.recent) || [];
