@@ -60,7 +60,7 @@ def ending(s, steps) -> dict:
     clean = [e for e in eps[-need:] if e.get("clean")] if s.judge.episodes.learned else []
     ticks = {t for e in clean for t in range(e["start_tick"], e["end_tick"] + 1)}
     out: dict[str, dict] = {}
-    for tick, rid, mode, kind, ans in steps:
+    for tick, rid, mode, _kind, ans in steps:
         if tick not in ticks:
             continue
         r = out.setdefault(rid, {"steps": 0, "unsure": 0, "modes": Counter()})
