@@ -275,9 +275,7 @@ def robot_idle(records: list[EventRecord], tick_s: float) -> dict[str, float]:
     return {k: round(v, 6) for k, v in sorted(out.items())}
 
 
-def teacher_bound(
-    episodes: list[dict], commands: dict[str, list[dict]], cap_s: float, share: float = 0.9
-) -> list[int]:
+def teacher_bound(episodes: list[dict], commands: dict[str, list[dict]], cap_s: float, share: float = 0.9) -> list[int]:
     """The episodes bound by their teachers: run into their cap (a hard reset) while the teachers were
     busy at least ``share`` of it (their commands' spans [time - dur, time] over the episode's, summed
     over the teachers and divided by their number): the teachers were the bottleneck, not the robots."""
