@@ -86,6 +86,9 @@ class PolicySection(Strict):
     symmetries: list[dict[str, Any]] = []  # exchangeable feature groups / mirrors (policy_service/symmetry.py)
     onehot: list[str] = []  # discrete features the classifier sees as one indicator per value (an id)
     replica: bool = True  # an LCI decides with a copy of its individual policy (each train reply carries it)
+    # and with a copy of its shared (common, group) policy, which the policy service puts after each fit
+    # (policy/<pid>/model); with replica = false every decision is a query either way
+    shared_replica: bool = False
 
     @field_validator("classifier")
     @classmethod

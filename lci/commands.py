@@ -48,6 +48,12 @@ class TeacherCommands:
         )
         return trained
 
+    def ack(self, rec: LogRecord, trained: bool) -> Ack:
+        """A durable command's acknowledgement; for a shared policy with the model version it trained (the
+        teacher's done carries it to every LCI of that policy: lci/shared_copy.py)."""
+        version = self.policy_version if trained and self.shared_policy else None
+        return Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode, policy_version=version)
+
     def handle(self, item: Item) -> None:
         """Answer one of the teacher's queries (``item``), once what it changes is on disk."""
         msg = item.msg
@@ -59,15 +65,15 @@ class TeacherCommands:
                     self.node.reply(item, Ack(ok=True, mode=self.core.mode))
                     return
                 trained = self.durable(rec)
-                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
+                self.node.reply(item, self.ack(rec, trained))
             elif isinstance(msg, Correction):
                 rec = self.core.plan_correction(msg.action, msg.tick, msg.teacher)
                 trained = self.durable(rec)
-                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
+                self.node.reply(item, self.ack(rec, trained))
             elif isinstance(msg, Undo):
                 rec = self.core.plan_undo(max(self.tick, 0), self.time, self.episode, msg.teacher)
                 trained = self.durable(rec)
-                self.node.reply(item, Ack(ok=True, seq=rec.seq, trained=trained, mode=self.core.mode))
+                self.node.reply(item, self.ack(rec, trained))
             elif isinstance(msg, ModeChange) and msg.hold is not None:  # hold still / go on: not a mode change
                 self.core.set_hold(msg.mode, msg.hold)
                 log.info("lci %s: %s by %s", self.rid, "held" if msg.hold else "let go", msg.teacher)

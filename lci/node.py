@@ -35,6 +35,7 @@ from .cba import Answer, LciCore, needs_query
 from .commands import TeacherCommands
 from .log import DemoLog, LogRecord, log_metadata, log_path, recovered_mode
 from .peers import Peers
+from .shared_copy import SharedCopy
 
 log = logging.getLogger(__name__)
 CHECKED = frozenset({"clock", "private", "calculated", "shared", "teacher_done"})  # see fleet.bus.plausible.for_lci
@@ -53,6 +54,11 @@ class Lci(TeacherCommands, Peers):
         self.shared_policy = sum(cfg.policy_id(r) == self.pid for r in cfg.robot_ids) > 1
         self.replica_on = cfg.policy.replica and not self.shared_policy  # see took_model
         self.model: Model | None = None  # the copy of its policy it decides with (None: ask the service)
+        # a shared policy's copy (the service puts it after each fit) and the version it must have
+        self.shared: SharedCopy | None = (
+            SharedCopy(self.params) if self.shared_policy and cfg.policy.replica and cfg.policy.shared_replica else None
+        )
+        self.policy_version: int | None = None  # the model version the last successful train reply gave
         self.start_s = cfg.start_time(rid)  # a staggered robot stays off until it joins the fleet
         topics = {k: str(getattr(self.keys, k)(rid)) for k in ("demonstration", "correction", "undo", "mode")}
         self.log = DemoLog(log_path(cfg, out_dir, rid), topics, log_metadata(cfg, rid, self.pid))
@@ -112,14 +118,22 @@ class Lci(TeacherCommands, Peers):
 
     # ------------------------------------------------------------ policy
     def ask_policy(self, vector: list[float]) -> Answer | None:
-        """CBA's answer for a state: from this LCI's copy of its policy if it has one, else from the
-        policy service. Both decide with ``policy_service.model.decide`` on the same arrays."""
-        if self.model is None:
+        """CBA's answer for a state: from this LCI's copy of its policy if it has one (a shared policy's:
+        if it is the version the service holds, lci/shared_copy.py), else from the policy service. Both
+        decide with ``policy_service.model.decide`` on the same arrays."""
+        model = self.model if self.shared is None else self.shared.current()
+        if model is None:
             return self.query(vector)
-        ((a, c, nn, auto),) = decide(self.model, self.params, [vector])
+        ((a, c, nn, auto),) = decide(model, self.params, [vector])
         self.local += 1
-        tau = None if self.model.boundary or a is None else self.model.tau_conf.get(a)  # per boundary: not one
-        return Answer(a, c, nn, auto, self.model.version, tau)
+        tau = None if model.boundary or a is None else model.tau_conf.get(a)  # per boundary: not one
+        return Answer(a, c, nn, auto, model.version, tau)
+
+    def took_shared(self, msg) -> None:
+        """A shared policy's model, put by the service or carried by a query's reply."""
+        why = self.shared.take(msg)
+        if why:
+            self.node.refuse(self.keys.policy_model(self.pid), why)
 
     def took_model(self, msg) -> None:
         """A train reply's model (None: the service's classifier has no copy to give): the copy to
@@ -136,13 +150,20 @@ class Lci(TeacherCommands, Peers):
             self.node.refuse(self.keys.policy_train(self.pid), f"the model in its reply: {exc}")
 
     def query(self, vector: list[float]) -> Answer | None:
+        want = self.shared is not None and self.shared.want_model()  # a shared policy's copy is behind: bring it
         replies = self.node.get(
-            self.keys.policy_query(self.pid), PolicyQuery(states=[vector]), timeout=self.cfg.clock.peer_timeout_s
+            self.keys.policy_query(self.pid),
+            PolicyQuery(states=[vector], model=want),
+            timeout=self.cfg.clock.peer_timeout_s,
         )
         if not replies:
             log.warning("lci %s: no answer from policy %s", self.rid, self.pid)
             return None
         r = replies[0][1]
+        if self.shared is not None:
+            self.shared.service_has(r.version)
+            if r.model is not None:
+                self.took_shared(r.model)
         a = r.answers[0]
         tau = r.thresholds.confidence.get(a.action) if a.action is not None else None  # (none per boundary)
         return Answer(a.action, a.confidence, a.nn_distance, a.autonomous, r.version, tau)
@@ -171,6 +192,9 @@ class Lci(TeacherCommands, Peers):
                 self.untrained, self.unremoved = [], []
                 if self.replica_on:
                     self.took_model(r.model)
+                self.policy_version = r.version
+                if self.shared is not None:
+                    self.shared.must_have(r.version)
                 return True
             if r.source_version == req.extends and not r.ok:  # refused for what it holds, not its version
                 break
@@ -241,6 +265,10 @@ class Lci(TeacherCommands, Peers):
             self.handle(item)
         elif item.tag == "teacher_done":
             self.on_teacher_done(item.msg.tick, id_of(item.key))
+            if self.shared is not None:  # the model version the teacher's commands of that tick trained
+                self.shared.must_have(item.msg.policies.get(self.pid, 0))
+        elif item.tag == "model":
+            self.took_shared(item.msg)
         elif item.tag == "alive_teacher":
             self.teacher_alive(bool(item.msg), id_of(item.key))
         elif item.tag == "alive_policy":
@@ -393,6 +421,8 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             node.subscribe(keys.teacher_tick("*"), "teacher_done")
         node.watch_alive("teacher", "alive_teacher")  # a restarted teacher is told the pending request again
         node.watch_alive("policy", "alive_policy")  # a restarted policy service is sent the points again
+        if lci.shared is not None:  # the shared policy's model after each fit (lci/shared_copy.py)
+            node.subscribe(keys.policy_model(lci.pid), "model")
         for key, msg in node.get(keys.shared_any(rid), None, timeout=2.0):
             why = plausible.shared_value(id_of(key), msg.value, lci.ranges)
             if why:

@@ -1,10 +1,11 @@
 """Policy service process: ``flexmlfd policy-service CONFIG``.
 
 Queryables ``policy/<pid>/query`` (state -> action, confidence, nn distance, thresholds, autonomous?)
-and ``policy/<pid>/train`` (add / remove labelled points). Queries are answered on the main thread
-from the current model; fits run on a worker thread and the train query is answered once the new
-model is in place, so a query is never held up by a fit and, in lockstep, the next tick sees the
-demonstration that was just given.
+and ``policy/<pid>/train`` (add / remove labelled points); a shared policy's model is put on
+``policy/<pid>/model`` after each fit (``policy.shared_replica``: its LCIs decide with that copy).
+Queries are answered on the main thread from the current model; fits run on a worker thread and the
+train query is answered once the new model is in place, so a query is never held up by a fit and, in
+lockstep, the next tick sees the demonstration that was just given.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from fleet.lockstep.loop import Waiter
 
 from .classifiers import make_classifier
 from .model import decide, params_of
-from .policy import Dataset, Model, empty_model, fit
+from .policy import Dataset, Model, answering, empty_model, fit
 
 log = logging.getLogger(__name__)
 
@@ -39,7 +40,15 @@ class PolicyService:
         self.params_by = {p: params_of(cfg.for_policy(p)) for p in self.pids}
         self.estimator = make_classifier(cfg.policy.classifier, cfg.policy.params)
         self.datasets = {p: Dataset() for p in self.pids}
-        self.models: dict[str, Model] = {p: empty_model(self.params_by[p]) for p in self.pids}
+        # each model as it answers (policy.answering: with the message a reply carries it in)
+        self.models: dict[str, Model] = {p: answering(empty_model(P), P) for p, P in self.params_by.items()}
+        # the shared policies (more than one robot's) whose model is put on policy/<pid>/model after each fit,
+        # for their LCIs to decide with (policy.shared_replica)
+        self.published = (
+            {p for p in self.pids if sum(cfg.policy_id(r) == p for r in cfg.robot_ids) > 1}
+            if cfg.policy.replica and cfg.policy.shared_replica
+            else set()
+        )
         # (policy, source LCI) -> how many of its train requests were taken: the version the next extends
         self.sources: dict[tuple[str, str], int] = {}
         self.fit_seconds: list[float] = []
@@ -62,6 +71,7 @@ class PolicyService:
             thresholds=Thresholds(confidence=model.tau_conf, distance=model.tau_dist),
             points=model.points,
             version=model.version,
+            model=model.wire if q.model else None,
         )
 
     def source_version(self, pid: str, source: str) -> int:
@@ -234,6 +244,10 @@ class ServiceShell:
         pid, result = item.key, item.msg
         if item.tag == "fitted" and self.svc.models[pid].version < result.version:
             self.svc.models[pid] = result
+            if pid in self.svc.published and result.wire is not None:
+                # before any train reply: in lockstep the LCIs hear it while the teacher finishes the tick
+                self.node.publish(self.keys.policy_model(pid), result.wire)
+                trace.mark("published_model", -1, pid)
         done, again = self.fits.fitted(pid)
         for i in done:
             if item.tag == "fitted":

@@ -143,6 +143,10 @@ class Keys:
     def policy_train(self, pid: str = "*") -> str:
         return Topic(f"{self.prefix}/policy/{pid}/train", m.TrainRequest, m.TrainReply)
 
+    def policy_model(self, pid: str = "*") -> str:
+        """policy service -> the LCIs of a shared policy: its model after each fit (``policy.shared_replica``)."""
+        return Topic(f"{self.prefix}/policy/{pid}/model", m.PolicyModel)
+
     # time
     def clock(self) -> str:
         return Topic(f"{self.prefix}/clock", m.ClockTick)

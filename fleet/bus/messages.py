@@ -102,6 +102,9 @@ class TeacherTick(Msg):
     done: list[TeacherJob] = []  # what it finished at this tick
     present: bool = True  # a person's page: someone is at it (else the person holds nothing)
     takes: dict[str, Tick] = {}  # a person's page: robot -> the clock tick the person took it (from another's queue)
+    # shared policy id -> the version of the model its LCIs' acks of this tick's commands reported (the
+    # policy service holds at least that model at the next tick: an LCI's copy of an older one is not used)
+    policies: dict[str, Count] = Field(default={}, max_length=1000)
 
 
 # ---------------------------------------------------------------- robot
@@ -244,6 +247,7 @@ class Ack(Msg):
     seq: Count | None = None
     trained: bool = False
     mode: Mode | None = None
+    policy_version: Count | None = None  # a shared policy's: the model version its train reply gave
 
 
 EventKind = Literal[
@@ -283,6 +287,7 @@ class LciEvent(Msg):
 # ---------------------------------------------------------------- LCI <-> policy service
 class PolicyQuery(Msg):
     states: list[list[float]] = Field(min_length=1)
+    model: bool = False  # reply with the current model too (an LCI whose copy of a shared policy is not current)
 
 
 class Thresholds(Msg):
@@ -302,6 +307,7 @@ class PolicyReply(Msg):
     thresholds: Thresholds
     points: Count
     version: Count
+    model: PolicyModel | None = None  # asked for (PolicyQuery.model): the model that gave these answers
 
 
 class TrainPoint(Msg):

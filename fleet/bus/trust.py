@@ -215,6 +215,8 @@ def owns(who: str, kind: bytes, key: str, policies: Mapping[str, str] | None = N
                 ok = ok and ident == rest[1]
             elif head == "lci" and n == 3 and rest[2] in ("request", "event"):
                 ok = role == "lci" and ident == rest[1]
+            elif head == "policy" and n == 3 and rest[2] == "model":
+                ok = role == "policy"
         elif kind == QUERY:
             if head == "lci" and n == 3 and rest[2] in ("demonstration", "correction", "undo", "mode"):
                 ok = role in ("teacher", "gui")
@@ -274,6 +276,8 @@ def audience(kind: bytes, key: str) -> Callable[[str], bool] | None:
         return roles("clock", "lci", *_WATCHERS) if n == 3 else roles("clock", *_WATCHERS)
     if head == "lci" and n == 3 and rest[2] in ("request", "event"):
         return roles("clock", *_WATCHERS)
+    if head == "policy" and n == 3 and rest[2] == "model":  # a shared policy's model: its LCIs (and the recorder)
+        return roles("lci", "recorder")
     if head == "robot" and n >= 3:
         rid, what = rest[1], rest[2:]
         if what in (["state", "private"], ["state", "calculated"]):

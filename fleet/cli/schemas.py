@@ -50,6 +50,13 @@ KEYS = (
     ("event", ("RID",), "LCI", "everyone", "put, one per tick and one per command made durable"),
     ("policy_query", ("PID",), "LCI", "policy service", "query"),
     ("policy_train", ("PID",), "LCI", "policy service", "query"),
+    (
+        "policy_model",
+        ("PID",),
+        "policy service",
+        "the LCIs of a shared policy, recorder",
+        "put after each fit of a shared policy (policy.shared_replica)",
+    ),
 )
 # what a robot process puts and what it takes (docs/robot-contract.md)
 ROBOT_PUBLISHES = ("FeatureValues", "SharedFeature", "Pose", "RobotStatus", "Handover")

@@ -15,7 +15,7 @@ message does):
   writes only on the service's own keys: a robot under ``robot/<its id>/``, an LCI its robot's action
   and ``lci/<its id>/`` (queryables, replies, events, requests) and queries to its own policy; only
   the teacher and the GUI may query ``lci/*/demonstration|correction|undo|mode``; the clock puts
-  the clock; the policy service serves ``policy/*``; each its own liveliness token.
+  the clock; the policy service serves ``policy/*`` and puts ``policy/*/model``; each its own liveliness token.
 
 Subjects are Zenoh usernames (``transport/auth/usrpwd``), one per service.
 """
@@ -76,7 +76,11 @@ def writes(keys: Keys, cfg, s: Process) -> list[tuple[list[str], list[str]]]:
             (["query"], [keys.policy_query(pid), keys.policy_train(pid), keys.shared_any(rid)]),
         ]
     if s.role == "policy":
-        return [alive, (["declare_queryable", "reply"], [keys.policy_query("*"), keys.policy_train("*")])]
+        return [
+            alive,
+            (["declare_queryable", "reply"], [keys.policy_query("*"), keys.policy_train("*")]),
+            (["put"], [keys.policy_model("*")]),  # a shared policy's model after each fit, to its LCIs
+        ]
     if s.role == "teacher":
         return [alive, (["query"], teach), (["put"], [keys.teacher_tick(s.ident), keys.episode_end(s.ident)])]
     if s.role == "gui":

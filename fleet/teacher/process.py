@@ -91,6 +91,9 @@ class TeacherShell:
         self.mates_from: dict[str, int] = {}  # a teacher that came back: the first tick it is waited for
         self.given_up: set[str] = set()
         self.first: int | None = None  # the first tick it took part in
+        # shared policy -> the model version its LCIs' acks of this tick's commands reported: said with the
+        # done, so each LCI of that policy knows which copy of it is current (lci/shared_copy.py)
+        self.versions: dict[str, int] = {}
 
     def say_done(self) -> None:
         """Say again what is done, for an LCI that (re)joined and missed it (it waits for the teacher's
@@ -248,6 +251,7 @@ class TeacherShell:
                     break
                 view = view_of(self.tid, self.ranked(tick), self.robots, self.rule, claims, tick)
             trace.mark("events_in", tick)
+            self.versions = {}
             for cmd in [] if clk.last else self.core.on_tick(clk.time, got, view):
                 self.command(cmd, tick, clk.time)
             if self.lockstep or self.team:
@@ -277,6 +281,7 @@ class TeacherShell:
             busy_s=round(self.core.busy_s, 6),
             job=job(c.job) if self.team and c.job is not None else None,
             done=[job(h) for h in c.done] if self.team else [],
+            policies=dict(self.versions),
         )
 
     def command(self, cmd: Command, tick: int, time: float) -> None:
@@ -297,6 +302,9 @@ class TeacherShell:
         ack = replies[0][1] if replies else Ack(ok=False, error="no reply")
         if not ack.ok:
             log.warning("teacher: %s for %s refused: %s", cmd.kind, cmd.robot, ack.error)
+        elif ack.policy_version is not None:
+            pid = self.cfg.policy_id(cmd.robot)
+            self.versions[pid] = max(self.versions.get(pid, 0), ack.policy_version)
         self.acks.write(
             json.dumps(
                 {

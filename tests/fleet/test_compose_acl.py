@@ -139,6 +139,7 @@ def test_the_public_keys_cover_every_key_but_private_state():
         keys.event("r1"),
         keys.policy_query("common"),
         keys.policy_train("r1"),
+        keys.policy_model("common"),
         keys.clock(),
         keys.teacher_tick("sim"),
         keys.episode_end("main"),
@@ -172,8 +173,10 @@ def test_the_public_keys_cover_every_key_but_private_state():
         "event",
         "policy_query",
         "policy_train",
+        "policy_model",
         "clock",
         "teacher_tick",
+        "episode_end",
         "alive",
     }, "a new key: add it to the samples and Keys.public"
     for key in samples:

@@ -168,6 +168,9 @@ def test_the_acl_lets_only_teachers_teach_and_everyone_write_only_under_their_ow
     assert _allowed(acl, "lci-robot1", "liveliness_token", k.alive("lci", "robot1"))
     assert not _allowed(acl, "lci-robot1", "liveliness_token", k.alive("lci", "robot2"))
     assert _allowed(acl, "clock", "put", k.clock()) and not _allowed(acl, "teacher", "put", k.clock())
+    # a shared policy's model after each fit: the policy service's to put, nobody else's
+    assert _allowed(acl, "policy", "put", k.policy_model("common"))
+    assert not _allowed(acl, "lci-robot1", "put", k.policy_model("common"))
     assert not _allowed(acl, "rogue", "put", k.pose("robot1"))
 
 

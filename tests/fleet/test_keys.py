@@ -19,6 +19,7 @@ def test_keys_name_the_design_layout():
     k = Keys("f")
     assert k.request("r2") == "flexmlfd/f/lci/r2/request"
     assert k.policy_query("common") == "flexmlfd/f/policy/common/query"
+    assert k.policy_model("common") == "flexmlfd/f/policy/common/model"
     assert k.alive("lci", "r1") == "flexmlfd/f/alive/lci/r1"
     assert k.clock() == "flexmlfd/f/clock"
     assert k.robot_of(k.event("r9")) == "r9"
