@@ -12,7 +12,8 @@ in docs/results/bench.md). Asserts nothing; every figure is next to the machine'
    scikit-learn / matplotlib / scipy are mapped into it;
 4. p50/p99 of a decision (an LCI's state to action: with its copy of its individual policy, or through
    the policy service), from the LCIs' own timings; the same session with every decision a query
-   (``policy.replica = false``), and the 7-robot common policy (every decision a query);
+   (``policy.replica = false``), and the 7-robot common policy with every decision a query and with the
+   LCIs' copies of it (``policy.shared_replica``);
 5. fit time (fit + thresholds) against dataset size.
 """
 
@@ -192,14 +193,23 @@ def main() -> None:
             )
         out("- " + decision_line("**decision** (state to action in the LCI)", dist))
     # the same session with every decision a query to the policy service (policy.replica = false), and the
-    # 7-robot common policy, which every LCI asks (a shared policy has no copy in the LCIs)
+    # 7-robot common policy asked for every decision and decided with the LCIs' copies of it
     for what, policy, extra in (
         (
             "the same session, every decision a query to the policy service (`policy.replica = false`)",
             "individual",
             {"policy.replica": False},
         ),
-        ("7 robots, common policy (a shared policy: every decision a query)", "common", {}),
+        (
+            "7 robots, common policy, every decision a query (`policy.shared_replica = false`)",
+            "common",
+            {"policy.shared_replica": False},
+        ),
+        (
+            "7 robots, common policy, the LCIs' copies of it (`policy.shared_replica = true`)",
+            "common",
+            {"policy.shared_replica": True},
+        ),
     ):
         lo = load()
         r = measure(7, span7 or 14400.0, policy=policy, extra=extra)

@@ -1,11 +1,12 @@
-"""The LCI's copy of its individual policy against asking the policy service for every decision
-(``policy.replica`` true / false, docs/ARCHITECTURE.md "The LCI's copy of its policy"): the same 7-robot
+"""The LCI's copy of its policy against asking the policy service for every decision (docs/ARCHITECTURE.md
+"The LCI's copy of its policy"): an individual policy's copy (``policy.replica`` true / false), or with
+``--policy common`` the common policy's (``policy.shared_replica`` true / false): the same 7-robot
 session to learned, per seed, the two runs one after the other. Prints markdown: wall and clock time,
 ticks and demonstrations (the same session either way), and the decision's p50/p99 (state to action
 in the LCI, from the LCIs' own timings: the median LCI and the worst). Asserts nothing; the machine's
 load is printed next to each run.
 
-    .venv/bin/python benchmarks/replica_ab.py --seeds 1,2,3 [--robots 7] [--span S]
+    .venv/bin/python benchmarks/replica_ab.py --seeds 1,2,3 [--robots 7] [--span S] [--policy common]
 """
 
 from __future__ import annotations
@@ -28,9 +29,12 @@ def main() -> None:
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--robots", type=int, default=7)
     ap.add_argument("--span", type=float, default=14400.0, help="clock.max_training_s (default: to learned)")
+    ap.add_argument("--policy", choices=("individual", "common"), default="individual")
     a = ap.parse_args()
+    switch = "policy.replica" if a.policy == "individual" else "policy.shared_replica"
     rev = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    print(f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}, commit {rev.stdout.strip()}, {a.robots} robots")
+    now = f"{datetime.datetime.now(datetime.UTC):%Y-%m-%d %H:%M UTC}"
+    print(f"{now}, commit {rev.stdout.strip()}, {a.robots} robots, {a.policy} policy ({switch})")
     print()
     print(
         "| seed | decisions | wall (clock) | ticks | demonstrations | asked the policy (its copy / the service) | "
@@ -41,7 +45,7 @@ def main() -> None:
         runs = {}
         for replica in (True, False):
             lo = load()
-            r = measure(a.robots, a.span, seed=seed, extra={"policy.replica": replica})
+            r = measure(a.robots, a.span, policy=a.policy, seed=seed, extra={switch: replica})
             what = "the LCI's copy" if replica else "every one a query"
             if not r["ok"]:
                 print(f"| {seed} | {what} | failed: {r['error'][:200]} | | | | | | {lo} |")
