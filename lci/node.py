@@ -83,7 +83,7 @@ class Lci(TeacherCommands, Peers):
         self.clock: dict[int, ClockTick] = {}
         self.private: dict[int, FeatureValues] = {}
         self.calculated: dict[int, FeatureValues] = {}
-        self.shared: dict[str, float] = {f.name: f.min for f in cfg.features_of("shared")}
+        self.shared_values: dict[str, float] = {f.name: f.min for f in cfg.features_of("shared")}
         self.shared_version = 0
         self.has_calc = bool(cfg.features_of("calculated"))
         self.layout = [(f.name, f.kind) for f in cfg.features]  # the policy's input vector, in order
@@ -259,7 +259,7 @@ class Lci(TeacherCommands, Peers):
                 # action, did that tick again, and waits for the action before its next one (issue 27)
                 node.publish(keys.action(rid), last)
         elif item.tag == "shared":
-            self.shared[id_of(item.key)] = item.msg.value
+            self.shared_values[id_of(item.key)] = item.msg.value
             self.shared_version = max(self.shared_version, item.msg.version)
         elif item.tag == "teacher":
             self.handle(item)
@@ -311,7 +311,7 @@ class Lci(TeacherCommands, Peers):
         ):
             self.reread_at = now + 0.5
             for key, msg in self.node.get(self.keys.shared_any(self.rid), None, timeout=1.0):
-                self.shared[id_of(key)] = msg.value
+                self.shared_values[id_of(key)] = msg.value
                 self.shared_version = max(self.shared_version, msg.version)
         if t is not None and now - self.quiet_since > self.cfg.clock.peer_timeout_s:
             log.warning("lci %s: tick %d still waiting for %s", self.rid, t, self.missing(t))
@@ -356,11 +356,11 @@ class Lci(TeacherCommands, Peers):
         calc = self.calculated[t].values if self.has_calc else {}
         vec = []
         for name, kind in self.layout:
-            src = priv if kind == "private" else calc if kind == "calculated" else self.shared
+            src = priv if kind == "private" else calc if kind == "calculated" else self.shared_values
             if name not in src:
                 raise ValueError(f"robot {self.rid} sent no {kind} feature {name!r} at tick {t}")
             vec.append(float(src[name]))
-        shared = {name: self.shared[name] for name in self.shared_names}
+        shared = {name: self.shared_values[name] for name in self.shared_names}
         return StateSnapshot(vector=vec, private=dict(priv), shared=shared, calculated=dict(calc))
 
     def do_tick(self, t: int) -> None:
@@ -428,7 +428,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             if why:
                 node.refuse(key, why)
                 continue
-            lci.shared[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
+            lci.shared_values[id_of(key)] = msg.value  # a (re)started LCI reads its robot's current shared values
             lci.shared_version = max(lci.shared_version, msg.version)
         if lci.untrained or lci.unremoved:
             node.wait_alive("policy", {topology.POLICY_ID}, timeout=cfg.clock.peer_timeout_s)
