@@ -176,7 +176,7 @@ class StatusLine:
             print(text, file=self.stream, flush=True)
 
     def starting(self, up: int, total: int, waiting: list[str]) -> None:
-        self.say(starting_line(up, total, waiting), force=not self.last)
+        self.say(starting_line(up, total, waiting), force=" processes up" not in self.last)  # the first at once
 
     def read(self) -> None:
         """Take what the clock wrote since the last call."""

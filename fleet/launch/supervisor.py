@@ -21,7 +21,7 @@ from fleet.bus.zconfig import ZenohSettings, rendezvous_mode
 from fleet.config import Config
 from fleet.domains import CONTRACT_EXIT
 from fleet.launch import formation
-from fleet.launch.processes import Proc, failure, stop_all, wants_gui
+from fleet.launch.processes import Proc, external_robots, failure, stop_all, wants_gui
 from fleet.launch.session_files import recording_part
 from fleet.launch.supervision import stop_announced
 
@@ -101,10 +101,14 @@ class Supervisor:
         self.told = 0  # stop requests sent to the clock (the first winds the session down, a second ends it at once)
         self.told_at = 0.0
         everyone = procs + ([recorder] if recorder else [])
-        self.expected = {node.keys.alive(p.role, p.ident): f"{p.role} {p.ident}" for p in everyone}
+        # robots run by their own programs first: the clock waits for them too, and only a person can start them
+        self.expected = {
+            node.keys.alive("robot", r): f"robot {r} (external: start its program)" for r in external_robots(cfg)
+        }
+        self.expected |= {node.keys.alive(p.role, p.ident): f"{p.role} {p.ident}" for p in everyone}
         self.up: set[str] = set()
         if status is not None:  # passive: liveliness tokens only, nobody waits for the launcher
-            for role in dict.fromkeys(p.role for p in everyone):
+            for role in dict.fromkeys([p.role for p in everyone] + ["robot"]):
                 node.watch_alive(role)
             status.starting(0, len(self.expected), list(self.expected.values()))
 

@@ -204,8 +204,11 @@ def test_the_external_robot_joins_and_the_fleet_learns_in_wall_time(tmp_path):
 
 
 @pytest.mark.integration
-def test_an_external_robot_that_never_comes_is_named_when_the_fleet_does_not_form(tmp_path):
+def test_an_external_robot_that_never_comes_is_named_when_the_fleet_does_not_form(tmp_path, capsys):
     over = overrides_from(2, "individual", 1, extra={"robots.external": ["robot2"], "clock.form_timeout_s": 5.0})
     with pytest.raises(RuntimeError, match="robot/robot2"):
-        run(str(CONFIG), str(tmp_path), over)
+        run(str(CONFIG), str(tmp_path), over, progress=True)
     assert (tmp_path / "external-robot2.json").exists()
+    # the status line counts it among the processes the fleet waits for, and says who must start it
+    starting = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("starting: ")]
+    assert "0/7 processes up: waiting for robot robot2 (external: start its program)" in starting[-1], starting
