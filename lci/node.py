@@ -55,7 +55,7 @@ class Lci(TeacherCommands, Peers):
         self.replica_on = cfg.policy.replica and not self.shared_policy  # see took_model
         self.model: Model | None = None  # the copy of its policy it decides with (None: ask the service)
         # a shared policy's copy (the service puts it after each fit) and the version it must have
-        self.shared: SharedCopy | None = (
+        self.shared_copy: SharedCopy | None = (
             SharedCopy(self.params) if self.shared_policy and cfg.policy.replica and cfg.policy.shared_replica else None
         )
         self.policy_version: int | None = None  # the model version the last successful train reply gave
@@ -121,7 +121,7 @@ class Lci(TeacherCommands, Peers):
         """CBA's answer for a state: from this LCI's copy of its policy if it has one (a shared policy's:
         if it is the version the service holds, lci/shared_copy.py), else from the policy service. Both
         decide with ``policy_service.model.decide`` on the same arrays."""
-        model = self.model if self.shared is None else self.shared.current()
+        model = self.model if self.shared_copy is None else self.shared_copy.current()
         if model is None:
             return self.query(vector)
         ((a, c, nn, auto),) = decide(model, self.params, [vector])
@@ -131,7 +131,7 @@ class Lci(TeacherCommands, Peers):
 
     def took_shared(self, msg) -> None:
         """A shared policy's model, put by the service or carried by a query's reply."""
-        why = self.shared.take(msg)
+        why = self.shared_copy.take(msg)
         if why:
             self.node.refuse(self.keys.policy_model(self.pid), why)
 
@@ -150,7 +150,8 @@ class Lci(TeacherCommands, Peers):
             self.node.refuse(self.keys.policy_train(self.pid), f"the model in its reply: {exc}")
 
     def query(self, vector: list[float]) -> Answer | None:
-        want = self.shared is not None and self.shared.want_model()  # a shared policy's copy is behind: bring it
+        # a shared policy's copy that is behind: the reply brings the current model (once per version)
+        want = self.shared_copy is not None and self.shared_copy.want_model()
         replies = self.node.get(
             self.keys.policy_query(self.pid),
             PolicyQuery(states=[vector], model=want),
@@ -160,8 +161,8 @@ class Lci(TeacherCommands, Peers):
             log.warning("lci %s: no answer from policy %s", self.rid, self.pid)
             return None
         r = replies[0][1]
-        if self.shared is not None:
-            self.shared.service_has(r.version)
+        if self.shared_copy is not None:
+            self.shared_copy.service_has(r.version)
             if r.model is not None:
                 self.took_shared(r.model)
         a = r.answers[0]
@@ -193,8 +194,8 @@ class Lci(TeacherCommands, Peers):
                 if self.replica_on:
                     self.took_model(r.model)
                 self.policy_version = r.version
-                if self.shared is not None:
-                    self.shared.must_have(r.version)
+                if self.shared_copy is not None:
+                    self.shared_copy.must_have(r.version)
                 return True
             if r.source_version == req.extends and not r.ok:  # refused for what it holds, not its version
                 break
@@ -265,8 +266,8 @@ class Lci(TeacherCommands, Peers):
             self.handle(item)
         elif item.tag == "teacher_done":
             self.on_teacher_done(item.msg.tick, id_of(item.key))
-            if self.shared is not None:  # the model version the teacher's commands of that tick trained
-                self.shared.must_have(item.msg.policies.get(self.pid, 0))
+            if self.shared_copy is not None:  # the model version the teacher's commands of that tick trained
+                self.shared_copy.must_have(item.msg.policies.get(self.pid, 0))
         elif item.tag == "model":
             self.took_shared(item.msg)
         elif item.tag == "alive_teacher":
@@ -421,7 +422,7 @@ def main(cfg: Config, rid: str, settings: ZenohSettings, out_dir: str = ".") -> 
             node.subscribe(keys.teacher_tick("*"), "teacher_done")
         node.watch_alive("teacher", "alive_teacher")  # a restarted teacher is told the pending request again
         node.watch_alive("policy", "alive_policy")  # a restarted policy service is sent the points again
-        if lci.shared is not None:  # the shared policy's model after each fit (lci/shared_copy.py)
+        if lci.shared_copy is not None:  # the shared policy's model after each fit (lci/shared_copy.py)
             node.subscribe(keys.policy_model(lci.pid), "model")
         for key, msg in node.get(keys.shared_any(rid), None, timeout=2.0):
             why = plausible.shared_value(id_of(key), msg.value, lci.ranges)

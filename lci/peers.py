@@ -50,8 +50,8 @@ class Peers:
                 self.publish_request(self.core.pending, pending=True)
 
     def policy_alive(self, up: bool) -> None:
-        if self.shared is not None:  # a restarted service counts its versions again: the copy is not its
-            self.shared.reset()
+        if self.shared_copy is not None:  # a restarted service counts its versions again: the copy is not its
+            self.shared_copy.reset()
         if not up:
             self.policy_gone = True
             self.gone_since["policy"] = time.monotonic()

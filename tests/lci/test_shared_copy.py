@@ -183,3 +183,49 @@ def test_only_the_policy_service_puts_a_model_and_its_lcis_and_the_recorder_take
     takes = audience(PUT, key)
     assert takes("lci/robot1") and takes("recorder/session")
     assert not takes("robot/robot1") and not takes("clock/main") and not takes("gui/main")
+
+
+def test_the_lci_shell_decides_with_its_copy_and_asks_while_it_is_behind(tmp_path):
+    """lci/node.py's Lci around its SharedCopy, with a node that answers queries from a PolicyService."""
+    from fleet.bus.messages import ClockTick, PolicyReply, TeacherTick
+    from lci.node import Lci
+
+    cfg = common(**{"policy.shared_replica": True})
+    svc = PolicyService(cfg)
+    keys = Keys(cfg.fleet.name)
+
+    class Node:
+        def __init__(self):
+            self.keys, self.asked, self.refused = keys, [], []
+
+        def get(self, key, msg, timeout):
+            self.asked.append(msg)
+            body = encode(svc.answer("common", msg))
+            return [(str(key), decode(body, PolicyReply.encoding(), PolicyReply, str(key)))]
+
+        def publish(self, key, msg):
+            pass
+
+        def refuse(self, key, why, what="rejected"):
+            self.refused.append(why)
+
+    node = Node()
+    lci = Lci(cfg, "robot1", node, str(tmp_path))
+    assert lci.shared_copy is not None and lci.model is None
+    x = point(3, "Stop")["x"]
+    first = lci.ask_policy(x)  # nothing heard: a query, which brings the current model (the empty one)
+    assert node.asked[-1].model is True and first.version == 0 and lci.local == 0
+    lci.ask_policy(x)
+    assert len(node.asked) == 1 and lci.local == 1  # its copy is the service's: decided here
+    m = trained(svc, 12)
+    lci.take(Item("clock", keys.clock(), ClockTick(tick=1, time=1.0, episode=0)))
+    lci.take(Item("teacher_done", keys.teacher_tick("sim"), TeacherTick(tick=0, teacher="sim", policies={"common": 1})))
+    a = lci.ask_policy(x)  # behind the version the teacher's done names: asked, and the reply brings it
+    assert len(node.asked) == 2 and node.asked[-1].model is True and a.version == m.version
+    b = lci.ask_policy(x)
+    assert len(node.asked) == 2 and b == a  # decided here, with the same answer the service gave
+    m2 = trained(svc, 14)
+    lci.take(Item("model", keys.policy_model("common"), wire(m2.wire)))  # the service's put after its fit
+    assert lci.ask_policy(x).version == m2.version and len(node.asked) == 2
+    lci.policy_alive(False)  # the service went: nothing heard of it holds
+    assert lci.shared_copy.current() is None and not node.refused
