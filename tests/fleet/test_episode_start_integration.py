@@ -63,8 +63,12 @@ def test_every_episode_starts_with_that_episodes_shared_and_calculated_features(
     # 3 robots, one per beacon: every completed episode ends with every beacon full, which the first tick
     # of the next episode carried before (issue 25: 11 of 11 such labels in two sessions)
     extra = {"clock.max_training_s": 200.0}
-    if mode == "wall":  # 30 s of wall time; how many episodes fit depends on the machine's load
-        extra.update({"clock.mode": "wall", "clock.speed": 10.0, "clock.max_training_s": 300.0})
+    if mode == "wall":  # 30 s of wall time; how many episodes the robots complete in it depends on the
+        # machine's load (under a load of 17 on 2 cores, none: one 240 s episode), so episodes are capped at
+        # 60 s and at least 4 begin whatever the load; a capped episode's end is a start to check too
+        extra.update(
+            {"clock.mode": "wall", "clock.speed": 10.0, "clock.max_training_s": 300.0, "clock.max_episode_s": 60.0}
+        )
     over = overrides_from(3, "individual", 1, extra=extra)
     s = run(str(CONFIG), str(tmp_path), over, record=str(tmp_path / "session.mcap"))
     assert s["episodes"] >= 2
