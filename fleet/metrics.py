@@ -300,6 +300,28 @@ def hard_resets(episodes: list[dict], cap_s: float) -> int:
     return sum(1 for e in episodes if not e.get("completed") and e.get("duration_s", 0.0) + 1e-9 >= cap_s)
 
 
+# the team figures that need the teachers' own command logs or the robots' demonstration logs, which a
+# session recording does not hold (fleet.logs.reader.session_summary leaves them out)
+FROM_TEACHER_LOGS = ("teachers", "labels_by_teacher", "teacher_bound_episodes")
+
+
+def team_keys(teacher_ids: list[str], allocation: str | None) -> dict:
+    """A summary's team: how many teachers, and the allocation rule (None: one teacher, no team)."""
+    return {"teacher_count": len(teacher_ids), "allocation": allocation}
+
+
+def waits_and_resets(records: list[EventRecord], episodes: list[dict], tick_s: float, cap_s: float) -> dict:
+    """The IFL figures the LCIs' events and the episodes alone give (a session recording too): each robot's
+    idle time waiting for a teacher, its total and mean, and the hard resets."""
+    idle = robot_idle(records, tick_s)
+    return {
+        "robot_idle_s": idle,
+        "robot_idle_total_s": round(sum(idle.values()), 6),
+        "robot_idle_mean_s": round(sum(idle.values()) / len(idle), 6) if idle else 0.0,
+        "hard_resets": hard_resets(episodes, cap_s),
+    }
+
+
 def final_counts(records: list[EventRecord]) -> tuple[dict[str, int], dict[str, int]]:
     """Demonstrations and corrections per robot (the cumulative counts of each robot's last record)."""
     last: dict[str, EventRecord] = {}

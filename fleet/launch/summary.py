@@ -71,16 +71,11 @@ def team_figures(cfg: Config, out: Path, records, episodes: list[dict], s: dict)
             if r.kind in ("demonstration", "correction"):
                 row = labels.setdefault(r.teacher, {"demonstration": 0, "correction": 0})
                 row[r.kind] += 1
-    idle = metrics.robot_idle(records, cfg.clock.tick_s)
     return {
-        "teacher_count": len(cfg.teacher_ids),
-        "allocation": cfg.teacher.allocation if cfg.team else None,
+        **metrics.team_keys(cfg.teacher_ids, cfg.teacher.allocation if cfg.team else None),
         "teachers": accounts,
         "labels_by_teacher": dict(sorted(labels.items())),
-        "robot_idle_s": idle,
-        "robot_idle_total_s": round(sum(idle.values()), 6),
-        "robot_idle_mean_s": round(sum(idle.values()) / len(idle), 6) if idle else 0.0,
-        "hard_resets": metrics.hard_resets(episodes, cfg.clock.max_episode_s),
+        **metrics.waits_and_resets(records, episodes, cfg.clock.tick_s, cfg.clock.max_episode_s),
         "teacher_bound_episodes": metrics.teacher_bound(episodes, cmds, cfg.clock.max_episode_s),
     }
 

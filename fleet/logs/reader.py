@@ -271,4 +271,7 @@ def session_summary(c: McapContents, cfg=None) -> dict:
         teacher_busy_s=sum(busy.values()) if busy else None,
     )
     s["policy_of"] = {r: cfg.policy_id(r) for r in ids}
+    # the team's figures the recording holds (not metrics.FROM_TEACHER_LOGS)
+    s.update(metrics.team_keys(cfg.teacher_ids, cfg.teacher.allocation if cfg.team else None))
+    s.update(metrics.waits_and_resets(records, eps.list, cfg.clock.tick_s, cfg.clock.max_episode_s))
     return s

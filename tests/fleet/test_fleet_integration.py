@@ -20,6 +20,7 @@ from fleet.inproc.training import Session, train
 from fleet.launch.launcher import overrides_from, run
 from fleet.launch.summary import read_records
 from fleet.logs.reader import read_mcap, session_summary
+from fleet.metrics import FROM_TEACHER_LOGS
 from lci.log import read_log
 from tests.conftest import CONFIG
 
@@ -132,7 +133,9 @@ def run_three_ways(config, overrides: dict, out: Path) -> tuple[dict, Session]:
         eps["learned"],
         eps["ticks"],
     )
-    assert session_summary(read_mcap(out / "session.mcap")) == {k: v for k, v in s.items() if k not in WALL}
+    assert session_summary(read_mcap(out / "session.mcap")) == {
+        k: v for k, v in s.items() if k not in WALL + FROM_TEACHER_LOGS
+    }
     return s, inproc
 
 

@@ -21,6 +21,7 @@ from fleet.launch.launcher import overrides_from, run
 from fleet.logs.info import info
 from fleet.logs.reader import read_mcap, session_summary
 from fleet.logs.replay import remapped, replay
+from fleet.metrics import FROM_TEACHER_LOGS
 from lci.log import effective, read_log
 from tests.conftest import CONFIG
 
@@ -87,7 +88,7 @@ def test_the_session_log_alone_gives_back_the_runs_summary(run5):
     c = read_mcap(out / "session.mcap")
     assert not c.truncated and c.kind == "session"
     again = session_summary(c)
-    expected = {k: v for k, v in s.items() if k not in WALL}
+    expected = {k: v for k, v in s.items() if k not in WALL + FROM_TEACHER_LOGS}
     assert again == expected
     assert json.loads((out / "summary.json").read_text()) == s
     # demonstrations and corrections per robot: session log == demonstration logs == summary

@@ -12,6 +12,7 @@ import pytest
 from fleet.config import SHIPPED, load_config
 from fleet.domains import load_domain
 from fleet.domains.interface import Peers
+from fleet.metrics import FROM_TEACHER_LOGS
 from fleet.tasks.ball_sorting import DEFAULT_BINS, BallSorting, Ctx, colour_of, episode_done, oracle
 from sim.ball_world import COLOURS, BallParams, BallSortingKind, BallWorld, bins_of, read_colour, schedule
 from sim.ball_world import DEFAULT_BINS as WORLD_BINS
@@ -311,4 +312,6 @@ def test_ball_sorting_learns(tmp_path):
     assert all(received.get(t, 0) >= 1 for t in targets)
     # the session log alone gives the same summary (episodes end on the worlds' facts there too)
     again = session_summary(rec)
-    assert {k: v for k, v in s.items() if k not in WALL} == {k: v for k, v in again.items() if k not in WALL}
+    assert {k: v for k, v in s.items() if k not in WALL | set(FROM_TEACHER_LOGS)} == {
+        k: v for k, v in again.items() if k not in WALL
+    }
