@@ -264,6 +264,8 @@ configs:
       ]
       # replica = true                                     # an LCI decides with a copy of its individual policy that
       #                                                    # each train reply carries (false: every decision a query)
+      # shared_replica = true                              # and with a copy of a shared (common, group) policy, which the
+      #                                                    # policy service puts after each fit (false: it is asked)
 
 
       [teacher]

@@ -88,7 +88,7 @@ class PolicySection(Strict):
     replica: bool = True  # an LCI decides with a copy of its individual policy (each train reply carries it)
     # and with a copy of its shared (common, group) policy, which the policy service puts after each fit
     # (policy/<pid>/model); with replica = false every decision is a query either way
-    shared_replica: bool = False
+    shared_replica: bool = True
 
     @field_validator("classifier")
     @classmethod

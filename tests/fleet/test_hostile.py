@@ -32,7 +32,9 @@ pytestmark = pytest.mark.integration
 
 TOKEN = "hostile-test-session-token"
 WALL = ("wall_time_s", "clock_wall_time_s", "ticks_per_s")
-RUN = dict(robots=3, policy="common", seed=2, extra={"clock.max_training_s": 500.0})
+# every decision a query (policy.shared_replica off): the attacks below answer, record and replay the LCIs'
+# policy queries, which the LCIs' copies of the common policy would all but remove
+RUN = dict(robots=3, policy="common", seed=2, extra={"clock.max_training_s": 500.0, "policy.shared_replica": False})
 IDS = ["robot1", "robot2", "robot3"]
 FOREIGN = "not signed with this session's keys"
 
