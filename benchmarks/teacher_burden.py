@@ -24,6 +24,10 @@ A variant is NAME:KEY=VALUE,KEY=VALUE (dotted config overrides, as ``--set``, an
 ``features=capacity-bool`` as ``experiment --features``; without it, the config's features, as
 ``experiment``); ``NAME:`` alone is the config as it is. ``--why`` also names, per run, where the
 corrections, the demonstrations and the fresh episodes' unacceptable steps come from.
+
+A config that lists its robots one by one (ball sorting, playground) keeps its fleet: ``--robots`` must
+give its size. A heterogeneous fleet (the playground's humanoids and quadrupeds), which ``evaluate``
+refuses, is judged on fresh episodes by ``benchmarks/fresh_any.py`` (each robot its own features).
 """
 
 from __future__ import annotations
@@ -62,16 +66,13 @@ def one(job: tuple) -> dict:
     sets = dict(sets)
     kind = sets.pop("features", None)  # nr | capacity-bool, as `experiment --features`; None: the config's
     feats = features_for(config, kind, robots) if kind else None
-    cfg = load_config(
-        config,
-        {
-            **sets,
-            **({"features": feats} if feats else {}),
-            "robots.count": robots,
-            "policy.mode": policy,
-            "fleet.seed": seed,
-        },
-    )
+    over = {**sets, **({"features": feats} if feats else {}), "policy.mode": policy, "fleet.seed": seed}
+    cfg = load_config(config, over)
+    if cfg.robots.entries:  # listed robot by robot (ball sorting, playground): not resized, --robots must agree
+        if len(cfg.robot_ids) != robots:
+            raise ValueError(f"{config} lists {len(cfg.robot_ids)} robots: give --robots {len(cfg.robot_ids)}")
+    else:
+        cfg = load_config(config, {**over, "robots.count": robots})
     t0 = time.perf_counter()
     labels: list = []
     if why:  # record every demonstration and correction the teacher starts (benchmarks/burden_why.py)
@@ -127,7 +128,12 @@ def one(job: tuple) -> dict:
         "train_wall_s": round(r.wall_time_s, 1),
         "fit_s": round(r.fit_s, 1),
     }
-    if episodes:
+    if episodes and cfg.heterogeneous:  # evaluate takes one state and action set; each robot its own here
+        from fresh_any import evaluate_fleet
+
+        ev = evaluate_fleet(cfg, r.models, r.params, episodes, seed=1000 + seed)
+        out.update(eval_completed=ev["success_rate"], eval_acceptable=ev["agreement"])
+    elif episodes:
         pid0 = next(iter(r.params))
         bundle = Bundle(
             policy,
