@@ -84,23 +84,38 @@ def open_page(browser, url: str):
 SENT: list[str] = []  # every command request any page of this test module sent
 
 
+# the newest error row and whether it is the guard's "not sent: its panel moved / showed a new request"
+MOVED = """() => { const e = document.querySelector('#errors .err');
+                    return e ? [e.textContent, / its panel (moved|showed)/.test(e.textContent)] : ["", false]; }"""
+
+
 def acked(page, acks: list, act, op: str | None = None) -> dict | None:
     """Do ``act`` (a click or key press that sends one command) and return the command's reply (the first
     new one of that ``op``: a reply to an earlier command may still come in); None if the control was
     disabled by the time it was clicked, or the page sent nothing (it moved on: the robot it was meant for
-    had nothing to demonstrate by the time the key arrived)."""
+    had nothing to demonstrate by the time the key arrived). A click the page did not send because the
+    panel had just moved or shown a new request under the pointer (issue 29's guard) is made again after
+    the guard's second, as a person told to look again would, at most three times."""
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
-    n, sent = len(acks), len(SENT)
-    try:
-        act()
-    except PlaywrightTimeout:
+    n = len(acks)
+    for _ in range(3):
+        sent, moved = len(SENT), page.evaluate(MOVED)
+        try:
+            act()
+        except PlaywrightTimeout:
+            return None
+        went_out = time.monotonic() + 5
+        while len(SENT) == sent and time.monotonic() < went_out and page.evaluate(MOVED) == moved:
+            page.wait_for_timeout(20)
+        if len(SENT) > sent:
+            break
+        newest = page.evaluate(MOVED)
+        if newest == moved or not newest[1]:
+            return None  # no command left the page, and not for the guard
+        page.wait_for_timeout(1100)  # the guard refused it: look again
+    else:
         return None
-    went_out = time.monotonic() + 5
-    while len(SENT) == sent:
-        if time.monotonic() > went_out:
-            return None  # no command left the page
-        page.wait_for_timeout(20)
     deadline = time.monotonic() + 120  # a command went out: its reply must come (a loaded machine is slow)
     while True:
         new = [a for a in acks[n:] if op is None or a.get("op") == op]
@@ -177,9 +192,15 @@ def shot(page, name: str) -> Path:
 
 
 def test_a_person_teaches_the_fleet_from_the_page_until_it_has_learned(tmp_path, browser):
-    # learned after one clean episode (DESIGN.md's rule; the shipped config asks for 3): this test is about
-    # the page, and a person's wall-clock session stays short
-    over = overrides_from(1, "individual", 1, "human", {"gui.port": 0, "clock.speed": 4.0, "clock.clean_episodes": 1})
+    # learned after one clean episode (DESIGN.md's rule; the shipped config asks for 3 and each robot's
+    # certificate of 60 steps, issue 25): this test is about the page, and a person's wall-clock session stays short
+    over = overrides_from(
+        1,
+        "individual",
+        1,
+        "human",
+        {"gui.port": 0, "clock.speed": 4.0, "clock.clean_episodes": 1, "clock.certify_steps": 0},
+    )
     cfg = load_config(CONFIG, over)
     task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
