@@ -22,8 +22,9 @@ simulated teacher's labels for the same config (the in-process trainer).
     .venv/bin/python benchmarks/person_at_page.py --grid --out runs/person-grid      # 3 and 7, both, speed 1-3
 """
 
-from __future__ import annotations
-
+# No `from __future__ import annotations`: tests/fleet/test_gui_person.py loads this file by path, without a
+# sys.modules entry, and @dataclass then fails on string annotations (AttributeError: 'NoneType' object has no
+# attribute '__dict__'); Python 3.11 evaluates these annotations as they are.
 import argparse
 import json
 import os
@@ -122,6 +123,7 @@ class Tally:
     wrong_lost: int = 0  # had left the strip when the person came to it
     corrections_other_tick: int = 0  # from the logs: a correction whose tick is not the one the person judged
     errors: list = field(default_factory=list)
+    outcomes: dict = field(default_factory=dict)  # how each wrong step seen ended: outcome -> count
 
 
 def rules(cfg):
@@ -149,6 +151,7 @@ class PersonAtPage:
         self.first_shown: dict[tuple[str, int], float] = {}
         self.wrong: dict[tuple[str, int], dict] = {}  # (robot, tick) -> {seen, best, state: open|done|lost}
         self.intended: dict[tuple[str, int], int] = {}  # (robot, seq) of a correction -> the tick judged
+        self.attempted: dict[tuple[str, int], str] = {}  # (robot, tick) -> the label of a correction begun
         self.plan: Plan | None = None
         self.holding: set[str] = set()  # robots this person holds still
         self.n_inputs = 0
@@ -191,7 +194,8 @@ class PersonAtPage:
                 continue
             best, ok = self.judge(p)
             if p["action"] not in ok:
-                self.wrong[key] = {"seen": v["wall"], "best": best, "action": p["action"], "state": "open"}
+                self.wrong[key] = {"seen": v["wall"], "best": best, "action": p["action"], "state": "open",
+                                   "mode": p["mode"]}  # fmt: skip
                 self.t.wrong_seen += 1
 
     def aimed(self, robot: str, where) -> list | None:
@@ -204,6 +208,17 @@ class PersonAtPage:
                 return where(p) if p else None
         return None
 
+    def ended(self, w: dict, outcome: str) -> None:
+        """A wrong step seen is done with: ``corrected`` (acknowledged at its tick), ``left_strip`` (gone
+        from the strip before the person came to it), ``gone_at_click`` (gone when the person went to
+        click it), ``mark_not_taken`` (two clicks on it did not mark it), ``not_sent`` (the page sent no
+        correction), ``refused``, ``acked_other_tick``."""
+        w["state"] = "done" if outcome == "corrected" else "lost"
+        w["outcome"], w["ended"] = outcome, self.now()
+        self.t.outcomes[outcome] = self.t.outcomes.get(outcome, 0) + 1
+        if outcome in ("left_strip", "gone_at_click", "mark_not_taken"):
+            self.t.wrong_lost += 1
+
     # ------------------------------------------------------------ deciding
     def open_wrong(self, by: dict) -> list[tuple[str, int, dict]]:
         """The wrong steps seen and not yet corrected that the strips still show, oldest first (the others
@@ -214,8 +229,7 @@ class PersonAtPage:
                 continue
             p = by.get(rid)
             if p is None or not any(s["tick"] == tick for s in p["strip"]):
-                w["state"] = "lost"
-                self.t.wrong_lost += 1
+                self.ended(w, "left_strip")
                 continue
             out.append((rid, tick, w))
         return out
@@ -226,7 +240,8 @@ class PersonAtPage:
         # a wrong step seen and not yet corrected: first (it leaves the strip soon; a request waits). With
         # ``hold``, the robot is held still first, every wrong step of it seen is corrected, then it goes on
         wrong = self.open_wrong(by)
-        for rid in sorted(self.holding):
+        # every robot the page shows held (amber) is one this person holds, also when it missed the reply
+        for rid in sorted(self.holding | {p["robot"] for p in v["panels"] if p["held"]}):
             mine = [(r, t, w) for r, t, w in wrong if r == rid]
             if mine:
                 _r, tick, w = mine[0]
@@ -319,18 +334,17 @@ class PersonAtPage:
             p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
             chip = p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
             if not chip or not chip["at"]:
-                w["state"] = "lost"
-                self.t.wrong_lost += 1
+                self.ended(w, "gone_at_click")
                 return
             self.click(chip["at"])
             self.page.wait_for_timeout(int(1000 * float(self.rng.uniform(0.2, 0.4))))
             if self.page.get_attribute(f'.panel[data-robot="{plan.robot}"]', "data-target") == str(plan.tick):
                 break
         else:
-            w["state"] = "lost"
-            self.t.wrong_lost += 1
+            self.ended(w, "mark_not_taken")
             return
         digit = self.cfg.for_robot(plan.robot).actions.index(plan.action) + 1
+        self.attempted[(plan.robot, plan.tick)] = plan.action
         if self.use_keys():
             ack = self.command(lambda: self.page.keyboard.press(f"Shift+Digit{digit}"), "correction")
         else:
@@ -338,12 +352,16 @@ class PersonAtPage:
             p = next(q for q in v["panels"] if q["robot"] == plan.robot)
             xy = (p["corr"].get(plan.action) or {}).get("at")
             ack = self.command(lambda: self.click(xy), "correction") if xy else None
-        w["state"] = "done"
         if ack and ack.get("ok") and ack.get("seq"):
             self.t.corrections += 1
             self.intended[(ack["robot"], ack["seq"])] = plan.tick
             if ack.get("tick") == plan.tick:
                 self.t.wrong_corrected += 1
+                self.ended(w, "corrected")
+            else:
+                self.ended(w, "acked_other_tick")
+        else:
+            self.ended(w, "not_sent" if ack is None else "refused")
 
     def hold(self, plan: Plan, on: bool) -> None:
         p = next((q for q in self.read()["panels"] if q["robot"] == plan.robot), None)
@@ -359,7 +377,7 @@ class PersonAtPage:
             for (rid, _t), w in self.wrong.items():
                 if rid == plan.robot and w["state"] == "open":
                     w["nohold"] = True
-        else:
+        elif ack and ack.get("ok"):  # let go; else it still shows held and is let go again
             self.holding.discard(plan.robot)
 
     def switch(self, plan: Plan) -> None:
@@ -395,11 +413,13 @@ class PersonAtPage:
         return self.read()
 
 
-def from_logs(out: Path, cfg, intended: dict) -> dict:
-    """Corrections as the robots' logs hold them, against the ticks the person judged."""
+def from_logs(out: Path, cfg, intended: dict, attempted: dict | None = None) -> dict:
+    """Corrections as the robots' logs hold them, against the ticks the person judged: one is on another
+    tick if its acknowledgement named another one than judged, or, never acknowledged to the person
+    (a reply it did not see), if the person never set out to give that robot's step at that tick that label."""
     from lci.log import log_path, read_log
 
-    other, total = 0, 0
+    other, total, unacked = 0, 0, []
     for rid in cfg.robot_ids:
         p = log_path(cfg, out, rid)
         if not p.exists():
@@ -408,8 +428,12 @@ def from_logs(out: Path, cfg, intended: dict) -> dict:
             if r.kind == "correction":
                 total += 1
                 judged = intended.get((rid, r.seq))
-                other += judged is not None and judged != r.tick
-    return {"corrections_logged": total, "corrections_other_tick": other}
+                if judged is None:
+                    unacked.append({"robot": rid, "seq": r.seq, "tick": r.tick, "action": r.action})
+                    other += attempted is not None and attempted.get((rid, r.tick)) != r.action
+                else:
+                    other += judged != r.tick
+    return {"corrections_logged": total, "corrections_other_tick": other, "corrections_not_acknowledged": unacked}
 
 
 def simulated_labels(over: dict) -> dict:
@@ -489,6 +513,7 @@ def session(robots: int, policy: str, speed: float, out: Path, person: Person, s
         page.goto(url_file.read_text().strip())
         page.wait_for_selector(".panel[data-bar]")
         model = PersonAtPage(page, cfg, person, acks, sent)
+        last: dict = {}  # (the finally below runs also when teaching raised)
         try:
             last = model.teach(th.is_alive, max_wall_s)
             if last.get("finished"):  # the page says it has ended: wait for its verdict and summary
@@ -515,7 +540,8 @@ def session(robots: int, policy: str, speed: float, out: Path, person: Person, s
     wall = time.monotonic() - wall0
     s = result.get("summary") or {}
     t = model.t
-    t.corrections_other_tick = from_logs(out, cfg, model.intended)["corrections_other_tick"]
+    logged = from_logs(out, cfg, model.intended, model.attempted)
+    t.corrections_other_tick = logged["corrections_other_tick"]
     waits = sorted(t.waits)
     rep = {
         "robots": robots,
@@ -526,7 +552,7 @@ def session(robots: int, policy: str, speed: float, out: Path, person: Person, s
         "error": result.get("error"),
         "learned": s.get("learned"),
         "page_said": last.get("finished"),
-        "end_text": last.get("end", "")[:400],
+        "end_text": last.get("end", ""),  # whole: the folder it names comes after the summary rows
         "wall_s": round(wall, 1),
         "training_time_s": s.get("training_time_s"),
         "demonstrations": s.get("demonstrations_total"),
@@ -546,7 +572,25 @@ def session(robots: int, policy: str, speed: float, out: Path, person: Person, s
             "lost_from_strip": t.wrong_lost,
             "share_corrected": round(t.wrong_corrected / t.wrong_seen, 3) if t.wrong_seen else None,
             "corrections_on_another_tick": t.corrections_other_tick,
+            "outcomes": dict(sorted(t.outcomes.items())),
+            "still_open_at_end": sum(1 for w in model.wrong.values() if w["state"] == "open"),
+            "by_mode_seen": {
+                m: sum(1 for w in model.wrong.values() if w["mode"] == m)
+                for m in sorted({w["mode"] for w in model.wrong.values()})
+            },
+            "steps": [
+                {
+                    "robot": r,
+                    "tick": k,
+                    **{x: (round(y, 2) if isinstance(y, float) else y) for x, y in w.items() if x != "state"},
+                }
+                for (r, k), w in sorted(model.wrong.items(), key=lambda kv: kv[1]["seen"])
+            ],
         },
+        "corrections_acknowledged": t.corrections,
+        "corrections_logged": logged["corrections_logged"],
+        "corrections_not_acknowledged": logged["corrections_not_acknowledged"],
+        "mode_switches_by_person": t.modes,
         "head_first_at_answer": f"{t.answers_head_first}/{t.answers_checked}",
         "holds": t.holds,
         "not_sent": t.not_sent,

@@ -74,13 +74,19 @@ def mode_hint(mode: str | None, episodes: list[dict], rule: tuple[int, int, int]
     ``autonomy_after``, ``autonomy_requests``, ``cba_after``): a robot in CBA whose last k whole episodes,
     each spent in CBA, asked at most q times and needed no correction has shown it knows the task (to
     autonomous); an autonomous robot corrected j times in its current episode should ask again (to CBA).
-    ``episodes``: the robot's episodes, oldest first, each {episode, requests, corrections, modes, done}.
-    None: no switch to suggest (or the rule is off, k = 0 / j = 0)."""
+    A robot sent back to CBA starts its k episodes again (as the simulated teacher's streak does): no
+    hint to autonomous in an episode it has been autonomous in (else the two hints alternate for the
+    rest of the episode, the correction still counted). ``episodes``: the robot's episodes, oldest
+    first, each {episode, requests, corrections, modes, done}. None: no switch to suggest (or the rule
+    is off, k = 0 / j = 0)."""
     k, q, j = rule
     if mode == "cba" and k > 0:
         whole = [e for e in episodes if e["done"]][-k:]
-        if len(whole) == k and all(
-            e["modes"] == ["cba"] and e["requests"] <= q and e["corrections"] == 0 for e in whole
+        now = episodes[-1] if episodes and not episodes[-1]["done"] else None
+        if (
+            len(whole) == k
+            and all(e["modes"] == ["cba"] and e["requests"] <= q and e["corrections"] == 0 for e in whole)
+            and (now is None or "autonomous" not in now["modes"])
         ):
             return {
                 "to": "autonomous",

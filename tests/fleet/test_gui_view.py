@@ -378,6 +378,10 @@ def test_mode_hints_follow_the_docs_rule():
     assert mode_hint("cba", [ep(2, 1, 0), ep(3, 0, 1)], rule) is None  # needed a correction
     assert mode_hint("cba", [ep(2, 0, 0, ("cba", "autonomous")), ep(3, 0, 0)], rule) is None  # not a CBA episode
     assert mode_hint("cba", quiet, (0, 1, 1)) is None  # the rule is off
+    # sent back to CBA in this episode (corrected while autonomous): no hint to autonomous again until
+    # k whole CBA episodes more (issue 29: the hints alternated every few ticks for the rest of the episode)
+    back = quiet[:3] + [ep(4, 0, 1, ("autonomous", "cba"), done=False)]
+    assert mode_hint("autonomous", back, rule)["to"] == "cba" and mode_hint("cba", back, rule) is None
     assert mode_hint("autonomous", [ep(3, 0, 0), ep(4, 0, 1, ("autonomous",), done=False)], rule)["to"] == "cba"
     assert mode_hint("autonomous", [ep(3, 0, 1), ep(4, 0, 0, ("autonomous",), done=False)], rule) is None
 
