@@ -464,13 +464,16 @@ def fresh(out: Path, cfg, episodes: int) -> dict:
 
 def session(robots: int, policy: str, speed: float, out: Path, person: Person, seed: int = 1,
             clean: int | None = None, max_wall_s: float = 3600.0, episodes: int = 20,
-            reference: bool = True) -> dict:  # fmt: skip
-    """One session: a fleet taught by the person model from the page; its figures."""
+            reference: bool = True, certify: int | None = None) -> dict:  # fmt: skip
+    """One session: a fleet taught by the person model from the page; its figures. ``clean`` and
+    ``certify``: clock.clean_episodes and clock.certify_steps (None: the config's)."""
     from playwright.sync_api import sync_playwright
 
     extra = {"gui.port": 0, "clock.speed": speed}
     if clean is not None:
         extra["clock.clean_episodes"] = clean
+    if certify is not None:
+        extra["clock.certify_steps"] = certify
     over = overrides_from(robots, policy, seed, "human", extra)
     cfg = load_config(CONFIG, over)
     out.mkdir(parents=True, exist_ok=True)
@@ -667,7 +670,9 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=20, help="fresh episodes to evaluate the learned policies on")
     ap.add_argument("--max-wall-s", type=float, default=3600.0)
     ap.add_argument("--no-reference", action="store_true", help="skip the simulated teacher's run")
-    ap.add_argument("--quick", action="store_true", help="2 robots, speed 3, one clean episode (the suite's case)")
+    ap.add_argument(
+        "--quick", action="store_true", help="2 robots, speed 3, one clean episode, no certificate (the suite's case)"
+    )
     ap.add_argument("--grid", action="store_true", help="3 and 7 robots, individual and common, speed 1-3")
     ap.add_argument("--out", required=True)
     a = ap.parse_args()
@@ -684,7 +689,8 @@ def main() -> int:
     reps = []
     for n, pol, sp, clean in cases:
         d = out / f"{n}-{pol}-speed{sp:g}" if len(cases) > 1 else out
-        r = session(n, pol, sp, d, person, a.seed, clean, a.max_wall_s, a.episodes, not a.no_reference)
+        certify = 0 if a.quick else None  # the suite's case: one clean episode, no certificate
+        r = session(n, pol, sp, d, person, a.seed, clean, a.max_wall_s, a.episodes, not a.no_reference, certify)
         reps.append(r)
         print(json.dumps(r, indent=1), flush=True)
     print(table(reps))

@@ -27,7 +27,11 @@ def test_a_person_model_teaches_two_robots_from_the_page_until_learned(tmp_path)
     m = bench()
     if not os.path.exists(m.CHROMIUM):
         pytest.fail(f"{m.CHROMIUM} is missing: `make test` installs Debian's chromium package")
-    r = m.session(2, "individual", 3.0, tmp_path, m.Person(), clean=1, max_wall_s=900, episodes=0, reference=False)
+    # one clean episode and no 60-step certificate (the shipped config's 3 and 60, issue 25): this is the page's
+    # test, and the benchmark runs the shipped rule
+    r = m.session(
+        2, "individual", 3.0, tmp_path, m.Person(), clean=1, certify=0, max_wall_s=900, episodes=0, reference=False
+    )
     assert r["error"] is None, r["error"]
     assert r["learned"] is True and r["page_said"] == "learned", r
     assert "Training is done" in r["end_text"] and str(tmp_path) in r["end_text"]
