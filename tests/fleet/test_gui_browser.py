@@ -814,3 +814,71 @@ def test_a_correction_names_the_step_judged_and_a_moved_panel_takes_no_click(tmp
         if gui.poll() is None:
             gui.terminate()
             gui.wait(timeout=20)
+
+
+def test_a_key_corrects_the_robot_the_person_turned_to_when_an_earlier_answer_is_acknowledged(tmp_path, browser):
+    """A demonstration's acknowledgement moves the keyboard on to the next request only if the person has not
+    turned to another robot meanwhile: a person who answered robot1, then marked a step in robot2's strip, relabels
+    that step of robot2 with Shift+digit even when robot1's acknowledgement comes in between (the page moved the
+    keyboard back to robot1, and the correction went to another robot's step: benchmarks/person_at_page.py saw
+    three such corrections in a 7-robot run)."""
+    import subprocess
+    import sys
+
+    gui = subprocess.Popen(
+        [sys.executable, "-m", "fleet.cli", "gui", str(CONFIG), "--out", str(tmp_path), "--port", "0", "--stay",
+         "--set", "robots.count=2", "--zenoh-listen", "tcp/127.0.0.1:0"],
+        cwd=ROOT,
+    )  # fmt: skip
+    try:
+        page, _acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+        page.wait_for_function("document.querySelectorAll('#robots .panel').length === 2")
+        bodies: list[dict] = []
+        held: list = []  # the demonstration's reply, kept back
+
+        def reply(route, b):
+            route.fulfill(
+                status=200,
+                content_type="application/json",
+                body=json.dumps({"ok": True, "robot": b["robot"], "op": b["op"], "seq": len(bodies), **b}),
+            )
+
+        def answer(route):
+            b = json.loads(route.request.post_data)
+            bodies.append(b)
+            if b["op"] == "demonstration":
+                held.append((route, b))
+            else:
+                reply(route, b)
+
+        page.route("**/api/command", answer)
+        req = {"id": 7, "tick": 6, "since": 0, "recommendation": "Left", "confidence": 0.9, "tau_conf": 0.5,
+               "sure": True, "state": {"private": {}, "shared": {}, "calculated": {}}}  # fmt: skip
+        waiting = {"mode": "cba", "bar": "waiting", "kind": "request", "tick": 6, "request": req,
+                   "can": {"demonstrate": True, "correct": False, "undo": True, "mode": True}}  # fmt: skip
+        page.evaluate(SET_ROBOT, ["robot1", waiting])
+        page.evaluate(SET_ROBOT, ["robot2", {"tick": 6, "recent": steps(range(1, 7))}])
+        page.wait_for_timeout(1100)  # both panels have been where they are for longer than the click guard
+        page.click('.panel[data-robot="robot1"] button[data-op="demonstration"][data-action="Left"]')
+        page.wait_for_function("() => document.body.dataset.selected === 'robot1'")
+        deadline = time.monotonic() + 10
+        while not held:
+            assert time.monotonic() < deadline, "the demonstration never left the page"
+            page.wait_for_timeout(20)
+        page.click('.panel[data-robot="robot2"] .strip .step[data-tick="3"]')  # the person turns to robot2
+        assert page.evaluate("() => document.body.dataset.selected") == "robot2"
+        route, b = held.pop()
+        reply(route, b)  # robot1's acknowledgement arrives now
+        page.wait_for_function(ACKED, arg="robot1")
+        assert page.evaluate("() => document.body.dataset.selected") == "robot2"
+        page.mouse.move(700, 5)
+        page.keyboard.down("Shift")
+        page.keyboard.press("Digit2")
+        page.keyboard.up("Shift")
+        page.wait_for_function(ACKED, arg="robot2")
+        assert {k: bodies[-1][k] for k in ("robot", "op", "tick")} == {"robot": "robot2", "op": "correction", "tick": 3}
+        assert not errors, errors
+    finally:
+        if gui.poll() is None:
+            gui.terminate()
+            gui.wait(timeout=20)

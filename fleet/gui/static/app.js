@@ -95,7 +95,10 @@ function demonstrate(robot, action, reqId) {
   }
   const id = reqId !== undefined && reqId !== null ? reqId : (req ? req.id : null);
   return send(robot, {op: "demonstration", action, request_id: id}).then((reply) => {
-    if (reply.ok && id !== null) { answered[robot] = {id, action}; hideAnswered(); render(); advance(robot); }
+    if (reply.ok && id !== null) {
+      answered[robot] = {id, action}; hideAnswered(); render();
+      if (selected === robot) advance(robot);  // not if the person has turned to another robot meanwhile
+    }
     return reply;
   });
 }
