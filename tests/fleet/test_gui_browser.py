@@ -4,6 +4,7 @@ real fleet: separate processes, real Zenoh peers, real PyBullet worlds, real MCA
 The test plays a person: it reads each robot's state off the page, decides with the task's rules, and
 answers by clicking and by keyboard; every click's acknowledgement is then looked up in the logs."""
 
+import contextlib
 import json
 import os
 import shutil
@@ -719,33 +720,50 @@ def steps(ticks, corrected=None):
     ]
 
 
-def test_a_correction_names_the_step_judged_and_a_moved_panel_takes_no_click(tmp_path, browser):
-    """The strip of recent autonomous steps: a correction relabels the step clicked in it, or the step on screen
-    when Shift went down, never a newer one that came meanwhile; a panel that moved or showed a new request
-    under the pointer less than a second ago takes no click; a suggestion below its tau_conf is not highlighted;
-    the end is said, and once the GUI has gone the page stops trying to reach it."""
+def ok_reply(route, body: dict, seq: int) -> None:
+    """The GUI's reply to a command, as a page that routes /api/command itself fulfils it: accepted."""
+    route.fulfill(
+        status=200,
+        content_type="application/json",
+        body=json.dumps({"ok": True, "robot": body["robot"], "op": body["op"], "seq": seq, **body}),
+    )
+
+
+@contextlib.contextmanager
+def page_without_fleet(browser, tmp_path: Path, robots: int):
+    """The page of a GUI with no fleet behind it (``gui --stay``), for tests of the page's own logic that set
+    its robots' state themselves (SET_ROBOT); yields the GUI process, the page and its console errors."""
     import subprocess
     import sys
 
     gui = subprocess.Popen(
         [sys.executable, "-m", "fleet.cli", "gui", str(CONFIG), "--out", str(tmp_path), "--port", "0", "--stay",
-         "--set", "robots.count=3", "--zenoh-listen", "tcp/127.0.0.1:0"],
+         "--set", f"robots.count={robots}", "--zenoh-listen", "tcp/127.0.0.1:0"],
         cwd=ROOT,
     )  # fmt: skip
     try:
         page, _acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
+        page.wait_for_function(f"document.querySelectorAll('#robots .panel').length === {robots}")
+        yield gui, page, errors
+    finally:
+        if gui.poll() is None:
+            gui.terminate()
+            gui.wait(timeout=20)
+
+
+def test_a_correction_names_the_step_judged_and_a_moved_panel_takes_no_click(tmp_path, browser):
+    """The strip of recent autonomous steps: a correction relabels the step clicked in it, or the step on screen
+    when Shift went down, never a newer one that came meanwhile; a panel that moved or showed a new request
+    under the pointer less than a second ago takes no click; a suggestion below its tau_conf is not highlighted;
+    the end is said, and once the GUI has gone the page stops trying to reach it."""
+    with page_without_fleet(browser, tmp_path, 3) as (gui, page, errors):
         page.set_viewport_size({"width": 1366, "height": 768})
-        page.wait_for_function("document.querySelectorAll('#robots .panel').length === 3")
         bodies: list[dict] = []
 
         def answer(route):
             b = json.loads(route.request.post_data)
             bodies.append(b)
-            route.fulfill(
-                status=200,
-                content_type="application/json",
-                body=json.dumps({"ok": True, "robot": b["robot"], "op": b["op"], "seq": len(bodies), **b}),
-            )
+            ok_reply(route, b, len(bodies))
 
         page.route("**/api/command", answer)
         page.evaluate(SET_ROBOT, ["robot1", {"tick": 5, "recent": steps(range(1, 6))}])
@@ -810,10 +828,6 @@ def test_a_correction_names_the_step_judged_and_a_moved_panel_takes_no_click(tmp
         assert sockets == [], sockets
         shot(page, "gui-page-logic.png")
         assert not errors, errors
-    finally:
-        if gui.poll() is None:
-            gui.terminate()
-            gui.wait(timeout=20)
 
 
 def test_a_key_corrects_the_robot_the_person_turned_to_when_an_earlier_answer_is_acknowledged(tmp_path, browser):
@@ -822,26 +836,9 @@ def test_a_key_corrects_the_robot_the_person_turned_to_when_an_earlier_answer_is
     that step of robot2 with Shift+digit even when robot1's acknowledgement comes in between (the page moved the
     keyboard back to robot1, and the correction went to another robot's step: benchmarks/person_at_page.py saw
     three such corrections in a 7-robot run)."""
-    import subprocess
-    import sys
-
-    gui = subprocess.Popen(
-        [sys.executable, "-m", "fleet.cli", "gui", str(CONFIG), "--out", str(tmp_path), "--port", "0", "--stay",
-         "--set", "robots.count=2", "--zenoh-listen", "tcp/127.0.0.1:0"],
-        cwd=ROOT,
-    )  # fmt: skip
-    try:
-        page, _acks, errors = open_page(browser, wait_file(tmp_path / "gui-main.url"))
-        page.wait_for_function("document.querySelectorAll('#robots .panel').length === 2")
+    with page_without_fleet(browser, tmp_path, 2) as (_gui, page, errors):
         bodies: list[dict] = []
         held: list = []  # the demonstration's reply, kept back
-
-        def reply(route, b):
-            route.fulfill(
-                status=200,
-                content_type="application/json",
-                body=json.dumps({"ok": True, "robot": b["robot"], "op": b["op"], "seq": len(bodies), **b}),
-            )
 
         def answer(route):
             b = json.loads(route.request.post_data)
@@ -849,7 +846,7 @@ def test_a_key_corrects_the_robot_the_person_turned_to_when_an_earlier_answer_is
             if b["op"] == "demonstration":
                 held.append((route, b))
             else:
-                reply(route, b)
+                ok_reply(route, b, len(bodies))
 
         page.route("**/api/command", answer)
         req = {"id": 7, "tick": 6, "since": 0, "recommendation": "Left", "confidence": 0.9, "tau_conf": 0.5,
@@ -868,7 +865,7 @@ def test_a_key_corrects_the_robot_the_person_turned_to_when_an_earlier_answer_is
         page.click('.panel[data-robot="robot2"] .strip .step[data-tick="3"]')  # the person turns to robot2
         assert page.evaluate("() => document.body.dataset.selected") == "robot2"
         route, b = held.pop()
-        reply(route, b)  # robot1's acknowledgement arrives now
+        ok_reply(route, b, len(bodies))  # robot1's acknowledgement arrives now
         page.wait_for_function(ACKED, arg="robot1")
         assert page.evaluate("() => document.body.dataset.selected") == "robot2"
         page.mouse.move(700, 5)
@@ -878,7 +875,3 @@ def test_a_key_corrects_the_robot_the_person_turned_to_when_an_earlier_answer_is
         page.wait_for_function(ACKED, arg="robot2")
         assert {k: bodies[-1][k] for k in ("robot", "op", "tick")} == {"robot": "robot2", "op": "correction", "tick": 3}
         assert not errors, errors
-    finally:
-        if gui.poll() is None:
-            gui.terminate()
-            gui.wait(timeout=20)
