@@ -147,6 +147,7 @@ class StatusLine:
         self.last = ""
         self.bar = None
         self.text = "starting"
+        self.counted = False  # a process count shown yet (the first is shown at once, the others when due)
         if self.tty:
             from tqdm import tqdm
             from tqdm.contrib.logging import logging_redirect_tqdm
@@ -176,7 +177,8 @@ class StatusLine:
             print(text, file=self.stream, flush=True)
 
     def starting(self, up: int, total: int, waiting: list[str]) -> None:
-        self.say(starting_line(up, total, waiting), force=" processes up" not in self.last)  # the first at once
+        self.say(starting_line(up, total, waiting), force=not self.counted)  # the first count at once
+        self.counted = True
 
     def read(self) -> None:
         """Take what the clock wrote since the last call."""
