@@ -248,6 +248,9 @@ class Ack(Msg):
     trained: bool = False
     mode: Mode | None = None
     policy_version: Count | None = None  # a shared policy's: the model version its train reply gave
+    # a query refused as a replay: the latest number the answerer took from the querier on that key (the
+    # querier's own numbers were used by someone else holding its keys; it resends numbered after this)
+    latest: Count | None = None
 
 
 EventKind = Literal[

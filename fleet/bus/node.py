@@ -218,7 +218,7 @@ class Node:
         def callback(query: zenoh.Query) -> None:
             k = str(query.key_expr)
             payload = query.payload.to_bytes() if query.payload is not None else b""
-            why, auth = None, None
+            why, auth, latest = None, None, None
             if signer.active:
                 att = query.attachment
                 why, auth = signer.verify(QUERY, k, payload, att.to_bytes() if att is not None else None)
@@ -238,10 +238,11 @@ class Node:
                 msg = decode(payload, str(query.encoding), expected, k)
                 why = signer.fresh(k, auth) if auth is not None else None
                 if why:
+                    latest = signer.freshness.latest(auth.sender, k, auth.incarnation)
                     raise MessageError(f"{k}: {why}")
             except MessageError as exc:
                 self.refuse(k, why or f"dropped malformed query: {exc}")
-                body = encode(Ack(ok=False, error=str(exc)))
+                body = encode(Ack(ok=False, error=str(exc), latest=latest))
                 att = signer.reply(k, body, auth)  # bound to its nonce (if it was one of ours)
                 query.reply(k, body, encoding=zenoh.Encoding(Ack.encoding()), attachment=att)
                 query.drop()
@@ -260,9 +261,18 @@ class Node:
 
     def get(self, key: Topic, msg: Msg | None, timeout: float = 5.0) -> list[tuple[str, Msg]]:
         """Query ``key``; return (key, message) of the valid replies, of the topic's reply schema
-        (malformed ones are logged, dropped)."""
+        (malformed ones are logged, dropped). A query refused as a replay of this member's own number
+        (someone else holding its keys sent that number first) is sent again once, numbered past it."""
+        out, latest = self._get(key, msg, timeout)
+        if not out and latest is not None:
+            self.signer.skip_past(latest)
+            out, _ = self._get(key, msg, timeout)
+        return out
+
+    def _get(self, key: Topic, msg: Msg | None, timeout: float) -> tuple[list[tuple[str, Msg]], int | None]:
         expected = key.reply
         out: list[tuple[str, Msg]] = []
+        latest = None  # a refusal as a replay: the latest number the answerer took from us on this key
         # every reply, not one per key: a foreign queryable answering on the same key must not be the
         # one Zenoh keeps (its reply is dropped below, the genuine one is still there)
         every = zenoh.ConsolidationMode.NONE
@@ -297,11 +307,29 @@ class Node:
                 if why:
                     self.refuse(k, f"reply {why}")
                     continue
+            encoding = str(sample.encoding)
             try:
-                out.append((k, decode(body, str(sample.encoding), expected, k)))
+                out.append((k, decode(body, encoding, expected, k)))
             except MessageError as exc:
-                self.refuse(k, f"dropped malformed reply: {exc}")
-        return out
+                refusal = self._refusal(body, encoding, expected, k)
+                if refusal is None:
+                    self.refuse(k, f"dropped malformed reply: {exc}")
+                    continue
+                self.refuse(k, f"the query was refused: {refusal.error}", "refused")
+                if refusal.latest is not None and self.signer.active:
+                    latest = max(latest or 0, refusal.latest)
+        return out, latest
+
+    @staticmethod
+    def _refusal(body: bytes, encoding: str, expected, key: str) -> Ack | None:
+        """A reply that is an answerer's refusal of the query (an ``Ack`` that is not ok), or None."""
+        if Ack in (expected if isinstance(expected, tuple) else (expected,)) or encoding != Ack.encoding():
+            return None
+        try:
+            ack = decode(body, encoding, Ack, key)
+        except MessageError:
+            return None
+        return ack if not ack.ok else None
 
     # ------------------------------------------------------------ liveliness
     def watch_alive(self, role: str, tag: str = "alive") -> None:

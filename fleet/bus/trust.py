@@ -354,6 +354,13 @@ class Freshness:
             return f"from an earlier incarnation of {sender} than its latest on this key (a replay)"
         return f"seen or older than the latest from {sender} on this key (number {seq}, latest {cur[1]}): a replay"
 
+    def latest(self, sender: str, key: str, inc: int) -> int | None:
+        """The number of the last message taken from ``sender`` on ``key`` in incarnation ``inc``, or None
+        (none taken, or that sender has a later incarnation there)."""
+        with self._lock:
+            cur = self.last.get((sender, key))
+        return cur[1] if cur is not None and cur[0] == inc else None
+
 
 class Signer:
     """One member's signing and checking (``Keyring``); inactive (signs and checks nothing) without one.
@@ -415,6 +422,12 @@ class Signer:
             if len(self._vectors) < 4096:
                 self._vectors[k] = v
         return v
+
+    def skip_past(self, seq: int) -> None:
+        """Number the next message after ``seq``: a receiver took ``seq`` from this member (in this
+        incarnation) on a key this member had not sent it on, so someone else holding its keys did."""
+        nxt = next(self._seq)
+        self._seq = itertools.count(max(nxt, seq + 1))
 
     def put(self, key: str, payload: bytes) -> bytes | None:
         if self.ring is None:
