@@ -53,6 +53,9 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--d
 READ = """() => {
   const at = (e) => { if (!e) return null; const b = e.getBoundingClientRect();
                       return b.width > 0 && b.height > 0 ? [b.x + b.width / 2, b.y + b.height / 2] : null; };
+  // a strip chip is seen (and can be clicked) only inside its strip's box: older ones are scrolled away
+  const seen = (c) => { const b = c.getBoundingClientRect(), s = c.parentElement.getBoundingClientRect();
+                        return b.top >= s.top - 1 && b.bottom <= s.bottom + 1 ? at(c) : null; };
   const buttons = (p, op) => Object.fromEntries([...p.querySelectorAll(`button[data-op="${op}"]`)]
       .map(b => [b.dataset.action, {at: at(b), enabled: !b.disabled}]));
   return {
@@ -65,7 +68,8 @@ READ = """() => {
         .filter(c => c.dataset.value !== undefined).map(c => [c.dataset.feature, Number(c.dataset.value)])),
       demo: buttons(p, "demonstration"), corr: buttons(p, "correction"),
       strip: [...p.querySelectorAll('.strip .step')].map(c => ({tick: Number(c.dataset.tick),
-                                                              corrected: c.dataset.corrected, at: at(c)})),
+                                                              corrected: c.dataset.corrected, at: seen(c)})),
+      stripAt: at(p.querySelector('.strip')),
       hintAt: at(p.querySelector('.hint-btn')), held: p.dataset.held || "",
       holdAt: at(p.querySelector('button.hold')),
     })),
@@ -333,6 +337,15 @@ class PersonAtPage:
             v = self.read()
             p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
             chip = p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
+            for _scroll in range(4):  # scrolled away (older than the two rows shown): scroll the strip to it
+                if not chip or chip["at"] or not p["stripAt"]:
+                    break
+                self.page.mouse.move(*p["stripAt"])  # the strip holds still under the pointer
+                self.page.mouse.wheel(0, 13)
+                self.page.wait_for_timeout(int(1000 * float(self.rng.uniform(0.2, 0.4))))
+                v = self.read()
+                p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
+                chip = p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
             if not chip or not chip["at"]:
                 self.ended(w, "gone_at_click")
                 return

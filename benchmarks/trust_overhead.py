@@ -5,10 +5,14 @@ freshness and owner checks), rounds interleaved so that the machine's load hits 
 markdown: each run's wall and clock time, and the medians' ratio.
 
     .venv/bin/python benchmarks/trust_overhead.py [--rounds 3] [--robots 7] [--base COMMIT] [--head COMMIT]
+    .venv/bin/python benchmarks/trust_overhead.py --unsigned [--head COMMIT]
 
 The trees are exported from git (``git archive``): ``--base`` (default: the commit before issue 26's
-first) with ``--head`` for every file issue 26 did not touch, and ``--head`` itself. Nothing of the
-working tree is used, so edits under way elsewhere do not count.
+first) with ``--head`` for every file issue 26 did not touch, and ``--head`` itself. That mix runs only
+on heads up to 8aa3b1b (later commits need the newer files elsewhere). ``--unsigned`` instead runs
+``--head`` against itself with every member keyless (nothing signed or checked): the whole cost of the
+trust layer, an upper bound of issue 26's cost over issue 17's (which signed one HMAC per message).
+Nothing of the working tree is used, so edits under way elsewhere do not count.
 """
 
 from __future__ import annotations
@@ -57,6 +61,18 @@ def export(tree: Path, head: str, base: str | None) -> None:
             (tree / path).write_text(git("show", f"{base}:{path}"))
 
 
+UNSIGNED = "    return None  # trust_overhead.py --unsigned: no member has keys, nothing is signed or checked\n"
+
+
+def unsign(tree: Path) -> None:
+    """Make every member of ``tree`` keyless (``keyring_from_env`` returns None): the trust layer off."""
+    path = tree / "fleet/bus/trust.py"
+    text = path.read_text()
+    head = text.index("def keyring_from_env(")
+    doc_end = text.index('"""', text.index('"""', head) + 3) + 4  # past the docstring's closing line
+    path.write_text(text[:doc_end] + UNSIGNED + text[doc_end:])
+
+
 def session(tree: Path, out: Path, robots: int) -> dict:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     env.pop("FLEXMLFD_SESSION_TOKEN", None)
@@ -89,13 +105,25 @@ def main() -> None:
     ap.add_argument(
         "--newer", action="append", default=[], metavar="PATH=COMMIT", help="in both trees, PATH as of COMMIT"
     )
+    ap.add_argument(
+        "--unsigned",
+        action="store_true",
+        help="against --head with the trust layer off (every member keyless) instead of the issue-17 files: "
+        "the whole cost of signing and checking, on one tree (the mixed trees run only up to 8aa3b1b)",
+    )
     a = ap.parse_args()
-    first = git("log", "--reverse", "--format=%h", "--grep", "issue 26", a.head).split()[0]
-    base = a.base or git("rev-parse", "--short", f"{first}^").strip()
     head = git("rev-parse", "--short", a.head).strip()
     work = Path(tempfile.mkdtemp(prefix="trust_overhead-"))
-    trees = {"issue 17 (shared token)": work / "old", "issue 26 (per-role keys)": work / "new"}
-    export(trees["issue 17 (shared token)"], head, base)
+    if a.unsigned:
+        base = f"{head} unsigned"
+        trees = {"unsigned (no keys)": work / "old", "issue 26 (per-role keys)": work / "new"}
+        export(trees["unsigned (no keys)"], head, None)
+        unsign(trees["unsigned (no keys)"])
+    else:
+        first = git("log", "--reverse", "--format=%h", "--grep", "issue 26", a.head).split()[0]
+        base = a.base or git("rev-parse", "--short", f"{first}^").strip()
+        trees = {"issue 17 (shared token)": work / "old", "issue 26 (per-role keys)": work / "new"}
+        export(trees["issue 17 (shared token)"], head, base)
     export(trees["issue 26 (per-role keys)"], head, None)
     for spec in a.newer:  # e.g. a later fleet/bus/trust.py on a head whose other files are known to run
         path, _, commit = spec.partition("=")
@@ -123,7 +151,7 @@ def main() -> None:
     )
     for what in ("wall_time_s", "clock_wall_time_s", "cpu_s"):
         mo, mn = (statistics.median(s[what] for s in runs) for runs in (old, new))
-        print(f"\n- median {what}: issue 17 {mo:.1f} s, issue 26 {mn:.1f} s: ratio **{mn / mo:.3f}**")
+        print(f"\n- median {what}: {list(trees)[0]} {mo:.1f} s, issue 26 {mn:.1f} s: ratio **{mn / mo:.3f}**")
     print(f"- the same session (ticks, demonstrations per robot) both ways: {same}")
 
 

@@ -18,7 +18,10 @@ from fleet import metrics
 from fleet.bus.messages import PER_TICK, ClockTick, DemoRequest, LciEvent, Pose, RobotStatus
 from fleet.teacher.selection import Pending, SelectionState, get_selection, scale
 
-STRIP = 8  # autonomous steps a panel keeps (tick, action, confidence): what a correction can name
+# autonomous steps a panel keeps (tick, action, confidence): what a correction can name. 24: 12 s at speed 2,
+# long enough for one person busy with other robots to come back to a step (docs/results/person_at_page.md);
+# the page shows the newest two rows and scrolls to the rest
+STRIP = 24
 EPISODES = 4  # episodes a panel counts requests and corrections of (the last ones, the current one last)
 WITHDRAW_REASONS = {
     "confident": "another label made the policy sure of it",

@@ -20,6 +20,7 @@ from fleet.bus.node import Node
 from fleet.bus.zconfig import ZenohSettings, free_port
 from fleet.config import SHIPPED, load_config
 from fleet.domains import load_domain
+from fleet.gui.view import STRIP
 from fleet.launch.launcher import overrides_from, run
 from fleet.launch.processes import plan
 from fleet.launch.summary import read_records
@@ -713,6 +714,10 @@ SET_ROBOT = """([rid, fields]) => {
 }"""
 
 
+IN_STRIP = """(sel) => { const c = document.querySelector(sel), s = c.parentElement.getBoundingClientRect(),
+                         b = c.getBoundingClientRect(); return b.top >= s.top - 1 && b.bottom <= s.bottom + 1; }"""
+
+
 def steps(ticks, corrected=None):
     return [
         {"tick": t, "episode": 1, "action": "Forward", "confidence": 0.9, "confident": True, "corrected": corrected}
@@ -775,6 +780,26 @@ def test_a_correction_names_the_step_judged_and_a_moved_panel_takes_no_click(tmp
         page.click('.panel[data-robot="robot1"] button[data-op="correction"][data-action="Left"]')
         page.wait_for_function(ACKED, arg="robot1")
         assert bodies[-1] == {"op": "correction", "action": "Left", "tick": 3, "robot": "robot1", "teacher": "teacher"}
+        # a full strip (view.STRIP steps) shows its newest rows; an older step is reached by scrolling it
+        page.mouse.move(700, 5)
+        page.evaluate(SET_ROBOT, ["robot1", {"tick": 40, "recent": steps(range(40 - STRIP + 1, 41))}])
+        oldest = f'.panel[data-robot="robot1"] .strip .step[data-tick="{40 - STRIP + 2}"]'
+        assert page.locator('.panel[data-robot="robot1"] .strip .step').count() == STRIP
+        assert not page.evaluate(IN_STRIP, oldest)  # scrolled away, newest first
+        box = page.locator('.panel[data-robot="robot1"] .strip').bounding_box()
+        page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)  # the strip holds still
+        for _ in range(10):
+            if page.evaluate(IN_STRIP, oldest):
+                break
+            page.mouse.wheel(0, 13)
+            page.wait_for_timeout(100)
+        assert page.evaluate(IN_STRIP, oldest)
+        chip = page.locator(oldest).bounding_box()
+        page.mouse.click(chip["x"] + chip["width"] / 2, chip["y"] + chip["height"] / 2)
+        assert page.get_attribute('.panel[data-robot="robot1"]', "data-target") == str(40 - STRIP + 2)
+        page.mouse.move(700, 5)  # let go: the strip shows its newest rows again
+        page.evaluate(SET_ROBOT, ["robot1", {"tick": 41, "recent": steps(range(41 - STRIP + 1, 42))}])
+        assert page.evaluate("document.querySelector('.panel[data-robot=\"robot1\"] .strip').scrollTop") == 0
         # by keyboard: the step on screen when Shift went down, though newer ones come before the digit
         page.mouse.move(700, 5)  # the pointer off the panels
         page.evaluate(SET_ROBOT, ["robot2", {"tick": 9, "recent": steps(range(4, 10))}])

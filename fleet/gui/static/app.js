@@ -342,7 +342,8 @@ function updatePanel(r, rank) {
     text: `t${s.tick} ${p.short[s.action] || s.action} ${fmt(s.confidence).replace(/^0\./, ".")}` +
       (s.corrected ? `→${p.short[s.corrected] || s.corrected}` : ""),
     onclick: (e) => { e.stopPropagation(); choose(r.id, s.tick); }})));
-  if (!recent.length) p.strip.append(el("span", {class: "empty", text: "no autonomous step yet"})); }
+  if (!recent.length) p.strip.append(el("span", {class: "empty", text: "no autonomous step yet"}));
+  if (!held) p.strip.scrollTop = 0; }  // the newest rows in view, unless the person is judging (scrolled)
   p.root.dataset.target = step ? String(step.tick) : "";
   p.corrLbl.textContent = step ? `t${step.tick} →` : "correct";
   p.corrLbl.title = step ? `a correction relabels tick ${step.tick}` + (step.chosen ? " (chosen)" : step.held ? " (held)" : " (the newest step: click one in the strip to choose another)") : "";
