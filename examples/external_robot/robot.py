@@ -13,6 +13,8 @@ Search and Stop.
     python examples/external_robot/robot.py --info runs/x/external-robot3.json
     python examples/external_robot/robot.py --fleet beacon --id robot3 --robots 3 \\
         --connect tcp/127.0.0.1:7447 --beacons "0,1.7;-1.6,-0.9;1.6,-0.9"     # its keys: $FLEXMLFD_KEYS
+    python examples/external_robot/robot.py --fleet beacon --id robot3 --robots 3 \\
+        --zenoh-config secrets/robot3.json5 --connect tcp/127.0.0.1:7447      # a compose fleet's router
 
 Exit status: 0 at the session's stop tick (or on SIGTERM/SIGINT), 2 for bad arguments, 4 when one of
 its own values is outside its declared range (an error at its source, as the contract asks; the shipped
@@ -309,11 +311,16 @@ class Wire:
         self.signing = Signing(args.keys)
         self.inbox = inbox
         self.dropped = 0
-        conf = zenoh.Config()
-        conf.insert_json5("mode", json.dumps(args.mode))
-        conf.insert_json5("connect/endpoints", json.dumps(args.connect))
-        conf.insert_json5("listen/endpoints", json.dumps([] if args.mode == "client" else args.listen))
-        conf.insert_json5("scouting/multicast/enabled", "false")
+        if args.zenoh_config:  # a Zenoh config file (a compose fleet's <secrets>/<id>.json5: its router user)
+            conf = zenoh.Config.from_file(args.zenoh_config)
+            if args.connect:  # e.g. the router's published port on this host instead of tcp/router:7447
+                conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+        else:
+            conf = zenoh.Config()
+            conf.insert_json5("mode", json.dumps(args.mode))
+            conf.insert_json5("connect/endpoints", json.dumps(args.connect))
+            conf.insert_json5("listen/endpoints", json.dumps([] if args.mode == "client" else args.listen))
+            conf.insert_json5("scouting/multicast/enabled", "false")
         self.session = zenoh.open(conf)
         self.pubs: dict[str, zenoh.Publisher] = {}
         self.decls = []
@@ -696,6 +703,12 @@ def arguments(argv: list[str] | None = None):
         "--listen", action="append", default=[], help="a Zenoh endpoint to listen on (default tcp/127.0.0.1:0)"
     )
     ap.add_argument("--mode", choices=["peer", "client"], help="Zenoh mode (default peer)")
+    ap.add_argument(
+        "--zenoh-config",
+        default=os.environ.get("ZENOH_CONFIG"),
+        help="a Zenoh config file instead of --mode (default $ZENOH_CONFIG): a compose fleet's "
+        "<secrets>/<id>.json5, with this robot's user at the router; --connect replaces its endpoints",
+    )
     ap.add_argument("--keys", help=f"this robot's keyring, a JSON file (default ${KEYS_ENV}; none: nothing signed)")
     ap.add_argument("--clock", choices=["lockstep", "wall"], help="the fleet's clock.mode (default lockstep)")
     ap.add_argument("--seed", type=int, help="fleet.seed: the start poses (default 1)")

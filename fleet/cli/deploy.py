@@ -32,6 +32,14 @@ def _fleet_args(p) -> None:
     p.add_argument(
         "--secrets", default="./secrets", help="the folder `credentials` wrote (as the compose file names it)"
     )
+    p.add_argument(
+        "--external-robot",
+        action="append",
+        default=[],
+        metavar="ID",
+        help="a robot run by a program outside flexmlfd (robots.external, docs/robot-contract.md): no service "
+        "for it; it joins with <secrets>/ID.json5 (repeatable)",
+    )
 
 
 def register(sub) -> None:
@@ -89,6 +97,7 @@ def fleet_of(args):
         secrets_dir=args.secrets.rstrip("/") or ".",
         router=getattr(args, "router", None),
         only=None if only is None else tuple(n.strip() for n in only.split(",") if n.strip()),
+        external=tuple(args.external_robot),
     )
     cfg = load_config(args.config, overrides(f))
     validate(cfg, args.config)

@@ -28,6 +28,7 @@ from pathlib import Path, PurePosixPath
 from fleet.config import config_path
 from fleet.deploy.acl import acl, services
 from fleet.deploy.tls import b64, certificates
+from fleet.launch.processes import external_robots
 from fleet.topology import Process
 
 ROUTER_PORT = 7447
@@ -58,6 +59,9 @@ class Fleet:
     only: tuple[str, ...] | None = None  # this host's services (None: all of them)
     # the task config's text, carried in the compose file (so it runs on any host; None: read ``config``)
     config_text: str | None = None
+    # robots run by programs outside flexmlfd (``robots.external``, docs/robot-contract.md): no service here;
+    # each joins with its own credentials file (<secrets>/<id>.json5) and the clock waits for it
+    external: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.router is not None and not ENDPOINT.match(self.router):
@@ -81,7 +85,17 @@ def overrides(f: Fleet) -> dict:
         o["fleet.seed"] = f.seed
     if f.teacher == "human":
         o.update({"teacher.kind": "human", "clock.mode": "wall", "gui.host": "0.0.0.0", "gui.port": GUI_PORT})
+    if f.external:
+        o["robots.external"] = list(f.external)
     return o
+
+
+def outside(cfg) -> list[str]:
+    """The fleet's robots that run outside (the config's and ``--external-robot``'s): no compose service."""
+    try:
+        return external_robots(cfg)
+    except ValueError as exc:
+        raise ComposeError(str(exc)) from None
 
 
 def set_args(o: dict) -> list[str]:
@@ -139,15 +153,18 @@ def secret_name(s: str) -> str:
 def selected(cfg, f: Fleet, record: bool = True) -> tuple[bool, list[Process]]:
     """(whether this file runs the router, the fleet's services it runs): with ``f.router`` the router
     runs elsewhere; with ``f.only`` just those services. An unknown name is an error naming it."""
-    svcs = services(cfg, f.teacher, record)
+    ext = set(outside(cfg))
+    svcs = [s for s in services(cfg, f.teacher, record) if not (s.role == "robot" and s.ident in ext)]
     if f.only is None:
         return f.router is None, svcs
     known = ["router", *[s.name for s in svcs]]
     unknown = [n for n in f.only if n not in known]
     if unknown:
+        runs_outside = [n for n in unknown if n in ext]
         raise ComposeError(
             f"--only {','.join(f.only)}: no service {', '.join(map(repr, unknown))} in this fleet "
             f"(its services: {', '.join(known)})"
+            + (f"; {', '.join(runs_outside)} runs outside (robots.external): its own program" if runs_outside else "")
         )
     if f.router is not None and "router" in f.only:
         raise ComposeError(f"--only router with --router {f.router}: the router runs elsewhere; leave one out")
@@ -159,6 +176,7 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
     ``f.only`` the part of the fleet one host runs (``selected``)."""
     svcs = services(cfg, f.teacher, record)
     with_router, mine = selected(cfg, f, record)
+    ext = outside(cfg)
     doc: dict = {"name": f"flexmlfd-{cfg.fleet.name}", "services": {}}
     doc["services"]["router"] = {
         "image": IMAGE,
@@ -214,6 +232,8 @@ def compose_file(cfg, f: Fleet, record: bool = True) -> dict:
         doc["secrets"]["gui-page"] = {"file": f"{f.secrets_dir}/{GUI_PAGE}"}
     if any("volumes" in svc for svc in doc["services"].values()):
         doc["volumes"] = {"runs": {}}
+    if ext:  # not a compose key: the header says it (dump), and nothing here starts them
+        doc["x-flexmlfd-external-robots"] = ext
     return doc
 
 
@@ -266,7 +286,7 @@ HEADER = """\
 # The task config is carried below (configs: task): the file runs on any host with the image and the
 # secrets folder beside it. Logs, summary.json and the session recording (session.mcap) go to the
 # "runs" volume ({out}).
-# Needs {needs}; docker-compose 1.x rejects it.{part}
+# Needs {needs}; docker-compose 1.x rejects it.{part}{outside}
 """
 
 
@@ -281,6 +301,7 @@ def dump(doc: dict, f: Fleet) -> str:
         (f" --teacher {f.teacher}" if f.teacher != "simulated" else "")
         + (f" --policy {f.policy}" if f.policy else "")
         + (f" --seed {f.seed}" if f.seed is not None else "")
+        + "".join(f" --external-robot {r}" for r in f.external)
     )
     robots = "" if f.robots is None else f" --robots {f.robots}"
     where = (f" --router {f.router}" if f.router else "") + (f" --only {','.join(f.only)}" if f.only else "")
@@ -308,6 +329,13 @@ def dump(doc: dict, f: Fleet) -> str:
         endpoint=f" --endpoint {f.router}" if f.router else "",
         needs=COMPOSE_NEEDS,
         part=part,
+        outside="".join(
+            f"\n# {r} runs outside (robots.external): no service here. Start its own program (docs/robot-contract.md)"
+            f"\n# with the Zenoh config {f.secrets_dir}/{r}.json5 (its user at the router; its endpoint: the"
+            f" router's published port,\n# e.g. tcp/127.0.0.1:{ROUTER_PORT} on this host). The clock waits for"
+            f" alive/robot/{r} before tick 0."
+            for r in doc.get("x-flexmlfd-external-robots", [])
+        ),
     )
     return head + yaml.dump(doc, Dumper=Dumper, sort_keys=False, default_flow_style=None, width=120)
 

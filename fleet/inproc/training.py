@@ -122,7 +122,8 @@ class Session:
         ):
             model = self.service.models[pid]
             ((a, c, nn, auto),) = decide(model, self.service.params_by[pid], [state.vector])
-            answer = Answer(a, c, nn, auto, model.version)
+            tau = None if model.boundary or a is None else model.tau_conf.get(a)  # as lci/node.py ask_policy
+            answer = Answer(a, c, nn, auto, model.version, tau)
         step = core.step(tick, now, episode, state, answer)
         if self.observe is not None:
             self.observe(tick, rid, step, self.service.models[pid])

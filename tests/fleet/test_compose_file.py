@@ -308,3 +308,28 @@ def test_the_compose_version_needed_is_stated_and_checked():
     why = compose_version_problem("docker-compose version 1.29.2, build unknown\n")
     assert "1.29.2 is Compose v1" in why and "Docker Compose v2" in why
     assert "cannot tell" in compose_version_problem("nonsense")
+
+
+def test_a_robot_run_outside_has_no_service_but_its_credentials_and_the_header_says_how_it_joins(tmp_path):
+    from fleet.deploy.compose import write_credentials
+
+    text, f, cfg = generated(3, external=("robot3",))
+    doc = yaml.safe_load(text)
+    assert schema_errors(doc) == []
+    assert "robot3" not in doc["services"] and {"robot1", "robot2", "lci-robot3"} <= set(doc["services"])
+    assert "zenoh-robot3" not in doc["secrets"]
+    # every role knows robot3 runs outside (the clock waits for its liveliness token, the launcher starts none)
+    for svc in doc["services"].values():
+        if svc["command"][0] != "router":
+            assert 'robots.external=["robot3"]' in svc["command"], svc["command"]
+    head = text.split("\nname:")[0]
+    assert "--external-robot robot3" in head.splitlines()[0] and "./secrets/robot3.json5" in head
+    # its credentials are written like any service's: its router user and the ACL's robot3 entry
+    write_credentials(credentials(cfg, f), tmp_path)
+    assert json.loads((tmp_path / "robot3.json5").read_text())["connect"]["endpoints"] == ["tcp/router:7447"]
+    assert "robot3:" in (tmp_path / "users.txt").read_text()
+    # named wrongly, or asked for as a service: an error naming it
+    with pytest.raises(ComposeError, match=r"robots.external = \['robot9'\]: not a robot of this fleet"):
+        generated(3, external=("robot9",))
+    with pytest.raises(ComposeError, match="robot3 runs outside"):
+        generated(3, external=("robot3",), only=("robot3",))

@@ -28,6 +28,7 @@ from tests.docker_engine import Engine, Project, build, image_size_mb, run
 pytestmark = pytest.mark.integration
 FLEX = [sys.executable, "-m", "fleet.cli"]
 ROBOT_UID = 10001  # the image's user (Dockerfile, fleet/deploy/entrypoint.sh)
+EXAMPLE = Path(__file__).resolve().parents[2] / "examples" / "external_robot" / "robot.py"
 
 
 @pytest.fixture(scope="module")
@@ -99,17 +100,34 @@ def exit_status(p: Project, service: str, timeout: float = 120) -> int:
     return p.inspect(service)["State"]["ExitCode"]
 
 
+def external_robot(p: Project, rid: str, robots: int, seed: int, log: Path) -> subprocess.Popen:
+    """examples/external_robot (a program that imports nothing of flexmlfd) as ``rid``, from this host
+    through the router's published port, with ``rid``'s own credentials file (README, "A robot of your
+    own in a compose fleet")."""
+    argv = [sys.executable, str(EXAMPLE), "--fleet", "beacon", "--id", rid, "--robots", str(robots)]
+    argv += ["--seed", str(seed), "--turn-rps", "0.3", "--beacons", "0,1.7;-1.6,-0.9;1.6,-0.9"]
+    argv += ["--zenoh-config", str(p.folder / "secrets" / f"{rid}.json5"), "--connect", "tcp/127.0.0.1:7447"]
+    with open(log, "w") as f:
+        return subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env={"PATH": os.environ["PATH"]})
+
+
 def test_the_compose_fleet_learns_heals_a_robot_and_the_policy_service_and_fills_its_runs_volume(
     tmp_path, image, capsys
 ):
+    """Three robots, robot3 a program of the user's own (``--external-robot robot3``: no container; it joins
+    from the host with its credentials file); robot2's and the policy service's processes are killed."""
     report(capsys, f"image built in {image['build_s']:.0f} s, {image['size_mb']:.0f} MB")
-    p = make_project(tmp_path / "fleet", "flexmlfd-t27", ["--robots", "3"])
+    ext_args = ["--external-robot", "robot3"]
+    p = make_project(tmp_path / "fleet", "flexmlfd-t27", ["--robots", "3", *ext_args], [], ext_args)
     doc = yaml.safe_load((p.folder / "docker-compose.yml").read_text())
     assert "file" not in doc["configs"]["task"] and str(tmp_path) not in json.dumps(doc["configs"])
+    assert "robot3" not in doc["services"] and "lci-robot3" in doc["services"]
+    ext = None
     try:
         p.watch()
         t_up = time.time()
         p.compose("up", "-d", "--no-build")
+        ext = external_robot(p, "robot3", 3, 1, tmp_path / "external.log")
         out = p.volume() / "compose"
         services = p.services()
         wait_until("every service healthy", lambda: set(p.healthy_after(t_up)) == set(services), 180, p)
@@ -172,7 +190,10 @@ def test_the_compose_fleet_learns_heals_a_robot_and_the_policy_service_and_fills
         )
         states = p.states()
         assert all(v == "exited 0" for s, v in states.items() if s != "router"), states
+        assert ext.wait(timeout=60) == 0, (tmp_path / "external.log").read_text()[-2000:]  # at the stop tick
     finally:
+        if ext is not None and ext.poll() is None:
+            ext.kill()
         p.down()
 
 
