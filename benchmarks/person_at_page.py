@@ -215,12 +215,13 @@ class PersonAtPage:
     def ended(self, w: dict, outcome: str) -> None:
         """A wrong step seen is done with: ``corrected`` (acknowledged at its tick), ``left_strip`` (gone
         from the strip before the person came to it), ``gone_at_click`` (gone when the person went to
-        click it), ``mark_not_taken`` (two clicks on it did not mark it), ``not_sent`` (the page sent no
+        click it), ``not_scrolled_to`` (in the strip, but the person did not scroll it into view),
+        ``mark_not_taken`` (two clicks on it did not mark it), ``not_sent`` (the page sent no
         correction), ``refused``, ``acked_other_tick``."""
         w["state"] = "done" if outcome == "corrected" else "lost"
         w["outcome"], w["ended"] = outcome, self.now()
         self.t.outcomes[outcome] = self.t.outcomes.get(outcome, 0) + 1
-        if outcome in ("left_strip", "gone_at_click", "mark_not_taken"):
+        if outcome in ("left_strip", "gone_at_click", "not_scrolled_to", "mark_not_taken"):
             self.t.wrong_lost += 1
 
     # ------------------------------------------------------------ deciding
@@ -337,17 +338,17 @@ class PersonAtPage:
             v = self.read()
             p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
             chip = p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
-            for _scroll in range(4):  # scrolled away (older than the two rows shown): scroll the strip to it
+            for _scroll in range(12):  # scrolled away (older than the rows shown): scroll the strip to it
                 if not chip or chip["at"] or not p["stripAt"]:
                     break
                 self.page.mouse.move(*p["stripAt"])  # the strip holds still under the pointer
-                self.page.mouse.wheel(0, 13)
+                self.page.mouse.wheel(0, 26)  # about two rows a turn of the wheel
                 self.page.wait_for_timeout(int(1000 * float(self.rng.uniform(0.2, 0.4))))
                 v = self.read()
                 p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
                 chip = p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
             if not chip or not chip["at"]:
-                self.ended(w, "gone_at_click")
+                self.ended(w, "gone_at_click" if not chip else "not_scrolled_to")
                 return
             self.click(chip["at"])
             self.page.wait_for_timeout(int(1000 * float(self.rng.uniform(0.2, 0.4))))

@@ -188,8 +188,8 @@ def check_session(out: Path, s: dict, ext: External, robots: int, rid: str) -> N
 
 @pytest.mark.integration
 def test_the_external_robot_joins_and_the_fleet_learns_in_lockstep(tmp_path):
-    s, ext = run_with_external(tmp_path, 3, "robot3", {})
-    check_session(tmp_path, s, ext, 3, "robot3")
+    s, ext = run_with_external(tmp_path, 2, "robot2", {})  # one PyBullet teammate (3 robots: 1112 ticks, not 419)
+    check_session(tmp_path, s, ext, 2, "robot2")
     assert ext.info["clock"]["mode"] == "lockstep"
 
 

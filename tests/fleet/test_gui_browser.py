@@ -519,7 +519,9 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
     import subprocess
     import sys
 
-    over = overrides_from(7, "individual", 1, "human", {"gui.port": 0, "clock.speed": 2.0})
+    # a common policy: the first robots act on their own after a few demonstrations between them (the page is
+    # what this test is about, not how fast seven individual policies learn)
+    over = overrides_from(7, "common", 1, "human", {"gui.port": 0, "clock.speed": 3.0})
     cfg = load_config(CONFIG, over)
     task = load_domain(cfg.fleet.task).rules()
     ctx = task.context(cfg)
@@ -573,7 +575,14 @@ def test_seven_robots_fit_a_laptop_screen_and_a_replay_shows_them(tmp_path, brow
                     )
                     break
             lay = page.evaluate(READ_LAYOUT)
-            confident = next((p for p in lay["panels"] if p["kind"] == "autonomous" and p["conf"]), None)
+            confident = next(  # (a panel may first say why its request went: withdrawn, the policy sure)
+                (
+                    p
+                    for p in lay["panels"]
+                    if p["kind"] == "autonomous" and p["conf"] and re.search(r"\(conf\. \d\.\d\d\)", p["doing"])
+                ),
+                None,
+            )
             page.wait_for_timeout(50)
         assert confident is not None, "no robot executed on its own"
         assert re.search(r"\(conf\. \d\.\d\d\)", confident["doing"]), confident

@@ -29,8 +29,13 @@ def test_a_person_model_teaches_two_robots_from_the_page_until_learned(tmp_path)
         pytest.fail(f"{m.CHROMIUM} is missing: `make test` installs Debian's chromium package")
     # one clean episode and no 60-step certificate (the shipped config's 3 and 60, issue 25): this is the page's
     # test, and the benchmark runs the shipped rule
+    # a quick person (reactions 1.1-1.6 s, just above the page's one-second guard on a panel that moved): the
+    # page's flow is what is tested here; the benchmark's person has the slower defaults
+    quick = m.Person(
+        demo_reaction=(1.1, 1.6), corr_reaction=(1.1, 1.6), mode_reaction=(0.6, 1.0), hold_reaction=(0.6, 1.0)
+    )
     r = m.session(
-        2, "individual", 3.0, tmp_path, m.Person(), clean=1, certify=0, max_wall_s=900, episodes=0, reference=False
+        2, "individual", 3.0, tmp_path, quick, clean=1, certify=0, max_wall_s=900, episodes=0, reference=False
     )
     assert r["error"] is None, r["error"]
     assert r["learned"] is True and r["page_said"] == "learned", r

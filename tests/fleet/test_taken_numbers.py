@@ -6,6 +6,7 @@ import itertools
 import logging
 import queue
 import threading
+import time
 
 import zenoh
 
@@ -47,11 +48,14 @@ def test_a_query_whose_number_another_holder_of_its_keys_took_is_sent_again_past
 
     try:
         service.queryable(keys.policy_train("robot1"), "train")
-        lci.wait_alive("policy", {"service"}, timeout=30)
         server = threading.Thread(target=serve, daemon=True)
         server.start()
         k = keys.policy_train("robot1")
-        assert [m.ok for _, m in lci.get(k, request(1), timeout=5)] == [True]
+        deadline = time.monotonic() + 30  # until the two sessions have linked and the queryable is known
+        first = lci.get(k, request(1), timeout=2)
+        while not first and time.monotonic() < deadline:
+            first = lci.get(k, request(1), timeout=2)
+        assert [m.ok for _, m in first] == [True]
         # an insider with lci/robot1's keys, in its incarnation, sends the next two numbers first
         insider = Signer(ring("lci/robot1"))
         insider.incarnation = lci.signer.incarnation
