@@ -152,6 +152,11 @@ def main() -> None:
     for what in ("wall_time_s", "clock_wall_time_s", "cpu_s"):
         mo, mn = (statistics.median(s[what] for s in runs) for runs in (old, new))
         print(f"\n- median {what}: {list(trees)[0]} {mo:.1f} s, issue 26 {mn:.1f} s: ratio **{mn / mo:.3f}**")
+    for what in ("wall_time_s", "cpu_s"):  # each round's pair ran back to back: its ratio sees one load
+        pairs = sorted(n[what] / o[what] for o, n in zip(old, new))
+        print(
+            f"- {what}, each round's ratio: {', '.join(f'{r:.3f}' for r in pairs)}; median **{statistics.median(pairs):.3f}**"
+        )
     print(f"- the same session (ticks, demonstrations per robot) both ways: {same}")
 
 
