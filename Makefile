@@ -7,6 +7,7 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
+TEST_WORKERS ?= 2  # pytest-xdist workers for `make test` (each takes a whole test file; 0: no workers)
 
 .PHONY: run test bench clean
 
@@ -38,7 +39,7 @@ $(CHROMIUM):
 test: $(STAMP) $(CHROMIUM) /bin/ip /usr/bin/openssl
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # make bench BENCH_ARGS=--quick: the short version
 bench: $(STAMP)

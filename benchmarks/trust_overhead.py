@@ -155,7 +155,8 @@ def main() -> None:
     for what in ("wall_time_s", "cpu_s"):  # each round's pair ran back to back: its ratio sees one load
         pairs = sorted(n[what] / o[what] for o, n in zip(old, new))
         print(
-            f"- {what}, each round's ratio: {', '.join(f'{r:.3f}' for r in pairs)}; median **{statistics.median(pairs):.3f}**"
+            f"- {what}, each round's ratio: {', '.join(f'{r:.3f}' for r in pairs)}; "
+            f"median **{statistics.median(pairs):.3f}**"
         )
     print(f"- the same session (ticks, demonstrations per robot) both ways: {same}")
 
