@@ -7,7 +7,8 @@ STAMP := $(VENV)/.installed
 
 CHROMIUM := /usr/bin/chromium
 SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
-TEST_WORKERS ?= 2  # pytest-xdist workers for `make test` (each takes a whole test file; 0: no workers)
+# pytest-xdist workers for `make test` (each takes a whole test file; 0: the suite in one process)
+TEST_WORKERS ?= 2
 
 .PHONY: run test bench clean
 
