@@ -81,6 +81,11 @@ READ = """() => {
 }"""
 
 
+def panel_of(v: dict, robot: str) -> dict | None:
+    """A robot's panel in a read of the page (None: not on it)."""
+    return next((q for q in v["panels"] if q["robot"] == robot), None)
+
+
 @dataclass
 class Person:
     """How the modelled person behaves (wall seconds)."""
@@ -208,9 +213,14 @@ class PersonAtPage:
         cut = self.now() - lag
         for v in reversed(self.views):
             if v["wall"] <= cut:
-                p = next((q for q in v["panels"] if q["robot"] == robot), None)
+                p = panel_of(v, robot)
                 return where(p) if p else None
         return None
+
+    def chip(self, plan: Plan) -> tuple[dict | None, dict | None]:
+        """The page read now: the robot's panel and the strip chip of the step the person judged."""
+        p = panel_of(self.read(), plan.robot)
+        return p, p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
 
     def ended(self, w: dict, outcome: str) -> None:
         """A wrong step seen is done with: ``corrected`` (acknowledged at its tick), ``left_strip`` (gone
@@ -305,7 +315,7 @@ class PersonAtPage:
         self.page.mouse.click(xy[0], xy[1])
 
     def demonstrate(self, plan: Plan, v: dict) -> None:
-        p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
+        p = panel_of(v, plan.robot)
         if p is None or p["pending"] != str(plan.request):
             self.t.withdrawn_before += 1
             return
@@ -335,18 +345,14 @@ class PersonAtPage:
     def correct(self, plan: Plan) -> None:
         w = self.wrong[(plan.robot, plan.tick)]
         for _attempt in range(2):  # find the step in the strip by its tick, click it, check the mark
-            v = self.read()
-            p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
-            chip = p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
+            p, chip = self.chip(plan)
             for _scroll in range(12):  # scrolled away (older than the rows shown): scroll the strip to it
                 if not chip or chip["at"] or not p["stripAt"]:
                     break
                 self.page.mouse.move(*p["stripAt"])  # the strip holds still under the pointer
                 self.page.mouse.wheel(0, 26)  # about two rows a turn of the wheel
                 self.page.wait_for_timeout(int(1000 * float(self.rng.uniform(0.2, 0.4))))
-                v = self.read()
-                p = next((q for q in v["panels"] if q["robot"] == plan.robot), None)
-                chip = p and next((s for s in p["strip"] if s["tick"] == plan.tick), None)
+                p, chip = self.chip(plan)
             if not chip or not chip["at"]:
                 self.ended(w, "gone_at_click" if not chip else "not_scrolled_to")
                 return
@@ -362,9 +368,8 @@ class PersonAtPage:
         if self.use_keys():
             ack = self.command(lambda: self.page.keyboard.press(f"Shift+Digit{digit}"), "correction")
         else:
-            v = self.read()
-            p = next(q for q in v["panels"] if q["robot"] == plan.robot)
-            xy = (p["corr"].get(plan.action) or {}).get("at")
+            p = panel_of(self.read(), plan.robot)
+            xy = (p["corr"].get(plan.action) or {}).get("at") if p else None
             ack = self.command(lambda: self.click(xy), "correction") if xy else None
         if ack and ack.get("ok") and ack.get("seq"):
             self.t.corrections += 1
@@ -378,7 +383,7 @@ class PersonAtPage:
             self.ended(w, "not_sent" if ack is None else "refused")
 
     def hold(self, plan: Plan, on: bool) -> None:
-        p = next((q for q in self.read()["panels"] if q["robot"] == plan.robot), None)
+        p = panel_of(self.read(), plan.robot)
         if p is None or bool(p["held"]) == on:  # already so (a mode switch lets a held robot go on)
             (self.holding.add if on else self.holding.discard)(plan.robot)
             return
