@@ -105,7 +105,7 @@ def external_robot(p: Project, rid: str, robots: int, seed: int, log: Path) -> s
     through the router's published port, with ``rid``'s own credentials file (README, "A robot of your
     own in a compose fleet")."""
     argv = [sys.executable, str(EXAMPLE), "--fleet", "beacon", "--id", rid, "--robots", str(robots)]
-    argv += ["--seed", str(seed), "--turn-rps", "0.3", "--beacons", "0,1.7;-1.6,-0.9;1.6,-0.9"]
+    argv += ["--seed", str(seed), "--turn-rps", "0.3"]  # the config's world (its beacons are the default)
     argv += ["--zenoh-config", str(p.folder / "secrets" / f"{rid}.json5"), "--connect", "tcp/127.0.0.1:7447"]
     with open(log, "w") as f:
         return subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env={"PATH": os.environ["PATH"]})
