@@ -14,7 +14,7 @@ Search and Stop.
     python examples/external_robot/robot.py --fleet beacon --id robot3 --robots 3 \\
         --connect tcp/127.0.0.1:7447 --beacons "0,1.7;-1.6,-0.9;1.6,-0.9"     # its keys: $FLEXMLFD_KEYS
     python examples/external_robot/robot.py --fleet beacon --id robot3 --robots 3 \\
-        --zenoh-config secrets/robot3.json5 --connect tcp/127.0.0.1:7447      # a compose fleet's router
+        --turn-rps 0.3 --zenoh-config secrets/robot3.json5 --connect tcp/127.0.0.1:7447   # via a router
 
 Exit status: 0 at the session's stop tick (or on SIGTERM/SIGINT), 2 for bad arguments, 4 when one of
 its own values is outside its declared range (an error at its source, as the contract asks; the shipped
